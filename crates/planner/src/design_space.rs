@@ -1,0 +1,111 @@
+//! The design space of METHOD.md: ground G, boundary B, guiding surface U and their distance fields.
+
+use cairn_voxel::{
+    BitGrid, FieldGrid, GridSpec, MetricInputs, dilate_vertical, distance_field, rasterize_trimesh,
+};
+use nalgebra::Isometry3;
+
+use crate::mesh::ClosedMesh;
+
+/// The voxel tensors of one planning region, kept up to date as stones are added.
+///
+/// G holds the ground and every stone placed so far; B is the fixed boundary plus, for layered
+/// structures, the current layer's top; U is the guiding surface (possibly empty).
+#[derive(Clone, Debug)]
+pub struct DesignSpace {
+    ground: BitGrid,
+    ground_dilated: BitGrid,
+    dist_ground: FieldGrid,
+    base_boundary: BitGrid,
+    boundary: BitGrid,
+    dist_boundary: FieldGrid,
+    guide: BitGrid,
+    dist_guide: Option<FieldGrid>,
+}
+
+impl DesignSpace {
+    /// Builds the design space from the initial tensors (all on one grid) and computes their
+    /// distance fields.
+    ///
+    /// # Panics
+    /// Panics if the three grids do not share one [`GridSpec`]; structures always build them on one.
+    pub fn new(ground: BitGrid, boundary: BitGrid, guide: BitGrid) -> DesignSpace {
+        assert_eq!(ground.spec(), boundary.spec(), "G and B must share one grid");
+        assert_eq!(ground.spec(), guide.spec(), "G and U must share one grid");
+        let ground_dilated = dilate_vertical(&ground);
+        let dist_ground = distance_field(&ground);
+        let dist_boundary = distance_field(&boundary);
+        let dist_guide = if guide.is_empty() { None } else { Some(distance_field(&guide)) };
+        DesignSpace {
+            ground,
+            ground_dilated,
+            dist_ground,
+            base_boundary: boundary.clone(),
+            boundary,
+            dist_boundary,
+            guide,
+            dist_guide,
+        }
+    }
+
+    /// The grid all tensors live on.
+    pub fn spec(&self) -> &GridSpec {
+        self.ground.spec()
+    }
+
+    /// G: ground and placed stones.
+    pub fn ground(&self) -> &BitGrid {
+        &self.ground
+    }
+
+    /// B: the boundary in force now (fixed boundary plus any extra, e.g. a layer top).
+    pub fn boundary(&self) -> &BitGrid {
+        &self.boundary
+    }
+
+    /// The fixed boundary without any layer top.
+    pub fn base_boundary(&self) -> &BitGrid {
+        &self.base_boundary
+    }
+
+    /// U: the guiding surface (empty for walls).
+    pub fn guide(&self) -> &BitGrid {
+        &self.guide
+    }
+
+    /// The borrowed inputs of the voxel metrics.
+    pub fn metric_inputs(&self) -> MetricInputs<'_> {
+        MetricInputs {
+            ground: &self.ground,
+            boundary: &self.boundary,
+            ground_dilated: &self.ground_dilated,
+            dist_ground: &self.dist_ground,
+            dist_boundary: &self.dist_boundary,
+            dist_guide: self.dist_guide.as_ref(),
+        }
+    }
+
+    /// Adds a stone to G at a world pose (world from the mesh's frame) by rasterizing its mesh there,
+    /// then refreshes G' and the distance field of G.
+    ///
+    /// The distance field is recomputed in full: the separable transform costs a few milliseconds
+    /// on a wall grid, less than one placement search, so a local update would not pay for its
+    /// complexity.
+    pub fn add_stone(&mut self, mesh: &ClosedMesh, pose: &Isometry3<f64>) {
+        rasterize_trimesh(&mut self.ground, mesh.vertices(), mesh.triangles(), pose);
+        self.ground_dilated = dilate_vertical(&self.ground);
+        self.dist_ground = distance_field(&self.ground);
+    }
+
+    /// Replaces the extra boundary (e.g. a layer's top) and recomputes B's distance field.
+    ///
+    /// `extra` must be on this space's grid; `None` restores the fixed boundary.
+    pub fn set_extra_boundary(&mut self, extra: Option<&BitGrid>) {
+        let mut boundary = self.base_boundary.clone();
+        if let Some(extra) = extra {
+            boundary.or_assign(extra);
+        }
+        self.dist_boundary = distance_field(&boundary);
+        self.boundary = boundary;
+    }
+}

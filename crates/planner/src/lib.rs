@@ -1,0 +1,29 @@
+//! Stone stock, placement optimisation, geometric stability and the design loop of cairn.
+#![warn(missing_docs)]
+
+mod design_space;
+mod error;
+mod mass;
+mod mesh;
+mod observer;
+mod placement;
+mod plan;
+mod settle;
+mod stability;
+mod stock;
+mod stone;
+mod structure;
+
+pub use design_space::DesignSpace;
+pub use error::PlanError;
+pub use mass::MassProperties;
+pub use mesh::{ClosedMesh, TriMesh};
+pub use observer::{LogLevel, NoObserver, PhaseTimes, PlanObserver, RejectReason, StepEvent};
+pub use placement::{Placement, PlacementParams, PlacementSearch, find_placement, kernel_world_pose};
+pub use plan::{
+    DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, StopReason, energy_per_cubic_metre, plan,
+};
+pub use settle::{Ground, LocalVerdict, PlacedStone, SettleError, Settler};
+pub use stability::{Stability, StabilityParams, stability_of_kernel, stability_of_voxels};
+pub use stone::{Stone, StoneId};
+pub use structure::{Structure, WallParams, wall};

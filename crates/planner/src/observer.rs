@@ -1,0 +1,103 @@
+//! Progress reporting: the planner tells an observer what it does, step by step.
+//!
+//! `cairn` implements [`PlanObserver`] with a progress bar and an MCAP recorder; the planner never
+//! depends on either. Every method has an empty default so an observer implements only what it
+//! needs.
+
+use nalgebra::Isometry3;
+
+use crate::stone::StoneId;
+
+/// How serious a log message is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LogLevel {
+    /// Routine information.
+    Info,
+    /// Something unusual that did not stop the run.
+    Warning,
+    /// Something failed.
+    Error,
+}
+
+/// Why a drawn stone was not placed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum RejectReason {
+    /// No pose and grid position satisfied the overlap, boundary and contact constraints.
+    NoFeasiblePosition,
+    /// Feasible positions existed but none passed the geometric stability test ST.
+    NotStable,
+    /// The local physical check found the stone unstable at its optimised pose.
+    Physics,
+}
+
+impl RejectReason {
+    /// A short snake_case name, used in logs and reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RejectReason::NoFeasiblePosition => "no_feasible_position",
+            RejectReason::NotStable => "not_stable",
+            RejectReason::Physics => "physics",
+        }
+    }
+}
+
+/// Seconds spent in each phase of one step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PhaseTimes {
+    /// Rasterizing the stone's poses into kernels.
+    pub kernels_s: f64,
+    /// Evaluating all metrics over all poses and positions.
+    pub metrics_s: f64,
+    /// Geometric stability tests of the best candidates.
+    pub stability_s: f64,
+    /// The local physical check.
+    pub physics_s: f64,
+    /// Updating the design space (rasterization and distance fields).
+    pub update_s: f64,
+}
+
+/// One step of the design loop: a drawn stone and what became of it.
+#[derive(Clone, Debug)]
+pub struct StepEvent {
+    /// Zero-based step number (one per drawn stone).
+    pub step: usize,
+    /// The drawn stone.
+    pub stone: StoneId,
+    /// The index of the pose that won, if any.
+    pub pose_index: Option<usize>,
+    /// The world pose of the stone (world from canonical) if a candidate was found: the settled
+    /// pose when placed, the rejected pose otherwise.
+    pub pose: Option<Isometry3<f64>>,
+    /// The objective value of the chosen candidate.
+    pub objective: Option<f64>,
+    /// Number of positions, over all poses, that satisfied overlap, boundary and contacts.
+    pub n_feasible: usize,
+    /// `None` when placed, otherwise why not.
+    pub rejected: Option<RejectReason>,
+    /// Layer index (walls built in layers), 0 otherwise.
+    pub layer: usize,
+    /// Packing density of the built part after this step.
+    pub density: f64,
+    /// Number of stones placed after this step.
+    pub n_placed: usize,
+    /// Time per phase.
+    pub times: PhaseTimes,
+}
+
+/// Receives the planner's progress. All methods default to doing nothing.
+pub trait PlanObserver {
+    /// A step ended (stone placed or rejected).
+    fn on_step(&mut self, event: &StepEvent) {
+        let _ = event;
+    }
+    /// A human-readable message, the same one the CLI prints.
+    fn on_message(&mut self, level: LogLevel, text: &str) {
+        let _ = (level, text);
+    }
+}
+
+/// An observer that ignores everything.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NoObserver;
+
+impl PlanObserver for NoObserver {}

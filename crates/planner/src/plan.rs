@@ -1,0 +1,347 @@
+//! The design loop of METHOD.md: draw, place, check, add, until done.
+
+use std::time::Instant;
+
+use nalgebra::Isometry3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::design_space::DesignSpace;
+use crate::error::PlanError;
+use crate::observer::{LogLevel, PhaseTimes, PlanObserver, RejectReason, StepEvent};
+use crate::placement::{Placement, PlacementParams, find_placement};
+use crate::settle::{LocalVerdict, PlacedStone, Settler};
+use crate::stone::{Stone, StoneId};
+use crate::structure::Structure;
+
+/// How stones are drawn from the stock.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DrawMode {
+    /// A placed stone leaves the stock.
+    WithoutReplacement,
+    /// Every stone can be drawn again after it is placed.
+    WithReplacement,
+}
+
+/// The design loop's own settings; the placement constants are in [`PlacementParams`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlanConfig {
+    /// The placement constants (weights, δ, α, poses).
+    pub placement: PlacementParams,
+    /// Seed of the stone draws.
+    pub seed: u64,
+    /// With or without replacement.
+    pub draw: DrawMode,
+    /// Stop after this many consecutive drawn stones fail to be placed.
+    pub max_consecutive_failures: usize,
+    /// In a layered structure, raise the layer's top after this many consecutive failures (or
+    /// once every stone left in the stock has failed in a row, whichever comes first).
+    pub layer_patience: usize,
+    /// Stop after placing this many stones.
+    pub max_stones: Option<usize>,
+}
+
+/// Why the design loop stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StopReason {
+    /// The structure is complete: the last layer (or the single region) takes no more stones.
+    Complete,
+    /// Every stone of the stock has been placed.
+    StockExhausted,
+    /// The configured number of consecutive failures was reached.
+    ConsecutiveFailures,
+    /// The configured stone budget was reached.
+    StoneBudget,
+}
+
+impl StopReason {
+    /// A short snake_case name for reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            StopReason::Complete => "complete",
+            StopReason::StockExhausted => "stock_exhausted",
+            StopReason::ConsecutiveFailures => "consecutive_failures",
+            StopReason::StoneBudget => "stone_budget",
+        }
+    }
+}
+
+/// One placed stone of a layout.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlacedRecord {
+    /// The stone.
+    pub stone: StoneId,
+    /// The step at which it was drawn and placed.
+    pub step: usize,
+    /// The layer it belongs to (0 without layers).
+    pub layer: usize,
+    /// The optimised placement (voxel-exact pose, metrics, stability).
+    pub placement: Placement,
+    /// The local physical check, when one ran.
+    pub physics: Option<LocalVerdict>,
+    /// The stone's final world pose (world from canonical): settled when physics ran, else the
+    /// optimised pose.
+    pub pose: Isometry3<f64>,
+}
+
+/// Counts and figures of a run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlanSummary {
+    /// Stones drawn (steps).
+    pub n_drawn: usize,
+    /// Stones placed.
+    pub n_placed: usize,
+    /// Draws that found no feasible position.
+    pub n_no_feasible: usize,
+    /// Draws whose feasible positions all failed ST.
+    pub n_not_stable: usize,
+    /// Draws the local physical check rejected.
+    pub n_physics_rejected: usize,
+    /// Whether the local physical check ran.
+    pub physics_checked: bool,
+    /// Why the loop stopped.
+    pub stop: StopReason,
+    /// Highest point of the placed stones, metres.
+    pub top_z: f64,
+    /// Total volume of the placed stones, m³.
+    pub stone_volume: f64,
+    /// Volume of the structure up to `top_z`, m³.
+    pub structure_volume: f64,
+    /// Packing density: stone volume over structure volume.
+    pub density: f64,
+    /// Wall-clock seconds of every step, in order.
+    pub step_seconds: Vec<f64>,
+}
+
+/// The result of planning: placed stones in order and the summary.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Layout {
+    /// Placed stones in placement order.
+    pub placed: Vec<PlacedRecord>,
+    /// Counts and figures.
+    pub summary: PlanSummary,
+}
+
+/// Energy per cubic metre of structure for a packing density (METHOD.md "Energy"), GJ/m³:
+/// `(dry joints, mortar joints)`.
+pub fn energy_per_cubic_metre(density: f64) -> (f64, f64) {
+    let dry = 0.0416 * density;
+    (dry, dry + 3.888 * (1.0 - density))
+}
+
+/// Plans `structure` from `stones` with the design loop of METHOD.md.
+///
+/// With a `settler`, each optimised placement goes through the local physical check and the stone
+/// is added at its settled pose; without one, stones are added at their optimised pose.
+///
+/// # Errors
+/// [`PlanError::EmptyStock`] for no stones, [`PlanError::Settle`] when the physics engine fails.
+pub fn plan(
+    structure: &Structure,
+    stones: &[Stone],
+    config: &PlanConfig,
+    settler: Option<&dyn Settler>,
+    observer: &mut dyn PlanObserver,
+) -> Result<Layout, PlanError> {
+    if stones.is_empty() {
+        return Err(PlanError::EmptyStock);
+    }
+    let mut ctx = Ctx {
+        structure,
+        stones,
+        config,
+        settler,
+        space: structure.space.clone(),
+        placed: Vec::new(),
+        stone_volume: 0.0,
+        top_z: structure.base_z,
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let mut pool: Vec<usize> = (0..stones.len()).collect();
+    let mut layer = 0;
+    if let Some(&top) = structure.layers.first() {
+        ctx.space.set_extra_boundary(Some(&structure.layer_top(top)));
+        observer.on_message(LogLevel::Info, &format!("layer 1: top boundary at {top:.3} m"));
+    }
+    let mut step_seconds = Vec::new();
+    let mut counts = [0usize; 3];
+    let mut failures = 0usize;
+    let mut layer_failures = 0usize;
+    let stop = loop {
+        if pool.is_empty() {
+            break StopReason::StockExhausted;
+        }
+        if config.max_stones.is_some_and(|max| ctx.placed.len() >= max) {
+            break StopReason::StoneBudget;
+        }
+        if failures >= config.max_consecutive_failures {
+            break if layer + 1 >= structure.layers.len() {
+                StopReason::Complete
+            } else {
+                StopReason::ConsecutiveFailures
+            };
+        }
+        if layer + 1 < structure.layers.len()
+            && layer_failures >= config.layer_patience.min(pool.len()).max(1)
+        {
+            layer += 1;
+            layer_failures = 0;
+            let top = structure.layers[layer];
+            ctx.space.set_extra_boundary(Some(&structure.layer_top(top)));
+            observer.on_message(
+                LogLevel::Info,
+                &format!("layer {}: top boundary at {top:.3} m", layer + 1),
+            );
+        }
+        let started = Instant::now();
+        let pool_idx = rng.random_range(0..pool.len());
+        let stone_idx = pool[pool_idx];
+        let step = step_seconds.len();
+        let outcome = ctx.try_stone(stone_idx)?;
+        let (rejected, pose_index, pose, objective) = match &outcome.result {
+            Ok(record) => {
+                (None, Some(record.placement.pose_index), Some(record.pose), Some(record.placement.objective))
+            }
+            Err((reason, placement)) => (
+                Some(*reason),
+                placement.as_ref().map(|p| p.pose_index),
+                placement.as_ref().map(|p| p.pose),
+                placement.as_ref().map(|p| p.objective),
+            ),
+        };
+        match outcome.result {
+            Ok(mut record) => {
+                record.step = step;
+                record.layer = layer;
+                ctx.add(record);
+                if config.draw == DrawMode::WithoutReplacement {
+                    pool.remove(pool_idx);
+                }
+                failures = 0;
+                layer_failures = 0;
+            }
+            Err((reason, _)) => {
+                counts[reason as usize] += 1;
+                failures += 1;
+                layer_failures += 1;
+            }
+        }
+        let seconds = started.elapsed().as_secs_f64();
+        step_seconds.push(seconds);
+        let mut times = outcome.times;
+        times.update_s = seconds - times.kernels_s - times.metrics_s - times.stability_s - times.physics_s;
+        observer.on_step(&StepEvent {
+            step,
+            stone: stones[stone_idx].id,
+            pose_index,
+            pose,
+            objective,
+            n_feasible: outcome.n_feasible,
+            rejected,
+            layer,
+            density: ctx.density(),
+            n_placed: ctx.placed.len(),
+            times,
+        });
+    };
+    let summary = PlanSummary {
+        n_drawn: step_seconds.len(),
+        n_placed: ctx.placed.len(),
+        n_no_feasible: counts[RejectReason::NoFeasiblePosition as usize],
+        n_not_stable: counts[RejectReason::NotStable as usize],
+        n_physics_rejected: counts[RejectReason::Physics as usize],
+        physics_checked: settler.is_some(),
+        stop,
+        top_z: ctx.top_z,
+        stone_volume: ctx.stone_volume,
+        structure_volume: structure.volume_up_to(ctx.top_z),
+        density: ctx.density(),
+        step_seconds,
+    };
+    Ok(Layout { placed: ctx.placed, summary })
+}
+
+struct Ctx<'a> {
+    structure: &'a Structure,
+    stones: &'a [Stone],
+    config: &'a PlanConfig,
+    settler: Option<&'a dyn Settler>,
+    space: DesignSpace,
+    placed: Vec<PlacedRecord>,
+    stone_volume: f64,
+    top_z: f64,
+}
+
+struct Outcome {
+    result: Result<PlacedRecord, (RejectReason, Option<Placement>)>,
+    n_feasible: usize,
+    times: PhaseTimes,
+}
+
+impl Ctx<'_> {
+    fn try_stone(&self, stone_idx: usize) -> Result<Outcome, PlanError> {
+        let stone = &self.stones[stone_idx];
+        let search = find_placement(&self.space, stone, &self.config.placement);
+        let mut times = PhaseTimes {
+            kernels_s: search.kernels_s,
+            metrics_s: search.metrics_s,
+            stability_s: search.stability_s,
+            ..PhaseTimes::default()
+        };
+        let n_feasible = search.n_feasible;
+        let Some(placement) = search.best else {
+            let reason = if n_feasible == 0 {
+                RejectReason::NoFeasiblePosition
+            } else {
+                RejectReason::NotStable
+            };
+            return Ok(Outcome { result: Err((reason, None)), n_feasible, times });
+        };
+        let mut physics = None;
+        let mut pose = placement.pose;
+        if let Some(settler) = self.settler {
+            let started = Instant::now();
+            let fixed: Vec<PlacedStone<'_>> = self
+                .placed
+                .iter()
+                .map(|record| PlacedStone { stone: &self.stones[record.stone.0 as usize], pose: record.pose })
+                .collect();
+            let verdict = settler.settle_one(
+                &self.structure.ground,
+                &fixed,
+                PlacedStone { stone, pose: placement.pose },
+            )?;
+            times.physics_s = started.elapsed().as_secs_f64();
+            if !verdict.stable {
+                return Ok(Outcome {
+                    result: Err((RejectReason::Physics, Some(placement))),
+                    n_feasible,
+                    times,
+                });
+            }
+            pose = verdict.settled_pose;
+            physics = Some(verdict);
+        }
+        let record = PlacedRecord { stone: stone.id, step: 0, layer: 0, placement, physics, pose };
+        Ok(Outcome { result: Ok(record), n_feasible, times })
+    }
+
+    fn add(&mut self, record: PlacedRecord) {
+        let stone = &self.stones[record.stone.0 as usize];
+        self.space.add_stone(&stone.mesh, &record.pose);
+        self.stone_volume += stone.mass.volume;
+        let top = stone
+            .mesh
+            .vertices()
+            .iter()
+            .map(|v| (record.pose * v).z)
+            .fold(f64::NEG_INFINITY, f64::max);
+        self.top_z = self.top_z.max(top);
+        self.placed.push(record);
+    }
+
+    fn density(&self) -> f64 {
+        let volume = self.structure.volume_up_to(self.top_z);
+        if volume > 0.0 { self.stone_volume / volume } else { 0.0 }
+    }
+}

@@ -1,0 +1,75 @@
+//! The settlement interface: how the planner asks a physics engine whether a placement stands.
+//!
+//! The planner never depends on a physics engine. It defines [`Settler`]; `cairn-physics`
+//! implements it with rapier, and tests use simple stand-ins.
+
+use nalgebra::Isometry3;
+
+use crate::mesh::ClosedMesh;
+use crate::stone::{Stone, StoneId};
+
+/// A stone of the stock at a world pose.
+#[derive(Clone, Copy, Debug)]
+pub struct PlacedStone<'a> {
+    /// The stone (its mesh is in the canonical frame).
+    pub stone: &'a Stone,
+    /// World from canonical frame: world point = `pose * canonical point`, metres, z up.
+    pub pose: Isometry3<f64>,
+}
+
+/// The fixed supporting geometry that is not a stone.
+#[derive(Clone, Debug, Default)]
+pub struct Ground {
+    /// A horizontal ground plane at this height (metres); the half-space below it is solid.
+    pub plane_z: Option<f64>,
+    /// Further fixed closed meshes in world coordinates (scanned ground, abutments).
+    pub meshes: Vec<ClosedMesh>,
+}
+
+/// The outcome of the local physical check of one new stone (METHOD.md, design loop step 3).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LocalVerdict {
+    /// True iff the final speed and the rotation both stay under the configured limits.
+    pub stable: bool,
+    /// The stone's pose at the end of the simulation (world from canonical frame).
+    pub settled_pose: Isometry3<f64>,
+    /// Speed of the stone's centre of mass at the end, m/s.
+    pub final_speed: f64,
+    /// Angle between the initial and final orientation, degrees.
+    pub rotation_deg: f64,
+    /// Distance the centre of mass moved, metres.
+    pub displacement: f64,
+    /// Simulated time, seconds (less than the configured duration after a proven early stop).
+    pub simulated_s: f64,
+}
+
+/// Why a settlement could not be computed at all (not a verdict: an unstable stone is `Ok`).
+#[derive(Debug, thiserror::Error)]
+pub enum SettleError {
+    /// The physics engine could not build a collider for a stone.
+    #[error("stone {stone:?}: cannot build a collider: {reason}")]
+    Collider {
+        /// The stone whose collider failed.
+        stone: StoneId,
+        /// What went wrong.
+        reason: String,
+    },
+    /// Any other failure inside the engine.
+    #[error("physics engine failure: {0}")]
+    Engine(String),
+}
+
+/// A physics engine that can judge a new stone resting on fixed supports.
+pub trait Settler: Sync {
+    /// Releases `new` under gravity with `fixed` stones and `ground` held in place and reports
+    /// whether it comes to rest (METHOD.md design loop step 3).
+    ///
+    /// # Errors
+    /// [`SettleError`] when the simulation cannot be set up; an unstable stone is an `Ok` verdict.
+    fn settle_one(
+        &self,
+        ground: &Ground,
+        fixed: &[PlacedStone<'_>],
+        new: PlacedStone<'_>,
+    ) -> Result<LocalVerdict, SettleError>;
+}

@@ -1,0 +1,150 @@
+//! Structures: the design space, supporting ground and stacking rules of what is being built.
+
+use cairn_voxel::{BitGrid, GridSpec};
+use nalgebra::Point3;
+
+use crate::design_space::DesignSpace;
+use crate::error::PlanError;
+use crate::settle::Ground;
+
+/// A structure to plan: its tensors, its physical ground and how it is stacked.
+#[derive(Clone, Debug)]
+pub struct Structure {
+    /// A short name of the kind ("wall", "arch", …).
+    pub kind: &'static str,
+    /// The design space at the start (no stone placed).
+    pub space: DesignSpace,
+    /// The fixed supporting geometry for the physics checks.
+    pub ground: Ground,
+    /// Top-boundary heights of successive layers, metres, increasing; empty when the structure is
+    /// planned in one region.
+    pub layers: Vec<f64>,
+    /// The stacking region's horizontal area in each z slice of the grid, m² (index k), used for
+    /// packing density: the structure's volume up to a height is the sum of these areas times the
+    /// slice thickness below that height.
+    pub slice_area: Vec<f64>,
+    /// z of the bottom of the stacking region, metres.
+    pub base_z: f64,
+}
+
+/// The paper's wall: a box-shaped stacking region on a ground plane at z = 0.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WallParams {
+    /// Length along x, metres.
+    pub length: f64,
+    /// Width along y, metres.
+    pub width: f64,
+    /// Height, metres.
+    pub height: f64,
+    /// Height of each layer's top boundary step, metres; `None` plans the whole height at once.
+    pub layer_height: Option<f64>,
+}
+
+impl Structure {
+    /// Volume of the structure's stacking region from its base up to `top_z`, cubic metres.
+    pub fn volume_up_to(&self, top_z: f64) -> f64 {
+        let spec = self.space.spec();
+        let tau = spec.voxel_size;
+        self.slice_area
+            .iter()
+            .enumerate()
+            .map(|(k, area)| {
+                let z0 = (spec.origin.z + k as f64 * tau).max(self.base_z);
+                let z1 = (spec.origin.z + (k + 1) as f64 * tau).min(top_z);
+                area * (z1 - z0).max(0.0)
+            })
+            .sum()
+    }
+
+    /// The extra boundary that closes a layer: every voxel whose centre lies above `top_z`.
+    pub fn layer_top(&self, top_z: f64) -> BitGrid {
+        let spec = *self.space.spec();
+        let mut top = BitGrid::new(spec);
+        let [nx, ny, nz] = spec.dims;
+        for k in 0..nz {
+            if spec.center([0, 0, k]).z > top_z {
+                for i in 0..nx {
+                    for j in 0..ny {
+                        top.set([i, j, k], true);
+                    }
+                }
+            }
+        }
+        top
+    }
+}
+
+/// Builds the wall of METHOD.md: stacking region [0, length] × [0, width] × [0, height], ground
+/// below z = 0, boundary on the four vertical faces and the top, no guiding surface.
+///
+/// The grid has one voxel of margin on every side, so the ground and boundary are one voxel thick.
+///
+/// # Errors
+/// [`PlanError::InvalidParameter`] for non-positive or non-finite sizes, a voxel larger than the
+/// wall, or a layer height that is not positive; [`PlanError::Voxel`] for a grid too large.
+pub fn wall(params: &WallParams, voxel_size: f64) -> Result<Structure, PlanError> {
+    positive("voxel_size", voxel_size)?;
+    positive("structure.length", params.length)?;
+    positive("structure.width", params.width)?;
+    positive("structure.height", params.height)?;
+    if let Some(layer) = params.layer_height {
+        positive("structure.layer_height", layer)?;
+    }
+    let min_side = params.length.min(params.width).min(params.height);
+    if voxel_size * 2.0 > min_side {
+        return Err(PlanError::InvalidParameter {
+            name: "voxel_size",
+            reason: format!(
+                "{voxel_size} m is more than half the wall's smallest side ({min_side} m)"
+            ),
+        });
+    }
+    let cells = |extent: f64| (extent / voxel_size - 1e-9).ceil() as usize + 2;
+    let dims = [cells(params.length), cells(params.width), cells(params.height)];
+    let origin = Point3::new(-voxel_size, -voxel_size, -voxel_size);
+    let spec = GridSpec::new(origin, voxel_size, dims)?;
+    let mut ground = BitGrid::new(spec);
+    let mut boundary = BitGrid::new(spec);
+    let [nx, ny, nz] = dims;
+    for i in 0..nx {
+        for j in 0..ny {
+            for k in 0..nz {
+                let c = spec.center([i, j, k]);
+                if c.z < 0.0 {
+                    ground.set([i, j, k], true);
+                } else if c.x < 0.0
+                    || c.x > params.length
+                    || c.y < 0.0
+                    || c.y > params.width
+                    || c.z > params.height
+                {
+                    boundary.set([i, j, k], true);
+                }
+            }
+        }
+    }
+    let guide = BitGrid::new(spec);
+    let layers = match params.layer_height {
+        Some(step) => {
+            let n = (params.height / step - 1e-9).ceil().max(1.0) as usize;
+            (1..=n).map(|idx| (idx as f64 * step).min(params.height)).collect()
+        }
+        None => Vec::new(),
+    };
+    Ok(Structure {
+        kind: "wall",
+        space: DesignSpace::new(ground, boundary, guide),
+        ground: Ground { plane_z: Some(0.0), meshes: Vec::new() },
+        layers,
+        slice_area: vec![params.length * params.width; nz],
+        base_z: 0.0,
+    })
+}
+
+pub(crate) fn positive(name: &'static str, value: f64) -> Result<(), PlanError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(PlanError::InvalidParameter { name, reason: format!("must be positive, got {value}") })
+    }
+}
