@@ -1,1 +1,10 @@
-//! Integration tests.
+//! End-to-end tests of the `cairn` binary. One binary, one module per area.
+
+// A temp-dir harness that runs the built `cairn` binary.
+mod util;
+
+// `cairn plan` on small walls: the layout is reloaded and checked independently.
+mod plan_wall;
+
+// Bad input: every error is one clear line, a non-zero exit and no panic.
+mod bad_input;

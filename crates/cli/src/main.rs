@@ -1,1 +1,83 @@
-fn main() {}
+//! `cairn`: plan masonry structures from irregular, unprocessed stones.
+//!
+//! The binary only wires the library crates together: it parses arguments and configs, loads
+//! files, and writes layouts, meshes, settlement reports and MCAP run logs.
+
+mod cmd_plan;
+mod cmd_settle;
+mod cmd_stones;
+mod config;
+mod layout_file;
+mod output;
+mod progress;
+mod run_log;
+mod stock;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Plan masonry structures from irregular, unprocessed stones.
+#[derive(Debug, Parser)]
+#[command(name = "cairn", version, about)]
+struct Args {
+    #[command(subcommand)]
+    command: Command,
+    /// No progress bar and no messages on stderr.
+    #[arg(long, short, global = true)]
+    quiet: bool,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long, global = true)]
+    threads: Option<usize>,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Plan a structure from a config file and write layout.json, structure.ply and run.mcap.
+    Plan(cmd_plan::PlanArgs),
+    /// Settle a planned layout with every stone free (the global check) and write settle.json.
+    Settle(cmd_settle::SettleArgs),
+    /// Work with stone stocks.
+    #[command(subcommand)]
+    Stones(StonesCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum StonesCommand {
+    /// Generate realistic irregular stones as binary PLY files.
+    Generate(cmd_stones::GenerateArgs),
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(code) => code,
+        Err(err) => {
+            #[allow(clippy::print_stderr, reason = "the one error report of the CLI")]
+            {
+                eprintln!("error: {err:#}");
+            }
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> anyhow::Result<ExitCode> {
+    let args = Args::parse();
+    if let Some(threads) = args.threads {
+        if threads == 0 {
+            anyhow::bail!("--threads must be at least 1");
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build_global()
+            .map_err(|err| anyhow::anyhow!("starting {threads} worker threads: {err}"))?;
+    }
+    match &args.command {
+        Command::Plan(plan) => cmd_plan::run(plan, args.quiet)?,
+        Command::Settle(settle) => cmd_settle::run(settle, args.quiet)?,
+        Command::Stones(StonesCommand::Generate(generate)) => {
+            cmd_stones::run_generate(generate, args.quiet)?;
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

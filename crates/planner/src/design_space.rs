@@ -1,7 +1,7 @@
 //! The design space of METHOD.md: ground G, boundary B, guiding surface U and their distance fields.
 
 use cairn_voxel::{
-    BitGrid, FieldGrid, GridSpec, MetricInputs, dilate_vertical, distance_field, rasterize_trimesh,
+    BitGrid, FieldGrid, GridSpec, MetricInputs, VoxelError, dilate_vertical, distance_field, rasterize_trimesh,
 };
 use nalgebra::Isometry3;
 
@@ -91,10 +91,18 @@ impl DesignSpace {
     /// The distance field is recomputed in full: the separable transform costs a few milliseconds
     /// on a wall grid, less than one placement search, so a local update would not pay for its
     /// complexity.
-    pub fn add_stone(&mut self, mesh: &ClosedMesh, pose: &Isometry3<f64>) {
-        rasterize_trimesh(&mut self.ground, mesh.vertices(), mesh.triangles(), pose);
+    ///
+    /// Returns the stone's own voxels.
+    ///
+    /// # Errors
+    /// [`VoxelError`] when the posed mesh has a non-finite vertex (a non-finite pose).
+    pub fn add_stone(&mut self, mesh: &ClosedMesh, pose: &Isometry3<f64>) -> Result<BitGrid, VoxelError> {
+        let mut stone = BitGrid::new(*self.spec());
+        rasterize_trimesh(&mut stone, mesh.vertices(), mesh.triangles(), pose)?;
+        self.ground.or_assign(&stone);
         self.ground_dilated = dilate_vertical(&self.ground);
         self.dist_ground = distance_field(&self.ground);
+        Ok(stone)
     }
 
     /// Replaces the extra boundary (e.g. a layer's top) and recomputes B's distance field.

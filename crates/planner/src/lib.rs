@@ -8,11 +8,14 @@ mod mesh;
 mod observer;
 mod placement;
 mod plan;
+mod pose;
 mod settle;
 mod stability;
 mod stock;
 mod stone;
 mod structure;
+#[cfg(test)]
+mod testutil;
 
 pub use design_space::DesignSpace;
 pub use error::PlanError;
@@ -22,8 +25,17 @@ pub use observer::{LogLevel, NoObserver, PhaseTimes, PlanObserver, RejectReason,
 pub use placement::{Placement, PlacementParams, PlacementSearch, find_placement, kernel_world_pose};
 pub use plan::{
     DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, StopReason, energy_per_cubic_metre, plan,
+    plan_among,
 };
+pub use pose::pose_rotations;
 pub use settle::{Ground, LocalVerdict, PlacedStone, SettleError, Settler};
 pub use stability::{Stability, StabilityParams, stability_of_kernel, stability_of_voxels};
 pub use stone::{Stone, StoneId};
-pub use structure::{Structure, WallParams, wall};
+pub use mesh::{Aabb, MeshError};
+pub use pose::{DEFAULT_YAW_STEPS, pose_rotation};
+pub use stock::{
+    GeneratorError, GeneratorParams, LoadProblem, LoadedStock, StockError, StockSource,
+    StoneLoadError, generate_stones, load_stock, read_mesh, write_ply_binary,
+};
+pub use stone::StoneError;
+pub use structure::{ArchParams, ArchProfile, Completion, Structure, WallParams, arch, wall};

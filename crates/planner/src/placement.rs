@@ -150,7 +150,7 @@ fn stable_placement(
     if !stability.stable {
         return None;
     }
-    let metrics = metrics_at(&space.metric_inputs(), kernel, candidate.position);
+    let metrics = metrics_at(&space.metric_inputs(), kernel, candidate.position)?;
     Some(Placement {
         pose_index,
         position: candidate.position,
@@ -160,4 +160,161 @@ fn stable_placement(
         metrics,
         stability,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use cairn_voxel::{BitGrid, GridSpec, distance_field};
+
+    use super::*;
+    use crate::pose::pose_rotations;
+    use crate::stability::stability_of_kernel;
+    use crate::testutil::lumpy_stone;
+
+    /// A small uneven ground with side boundaries: the brute-force search below is exhaustive.
+    fn small_space() -> DesignSpace {
+        let spec = GridSpec::new(Point3::new(-0.02, -0.02, -0.02), 0.02, [12, 10, 9])
+            .expect("grid");
+        let mut ground = BitGrid::new(spec);
+        let mut boundary = BitGrid::new(spec);
+        for i in 0..12 {
+            for j in 0..10 {
+                // A stepped, sloping ground surface.
+                let height = 1 + (i / 4) + usize::from(j > 6 && i % 3 == 0);
+                for k in 0..9 {
+                    if k < height {
+                        ground.set([i, j, k], true);
+                    } else if i == 0 || i == 11 || j == 0 || j == 9 || k == 8 {
+                        boundary.set([i, j, k], true);
+                    }
+                }
+            }
+        }
+        DesignSpace::new(ground, boundary, BitGrid::new(spec))
+    }
+
+    /// METHOD.md's placement problem by its definition: every pose, every position, every sum.
+    fn brute_force(space: &DesignSpace, stone: &Stone, params: &PlacementParams) -> Option<(f64, [usize; 3], usize)> {
+        let spec = *space.spec();
+        let d_g = distance_field(space.ground());
+        let d_b = distance_field(space.boundary());
+        let mut best: Option<(f64, [usize; 3], usize)> = None;
+        for (pose_index, rotation) in params.rotations.iter().enumerate() {
+            let pose = Isometry3::from_parts(Translation3::identity(), *rotation);
+            let Ok(kernel) = Kernel::from_trimesh(
+                stone.mesh.vertices(),
+                stone.mesh.triangles(),
+                &pose,
+                spec.voxel_size,
+            ) else {
+                continue;
+            };
+            let [kx, ky, kz] = kernel.dims();
+            let [nx, ny, nz] = spec.dims;
+            if kx > nx || ky > ny || kz > nz {
+                continue;
+            }
+            let g_dilated = cairn_voxel::dilate_vertical(space.ground());
+            for i in 0..=nx - kx {
+                for j in 0..=ny - ky {
+                    for k in 0..=nz - kz {
+                        let mut overlap = 0;
+                        let mut objective = 0.0;
+                        let mut contact = [0; 4];
+                        for u in kernel.iter_ones() {
+                            let w = [i + u[0], j + u[1], k + u[2]];
+                            overlap += usize::from(space.ground().get(w) || space.boundary().get(w));
+                            objective += params.weights.ground * f64::from(d_g.get(w))
+                                + params.weights.boundary * f64::from(d_b.get(w));
+                            let touching = usize::from(g_dilated.get(w));
+                            let (cx, cy) = (2 * u[0] + 1, 2 * u[1] + 1);
+                            if cx < kx { contact[0] += touching }
+                            if cx > kx { contact[1] += touching }
+                            if cy < ky { contact[2] += touching }
+                            if cy > ky { contact[3] += touching }
+                        }
+                        if overlap > 0 || contact.contains(&0) {
+                            continue;
+                        }
+                        let world = kernel_world_pose(space, &kernel, rotation, [i, j, k]);
+                        let com = Point3::from(world.translation.vector);
+                        let st = stability_of_kernel(space.ground(), &kernel, [i, j, k], &com, &params.stability);
+                        if !st.stable {
+                            continue;
+                        }
+                        let key = (objective, [i, j, k], pose_index);
+                        let better = match &best {
+                            None => true,
+                            Some((o, p, q)) => {
+                                (objective - o).abs() > 1e-9 * o.abs().max(1.0) && objective < *o
+                                    || (objective - o).abs() <= 1e-9 * o.abs().max(1.0)
+                                        && ([k, j, i], pose_index) < ([p[2], p[1], p[0]], *q)
+                            }
+                        };
+                        if better {
+                            best = Some(key);
+                        }
+                    }
+                }
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn search_finds_the_brute_force_optimum() {
+        let space = small_space();
+        let params = PlacementParams {
+            weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
+            stability: StabilityParams { delta: 0.02, alpha: 0.005 },
+            rotations: pose_rotations(4),
+        };
+        for (id, size) in [[0.07, 0.05, 0.03], [0.09, 0.04, 0.05], [0.05, 0.05, 0.05]].iter().enumerate() {
+            let stone = lumpy_stone(id as u32, *size);
+            let search = find_placement(&space, &stone, &params);
+            let expected = brute_force(&space, &stone, &params);
+            match (&search.best, expected) {
+                (Some(best), Some((objective, position, pose_index))) => {
+                    assert!((best.objective - objective).abs() <= 1e-6 * objective.max(1.0));
+                    assert_eq!((best.position, best.pose_index), (position, pose_index));
+                }
+                (None, None) => {}
+                (got, want) => panic!("stone {id}: search {got:?}, brute force {want:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn placed_mesh_matches_its_kernel_voxels() {
+        // The continuous pose must put the mesh's voxels exactly where the kernel said.
+        let space = small_space();
+        let stone = lumpy_stone(0, [0.07, 0.05, 0.03]);
+        let params = PlacementParams {
+            weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
+            stability: StabilityParams { delta: 0.02, alpha: 0.005 },
+            rotations: pose_rotations(4),
+        };
+        let best = find_placement(&space, &stone, &params).best.expect("a placement");
+        let mut placed = BitGrid::new(*space.spec());
+        cairn_voxel::rasterize_trimesh(&mut placed, stone.mesh.vertices(), stone.mesh.triangles(), &best.pose).expect("rasterize");
+        let kernel = Kernel::from_trimesh(
+            stone.mesh.vertices(),
+            stone.mesh.triangles(),
+            &Isometry3::from_parts(Translation3::identity(), params.rotations[best.pose_index]),
+            space.spec().voxel_size,
+        )
+        .expect("kernel");
+        let expected: Vec<[usize; 3]> = kernel
+            .iter_ones()
+            .map(|u| [u[0] + best.position[0], u[1] + best.position[1], u[2] + best.position[2]])
+            .collect();
+        let mut got: Vec<[usize; 3]> = placed.iter_ones().collect();
+        got.sort_unstable();
+        let mut expected = expected;
+        expected.sort_unstable();
+        assert_eq!(got, expected);
+        for v in got {
+            assert!(!space.ground().get(v) && !space.boundary().get(v));
+        }
+    }
 }

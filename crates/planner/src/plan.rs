@@ -3,7 +3,7 @@
 use std::time::Instant;
 
 use nalgebra::Isometry3;
-use rand::{Rng, SeedableRng};
+use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::design_space::DesignSpace;
@@ -12,7 +12,8 @@ use crate::observer::{LogLevel, PhaseTimes, PlanObserver, RejectReason, StepEven
 use crate::placement::{Placement, PlacementParams, find_placement};
 use crate::settle::{LocalVerdict, PlacedStone, Settler};
 use crate::stone::{Stone, StoneId};
-use crate::structure::Structure;
+use crate::structure::{Completion, Structure};
+use cairn_voxel::BitGrid;
 
 /// How stones are drawn from the stock.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -111,6 +112,8 @@ pub struct PlanSummary {
     pub density: f64,
     /// Wall-clock seconds of every step, in order.
     pub step_seconds: Vec<f64>,
+    /// For arches: whether one contact graph joins both bases. `None` for other structures.
+    pub closed: Option<bool>,
 }
 
 /// The result of planning: placed stones in order and the summary.
@@ -143,6 +146,23 @@ pub fn plan(
     settler: Option<&dyn Settler>,
     observer: &mut dyn PlanObserver,
 ) -> Result<Layout, PlanError> {
+    plan_among(structure, stones, &[], config, settler, observer)
+}
+
+/// [`plan`] in a structure that already holds `existing` stones: they must already be part of the
+/// structure's G, and the local physical check holds them fixed with the new stones. Segment-wise
+/// planning (domes) plans each segment this way among its neighbours.
+///
+/// # Errors
+/// As [`plan`].
+pub fn plan_among(
+    structure: &Structure,
+    stones: &[Stone],
+    existing: &[PlacedStone<'_>],
+    config: &PlanConfig,
+    settler: Option<&dyn Settler>,
+    observer: &mut dyn PlanObserver,
+) -> Result<Layout, PlanError> {
     if stones.is_empty() {
         return Err(PlanError::EmptyStock);
     }
@@ -151,10 +171,15 @@ pub fn plan(
         stones,
         config,
         settler,
+        existing,
         space: structure.space.clone(),
         placed: Vec::new(),
         stone_volume: 0.0,
         top_z: structure.base_z,
+        contacts: match &structure.completion {
+            Completion::Filled => None,
+            Completion::ArchClosure { left, right } => Some(ContactGraph::new(left, right)),
+        },
     };
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let mut pool: Vec<usize> = (0..stones.len()).collect();
@@ -167,7 +192,11 @@ pub fn plan(
     let mut counts = [0usize; 3];
     let mut failures = 0usize;
     let mut layer_failures = 0usize;
+    let mut finished = false;
     let stop = loop {
+        if finished {
+            break StopReason::Complete;
+        }
         if pool.is_empty() {
             break StopReason::StockExhausted;
         }
@@ -175,7 +204,7 @@ pub fn plan(
             break StopReason::StoneBudget;
         }
         if failures >= config.max_consecutive_failures {
-            break if layer + 1 >= structure.layers.len() {
+            break if ctx.contacts.is_none() && layer + 1 >= structure.layers.len() {
                 StopReason::Complete
             } else {
                 StopReason::ConsecutiveFailures
@@ -213,12 +242,16 @@ pub fn plan(
             Ok(mut record) => {
                 record.step = step;
                 record.layer = layer;
-                ctx.add(record);
+                let closed = ctx.add(record)?;
                 if config.draw == DrawMode::WithoutReplacement {
                     pool.remove(pool_idx);
                 }
                 failures = 0;
                 layer_failures = 0;
+                if closed {
+                    observer.on_message(LogLevel::Info, "the arch has closed: one contact graph joins both bases");
+                    finished = true;
+                }
             }
             Err((reason, _)) => {
                 counts[reason as usize] += 1;
@@ -257,6 +290,7 @@ pub fn plan(
         structure_volume: structure.volume_up_to(ctx.top_z),
         density: ctx.density(),
         step_seconds,
+        closed: ctx.contacts.as_mut().map(ContactGraph::closed),
     };
     Ok(Layout { placed: ctx.placed, summary })
 }
@@ -266,10 +300,89 @@ struct Ctx<'a> {
     stones: &'a [Stone],
     config: &'a PlanConfig,
     settler: Option<&'a dyn Settler>,
+    existing: &'a [PlacedStone<'a>],
     space: DesignSpace,
     placed: Vec<PlacedRecord>,
     stone_volume: f64,
     top_z: f64,
+    contacts: Option<ContactGraph>,
+}
+
+/// Which stones touch which, and the two bases, as a union-find over voxel owners.
+struct ContactGraph {
+    /// Owner node of each voxel (`u32::MAX`: none). Node 0 is the left base, 1 the right base,
+    /// 2 + n the n-th placed stone.
+    owner: Vec<u32>,
+    parent: Vec<u32>,
+    spec: cairn_voxel::GridSpec,
+}
+
+impl ContactGraph {
+    fn new(left: &BitGrid, right: &BitGrid) -> ContactGraph {
+        let spec = *left.spec();
+        let mut owner = vec![u32::MAX; spec.n_voxels()];
+        for v in left.iter_ones() {
+            owner[spec.linear(v)] = 0;
+        }
+        for v in right.iter_ones() {
+            owner[spec.linear(v)] = 1;
+        }
+        ContactGraph { owner, parent: vec![0, 1], spec }
+    }
+
+    fn find(&mut self, node: u32) -> u32 {
+        let mut root = node;
+        while self.parent[root as usize] != root {
+            root = self.parent[root as usize];
+        }
+        let mut node = node;
+        while self.parent[node as usize] != root {
+            let next = self.parent[node as usize];
+            self.parent[node as usize] = root;
+            node = next;
+        }
+        root
+    }
+
+    fn union(&mut self, a: u32, b: u32) {
+        let (ra, rb) = (self.find(a), self.find(b));
+        if ra != rb {
+            // The smaller root wins, so the structure does not depend on the order of unions.
+            let (lo, hi) = (ra.min(rb), ra.max(rb));
+            self.parent[hi as usize] = lo;
+        }
+    }
+
+    /// Adds a stone's voxels; it touches every owner within one voxel (26-neighbourhood).
+    fn add(&mut self, stone: &BitGrid) {
+        let node = self.parent.len() as u32;
+        self.parent.push(node);
+        let [nx, ny, nz] = self.spec.dims;
+        let voxels: Vec<[usize; 3]> = stone.iter_ones().collect();
+        for &[i, j, k] in &voxels {
+            for di in -1i64..=1 {
+                for dj in -1i64..=1 {
+                    for dk in -1i64..=1 {
+                        let (a, b, c) = (i as i64 + di, j as i64 + dj, k as i64 + dk);
+                        if a < 0 || b < 0 || c < 0 || a >= nx as i64 || b >= ny as i64 || c >= nz as i64 {
+                            continue;
+                        }
+                        let other = self.owner[self.spec.linear([a as usize, b as usize, c as usize])];
+                        if other != u32::MAX && other != node {
+                            self.union(node, other);
+                        }
+                    }
+                }
+            }
+        }
+        for v in voxels {
+            self.owner[self.spec.linear(v)] = node;
+        }
+    }
+
+    fn closed(&mut self) -> bool {
+        self.find(0) == self.find(1)
+    }
 }
 
 struct Outcome {
@@ -302,9 +415,13 @@ impl Ctx<'_> {
         if let Some(settler) = self.settler {
             let started = Instant::now();
             let fixed: Vec<PlacedStone<'_>> = self
-                .placed
+                .existing
                 .iter()
-                .map(|record| PlacedStone { stone: &self.stones[record.stone.0 as usize], pose: record.pose })
+                .copied()
+                .chain(self.placed.iter().map(|record| PlacedStone {
+                    stone: &self.stones[record.stone.0 as usize],
+                    pose: record.pose,
+                }))
                 .collect();
             let verdict = settler.settle_one(
                 &self.structure.ground,
@@ -326,9 +443,10 @@ impl Ctx<'_> {
         Ok(Outcome { result: Ok(record), n_feasible, times })
     }
 
-    fn add(&mut self, record: PlacedRecord) {
+    /// Adds a placed stone; returns whether this closed the structure (arches).
+    fn add(&mut self, record: PlacedRecord) -> Result<bool, PlanError> {
         let stone = &self.stones[record.stone.0 as usize];
-        self.space.add_stone(&stone.mesh, &record.pose);
+        let voxels = self.space.add_stone(&stone.mesh, &record.pose)?;
         self.stone_volume += stone.mass.volume;
         let top = stone
             .mesh
@@ -338,6 +456,13 @@ impl Ctx<'_> {
             .fold(f64::NEG_INFINITY, f64::max);
         self.top_z = self.top_z.max(top);
         self.placed.push(record);
+        Ok(match self.contacts.as_mut() {
+            Some(graph) => {
+                graph.add(&voxels);
+                graph.closed()
+            }
+            None => false,
+        })
     }
 
     fn density(&self) -> f64 {

@@ -1,11 +1,31 @@
 //! Structures: the design space, supporting ground and stacking rules of what is being built.
 
+mod arch;
+
 use cairn_voxel::{BitGrid, GridSpec};
 use nalgebra::Point3;
 
 use crate::design_space::DesignSpace;
 use crate::error::PlanError;
+use crate::mesh::{ClosedMesh, TriMesh};
 use crate::settle::Ground;
+
+pub use arch::{ArchParams, ArchProfile, arch};
+
+/// When a structure is complete.
+#[derive(Clone, Debug)]
+pub enum Completion {
+    /// When the last layer (or the single region) takes no more stones.
+    Filled,
+    /// When one connected contact graph of stones joins the two bases (the G voxels of `left`
+    /// and of `right`): the arch has closed.
+    ArchClosure {
+        /// Ground voxels of the left base.
+        left: BitGrid,
+        /// Ground voxels of the right base.
+        right: BitGrid,
+    },
+}
 
 /// A structure to plan: its tensors, its physical ground and how it is stacked.
 #[derive(Clone, Debug)]
@@ -25,6 +45,8 @@ pub struct Structure {
     pub slice_area: Vec<f64>,
     /// z of the bottom of the stacking region, metres.
     pub base_z: f64,
+    /// When the structure is complete.
+    pub completion: Completion,
 }
 
 /// The paper's wall: a box-shaped stacking region on a ground plane at z = 0.
@@ -138,6 +160,7 @@ pub fn wall(params: &WallParams, voxel_size: f64) -> Result<Structure, PlanError
         layers,
         slice_area: vec![params.length * params.width; nz],
         base_z: 0.0,
+        completion: Completion::Filled,
     })
 }
 
@@ -147,4 +170,37 @@ pub(crate) fn positive(name: &'static str, value: f64) -> Result<(), PlanError> 
     } else {
         Err(PlanError::InvalidParameter { name, reason: format!("must be positive, got {value}") })
     }
+}
+
+/// A closed box mesh from `min` to `max` for fixed physical ground.
+pub(crate) fn box_ground_mesh(min: [f64; 3], max: [f64; 3]) -> Result<ClosedMesh, PlanError> {
+    let [x0, y0, z0] = min;
+    let [x1, y1, z1] = max;
+    let vertices = (0..8)
+        .map(|n| {
+            Point3::new(
+                if n & 1 == 0 { x0 } else { x1 },
+                if n & 2 == 0 { y0 } else { y1 },
+                if n & 4 == 0 { z0 } else { z1 },
+            )
+        })
+        .collect();
+    let triangles = vec![
+        [0, 2, 1],
+        [1, 2, 3],
+        [4, 5, 6],
+        [5, 7, 6],
+        [0, 1, 4],
+        [1, 5, 4],
+        [2, 6, 3],
+        [3, 6, 7],
+        [0, 4, 2],
+        [2, 4, 6],
+        [1, 3, 5],
+        [3, 7, 5],
+    ];
+    ClosedMesh::new(TriMesh { vertices, triangles }).map_err(|err| PlanError::InvalidParameter {
+        name: "structure",
+        reason: format!("cannot build the ground box: {err}"),
+    })
 }

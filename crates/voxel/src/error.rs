@@ -42,7 +42,9 @@ pub enum VoxelError {
         index: usize,
     },
     /// A triangle refers to a vertex that does not exist.
-    #[error("triangle {triangle} refers to vertex {vertex}, but the mesh has {n_vertices} vertices")]
+    #[error(
+        "triangle {triangle} refers to vertex {vertex}, but the mesh has {n_vertices} vertices"
+    )]
     VertexIndexOutOfRange {
         /// Index of the triangle in the triangle slice.
         triangle: usize,
@@ -56,7 +58,9 @@ pub enum VoxelError {
     EmptyMesh,
     /// No voxel centre of the kernel's grid lies inside the posed mesh (the stone is thinner than
     /// a voxel, or the mesh is not closed).
-    #[error("no voxel centre lies inside the mesh at voxel size {voxel_size} m (kernel dims {dims:?})")]
+    #[error(
+        "no voxel centre lies inside the mesh at voxel size {voxel_size} m (kernel dims {dims:?})"
+    )]
     EmptyKernel {
         /// Voxel size, metres.
         voxel_size: f64,

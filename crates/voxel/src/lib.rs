@@ -1,1 +1,83 @@
-//! placeholder
+//! Voxel grids, rasterization, exact distance fields and the all-positions placement metrics of
+//! cairn (METHOD.md, "Tensors of the design space" and "Metrics for every position at once").
+//!
+//! All geometry is `f64` in metres; a grid is described by a [`GridSpec`] (origin, voxel size τ,
+//! dims) and voxel `(i, j, k)` has linear index `(i·ny + j)·nz + k` (z-columns contiguous).
+//!
+//! * [`BitGrid`] holds the occupancy tensors G, B, U (bit-packed per column), [`FieldGrid`] the
+//!   distance fields D_X ([`distance_field`]).
+//! * [`rasterize_trimesh`] fills closed meshes, [`rasterize_solid`] and [`rasterize_surface`] fill
+//!   simple [`Shape`]s (boxes, half-spaces, extrusions, solids of revolution, shells).
+//! * [`Kernel`] is a posed stone on its own grid (tensor S); [`HalfMask`] splits it for contacts.
+//! * [`metric_maps`] computes the dense, exact O_G, O_B, P_G, P_B, P_U and contact maps for every
+//!   position; [`feasible_candidates`] is the fast path returning only the feasible positions,
+//!   sorted by objective; [`metrics_at`] evaluates one placement directly.
+//!
+//! Every result is bit-identical for any rayon thread count.
+//!
+//! ```
+//! use cairn_voxel::*;
+//! use nalgebra::{Isometry3, Point3};
+//!
+//! // A 0.4 m × 0.4 m × 0.4 m design space at τ = 0.02 m: ground below z = 0.1 m, boundary
+//! // outside the region 0.02 m ≤ x, y ≤ 0.38 m (the outer ring of voxels).
+//! let spec = GridSpec::new(Point3::origin(), 0.02, [20, 20, 20]).unwrap();
+//! let mut ground = BitGrid::new(spec);
+//! rasterize_solid(&mut ground, &BoxShape { min: Point3::new(-1.0, -1.0, -1.0),
+//!                                          max: Point3::new(1.0, 1.0, 0.1) });
+//! let mut boundary = BitGrid::new(spec);
+//! let region = BoxShape { min: Point3::new(0.02, 0.02, -1.0), max: Point3::new(0.38, 0.38, 1.0) };
+//! rasterize_solid(&mut boundary, &Complement(Box::new(region)));
+//! let dilated = dilate_vertical(&ground);
+//! let (dg, db) = (distance_field(&ground), distance_field(&boundary));
+//! let inputs = MetricInputs { ground: &ground, boundary: &boundary, ground_dilated: &dilated,
+//!                             dist_ground: &dg, dist_boundary: &db, dist_guide: None };
+//!
+//! // A 0.1 m cube stone.
+//! let (lo, hi) = (Point3::new(0.0, 0.0, 0.0), Point3::new(0.1, 0.1, 0.1));
+//! let v: Vec<Point3<f64>> = (0..8).map(|n| Point3::new(
+//!     if n & 1 == 0 { lo.x } else { hi.x },
+//!     if n & 2 == 0 { lo.y } else { hi.y },
+//!     if n & 4 == 0 { lo.z } else { hi.z })).collect();
+//! let t = [[0, 2, 1], [1, 2, 3], [4, 5, 6], [5, 7, 6], [0, 1, 4], [1, 5, 4],
+//!          [2, 6, 3], [3, 6, 7], [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5]];
+//! let kernel = Kernel::from_trimesh(&v, &t, &Isometry3::identity(), 0.02).unwrap();
+//! assert_eq!(kernel.n_voxels(), 125);
+//!
+//! let weights = Weights { ground: 1.0, boundary: 1.0, guide: 0.5 };
+//! let best = &feasible_candidates(&inputs, &kernel, &weights)[0];
+//! // The stone rests on the ground (z = 0.1 m, voxel 5) in a corner of the boundary.
+//! assert_eq!(best.position, [1, 1, 5]);
+//! let m = metrics_at(&inputs, &kernel, best.position).unwrap();
+//! assert_eq!((m.o_g, m.o_b), (0, 0));
+//! assert!((m.p_g + m.p_b - best.objective).abs() < 1e-9);
+//! ```
+#![warn(missing_docs)]
+
+mod dilate;
+mod distance;
+mod error;
+mod grid;
+mod kernel;
+mod metrics;
+mod rasterize;
+mod shapes;
+
+pub use dilate::dilate_vertical::dilate_vertical;
+pub use distance::distance_field::distance_field;
+pub use error::VoxelError;
+pub use grid::bit_grid::BitGrid;
+pub use grid::field_grid::FieldGrid;
+pub use grid::grid_spec::{GridSpec, MAX_VOXELS};
+pub use kernel::half_mask::HalfMask;
+pub use kernel::kernel::Kernel;
+pub use metrics::feasible_candidates::{Candidate, Weights, feasible_candidates};
+pub use metrics::metric_inputs::MetricInputs;
+pub use metrics::metric_maps::{MetricMaps, metric_maps};
+pub use metrics::metrics_at::{PointMetrics, metrics_at};
+pub use rasterize::rasterize_shape::{rasterize_solid, rasterize_surface};
+pub use rasterize::rasterize_trimesh::rasterize_trimesh;
+pub use shapes::{
+    BoxShape, Complement, ConeShell, Difference, ExtrudedProfile, HalfSpace, Intersection,
+    RevolvedProfile, Shape, SphereShell, Union,
+};

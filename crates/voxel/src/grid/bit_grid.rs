@@ -92,7 +92,11 @@ impl BitGrid {
     pub(crate) fn word_mask(&self, w: usize) -> u64 {
         let nz = self.spec.dims[2];
         let bits = nz - w * 64;
-        if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 }
+        if bits >= 64 {
+            u64::MAX
+        } else {
+            (1u64 << bits) - 1
+        }
     }
 
     /// Number of set voxels.
@@ -102,7 +106,10 @@ impl BitGrid {
 
     /// `self |= other`. Panics if the specs differ.
     pub fn or_assign(&mut self, other: &BitGrid) {
-        assert_eq!(self.spec, other.spec, "BitGrid::or_assign needs equal specs");
+        assert_eq!(
+            self.spec, other.spec,
+            "BitGrid::or_assign needs equal specs"
+        );
         for (a, b) in self.words.iter_mut().zip(&other.words) {
             *a |= *b;
         }

@@ -50,14 +50,6 @@ impl FieldGrid {
     pub fn values(&self) -> &[f32] {
         &self.values
     }
-
-    /// The `nz` values of column `(i, j)`.
-    #[inline]
-    pub(crate) fn column(&self, i: usize, j: usize) -> &[f32] {
-        let nz = self.spec.dims[2];
-        let s = (i * self.spec.dims[1] + j) * nz;
-        &self.values[s..s + nz]
-    }
 }
 
 #[cfg(test)]
@@ -73,6 +65,5 @@ mod tests {
         assert_eq!(f.get([1, 2, 3]), -2.0);
         assert_eq!(f.get([0, 0, 0]), 1.5);
         assert_eq!(f.values()[23], -2.0);
-        assert_eq!(f.column(1, 2), &[1.5, 1.5, 1.5, -2.0]);
     }
 }

@@ -1,0 +1,71 @@
+//! The terminal side of a run: a progress bar on stderr and the run's messages.
+
+use std::io::IsTerminal;
+
+use cairn_planner::{LogLevel, PlanObserver, StepEvent};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+/// Shows progress on stderr and forwards every event to an optional second observer (the MCAP
+/// recorder). The bar is hidden when stderr is not a terminal or with `--quiet`; messages are
+/// printed unless `--quiet`.
+pub struct CliObserver<'a> {
+    bar: ProgressBar,
+    quiet: bool,
+    next: Option<&'a mut dyn PlanObserver>,
+}
+
+impl<'a> CliObserver<'a> {
+    /// A bar over `expected` steps.
+    pub fn new(expected: u64, quiet: bool, next: Option<&'a mut dyn PlanObserver>) -> Self {
+        let bar = ProgressBar::new(expected);
+        if quiet || !std::io::stderr().is_terminal() {
+            bar.set_draw_target(ProgressDrawTarget::hidden());
+        }
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{spinner} [{elapsed_precise}] {bar:30} {pos} placed · {msg}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        CliObserver { bar, quiet, next }
+    }
+
+    /// Removes the bar from the terminal.
+    pub fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}
+
+impl PlanObserver for CliObserver<'_> {
+    fn on_step(&mut self, event: &StepEvent) {
+        self.bar.set_position(event.n_placed as u64);
+        self.bar.set_message(format!(
+            "step {} · layer {} · density {:.3}",
+            event.step + 1,
+            event.layer + 1,
+            event.density
+        ));
+        if let Some(next) = self.next.as_deref_mut() {
+            next.on_step(event);
+        }
+    }
+
+    fn on_message(&mut self, level: LogLevel, text: &str) {
+        if !self.quiet {
+            let prefix = match level {
+                LogLevel::Info => "",
+                LogLevel::Warning => "warning: ",
+                LogLevel::Error => "error: ",
+            };
+            self.bar.suspend(|| {
+                #[allow(clippy::print_stderr, reason = "the CLI's own log output")]
+                {
+                    eprintln!("{prefix}{text}");
+                }
+            });
+        }
+        if let Some(next) = self.next.as_deref_mut() {
+            next.on_message(level, text);
+        }
+    }
+}

@@ -1,0 +1,826 @@
+//! The run recorder: every `cairn plan` and `cairn settle` run writes `run.mcap`, a recording that
+//! replays in Foxglove the construction stone by stone and the settlement.
+//!
+//! # Channels
+//!
+//! | topic      | schema                              | content                                     |
+//! |------------|-------------------------------------|---------------------------------------------|
+//! | `/scene`   | `foxglove.SceneUpdate` (protobuf)   | ground, boundary, guide; one entity a stone |
+//! | `/tf`      | `foxglove.FrameTransform` (protobuf)| `world` → `stone_<id>` (z up, metres)      |
+//! | `/metrics` | `cairn.StepMetrics` (jsonschema)    | one message a planning step                 |
+//! | `/settle`  | `cairn.SettleMetrics` (jsonschema)  | one message a recorded settle frame         |
+//! | `/log`     | `foxglove.Log` (protobuf)           | the run's messages                          |
+//!
+//! A metadata record `cairn` holds the version, seed, config name and text and the timeline; the
+//! config file and `foxglove-layout.json` (the layout of `assets/`) are attachments, and
+//! [`RunRecorder::attach`] adds more (e.g. `layout.json`).
+//!
+//! # Timeline
+//!
+//! Log times follow a synthetic clock that starts at 0 (1970-01-01T00:00:00Z in Foxglove), chosen
+//! for watchable playback; wall-clock durations are in `/metrics` `times`:
+//!
+//! - `t = 0`: the scene (ground, boundary, guide) and the `world` frame;
+//! - planning step `n` (zero-based) at `(n + 1) · 0.25 s` ([`STEP_PERIOD_S`]);
+//! - log messages at the time of the latest recorded event;
+//! - settle frames at `t_s + sim_time`, where `t_s` is 1 s ([`SETTLE_PAUSE_S`]) after the latest
+//!   recorded event when the first frame arrives; frames are thinned to at most 30 Hz of simulated
+//!   time ([`SETTLE_RATE_HZ`]) and the last frame given is always recorded.
+//!
+//! # Colours
+//!
+//! Placed stones go from blue (first) to red along a blue → violet → red ramp over the expected
+//! number of stones ([`RunMeta::expected_stones`], or the number of registered meshes when that is
+//! 0); stones beyond the expected count stay red. Rejected candidates flash orange for 1 s
+//! ([`REJECTED_LIFETIME_S`]) with the reason in their metadata. The ground is grey, the boundary a
+//! faint translucent blue-grey, the guiding surface translucent green. During a settle each stone is
+//! coloured by its speed on the same ramp in seven bins with edges 0.002, 0.01, 0.03, 0.1, 0.3 and
+//! 1 m/s (blue: under 2 mm/s, at rest; red: 1 m/s and more).
+//!
+//! # Size and robustness
+//!
+//! A stone's mesh is sent once when it is placed (an indexed triangle list in its canonical frame,
+//! posed by the primitive pose). During a settle each stone's entity is re-sent once in its own
+//! frame `stone_<id>` and then only when its speed bin changes, at most every 0.2 s of simulated
+//! time ([`SETTLE_COLOUR_HOLD_S`]); the motion itself is one `FrameTransform` per stone and frame,
+//! skipped for stones that did not move. Chunks are zstd-compressed and closed and flushed after
+//! every step and every settle frame, so a run that stops or crashes leaves a file that streaming
+//! readers (`mcap`'s `MessageStream`, Foxglove) read up to the last completed step; a run that ends
+//! with [`RunRecorder::finish`] gets the summary section and indexes.
+
+mod metrics;
+mod style;
+mod surface;
+#[cfg(test)]
+mod tests;
+
+use std::borrow::Cow;
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use anyhow::{Context, anyhow};
+use cairn_planner::{LogLevel, PlanObserver, StepEvent, Stone, StoneId, TriMesh};
+use foxglove::Encode;
+use foxglove::messages::{
+    Color, Duration, FrameTransform, KeyValuePair, Log, Point3, Pose, Quaternion, SceneEntity,
+    SceneUpdate, Timestamp, TriangleListPrimitive, Vector3, log,
+};
+use mcap::records::{MessageHeader, Metadata};
+use nalgebra::Isometry3;
+
+pub use surface::voxel_surface_mesh;
+
+/// Synthetic time between two planning steps, seconds.
+pub const STEP_PERIOD_S: f64 = 0.25;
+/// Synthetic pause between the last recorded event and the first settle frame, seconds.
+pub const SETTLE_PAUSE_S: f64 = 1.0;
+/// Highest rate of recorded settle frames, per second of simulated time.
+pub const SETTLE_RATE_HZ: f64 = 30.0;
+/// How long a rejected candidate stays visible, seconds.
+pub const REJECTED_LIFETIME_S: f64 = 1.0;
+/// Shortest time a settling stone keeps a speed colour before it changes, seconds simulated.
+pub const SETTLE_COLOUR_HOLD_S: f64 = 0.2;
+/// The fixed frame of the recording: metres, z up.
+pub const WORLD_FRAME: &str = "world";
+
+/// A stone whose pose changed by less than this (metres, or radians) since its last recorded
+/// transform gets no new one.
+const POSE_EPSILON: f64 = 1e-5;
+/// Bytes of the Foxglove layout shipped in `assets/`, attached to every recording.
+const FOXGLOVE_LAYOUT: &str = include_str!("../../../assets/foxglove-layout.json");
+const NS_PER_S: u64 = 1_000_000_000;
+
+/// What a recording says about the run that made it.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RunMeta {
+    /// The cairn version.
+    pub version: String,
+    /// The seed of the run.
+    pub seed: u64,
+    /// The config file's name, also the name of its attachment.
+    pub config_name: String,
+    /// The config file's text.
+    pub config_text: String,
+    /// How many stones the run is expected to place (the stock size or a configured count); the
+    /// placement colours ramp from blue to red over this many. 0: the number of registered meshes.
+    pub expected_stones: usize,
+}
+
+/// The static part of the scene, in world coordinates (metres, z up).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SceneGeometry {
+    /// The ground.
+    pub ground: Vec<TriMesh>,
+    /// The boundary of the design space.
+    pub boundary: Vec<TriMesh>,
+    /// The guiding surface.
+    pub guide: Vec<TriMesh>,
+}
+
+/// The channels of a recording.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Topic {
+    Scene,
+    Tf,
+    Metrics,
+    Settle,
+    Log,
+}
+
+impl Topic {
+    const ALL: [Topic; 5] = [
+        Topic::Scene,
+        Topic::Tf,
+        Topic::Metrics,
+        Topic::Settle,
+        Topic::Log,
+    ];
+
+    fn name(self) -> &'static str {
+        match self {
+            Topic::Scene => "/scene",
+            Topic::Tf => "/tf",
+            Topic::Metrics => "/metrics",
+            Topic::Settle => "/settle",
+            Topic::Log => "/log",
+        }
+    }
+
+    /// Schema name, schema encoding, schema data and message encoding.
+    fn schema(self) -> (String, String, Vec<u8>, String) {
+        fn of<M: Encode>() -> (String, String, Vec<u8>, String) {
+            let s = M::get_schema().expect("Foxglove message types have schemas");
+            (
+                s.name,
+                s.encoding,
+                s.data.into_owned(),
+                M::get_message_encoding(),
+            )
+        }
+        let json = |name: &str, schema: &str| {
+            (
+                name.to_owned(),
+                "jsonschema".to_owned(),
+                schema.as_bytes().to_vec(),
+                "json".to_owned(),
+            )
+        };
+        match self {
+            Topic::Scene => of::<SceneUpdate>(),
+            Topic::Tf => of::<FrameTransform>(),
+            Topic::Log => of::<Log>(),
+            Topic::Metrics => json(metrics::STEP_SCHEMA_NAME, metrics::STEP_SCHEMA),
+            Topic::Settle => json(metrics::SETTLE_SCHEMA_NAME, metrics::SETTLE_SCHEMA),
+        }
+    }
+}
+
+/// A stone's mesh as sent: points and triangle indices of its canonical-frame mesh.
+struct StoneMesh {
+    name: String,
+    points: Vec<Point3>,
+    indices: Vec<u32>,
+}
+
+/// What the settle recording remembers of one stone.
+struct SettleStone {
+    /// The speed bin the stone is shown in.
+    shown_bin: u8,
+    /// The simulated time at which `shown_bin` was sent.
+    shown_since_s: f64,
+    /// The speed bin of the latest frame.
+    latest_bin: u8,
+    /// The pose of the stone's latest recorded transform.
+    tf_pose: Isometry3<f64>,
+    /// The frame number of the stone's latest recorded transform.
+    tf_frame: u64,
+}
+
+/// A settle frame as given to [`RunRecorder::settle_frame`].
+type Frame = (f64, Vec<(StoneId, Isometry3<f64>, f64)>);
+
+/// The state of the settle part of a recording.
+struct SettleState {
+    /// Log time of simulated time 0.
+    start_ns: u64,
+    /// Number of frames recorded so far.
+    frames: u64,
+    /// Simulated time and log time of the latest recorded frame.
+    last: Option<(f64, u64)>,
+    /// The simulated time from which the next frame is recorded: the next multiple of 1/30 s.
+    next_due_s: f64,
+    /// The latest frame given but not recorded (thinned out), recorded by `finish`.
+    pending: Option<Frame>,
+    stones: HashMap<StoneId, SettleStone>,
+}
+
+/// Writes `run.mcap` as the run goes. See the [module documentation](self) for what it records.
+///
+/// Errors of the [`PlanObserver`] callbacks are kept and returned by [`RunRecorder::finish`]; once
+/// one happened the observer records nothing more.
+pub struct RunRecorder {
+    writer: mcap::Writer<BufWriter<File>>,
+    channel_ids: [u16; Topic::ALL.len()],
+    sequences: [u32; Topic::ALL.len()],
+    meshes: HashMap<StoneId, StoneMesh>,
+    expected_stones: usize,
+    /// Log time of the latest recorded event, ns.
+    now_ns: u64,
+    settle: Option<SettleState>,
+    /// The first error of an observer callback.
+    error: Option<anyhow::Error>,
+}
+
+impl RunRecorder {
+    /// Creates the recording at `path` (replacing any file there) and writes the metadata record,
+    /// the config attachment and the Foxglove layout attachment.
+    pub fn create(path: &Path, meta: &RunMeta) -> anyhow::Result<RunRecorder> {
+        let file = File::create(path)
+            .with_context(|| format!("cannot create the recording {}", path.display()))?;
+        let options = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            // Compress on the calling thread: chunks are small and the output stays deterministic.
+            .compression_threads(0)
+            .library(format!("cairn {}", meta.version));
+        let mut writer = options.create(BufWriter::new(file))?;
+        let mut channel_ids = [0; Topic::ALL.len()];
+        for (slot, topic) in channel_ids.iter_mut().zip(Topic::ALL) {
+            let (name, encoding, data, message_encoding) = topic.schema();
+            let schema = writer.add_schema(&name, &encoding, &data)?;
+            *slot =
+                writer.add_channel(schema, topic.name(), &message_encoding, &BTreeMap::new())?;
+        }
+        let mut recorder = RunRecorder {
+            writer,
+            channel_ids,
+            sequences: [0; Topic::ALL.len()],
+            meshes: HashMap::new(),
+            expected_stones: meta.expected_stones,
+            now_ns: 0,
+            settle: None,
+            error: None,
+        };
+        let metadata = BTreeMap::from([
+            ("version".to_owned(), meta.version.clone()),
+            ("seed".to_owned(), meta.seed.to_string()),
+            ("config_name".to_owned(), meta.config_name.clone()),
+            ("config".to_owned(), meta.config_text.clone()),
+            (
+                "expected_stones".to_owned(),
+                meta.expected_stones.to_string(),
+            ),
+            (
+                "timeline".to_owned(),
+                "synthetic clock from 0: scene at 0 s, planning step n at (n+1)*0.25 s, settle \
+                 frames (<= 30 Hz) at 1 s after the last event + simulated time"
+                    .to_owned(),
+            ),
+        ]);
+        recorder.writer.write_metadata(&Metadata {
+            name: "cairn".to_owned(),
+            metadata,
+        })?;
+        recorder.attach(
+            &meta.config_name,
+            "application/toml",
+            meta.config_text.as_bytes(),
+        )?;
+        recorder.attach(
+            "foxglove-layout.json",
+            "application/json",
+            FOXGLOVE_LAYOUT.as_bytes(),
+        )?;
+        Ok(recorder)
+    }
+
+    /// Registers the canonical-frame mesh of each stone so that steps can draw it.
+    pub fn add_stone_meshes(&mut self, stones: &[Stone]) {
+        for stone in stones {
+            self.add_stone_mesh(stone.id, &stone.name, stone.mesh.mesh());
+        }
+    }
+
+    /// Registers the mesh of one stone in its canonical frame (metres), replacing any earlier one.
+    pub fn add_stone_mesh(&mut self, id: StoneId, name: &str, mesh: &TriMesh) {
+        let mesh = StoneMesh {
+            name: name.to_owned(),
+            points: mesh
+                .vertices
+                .iter()
+                .map(|p| point(p.coords.map(quantize).into()))
+                .collect(),
+            indices: mesh.triangles.iter().flatten().copied().collect(),
+        };
+        self.meshes.insert(id, mesh);
+    }
+
+    /// Writes the static scene at time 0 (or the current time if later): one entity each for the
+    /// ground, the boundary and the guide, and the `world` root frame.
+    pub fn write_scene(&mut self, scene: &SceneGeometry) -> anyhow::Result<()> {
+        let t = self.now_ns;
+        let entities = [
+            ("ground", &scene.ground, style::GROUND, false),
+            ("boundary", &scene.boundary, style::BOUNDARY, false),
+            ("guide", &scene.guide, style::GUIDE, true),
+        ]
+        .into_iter()
+        .filter(|(_, meshes, _, _)| !meshes.is_empty())
+        .map(|(id, meshes, colour, smooth)| SceneEntity {
+            timestamp: Some(timestamp(t)),
+            frame_id: WORLD_FRAME.to_owned(),
+            id: id.to_owned(),
+            metadata: vec![kv("kind", id)],
+            triangles: meshes
+                .iter()
+                .map(|m| world_triangles(m, colour, smooth))
+                .collect(),
+            ..Default::default()
+        })
+        .collect();
+        self.write(
+            Topic::Scene,
+            t,
+            &SceneUpdate {
+                deletions: vec![],
+                entities,
+            },
+        )?;
+        // Makes `world` the root of the transform tree from the first message on.
+        let root = frame_transform(t, "scene", &Isometry3::identity());
+        self.write(Topic::Tf, t, &root)?;
+        self.flush()
+    }
+
+    /// Records one frame of a settle simulation: each stone's pose (world from canonical) and
+    /// speed (m/s) at `sim_time_s` seconds of simulated time. Frames closer than 1/30 s to the
+    /// previous recorded one are thinned out (a frame is recorded at the first call at or after each
+    /// multiple of 1/30 s), except that the last one given is recorded by
+    /// [`RunRecorder::finish`]. Stones without a registered mesh only get transforms.
+    pub fn settle_frame(
+        &mut self,
+        sim_time_s: f64,
+        stones: &[(StoneId, Isometry3<f64>, f64)],
+    ) -> anyhow::Result<()> {
+        let now = self.now_ns;
+        let state = self.settle.get_or_insert_with(|| SettleState {
+            start_ns: now + secs_to_ns(SETTLE_PAUSE_S),
+            frames: 0,
+            last: None,
+            next_due_s: 0.0,
+            pending: None,
+            stones: HashMap::new(),
+        });
+        if state.last.is_some() && sim_time_s < state.next_due_s - 1e-9 {
+            state.pending = Some((sim_time_s, stones.to_vec()));
+            return Ok(());
+        }
+        state.pending = None;
+        self.write_settle_frame(sim_time_s, stones)
+    }
+
+    /// Adds an attachment (a file's bytes) at the current time.
+    pub fn attach(&mut self, name: &str, media_type: &str, data: &[u8]) -> anyhow::Result<()> {
+        self.writer.attach(&mcap::Attachment {
+            log_time: self.now_ns,
+            create_time: self.now_ns,
+            name: name.to_owned(),
+            media_type: media_type.to_owned(),
+            data: Cow::Borrowed(data),
+        })?;
+        self.flush()
+    }
+
+    /// Records the pending settle frame and colours, writes the summary section and closes the
+    /// file. Returns the first error of the observer callbacks, if any.
+    pub fn finish(mut self) -> anyhow::Result<()> {
+        if let Some(error) = self.error.take() {
+            return Err(error.context("recording run.mcap failed"));
+        }
+        if let Some((sim_time_s, stones)) = self.settle.as_mut().and_then(|s| s.pending.take()) {
+            self.write_settle_frame(sim_time_s, &stones)?;
+        }
+        self.write_final_colours()?;
+        self.writer.finish()?;
+        self.writer.into_inner().flush()?;
+        Ok(())
+    }
+
+    fn record_step(&mut self, event: &StepEvent) -> anyhow::Result<()> {
+        let t = secs_to_ns((event.step + 1) as f64 * STEP_PERIOD_S).max(self.now_ns);
+        self.now_ns = t;
+        let name = self
+            .meshes
+            .get(&event.stone)
+            .map_or("", |m| m.name.as_str());
+        let metrics = serde_json::to_vec(&metrics::StepMetrics::new(event, name))?;
+        self.write_raw(Topic::Metrics, t, &metrics)?;
+
+        if let Some(pose) = &event.pose {
+            let Some(mesh) = self.meshes.get(&event.stone) else {
+                let text = format!("run.mcap: no mesh registered for stone {}", event.stone.0);
+                self.write_log(LogLevel::Warning, &text)?;
+                return self.flush();
+            };
+            let mut metadata = vec![
+                kv("stone_id", &event.stone.0.to_string()),
+                kv("name", &mesh.name),
+                kv("step", &event.step.to_string()),
+            ];
+            if let Some(i) = event.pose_index {
+                metadata.push(kv("pose_index", &i.to_string()));
+            }
+            if let Some(o) = event.objective {
+                metadata.push(kv("objective", &o.to_string()));
+            }
+            let entity = match event.rejected {
+                None => {
+                    let order = event.n_placed.saturating_sub(1);
+                    let expected = match self.expected_stones {
+                        0 => self.meshes.len(),
+                        n => n,
+                    };
+                    metadata.push(kv("order", &order.to_string()));
+                    metadata.push(kv("layer", &event.layer.to_string()));
+                    SceneEntity {
+                        timestamp: Some(timestamp(t)),
+                        frame_id: WORLD_FRAME.to_owned(),
+                        id: stone_frame(event.stone),
+                        metadata,
+                        triangles: vec![stone_triangles(
+                            mesh,
+                            pose,
+                            style::placement_colour(order, expected),
+                        )],
+                        ..Default::default()
+                    }
+                }
+                Some(reason) => {
+                    metadata.push(kv("rejected", reason.as_str()));
+                    SceneEntity {
+                        timestamp: Some(timestamp(t)),
+                        frame_id: WORLD_FRAME.to_owned(),
+                        id: format!("rejected_{}", event.step),
+                        lifetime: Some(duration(secs_to_ns(REJECTED_LIFETIME_S))),
+                        metadata,
+                        triangles: vec![stone_triangles(mesh, pose, style::REJECTED)],
+                        ..Default::default()
+                    }
+                }
+            };
+            self.write(
+                Topic::Scene,
+                t,
+                &SceneUpdate {
+                    deletions: vec![],
+                    entities: vec![entity],
+                },
+            )?;
+            if event.rejected.is_none() {
+                let tf = frame_transform(t, &stone_frame(event.stone), pose);
+                self.write(Topic::Tf, t, &tf)?;
+            }
+        }
+        self.flush()
+    }
+
+    fn write_settle_frame(
+        &mut self,
+        sim_time_s: f64,
+        stones: &[(StoneId, Isometry3<f64>, f64)],
+    ) -> anyhow::Result<()> {
+        let mut state = self
+            .settle
+            .take()
+            .expect("settle state is set before a frame");
+        let result = self.write_settle_frame_with(&mut state, sim_time_s, stones);
+        self.settle = Some(state);
+        result
+    }
+
+    fn write_settle_frame_with(
+        &mut self,
+        state: &mut SettleState,
+        sim_time_s: f64,
+        stones: &[(StoneId, Isometry3<f64>, f64)],
+    ) -> anyhow::Result<()> {
+        let t = (state.start_ns + secs_to_ns(sim_time_s)).max(self.now_ns);
+        let frame = state.frames;
+        // Stones that stood still for more than a frame get their old pose again at the previous
+        // frame, so that interpolation starts their motion at the right time.
+        if let Some((_, last_ns)) = state.last {
+            for (id, pose, _) in stones {
+                if let Some(s) = state.stones.get(id)
+                    && s.tf_frame + 1 < frame
+                    && moved(&s.tf_pose, pose)
+                {
+                    let tf = frame_transform(last_ns, &stone_frame(*id), &s.tf_pose);
+                    self.write(Topic::Tf, last_ns, &tf)?;
+                }
+            }
+        }
+        let mut entities = Vec::new();
+        for (id, pose, speed) in stones {
+            let bin = style::speed_bin(*speed);
+            let (write_tf, recolour) = match state.stones.get_mut(id) {
+                None => {
+                    state.stones.insert(
+                        *id,
+                        SettleStone {
+                            shown_bin: bin,
+                            shown_since_s: sim_time_s,
+                            latest_bin: bin,
+                            tf_pose: *pose,
+                            tf_frame: frame,
+                        },
+                    );
+                    (true, true)
+                }
+                Some(s) => {
+                    s.latest_bin = bin;
+                    let recolour =
+                        bin != s.shown_bin && sim_time_s - s.shown_since_s >= SETTLE_COLOUR_HOLD_S;
+                    if recolour {
+                        s.shown_bin = bin;
+                        s.shown_since_s = sim_time_s;
+                    }
+                    let write_tf = moved(&s.tf_pose, pose);
+                    if write_tf {
+                        s.tf_pose = *pose;
+                        s.tf_frame = frame;
+                    }
+                    (write_tf, recolour)
+                }
+            };
+            if write_tf {
+                self.write(Topic::Tf, t, &frame_transform(t, &stone_frame(*id), pose))?;
+            }
+            if recolour && let Some(entity) = self.settle_entity(t, *id, bin) {
+                entities.push(entity);
+            }
+        }
+        if !entities.is_empty() {
+            self.write(
+                Topic::Scene,
+                t,
+                &SceneUpdate {
+                    deletions: vec![],
+                    entities,
+                },
+            )?;
+        }
+        let summary = metrics::SettleMetrics::new(sim_time_s, stones.iter().map(|s| s.2));
+        self.write_raw(Topic::Settle, t, &serde_json::to_vec(&summary)?)?;
+        state.frames += 1;
+        state.last = Some((sim_time_s, t));
+        state.next_due_s = ((sim_time_s * SETTLE_RATE_HZ + 1e-6).floor() + 1.0) / SETTLE_RATE_HZ;
+        self.now_ns = t;
+        self.flush()
+    }
+
+    /// Shows every settling stone in the colour of its latest speed, whatever the hold time.
+    fn write_final_colours(&mut self) -> anyhow::Result<()> {
+        let Some(state) = self.settle.as_mut() else {
+            return Ok(());
+        };
+        let mut changed: Vec<(StoneId, u8)> = state
+            .stones
+            .iter_mut()
+            .filter(|(_, s)| s.latest_bin != s.shown_bin)
+            .map(|(id, s)| {
+                s.shown_bin = s.latest_bin;
+                (*id, s.latest_bin)
+            })
+            .collect();
+        changed.sort();
+        let t = self.now_ns;
+        let entities: Vec<_> = changed
+            .into_iter()
+            .filter_map(|(id, bin)| self.settle_entity(t, id, bin))
+            .collect();
+        if !entities.is_empty() {
+            self.write(
+                Topic::Scene,
+                t,
+                &SceneUpdate {
+                    deletions: vec![],
+                    entities,
+                },
+            )?;
+        }
+        Ok(())
+    }
+
+    /// The entity of a settling stone: its mesh in its own frame, following the frame, in the
+    /// colour of speed bin `bin`.
+    fn settle_entity(&self, t: u64, id: StoneId, bin: u8) -> Option<SceneEntity> {
+        let mesh = self.meshes.get(&id)?;
+        let colour = style::speed_colour(bin);
+        let upper = style::SPEED_BIN_EDGES
+            .get(usize::from(bin))
+            .map_or("inf".into(), f64::to_string);
+        Some(SceneEntity {
+            timestamp: Some(timestamp(t)),
+            frame_id: stone_frame(id),
+            id: stone_frame(id),
+            frame_locked: true,
+            metadata: vec![
+                kv("stone_id", &id.0.to_string()),
+                kv("name", &mesh.name),
+                kv("speed_bin", &bin.to_string()),
+                kv("speed_below_mps", &upper),
+            ],
+            triangles: vec![stone_triangles(mesh, &Isometry3::identity(), colour)],
+            ..Default::default()
+        })
+    }
+
+    fn write_log(&mut self, level: LogLevel, text: &str) -> anyhow::Result<()> {
+        let level = match level {
+            LogLevel::Info => log::Level::Info,
+            LogLevel::Warning => log::Level::Warning,
+            LogLevel::Error => log::Level::Error,
+        };
+        let message = Log {
+            timestamp: Some(timestamp(self.now_ns)),
+            level: level as i32,
+            message: text.to_owned(),
+            name: "cairn".to_owned(),
+            ..Default::default()
+        };
+        self.write(Topic::Log, self.now_ns, &message)
+    }
+
+    fn write<M: Encode>(&mut self, topic: Topic, log_time: u64, message: &M) -> anyhow::Result<()> {
+        let mut data = Vec::with_capacity(message.encoded_len().unwrap_or(256));
+        message
+            .encode(&mut data)
+            .map_err(|e| anyhow!("cannot encode a {topic:?} message: {e}"))?;
+        self.write_raw(topic, log_time, &data)
+    }
+
+    fn write_raw(&mut self, topic: Topic, log_time: u64, data: &[u8]) -> anyhow::Result<()> {
+        let i = topic as usize;
+        self.sequences[i] += 1;
+        let header = MessageHeader {
+            channel_id: self.channel_ids[i],
+            sequence: self.sequences[i],
+            log_time,
+            publish_time: log_time,
+        };
+        self.writer.write_to_known_channel(&header, data)?;
+        Ok(())
+    }
+
+    /// Closes the current chunk and hands it to the OS, so a crash loses nothing written so far.
+    fn flush(&mut self) -> anyhow::Result<()> {
+        self.writer.flush()?;
+        Ok(())
+    }
+
+    /// Stops without finishing: what a crash leaves behind.
+    #[cfg(test)]
+    fn abandon(self) {
+        std::mem::forget(self);
+    }
+}
+
+impl PlanObserver for RunRecorder {
+    fn on_step(&mut self, event: &StepEvent) {
+        if self.error.is_none()
+            && let Err(e) = self.record_step(event)
+        {
+            self.error = Some(e.context(format!("recording step {}", event.step)));
+        }
+    }
+
+    fn on_message(&mut self, level: LogLevel, text: &str) {
+        if self.error.is_none()
+            && let Err(e) = self.write_log(level, text).and_then(|()| self.flush())
+        {
+            self.error = Some(e.context("recording a log message"));
+        }
+    }
+}
+
+/// `stone_<id>`: the entity id and frame of a stone.
+fn stone_frame(id: StoneId) -> String {
+    format!("stone_{}", id.0)
+}
+
+fn moved(a: &Isometry3<f64>, b: &Isometry3<f64>) -> bool {
+    (a.translation.vector - b.translation.vector).norm() > POSE_EPSILON
+        || a.rotation.angle_to(&b.rotation) > POSE_EPSILON
+}
+
+/// Rounds a stone mesh coordinate to a multiple of 2⁻¹⁶ m (15 µm): invisible, and the zeroed low
+/// mantissa bits let zstd compress meshes to about half.
+fn quantize(x: f64) -> f64 {
+    const STEPS_PER_M: f64 = 65536.0;
+    (x * STEPS_PER_M).round() / STEPS_PER_M
+}
+
+fn secs_to_ns(s: f64) -> u64 {
+    if s.is_finite() {
+        (s.max(0.0) * 1e9).round() as u64
+    } else {
+        0
+    }
+}
+
+fn timestamp(ns: u64) -> Timestamp {
+    Timestamp::new(
+        u32::try_from(ns / NS_PER_S).unwrap_or(u32::MAX),
+        (ns % NS_PER_S) as u32,
+    )
+}
+
+fn duration(ns: u64) -> Duration {
+    Duration::new(
+        i32::try_from(ns / NS_PER_S).unwrap_or(i32::MAX),
+        (ns % NS_PER_S) as u32,
+    )
+}
+
+fn kv(key: &str, value: &str) -> KeyValuePair {
+    KeyValuePair {
+        key: key.to_owned(),
+        value: value.to_owned(),
+    }
+}
+
+fn point(p: [f64; 3]) -> Point3 {
+    Point3 {
+        x: p[0],
+        y: p[1],
+        z: p[2],
+    }
+}
+
+fn pose(iso: &Isometry3<f64>) -> Pose {
+    let t = iso.translation.vector;
+    let q = iso.rotation.coords; // [i, j, k, w]
+    Pose {
+        position: Some(Vector3 {
+            x: t.x,
+            y: t.y,
+            z: t.z,
+        }),
+        orientation: Some(Quaternion {
+            x: q[0],
+            y: q[1],
+            z: q[2],
+            w: q[3],
+        }),
+    }
+}
+
+fn frame_transform(t: u64, child: &str, iso: &Isometry3<f64>) -> FrameTransform {
+    let p = pose(iso);
+    FrameTransform {
+        timestamp: Some(timestamp(t)),
+        parent_frame_id: WORLD_FRAME.to_owned(),
+        child_frame_id: child.to_owned(),
+        translation: p.position,
+        rotation: p.orientation,
+    }
+}
+
+/// A stone's mesh posed by `iso` (world from canonical).
+fn stone_triangles(mesh: &StoneMesh, iso: &Isometry3<f64>, colour: Color) -> TriangleListPrimitive {
+    TriangleListPrimitive {
+        pose: Some(pose(iso)),
+        points: mesh.points.clone(),
+        color: Some(colour),
+        colors: vec![],
+        indices: mesh.indices.clone(),
+    }
+}
+
+/// A world-coordinate mesh: indexed (Foxglove shades it smooth) or one point per corner (flat).
+fn world_triangles(mesh: &TriMesh, colour: Color, smooth: bool) -> TriangleListPrimitive {
+    let (points, indices) = if smooth {
+        let points = mesh
+            .vertices
+            .iter()
+            .map(|p| point(p.coords.into()))
+            .collect();
+        (points, mesh.triangles.iter().flatten().copied().collect())
+    } else {
+        let points = mesh
+            .triangles
+            .iter()
+            .flatten()
+            .map(|&i| point(mesh.vertices[i as usize].coords.into()))
+            .collect();
+        (points, vec![])
+    };
+    TriangleListPrimitive {
+        pose: Some(pose(&Isometry3::identity())),
+        points,
+        color: Some(colour),
+        colors: vec![],
+        indices,
+    }
+}

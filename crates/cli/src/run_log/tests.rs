@@ -1,0 +1,686 @@
+//! Writes synthetic runs and reads them back with the `mcap` crate.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use cairn_planner::{PhaseTimes, RejectReason};
+use foxglove::Decode;
+use nalgebra::{Point3 as P3, Translation3, UnitQuaternion, Vector3 as V3};
+use serde_json::Value;
+
+use super::*;
+
+const CONFIG: &str = "[plan]\nseed = 7\n";
+
+fn meta(expected_stones: usize) -> RunMeta {
+    RunMeta {
+        version: "0.1.0".into(),
+        seed: 7,
+        config_name: "wall.toml".into(),
+        config_text: CONFIG.into(),
+        expected_stones,
+    }
+}
+
+/// An axis-aligned box centred at the origin, triangles counter-clockwise seen from outside.
+fn cuboid(half: [f64; 3]) -> TriMesh {
+    let [x, y, z] = half;
+    let vertices = (0..8)
+        .map(|i| {
+            let s = |bit: usize, h: f64| if i & bit == 0 { -h } else { h };
+            P3::new(s(1, x), s(2, y), s(4, z))
+        })
+        .collect();
+    let quads = [
+        [0, 2, 3, 1],
+        [4, 5, 7, 6],
+        [0, 1, 5, 4],
+        [2, 6, 7, 3],
+        [0, 4, 6, 2],
+        [1, 3, 7, 5],
+    ];
+    let triangles = quads
+        .iter()
+        .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
+        .collect();
+    TriMesh {
+        vertices,
+        triangles,
+    }
+}
+
+/// A bumpy sphere with `2·rings·segments` triangles, deterministic "noise" on the radius.
+fn pebble(radius: f64, rings: usize, segments: usize, seed: u64) -> TriMesh {
+    let mut state = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    let mut noise = || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut vertices = vec![P3::new(0.0, 0.0, radius), P3::new(0.0, 0.0, -radius)];
+    for r in 1..rings {
+        let theta = std::f64::consts::PI * r as f64 / rings as f64;
+        for s in 0..segments {
+            let phi = std::f64::consts::TAU * s as f64 / segments as f64;
+            let rho = radius * (0.85 + 0.3 * noise());
+            vertices.push(P3::new(
+                rho * theta.sin() * phi.cos(),
+                rho * theta.sin() * phi.sin(),
+                0.6 * rho * theta.cos(),
+            ));
+        }
+    }
+    let at = |r: usize, s: usize| (2 + (r - 1) * segments + s % segments) as u32;
+    let mut triangles = Vec::new();
+    for s in 0..segments {
+        triangles.push([0, at(1, s), at(1, s + 1)]);
+        triangles.push([1, at(rings - 1, s + 1), at(rings - 1, s)]);
+        for r in 1..rings - 1 {
+            triangles.push([at(r, s), at(r + 1, s), at(r + 1, s + 1)]);
+            triangles.push([at(r, s), at(r + 1, s + 1), at(r, s + 1)]);
+        }
+    }
+    TriMesh {
+        vertices,
+        triangles,
+    }
+}
+
+fn pose_of(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_euler_angles(0.1 * yaw, 0.0, yaw),
+    )
+}
+
+fn step(
+    step: usize,
+    stone: u32,
+    pose: Option<Isometry3<f64>>,
+    rejected: Option<RejectReason>,
+    n_placed: usize,
+) -> StepEvent {
+    StepEvent {
+        step,
+        stone: StoneId(stone),
+        pose_index: pose.map(|_| step % 4),
+        pose,
+        objective: pose.map(|_| -0.5 * step as f64),
+        n_feasible: if rejected == Some(RejectReason::NoFeasiblePosition) {
+            0
+        } else {
+            40 + step
+        },
+        rejected,
+        layer: step / 3,
+        density: 0.1 * n_placed as f64,
+        n_placed,
+        times: PhaseTimes {
+            kernels_s: 0.01,
+            metrics_s: 0.2 + 0.01 * step as f64,
+            stability_s: 0.03,
+            physics_s: 0.04,
+            update_s: 0.05,
+        },
+    }
+}
+
+fn scene() -> SceneGeometry {
+    let mut ground = cuboid([1.0, 1.0, 0.05]);
+    ground.vertices.iter_mut().for_each(|p| p.z -= 0.05);
+    SceneGeometry {
+        ground: vec![ground],
+        boundary: vec![cuboid([0.5, 0.2, 0.5])],
+        guide: vec![cuboid([0.5, 0.001, 0.5])],
+    }
+}
+
+/// Five stones; steps: 0 placed, 1 rejected (not stable), 2 placed, 3 rejected (no position),
+/// 4 placed.
+fn plan_steps() -> Vec<StepEvent> {
+    vec![
+        step(0, 0, Some(pose_of(0.0, 0.0, 0.05, 0.0)), None, 1),
+        step(
+            1,
+            1,
+            Some(pose_of(0.2, 0.0, 0.3, 0.5)),
+            Some(RejectReason::NotStable),
+            1,
+        ),
+        step(2, 2, Some(pose_of(0.2, 0.0, 0.05, 1.0)), None, 2),
+        step(3, 3, None, Some(RejectReason::NoFeasiblePosition), 2),
+        step(4, 4, Some(pose_of(0.1, 0.0, 0.15, -0.7)), None, 3),
+    ]
+}
+
+fn recorder(path: &Path, expected: usize, n_stones: u32) -> RunRecorder {
+    let mut rec = RunRecorder::create(path, &meta(expected)).unwrap();
+    for i in 0..n_stones {
+        rec.add_stone_mesh(StoneId(i), &format!("s{i}"), &cuboid([0.05, 0.04, 0.03]));
+    }
+    rec.write_scene(&scene()).unwrap();
+    rec
+}
+
+/// Every message of a (possibly cut-off) file that a streaming reader gets before any error.
+fn stream(bytes: &[u8]) -> Vec<mcap::Message<'static>> {
+    let options = mcap::read::Options::IgnoreEndMagic.into();
+    match mcap::MessageStream::new_with_options(bytes, options) {
+        Ok(s) => s.map_while(Result::ok).collect(),
+        Err(_) => Vec::new(),
+    }
+}
+
+fn on<'a>(msgs: &'a [mcap::Message<'static>], topic: &str) -> Vec<&'a mcap::Message<'static>> {
+    msgs.iter().filter(|m| m.channel.topic == topic).collect()
+}
+
+fn scene_updates(msgs: &[mcap::Message<'static>]) -> Vec<(u64, SceneUpdate)> {
+    on(msgs, "/scene")
+        .into_iter()
+        .map(|m| (m.log_time, SceneUpdate::decode(&m.data[..]).unwrap()))
+        .collect()
+}
+
+fn meta_value<'a>(e: &'a SceneEntity, key: &str) -> Option<&'a str> {
+    e.metadata
+        .iter()
+        .find(|kv| kv.key == key)
+        .map(|kv| kv.value.as_str())
+}
+
+fn assert_pose_eq(p: &Pose, iso: &Isometry3<f64>) {
+    let want = pose(iso);
+    let (a, b) = (p.position.unwrap(), want.position.unwrap());
+    assert!(
+        (a.x - b.x).abs() + (a.y - b.y).abs() + (a.z - b.z).abs() < 1e-12,
+        "{a:?} vs {b:?}"
+    );
+    let (a, b) = (p.orientation.unwrap(), want.orientation.unwrap());
+    let dot = a.x * b.x + a.y * b.y + a.z * b.z + a.w * b.w;
+    assert!((dot.abs() - 1.0).abs() < 1e-12, "{a:?} vs {b:?}");
+}
+
+/// A small JSON-schema check: `type` (one or several), `properties`, `required`, `enum`, `minimum`.
+fn validate(schema: &Value, value: &Value, at: &str) -> Result<(), String> {
+    if let Some(ty) = schema.get("type") {
+        let types: Vec<&str> = match ty {
+            Value::String(s) => vec![s.as_str()],
+            Value::Array(a) => a.iter().filter_map(Value::as_str).collect(),
+            _ => return Err(format!("{at}: bad type in schema")),
+        };
+        let ok = types.iter().any(|t| match *t {
+            "object" => value.is_object(),
+            "array" => value.is_array(),
+            "string" => value.is_string(),
+            "integer" => value.is_u64() || value.is_i64(),
+            "number" => value.is_number(),
+            "boolean" => value.is_boolean(),
+            "null" => value.is_null(),
+            _ => false,
+        });
+        if !ok {
+            return Err(format!("{at}: {value} is not of type {types:?}"));
+        }
+    }
+    if let Some(allowed) = schema.get("enum").and_then(Value::as_array)
+        && !allowed.contains(value)
+    {
+        return Err(format!("{at}: {value} not in {allowed:?}"));
+    }
+    if let (Some(min), Some(x)) = (
+        schema.get("minimum").and_then(Value::as_f64),
+        value.as_f64(),
+    ) && x < min
+    {
+        return Err(format!("{at}: {x} < {min}"));
+    }
+    if let Some(required) = schema.get("required").and_then(Value::as_array) {
+        for key in required.iter().filter_map(Value::as_str) {
+            if value.get(key).is_none() {
+                return Err(format!("{at}: missing {key}"));
+            }
+        }
+    }
+    if let (Some(props), Some(obj)) = (
+        schema.get("properties").and_then(Value::as_object),
+        value.as_object(),
+    ) {
+        for (key, sub) in props {
+            if let Some(v) = obj.get(key) {
+                validate(sub, v, &format!("{at}.{key}"))?;
+            }
+        }
+        for key in obj.keys() {
+            if !props.contains_key(key) {
+                return Err(format!("{at}: {key} not in the schema"));
+            }
+        }
+    }
+    Ok(())
+}
+
+#[test]
+fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    let mut rec = recorder(&path, 3, 5);
+    rec.on_message(LogLevel::Info, "planning 5 stones");
+    let steps = plan_steps();
+    for e in &steps {
+        rec.on_step(e);
+    }
+    rec.on_message(LogLevel::Warning, "2 stones rejected");
+    rec.attach("layout.json", "application/json", b"{\"stones\": []}")
+        .unwrap();
+    rec.finish().unwrap();
+
+    let bytes = std::fs::read(&path).unwrap();
+    let summary = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("a finished file has a summary");
+    let mut channels: Vec<_> = summary
+        .channels
+        .values()
+        .map(|c| {
+            let s = c.schema.as_ref().unwrap();
+            (
+                c.topic.clone(),
+                s.name.clone(),
+                s.encoding.clone(),
+                c.message_encoding.clone(),
+            )
+        })
+        .collect();
+    channels.sort();
+    let want = [
+        ("/log", "foxglove.Log", "protobuf", "protobuf"),
+        ("/metrics", "cairn.StepMetrics", "jsonschema", "json"),
+        ("/scene", "foxglove.SceneUpdate", "protobuf", "protobuf"),
+        ("/settle", "cairn.SettleMetrics", "jsonschema", "json"),
+        ("/tf", "foxglove.FrameTransform", "protobuf", "protobuf"),
+    ];
+    let want: Vec<_> = want
+        .iter()
+        .map(|(a, b, c, d)| (a.to_string(), b.to_string(), c.to_string(), d.to_string()))
+        .collect();
+    assert_eq!(channels, want);
+    assert!(
+        summary.chunk_indexes.len() > 3,
+        "chunks are closed every step"
+    );
+    assert!(
+        summary
+            .chunk_indexes
+            .iter()
+            .all(|c| c.compression == "zstd")
+    );
+
+    // Metadata and attachments.
+    assert_eq!(summary.metadata_indexes.len(), 1);
+    let md = mcap::read::metadata(&bytes, &summary.metadata_indexes[0]).unwrap();
+    assert_eq!(md.name, "cairn");
+    assert_eq!(md.metadata["seed"], "7");
+    assert_eq!(md.metadata["version"], "0.1.0");
+    assert_eq!(md.metadata["config"], CONFIG);
+    let attachments: HashMap<String, Vec<u8>> = summary
+        .attachment_indexes
+        .iter()
+        .map(|i| {
+            let a = mcap::read::attachment(&bytes, i).unwrap();
+            (a.name.clone(), a.data.into_owned())
+        })
+        .collect();
+    assert_eq!(attachments["wall.toml"], CONFIG.as_bytes());
+    assert_eq!(attachments["layout.json"], b"{\"stones\": []}");
+    let layout: Value = serde_json::from_slice(&attachments["foxglove-layout.json"]).unwrap();
+    assert!(layout["configById"].is_object());
+
+    let msgs = stream(&bytes);
+    assert_eq!(
+        msgs.len() as u64,
+        summary.stats.as_ref().unwrap().message_count
+    );
+
+    // The scene: ground, boundary and guide at t = 0.
+    let updates = scene_updates(&msgs);
+    let (t0, first) = &updates[0];
+    assert_eq!(*t0, 0);
+    let ids: Vec<_> = first.entities.iter().map(|e| e.id.as_str()).collect();
+    assert_eq!(ids, ["ground", "boundary", "guide"]);
+    let boundary = &first.entities[1].triangles[0];
+    assert!(
+        boundary.color.unwrap().a < 0.5,
+        "the boundary is translucent"
+    );
+    assert_eq!(
+        boundary.points.len(),
+        36,
+        "flat: one point per triangle corner"
+    );
+    assert_eq!(
+        first.entities[2].triangles[0].indices.len(),
+        36,
+        "the guide is indexed"
+    );
+
+    // One entity per placed stone, posed as given, coloured blue first and red last.
+    let stones: Vec<_> = updates
+        .iter()
+        .flat_map(|(t, u)| u.entities.iter().map(move |e| (*t, e)))
+        .filter(|(_, e)| e.id.starts_with("stone_"))
+        .collect();
+    let placed: Vec<_> = steps.iter().filter(|e| e.rejected.is_none()).collect();
+    assert_eq!(stones.len(), placed.len());
+    for ((t, entity), event) in stones.iter().zip(&placed) {
+        assert_eq!(entity.id, format!("stone_{}", event.stone.0));
+        assert_eq!(entity.frame_id, "world");
+        assert_eq!(*t, secs_to_ns((event.step + 1) as f64 * STEP_PERIOD_S));
+        let tri = &entity.triangles[0];
+        assert_pose_eq(tri.pose.as_ref().unwrap(), event.pose.as_ref().unwrap());
+        assert_eq!(tri.points.len(), 8);
+        assert_eq!(tri.indices.len(), 36);
+        assert_eq!(
+            meta_value(entity, "step"),
+            Some(event.step.to_string().as_str())
+        );
+    }
+    let colour = |i: usize| stones[i].1.triangles[0].color.unwrap();
+    assert!(
+        colour(0).b > 0.9 && colour(0).r < 0.2,
+        "first stone blue: {:?}",
+        colour(0)
+    );
+    assert!(
+        colour(2).r > 0.9 && colour(2).b < 0.2,
+        "last stone red: {:?}",
+        colour(2)
+    );
+
+    // The rejected candidate with a pose flashes orange with its reason; the one without a pose
+    // has no entity.
+    let rejected: Vec<_> = updates
+        .iter()
+        .flat_map(|(_, u)| &u.entities)
+        .filter(|e| e.id.starts_with("rejected_"))
+        .collect();
+    assert_eq!(rejected.len(), 1);
+    assert_eq!(rejected[0].id, "rejected_1");
+    assert_eq!(meta_value(rejected[0], "rejected"), Some("not_stable"));
+    assert_eq!(rejected[0].lifetime, Some(Duration::new(1, 0)));
+    assert_eq!(rejected[0].triangles[0].color, Some(style::REJECTED));
+    assert_pose_eq(
+        rejected[0].triangles[0].pose.as_ref().unwrap(),
+        &steps[1].pose.unwrap(),
+    );
+
+    // /tf: the root frame, then world → stone_<id> at each placement.
+    let tfs: Vec<_> = on(&msgs, "/tf")
+        .into_iter()
+        .map(|m| FrameTransform::decode(&m.data[..]).unwrap())
+        .collect();
+    let children: Vec<_> = tfs.iter().map(|t| t.child_frame_id.as_str()).collect();
+    assert_eq!(children, ["scene", "stone_0", "stone_2", "stone_4"]);
+    assert!(tfs.iter().all(|t| t.parent_frame_id == "world"));
+
+    // /metrics: one message per step, valid against its schema.
+    let schema: Value = serde_json::from_str(metrics::STEP_SCHEMA).unwrap();
+    let metrics: Vec<Value> = on(&msgs, "/metrics")
+        .into_iter()
+        .map(|m| serde_json::from_slice(&m.data).unwrap())
+        .collect();
+    assert_eq!(metrics.len(), steps.len());
+    for (m, e) in metrics.iter().zip(&steps) {
+        validate(&schema, m, "metrics").unwrap();
+        assert_eq!(m["step"], e.step);
+        assert_eq!(m["stone_id"], e.stone.0);
+        assert_eq!(m["n_placed"], e.n_placed);
+        assert_eq!(m["n_feasible"], e.n_feasible);
+        assert!((m["times"]["metrics_s"].as_f64().unwrap() - e.times.metrics_s).abs() < 1e-12);
+        assert_eq!(m["verdict"], e.rejected.map_or("placed", |r| r.as_str()));
+    }
+    assert_eq!(metrics[3]["pose_index"], Value::Null);
+    assert_eq!(metrics[1]["stone_name"], "s1");
+
+    // /log: both messages, with their levels, at the time of the latest event.
+    let logs: Vec<_> = on(&msgs, "/log")
+        .into_iter()
+        .map(|m| (m.log_time, Log::decode(&m.data[..]).unwrap()))
+        .collect();
+    assert_eq!(logs.len(), 2);
+    assert_eq!(logs[0].1.message, "planning 5 stones");
+    assert_eq!(logs[0].1.level, log::Level::Info as i32);
+    assert_eq!(logs[1].1.level, log::Level::Warning as i32);
+    assert_eq!(logs[1].0, secs_to_ns(5.0 * STEP_PERIOD_S));
+
+    // Log times never go back.
+    assert!(msgs.windows(2).all(|w| w[0].log_time <= w[1].log_time));
+}
+
+#[test]
+fn a_settle_is_thinned_to_30_hz_and_animates_the_moving_stones() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    let mut rec = recorder(&path, 2, 2);
+    rec.on_step(&step(0, 0, Some(pose_of(0.0, 0.0, 0.05, 0.0)), None, 1));
+    rec.on_step(&step(1, 1, Some(pose_of(0.3, 0.0, 0.05, 0.0)), None, 2));
+    // 1 s at 1 kHz: stone 0 falls and tumbles, stone 1 stands still.
+    let mut last = Vec::new();
+    for i in 0..=1000 {
+        let t = i as f64 / 1000.0;
+        let falling = pose_of(0.0, 0.5 * t * t, 0.05, 2.0 * t);
+        last = vec![
+            (StoneId(0), falling, 1.0 * t),
+            (StoneId(1), pose_of(0.3, 0.0, 0.05, 0.0), 0.0),
+        ];
+        rec.settle_frame(t, &last).unwrap();
+    }
+    // The last frame comes 0.5 ms after the one before: thinned, then recorded by finish.
+    last[0].1 = pose_of(0.0, 0.6, 0.0, 3.0);
+    last[0].2 = 1.5;
+    rec.settle_frame(1.0005, &last).unwrap();
+    rec.finish().unwrap();
+
+    let bytes = std::fs::read(&path).unwrap();
+    let msgs = stream(&bytes);
+    let settle = on(&msgs, "/settle");
+    // Frames at the first calls at or after 0, 1/30, …, 30/30 s, plus the final one.
+    assert_eq!(settle.len(), 32);
+    let schema: Value = serde_json::from_str(metrics::SETTLE_SCHEMA).unwrap();
+    for m in &settle {
+        validate(&schema, &serde_json::from_slice(&m.data).unwrap(), "settle").unwrap();
+    }
+    let start = secs_to_ns(2.0 * STEP_PERIOD_S + SETTLE_PAUSE_S);
+    assert_eq!(settle[0].log_time, start);
+    assert_eq!(settle[30].log_time, start + secs_to_ns(1.0));
+    assert_eq!(settle[31].log_time, start + secs_to_ns(1.0005));
+
+    let tfs: Vec<_> = on(&msgs, "/tf")
+        .into_iter()
+        .map(|m| (m.log_time, FrameTransform::decode(&m.data[..]).unwrap()))
+        .filter(|(t, _)| *t >= start)
+        .collect();
+    let of = |child: &str| {
+        tfs.iter()
+            .filter(|(_, t)| t.child_frame_id == child)
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(of("stone_1").len(), 1, "a still stone gets one transform");
+    let falling = of("stone_0");
+    assert_eq!(falling.len(), 32);
+    let (_, final_tf) = falling.last().unwrap();
+    let want = pose(&last[0].1);
+    assert_eq!(final_tf.translation, want.position);
+    assert_eq!(final_tf.rotation, want.orientation);
+
+    // Entities switch to their own frames, then change colour with the speed bin, at most every
+    // 0.2 s; the final colour is the final speed's.
+    let settle_entities: Vec<_> = scene_updates(&msgs)
+        .into_iter()
+        .filter(|(t, _)| *t >= start)
+        .flat_map(|(t, u)| u.entities.into_iter().map(move |e| (t, e)))
+        .collect();
+    let stone0: Vec<_> = settle_entities
+        .iter()
+        .filter(|(_, e)| e.id == "stone_0")
+        .collect();
+    let stone1: Vec<_> = settle_entities
+        .iter()
+        .filter(|(_, e)| e.id == "stone_1")
+        .collect();
+    assert_eq!(stone1.len(), 1);
+    assert!(stone1[0].1.frame_locked && stone1[0].1.frame_id == "stone_1");
+    assert_eq!(stone1[0].1.triangles[0].color, Some(style::speed_colour(0)));
+    assert!(
+        stone0.len() > 2 && stone0.len() <= 7,
+        "{} recolours",
+        stone0.len()
+    );
+    for w in stone0.windows(2) {
+        assert!(
+            w[1].0 - w[0].0 >= secs_to_ns(SETTLE_COLOUR_HOLD_S) - 1
+                || w[1].0 == start + secs_to_ns(1.0005)
+        );
+    }
+    let final_colour = stone0.last().unwrap().1.triangles[0].color;
+    assert_eq!(
+        final_colour,
+        Some(style::speed_colour(style::speed_bin(1.5)))
+    );
+    assert_pose_eq(
+        stone0[0].1.triangles[0].pose.as_ref().unwrap(),
+        &Isometry3::identity(),
+    );
+}
+
+#[test]
+fn a_cut_off_recording_is_readable_up_to_its_last_complete_step() {
+    let dir = tempfile::tempdir().unwrap();
+
+    // A run that stops without `finish`, as a crash would leave it.
+    let path = dir.path().join("crashed.mcap");
+    let mut rec = recorder(&path, 5, 5);
+    let steps = plan_steps();
+    for e in &steps[..3] {
+        rec.on_step(e);
+    }
+    rec.abandon();
+    let bytes = std::fs::read(&path).unwrap();
+    assert!(mcap::Summary::read(&bytes).is_err() || mcap::Summary::read(&bytes).unwrap().is_none());
+    let msgs = stream(&bytes);
+    assert_eq!(on(&msgs, "/metrics").len(), 3);
+    assert_eq!(
+        scene_updates(&msgs).len(),
+        1 + 3,
+        "scene, 2 stones, 1 rejected candidate"
+    );
+
+    // A finished file cut at every 97th byte: a streaming reader gets a prefix of its messages,
+    // and every step whose chunk is complete.
+    let path = dir.path().join("full.mcap");
+    let mut rec = recorder(&path, 5, 5);
+    for e in &steps {
+        rec.on_step(e);
+    }
+    rec.finish().unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let full = stream(&bytes);
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let mut previous = 0;
+    for cut in (0..bytes.len()).step_by(97).chain([bytes.len()]) {
+        let got = stream(&bytes[..cut]);
+        assert!(got.len() >= previous, "cut at {cut}");
+        previous = got.len();
+        for (a, b) in got.iter().zip(&full) {
+            assert_eq!((a.log_time, &a.data), (b.log_time, &b.data), "cut at {cut}");
+        }
+        // Every chunk that ends before the cut is read whole (each holds one step).
+        let complete_until = summary
+            .chunk_indexes
+            .iter()
+            .filter(|c| !c.message_index_offsets.is_empty())
+            .filter(|c| c.chunk_start_offset + c.chunk_length <= cut as u64)
+            .map(|c| c.message_end_time)
+            .max();
+        if let Some(t) = complete_until {
+            let want = full.iter().filter(|m| m.log_time <= t).count();
+            assert!(got.len() >= want, "cut at {cut}: {} < {want}", got.len());
+        }
+    }
+    assert_eq!(previous, full.len());
+}
+
+#[test]
+#[allow(clippy::print_stderr)]
+fn a_150_stone_run_with_a_collapse_stays_a_few_megabytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    let n = 150;
+    let mut rec = RunRecorder::create(&path, &meta(n)).unwrap();
+    for i in 0..n as u32 {
+        let mesh = pebble(0.08, 21, 25, u64::from(i));
+        assert_eq!(mesh.triangles.len(), 1000);
+        rec.add_stone_mesh(StoneId(i), &format!("pebble_{i:03}"), &mesh);
+    }
+    rec.write_scene(&scene()).unwrap();
+    let poses: Vec<_> = (0..n)
+        .map(|i| {
+            pose_of(
+                0.15 * (i % 10) as f64,
+                0.0,
+                0.06 + 0.1 * (i / 10) as f64,
+                i as f64,
+            )
+        })
+        .collect();
+    for (i, p) in poses.iter().enumerate() {
+        rec.on_step(&step(i, i as u32, Some(*p), None, i + 1));
+    }
+    let plan_size = std::fs::metadata(&path).unwrap().len();
+    // A 5 s collapse recorded at 240 Hz: every stone slides and tumbles, faster and faster.
+    for f in 0..=1200 {
+        let t = f as f64 / 240.0;
+        let frame: Vec<_> = poses
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let k = 0.2 + 0.01 * i as f64;
+                let shift = Isometry3::from_parts(
+                    Translation3::new(0.5 * k * t * t, 0.0, -0.2 * k * t * t),
+                    UnitQuaternion::from_euler_angles(k * t, 0.0, 0.0),
+                );
+                (StoneId(i as u32), shift * p, k * t * 1.1)
+            })
+            .collect();
+        rec.settle_frame(t, &frame).unwrap();
+    }
+    rec.finish().unwrap();
+    let size = std::fs::metadata(&path).unwrap().len();
+    eprintln!(
+        "150 stones × 1000 triangles: {:.2} MB after planning, {:.2} MB with a 5 s collapse",
+        plan_size as f64 / 1e6,
+        size as f64 / 1e6
+    );
+    assert!(plan_size < 6_000_000, "planning part {plan_size} bytes");
+    assert!(size < 12_000_000, "whole file {size} bytes");
+    let bytes = std::fs::read(&path).unwrap();
+    let mut per_topic: std::collections::BTreeMap<String, (usize, usize)> = Default::default();
+    for m in stream(&bytes) {
+        let e = per_topic.entry(m.channel.topic.clone()).or_default();
+        e.0 += 1;
+        e.1 += m.data.len();
+    }
+    eprintln!("messages and uncompressed bytes per topic: {per_topic:?}");
+    assert_eq!(
+        stream(&bytes).len() as u64,
+        mcap::Summary::read(&bytes)
+            .unwrap()
+            .unwrap()
+            .stats
+            .unwrap()
+            .message_count
+    );
+}

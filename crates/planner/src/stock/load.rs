@@ -1,0 +1,297 @@
+//! Loading a stock of stones from a folder or glob of mesh files.
+
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+
+use super::error::{LoadProblem, StockError, StoneLoadError};
+use super::io::read_mesh;
+use crate::stone::{Stone, StoneId};
+
+/// Where a stock's meshes are and what unit they are in.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StockSource {
+    /// A folder (every `.ply` and `.obj` file directly in it, extension case-insensitive), a glob
+    /// pattern such as `stones/*.ply` (every file it matches), or the path of a single file.
+    pub pattern: String,
+    /// Multiplies the files' coordinates to give metres (0.01 for centimetres).
+    pub scale: f64,
+}
+
+/// The result of [`load_stock`]: the stones that loaded and the files that did not.
+#[derive(Debug)]
+pub struct LoadedStock {
+    /// Loaded stones, in file path order; `stones[k].id == StoneId(k)`.
+    pub stones: Vec<Stone>,
+    /// Files that could not be made into stones, in file path order.
+    pub rejected: Vec<StoneLoadError>,
+}
+
+impl LoadedStock {
+    /// The stones, or an error if any file was rejected (the CLI's `--strict`).
+    ///
+    /// # Errors
+    /// [`StockError::Rejected`] naming the first rejected file.
+    pub fn into_strict(self) -> Result<Vec<Stone>, StockError> {
+        let total = self.stones.len() + self.rejected.len();
+        let count = self.rejected.len();
+        match self.rejected.into_iter().next() {
+            None => Ok(self.stones),
+            Some(first) => Err(StockError::Rejected {
+                count,
+                total,
+                first: Box::new(first),
+            }),
+        }
+    }
+
+    /// The summed volume of the loaded stones, cubic metres.
+    #[must_use]
+    pub fn total_volume(&self) -> f64 {
+        self.stones.iter().map(Stone::volume).sum()
+    }
+}
+
+/// Loads every mesh file of `source` as a [`Stone`] (scaled to metres, validated, in its
+/// canonical frame; see [`Stone::from_mesh`]).
+///
+/// Files are sorted by path and loaded in parallel; the result does not depend on the thread
+/// count. Loaded stones get ids `0, 1, …` in path order, skipping nothing: a rejected file takes
+/// no id. A file that fails does not fail the stock: it is listed in
+/// [`LoadedStock::rejected`]; use [`LoadedStock::into_strict`] to refuse any failure. The stem of
+/// the file name becomes the stone's name.
+///
+/// # Errors
+/// [`StockError::InvalidScale`], [`StockError::NotFound`], [`StockError::Io`] (folder not
+/// listable), [`StockError::BadPattern`], [`StockError::NoMatch`] (no mesh file), and
+/// [`StockError::Rejected`] when not a single file loads.
+pub fn load_stock(source: &StockSource) -> Result<LoadedStock, StockError> {
+    if !(source.scale.is_finite() && source.scale > 0.0) {
+        return Err(StockError::InvalidScale {
+            scale: source.scale,
+        });
+    }
+    let files = stock_files(&source.pattern)?;
+    let results: Vec<Result<Stone, StoneLoadError>> = files
+        .par_iter()
+        .map(|path| load_one(path, source.scale))
+        .collect();
+    let total = results.len();
+    let mut stones = Vec::with_capacity(total);
+    let mut rejected = Vec::new();
+    for r in results {
+        match r {
+            Ok(mut stone) => {
+                stone.id = StoneId(stones.len() as u32);
+                stones.push(stone);
+            }
+            Err(e) => rejected.push(e),
+        }
+    }
+    if stones.is_empty() {
+        let count = rejected.len();
+        let mut rejected = rejected.into_iter();
+        if let Some(first) = rejected.next() {
+            return Err(StockError::Rejected {
+                count,
+                total,
+                first: Box::new(first),
+            });
+        }
+        return Ok(LoadedStock {
+            stones,
+            rejected: Vec::new(),
+        });
+    }
+    Ok(LoadedStock { stones, rejected })
+}
+
+fn load_one(path: &Path, scale: f64) -> Result<Stone, StoneLoadError> {
+    let mesh = read_mesh(path)?;
+    let name = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    Stone::from_mesh(StoneId(0), name, path.to_path_buf(), scale, mesh).map_err(|e| {
+        StoneLoadError {
+            path: path.to_path_buf(),
+            problem: LoadProblem::Stone(e),
+        }
+    })
+}
+
+fn is_mesh_file(path: &Path) -> bool {
+    path.extension().is_some_and(|e| {
+        let e = e.to_string_lossy().to_ascii_lowercase();
+        e == "ply" || e == "obj"
+    })
+}
+
+/// The files a stock pattern names, sorted by path.
+fn stock_files(pattern: &str) -> Result<Vec<PathBuf>, StockError> {
+    let path = Path::new(pattern);
+    let mut files = if path.is_dir() {
+        let entries = std::fs::read_dir(path).map_err(|source| StockError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let mut files = Vec::new();
+        for entry in entries {
+            let entry = entry.map_err(|source| StockError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
+            let p = entry.path();
+            if p.is_file() && is_mesh_file(&p) {
+                files.push(p);
+            }
+        }
+        files
+    } else if pattern.contains(['*', '?', '[']) {
+        let paths = glob::glob(pattern).map_err(|e| StockError::BadPattern {
+            pattern: pattern.to_string(),
+            message: e.to_string(),
+        })?;
+        let mut files = Vec::new();
+        for entry in paths {
+            let p = entry.map_err(|e| StockError::Io {
+                path: e.path().to_path_buf(),
+                source: e.into(),
+            })?;
+            if p.is_file() {
+                files.push(p);
+            }
+        }
+        files
+    } else if path.is_file() {
+        vec![path.to_path_buf()]
+    } else {
+        return Err(StockError::NotFound {
+            path: path.to_path_buf(),
+        });
+    };
+    if files.is_empty() {
+        return Err(StockError::NoMatch {
+            pattern: pattern.to_string(),
+        });
+    }
+    files.sort();
+    Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::fixtures::box_mesh;
+    use crate::stock::io::write_ply_binary;
+
+    fn limestone_dir() -> PathBuf {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/stones/limestone-132");
+        assert!(
+            dir.is_dir(),
+            "the limestone-132 stock is missing: expected it at {} (see METHOD.md, 'Stone stock')",
+            dir.display()
+        );
+        dir
+    }
+
+    #[test]
+    fn loads_all_limestones() {
+        let dir = limestone_dir();
+        let stock = load_stock(&StockSource {
+            pattern: dir.to_string_lossy().into_owned(),
+            scale: 0.01,
+        })
+        .unwrap();
+        assert!(stock.rejected.is_empty(), "{:?}", stock.rejected);
+        assert_eq!(stock.stones.len(), 132);
+        let volume = stock.total_volume();
+        assert!((volume - 0.0917).abs() < 0.0005, "total volume {volume}");
+        let mut largest = Vec::new();
+        for (k, s) in stock.stones.iter().enumerate() {
+            assert_eq!(s.id, StoneId(k as u32));
+            let d = s.dimensions();
+            assert!(d.x >= d.y && d.y >= d.z, "{}: {d}", s.name);
+            assert!(s.mass.center_of_mass.coords.norm() < 1e-9);
+            largest.push(d.x);
+            if k > 0 {
+                assert!(stock.stones[k - 1].source < s.source);
+            }
+        }
+        largest.sort_by(f64::total_cmp);
+        // SOURCE.md: largest dimension 9.8 to 34.7 cm, median 17.3 cm (measured along principal
+        // axes here, so allow a little slack).
+        assert!(largest[0] > 0.09 && largest[131] < 0.36, "{largest:?}");
+        let median = 0.5 * (largest[65] + largest[66]);
+        assert!((median - 0.173).abs() < 0.01, "median {median}");
+        // The glob form finds the same files.
+        let glob = load_stock(&StockSource {
+            pattern: format!("{}/*.obj", dir.display()),
+            scale: 0.01,
+        })
+        .unwrap();
+        assert_eq!(glob.stones.len(), 132);
+        assert_eq!(glob.stones[7].source, stock.stones[7].source);
+        assert_eq!(glob.stones[7].mesh, stock.stones[7].mesh);
+    }
+
+    #[test]
+    fn partial_failure_is_reported() {
+        let dir = tempfile::tempdir().unwrap();
+        write_ply_binary(&dir.path().join("b.ply"), &box_mesh([0.0; 3], [1.0, 2.0, 3.0])).unwrap();
+        let mut open = box_mesh([0.0; 3], [1.0; 3]);
+        open.triangles.pop();
+        write_ply_binary(&dir.path().join("a.ply"), &open).unwrap();
+        std::fs::write(dir.path().join("c.obj"), "v 0 0 0\nf 1 2\n").unwrap();
+        std::fs::write(dir.path().join("notes.txt"), "ignored").unwrap();
+        let source = StockSource {
+            pattern: dir.path().to_string_lossy().into_owned(),
+            scale: 0.5,
+        };
+        let stock = load_stock(&source).unwrap();
+        assert_eq!(stock.stones.len(), 1);
+        assert_eq!(stock.stones[0].id, StoneId(0));
+        assert_eq!(stock.stones[0].name, "b");
+        assert!((stock.stones[0].volume() - 0.75).abs() < 1e-12);
+        let messages: Vec<String> = stock.rejected.iter().map(ToString::to_string).collect();
+        assert_eq!(messages.len(), 2);
+        assert_eq!(
+            messages[0],
+            format!("{}: not closed (3 open edges)", dir.path().join("a.ply").display())
+        );
+        assert!(messages[1].ends_with("c.obj: malformed OBJ, line 2: face has only 2 corners"));
+        let err = stock.into_strict().unwrap_err();
+        assert!(err.to_string().starts_with("2 of 3 stone files failed"), "{err}");
+    }
+
+    #[test]
+    fn stock_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let src = |pattern: String, scale| StockSource { pattern, scale };
+        let d = dir.path().to_string_lossy().into_owned();
+        assert!(matches!(
+            load_stock(&src(d.clone(), 1.0)),
+            Err(StockError::NoMatch { .. })
+        ));
+        assert!(matches!(
+            load_stock(&src(d.clone(), 0.0)),
+            Err(StockError::InvalidScale { .. })
+        ));
+        assert!(matches!(
+            load_stock(&src(format!("{d}/missing"), 1.0)),
+            Err(StockError::NotFound { .. })
+        ));
+        assert!(matches!(
+            load_stock(&src(format!("{d}/*.ply"), 1.0)),
+            Err(StockError::NoMatch { .. })
+        ));
+        assert!(matches!(
+            load_stock(&src(format!("{d}/[*.ply"), 1.0)),
+            Err(StockError::BadPattern { .. })
+        ));
+        std::fs::write(dir.path().join("x.obj"), "garbage\n").unwrap();
+        let err = load_stock(&src(d, 1.0)).unwrap_err();
+        assert!(matches!(err, StockError::Rejected { count: 1, total: 1, .. }), "{err}");
+        assert!(err.to_string().contains("x.obj: mesh has no faces"), "{err}");
+    }
+}

@@ -1,0 +1,172 @@
+//! The paper's arches: a stacking region between an inner profile and a rectangular exterior.
+
+use std::f64::consts::PI;
+
+use cairn_voxel::{BitGrid, ExtrudedProfile, GridSpec, rasterize_solid, rasterize_surface};
+use nalgebra::{Point2, Point3};
+
+use crate::design_space::DesignSpace;
+use crate::error::PlanError;
+use crate::settle::Ground;
+use crate::structure::{Completion, Structure, box_ground_mesh, positive};
+
+/// The inner profile of an arch.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ArchProfile {
+    /// A semicircle over the span (ArchRound).
+    Round,
+    /// A triangle over the span with these base angles in degrees (ArchTri50/60/70).
+    Triangle {
+        /// Base angle θ, degrees; the apex is at height span/2·tan θ.
+        base_angle_deg: f64,
+    },
+}
+
+/// Parameters of an arch (METHOD.md defaults in brackets).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArchParams {
+    /// The inner profile.
+    pub profile: ArchProfile,
+    /// Inner span along x, metres [0.8].
+    pub span: f64,
+    /// Thickness at each base along x, metres [0.2].
+    pub base_thickness: f64,
+    /// Height of the exterior rectangle's top above the inner profile's apex, metres [0.2].
+    pub crown_height: f64,
+    /// Depth along y, metres [0.2].
+    pub depth: f64,
+    /// Number of line segments of a round profile (more is smoother).
+    pub arc_segments: usize,
+}
+
+impl ArchParams {
+    /// Height of the inner profile's apex above the ground, metres.
+    pub fn apex_height(&self) -> f64 {
+        match self.profile {
+            ArchProfile::Round => self.span / 2.0,
+            ArchProfile::Triangle { base_angle_deg } => {
+                self.span / 2.0 * base_angle_deg.to_radians().tan()
+            }
+        }
+    }
+
+    /// The inner profile as a closed polygon in the x-z plane, closed one voxel below the ground
+    /// so that the opening under it is boundary too.
+    fn inner_polygon(&self, below: f64) -> Vec<Point2<f64>> {
+        let half = self.span / 2.0;
+        let mut polygon = vec![Point2::new(half, below)];
+        match self.profile {
+            ArchProfile::Round => {
+                let n = self.arc_segments.max(8);
+                polygon.extend((0..=n).map(|idx| {
+                    let angle = PI * idx as f64 / n as f64;
+                    Point2::new(half * angle.cos(), half * angle.sin())
+                }));
+            }
+            ArchProfile::Triangle { .. } => {
+                polygon.push(Point2::new(half, 0.0));
+                polygon.push(Point2::new(0.0, self.apex_height()));
+                polygon.push(Point2::new(-half, 0.0));
+            }
+        }
+        polygon.push(Point2::new(-half, below));
+        polygon
+    }
+}
+
+/// Builds an arch: the stacking region lies between the inner profile and the rectangle
+/// x ∈ [−span/2 − base, span/2 + base], z ∈ [0, apex + crown], y ∈ [0, depth]. The ground is
+/// z < 0 outside the opening; the inner profile is both boundary and guiding surface. The run is
+/// complete when one connected contact graph joins both bases.
+///
+/// # Errors
+/// [`PlanError::InvalidParameter`] for impossible sizes or angles, [`PlanError::Voxel`] for a grid
+/// too large.
+pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError> {
+    positive("planner.voxel_size", voxel_size)?;
+    positive("structure.span", params.span)?;
+    positive("structure.base_thickness", params.base_thickness)?;
+    positive("structure.crown_height", params.crown_height)?;
+    positive("structure.depth", params.depth)?;
+    if let ArchProfile::Triangle { base_angle_deg } = params.profile {
+        if !(base_angle_deg > 0.0 && base_angle_deg < 90.0) {
+            return Err(PlanError::InvalidParameter {
+                name: "structure.base_angle_deg",
+                reason: format!("must lie strictly between 0 and 90 degrees, got {base_angle_deg}"),
+            });
+        }
+    }
+    let min_side = params.base_thickness.min(params.depth).min(params.crown_height);
+    if voxel_size * 2.0 > min_side {
+        return Err(PlanError::InvalidParameter {
+            name: "planner.voxel_size",
+            reason: format!("{voxel_size} m is more than half the arch's thinnest part ({min_side} m)"),
+        });
+    }
+    let half_outer = params.span / 2.0 + params.base_thickness;
+    let top = params.apex_height() + params.crown_height;
+    let tau = voxel_size;
+    let cells = |extent: f64| (extent / tau - 1e-9).ceil() as usize + 2;
+    let dims = [cells(2.0 * half_outer), cells(params.depth), cells(top)];
+    let spec = GridSpec::new(Point3::new(-half_outer - tau, -tau, -tau), tau, dims)?;
+
+    let mut ground = BitGrid::new(spec);
+    let mut left = BitGrid::new(spec);
+    let mut right = BitGrid::new(spec);
+    let mut boundary = BitGrid::new(spec);
+    let half = params.span / 2.0;
+    let [nx, ny, nz] = dims;
+    for i in 0..nx {
+        for j in 0..ny {
+            for k in 0..nz {
+                let c = spec.center([i, j, k]);
+                let outside = c.x.abs() > half_outer || c.y < 0.0 || c.y > params.depth || c.z > top;
+                if c.z < 0.0 && c.x.abs() > half {
+                    ground.set([i, j, k], true);
+                    if c.x < 0.0 { left.set([i, j, k], true) } else { right.set([i, j, k], true) }
+                } else if outside {
+                    boundary.set([i, j, k], true);
+                }
+            }
+        }
+    }
+    // The extrusion runs past both y faces so its end caps are outside the grid.
+    let inner = ExtrudedProfile {
+        polygon: params.inner_polygon(-2.0 * tau),
+        y_min: -1.0 - params.depth,
+        y_max: 1.0 + 2.0 * params.depth,
+    };
+    rasterize_solid(&mut boundary, &inner);
+    let mut guide = BitGrid::new(spec);
+    rasterize_surface(&mut guide, &inner);
+    let below_ground: Vec<[usize; 3]> =
+        guide.iter_ones().filter(|&v| spec.center(v).z < 0.0).collect();
+    for v in below_ground {
+        guide.set(v, false);
+    }
+    let slice_area = (0..nz)
+        .map(|k| {
+            let z = spec.center([0, 0, k]).z;
+            let inner_width = match params.profile {
+                _ if z < 0.0 || z > top => return 0.0,
+                ArchProfile::Round => 2.0 * (half * half - z * z).max(0.0).sqrt(),
+                ArchProfile::Triangle { .. } => 2.0 * half * (1.0 - z / params.apex_height()).max(0.0),
+            };
+            (2.0 * half_outer - inner_width) * params.depth
+        })
+        .collect();
+    let big = 10.0 * half_outer;
+    let ground_meshes = vec![
+        box_ground_mesh([-big, -big, -1.0], [-half, big, 0.0])?,
+        box_ground_mesh([half, -big, -1.0], [big, big, 0.0])?,
+    ];
+    Ok(Structure {
+        kind: "arch",
+        space: DesignSpace::new(ground, boundary, guide),
+        ground: Ground { plane_z: None, meshes: ground_meshes },
+        layers: Vec::new(),
+        slice_area,
+        base_z: 0.0,
+        completion: Completion::ArchClosure { left, right },
+    })
+}

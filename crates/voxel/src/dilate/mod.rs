@@ -1,0 +1,2 @@
+//! Morphological operations.
+pub(crate) mod dilate_vertical;

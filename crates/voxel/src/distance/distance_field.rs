@@ -1,0 +1,237 @@
+//! Exact Euclidean distance transform.
+
+use rayon::prelude::*;
+
+use crate::{BitGrid, FieldGrid};
+
+/// "No site" marker for squared distances (voxel units²).
+const NONE: i64 = i64::MAX;
+
+/// The exact Euclidean distance field of `bits`: `D(v) = τ · min over set voxels w of ‖v − w‖`
+/// (metres, τ the voxel size), measured between voxel centres; 0 on set voxels and
+/// `f32::INFINITY` everywhere when no voxel is set.
+///
+/// Separable Felzenszwalb–Huttenlocher lower-envelope passes along z, y and x on exact integer
+/// squared distances; each value is rounded to `f32` once at the end. Parallel over lines with
+/// rayon; the result does not depend on the thread count.
+pub fn distance_field(bits: &BitGrid) -> FieldGrid {
+    let spec = *bits.spec();
+    let [nx, ny, nz] = spec.dims;
+    if bits.is_empty() {
+        return FieldGrid::new(spec, f32::INFINITY);
+    }
+    let plane = ny * nz;
+    // Pass 1, along z: squared distance to the nearest set voxel in the column.
+    let mut d2 = vec![NONE; nx * ny * nz];
+    d2.par_chunks_mut(nz).enumerate().for_each(|(col, out)| {
+        let words = bits.column(col / ny, col % ny);
+        let on = |k: usize| (words[k / 64] >> (k % 64)) & 1 == 1;
+        let mut last: Option<usize> = None;
+        for k in 0..nz {
+            if on(k) {
+                last = Some(k);
+            }
+            if let Some(l) = last {
+                let d = (k - l) as i64;
+                out[k] = d * d;
+            }
+        }
+        let mut next: Option<usize> = None;
+        for k in (0..nz).rev() {
+            if on(k) {
+                next = Some(k);
+            }
+            if let Some(n) = next {
+                let d = (n - k) as i64;
+                out[k] = out[k].min(d * d);
+            }
+        }
+    });
+    // Pass 2, along y: within each x-plane, lines over j for each k.
+    d2.par_chunks_mut(plane).for_each_init(
+        || Scratch::new(ny.max(nx)),
+        |s, p| {
+            for k in 0..nz {
+                for j in 0..ny {
+                    s.f[j] = p[j * nz + k];
+                }
+                s.envelope(ny);
+                for j in 0..ny {
+                    p[j * nz + k] = s.out[j];
+                }
+            }
+        },
+    );
+    // Pass 3, along x: per y-slab, gather (i, k), transform, then scatter.
+    let slabs: Vec<Vec<i64>> = (0..ny)
+        .into_par_iter()
+        .map_init(
+            || Scratch::new(ny.max(nx)),
+            |s, j| {
+                let mut slab = vec![0i64; nx * nz];
+                for i in 0..nx {
+                    slab[i * nz..(i + 1) * nz].copy_from_slice(&d2[i * plane + j * nz..][..nz]);
+                }
+                for k in 0..nz {
+                    for i in 0..nx {
+                        s.f[i] = slab[i * nz + k];
+                    }
+                    s.envelope(nx);
+                    for i in 0..nx {
+                        slab[i * nz + k] = s.out[i];
+                    }
+                }
+                slab
+            },
+        )
+        .collect();
+    let tau = spec.voxel_size;
+    let mut values = vec![0f32; nx * ny * nz];
+    values.par_chunks_mut(plane).enumerate().for_each(|(i, p)| {
+        for (j, slab) in slabs.iter().enumerate() {
+            for k in 0..nz {
+                let q = slab[i * nz + k];
+                p[j * nz + k] = if q == NONE {
+                    f32::INFINITY
+                } else {
+                    (tau * (q as f64).sqrt()) as f32
+                };
+            }
+        }
+    });
+    FieldGrid::from_values(spec, values)
+}
+
+/// Buffers of one 1D lower-envelope transform.
+struct Scratch {
+    f: Vec<i64>,
+    out: Vec<i64>,
+    v: Vec<usize>,
+}
+
+impl Scratch {
+    fn new(n: usize) -> Self {
+        Self {
+            f: vec![0; n],
+            out: vec![0; n],
+            v: vec![0; n],
+        }
+    }
+
+    /// `out[q] = min_p (q − p)² + f[p]` over the first `n` entries (sites with `f = NONE` are
+    /// skipped; `out = NONE` when there is none).
+    fn envelope(&mut self, n: usize) {
+        let f = &self.f;
+        let v = &mut self.v;
+        // Does parabola at q (value fq) hide the envelope's last parabola p before it starts?
+        // Intersection of parabolas at p < q: s = ((fq + q²) − (fp + p²)) / (2(q − p)).
+        let inter_num = |p: usize, q: usize| -> i64 {
+            let (p2, q2) = ((p * p) as i64, (q * q) as i64);
+            (f[q] + q2) - (f[p] + p2)
+        };
+        let mut m = 0usize; // number of parabolas in the envelope
+        // boundary z[m] of parabola m: stored implicitly via intersections recomputed on demand
+        for q in 0..n {
+            if f[q] == NONE {
+                continue;
+            }
+            while m >= 2 {
+                // s(v[m-1], q) <= s(v[m-2], v[m-1])  =>  drop v[m-1]
+                let (a, b) = (v[m - 2], v[m - 1]);
+                let lhs = i128::from(inter_num(b, q)) * (2 * (b - a)) as i128;
+                let rhs = i128::from(inter_num(a, b)) * (2 * (q - b)) as i128;
+                if lhs <= rhs {
+                    m -= 1;
+                } else {
+                    break;
+                }
+            }
+            v[m] = q;
+            m += 1;
+        }
+        if m == 0 {
+            self.out[..n].fill(NONE);
+            return;
+        }
+        let mut c = 0usize;
+        for q in 0..n {
+            // advance while the next parabola is at least as low at q
+            while c + 1 < m {
+                let (a, b) = (v[c], v[c + 1]);
+                let da = (q as i64 - a as i64).pow(2) + f[a];
+                let db = (q as i64 - b as i64).pow(2) + f[b];
+                if db <= da {
+                    c += 1;
+                } else {
+                    break;
+                }
+            }
+            self.out[q] = (q as i64 - v[c] as i64).pow(2) + f[v[c]];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::GridSpec;
+    use nalgebra::Point3;
+    use proptest::prelude::*;
+
+    fn brute(bits: &BitGrid) -> Vec<f32> {
+        let spec = bits.spec();
+        let ones: Vec<_> = bits.iter_ones().collect();
+        let [nx, ny, nz] = spec.dims;
+        let mut out = Vec::new();
+        for i in 0..nx {
+            for j in 0..ny {
+                for k in 0..nz {
+                    let best = ones
+                        .iter()
+                        .map(|w| {
+                            let d = |a: usize, b: usize| (a as i64 - b as i64).pow(2);
+                            d(i, w[0]) + d(j, w[1]) + d(k, w[2])
+                        })
+                        .min();
+                    out.push(match best {
+                        Some(q) => (spec.voxel_size * (q as f64).sqrt()) as f32,
+                        None => f32::INFINITY,
+                    });
+                }
+            }
+        }
+        out
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        #[test]
+        fn equals_brute_force(
+            dims in (1usize..9, 1usize..9, 1usize..80),
+            density in 0.0f64..0.2,
+            seed in any::<u64>(),
+        ) {
+            let spec = GridSpec::new(Point3::new(0.1, 0.2, 0.3), 0.01, [dims.0, dims.1, dims.2]).unwrap();
+            let mut g = BitGrid::new(spec);
+            let mut x = seed | 1;
+            for i in 0..dims.0 { for j in 0..dims.1 { for k in 0..dims.2 {
+                x ^= x << 13; x ^= x >> 7; x ^= x << 17;
+                if (x % 10_000) as f64 / 10_000.0 < density { g.set([i, j, k], true); }
+            }}}
+            let d = distance_field(&g);
+            prop_assert_eq!(d.values(), &brute(&g)[..]);
+        }
+    }
+
+    #[test]
+    fn empty_and_single() {
+        let spec = GridSpec::new(Point3::origin(), 0.5, [3, 4, 5]).unwrap();
+        let g = BitGrid::new(spec);
+        assert!(distance_field(&g).values().iter().all(|v| v.is_infinite()));
+        let mut g = BitGrid::new(spec);
+        g.set([0, 0, 0], true);
+        let d = distance_field(&g);
+        assert_eq!(d.get([0, 0, 0]), 0.0);
+        assert_eq!(d.get([2, 3, 4]), (0.5 * 29f64.sqrt()) as f32);
+    }
+}

@@ -1,0 +1,2 @@
+//! Distance fields.
+pub(crate) mod distance_field;

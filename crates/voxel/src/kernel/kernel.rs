@@ -1,0 +1,184 @@
+//! The posed stone's local voxel grid (METHOD.md tensor S).
+
+use nalgebra::{Isometry3, Point3};
+
+use crate::rasterize::rasterize_trimesh::rasterize_posed;
+use crate::{BitGrid, GridSpec, VoxelError};
+
+/// One z-run `[z0, z1)` of set voxels in kernel column `(a, b)`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Run {
+    pub(crate) a: u32,
+    pub(crate) b: u32,
+    pub(crate) z0: u32,
+    pub(crate) z1: u32,
+}
+
+/// A posed stone rasterized on its own local grid (METHOD.md's tensor S).
+///
+/// The kernel's grid starts at [`Kernel::origin`] (the minimum corner of the posed mesh's bounding
+/// box, metres, in the posed frame) and has [`Kernel::dims`] voxels of edge [`Kernel::voxel_size`]
+/// (τ, metres). Kernel voxel `u` is set iff its centre `origin + (u + 0.5)·τ` is inside the stone.
+///
+/// **Placement convention.** A kernel placed at grid position `v` (a voxel index of the design
+/// grid) puts kernel voxel `u` on grid voxel `v + u`. The rigid motion from the posed frame to the
+/// world is then the translation `grid.origin + v·τ − kernel.origin()`: a posed point `p` lands at
+/// `p − kernel.origin() + grid.origin + v·τ` (coordinates, metres).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Kernel {
+    bits: BitGrid,
+    runs: Vec<Run>,
+    n_voxels: usize,
+}
+
+impl Kernel {
+    /// Rasterizes the closed mesh `(vertices, triangles)` (mesh frame, metres) posed by `pose`.
+    ///
+    /// The kernel's origin is the minimum corner of the posed vertices' bounding box, its dims are
+    /// `⌈extent/τ⌉` (at least 1) per axis, and a voxel is set iff its centre is inside the posed
+    /// mesh (same rule as [`crate::rasterize_trimesh`]).
+    ///
+    /// # Errors
+    /// [`VoxelError::EmptyMesh`], [`VoxelError::VertexIndexOutOfRange`],
+    /// [`VoxelError::NonFiniteVertex`], [`VoxelError::InvalidVoxelSize`],
+    /// [`VoxelError::TooLarge`], and [`VoxelError::EmptyKernel`] when no voxel centre is inside.
+    pub fn from_trimesh(
+        vertices: &[Point3<f64>],
+        triangles: &[[u32; 3]],
+        pose: &Isometry3<f64>,
+        voxel_size: f64,
+    ) -> Result<Kernel, VoxelError> {
+        if vertices.is_empty() || triangles.is_empty() {
+            return Err(VoxelError::EmptyMesh);
+        }
+        if !(voxel_size.is_finite() && voxel_size > 0.0) {
+            return Err(VoxelError::InvalidVoxelSize { voxel_size });
+        }
+        let posed: Vec<Point3<f64>> = vertices.iter().map(|v| pose * v).collect();
+        let mut lo = Point3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);
+        let mut hi = Point3::new(f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+        for (index, p) in posed.iter().enumerate() {
+            if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+                return Err(VoxelError::NonFiniteVertex { index });
+            }
+            lo = lo.inf(p);
+            hi = hi.sup(p);
+        }
+        let dim = |e: f64| -> usize {
+            let n = (e / voxel_size).ceil();
+            if n >= 1.0 {
+                // Saturating: an absurd extent is caught by GridSpec::new.
+                n.min(usize::MAX as f64 / 4.0) as usize
+            } else {
+                1
+            }
+        };
+        let dims = [dim(hi.x - lo.x), dim(hi.y - lo.y), dim(hi.z - lo.z)];
+        let spec = GridSpec::new(lo, voxel_size, dims)?;
+        let mut bits = BitGrid::new(spec);
+        rasterize_posed(&mut bits, &posed, triangles)?;
+        Self::from_bit_grid(bits)
+    }
+
+    /// A kernel from an explicit occupancy grid: its spec gives origin, voxel size and dims.
+    ///
+    /// # Errors
+    /// [`VoxelError::EmptyKernel`] if no voxel is set.
+    pub fn from_bit_grid(bits: BitGrid) -> Result<Kernel, VoxelError> {
+        if bits.is_empty() {
+            return Err(VoxelError::EmptyKernel {
+                voxel_size: bits.spec().voxel_size,
+                dims: bits.spec().dims,
+            });
+        }
+        Ok(Self::from_bits_unchecked(bits))
+    }
+
+    /// A kernel from any grid, possibly empty (half masks of thin kernels).
+    pub(crate) fn from_bits_unchecked(bits: BitGrid) -> Kernel {
+        let [kx, ky, _] = bits.spec().dims;
+        let mut runs = Vec::new();
+        for a in 0..kx {
+            for b in 0..ky {
+                let col = bits.column(a, b);
+                let mut start: Option<usize> = None;
+                let mut k = 0;
+                for (w, &word) in col.iter().enumerate() {
+                    for bit in 0..64 {
+                        k = w * 64 + bit;
+                        let on = (word >> bit) & 1 == 1;
+                        match (on, start) {
+                            (true, None) => start = Some(k),
+                            (false, Some(s)) => {
+                                runs.push(Run {
+                                    a: a as u32,
+                                    b: b as u32,
+                                    z0: s as u32,
+                                    z1: k as u32,
+                                });
+                                start = None;
+                            }
+                            _ => {}
+                        }
+                    }
+                }
+                if let Some(s) = start {
+                    runs.push(Run {
+                        a: a as u32,
+                        b: b as u32,
+                        z0: s as u32,
+                        z1: k as u32 + 1,
+                    });
+                }
+            }
+        }
+        let n_voxels = bits.count_ones();
+        Kernel {
+            bits,
+            runs,
+            n_voxels,
+        }
+    }
+
+    /// Number of voxels of the kernel's bounding grid along x, y, z.
+    pub fn dims(&self) -> [usize; 3] {
+        self.bits.spec().dims
+    }
+
+    /// Minimum corner of the kernel's grid, metres, in the posed frame.
+    pub fn origin(&self) -> Point3<f64> {
+        self.bits.spec().origin
+    }
+
+    /// Voxel edge length τ, metres.
+    pub fn voxel_size(&self) -> f64 {
+        self.bits.spec().voxel_size
+    }
+
+    /// Whether kernel voxel `u` is part of the stone. Panics if `u` is outside [`Kernel::dims`].
+    pub fn get(&self, u: [usize; 3]) -> bool {
+        self.bits.get(u)
+    }
+
+    /// Number of set voxels (the stone's volume is `n_voxels()·τ³`).
+    pub fn n_voxels(&self) -> usize {
+        self.n_voxels
+    }
+
+    /// The set voxels `u`, in linear order.
+    pub fn iter_ones(&self) -> impl Iterator<Item = [usize; 3]> + '_ {
+        self.runs
+            .iter()
+            .flat_map(|r| (r.z0..r.z1).map(move |k| [r.a as usize, r.b as usize, k as usize]))
+    }
+
+    /// The kernel as an occupancy grid (its spec is the kernel's local grid).
+    pub fn bits(&self) -> &BitGrid {
+        &self.bits
+    }
+
+    /// The z-runs of set voxels, ordered by column `(a, b)` then z.
+    pub(crate) fn runs(&self) -> &[Run] {
+        &self.runs
+    }
+}

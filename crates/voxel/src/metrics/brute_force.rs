@@ -1,0 +1,207 @@
+//! Test-only direct implementations of METHOD.md's definitions, and random design spaces.
+
+use nalgebra::Point3;
+
+use crate::{
+    BitGrid, Candidate, FieldGrid, GridSpec, HalfMask, Kernel, MetricMaps, Weights,
+    dilate_vertical, distance_field,
+};
+
+/// Owned design-space tensors.
+pub(crate) struct Space {
+    pub(crate) ground: BitGrid,
+    pub(crate) boundary: BitGrid,
+    pub(crate) dilated: BitGrid,
+    pub(crate) dg: FieldGrid,
+    pub(crate) db: FieldGrid,
+    pub(crate) du: Option<FieldGrid>,
+}
+
+impl Space {
+    pub(crate) fn inputs(&self) -> crate::MetricInputs<'_> {
+        crate::MetricInputs {
+            ground: &self.ground,
+            boundary: &self.boundary,
+            ground_dilated: &self.dilated,
+            dist_ground: &self.dg,
+            dist_boundary: &self.db,
+            dist_guide: self.du.as_ref(),
+        }
+    }
+}
+
+/// Deterministic xorshift generator.
+pub(crate) struct Rng(pub(crate) u64);
+
+impl Rng {
+    pub(crate) fn next(&mut self) -> u64 {
+        let mut x = self.0 | 1;
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        self.0 = x;
+        x
+    }
+    pub(crate) fn unit(&mut self) -> f64 {
+        (self.next() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    pub(crate) fn below(&mut self, n: usize) -> usize {
+        (self.next() % n as u64) as usize
+    }
+}
+
+/// A random design space: `terrain` picks a height-field ground (else random voxels), sparse
+/// random boundary voxels, and an optional random guide.
+pub(crate) fn random_space(dims: [usize; 3], rng: &mut Rng, terrain: bool, guide: bool) -> Space {
+    let spec = GridSpec::new(Point3::new(-0.3, 0.2, 0.0), 0.01, dims).unwrap();
+    let mut ground = BitGrid::new(spec);
+    let mut boundary = BitGrid::new(spec);
+    let mut u = BitGrid::new(spec);
+    let density = rng.unit() * 0.3;
+    for i in 0..dims[0] {
+        for j in 0..dims[1] {
+            // Gentle terrain: a base height and ±1 voxel of roughness.
+            let h = dims[2] / 4 + rng.below(2);
+            for k in 0..dims[2] {
+                let g = if terrain { k < h } else { rng.unit() < density };
+                ground.set([i, j, k], g);
+                if rng.unit() < 0.03 {
+                    boundary.set([i, j, k], true);
+                }
+                if guide && rng.unit() < 0.05 {
+                    u.set([i, j, k], true);
+                }
+            }
+        }
+    }
+    let dilated = dilate_vertical(&ground);
+    let (dg, db) = (distance_field(&ground), distance_field(&boundary));
+    let du = guide.then(|| distance_field(&u));
+    Space {
+        ground,
+        boundary,
+        dilated,
+        dg,
+        db,
+        du,
+    }
+}
+
+/// A random non-empty kernel of the given dims: a random blob, sometimes with holes.
+pub(crate) fn random_kernel(dims: [usize; 3], rng: &mut Rng) -> Kernel {
+    let spec = GridSpec::new(Point3::new(0.01, -0.02, 0.03), 0.01, dims).unwrap();
+    let mut b = BitGrid::new(spec);
+    let p = 0.3 + 0.7 * rng.unit();
+    for i in 0..dims[0] {
+        for j in 0..dims[1] {
+            for k in 0..dims[2] {
+                if rng.unit() < p {
+                    b.set([i, j, k], true);
+                }
+            }
+        }
+    }
+    if b.is_empty() {
+        b.set(
+            [rng.below(dims[0]), rng.below(dims[1]), rng.below(dims[2])],
+            true,
+        );
+    }
+    Kernel::from_bit_grid(b).unwrap()
+}
+
+/// METHOD.md's maps by a direct loop over positions and kernel voxels.
+pub(crate) fn brute_maps(s: &Space, kernel: &Kernel) -> MetricMaps {
+    let [nx, ny, nz] = s.ground.spec().dims;
+    let kd = kernel.dims();
+    let dims = [
+        (nx + 1).saturating_sub(kd[0]),
+        (ny + 1).saturating_sub(kd[1]),
+        (nz + 1).saturating_sub(kd[2]),
+    ];
+    let mut m = MetricMaps {
+        dims,
+        o_g: vec![],
+        o_b: vec![],
+        p_g: vec![],
+        p_b: vec![],
+        p_u: s.du.as_ref().map(|_| vec![]),
+        contact: Default::default(),
+    };
+    let ones: Vec<[usize; 3]> = (0..kd[0])
+        .flat_map(|a| (0..kd[1]).flat_map(move |b| (0..kd[2]).map(move |c| [a, b, c])))
+        .filter(|u| kernel.get(*u))
+        .collect();
+    for i in 0..dims[0] {
+        for j in 0..dims[1] {
+            for k in 0..dims[2] {
+                let (mut og, mut ob, mut pg, mut pb, mut pu) = (0, 0, 0.0, 0.0, 0.0);
+                let mut c = [0u32; 4];
+                for u in &ones {
+                    let v = [i + u[0], j + u[1], k + u[2]];
+                    og += u32::from(s.ground.get(v));
+                    ob += u32::from(s.boundary.get(v));
+                    pg += f64::from(s.dg.get(v));
+                    pb += f64::from(s.db.get(v));
+                    if let Some(du) = &s.du {
+                        pu += f64::from(du.get(v));
+                    }
+                    for (n, mask) in HalfMask::ALL.iter().enumerate() {
+                        let half = match mask {
+                            HalfMask::Left => (u[0] as f64 + 0.5) < kd[0] as f64 / 2.0,
+                            HalfMask::Right => (u[0] as f64 + 0.5) > kd[0] as f64 / 2.0,
+                            HalfMask::Front => (u[1] as f64 + 0.5) < kd[1] as f64 / 2.0,
+                            HalfMask::Back => (u[1] as f64 + 0.5) > kd[1] as f64 / 2.0,
+                        };
+                        if half && s.dilated.get(v) {
+                            c[n] += 1;
+                        }
+                    }
+                }
+                m.o_g.push(og);
+                m.o_b.push(ob);
+                m.p_g.push(pg);
+                m.p_b.push(pb);
+                if let Some(p) = &mut m.p_u {
+                    p.push(pu);
+                }
+                for n in 0..4 {
+                    m.contact[n].push(c[n]);
+                }
+            }
+        }
+    }
+    m
+}
+
+/// The feasible set by filtering [`brute_maps`], sorted as the fast path promises.
+pub(crate) fn brute_candidates(s: &Space, kernel: &Kernel, w: &Weights) -> Vec<Candidate> {
+    let m = brute_maps(s, kernel);
+    let [_, py, pz] = m.dims;
+    let mut out = Vec::new();
+    for n in 0..m.o_g.len() {
+        if m.o_g[n] == 0 && m.o_b[n] == 0 && m.contact.iter().all(|c| c[n] >= 1) {
+            let mut objective = w.ground * m.p_g[n] + w.boundary * m.p_b[n];
+            if let Some(u) = &m.p_u {
+                objective += w.guide * u[n];
+            }
+            out.push(Candidate {
+                position: [n / (py * pz), (n / pz) % py, n % pz],
+                objective,
+            });
+        }
+    }
+    out.sort_by(|a, b| {
+        a.objective
+            .total_cmp(&b.objective)
+            .then(a.position[2].cmp(&b.position[2]))
+            .then(a.position[1].cmp(&b.position[1]))
+            .then(a.position[0].cmp(&b.position[0]))
+    });
+    out
+}
+
+/// Relative closeness.
+pub(crate) fn close(a: f64, b: f64) -> bool {
+    a == b || (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1e-300)
+}

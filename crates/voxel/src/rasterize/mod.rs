@@ -1,0 +1,3 @@
+//! Rasterization of meshes and simple solids.
+pub(crate) mod rasterize_shape;
+pub(crate) mod rasterize_trimesh;

@@ -1,0 +1,453 @@
+//! Solid rasterization of closed triangle meshes by vertical ray casting.
+//!
+//! A voxel is set iff its centre is inside the mesh. One vertical ray is cast through the centre
+//! of every `(i, j)` column; each triangle whose projection onto the x-y plane contains the ray
+//! yields one crossing height, and the voxels between the sorted crossings are filled by parity.
+//!
+//! Robustness: vertex coordinates are snapped to a fixed-point lattice of 2⁻¹⁶ voxel (relative
+//! to the grid, with column centres on lattice points), the 2D point-in-triangle test uses exact
+//! integer edge functions, and ties (a ray through an edge or a vertex) are broken by symbolic
+//! perturbation: the voxel centre is treated as the point `(x + ε², y + ε³, z + ε)` for an
+//! infinitesimal ε > 0. Every shared edge is therefore evaluated identically by its two triangles and a ray
+//! crosses a closed surface an even number of times, whatever the alignment. A voxel centre on a
+//! face counts as inside iff the perturbed centre is (a box `[a, b]` whose faces lie on voxel
+//! centres keeps the centres in `[a, b)` along each axis). A column with an odd number of crossings
+//! (open mesh) ignores its last crossing.
+
+use nalgebra::{Isometry3, Point3};
+
+use crate::{BitGrid, VoxelError};
+
+/// Fixed-point scale: lattice points per voxel.
+const FIX: f64 = 65536.0;
+/// Largest absolute fixed-point coordinate accepted (2³⁰ voxels from the grid).
+const FIX_LIMIT: f64 = (1u64 << 46) as f64;
+
+/// Rasterizes the closed triangle mesh `(vertices, triangles)`, posed by `pose` (vertices in the
+/// mesh's own frame, metres), into `grid`: every voxel whose centre lies inside the posed mesh is
+/// set (OR: voxels already set stay set). Parts of the mesh outside the grid are ignored.
+///
+/// The mesh should be closed (watertight); its orientation does not matter. See the module
+/// documentation for the exact rule on centres that lie on the surface.
+///
+/// # Errors
+/// [`VoxelError::VertexIndexOutOfRange`] for a bad triangle,
+/// [`VoxelError::NonFiniteVertex`] for a vertex that is not finite (or lies more than 2³⁰
+/// voxels from the grid). The grid is unchanged on error.
+pub fn rasterize_trimesh(
+    grid: &mut BitGrid,
+    vertices: &[Point3<f64>],
+    triangles: &[[u32; 3]],
+    pose: &Isometry3<f64>,
+) -> Result<(), VoxelError> {
+    let posed: Vec<Point3<f64>> = vertices.iter().map(|v| pose * v).collect();
+    rasterize_posed(grid, &posed, triangles)
+}
+
+/// A vertex in grid-local fixed point: x, y on the lattice (column centres at multiples of
+/// [`FIX`]), z in voxel units with centres at integers.
+#[derive(Clone, Copy)]
+struct LocalVertex {
+    x: i64,
+    y: i64,
+    z: f64,
+}
+
+/// Checks the triangle indices.
+pub(crate) fn check_triangles(triangles: &[[u32; 3]], n_vertices: usize) -> Result<(), VoxelError> {
+    for (t, tri) in triangles.iter().enumerate() {
+        for &v in tri {
+            if v as usize >= n_vertices {
+                return Err(VoxelError::VertexIndexOutOfRange {
+                    triangle: t,
+                    vertex: v,
+                    n_vertices,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Rasterizes an already posed mesh (world coordinates, metres) into `grid`.
+pub(crate) fn rasterize_posed(
+    grid: &mut BitGrid,
+    posed: &[Point3<f64>],
+    triangles: &[[u32; 3]],
+) -> Result<(), VoxelError> {
+    check_triangles(triangles, posed.len())?;
+    let spec = *grid.spec();
+    let inv = 1.0 / spec.voxel_size;
+    let snap = |c: f64, c0: f64| ((c - c0) * inv - 0.5) * FIX;
+    let mut local = Vec::with_capacity(posed.len());
+    for (index, p) in posed.iter().enumerate() {
+        let (x, y, z) = (
+            snap(p.x, spec.origin.x).round(),
+            snap(p.y, spec.origin.y).round(),
+            snap(p.z, spec.origin.z).round(),
+        );
+        if !(x.abs() <= FIX_LIMIT && y.abs() <= FIX_LIMIT && z.abs() <= FIX_LIMIT) {
+            return Err(VoxelError::NonFiniteVertex { index });
+        }
+        local.push(LocalVertex {
+            x: x as i64,
+            y: y as i64,
+            z: z / FIX,
+        });
+    }
+    let [nx, ny, nz] = spec.dims;
+    let fix = FIX as i64;
+    // (column, first voxel index at or above the crossing)
+    let mut crossings: Vec<(u32, u32)> = Vec::new();
+    for tri in triangles {
+        let [a, b, c] = tri.map(|v| local[v as usize]);
+        let min_x = a.x.min(b.x).min(c.x);
+        let max_x = a.x.max(b.x).max(c.x);
+        let min_y = a.y.min(b.y).min(c.y);
+        let max_y = a.y.max(b.y).max(c.y);
+        let i0 = min_x.div_euclid(fix) + i64::from(min_x.rem_euclid(fix) != 0);
+        let i1 = max_x.div_euclid(fix);
+        let j0 = min_y.div_euclid(fix) + i64::from(min_y.rem_euclid(fix) != 0);
+        let j1 = max_y.div_euclid(fix);
+        let (i0, i1) = (i0.max(0), i1.min(nx as i64 - 1));
+        let (j0, j1) = (j0.max(0), j1.min(ny as i64 - 1));
+        if i0 > i1 || j0 > j1 {
+            continue;
+        }
+        for i in i0..=i1 {
+            for j in j0..=j1 {
+                let s = (i * fix, j * fix);
+                // Edge opposite each vertex.
+                let (wa, sa) = edge(b, c, s);
+                let (wb, sb) = edge(c, a, s);
+                let (wc, sc) = edge(a, b, s);
+                if sa == 0 || sa != sb || sb != sc {
+                    continue;
+                }
+                let w = (wa + wb + wc) as f64;
+                if w == 0.0 {
+                    continue;
+                }
+                let z = a.z + ((wb as f64) * (b.z - a.z) + (wc as f64) * (c.z - a.z)) / w;
+                let kc = z.ceil().clamp(0.0, nz as f64) as u32;
+                crossings.push(((i as usize * ny + j as usize) as u32, kc));
+            }
+        }
+    }
+    crossings.sort_unstable();
+    for run in crossings.chunk_by(|p, q| p.0 == q.0) {
+        let col = run[0].0 as usize;
+        let (i, j) = (col / ny, col % ny);
+        let words = grid.column_mut(i, j);
+        for pair in run.chunks_exact(2) {
+            crate::grid::bit_grid::set_bit_range(words, pair[0].1 as usize, pair[1].1 as usize);
+        }
+    }
+    Ok(())
+}
+
+/// Exact edge function of the directed edge `p → q` at the ray point `s` (all fixed point), and
+/// the sign (±1, 0 only for a degenerate edge) it has at the symbolically perturbed point
+/// `s + (ε, ε²)` (the x-y part of the module's `(ε², ε³)`, rescaled). The value is computed from the lexicographically ordered endpoints, so the two
+/// directions of an edge give exactly opposite results.
+#[inline]
+fn edge(p: LocalVertex, q: LocalVertex, s: (i64, i64)) -> (i128, i32) {
+    let flip = (p.x, p.y) > (q.x, q.y);
+    let (p, q) = if flip { (q, p) } else { (p, q) };
+    let dx = i128::from(q.x - p.x);
+    let dy = i128::from(q.y - p.y);
+    let f0 = dx * i128::from(s.1 - p.y) - dy * i128::from(s.0 - p.x);
+    // f(ε) = f0 − dy·ε + dx·ε²
+    let sign = if f0 != 0 {
+        f0.signum() as i32
+    } else if dy != 0 {
+        -(dy.signum() as i32)
+    } else {
+        dx.signum() as i32
+    };
+    if flip { (-f0, -sign) } else { (f0, sign) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::GridSpec;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+
+    /// An axis-aligned box mesh with outward triangles.
+    pub(crate) fn box_mesh(
+        min: Point3<f64>,
+        max: Point3<f64>,
+    ) -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
+        let v = (0..8)
+            .map(|n| {
+                Point3::new(
+                    if n & 1 == 0 { min.x } else { max.x },
+                    if n & 2 == 0 { min.y } else { max.y },
+                    if n & 4 == 0 { min.z } else { max.z },
+                )
+            })
+            .collect();
+        let t = vec![
+            [0, 2, 1],
+            [1, 2, 3],
+            [4, 5, 6],
+            [5, 7, 6],
+            [0, 1, 4],
+            [1, 5, 4],
+            [2, 6, 3],
+            [3, 6, 7],
+            [0, 4, 2],
+            [2, 4, 6],
+            [1, 3, 5],
+            [3, 7, 5],
+        ];
+        (v, t)
+    }
+
+    /// Icosphere of radius r (outward), `levels` subdivisions.
+    pub(crate) fn icosphere(r: f64, levels: usize) -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
+        let p = (1.0 + 5f64.sqrt()) / 2.0;
+        let mut v: Vec<Vector3<f64>> = [
+            [-1.0, p, 0.0],
+            [1.0, p, 0.0],
+            [-1.0, -p, 0.0],
+            [1.0, -p, 0.0],
+            [0.0, -1.0, p],
+            [0.0, 1.0, p],
+            [0.0, -1.0, -p],
+            [0.0, 1.0, -p],
+            [p, 0.0, -1.0],
+            [p, 0.0, 1.0],
+            [-p, 0.0, -1.0],
+            [-p, 0.0, 1.0],
+        ]
+        .iter()
+        .map(|a| Vector3::new(a[0], a[1], a[2]).normalize())
+        .collect();
+        let mut t: Vec<[u32; 3]> = vec![
+            [0, 11, 5],
+            [0, 5, 1],
+            [0, 1, 7],
+            [0, 7, 10],
+            [0, 10, 11],
+            [1, 5, 9],
+            [5, 11, 4],
+            [11, 10, 2],
+            [10, 7, 6],
+            [7, 1, 8],
+            [3, 9, 4],
+            [3, 4, 2],
+            [3, 2, 6],
+            [3, 6, 8],
+            [3, 8, 9],
+            [4, 9, 5],
+            [2, 4, 11],
+            [6, 2, 10],
+            [8, 6, 7],
+            [9, 8, 1],
+        ];
+        for _ in 0..levels {
+            let mut cache = std::collections::HashMap::new();
+            let mut mid = |a: u32, b: u32, v: &mut Vec<Vector3<f64>>| -> u32 {
+                let key = (a.min(b), a.max(b));
+                *cache.entry(key).or_insert_with(|| {
+                    v.push(((v[a as usize] + v[b as usize]) / 2.0).normalize());
+                    (v.len() - 1) as u32
+                })
+            };
+            let mut nt = Vec::new();
+            for [a, b, c] in t {
+                let ab = mid(a, b, &mut v);
+                let bc = mid(b, c, &mut v);
+                let ca = mid(c, a, &mut v);
+                nt.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
+            }
+            t = nt;
+        }
+        (v.iter().map(|x| Point3::from(x * r)).collect(), t)
+    }
+
+    /// Torus with major radius `big`, minor `small`, `n`×`m` quads.
+    pub(crate) fn torus(
+        big: f64,
+        small: f64,
+        n: usize,
+        m: usize,
+    ) -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
+        let mut v = Vec::new();
+        for a in 0..n {
+            let u = a as f64 / n as f64 * std::f64::consts::TAU;
+            for b in 0..m {
+                let w = b as f64 / m as f64 * std::f64::consts::TAU;
+                let r = big + small * w.cos();
+                v.push(Point3::new(r * u.cos(), r * u.sin(), small * w.sin()));
+            }
+        }
+        let id = |a: usize, b: usize| ((a % n) * m + (b % m)) as u32;
+        let mut t = Vec::new();
+        for a in 0..n {
+            for b in 0..m {
+                t.push([id(a, b), id(a + 1, b), id(a + 1, b + 1)]);
+                t.push([id(a, b), id(a + 1, b + 1), id(a, b + 1)]);
+            }
+        }
+        (v, t)
+    }
+
+    /// Volume enclosed by a closed mesh (|signed volume|).
+    fn mesh_volume(v: &[Point3<f64>], t: &[[u32; 3]]) -> f64 {
+        t.iter()
+            .map(|[a, b, c]| {
+                let (a, b, c) = (
+                    v[*a as usize].coords,
+                    v[*b as usize].coords,
+                    v[*c as usize].coords,
+                );
+                a.dot(&b.cross(&c)) / 6.0
+            })
+            .sum::<f64>()
+            .abs()
+    }
+
+    fn grid(origin: Point3<f64>, tau: f64, dims: [usize; 3]) -> BitGrid {
+        BitGrid::new(GridSpec::new(origin, tau, dims).unwrap())
+    }
+
+    fn converges(v: &[Point3<f64>], t: &[[u32; 3]], pose: &Isometry3<f64>, half: f64) {
+        let exact = mesh_volume(v, t);
+        let mut errs = Vec::new();
+        for n in [16usize, 32, 64] {
+            let tau = 2.0 * half / n as f64;
+            let mut g = grid(Point3::new(-half, -half, -half), tau, [n, n, n]);
+            rasterize_trimesh(&mut g, v, t, pose).unwrap();
+            let vol = g.count_ones() as f64 * tau.powi(3);
+            errs.push((vol - exact).abs() / exact);
+        }
+        assert!(errs[2] < 0.02, "{errs:?}");
+        assert!(errs[2] < errs[0], "{errs:?}");
+    }
+
+    #[test]
+    fn volume_converges_icosphere() {
+        let (v, t) = icosphere(0.9, 3);
+        converges(&v, &t, &Isometry3::identity(), 1.0);
+    }
+
+    #[test]
+    fn volume_converges_rotated_box() {
+        let (v, t) = box_mesh(Point3::new(-0.5, -0.3, -0.2), Point3::new(0.4, 0.35, 0.25));
+        let pose = Isometry3::from_parts(
+            Translation3::new(0.03, -0.02, 0.01),
+            UnitQuaternion::from_euler_angles(0.3, -0.7, 1.1),
+        );
+        converges(&v, &t, &pose, 1.0);
+    }
+
+    #[test]
+    fn volume_converges_torus() {
+        let (v, t) = torus(0.6, 0.25, 64, 32);
+        let pose = Isometry3::rotation(Vector3::new(0.4, 0.2, -0.1));
+        converges(&v, &t, &pose, 1.0);
+    }
+
+    #[test]
+    fn box_on_column_centres_is_exact() {
+        // τ = 0.25: column centres at 0.125 + 0.25·n. Box faces on centres along every axis.
+        let (v, t) = box_mesh(
+            Point3::new(0.125, 0.375, 0.125),
+            Point3::new(0.875, 1.125, 0.625),
+        );
+        let mut g = grid(Point3::origin(), 0.25, [5, 6, 4]);
+        rasterize_trimesh(&mut g, &v, &t, &Isometry3::identity()).unwrap();
+        let mut expect = grid(Point3::origin(), 0.25, [5, 6, 4]);
+        for i in 0..3 {
+            for j in 1..4 {
+                for k in 0..2 {
+                    expect.set([i, j, k], true);
+                }
+            }
+        }
+        assert_eq!(g, expect);
+        // Reversed orientation gives the same set.
+        let rev: Vec<[u32; 3]> = t.iter().map(|&[a, b, c]| [a, c, b]).collect();
+        let mut g2 = grid(Point3::origin(), 0.25, [5, 6, 4]);
+        rasterize_trimesh(&mut g2, &v, &rev, &Isometry3::identity()).unwrap();
+        assert_eq!(g2, expect);
+    }
+
+    #[test]
+    fn box_off_centres_is_exact() {
+        let (v, t) = box_mesh(Point3::new(0.2, 0.3, 0.1), Point3::new(0.9, 0.8, 0.6));
+        let mut g = grid(Point3::origin(), 0.25, [5, 5, 5]);
+        rasterize_trimesh(&mut g, &v, &t, &Isometry3::identity()).unwrap();
+        // centres 0.125, 0.375, 0.625, 0.875: x in {1,2,3}, y in {1,2}, z in {0,1}
+        let ones: Vec<_> = g.iter_ones().collect();
+        let mut expect = Vec::new();
+        for i in 1..4 {
+            for j in 1..3 {
+                expect.extend([[i, j, 0], [i, j, 1]]);
+            }
+        }
+        assert_eq!(ones, expect);
+    }
+
+    #[test]
+    fn octahedron_with_vertices_on_rays() {
+        // Octahedron |x|+|y|+|z| <= 1 centred on a column centre, with τ = 0.25 and the grid
+        // shifted so that every vertex and many edges lie on column centres.
+        let v = vec![
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(-1.0, 0.0, 0.0),
+            Point3::new(0.0, 1.0, 0.0),
+            Point3::new(0.0, -1.0, 0.0),
+            Point3::new(0.0, 0.0, 1.0),
+            Point3::new(0.0, 0.0, -1.0),
+        ];
+        let t = vec![
+            [0, 2, 4],
+            [2, 1, 4],
+            [1, 3, 4],
+            [3, 0, 4],
+            [2, 0, 5],
+            [1, 2, 5],
+            [3, 1, 5],
+            [0, 3, 5],
+        ];
+        let tau = 0.25;
+        let o = Point3::new(-1.125 - 0.25, -1.125 - 0.25, -1.125 - 0.25);
+        let dims = [11, 11, 11];
+        let mut g = grid(o, tau, dims);
+        rasterize_trimesh(&mut g, &v, &t, &Isometry3::identity()).unwrap();
+        // Expected: the perturbed centre (x + ε², y + ε³, z + ε) satisfies |x|+|y|+|z| < 1. On a
+        // face the first-order term is +ε·sign(z) (+ε when z = 0): inside iff z < 0.
+        let mut expect = grid(o, tau, dims);
+        let spec = *g.spec();
+        for i in 0..11 {
+            for j in 0..11 {
+                for k in 0..11 {
+                    let c = spec.center([i, j, k]);
+                    let s = c.x.abs() + c.y.abs() + c.z.abs();
+                    let inside = s < 1.0 - 1e-12 || ((s - 1.0).abs() < 1e-12 && c.z < 0.0);
+                    expect.set([i, j, k], inside);
+                }
+            }
+        }
+        assert_eq!(g.count_ones(), expect.count_ones());
+        assert_eq!(g, expect);
+    }
+
+    #[test]
+    fn bad_index_is_an_error() {
+        let mut g = grid(Point3::origin(), 0.1, [2, 2, 2]);
+        let v = [Point3::origin(); 3];
+        let e = rasterize_trimesh(&mut g, &v, &[[0, 1, 3]], &Isometry3::identity());
+        assert!(matches!(
+            e,
+            Err(VoxelError::VertexIndexOutOfRange { vertex: 3, .. })
+        ));
+        let v = [Point3::new(f64::NAN, 0.0, 0.0); 3];
+        let e = rasterize_trimesh(&mut g, &v, &[[0, 1, 2]], &Isometry3::identity());
+        assert!(matches!(e, Err(VoxelError::NonFiniteVertex { index: 0 })));
+    }
+}

@@ -1,0 +1,154 @@
+//! Plan small walls end to end, reload `layout.json` and check it independently: every stone is
+//! re-read from its mesh file and re-rasterized at its recorded pose.
+
+use std::path::Path;
+
+use cairn_planner::{
+    ClosedMesh, MassProperties, StabilityParams, TriMesh, WallParams, read_mesh,
+    stability_of_voxels, wall,
+};
+use cairn_voxel::{BitGrid, rasterize_trimesh};
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
+use serde_json::Value;
+
+use crate::util::{TestDir, assert_success};
+
+const WALL: &str = r#"
+seed = 4
+[stock]
+path = "stones"
+[structure]
+kind = "wall"
+length = 0.3
+width = 0.16
+height = 0.14
+layer_height = 0.07
+[planner]
+voxel_size = 0.01
+yaw_steps = 6
+max_consecutive_failures = 6
+layer_patience = 3
+[physics]
+local_check = false
+[output]
+mcap = false
+"#;
+
+fn read_json(path: &Path) -> Value {
+    let text = std::fs::read_to_string(path).expect("reading json");
+    serde_json::from_str(&text).expect("valid json")
+}
+
+fn pose_of(entry: &Value) -> Isometry3<f64> {
+    let p = &entry["position"];
+    let o = &entry["orientation"];
+    let f = |v: &Value| v.as_f64().expect("number");
+    let rotation = UnitQuaternion::from_quaternion(Quaternion::new(
+        f(&o["w"]),
+        f(&o["x"]),
+        f(&o["y"]),
+        f(&o["z"]),
+    ));
+    Isometry3::from_parts(Translation3::new(f(&p[0]), f(&p[1]), f(&p[2])), rotation)
+}
+
+/// The stone's mesh in metres, in its file's frame.
+fn file_mesh(layout: &Value, entry: &Value) -> TriMesh {
+    let root = Path::new(layout["mesh_root"].as_str().expect("mesh_root"));
+    let mut mesh = read_mesh(&root.join(entry["mesh"].as_str().expect("mesh"))).expect("mesh file");
+    let scale = entry["scale"].as_f64().expect("scale");
+    for v in &mut mesh.vertices {
+        *v = Point3::from(v.coords * scale);
+    }
+    mesh
+}
+
+#[test]
+fn planned_wall_has_no_overlap_stays_inside_and_every_stone_passes_st() {
+    let dir = TestDir::new();
+    dir.small_stones(24, 11);
+    dir.write("wall.toml", WALL);
+    let out = dir.cairn(&["plan", "wall.toml", "--quiet"]);
+    assert_success(&out);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("packing density"), "{stdout}");
+
+    let layout = read_json(&dir.path().join("wall/layout.json"));
+    assert_eq!(layout["schema"], "cairn.layout");
+    let stones = layout["stones"].as_array().expect("stones");
+    assert!(stones.len() >= 3, "only {} stones placed", stones.len());
+    assert_eq!(layout["summary"]["placed"].as_u64(), Some(stones.len() as u64));
+
+    let structure = wall(
+        &WallParams { length: 0.3, width: 0.16, height: 0.14, layer_height: Some(0.07) },
+        0.01,
+    )
+    .expect("wall");
+    let spec = *structure.space.spec();
+    let mut support = structure.space.ground().clone();
+    let boundary = structure.space.base_boundary();
+    let params = StabilityParams { delta: 0.01, alpha: 0.005 };
+    for entry in stones {
+        let mesh = file_mesh(&layout, entry);
+        let pose = pose_of(entry);
+        let mut voxels = BitGrid::new(spec);
+        rasterize_trimesh(&mut voxels, &mesh.vertices, &mesh.triangles, &pose);
+        assert!(voxels.count_ones() > 0);
+        let mut overlap = 0;
+        for v in voxels.iter_ones() {
+            assert!(!boundary.get(v), "stone {} leaves the boundary at {v:?}", entry["order"]);
+            overlap += usize::from(support.get(v));
+        }
+        assert_eq!(overlap, 0, "stone {} overlaps ground or earlier stones", entry["order"]);
+        let closed = ClosedMesh::new(mesh).expect("closed");
+        let com = pose * MassProperties::of(&closed).center_of_mass;
+        let st = stability_of_voxels(&support, &voxels, &com, &params);
+        assert!(st.stable, "stone {} fails ST at its recorded pose: {st:?}", entry["order"]);
+        support.or_assign(&voxels);
+    }
+    let ply = std::fs::read(dir.path().join("wall/structure.ply")).expect("structure.ply");
+    assert!(ply.starts_with(b"ply\nformat binary_little_endian 1.0\n"));
+}
+
+#[test]
+fn determinism_same_seed_same_layout_any_thread_count() {
+    let dir = TestDir::new();
+    dir.small_stones(16, 3);
+    dir.write("wall.toml", WALL);
+    let mut runs = Vec::new();
+    for (threads, out) in [("1", "a"), ("2", "b"), ("2", "c")] {
+        let output = dir.cairn(&["plan", "wall.toml", "--quiet", "--threads", threads, "--out", out]);
+        assert_success(&output);
+        let layout = read_json(&dir.path().join(out).join("layout.json"));
+        runs.push(layout["stones"].clone());
+    }
+    assert!(!runs[0].as_array().expect("stones").is_empty());
+    assert_eq!(runs[0], runs[1], "1 thread and 2 threads differ");
+    assert_eq!(runs[1], runs[2], "two runs with the same seed differ");
+    let output = dir.cairn(&["plan", "wall.toml", "--quiet", "--seed", "99", "--out", "d"]);
+    assert_success(&output);
+    let other = read_json(&dir.path().join("d/layout.json"));
+    assert_ne!(other["stones"], runs[0], "a different seed should change the layout");
+}
+
+#[test]
+fn config_paths_are_relative_to_the_config_file() {
+    let dir = TestDir::new();
+    dir.small_stones(6, 2);
+    // The same config run from its own folder and from its parent gives the same layout.
+    let sub = dir.path().join("site");
+    std::fs::create_dir_all(&sub).expect("mkdir");
+    std::fs::rename(dir.path().join("stones"), sub.join("stones")).expect("move stones");
+    dir.write("site/wall.toml", WALL);
+    let from_parent = dir.cairn(&["plan", "site/wall.toml", "--quiet"]);
+    assert_success(&from_parent);
+    let a = read_json(&sub.join("wall/layout.json"));
+    let from_site = std::process::Command::new(env!("CARGO_BIN_EXE_cairn"))
+        .args(["plan", "wall.toml", "--quiet", "--out", "again"])
+        .current_dir(&sub)
+        .output()
+        .expect("run");
+    assert_success(&from_site);
+    let b = read_json(&sub.join("again/layout.json"));
+    assert_eq!(a["stones"], b["stones"]);
+}
