@@ -5,8 +5,8 @@ use std::time::Instant;
 
 use anyhow::Context;
 use cairn_planner::{
-    ArchParams, ArchProfile, Layout, LogLevel, PlacementParams, PlanConfig, PlanObserver, Stone, StabilityParams,
-    Structure, WallParams, arch, energy_per_cubic_metre, plan, pose_rotations, wall,
+    ArchParams, ArchProfile, ClosedMesh, CustomParams, Layout, LogLevel, PlacementParams, PlanConfig, PlanObserver, Stone, StabilityParams,
+    Structure, WallParams, arch, custom, energy_per_cubic_metre, plan, pose_rotations, read_mesh, wall,
 };
 use cairn_voxel::Weights;
 
@@ -133,11 +133,37 @@ pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
             };
             arch(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?
         }
+        "custom" => {
+            check_structure_keys(config, &["region", "ground", "guide", "mesh_scale", "layer_height"])?;
+            let s = &file.structure;
+            let scale = s.mesh_scale.unwrap_or(1.0);
+            config.require_positive("structure", "mesh_scale", scale)?;
+            let Some(region) = &s.region else {
+                return Err(config.key_error(
+                    "structure",
+                    "region",
+                    "a custom structure needs `region`, a closed mesh of where stones may go",
+                ));
+            };
+            let read = |path: &str| read_closed_mesh(&config.resolve(path), scale);
+            let params = CustomParams {
+                region: read(region)?,
+                ground: s.ground.as_deref().map(read).transpose()?,
+                guide: s.guide.as_deref().map(read).transpose()?,
+                layer_height: s.layer_height.filter(|h| *h != 0.0),
+            };
+            if let Some(h) = params.layer_height {
+                config.require_positive("structure", "layer_height", h)?;
+            }
+            custom(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?
+        }
         other => {
             return Err(config.key_error(
                 "structure",
                 "kind",
-                &format!("unknown kind \"{other}\" (expected \"wall\" or \"arch\")"),
+                &format!(
+                    "unknown kind \"{other}\" (expected \"wall\", \"arch\", \"dome\" or \"custom\")"
+                ),
             ));
         }
     };
@@ -164,6 +190,15 @@ pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
         local_physics: file.physics.local_check.then(|| physics.clone()),
         global_physics: file.physics.global_check.then_some(physics),
     })
+}
+
+/// Reads a closed mesh in file units times `scale`, naming the file in any error.
+fn read_closed_mesh(path: &Path, scale: f64) -> anyhow::Result<ClosedMesh> {
+    let mut mesh = read_mesh(path).map_err(|err| anyhow::anyhow!("{err}"))?;
+    for v in &mut mesh.vertices {
+        *v = nalgebra::Point3::from(v.coords * scale);
+    }
+    ClosedMesh::new(mesh).map_err(|err| anyhow::anyhow!("{}: {err}", path.display()))
 }
 
 /// Maps a planner parameter error back to the config key it came from.

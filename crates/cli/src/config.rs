@@ -67,6 +67,14 @@ pub struct StructureFile {
     pub crown_height: Option<f64>,
     /// Arch depth along y, metres.
     pub depth: Option<f64>,
+    /// Custom: closed mesh of the region stones may occupy (relative to the config).
+    pub region: Option<String>,
+    /// Custom: closed mesh of the solid ground.
+    pub ground: Option<String>,
+    /// Custom: closed mesh whose surface is the guiding surface.
+    pub guide: Option<String>,
+    /// Custom: unit scale of the meshes (file units to metres).
+    pub mesh_scale: Option<f64>,
 }
 
 /// `[planner]`.
@@ -173,6 +181,10 @@ impl Default for StructureFile {
             base_thickness: None,
             crown_height: None,
             depth: None,
+            region: None,
+            ground: None,
+            guide: None,
+            mesh_scale: None,
         }
     }
 }
@@ -320,6 +332,10 @@ pub fn check_structure_keys(config: &LoadedConfig, allowed: &[&str]) -> anyhow::
         ("base_thickness", s.base_thickness.is_some()),
         ("crown_height", s.crown_height.is_some()),
         ("depth", s.depth.is_some()),
+        ("region", s.region.is_some()),
+        ("ground", s.ground.is_some()),
+        ("guide", s.guide.is_some()),
+        ("mesh_scale", s.mesh_scale.is_some()),
     ];
     for (key, present) in given {
         if present && !allowed.contains(&key) {

@@ -11,9 +11,9 @@
 //! | `/settle`  | `cairn.SettleMetrics` (jsonschema)  | one message a recorded settle frame         |
 //! | `/log`     | `foxglove.Log` (protobuf)           | the run's messages                          |
 //!
-//! A metadata record `cairn` holds the version, seed, config name and text and the timeline; the
-//! config file and `foxglove-layout.json` (the layout of `assets/`) are attachments, and
-//! [`RunRecorder::attach`] adds more (e.g. `layout.json`).
+//! A metadata record `cairn` holds the version, seed, config name and text, expected stone count
+//! and the timeline; `foxglove-layout.json` (the layout of `assets/`) is always attached, and the
+//! caller attaches more with [`RunRecorder::attach`] (the config file, `layout.json`).
 //!
 //! # Timeline
 //!
@@ -40,15 +40,18 @@
 //! # Size and robustness
 //!
 //! A stone's mesh is sent once when it is placed (an indexed triangle list in its canonical frame,
-//! posed by the primitive pose). During a settle each stone's entity is re-sent once in its own
+//! posed by the primitive pose; coordinates rounded to 2⁻¹⁶ m ≈ 15 µm so that zstd compresses them
+//! to about half; poses are exact). During a settle each stone's entity is re-sent once in its own
 //! frame `stone_<id>` and then only when its speed bin changes, at most every 0.2 s of simulated
 //! time ([`SETTLE_COLOUR_HOLD_S`]); the motion itself is one `FrameTransform` per stone and frame,
 //! skipped for stones that did not move. Chunks are zstd-compressed and closed and flushed after
 //! every step and every settle frame, so a run that stops or crashes leaves a file that streaming
 //! readers (`mcap`'s `MessageStream`, Foxglove) read up to the last completed step; a run that ends
-//! with [`RunRecorder::finish`] gets the summary section and indexes.
+//! with [`RunRecorder::finish`] gets the summary section and indexes. A synthetic run of 150 stones
+//! of 1000 triangles each takes about 1.2 MB; a 5 s collapse of all of them adds about 4.6 MB.
 
 mod metrics;
+mod scene;
 mod style;
 mod surface;
 #[cfg(test)]
@@ -70,6 +73,7 @@ use foxglove::messages::{
 use mcap::records::{MessageHeader, Metadata};
 use nalgebra::Isometry3;
 
+pub use scene::{ground_scene, scene_of};
 pub use surface::voxel_surface_mesh;
 
 /// Synthetic time between two planning steps, seconds.
@@ -99,7 +103,7 @@ pub struct RunMeta {
     pub version: String,
     /// The seed of the run.
     pub seed: u64,
-    /// The config file's name, also the name of its attachment.
+    /// The config file's name (or path), as shown in the metadata.
     pub config_name: String,
     /// The config file's text.
     pub config_text: String,
@@ -218,8 +222,9 @@ struct SettleState {
 
 /// Writes `run.mcap` as the run goes. See the [module documentation](self) for what it records.
 ///
-/// Errors of the [`PlanObserver`] callbacks are kept and returned by [`RunRecorder::finish`]; once
-/// one happened the observer records nothing more.
+/// Only [`RunRecorder::create`] and [`RunRecorder::finish`] return errors: an error of any other
+/// method (I/O, mostly) is kept and returned by `finish`, and once one happened nothing more is
+/// recorded.
 pub struct RunRecorder {
     writer: mcap::Writer<BufWriter<File>>,
     channel_ids: [u16; Topic::ALL.len()],
@@ -234,8 +239,8 @@ pub struct RunRecorder {
 }
 
 impl RunRecorder {
-    /// Creates the recording at `path` (replacing any file there) and writes the metadata record,
-    /// the config attachment and the Foxglove layout attachment.
+    /// Creates the recording at `path` (replacing any file there) and writes the metadata record
+    /// (with the config text) and the Foxglove layout attachment `foxglove-layout.json`.
     pub fn create(path: &Path, meta: &RunMeta) -> anyhow::Result<RunRecorder> {
         let file = File::create(path)
             .with_context(|| format!("cannot create the recording {}", path.display()))?;
@@ -282,12 +287,7 @@ impl RunRecorder {
             name: "cairn".to_owned(),
             metadata,
         })?;
-        recorder.attach(
-            &meta.config_name,
-            "application/toml",
-            meta.config_text.as_bytes(),
-        )?;
-        recorder.attach(
+        recorder.try_attach(
             "foxglove-layout.json",
             "application/json",
             FOXGLOVE_LAYOUT.as_bytes(),
@@ -317,8 +317,17 @@ impl RunRecorder {
     }
 
     /// Writes the static scene at time 0 (or the current time if later): one entity each for the
-    /// ground, the boundary and the guide, and the `world` root frame.
-    pub fn write_scene(&mut self, scene: &SceneGeometry) -> anyhow::Result<()> {
+    /// ground, the boundary and the guide that are not empty, and the `world` root frame. An error
+    /// is kept for [`RunRecorder::finish`].
+    pub fn write_scene(&mut self, scene: &SceneGeometry) {
+        if self.error.is_none()
+            && let Err(e) = self.try_write_scene(scene)
+        {
+            self.error = Some(e.context("recording the scene"));
+        }
+    }
+
+    fn try_write_scene(&mut self, scene: &SceneGeometry) -> anyhow::Result<()> {
         let t = self.now_ns;
         let entities = [
             ("ground", &scene.ground, style::GROUND, false),
@@ -357,8 +366,17 @@ impl RunRecorder {
     /// speed (m/s) at `sim_time_s` seconds of simulated time. Frames closer than 1/30 s to the
     /// previous recorded one are thinned out (a frame is recorded at the first call at or after each
     /// multiple of 1/30 s), except that the last one given is recorded by
-    /// [`RunRecorder::finish`]. Stones without a registered mesh only get transforms.
-    pub fn settle_frame(
+    /// [`RunRecorder::finish`]. Stones without a registered mesh only get transforms. An error is
+    /// kept for [`RunRecorder::finish`].
+    pub fn settle_frame(&mut self, sim_time_s: f64, stones: &[(StoneId, Isometry3<f64>, f64)]) {
+        if self.error.is_none()
+            && let Err(e) = self.try_settle_frame(sim_time_s, stones)
+        {
+            self.error = Some(e.context(format!("recording the settle frame at {sim_time_s} s")));
+        }
+    }
+
+    fn try_settle_frame(
         &mut self,
         sim_time_s: f64,
         stones: &[(StoneId, Isometry3<f64>, f64)],
@@ -380,8 +398,17 @@ impl RunRecorder {
         self.write_settle_frame(sim_time_s, stones)
     }
 
-    /// Adds an attachment (a file's bytes) at the current time.
-    pub fn attach(&mut self, name: &str, media_type: &str, data: &[u8]) -> anyhow::Result<()> {
+    /// Adds an attachment (a file's bytes, e.g. the config file or `layout.json`) at the current
+    /// time. An error is kept for [`RunRecorder::finish`].
+    pub fn attach(&mut self, name: &str, media_type: &str, data: &[u8]) {
+        if self.error.is_none()
+            && let Err(e) = self.try_attach(name, media_type, data)
+        {
+            self.error = Some(e.context(format!("attaching {name}")));
+        }
+    }
+
+    fn try_attach(&mut self, name: &str, media_type: &str, data: &[u8]) -> anyhow::Result<()> {
         self.writer.attach(&mcap::Attachment {
             log_time: self.now_ns,
             create_time: self.now_ns,
@@ -393,7 +420,8 @@ impl RunRecorder {
     }
 
     /// Records the pending settle frame and colours, writes the summary section and closes the
-    /// file. Returns the first error of the observer callbacks, if any.
+    /// file. Returns the first error of any earlier call (observer callbacks, `write_scene`,
+    /// `settle_frame`, `attach`), if any.
     pub fn finish(mut self) -> anyhow::Result<()> {
         if let Some(error) = self.error.take() {
             return Err(error.context("recording run.mcap failed"));
@@ -714,7 +742,7 @@ fn moved(a: &Isometry3<f64>, b: &Isometry3<f64>) -> bool {
         || a.rotation.angle_to(&b.rotation) > POSE_EPSILON
 }
 
-/// Rounds a stone mesh coordinate to a multiple of 2⁻¹⁶ m (15 µm): invisible, and the zeroed low
+/// Rounds a mesh coordinate to a multiple of 2⁻¹⁶ m (15 µm): invisible, and the zeroed low
 /// mantissa bits let zstd compress meshes to about half.
 fn quantize(x: f64) -> f64 {
     const STEPS_PER_M: f64 = 65536.0;
@@ -798,13 +826,14 @@ fn stone_triangles(mesh: &StoneMesh, iso: &Isometry3<f64>, colour: Color) -> Tri
     }
 }
 
-/// A world-coordinate mesh: indexed (Foxglove shades it smooth) or one point per corner (flat).
+/// A world-coordinate mesh: indexed (Foxglove shades it smooth) or one point per corner (flat);
+/// coordinates rounded like stone meshes.
 fn world_triangles(mesh: &TriMesh, colour: Color, smooth: bool) -> TriangleListPrimitive {
     let (points, indices) = if smooth {
         let points = mesh
             .vertices
             .iter()
-            .map(|p| point(p.coords.into()))
+            .map(|p| point(p.coords.map(quantize).into()))
             .collect();
         (points, mesh.triangles.iter().flatten().copied().collect())
     } else {
@@ -812,7 +841,7 @@ fn world_triangles(mesh: &TriMesh, colour: Color, smooth: bool) -> TriangleListP
             .triangles
             .iter()
             .flatten()
-            .map(|&i| point(mesh.vertices[i as usize].coords.into()))
+            .map(|&i| point(mesh.vertices[i as usize].coords.map(quantize).into()))
             .collect();
         (points, vec![])
     };

@@ -38,4 +38,7 @@ pub use stock::{
     StoneLoadError, generate_stones, load_stock, read_mesh, write_ply_binary,
 };
 pub use stone::StoneError;
-pub use structure::{ArchParams, ArchProfile, Completion, Structure, WallParams, arch, wall};
+pub use structure::{
+    ArchParams, ArchProfile, Completion, CustomParams, DomeLayout, DomeParams, MirrorPlane, MirroredStone,
+    SegmentReport, Structure, WallParams, arch, custom, mirror_stone, plan_dome, wall,
+};

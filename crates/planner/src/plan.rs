@@ -470,3 +470,130 @@ impl Ctx<'_> {
         if volume > 0.0 { self.stone_volume / volume } else { 0.0 }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use cairn_voxel::Weights;
+
+    use super::*;
+    use crate::observer::NoObserver;
+    use crate::pose::pose_rotations;
+    use crate::stability::StabilityParams;
+    use crate::structure::{ArchParams, ArchProfile, WallParams, arch, wall};
+    use crate::testutil::lumpy_stone;
+
+    fn stones(n: usize) -> Vec<Stone> {
+        (0..n)
+            .map(|idx| {
+                let f = idx as f64;
+                lumpy_stone(
+                    idx as u32,
+                    [0.06 + 0.01 * (f % 4.0), 0.04 + 0.01 * (f % 3.0), 0.03 + 0.005 * (f % 2.0)],
+                )
+            })
+            .collect()
+    }
+
+    fn config(seed: u64, draw: DrawMode) -> PlanConfig {
+        PlanConfig {
+            placement: PlacementParams {
+                weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
+                stability: StabilityParams { delta: 0.01, alpha: 0.005 },
+                rotations: pose_rotations(4),
+            },
+            seed,
+            draw,
+            max_consecutive_failures: 5,
+            layer_patience: 3,
+            max_stones: None,
+        }
+    }
+
+    fn small_wall() -> Structure {
+        wall(&WallParams { length: 0.24, width: 0.12, height: 0.1, layer_height: Some(0.05) }, 0.01)
+            .expect("wall")
+    }
+
+    #[test]
+    fn wall_loop_places_stones_without_overlap_and_counts_right() {
+        let structure = small_wall();
+        let stock = stones(12);
+        let layout = plan(&structure, &stock, &config(3, DrawMode::WithoutReplacement), None, &mut NoObserver)
+            .expect("plan");
+        let s = &layout.summary;
+        assert!(s.n_placed >= 3, "{s:?}");
+        assert_eq!(s.n_drawn, s.n_placed + s.n_no_feasible + s.n_not_stable + s.n_physics_rejected);
+        assert!(!s.physics_checked);
+        // Without replacement no stone is placed twice.
+        let mut ids: Vec<_> = layout.placed.iter().map(|r| r.stone).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        assert_eq!(ids.len(), layout.placed.len());
+        // Density by hand: stone volume over 0.24 × 0.12 × top.
+        let volume: f64 = layout.placed.iter().map(|r| stock[r.stone.0 as usize].mass.volume).sum();
+        assert!((s.density - volume / (0.24 * 0.12 * s.top_z)).abs() < 1e-9);
+        assert!(s.density > 0.0 && s.density < 1.0);
+    }
+
+    #[test]
+    fn determinism_across_thread_counts_and_runs() {
+        let structure = small_wall();
+        let stock = stones(10);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+            pool.install(|| {
+                plan(&structure, &stock, &config(9, DrawMode::WithoutReplacement), None, &mut NoObserver)
+                    .expect("plan")
+                    .placed
+            })
+        };
+        let one = run(1);
+        assert!(!one.is_empty());
+        assert_eq!(one, run(2));
+        assert_eq!(one, run(2));
+    }
+
+    #[test]
+    fn stone_budget_stops_the_loop() {
+        let structure = small_wall();
+        let stock = stones(10);
+        let mut cfg = config(1, DrawMode::WithReplacement);
+        cfg.max_stones = Some(2);
+        let layout = plan(&structure, &stock, &cfg, None, &mut NoObserver).expect("plan");
+        assert_eq!(layout.placed.len(), 2);
+        assert_eq!(layout.summary.stop, StopReason::StoneBudget);
+    }
+
+    #[test]
+    fn energy_matches_method_md() {
+        let (dry, mortar) = energy_per_cubic_metre(0.42);
+        assert!((dry - 0.017472).abs() < 1e-9);
+        // METHOD.md: the physical wall with mortar needs 2.27 GJ/m³.
+        assert!((mortar - 2.27).abs() < 0.005, "{mortar}");
+    }
+
+    #[test]
+    fn a_small_arch_closes() {
+        let structure = arch(
+            &ArchParams {
+                profile: ArchProfile::Round,
+                span: 0.12,
+                base_thickness: 0.08,
+                crown_height: 0.06,
+                depth: 0.06,
+                arc_segments: 32,
+            },
+            0.01,
+        )
+        .expect("arch");
+        // Stones long enough to bridge the 0.12 m span once the two sides have risen.
+        let stock: Vec<Stone> = (0..6)
+            .map(|idx| lumpy_stone(idx, [0.07 + 0.04 * f64::from(idx % 3), 0.04, 0.03]))
+            .collect();
+        let mut cfg = config(2, DrawMode::WithReplacement);
+        cfg.max_consecutive_failures = 12;
+        let layout = plan(&structure, &stock, &cfg, None, &mut NoObserver).expect("plan");
+        assert_eq!(layout.summary.closed, Some(true), "{:?}", layout.summary);
+        assert_eq!(layout.summary.stop, StopReason::Complete);
+    }
+}

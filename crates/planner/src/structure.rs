@@ -1,6 +1,8 @@
 //! Structures: the design space, supporting ground and stacking rules of what is being built.
 
 mod arch;
+mod dome;
+mod custom;
 
 use cairn_voxel::{BitGrid, GridSpec};
 use nalgebra::Point3;
@@ -11,6 +13,8 @@ use crate::mesh::{ClosedMesh, TriMesh};
 use crate::settle::Ground;
 
 pub use arch::{ArchParams, ArchProfile, arch};
+pub use dome::{DomeLayout, DomeParams, MirrorPlane, MirroredStone, SegmentReport, mirror_stone, plan_dome};
+pub use custom::{CustomParams, custom};
 
 /// When a structure is complete.
 #[derive(Clone, Debug)]
@@ -147,10 +151,7 @@ pub fn wall(params: &WallParams, voxel_size: f64) -> Result<Structure, PlanError
     }
     let guide = BitGrid::new(spec);
     let layers = match params.layer_height {
-        Some(step) => {
-            let n = (params.height / step - 1e-9).ceil().max(1.0) as usize;
-            (1..=n).map(|idx| (idx as f64 * step).min(params.height)).collect()
-        }
+        Some(step) => layer_heights(0.0, params.height, step),
         None => Vec::new(),
     };
     Ok(Structure {
@@ -203,4 +204,10 @@ pub(crate) fn box_ground_mesh(min: [f64; 3], max: [f64; 3]) -> Result<ClosedMesh
         name: "structure",
         reason: format!("cannot build the ground box: {err}"),
     })
+}
+
+/// Top-boundary heights of layers of `step` from `base` up to `top` (the last one is `top`).
+pub(crate) fn layer_heights(base: f64, top: f64, step: f64) -> Vec<f64> {
+    let n = ((top - base) / step - 1e-9).ceil().max(1.0) as usize;
+    (1..=n).map(|idx| (base + idx as f64 * step).min(top)).collect()
 }

@@ -132,7 +132,7 @@ fn build_wall(stones: &[Mesh]) -> Wall {
     };
     let top = 36; // z < 0.35 m
     let mut height = vec![1usize; nx * ny];
-    for _attempt in 0..3000 {
+    for _attempt in 0..6000 {
         let mean = height.iter().sum::<usize>() as f64 / height.len() as f64;
         if mean >= top as f64 - 4.0 {
             break;
@@ -148,22 +148,30 @@ fn build_wall(stones: &[Mesh]) -> Wall {
         if kx + 2 > nx || ky + 2 > ny {
             continue;
         }
-        let i0 = 1 + (rnd() * (nx - 1 - kx) as f64) as usize;
-        let j0 = 1 + (rnd() * (ny - 1 - ky) as f64) as usize;
         let mut bottom = vec![usize::MAX; kx * ky];
         for u in k.iter_ones() {
             let b = &mut bottom[u[0] * ky + u[1]];
             *b = (*b).min(u[2]);
         }
-        let mut rest = 0usize;
-        for a in 0..kx {
-            for b in 0..ky {
-                if bottom[a * ky + b] != usize::MAX {
-                    let h = height[(i0 + a) * ny + j0 + b];
-                    rest = rest.max(h.saturating_sub(bottom[a * ky + b]));
+        // Try a few random spots and keep the lowest resting height.
+        let mut best = (usize::MAX, 0, 0);
+        for _try in 0..24 {
+            let i0 = 1 + (rnd() * (nx - 1 - kx) as f64) as usize;
+            let j0 = 1 + (rnd() * (ny - 1 - ky) as f64) as usize;
+            let mut rest = 0usize;
+            for a in 0..kx {
+                for b in 0..ky {
+                    if bottom[a * ky + b] != usize::MAX {
+                        let h = height[(i0 + a) * ny + j0 + b];
+                        rest = rest.max(h.saturating_sub(bottom[a * ky + b]));
+                    }
                 }
             }
+            if rest < best.0 {
+                best = (rest, i0, j0);
+            }
         }
+        let (rest, i0, j0) = best;
         if rest + kz > top {
             continue;
         }
@@ -236,6 +244,16 @@ fn benches(c: &mut Criterion) {
     let all_poses = poses(&base);
     let kernel = Kernel::from_trimesh(&median.0, &median.1, &base, 0.01).unwrap();
     let cands = feasible_candidates(&inputs, &kernel, &weights);
+    let mean_top = (0..72 * 42)
+        .map(|c| {
+            (0..72)
+                .rev()
+                .find(|&k| wall.ground.get([c / 42, c % 42, k]))
+                .map_or(0, |k| k + 1)
+        })
+        .sum::<usize>() as f64
+        / (72.0 * 42.0);
+    eprintln!("wall: mean ground height {:.3} m", mean_top * 0.01 - 0.01);
     eprintln!(
         "wall: {} ground voxels; median stone volume {:.0} cm³, kernel {:?} ({} voxels), {} feasible positions",
         wall.ground.count_ones(),
@@ -260,17 +278,35 @@ fn benches(c: &mut Criterion) {
     c.bench_function("24 poses incl. kernel rasterization (2 threads)", |b| {
         b.iter(|| {
             pool.install(|| {
+                let prepared = PreparedInputs::new(&inputs, &weights);
                 let best: Vec<Option<Candidate>> = all_poses
                     .par_iter()
                     .map(|pose| {
                         let k = Kernel::from_trimesh(&median.0, &median.1, pose, 0.01).ok()?;
-                        feasible_candidates(&inputs, &k, &weights).first().copied()
+                        prepared.feasible_candidates(&k).first().copied()
                     })
                     .collect();
                 black_box(best)
             })
         })
     });
+    c.bench_function(
+        "24 poses, unprepared feasible_candidates per pose (2 threads)",
+        |b| {
+            b.iter(|| {
+                pool.install(|| {
+                    let best: Vec<Option<Candidate>> = all_poses
+                        .par_iter()
+                        .map(|pose| {
+                            let k = Kernel::from_trimesh(&median.0, &median.1, pose, 0.01).ok()?;
+                            feasible_candidates(&inputs, &k, &weights).first().copied()
+                        })
+                        .collect();
+                    black_box(best)
+                })
+            })
+        },
+    );
     c.bench_function("metric_maps: one pose (dense)", |b| {
         b.iter(|| pool.install(|| black_box(metric_maps(&inputs, black_box(&kernel)))))
     });

@@ -3,9 +3,10 @@
 use std::collections::HashMap;
 use std::path::Path;
 
+use cairn_planner::{ClosedMesh, MassProperties};
 use cairn_planner::{PhaseTimes, RejectReason};
 use foxglove::Decode;
-use nalgebra::{Point3 as P3, Translation3, UnitQuaternion, Vector3 as V3};
+use nalgebra::{Matrix3, Point3 as P3, Translation3, UnitQuaternion};
 use serde_json::Value;
 
 use super::*;
@@ -156,12 +157,27 @@ fn plan_steps() -> Vec<StepEvent> {
     ]
 }
 
+pub(super) fn stone(i: u32) -> Stone {
+    Stone {
+        id: StoneId(i),
+        name: format!("s{i}"),
+        source: format!("stones/s{i}.ply").into(),
+        scale: 1.0,
+        mesh: ClosedMesh::new(cuboid([0.05, 0.04, 0.03])).unwrap(),
+        mass: MassProperties {
+            volume: 0.1 * 0.08 * 0.06,
+            center_of_mass: P3::origin(),
+            inertia: Matrix3::identity(),
+        },
+        canonical_from_file: Isometry3::identity(),
+    }
+}
+
 fn recorder(path: &Path, expected: usize, n_stones: u32) -> RunRecorder {
     let mut rec = RunRecorder::create(path, &meta(expected)).unwrap();
-    for i in 0..n_stones {
-        rec.add_stone_mesh(StoneId(i), &format!("s{i}"), &cuboid([0.05, 0.04, 0.03]));
-    }
-    rec.write_scene(&scene()).unwrap();
+    let stones: Vec<_> = (0..n_stones).map(stone).collect();
+    rec.add_stone_meshes(&stones);
+    rec.write_scene(&scene());
     rec
 }
 
@@ -274,8 +290,8 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
         rec.on_step(e);
     }
     rec.on_message(LogLevel::Warning, "2 stones rejected");
-    rec.attach("layout.json", "application/json", b"{\"stones\": []}")
-        .unwrap();
+    rec.attach("wall.toml", "application/toml", CONFIG.as_bytes());
+    rec.attach("layout.json", "application/json", b"{\"stones\": []}");
     rec.finish().unwrap();
 
     let bytes = std::fs::read(&path).unwrap();
@@ -476,12 +492,12 @@ fn a_settle_is_thinned_to_30_hz_and_animates_the_moving_stones() {
             (StoneId(0), falling, 1.0 * t),
             (StoneId(1), pose_of(0.3, 0.0, 0.05, 0.0), 0.0),
         ];
-        rec.settle_frame(t, &last).unwrap();
+        rec.settle_frame(t, &last);
     }
     // The last frame comes 0.5 ms after the one before: thinned, then recorded by finish.
     last[0].1 = pose_of(0.0, 0.6, 0.0, 3.0);
     last[0].2 = 1.5;
-    rec.settle_frame(1.0005, &last).unwrap();
+    rec.settle_frame(1.0005, &last);
     rec.finish().unwrap();
 
     let bytes = std::fs::read(&path).unwrap();
@@ -625,7 +641,7 @@ fn a_150_stone_run_with_a_collapse_stays_a_few_megabytes() {
         assert_eq!(mesh.triangles.len(), 1000);
         rec.add_stone_mesh(StoneId(i), &format!("pebble_{i:03}"), &mesh);
     }
-    rec.write_scene(&scene()).unwrap();
+    rec.write_scene(&scene());
     let poses: Vec<_> = (0..n)
         .map(|i| {
             pose_of(
@@ -655,7 +671,7 @@ fn a_150_stone_run_with_a_collapse_stays_a_few_megabytes() {
                 (StoneId(i as u32), shift * p, k * t * 1.1)
             })
             .collect();
-        rec.settle_frame(t, &frame).unwrap();
+        rec.settle_frame(t, &frame);
     }
     rec.finish().unwrap();
     let size = std::fs::metadata(&path).unwrap().len();
@@ -683,4 +699,68 @@ fn a_150_stone_run_with_a_collapse_stays_a_few_megabytes() {
             .unwrap()
             .message_count
     );
+}
+
+#[test]
+fn a_voxel_boundary_is_drawn_flat_from_its_surface() {
+    let spec = cairn_voxel::GridSpec::new(P3::new(-0.1, -0.1, 0.0), 0.05, [4, 4, 4]).unwrap();
+    let mut grid = cairn_voxel::BitGrid::new(spec);
+    for v in [[0, 0, 0], [1, 0, 0], [1, 1, 0], [3, 3, 3]] {
+        grid.set(v, true);
+    }
+    let surface = voxel_surface_mesh(&grid);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    let mut rec = RunRecorder::create(&path, &meta(0)).unwrap();
+    let scene = SceneGeometry {
+        boundary: vec![surface.clone()],
+        ..SceneGeometry::default()
+    };
+    rec.write_scene(&scene);
+    rec.finish().unwrap();
+    let msgs = stream(&std::fs::read(&path).unwrap());
+    let updates = scene_updates(&msgs);
+    assert_eq!(updates.len(), 1);
+    let entities = &updates[0].1.entities;
+    assert_eq!(entities.len(), 1, "empty ground and guide are left out");
+    assert_eq!(entities[0].id, "boundary");
+    assert_eq!(
+        entities[0].triangles[0].points.len(),
+        3 * surface.triangles.len()
+    );
+}
+
+#[test]
+#[allow(clippy::print_stderr)]
+fn a_wall_scene_at_one_centimetre_stays_small() {
+    let params = cairn_planner::WallParams {
+        length: 1.5,
+        width: 0.5,
+        height: 1.0,
+        layer_height: None,
+    };
+    let structure = cairn_planner::wall(&params, 0.01).unwrap();
+    let scene = scene_of(&structure);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    let rec = RunRecorder::create(&path, &meta(0)).unwrap();
+    let empty = std::fs::metadata(&path).unwrap().len();
+    let mut rec = rec;
+    rec.write_scene(&scene);
+    rec.finish().unwrap();
+    let size = std::fs::metadata(&path).unwrap().len() - empty;
+    let triangles: usize = scene.boundary.iter().map(|m| m.triangles.len()).sum();
+    eprintln!(
+        "1.5 × 0.5 × 1 m wall at 1 cm: boundary {triangles} triangles, scene {:.2} MB",
+        size as f64 / 1e6
+    );
+    assert!(size < 3_000_000, "scene {size} bytes");
+    let msgs = stream(&std::fs::read(&path).unwrap());
+    let ids: Vec<_> = scene_updates(&msgs)[0]
+        .1
+        .entities
+        .iter()
+        .map(|e| e.id.clone())
+        .collect();
+    assert_eq!(ids, ["ground", "boundary"]);
 }

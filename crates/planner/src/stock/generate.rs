@@ -13,8 +13,15 @@
 //!    from the origin onto the polytope's boundary. Every vertex moves along its own ray, so the
 //!    surface stays a star-shaped radial graph over the sphere: closed, consistently oriented
 //!    and of positive volume by construction.
-//! 4. **Roughness**: each radius is multiplied by `1 + roughness·n(u)`, `n` a smooth random
-//!    field (a sum of random spherical waves, |n| ≤ 1), which keeps the surface star-shaped.
+//! 4. **Lumps and roughness**: each radius is multiplied by `1 + lumpiness·n₁(u) +
+//!    roughness·n₂(u) + grain·ξ`, `n₁` and `n₂` smooth random fields of low and high frequency (sums of
+//!    random spherical waves, |n| ≤ 1). The factor stays positive, so the surface stays
+//!    star-shaped and valid; the lumps give dents and bulges, the roughness the texture, and an
+//!    independent jitter of each vertex (`grain`) the fine grain of a scan.
+//!
+//! 5. **Shape**: a smooth deformation tapers the thickness along the long axis (wedges) and
+//!    bends the stone (curved stones). Its Jacobian determinant stays positive, so the surface
+//!    stays embedded and outward-oriented.
 //!
 //! The stone is then turned into its canonical frame (see [`Stone::from_mesh`]) and scaled so
 //! its largest dimension is drawn from a log-normal distribution truncated to
@@ -54,15 +61,26 @@ pub struct GeneratorParams {
     pub facets: (usize, usize),
     /// Range of the number of deep fracture planes.
     pub fractures: (usize, usize),
-    /// Relative amplitude of the surface roughness.
+    /// Relative amplitude of the low-frequency lumps and dents of the outline.
+    pub lumpiness: f64,
+    /// Relative amplitude of the fine surface roughness.
     pub roughness: f64,
+    /// Relative amplitude of the independent random jitter of each vertex's radius (the grain
+    /// of a scanned surface).
+    pub grain: f64,
+    /// Largest taper: the thickness changes by up to this fraction per half-length along x
+    /// (wedge-shaped stones).
+    pub taper: f64,
+    /// Largest bend: the mid-surface sags by up to this fraction of the half-length at the ends
+    /// (curved, banana- or bowl-like stones).
+    pub bend: f64,
     /// Split of each icosahedron edge (7 gives 492 vertices, 980 triangles).
     pub subdivision: usize,
 }
 
 impl Default for GeneratorParams {
     /// 150 stones, seed 1, largest dimension 0.05–0.4 m (the paper's stock) with median 0.17 m
-    /// (like limestone-132), flatness 0.25–0.6.
+    /// (like limestone-132), flatness (shortest / longest half-axis) 0.2–0.52.
     fn default() -> Self {
         GeneratorParams {
             count: 150,
@@ -70,12 +88,16 @@ impl Default for GeneratorParams {
             min_size: 0.05,
             max_size: 0.4,
             median_size: 0.17,
-            size_log_sigma: 0.45,
-            flatness: (0.25, 0.6),
-            elongation: (0.55, 0.95),
+            size_log_sigma: 0.4,
+            flatness: (0.2, 0.52),
+            elongation: (0.45, 0.9),
             facets: (14, 30),
-            fractures: (1, 4),
-            roughness: 0.015,
+            fractures: (1, 5),
+            lumpiness: 0.1,
+            roughness: 0.035,
+            grain: 0.012,
+            taper: 0.45,
+            bend: 0.12,
             subdivision: 7,
         }
     }
@@ -138,8 +160,20 @@ impl GeneratorParams {
         if self.fractures.0 > self.fractures.1 || self.fractures.1 > 100 {
             return bad("fractures", format!("{:?} is not a range within [0, 100]", self.fractures));
         }
+        if !(self.lumpiness.is_finite() && (0.0..=0.3).contains(&self.lumpiness)) {
+            return bad("lumpiness", format!("{} is not within [0, 0.3]", self.lumpiness));
+        }
         if !(self.roughness.is_finite() && (0.0..=0.2).contains(&self.roughness)) {
             return bad("roughness", format!("{} is not within [0, 0.2]", self.roughness));
+        }
+        if !(self.grain.is_finite() && (0.0..=0.1).contains(&self.grain)) {
+            return bad("grain", format!("{} is not within [0, 0.1]", self.grain));
+        }
+        if !(self.taper.is_finite() && (0.0..=0.8).contains(&self.taper)) {
+            return bad("taper", format!("{} is not within [0, 0.8]", self.taper));
+        }
+        if !(self.bend.is_finite() && (0.0..=0.5).contains(&self.bend)) {
+            return bad("bend", format!("{} is not within [0, 0.5]", self.bend));
         }
         if !(1..=64).contains(&self.subdivision) {
             return bad("subdivision", format!("{} is not within [1, 64]", self.subdivision));
@@ -250,17 +284,24 @@ fn raw_stone(params: &GeneratorParams, sphere: &TriMesh, rng: &mut ChaCha8Rng) -
         planes.push((n, support(&n) * rng.random_range(0.62..0.88)));
     }
 
-    // The roughness field: random spherical waves.
-    let waves: Vec<(Vector3<f64>, f64, f64, f64)> = (0..12)
-        .map(|_| {
-            let k = unit_vector(rng);
-            let freq = rng.random_range(3.0..9.0);
-            let phase = rng.random_range(0.0..2.0 * PI);
-            let amp = rng.random_range(0.5..1.0);
-            (k, freq, phase, amp)
-        })
-        .collect();
-    let amp_sum: f64 = waves.iter().map(|w| w.3).sum();
+    // The radial noise: lumps (low frequency) and roughness (high frequency), each a sum of
+    // random spherical waves normalised to |n| ≤ 1 and scaled by its amplitude.
+    let lumps = Waves::random(rng, 6, (1.5, 3.5), params.lumpiness);
+    let rough = Waves::random(rng, 16, (5.0, 16.0), params.roughness);
+
+    // A smooth orientation-preserving deformation: taper the thickness along x, bend the stone
+    // in z and y. Its Jacobian determinant is 1 + taper·x > 0, so the surface stays embedded.
+    let taper = rng.random_range(-1.0..=1.0) * params.taper;
+    let bend_z = rng.random_range(-1.0..=1.0) * params.bend;
+    let bend_y = rng.random_range(-1.0..=1.0) * params.bend * 0.5;
+    let deform = |p: Vector3<f64>| {
+        let x = p.x.clamp(-1.2, 1.2);
+        Vector3::new(
+            p.x,
+            p.y + bend_y * x * x,
+            p.z * (1.0 + taper * x / 1.2) + bend_z * x * x,
+        )
+    };
 
     let vertices = sphere
         .vertices
@@ -274,17 +315,52 @@ fn raw_stone(params: &GeneratorParams, sphere: &TriMesh, rng: &mut ChaCha8Rng) -
                     (cos > 1e-12).then(|| d / cos)
                 })
                 .fold(f64::INFINITY, f64::min);
-            let noise: f64 = waves
-                .iter()
-                .map(|(k, f, ph, a)| a * (f * k.dot(&dir) + ph).sin())
-                .sum::<f64>()
-                / amp_sum;
-            Point3::from(dir * (r * (1.0 + params.roughness * noise)))
+            let grain = if params.grain > 0.0 {
+                rng.random_range(-params.grain..=params.grain)
+            } else {
+                0.0
+            };
+            let noise = lumps.at(&dir) + rough.at(&dir) + grain;
+            Point3::from(deform(dir * (r * (1.0 + noise))))
         })
         .collect();
     TriMesh {
         vertices,
         triangles: sphere.triangles.clone(),
+    }
+}
+
+/// A smooth random field on the unit sphere: `amplitude · Σ aᵢ sin(fᵢ kᵢ·u + φᵢ) / Σ aᵢ`.
+struct Waves {
+    waves: Vec<(Vector3<f64>, f64, f64, f64)>,
+    scale: f64,
+}
+
+impl Waves {
+    fn random(rng: &mut ChaCha8Rng, n: usize, freq: (f64, f64), amplitude: f64) -> Waves {
+        let waves: Vec<_> = (0..n)
+            .map(|_| {
+                let k = unit_vector(rng);
+                let f = uniform(rng, freq);
+                let phase = rng.random_range(0.0..2.0 * PI);
+                let a = rng.random_range(0.5..1.0);
+                (k, f, phase, a)
+            })
+            .collect();
+        let sum: f64 = waves.iter().map(|w| w.3).sum();
+        Waves {
+            waves,
+            scale: if sum > 0.0 { amplitude / sum } else { 0.0 },
+        }
+    }
+
+    fn at(&self, u: &Vector3<f64>) -> f64 {
+        self.scale
+            * self
+                .waves
+                .iter()
+                .map(|(k, f, phase, a)| a * (f * k.dot(u) + phase).sin())
+                .sum::<f64>()
     }
 }
 

@@ -6,11 +6,7 @@ use std::path::Path;
 
 use nalgebra::Point3;
 use ply_rs::parser::Parser;
-use ply_rs::ply::{
-    Addable, DefaultElement, ElementDef, Encoding, Ply, Property, PropertyAccess, PropertyDef,
-    PropertyType, ScalarType,
-};
-use ply_rs::writer::Writer;
+use ply_rs::ply::{Property, PropertyAccess};
 
 use super::error::{LoadProblem, StoneLoadError};
 use crate::mesh::TriMesh;
@@ -245,65 +241,41 @@ fn parse_obj(bytes: &[u8]) -> Result<TriMesh, LoadProblem> {
 /// Writes `mesh` as a binary little-endian PLY file: `double` x, y, z per vertex and a
 /// `vertex_indices` list (`uchar` count, `int` indices) per face.
 ///
-/// The file is written to a temporary file in the same folder first and then renamed onto
+/// The payload is encoded here rather than by ply-rs, whose 0.1.3 binary writer writes the element
+/// count instead of the list length before each list; the result is read back with ply-rs in the
+/// tests. The file is written to a temporary file in the same folder first and then renamed onto
 /// `path`, so readers never see a half-written file.
 ///
 /// # Errors
 /// Any I/O error; `InvalidInput` when a vertex index does not fit a PLY `int`.
 pub fn write_ply_binary(path: &Path, mesh: &TriMesh) -> io::Result<()> {
-    let mut ply = Ply::<DefaultElement>::new();
-    ply.header.encoding = Encoding::BinaryLittleEndian;
-    ply.header.comments.push("written by cairn".to_string());
-    let mut vertex = ElementDef::new("vertex".to_string());
-    for name in ["x", "y", "z"] {
-        vertex.properties.add(PropertyDef::new(
-            name.to_string(),
-            PropertyType::Scalar(ScalarType::Double),
-        ));
+    let header = format!(
+        "ply\nformat binary_little_endian 1.0\ncomment written by cairn\n\
+         element vertex {}\nproperty double x\nproperty double y\nproperty double z\n\
+         element face {}\nproperty list uchar int vertex_indices\nend_header\n",
+        mesh.vertices.len(),
+        mesh.triangles.len()
+    );
+    let mut bytes =
+        Vec::with_capacity(header.len() + 24 * mesh.vertices.len() + 13 * mesh.triangles.len());
+    bytes.extend_from_slice(header.as_bytes());
+    for p in &mesh.vertices {
+        for c in [p.x, p.y, p.z] {
+            bytes.extend_from_slice(&c.to_le_bytes());
+        }
     }
-    ply.header.elements.add(vertex);
-    let mut face = ElementDef::new("face".to_string());
-    face.properties.add(PropertyDef::new(
-        "vertex_indices".to_string(),
-        PropertyType::List(ScalarType::UChar, ScalarType::Int),
-    ));
-    ply.header.elements.add(face);
-
-    let vertices = mesh
-        .vertices
-        .iter()
-        .map(|p| {
-            let mut e = DefaultElement::new();
-            e.insert("x".to_string(), Property::Double(p.x));
-            e.insert("y".to_string(), Property::Double(p.y));
-            e.insert("z".to_string(), Property::Double(p.z));
-            e
-        })
-        .collect();
-    let mut faces = Vec::with_capacity(mesh.triangles.len());
     for t in &mesh.triangles {
-        let mut list = [0i32; 3];
-        for (dst, &src) in list.iter_mut().zip(t) {
-            *dst = i32::try_from(src).map_err(|_| {
+        bytes.push(3);
+        for &i in t {
+            let i = i32::try_from(i).map_err(|_| {
                 io::Error::new(
                     io::ErrorKind::InvalidInput,
-                    format!("vertex index {src} does not fit a PLY int"),
+                    format!("vertex index {i} does not fit a PLY int"),
                 )
             })?;
+            bytes.extend_from_slice(&i.to_le_bytes());
         }
-        let mut e = DefaultElement::new();
-        e.insert(
-            "vertex_indices".to_string(),
-            Property::ListInt(list.to_vec()),
-        );
-        faces.push(e);
     }
-    ply.payload.insert("vertex".to_string(), vertices);
-    ply.payload.insert("face".to_string(), faces);
-
-    // Serialise in memory (ply-rs would panic on a failing flush of a real file).
-    let mut bytes = Vec::new();
-    Writer::<DefaultElement>::new().write_ply(&mut bytes, &mut ply)?;
     write_atomically(path, &bytes)
 }
 

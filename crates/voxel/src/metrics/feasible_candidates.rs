@@ -4,8 +4,8 @@ use rayon::prelude::*;
 
 use super::column_sums::FieldSums;
 use super::metric_inputs::position_dims;
-use crate::grid::bit_grid::BitIter;
-use crate::{BitGrid, FieldGrid, HalfMask, Kernel, MetricInputs, metric_maps};
+use crate::grid::bit_grid::{BitIter, set_bit_range};
+use crate::{BitGrid, FieldGrid, GridSpec, HalfMask, Kernel, MetricInputs, metric_maps};
 
 /// Weights of the placement objective `w1·P_G + w2·P_B + w3·P_U` (METHOD.md defaults 1, 1, 0.5).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -37,6 +37,9 @@ pub struct Candidate {
 /// prefix sums of the combined field `w1·D_G + w2·D_B + w3·D_U` in f64. Results do not depend on
 /// the thread count.
 ///
+/// Evaluating several kernels (poses) on the same design space? [`PreparedInputs`] shares the
+/// pose-independent work between them.
+///
 /// # Panics
 /// If the tensors of `inputs` are not all on the same [`crate::GridSpec`].
 pub fn feasible_candidates(
@@ -44,28 +47,165 @@ pub fn feasible_candidates(
     kernel: &Kernel,
     weights: &Weights,
 ) -> Vec<Candidate> {
-    let spec = inputs.checked_spec();
-    let pdims = position_dims(spec.dims, kernel);
-    if pdims.contains(&0) {
-        return Vec::new();
+    PreparedInputs::new(inputs, weights).feasible_candidates(kernel)
+}
+
+/// The pose-independent part of [`feasible_candidates`] for one design space and weights: the
+/// combined proximity field's column prefix sums and the run-length dilations of `G | B` and `G'`.
+/// Build it once per placement step and call [`PreparedInputs::feasible_candidates`] for every
+/// pose (it is `Sync`: poses can run in parallel).
+pub struct PreparedInputs<'a> {
+    inputs: MetricInputs<'a>,
+    weights: Weights,
+    spec: GridSpec,
+    objective: Objective<'a>,
+    /// `R_{2^m}(G | B)` per level m, word w and column, layout `[m][w][col]`; empty when the
+    /// columns are too tall for the bit-parallel path.
+    blk: Vec<u64>,
+    /// `R_{2^m}(G')`, same layout.
+    touch: Vec<u64>,
+}
+
+/// Largest words-per-column of the bit-parallel path (taller grids, over 4096 voxels, use the
+/// dense maps).
+const MAX_WORDS: usize = 64;
+
+impl<'a> PreparedInputs<'a> {
+    /// Prepares `inputs` for many [`PreparedInputs::feasible_candidates`] calls.
+    ///
+    /// # Panics
+    /// If the tensors of `inputs` are not all on the same [`crate::GridSpec`].
+    pub fn new(inputs: &MetricInputs<'a>, weights: &Weights) -> Self {
+        let spec = inputs.checked_spec();
+        let wpc = inputs.ground.words_per_column();
+        let levels = (usize::BITS - spec.dims[2].leading_zeros()) as usize;
+        let (blk, touch) = if wpc <= MAX_WORDS {
+            (
+                dilations(&[inputs.ground, inputs.boundary], levels),
+                dilations(&[inputs.ground_dilated], levels),
+            )
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        PreparedInputs {
+            inputs: *inputs,
+            weights: *weights,
+            spec,
+            objective: Objective::new(inputs, weights),
+            blk,
+            touch,
+        }
     }
-    let mut out = match inputs.ground.words_per_column() {
-        1 => fast::<1>(inputs, kernel, weights),
-        2 => fast::<2>(inputs, kernel, weights),
-        3 => fast::<3>(inputs, kernel, weights),
-        4 => fast::<4>(inputs, kernel, weights),
-        5 | 6 => fast::<6>(inputs, kernel, weights),
-        7 | 8 => fast::<8>(inputs, kernel, weights),
-        _ => dense(inputs, kernel, weights),
-    };
-    out.sort_unstable_by(|a, b| {
-        a.objective
-            .total_cmp(&b.objective)
-            .then(a.position[2].cmp(&b.position[2]))
-            .then(a.position[1].cmp(&b.position[1]))
-            .then(a.position[0].cmp(&b.position[0]))
-    });
-    out
+
+    /// [`feasible_candidates`] for one kernel (pose) on the prepared design space.
+    pub fn feasible_candidates(&self, kernel: &Kernel) -> Vec<Candidate> {
+        let pdims = position_dims(self.spec.dims, kernel);
+        if pdims.contains(&0) {
+            return Vec::new();
+        }
+        let mut out = if self.inputs.ground.words_per_column() <= MAX_WORDS {
+            self.fast(kernel)
+        } else {
+            dense(&self.inputs, kernel, &self.weights)
+        };
+        out.sort_unstable_by(|a, b| {
+            a.objective
+                .total_cmp(&b.objective)
+                .then(a.position[2].cmp(&b.position[2]))
+                .then(a.position[1].cmp(&b.position[1]))
+                .then(a.position[0].cmp(&b.position[0]))
+        });
+        out
+    }
+
+    fn fast(&self, kernel: &Kernel) -> Vec<Candidate> {
+        let [nx, ny, _] = self.spec.dims;
+        let ncols = nx * ny;
+        let wpc = self.inputs.ground.words_per_column();
+        let [px, py, pz] = position_dims(self.spec.dims, kernel);
+        let [kx, ky, _] = kernel.dims();
+        let runs: Vec<RunPlan> = kernel
+            .runs()
+            .iter()
+            .map(|r| {
+                let (a, b) = (r.a as usize, r.b as usize);
+                let len = (r.z1 - r.z0) as usize;
+                let level = (usize::BITS - 1 - len.leading_zeros()) as usize;
+                let side = |m: HalfMask, n: usize| if m.keeps(a, b, kx, ky) { n } else { 4 };
+                RunPlan {
+                    dcol: a * ny + b,
+                    z0: r.z0 as usize,
+                    z1: r.z1 as usize,
+                    off: level * wpc * ncols + a * ny + b,
+                    z0b: r.z0 as usize + len - (1 << level),
+                    lr: side(HalfMask::Left, 0).min(side(HalfMask::Right, 1)),
+                    fb: side(HalfMask::Front, 2).min(side(HalfMask::Back, 3)),
+                }
+            })
+            .collect();
+        let mut valid = vec![0u64; wpc];
+        set_bit_range(&mut valid, 0, pz);
+        let objective = &self.objective;
+        let n = wpc * py;
+
+        let per_plane: Vec<Vec<Candidate>> = (0..px)
+            .into_par_iter()
+            .map(|i| {
+                let mut found = Vec::new();
+                let row = i * ny;
+                // Collisions with G | B for a whole row of position columns (all j) at once,
+                // word-planar ([word][j]): blocked k = OR over runs of R_L(col) >> z0.
+                let mut free = vec![0u64; n];
+                for r in &runs {
+                    let base = r.off + row;
+                    or_shifted(&self.blk, base, ncols, wpc, py, r.z0, &mut free, None);
+                    or_shifted(&self.blk, base, ncols, wpc, py, r.z0b, &mut free, None);
+                }
+                let mut any_free = 0;
+                for (w, plane) in free.chunks_exact_mut(py).enumerate() {
+                    for f in plane {
+                        *f = valid[w] & !*f;
+                        any_free |= *f;
+                    }
+                }
+                if any_free == 0 {
+                    return found;
+                }
+                // Contacts with G' for the four half masks, same layout.
+                let mut hit: [Vec<u64>; 4] = std::array::from_fn(|_| vec![0u64; n]);
+                for r in &runs {
+                    let base = r.off + row;
+                    let (d1, d2): (&mut [u64], Option<&mut [u64]>) = match (r.lr, r.fb) {
+                        (4, 4) => continue,
+                        (4, t) => (&mut hit[t], None),
+                        (s, 4) => (&mut hit[s], None),
+                        (s, t) => {
+                            let (x, y) = hit.split_at_mut(t);
+                            (&mut x[s], Some(&mut y[0]))
+                        }
+                    };
+                    let mut d2 = d2;
+                    or_shifted(&self.touch, base, ncols, wpc, py, r.z0, d1, d2.as_deref_mut());
+                    or_shifted(&self.touch, base, ncols, wpc, py, r.z0b, d1, d2);
+                }
+                for j in 0..py {
+                    for w in 0..wpc {
+                        let at = w * py + j;
+                        let word = free[at] & hit[0][at] & hit[1][at] & hit[2][at] & hit[3][at];
+                        for b in BitIter(word) {
+                            let k = w * 64 + b;
+                            found.push(Candidate {
+                                position: [i, j, k],
+                                objective: objective.eval(&runs, row + j, k),
+                            });
+                        }
+                    }
+                }
+                found
+            })
+            .collect();
+        per_plane.into_iter().flatten().collect()
+    }
 }
 
 /// The objective's terms: prefix sums of the finite fields, direct sums of fields with some
@@ -93,9 +233,9 @@ impl<'a> Objective<'a> {
                 continue;
             }
             let v = f.values();
-            if v.iter().all(|x| x.is_finite()) {
+            if v.par_iter().all(|x| x.is_finite()) {
                 finite.push((w, f));
-            } else if v.iter().all(|&x| x == f32::INFINITY) {
+            } else if v.par_iter().all(|&x| x == f32::INFINITY) {
                 constant += w * f64::INFINITY;
             } else {
                 direct.push((w, FieldSums::Direct(f)));
@@ -135,162 +275,108 @@ struct RunPlan {
     dcol: usize,
     z0: usize,
     z1: usize,
-    /// Doubling level m = ⌊log2 L⌋ of the run length L.
-    level: usize,
+    /// Index of this run's dilation level and column offset: `m·ncols + a·ny + b`, with
+    /// m = ⌊log2 L⌋ for the run length L.
+    off: usize,
     /// Second shift `z0 + L − 2^m`.
     z0b: usize,
-    /// Membership in Left, Right, Front, Back.
-    mask: [bool; 4],
+    /// Contact slot along x: 0 Left, 1 Right, 4 neither.
+    lr: usize,
+    /// Contact slot along y: 2 Front, 3 Back, 4 neither.
+    fb: usize,
 }
 
-/// `c >> s` over a W-word column.
+/// For `py` consecutive columns starting at column `base` of a word-planar array (`src[w·stride +
+/// col]` is word w of column col), `dst[w·py + j] |= word w of (column(base + j) >> s)`, and the
+/// same into `dst2` if given. The shift is the same for the whole row, so the loops vectorise.
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn shr<const W: usize>(c: &[u64; W], s: usize) -> [u64; W] {
-    let ws = s / 64;
-    let bs = s % 64;
-    let mut out = [0u64; W];
-    for (w, o) in out.iter_mut().enumerate() {
-        let lo = if w + ws < W { c[w + ws] } else { 0 };
+fn or_shifted(
+    src: &[u64],
+    base: usize,
+    stride: usize,
+    wpc: usize,
+    py: usize,
+    s: usize,
+    dst: &mut [u64],
+    mut dst2: Option<&mut [u64]>,
+) {
+    let (ws, bs) = (s / 64, (s % 64) as u32);
+    for w in 0..wpc.saturating_sub(ws) {
+        let lo = &src[(w + ws) * stride + base..][..py];
+        let d = &mut dst[w * py..(w + 1) * py];
+        if w + ws + 1 < wpc {
+            let hi = &src[(w + ws + 1) * stride + base..][..py];
+            // (h << (64 − bs)) without the undefined shift by 64 when bs = 0.
+            let f = |l: u64, h: u64| (l >> bs) | ((h << (63 - bs)) << 1);
+            for ((d, &l), &h) in d.iter_mut().zip(lo).zip(hi) {
+                *d |= f(l, h);
+            }
+            if let Some(d2) = dst2.as_deref_mut() {
+                let d2 = &mut d2[w * py..(w + 1) * py];
+                for ((d, &l), &h) in d2.iter_mut().zip(lo).zip(hi) {
+                    *d |= f(l, h);
+                }
+            }
+        } else {
+            for (d, &l) in d.iter_mut().zip(lo) {
+                *d |= l >> bs;
+            }
+            if let Some(d2) = dst2.as_deref_mut() {
+                let d2 = &mut d2[w * py..(w + 1) * py];
+                for (d, &l) in d2.iter_mut().zip(lo) {
+                    *d |= l >> bs;
+                }
+            }
+        }
+    }
+}
+
+/// `dst = src >> s` over multi-word columns of equal length.
+#[inline]
+fn shr_dyn(src: &[u64], s: usize, dst: &mut [u64]) {
+    let n = src.len();
+    let (ws, bs) = (s / 64, s % 64);
+    for (w, o) in dst.iter_mut().enumerate() {
+        let lo = if w + ws < n { src[w + ws] } else { 0 };
         *o = if bs == 0 {
             lo
         } else {
-            let hi = if w + ws + 1 < W { c[w + ws + 1] } else { 0 };
+            let hi = if w + ws + 1 < n { src[w + ws + 1] } else { 0 };
             (lo >> bs) | (hi << (64 - bs))
         };
     }
-    out
 }
 
-/// Run-length dilations `R_{2^m}(c) = OR_{t < 2^m} (c >> t)` of every column for
-/// `m = 0..levels`, stored `[m][col]`.
-fn dilations<const W: usize>(bits: &[&BitGrid], levels: usize) -> Vec<[u64; W]> {
+/// Run-length dilations `R_{2^m}(c) = OR_{t < 2^m} (c >> t)` of every column (c = the OR of
+/// `bits`) for `m = 0..levels`, stored word-planar: `[m][word][col]`.
+fn dilations(bits: &[&BitGrid], levels: usize) -> Vec<u64> {
     let [nx, ny, _] = bits[0].spec().dims;
     let ncols = nx * ny;
-    let mut out = vec![[0u64; W]; ncols * levels];
-    let (first, rest) = out.split_at_mut(ncols);
-    first.par_iter_mut().enumerate().for_each(|(col, c)| {
-        for b in bits {
-            for (w, x) in b.column(col / ny, col % ny).iter().enumerate() {
-                c[w] |= x;
+    let wpc = bits[0].words_per_column();
+    let n = ncols * wpc;
+    let mut cols = vec![0u64; n];
+    for b in bits {
+        cols.par_iter_mut().zip(b.words().par_iter()).for_each(|(c, w)| *c |= w);
+    }
+    let mut out = vec![0u64; n * levels];
+    out.par_chunks_mut(n).enumerate().for_each(|(m, level)| {
+        let mut cur = vec![0u64; wpc];
+        let mut tmp = vec![0u64; wpc];
+        for col in 0..ncols {
+            cur.copy_from_slice(&cols[col * wpc..(col + 1) * wpc]);
+            for l in 0..m {
+                shr_dyn(&cur, 1 << l, &mut tmp);
+                for (c, t) in cur.iter_mut().zip(&tmp) {
+                    *c |= t;
+                }
+            }
+            for (w, &c) in cur.iter().enumerate() {
+                level[w * ncols + col] = c;
             }
         }
     });
-    let mut prev: &mut [[u64; W]] = first;
-    let mut rest = rest;
-    for m in 1..levels {
-        let (cur, next) = rest.split_at_mut(ncols);
-        let shift = 1usize << (m - 1);
-        cur.par_iter_mut().zip(prev.par_iter()).for_each(|(c, p)| {
-            let s = shr(p, shift);
-            for w in 0..W {
-                c[w] = p[w] | s[w];
-            }
-        });
-        prev = cur;
-        rest = next;
-    }
     out
-}
-
-fn fast<const W: usize>(
-    inputs: &MetricInputs,
-    kernel: &Kernel,
-    weights: &Weights,
-) -> Vec<Candidate> {
-    let spec = *inputs.ground.spec();
-    let [nx, ny, _] = spec.dims;
-    let ncols = nx * ny;
-    let [px, py, pz] = position_dims(spec.dims, kernel);
-    let [kx, ky, _] = kernel.dims();
-    let runs: Vec<RunPlan> = kernel
-        .runs()
-        .iter()
-        .map(|r| {
-            let len = (r.z1 - r.z0) as usize;
-            let level = (usize::BITS - 1 - len.leading_zeros()) as usize;
-            RunPlan {
-                dcol: r.a as usize * ny + r.b as usize,
-                z0: r.z0 as usize,
-                z1: r.z1 as usize,
-                level,
-                z0b: r.z0 as usize + len - (1 << level),
-                mask: HalfMask::ALL.map(|m| m.keeps(r.a as usize, r.b as usize, kx, ky)),
-            }
-        })
-        .collect();
-    let levels = runs.iter().map(|r| r.level + 1).max().unwrap_or(1);
-    let blk = dilations::<W>(&[inputs.ground, inputs.boundary], levels);
-    let touch = dilations::<W>(&[inputs.ground_dilated], levels);
-    let objective = Objective::new(inputs, weights);
-    let mut valid = [0u64; W];
-    crate::grid::bit_grid::set_bit_range(&mut valid, 0, pz);
-    let any = |x: &[u64; W]| x.iter().any(|&w| w != 0);
-
-    let per_plane: Vec<Vec<Candidate>> = (0..px)
-        .into_par_iter()
-        .map(|i| {
-            let mut found = Vec::new();
-            for j in 0..py {
-                let pcol = i * ny + j;
-                // Collisions with G | B.
-                let mut blocked = [0u64; W];
-                let mut full = false;
-                for r in &runs {
-                    let c = &blk[r.level * ncols + pcol + r.dcol];
-                    let (s1, s2) = (shr(c, r.z0), shr(c, r.z0b));
-                    let mut rem = 0u64;
-                    for w in 0..W {
-                        blocked[w] |= s1[w] | s2[w];
-                        rem |= valid[w] & !blocked[w];
-                    }
-                    if rem == 0 {
-                        full = true;
-                        break;
-                    }
-                }
-                if full {
-                    continue;
-                }
-                let mut free = [0u64; W];
-                for w in 0..W {
-                    free[w] = valid[w] & !blocked[w];
-                }
-                // Contacts with G' for the four half masks.
-                let mut hit = [[0u64; W]; 4];
-                for r in &runs {
-                    let c = &touch[r.level * ncols + pcol + r.dcol];
-                    if !any(c) {
-                        continue;
-                    }
-                    let (s1, s2) = (shr(c, r.z0), shr(c, r.z0b));
-                    for (h, &keep) in hit.iter_mut().zip(&r.mask) {
-                        if keep {
-                            for w in 0..W {
-                                h[w] |= s1[w] | s2[w];
-                            }
-                        }
-                    }
-                }
-                let mut feasible = free;
-                for h in &hit {
-                    for w in 0..W {
-                        feasible[w] &= h[w];
-                    }
-                }
-                for (w, &word) in feasible.iter().enumerate() {
-                    for b in BitIter(word) {
-                        let k = w * 64 + b;
-                        found.push(Candidate {
-                            position: [i, j, k],
-                            objective: objective.eval(&runs, pcol, k),
-                        });
-                    }
-                }
-            }
-            found
-        })
-        .collect();
-    per_plane.into_iter().flatten().collect()
 }
 
 /// Fallback for very tall grids: filter the dense maps.
@@ -361,6 +447,26 @@ mod tests {
             let s = random_space([dims.0, dims.1, dims.2], &mut rng, terrain, guide);
             let kernel = random_kernel([kd.0, kd.1, kd.2], &mut rng);
             let w = Weights { ground: w.0, boundary: w.1, guide: w.2 };
+            check(&s, &kernel, &w);
+        }
+    }
+
+    #[test]
+    fn prepared_inputs_are_reusable() {
+        let mut rng = Rng(5);
+        let s = random_space([10, 9, 70], &mut rng, true, true);
+        let w = Weights {
+            ground: 1.0,
+            boundary: 0.5,
+            guide: 0.5,
+        };
+        let prepared = PreparedInputs::new(&s.inputs(), &w);
+        for n in 0..6 {
+            let kernel = random_kernel([1 + n % 3, 2 + n % 2, 1 + n], &mut rng);
+            assert_eq!(
+                prepared.feasible_candidates(&kernel),
+                feasible_candidates(&s.inputs(), &kernel, &w)
+            );
             check(&s, &kernel, &w);
         }
     }
