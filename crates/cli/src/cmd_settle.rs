@@ -224,9 +224,11 @@ pub fn run(args: &SettleArgs, quiet: bool) -> anyhow::Result<()> {
     let mut recorder = RunRecorder::create(&out_dir.join("run.mcap"), &meta)?;
     recorder.add_stone_meshes(&stones);
     let ground = Ground { plane_z: Some(0.0), meshes: Vec::new() };
+    recorder.write_scene(&crate::run_log::ground_scene(&ground, &placed));
     global_check(&ground, &placed, &physics, &out_dir, Some(&mut recorder), quiet)?;
     let layout_bytes = std::fs::read(&args.layout)
         .with_context(|| format!("reading {}", args.layout.display()))?;
+    recorder.attach("config.toml", "application/toml", meta.config_text.as_bytes());
     recorder.attach("layout.json", "application/json", &layout_bytes);
     recorder.finish().context("finishing run.mcap")?;
     Ok(())

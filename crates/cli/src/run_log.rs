@@ -234,7 +234,7 @@ pub struct RunRecorder {
     /// Log time of the latest recorded event, ns.
     now_ns: u64,
     settle: Option<SettleState>,
-    /// The first error of an observer callback.
+    /// The first error of a method that keeps its errors for `finish`.
     error: Option<anyhow::Error>,
 }
 

@@ -128,8 +128,8 @@ mod tests {
     #[test]
     fn box_properties() {
         let (a, b, c) = (2.0, 3.0, 5.0);
-        let mesh = ClosedMesh::new(box_mesh([10.0, -4.0, 1.0], [10.0 + a, -4.0 + b, 1.0 + c]))
-            .unwrap();
+        let mesh =
+            ClosedMesh::new(box_mesh([10.0, -4.0, 1.0], [10.0 + a, -4.0 + b, 1.0 + c])).unwrap();
         let m = MassProperties::of(&mesh);
         let v = a * b * c;
         assert!(close(m.volume, v, 1e-12));

@@ -52,7 +52,10 @@ mod tests {
         for (i, a) in poses.iter().enumerate() {
             let z = a * Vector3::z();
             let expected = if i < 12 { 1.0 } else { -1.0 };
-            assert!((z - Vector3::z() * expected).norm() < 1e-12, "pose {i}: {z}");
+            assert!(
+                (z - Vector3::z() * expected).norm() < 1e-12,
+                "pose {i}: {z}"
+            );
             for b in &poses[i + 1..] {
                 assert!(a.angle_to(b) > 1e-6, "pose {i} repeated");
             }

@@ -146,7 +146,10 @@ fn principal_rotation(
             (axis, hi - lo, lo, hi)
         })
         .collect();
-    if axes.iter().any(|(axis, ..)| !axis.iter().all(|c| c.is_finite())) {
+    if axes
+        .iter()
+        .any(|(axis, ..)| !axis.iter().all(|c| c.is_finite()))
+    {
         return Err(StoneError::PrincipalAxes);
     }
     // Longest extent first; a stable sort keeps the eigenvalue order for equal extents.
@@ -173,11 +176,17 @@ fn principal_rotation(
 }
 
 /// Minimum and maximum of `(p − origin)·axis` over `points`.
-fn projection_range(points: &[Point3<f64>], origin: &Point3<f64>, axis: &Vector3<f64>) -> (f64, f64) {
-    points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-        let s = (p - origin).dot(axis);
-        (lo.min(s), hi.max(s))
-    })
+fn projection_range(
+    points: &[Point3<f64>],
+    origin: &Point3<f64>,
+    axis: &Vector3<f64>,
+) -> (f64, f64) {
+    points
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            let s = (p - origin).dot(axis);
+            (lo.min(s), hi.max(s))
+        })
 }
 
 #[cfg(test)]
@@ -201,8 +210,8 @@ mod tests {
     #[test]
     fn canonical_frame_of_a_box() {
         let (mesh, _) = rotated_box();
-        let stone = Stone::from_mesh(StoneId(3), "b".into(), "b.obj".into(), 0.01, mesh.clone())
-            .unwrap();
+        let stone =
+            Stone::from_mesh(StoneId(3), "b".into(), "b.obj".into(), 0.01, mesh.clone()).unwrap();
         let d = stone.dimensions();
         assert!((d - Vector3::new(0.20, 0.09, 0.04)).norm() < 1e-9, "{d}");
         assert!((stone.volume() - 0.2 * 0.09 * 0.04).abs() < 1e-12);

@@ -276,36 +276,11 @@ fn benches(c: &mut Criterion) {
         })
     });
     c.bench_function("24 poses incl. kernel rasterization (2 threads)", |b| {
-        b.iter(|| {
-            pool.install(|| {
-                let prepared = PreparedInputs::new(&inputs, &weights);
-                let best: Vec<Option<Candidate>> = all_poses
-                    .par_iter()
-                    .map(|pose| {
-                        let k = Kernel::from_trimesh(&median.0, &median.1, pose, 0.01).ok()?;
-                        prepared.feasible_candidates(&k).first().copied()
-                    })
-                    .collect();
-                black_box(best)
-            })
-        })
+        b.iter(|| pool.install(|| black_box(run_poses(true))))
     });
     c.bench_function(
         "24 poses, unprepared feasible_candidates per pose (2 threads)",
-        |b| {
-            b.iter(|| {
-                pool.install(|| {
-                    let best: Vec<Option<Candidate>> = all_poses
-                        .par_iter()
-                        .map(|pose| {
-                            let k = Kernel::from_trimesh(&median.0, &median.1, pose, 0.01).ok()?;
-                            feasible_candidates(&inputs, &k, &weights).first().copied()
-                        })
-                        .collect();
-                    black_box(best)
-                })
-            })
-        },
+        |b| b.iter(|| pool.install(|| black_box(run_poses(false)))),
     );
     c.bench_function("metric_maps: one pose (dense)", |b| {
         b.iter(|| pool.install(|| black_box(metric_maps(&inputs, black_box(&kernel)))))

@@ -1,6 +1,6 @@
 //! A generator of realistic synthetic stones.
 //!
-//! Each stone is built in four steps:
+//! Each stone is built in five steps:
 //!
 //! 1. **Proportions**: half-axes `a = 1 ≥ b ≥ c` of an ellipsoid, with the flatness `c/a` and the
 //!    elongation `b/a` drawn uniformly from [`GeneratorParams`]' ranges.
@@ -13,12 +13,12 @@
 //!    from the origin onto the polytope's boundary. Every vertex moves along its own ray, so the
 //!    surface stays a star-shaped radial graph over the sphere: closed, consistently oriented
 //!    and of positive volume by construction.
-//! 4. **Lumps and roughness**: each radius is multiplied by `1 + lumpiness·n₁(u) +
-//!    roughness·n₂(u) + grain·ξ`, `n₁` and `n₂` smooth random fields of low and high frequency (sums of
-//!    random spherical waves, |n| ≤ 1). The factor stays positive, so the surface stays
-//!    star-shaped and valid; the lumps give dents and bulges, the roughness the texture, and an
-//!    independent jitter of each vertex (`grain`) the fine grain of a scan.
-//!
+//! 4. **Lumps and roughness**: each radius is multiplied by
+//!    `1 + lumpiness·n₁(u) + roughness·n₂(u) + grain·ξ`, with `n₁` and `n₂` smooth random fields
+//!    of low and high frequency (sums of random spherical waves, |n| ≤ 1) and `ξ` independent
+//!    per vertex in [-1, 1]. The factor stays positive, so the surface stays star-shaped and
+//!    valid; the lumps give dents and bulges, the roughness the texture, the jitter the fine
+//!    grain of a scan.
 //! 5. **Shape**: a smooth deformation tapers the thickness along the long axis (wedges) and
 //!    bends the stone (curved stones). Its Jacobian determinant stays positive, so the surface
 //!    stays embedded and outward-oriented.
@@ -133,7 +133,10 @@ impl GeneratorParams {
         let bad = |name, message: String| Err(GeneratorError::InvalidParameter { name, message });
         let positive = |x: f64| x.is_finite() && x > 0.0;
         if !positive(self.min_size) {
-            return bad("min_size", format!("{} is not a positive length", self.min_size));
+            return bad(
+                "min_size",
+                format!("{} is not a positive length", self.min_size),
+            );
         }
         if !(positive(self.max_size) && self.max_size >= self.min_size) {
             return bad(
@@ -142,29 +145,55 @@ impl GeneratorParams {
             );
         }
         if !positive(self.median_size) {
-            return bad("median_size", format!("{} is not a positive length", self.median_size));
+            return bad(
+                "median_size",
+                format!("{} is not a positive length", self.median_size),
+            );
         }
         if !(self.size_log_sigma.is_finite() && self.size_log_sigma >= 0.0) {
-            return bad("size_log_sigma", format!("{} is negative", self.size_log_sigma));
+            return bad(
+                "size_log_sigma",
+                format!("{} is negative", self.size_log_sigma),
+            );
         }
-        let ratio_range = |(lo, hi): (f64, f64)| lo.is_finite() && hi.is_finite() && 0.05 <= lo && lo <= hi && hi <= 1.0;
+        let ratio_range = |(lo, hi): (f64, f64)| {
+            lo.is_finite() && hi.is_finite() && 0.05 <= lo && lo <= hi && hi <= 1.0
+        };
         if !ratio_range(self.flatness) {
-            return bad("flatness", format!("{:?} is not a range within [0.05, 1]", self.flatness));
+            return bad(
+                "flatness",
+                format!("{:?} is not a range within [0.05, 1]", self.flatness),
+            );
         }
         if !ratio_range(self.elongation) {
-            return bad("elongation", format!("{:?} is not a range within [0.05, 1]", self.elongation));
+            return bad(
+                "elongation",
+                format!("{:?} is not a range within [0.05, 1]", self.elongation),
+            );
         }
         if self.facets.0 > self.facets.1 || self.facets.1 > 10_000 {
-            return bad("facets", format!("{:?} is not a range within [0, 10000]", self.facets));
+            return bad(
+                "facets",
+                format!("{:?} is not a range within [0, 10000]", self.facets),
+            );
         }
         if self.fractures.0 > self.fractures.1 || self.fractures.1 > 100 {
-            return bad("fractures", format!("{:?} is not a range within [0, 100]", self.fractures));
+            return bad(
+                "fractures",
+                format!("{:?} is not a range within [0, 100]", self.fractures),
+            );
         }
         if !(self.lumpiness.is_finite() && (0.0..=0.3).contains(&self.lumpiness)) {
-            return bad("lumpiness", format!("{} is not within [0, 0.3]", self.lumpiness));
+            return bad(
+                "lumpiness",
+                format!("{} is not within [0, 0.3]", self.lumpiness),
+            );
         }
         if !(self.roughness.is_finite() && (0.0..=0.2).contains(&self.roughness)) {
-            return bad("roughness", format!("{} is not within [0, 0.2]", self.roughness));
+            return bad(
+                "roughness",
+                format!("{} is not within [0, 0.2]", self.roughness),
+            );
         }
         if !(self.grain.is_finite() && (0.0..=0.1).contains(&self.grain)) {
             return bad("grain", format!("{} is not within [0, 0.1]", self.grain));
@@ -176,7 +205,10 @@ impl GeneratorParams {
             return bad("bend", format!("{} is not within [0, 0.5]", self.bend));
         }
         if !(1..=64).contains(&self.subdivision) {
-            return bad("subdivision", format!("{} is not within [1, 64]", self.subdivision));
+            return bad(
+                "subdivision",
+                format!("{} is not within [1, 64]", self.subdivision),
+            );
         }
         if self.count > 1_000_000 {
             return bad("count", format!("{} is more than 1000000", self.count));
@@ -190,7 +222,9 @@ impl GeneratorParams {
 /// parameters, whatever the thread count; stone `k` is the same for any `count > k`.
 ///
 /// # Errors
-/// [`GeneratorError::InvalidParameter`] when [`GeneratorParams::validate`] fails.
+/// [`GeneratorError::InvalidParameter`] when [`GeneratorParams::validate`] fails;
+/// [`GeneratorError::InvalidStone`] if a generated mesh fails validation (never expected: the
+/// construction guarantees a valid mesh; the tests check it).
 pub fn generate_stones(params: &GeneratorParams) -> Result<Vec<TriMesh>, GeneratorError> {
     params.validate()?;
     let sphere = geodesic_sphere(params.subdivision);
@@ -250,11 +284,19 @@ fn unit_vector(rng: &mut ChaCha8Rng) -> Vector3<f64> {
 }
 
 fn uniform(rng: &mut ChaCha8Rng, (lo, hi): (f64, f64)) -> f64 {
-    if hi > lo { rng.random_range(lo..=hi) } else { lo }
+    if hi > lo {
+        rng.random_range(lo..=hi)
+    } else {
+        lo
+    }
 }
 
 fn uniform_count(rng: &mut ChaCha8Rng, (lo, hi): (usize, usize)) -> usize {
-    if hi > lo { rng.random_range(lo..=hi) } else { lo }
+    if hi > lo {
+        rng.random_range(lo..=hi)
+    } else {
+        lo
+    }
 }
 
 /// The stone before canonicalisation and sizing (longest half-axis about 1).
@@ -414,10 +456,7 @@ fn geodesic_sphere(f: usize) -> TriMesh {
         let mut key: Vec<(usize, usize)> = weights.into_iter().filter(|w| w.1 > 0).collect();
         key.sort_unstable();
         *index.entry(key).or_insert_with(|| {
-            let p: Vector3<f64> = weights
-                .iter()
-                .map(|&(v, w)| corner(v) * w as f64)
-                .sum();
+            let p: Vector3<f64> = weights.iter().map(|&(v, w)| corner(v) * w as f64).sum();
             vertices.push(Point3::from(p.normalize()));
             (vertices.len() - 1) as u32
         })
@@ -425,12 +464,13 @@ fn geodesic_sphere(f: usize) -> TriMesh {
     let mut triangles = Vec::with_capacity(20 * f * f);
     for [a, b, c] in faces {
         // Grid point (i, j): weight i on b, j on c, the rest on a.
-        let mut grid = vec![vec![0u32; f + 1]; f + 1];
-        for i in 0..=f {
-            for j in 0..=f - i {
-                grid[i][j] = vertex([(a, f - i - j), (b, i), (c, j)]);
-            }
-        }
+        let grid: Vec<Vec<u32>> = (0..=f)
+            .map(|i| {
+                (0..=f - i)
+                    .map(|j| vertex([(a, f - i - j), (b, i), (c, j)]))
+                    .collect()
+            })
+            .collect();
         for i in 0..f {
             for j in 0..f - i {
                 triangles.push([grid[i][j], grid[i + 1][j], grid[i][j + 1]]);
@@ -480,9 +520,14 @@ mod tests {
             assert_eq!(mesh.triangles.len(), 980);
             let closed = ClosedMesh::new(mesh.clone()).unwrap();
             assert_eq!(closed.mesh(), mesh, "stone {k} needed fixing");
-            let stone =
-                Stone::from_mesh(StoneId(0), String::new(), Default::default(), 1.0, mesh.clone())
-                    .unwrap();
+            let stone = Stone::from_mesh(
+                StoneId(0),
+                String::new(),
+                Default::default(),
+                1.0,
+                mesh.clone(),
+            )
+            .unwrap();
             let d = stone.dimensions();
             assert!(
                 d.x >= params.min_size - 1e-9 && d.x <= params.max_size + 1e-9,
@@ -531,7 +576,10 @@ mod tests {
         };
         assert!(matches!(
             generate_stones(&bad),
-            Err(GeneratorError::InvalidParameter { name: "max_size", .. })
+            Err(GeneratorError::InvalidParameter {
+                name: "max_size",
+                ..
+            })
         ));
         let bad = GeneratorParams {
             flatness: (0.7, 0.2),

@@ -348,6 +348,9 @@ end_header
         fs::write(&path, ASCII_CUBE).unwrap();
         let mesh = read_mesh(&path).unwrap();
         assert_eq!(mesh, box_mesh([0.0; 3], [1.0; 3]));
+        // Windows line endings.
+        fs::write(&path, ASCII_CUBE.replace('\n', "\r\n")).unwrap();
+        assert_eq!(read_mesh(&path).unwrap(), mesh);
     }
 
     #[test]
@@ -422,7 +425,10 @@ end_header\n"
         // Negative index.
         fs::write(&path, ASCII_CUBE.replace("4 1 3 7 5", "4 1 3 -7 5")).unwrap();
         let err = read_mesh(&path).unwrap_err().to_string();
-        assert!(err.contains("face 5 has an invalid vertex index -7"), "{err}");
+        assert!(
+            err.contains("face 5 has an invalid vertex index -7"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -439,7 +445,10 @@ vt 0 0\ns off\nf 1/1 3/1 2/1\nf 1//1 2//1 4//1\nf -4/1/1 -1/1/1 -2/1/1\nf 2 3 4\
         // Quads are fanned.
         let quad = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n";
         fs::write(&path, quad).unwrap();
-        assert_eq!(read_mesh(&path).unwrap().triangles, vec![[0, 1, 2], [0, 2, 3]]);
+        assert_eq!(
+            read_mesh(&path).unwrap().triangles,
+            vec![[0, 1, 2], [0, 2, 3]]
+        );
     }
 
     #[test]
@@ -453,7 +462,11 @@ vt 0 0\ns off\nf 1/1 3/1 2/1\nf 1//1 2//1 4//1\nf -4/1/1 -1/1/1 -2/1/1\nf 2 3 4\
             ("v 0 0 0\nf 1 2 x\n", 2, "invalid face corner"),
             ("v 0 0 0\nf 1 0 1\n", 2, "index 0"),
             ("v 0 0 0\nf 1 -3 1\n", 2, "before the first vertex"),
-            ("v 0 0 0\nf 1 2 3\nf 1 9 2\nv 1 1 1\n", 3, "beyond the last vertex"),
+            (
+                "v 0 0 0\nf 1 2 3\nf 1 9 2\nv 1 1 1\n",
+                3,
+                "beyond the last vertex",
+            ),
             ("v 0 0 0\n\u{0}\u{ff}\u{fe}\n", 2, "UTF-8"),
         ] {
             let mut bytes = content.as_bytes().to_vec();

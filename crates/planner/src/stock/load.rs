@@ -186,7 +186,8 @@ mod tests {
     use crate::stock::io::write_ply_binary;
 
     fn limestone_dir() -> PathBuf {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/stones/limestone-132");
+        let dir =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/stones/limestone-132");
         assert!(
             dir.is_dir(),
             "the limestone-132 stock is missing: expected it at {} (see METHOD.md, 'Stone stock')",
@@ -238,7 +239,11 @@ mod tests {
     #[test]
     fn partial_failure_is_reported() {
         let dir = tempfile::tempdir().unwrap();
-        write_ply_binary(&dir.path().join("b.ply"), &box_mesh([0.0; 3], [1.0, 2.0, 3.0])).unwrap();
+        write_ply_binary(
+            &dir.path().join("b.ply"),
+            &box_mesh([0.0; 3], [1.0, 2.0, 3.0]),
+        )
+        .unwrap();
         let mut open = box_mesh([0.0; 3], [1.0; 3]);
         open.triangles.pop();
         write_ply_binary(&dir.path().join("a.ply"), &open).unwrap();
@@ -257,11 +262,69 @@ mod tests {
         assert_eq!(messages.len(), 2);
         assert_eq!(
             messages[0],
-            format!("{}: not closed (3 open edges)", dir.path().join("a.ply").display())
+            format!(
+                "{}: not closed (3 open edges)",
+                dir.path().join("a.ply").display()
+            )
         );
         assert!(messages[1].ends_with("c.obj: malformed OBJ, line 2: face has only 2 corners"));
         let err = stock.into_strict().unwrap_err();
-        assert!(err.to_string().starts_with("2 of 3 stone files failed"), "{err}");
+        assert!(
+            err.to_string().starts_with("2 of 3 stone files failed"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn generated_stones_load_unchanged() {
+        let params = crate::stock::GeneratorParams {
+            count: 3,
+            ..crate::stock::GeneratorParams::default()
+        };
+        let meshes = crate::stock::generate_stones(&params).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        for (k, m) in meshes.iter().enumerate() {
+            write_ply_binary(&dir.path().join(format!("stone_{k:03}.ply")), m).unwrap();
+        }
+        let stones = load_stock(&StockSource {
+            pattern: format!("{}/stone_*.ply", dir.path().display()),
+            scale: 1.0,
+        })
+        .unwrap()
+        .into_strict()
+        .unwrap();
+        assert_eq!(stones.len(), 3);
+        for (s, m) in stones.iter().zip(&meshes) {
+            // Generated stones are already canonical: loading leaves them in place.
+            for (p, q) in s.mesh.vertices().iter().zip(&m.vertices) {
+                assert!((p - q).norm() < 1e-12, "{}: {p} vs {q}", s.name);
+            }
+        }
+        assert_eq!(stones[2].name, "stone_002");
+    }
+
+    #[test]
+    fn committed_stock_matches_the_generator() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/stones");
+        let stones = load_stock(&StockSource {
+            pattern: dir.to_string_lossy().into_owned(),
+            scale: 1.0,
+        })
+        .unwrap()
+        .into_strict()
+        .unwrap();
+        let params = crate::stock::GeneratorParams::default();
+        assert_eq!(stones.len(), params.count);
+        // Regenerating gives the committed files (README.md there gives the command).
+        let first =
+            crate::stock::generate_stones(&crate::stock::GeneratorParams { count: 2, ..params })
+                .unwrap();
+        for (s, m) in stones.iter().zip(&first) {
+            assert_eq!(s.mesh.triangles(), &m.triangles[..]);
+            for (p, q) in s.mesh.vertices().iter().zip(&m.vertices) {
+                assert!((p - q).norm() < 1e-9, "{}: {p} vs {q}", s.name);
+            }
+        }
     }
 
     #[test]
@@ -291,7 +354,20 @@ mod tests {
         ));
         std::fs::write(dir.path().join("x.obj"), "garbage\n").unwrap();
         let err = load_stock(&src(d, 1.0)).unwrap_err();
-        assert!(matches!(err, StockError::Rejected { count: 1, total: 1, .. }), "{err}");
-        assert!(err.to_string().contains("x.obj: mesh has no faces"), "{err}");
+        assert!(
+            matches!(
+                err,
+                StockError::Rejected {
+                    count: 1,
+                    total: 1,
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        assert!(
+            err.to_string().contains("x.obj: mesh has no faces"),
+            "{err}"
+        );
     }
 }

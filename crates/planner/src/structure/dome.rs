@@ -68,7 +68,9 @@ use crate::design_space::DesignSpace;
 use crate::error::PlanError;
 use crate::mesh::{Aabb, TriMesh};
 use crate::observer::{LogLevel, PlanObserver, StepEvent};
-use crate::plan::{DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, StopReason, plan_among};
+use crate::plan::{
+    DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, StopReason, plan_among,
+};
 use crate::settle::{Ground, PlacedStone, Settler};
 use crate::stone::{Stone, StoneId};
 use crate::structure::{Completion, Structure, positive};
@@ -310,16 +312,25 @@ pub fn plan_dome(
     if stones.is_empty() {
         return Err(PlanError::EmptyStock);
     }
-    if let Some((i, s)) = stones.iter().enumerate().find(|(i, s)| s.id != StoneId(*i as u32)) {
+    if let Some((i, s)) = stones
+        .iter()
+        .enumerate()
+        .find(|(i, s)| s.id != StoneId(*i as u32))
+    {
         return Err(PlanError::InvalidParameter {
             name: "stones",
-            reason: format!("stone {i} has id {}; ids must equal the stock order", s.id.0),
+            reason: format!(
+                "stone {i} has id {}; ids must equal the stock order",
+                s.id.0
+            ),
         });
     }
     let geo = Geometry::new(params);
     let tau = params.voxel_size;
     let n_rings_total = geo.ring_count(params.segment_height, tau);
-    let n_rings = params.max_rings.map_or(n_rings_total, |m| m.min(n_rings_total));
+    let n_rings = params
+        .max_rings
+        .map_or(n_rings_total, |m| m.min(n_rings_total));
     let ring_s = |ring: usize| {
         let s0 = ring as f64 * params.segment_height;
         let s1 = if ring + 1 == n_rings_total {
@@ -360,16 +371,27 @@ pub fn plan_dome(
     let mut stop = StopReason::Complete;
     'rings: for ring in 0..n_rings {
         let [s0, s1] = ring_s(ring);
-        let s_hi = if ring + 1 == n_rings { s1 } else { (s1 + params.extension).min(geo.s_max) };
+        let s_hi = if ring + 1 == n_rings {
+            s1
+        } else {
+            (s1 + params.extension).min(geo.s_max)
+        };
         let ext_s = [s0 - params.extension, s_hi];
         let r_mid = geo.mid_radius((s0 + s1) / 2.0);
         let n_parts = ((r_mid * FRAC_PI_2 / params.segment_width).round() as usize).max(1);
         let delta = FRAC_PI_2 / n_parts as f64;
-        let phi_ext = if r_mid > 1e-9 { (params.extension / r_mid).min(FRAC_PI_2) } else { FRAC_PI_2 };
+        let phi_ext = if r_mid > 1e-9 {
+            (params.extension / r_mid).min(FRAC_PI_2)
+        } else {
+            FRAC_PI_2
+        };
         let envelope_now = geo.envelope(s1);
         let mut plans = Vec::new();
         for m in (0..n_parts - 1).rev() {
-            let phi = [delta / 2.0 + m as f64 * delta, delta / 2.0 + (m + 1) as f64 * delta];
+            let phi = [
+                delta / 2.0 + m as f64 * delta,
+                delta / 2.0 + (m + 1) as f64 * delta,
+            ];
             plans.push(SegmentPlan {
                 ring,
                 index: plans.len(),
@@ -377,8 +399,14 @@ pub fn plan_dome(
                 s: [s0, s1],
                 ext_s,
                 phi,
-                allowed_phi: [(phi[0] - phi_ext).max(0.0), (phi[1] + phi_ext).min(FRAC_PI_2)],
-                grid_phi: [(phi[0] - phi_ext).max(0.0), (phi[1] + phi_ext).min(FRAC_PI_2)],
+                allowed_phi: [
+                    (phi[0] - phi_ext).max(0.0),
+                    (phi[1] + phi_ext).min(FRAC_PI_2),
+                ],
+                grid_phi: [
+                    (phi[0] - phi_ext).max(0.0),
+                    (phi[1] + phi_ext).min(FRAC_PI_2),
+                ],
             });
         }
         for plane in [MirrorPlane::Phi0, MirrorPlane::Phi90] {
@@ -429,7 +457,11 @@ pub fn plan_dome(
     }
     let rings = run.segments.last().map_or(0, |s| s.ring + 1);
     let envelope_volume = geo.envelope(envelope_top);
-    let filling_ratio = if envelope_volume > 0.0 { run.stone_volume / envelope_volume } else { 0.0 };
+    let filling_ratio = if envelope_volume > 0.0 {
+        run.stone_volume / envelope_volume
+    } else {
+        0.0
+    };
     let summary = PlanSummary {
         n_drawn: run.step_seconds.len(),
         n_placed: run.placed.len(),
@@ -446,7 +478,10 @@ pub fn plan_dome(
         closed: None,
     };
     Ok(DomeLayout {
-        layout: Layout { placed: run.placed, summary },
+        layout: Layout {
+            placed: run.placed,
+            summary,
+        },
         segments: run.segments,
         mirrored: run.mirrored,
         rings,
@@ -470,8 +505,18 @@ pub fn mirror_stone(
     plane: MirrorPlane,
     id: StoneId,
 ) -> Result<(Stone, Isometry3<f64>), PlanError> {
-    let vertices = stone.mesh.vertices().iter().map(|v| plane.reflect(&(stone_pose * v))).collect();
-    let triangles = stone.mesh.triangles().iter().map(|&[a, b, c]| [a, c, b]).collect();
+    let vertices = stone
+        .mesh
+        .vertices()
+        .iter()
+        .map(|v| plane.reflect(&(stone_pose * v)))
+        .collect();
+    let triangles = stone
+        .mesh
+        .triangles()
+        .iter()
+        .map(|&[a, b, c]| [a, c, b])
+        .collect();
     let name = format!(
         "{}_mirror_{}",
         stone.name,
@@ -481,11 +526,20 @@ pub fn mirror_stone(
         }
     );
     let source: PathBuf = stone.source.clone();
-    let mirrored = Stone::from_mesh(id, name, source, 1.0, TriMesh { vertices, triangles })
-        .map_err(|err| PlanError::InvalidParameter {
-            name: "stones",
-            reason: format!("cannot mirror stone {}: {err}", stone.id.0),
-        })?;
+    let mirrored = Stone::from_mesh(
+        id,
+        name,
+        source,
+        1.0,
+        TriMesh {
+            vertices,
+            triangles,
+        },
+    )
+    .map_err(|err| PlanError::InvalidParameter {
+        name: "stones",
+        reason: format!("cannot mirror stone {}: {err}", stone.id.0),
+    })?;
     let pose = mirrored.canonical_from_file.inverse();
     Ok((mirrored, pose))
 }
@@ -534,7 +588,10 @@ impl Geometry {
         if u <= 0.0 {
             (self.rho_mid * z.atan2(r), r.hypot(z) - self.rho_mid)
         } else {
-            (self.rho_mid * self.e + u, r * self.cos_e + z * self.sin_e - self.rho_mid)
+            (
+                self.rho_mid * self.e + u,
+                r * self.cos_e + z * self.sin_e - self.rho_mid,
+            )
         }
     }
 
@@ -547,7 +604,10 @@ impl Geometry {
             (rho * theta.cos(), rho * theta.sin())
         } else {
             let u = (s - s_break).min(rho * self.cos_e / self.sin_e);
-            ((rho * self.cos_e - u * self.sin_e).max(0.0), rho * self.sin_e + u * self.cos_e)
+            (
+                (rho * self.cos_e - u * self.sin_e).max(0.0),
+                rho * self.sin_e + u * self.cos_e,
+            )
         }
     }
 
@@ -570,7 +630,8 @@ impl Geometry {
                 rho * self.cos_e * big_u - big_u * big_u * self.sin_e / 2.0
             };
             let simpson = |a: f64, b: f64| (b - a) / 6.0 * (f(a) + 4.0 * f((a + b) / 2.0) + f(b));
-            let kink = (u_top * self.sin_e / self.cos_e - self.rho_mid).clamp(-self.half_t, self.half_t);
+            let kink =
+                (u_top * self.sin_e / self.cos_e - self.rho_mid).clamp(-self.half_t, self.half_t);
             simpson(-self.half_t, kink) + simpson(kink, self.half_t)
         } else {
             0.0
@@ -653,7 +714,12 @@ fn world_aabb(stone: &Stone, pose: &Isometry3<f64>) -> Aabb {
 }
 
 fn boxes_meet(a: &Aabb, lo: &Point3<f64>, hi: &Point3<f64>) -> bool {
-    a.min.x <= hi.x && a.max.x >= lo.x && a.min.y <= hi.y && a.max.y >= lo.y && a.min.z <= hi.z && a.max.z >= lo.z
+    a.min.x <= hi.x
+        && a.max.x >= lo.x
+        && a.min.y <= hi.y
+        && a.max.y >= lo.y
+        && a.min.z <= hi.z
+        && a.max.z >= lo.z
 }
 
 /// SplitMix64 of the run's seed and a segment's sequence number.
@@ -675,7 +741,12 @@ impl Run<'_> {
                 let id = StoneId((self.stones.len() + self.mirrored.len()) as u32);
                 let (mirror, pose) = mirror_stone(stone, &record.pose, plane, id)?;
                 self.mirrored_boxes.push(world_aabb(&mirror, &pose));
-                self.mirrored.push(MirroredStone { source, plane, stone: mirror, pose });
+                self.mirrored.push(MirroredStone {
+                    source,
+                    plane,
+                    stone: mirror,
+                    pose,
+                });
             }
             self.n_mirrored_sources += 1;
         }
@@ -689,7 +760,9 @@ impl Run<'_> {
         let s_lo = plan.ext_s[0].max(0.0);
         let s_hi = plan.ext_s[1].min(geo.s_max);
         let n = 32;
-        let mut ss: Vec<f64> = (0..=n).map(|a| s_lo + (s_hi - s_lo) * a as f64 / n as f64).collect();
+        let mut ss: Vec<f64> = (0..=n)
+            .map(|a| s_lo + (s_hi - s_lo) * a as f64 / n as f64)
+            .collect();
         ss.push((geo.rho_mid * geo.e).clamp(s_lo, s_hi));
         let mut phis: Vec<f64> = (0..=n)
             .map(|a| plan.grid_phi[0] + (plan.grid_phi[1] - plan.grid_phi[0]) * a as f64 / n as f64)
@@ -715,7 +788,11 @@ impl Run<'_> {
         let cell_hi = |x: f64| (x / tau).ceil() as i64 + 2;
         let lo_idx = [cell_lo(lo.x), cell_lo(lo.y), cell_lo(lo.z).max(-2)];
         let hi_idx = [cell_hi(hi.x), cell_hi(hi.y), cell_hi(hi.z)];
-        let origin = Point3::new(lo_idx[0] as f64 * tau, lo_idx[1] as f64 * tau, lo_idx[2] as f64 * tau);
+        let origin = Point3::new(
+            lo_idx[0] as f64 * tau,
+            lo_idx[1] as f64 * tau,
+            lo_idx[2] as f64 * tau,
+        );
         let dims = [0, 1, 2].map(|a| (hi_idx[a] - lo_idx[a]).max(1) as usize);
         Ok(GridSpec::new(origin, tau, dims)?)
     }
@@ -745,7 +822,7 @@ impl Run<'_> {
                 let r = c.x.hypot(c.y);
                 let phi = c.y.atan2(c.x);
                 let phi_ok = in_phi(phi, &plan.allowed_phi);
-                for k in 0..nz {
+                for (k, count) in region_count.iter_mut().enumerate() {
                     let z = spec.center([i, j, k]).z;
                     if z < 0.0 {
                         ground.set([i, j, k], true);
@@ -753,7 +830,7 @@ impl Run<'_> {
                     }
                     let (s, w) = geo.shell_coords(r, z);
                     if phi_ok && in_s(s) && w.abs() <= geo.half_t {
-                        region_count[k] += 1;
+                        *count += 1;
                         base_k = base_k.min(k);
                     } else {
                         boundary.set([i, j, k], true);
@@ -763,7 +840,14 @@ impl Run<'_> {
         }
         // U: the inner surface within the extended segment's s and azimuth range.
         let mut guide = BitGrid::new(spec);
-        rasterize_surface(&mut guide, &SphereCone { rho: geo.rho_in, sin_e: geo.sin_e, cos_e: geo.cos_e });
+        rasterize_surface(
+            &mut guide,
+            &SphereCone {
+                rho: geo.rho_in,
+                sin_e: geo.sin_e,
+                cos_e: geo.cos_e,
+            },
+        );
         let outside: Vec<[usize; 3]> = guide
             .iter_ones()
             .filter(|&v| {
@@ -783,16 +867,27 @@ impl Run<'_> {
         let mut neighbours: Vec<PlacedStone<'_>> = Vec::new();
         for (record, bounds) in self.placed.iter().zip(&self.placed_boxes) {
             if boxes_meet(bounds, &lo_m, &hi_m) {
-                neighbours.push(PlacedStone { stone: &self.stones[record.stone.0 as usize], pose: record.pose });
+                neighbours.push(PlacedStone {
+                    stone: &self.stones[record.stone.0 as usize],
+                    pose: record.pose,
+                });
             }
         }
         for (mirror, bounds) in self.mirrored.iter().zip(&self.mirrored_boxes) {
             if boxes_meet(bounds, &lo_m, &hi_m) {
-                neighbours.push(PlacedStone { stone: &mirror.stone, pose: mirror.pose });
+                neighbours.push(PlacedStone {
+                    stone: &mirror.stone,
+                    pose: mirror.pose,
+                });
             }
         }
         for n in &neighbours {
-            rasterize_trimesh(&mut ground, n.stone.mesh.vertices(), n.stone.mesh.triangles(), &n.pose)?;
+            rasterize_trimesh(
+                &mut ground,
+                n.stone.mesh.vertices(),
+                n.stone.mesh.triangles(),
+                &n.pose,
+            )?;
         }
 
         let z_range = {
@@ -845,7 +940,10 @@ impl Run<'_> {
         let structure = Structure {
             kind: "dome",
             space: DesignSpace::new(ground, boundary, guide),
-            ground: Ground { plane_z: Some(0.0), meshes: Vec::new() },
+            ground: Ground {
+                plane_z: Some(0.0),
+                meshes: Vec::new(),
+            },
             layers: Vec::new(),
             slice_area: region_count.iter().map(|&n| n as f64 * tau * tau).collect(),
             base_z,
@@ -856,7 +954,10 @@ impl Run<'_> {
         seg_config.seed = segment_seed(self.config.seed, sequence);
         seg_config.max_consecutive_failures = self.params.segment_patience;
         seg_config.layer_patience = self.params.segment_patience;
-        seg_config.max_stones = self.config.max_stones.map(|max| max.saturating_sub(self.placed.len()));
+        seg_config.max_stones = self
+            .config
+            .max_stones
+            .map(|max| max.saturating_sub(self.placed.len()));
         let mut wrapped = SegmentObserver {
             inner: observer,
             stones: self.stones,
@@ -866,7 +967,14 @@ impl Run<'_> {
             stone_volume: self.stone_volume,
             envelope: envelope_now,
         };
-        let layout = plan_among(&structure, self.stones, &neighbours, &seg_config, self.settler, &mut wrapped)?;
+        let layout = plan_among(
+            &structure,
+            self.stones,
+            &neighbours,
+            &seg_config,
+            self.settler,
+            &mut wrapped,
+        )?;
         drop(neighbours);
         let step_offset = self.step_seconds.len();
         report.n_placed = layout.summary.n_placed;
@@ -911,7 +1019,11 @@ impl PlanObserver for SegmentObserver<'_> {
         event.step += self.step_offset;
         event.n_placed += self.placed_offset;
         event.layer = self.ring;
-        event.density = if self.envelope > 0.0 { self.stone_volume / self.envelope } else { 0.0 };
+        event.density = if self.envelope > 0.0 {
+            self.stone_volume / self.envelope
+        } else {
+            0.0
+        };
         self.inner.on_step(&event);
     }
 
@@ -919,3 +1031,6 @@ impl PlanObserver for SegmentObserver<'_> {
         self.inner.on_message(level, text);
     }
 }
+
+#[cfg(test)]
+mod tests;

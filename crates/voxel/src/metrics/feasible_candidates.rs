@@ -185,7 +185,16 @@ impl<'a> PreparedInputs<'a> {
                         }
                     };
                     let mut d2 = d2;
-                    or_shifted(&self.touch, base, ncols, wpc, py, r.z0, d1, d2.as_deref_mut());
+                    or_shifted(
+                        &self.touch,
+                        base,
+                        ncols,
+                        wpc,
+                        py,
+                        r.z0,
+                        d1,
+                        d2.as_deref_mut(),
+                    );
                     or_shifted(&self.touch, base, ncols, wpc, py, r.z0b, d1, d2);
                 }
                 for j in 0..py {
@@ -357,7 +366,9 @@ fn dilations(bits: &[&BitGrid], levels: usize) -> Vec<u64> {
     let n = ncols * wpc;
     let mut cols = vec![0u64; n];
     for b in bits {
-        cols.par_iter_mut().zip(b.words().par_iter()).for_each(|(c, w)| *c |= w);
+        cols.par_iter_mut()
+            .zip(b.words().par_iter())
+            .for_each(|(c, w)| *c |= w);
     }
     let mut out = vec![0u64; n * levels];
     out.par_chunks_mut(n).enumerate().for_each(|(m, level)| {
@@ -493,10 +504,10 @@ mod tests {
 
     #[test]
     fn tall_grids_and_zero_weights() {
-        // nz > 512 takes the dense fallback; nz = 300 a wide word count.
-        for nz in [300, 600] {
+        // nz > 4096 takes the dense fallback; 300 and 600 wide word counts.
+        for (n, nz) in [(4, 300), (4, 600), (2, 4200)] {
             let mut rng = Rng(nz as u64);
-            let s = random_space([4, 4, nz], &mut rng, true, false);
+            let s = random_space([n, n, nz], &mut rng, true, false);
             let kernel = random_kernel([2, 2, 3], &mut rng);
             let w = Weights {
                 ground: 1.0,

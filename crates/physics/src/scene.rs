@@ -1,0 +1,216 @@
+//! Building a rapier world from cairn's ground and stones, with every engine setting chosen here.
+
+use rapier3d::dynamics::{
+    CoefficientCombineRule, FrictionModel as RapierFrictionModel, IntegrationParameters,
+    RigidBodyBuilder, RigidBodyHandle,
+};
+use rapier3d::geometry::{ColliderBuilder, SharedShape, TriMeshFlags};
+use rapier3d::math::Vector;
+use rapier3d::pipeline::PhysicsWorld;
+
+use cairn_planner::{Ground, PlacedStone, SettleError, Stone};
+
+use crate::config::{ColliderMode, FrictionModel, PhysicsConfig};
+use crate::convert::{
+    Aabb, aabb_from_rapier, mass_properties_to_rapier, point_to_rapier, pose_to_rapier,
+};
+
+/// Rapier's `length_unit`: the typical size of the simulated objects, metres.
+///
+/// Rapier's tolerances are tuned for objects about 1 m large; stones are 0.05–0.35 m, so every
+/// length tolerance below is scaled by 0.1.
+const LENGTH_UNIT: f32 = 0.1;
+/// Penetration slop, in units of [`LENGTH_UNIT`]: 0.5 mm (rapier's default would be 5 mm).
+const NORMALIZED_ALLOWED_LINEAR_ERROR: f32 = 0.005;
+/// Speculative-contact distance, in units of [`LENGTH_UNIT`]: 5 mm. Larger than rapier's scaled
+/// default (2 mm) so that a stone released up to a few millimetres above its support (one voxel
+/// of the planner is 1 cm) gets its contacts before it arrives, at ≤ 0.5 m/s per 10 ms step.
+const NORMALIZED_PREDICTION_DISTANCE: f32 = 0.05;
+
+/// A rapier world with everything of one check in it.
+pub(crate) struct Scene {
+    pub(crate) world: PhysicsWorld,
+}
+
+impl Scene {
+    /// An empty world configured from `config`: gravity, step and solver settings.
+    pub(crate) fn new(config: &PhysicsConfig) -> Scene {
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -(config.gravity as f32));
+        world.integration_parameters = integration_parameters(config);
+        Scene { world }
+    }
+
+    /// The distance within which rapier creates (speculative) contacts, metres.
+    pub(crate) fn prediction_distance(&self) -> f64 {
+        f64::from(self.world.integration_parameters.prediction_distance())
+    }
+
+    /// Adds the ground plane and the fixed ground meshes.
+    ///
+    /// # Errors
+    /// [`SettleError::Engine`] when a ground mesh cannot become a triangle-mesh collider.
+    pub(crate) fn add_ground(
+        &mut self,
+        ground: &Ground,
+        config: &PhysicsConfig,
+    ) -> Result<(), SettleError> {
+        if let Some(plane_z) = ground.plane_z {
+            // A half-space is exact for an infinite floor: no box edge a stone could slide off,
+            // no thin slab it could tunnel through.
+            let collider = material(ColliderBuilder::new(SharedShape::halfspace(Vector::Z)), config)
+                .translation(Vector::new(0.0, 0.0, plane_z as f32));
+            self.world.colliders.insert(collider);
+        }
+        for (mesh_idx, mesh) in ground.meshes.iter().enumerate() {
+            let vertices: Vec<Vector> = mesh.vertices().iter().map(point_to_rapier).collect();
+            let triangles: Vec<[u32; 3]> = mesh.triangles().to_vec();
+            // The ground meshes are closed and wound counter-clockwise seen from outside:
+            // `ORIENTED` lets rapier push a penetrating stone out on the correct side, and
+            // `FIX_INTERNAL_EDGES` stops a stone from catching on the seams between triangles.
+            let flags = TriMeshFlags::ORIENTED | TriMeshFlags::FIX_INTERNAL_EDGES;
+            let shape = SharedShape::trimesh_with_flags(vertices, triangles, flags).map_err(
+                |err| SettleError::Engine(format!("ground mesh {mesh_idx}: {err}")),
+            )?;
+            self.world.colliders.insert(material(ColliderBuilder::new(shape), config));
+        }
+        Ok(())
+    }
+
+    /// Adds a stone held in place (a collider without a body, which rapier treats as fixed).
+    pub(crate) fn add_fixed_stone(
+        &mut self,
+        placed: &PlacedStone<'_>,
+        shape: SharedShape,
+        config: &PhysicsConfig,
+    ) {
+        let collider =
+            material(ColliderBuilder::new(shape), config).position(pose_to_rapier(&placed.pose));
+        self.world.colliders.insert(collider);
+    }
+
+    /// Adds a free stone at its pose, at rest, and returns its body.
+    ///
+    /// The body frame is the stone's canonical frame, so the body pose is the stone's
+    /// world-from-canonical pose. Its mass properties are `density × MassProperties` of the
+    /// closed mesh, set explicitly: rapier does not recompute them from the collider.
+    ///
+    /// # Errors
+    /// [`SettleError::Collider`] when the stone's mass properties are degenerate.
+    pub(crate) fn add_dynamic_stone(
+        &mut self,
+        placed: &PlacedStone<'_>,
+        shape: SharedShape,
+        config: &PhysicsConfig,
+    ) -> Result<RigidBodyHandle, SettleError> {
+        let stone = placed.stone;
+        let mass = mass_properties_to_rapier(&stone.mass, config.density).ok_or_else(|| {
+            SettleError::Collider {
+                stone: stone.id,
+                reason: format!("degenerate mass properties {:?}", stone.mass),
+            }
+        })?;
+        // Sleeping is off: a slowly toppling or creeping stone must never be frozen before the
+        // verdict is taken. Damping stays at rapier's 0, so nothing but friction stops a stone.
+        let body = RigidBodyBuilder::dynamic().pose(pose_to_rapier(&placed.pose)).can_sleep(false);
+        let handle = self.world.bodies.insert(body);
+        let collider = material(ColliderBuilder::new(shape), config).mass_properties(mass);
+        self.world.colliders.insert_with_parent(collider, handle, &mut self.world.bodies);
+        Ok(handle)
+    }
+
+    /// Advances the world by one step of `config.dt`.
+    ///
+    /// # Errors
+    /// [`SettleError::Engine`] when rapier quarantined a body whose state became non-finite.
+    pub(crate) fn step(&mut self) -> Result<(), SettleError> {
+        self.world.step();
+        let quarantine = self.world.quarantine();
+        if quarantine.is_empty() {
+            Ok(())
+        } else {
+            Err(SettleError::Engine(format!(
+                "rapier quarantined {} bodies and {} colliders with non-finite state",
+                quarantine.bodies().len(),
+                quarantine.colliders().len()
+            )))
+        }
+    }
+
+    /// The world-space bounding box of the colliders of `body`, metres.
+    pub(crate) fn body_aabb(&self, body: RigidBodyHandle) -> Option<Aabb> {
+        let rb = &self.world.bodies[body];
+        rb.colliders()
+            .iter()
+            .map(|h| aabb_from_rapier(&self.world.colliders[*h].compute_aabb()))
+            .reduce(|a, b| Aabb { mins: a.mins.inf(&b.mins), maxs: a.maxs.sup(&b.maxs) })
+    }
+}
+
+/// The collider shape of a stone in its canonical frame.
+///
+/// # Errors
+/// [`SettleError::Collider`] when the hull or decomposition cannot be built.
+pub(crate) fn stone_shape(stone: &Stone, mode: ColliderMode) -> Result<SharedShape, SettleError> {
+    let vertices: Vec<Vector> = stone.mesh.vertices().iter().map(point_to_rapier).collect();
+    match mode {
+        ColliderMode::ConvexHull => {
+            SharedShape::convex_hull(&vertices).ok_or_else(|| SettleError::Collider {
+                stone: stone.id,
+                reason: "the convex hull of the mesh vertices is degenerate".to_string(),
+            })
+        }
+        ColliderMode::ConvexDecomposition => {
+            let triangles: Vec<[u32; 3]> = stone.mesh.triangles().to_vec();
+            Ok(SharedShape::convex_decomposition(&vertices, &triangles))
+        }
+    }
+}
+
+/// The world-space bounding box of a placed stone's mesh vertices, metres.
+pub(crate) fn placed_aabb(placed: &PlacedStone<'_>) -> Aabb {
+    let points = placed.stone.mesh.vertices().iter().map(|p| placed.pose * p);
+    // A closed mesh has at least four vertices, so the box always exists.
+    Aabb::of_points(points).unwrap_or(Aabb {
+        mins: placed.pose.translation.vector.into(),
+        maxs: placed.pose.translation.vector.into(),
+    })
+}
+
+/// Rapier's integration parameters for cairn, from `config`.
+///
+/// Every departure from rapier's (game-oriented) defaults is explained inline.
+fn integration_parameters(config: &PhysicsConfig) -> IntegrationParameters {
+    IntegrationParameters {
+        dt: config.dt as f32,
+        // Substeps and inner iterations: stacks of stones need more than a game's 4 × 1.
+        num_solver_iterations: config.solver_substeps,
+        num_internal_pgs_iterations: config.pgs_iterations,
+        length_unit: LENGTH_UNIT,
+        normalized_allowed_linear_error: NORMALIZED_ALLOWED_LINEAR_ERROR,
+        normalized_prediction_distance: NORMALIZED_PREDICTION_DISTANCE,
+        // See `FrictionModel` in the config: rapier's per-point model under-delivers friction.
+        friction_model: match config.friction_model {
+            FrictionModel::Manifold => RapierFrictionModel::Simplified,
+            FrictionModel::PerContact => RapierFrictionModel::Coulomb,
+        },
+        // Contact recycling reuses contact points while a pair moves less than a few
+        // millimetres and turns less than ~11°; a toppling stone pivots on an edge whose
+        // contacts must be recomputed every step, so it is off.
+        contact_recycling: false,
+        // Everything else keeps rapier's defaults: soft contacts at 30 Hz (60 Hz against fixed
+        // bodies) with damping ratio 10, warm starting, friction only in the unbiased pass
+        // (load-bearing for tall stacks), contact clustering, one CCD substep for fast bodies.
+        ..IntegrationParameters::default()
+    }
+}
+
+/// Sets the contact material shared by every collider: friction and restitution from `config`,
+/// combined by averaging (every collider has the same values, so the rule is moot).
+fn material(builder: ColliderBuilder, config: &PhysicsConfig) -> ColliderBuilder {
+    builder
+        .friction(config.friction as f32)
+        .friction_combine_rule(CoefficientCombineRule::Average)
+        .restitution(config.restitution as f32)
+        .restitution_combine_rule(CoefficientCombineRule::Average)
+}

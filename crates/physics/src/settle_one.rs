@@ -1,0 +1,143 @@
+//! The local physical check: one new stone released onto fixed supports (METHOD.md, design
+//! loop step 3).
+
+use nalgebra::{Isometry3, UnitQuaternion};
+use rapier3d::geometry::SharedShape;
+
+use cairn_planner::{Ground, LocalVerdict, PlacedStone, SettleError, Settler};
+
+use crate::config::PhysicsConfig;
+use crate::convert::{Aabb, pose_from_rapier, rotation_from_rapier, vector_from_rapier};
+use crate::scene::{Scene, placed_aabb, stone_shape};
+
+/// Slack added to the vertex bounding box of a fixed stone when deciding whether it is near the
+/// new stone, metres: covers `f32` rounding and convex-decomposition parts that bulge slightly
+/// beyond the mesh.
+const FIXED_AABB_SLACK: f64 = 0.002;
+/// Each restart of the local check multiplies the neighbourhood margin by this.
+const MARGIN_GROWTH: f64 = 4.0;
+
+/// The rapier implementation of [`Settler`].
+///
+/// [`Settler::settle_one`] builds a fresh world for every call (nothing is cached between calls):
+/// the ground plane as a fixed half-space, the ground meshes as fixed triangle meshes, the fixed
+/// stones near the new stone as fixed convex colliders, and the new stone as a dynamic body with
+/// `density × MassProperties` of its closed mesh. It then simulates `duration` seconds at `dt`
+/// and judges the stone stable iff its final speed is below `local_max_speed` **and** the angle
+/// between its initial and final orientations is below `local_max_rotation_deg`.
+///
+/// # Neighbourhood
+/// Only fixed stones whose bounding box comes within `neighbourhood_margin` of the new stone's
+/// initial bounding box take part. This never changes a verdict: after every step the new
+/// stone's bounding box, grown by the contact prediction distance and by twice the distance it
+/// can travel in the next step, must stay inside the initial box grown by the margin. Every
+/// omitted stone lies entirely outside that region, so it cannot have touched the new stone.
+/// If the stone leaves the region, the simulation restarts from the beginning with a margin
+/// four times as large, and eventually with every fixed stone and no region at all. A stone
+/// that stays put (the common case in the design loop) is therefore simulated once with a
+/// handful of neighbours; one that falls pays for a few short aborted runs.
+///
+/// # Early stop
+/// There is none: a stone at rest in a soft-contact simulation can still creep or start to tip,
+/// so no early-rest criterion is provably verdict-preserving. `simulated_s` is always
+/// `duration`.
+#[derive(Clone, Debug, Default)]
+pub struct RapierSettler {
+    /// Simulation parameters and verdict limits.
+    pub config: PhysicsConfig,
+}
+
+impl Settler for RapierSettler {
+    fn settle_one(
+        &self,
+        ground: &Ground,
+        fixed: &[PlacedStone<'_>],
+        new: PlacedStone<'_>,
+    ) -> Result<LocalVerdict, SettleError> {
+        let config = &self.config;
+        config.validate().map_err(|err| SettleError::Engine(err.to_string()))?;
+        let new_shape = stone_shape(new.stone, config.collider)?;
+        let new_aabb = placed_aabb(&new);
+        let fixed_aabbs: Vec<Aabb> =
+            fixed.iter().map(|placed| placed_aabb(placed).loosened(FIXED_AABB_SLACK)).collect();
+        // Shapes of fixed stones, built on first use and kept across restarts of this call.
+        let mut fixed_shapes: Vec<Option<SharedShape>> = vec![None; fixed.len()];
+        let mut margin = config.neighbourhood_margin;
+        loop {
+            let region = new_aabb.loosened(margin);
+            let selected: Vec<usize> =
+                (0..fixed.len()).filter(|&idx| fixed_aabbs[idx].intersects(&region)).collect();
+            let guard = (selected.len() < fixed.len()).then_some(region);
+            let mut scene = Scene::new(config);
+            scene.add_ground(ground, config)?;
+            for &idx in &selected {
+                let shape = match &fixed_shapes[idx] {
+                    Some(shape) => shape.clone(),
+                    None => {
+                        let shape = stone_shape(fixed[idx].stone, config.collider)?;
+                        fixed_shapes[idx] = Some(shape.clone());
+                        shape
+                    }
+                };
+                scene.add_fixed_stone(&fixed[idx], shape, config);
+            }
+            if let Some(verdict) = simulate(scene, &new, new_shape.clone(), guard, config)? {
+                return Ok(verdict);
+            }
+            margin *= MARGIN_GROWTH;
+        }
+    }
+}
+
+/// Simulates the new stone in `scene`; `None` when it left `guard` (restart with more stones).
+fn simulate(
+    mut scene: Scene,
+    new: &PlacedStone<'_>,
+    shape: SharedShape,
+    guard: Option<Aabb>,
+    config: &PhysicsConfig,
+) -> Result<Option<LocalVerdict>, SettleError> {
+    let body = scene.add_dynamic_stone(new, shape, config)?;
+    // Initial state as rapier holds it (after `f32` rounding), so that a stone that never moves
+    // reports exactly zero rotation and displacement.
+    let initial_rotation = rotation_from_rapier(scene.world.bodies[body].rotation());
+    let initial_com = vector_from_rapier(scene.world.bodies[body].center_of_mass());
+    let reach = scene.prediction_distance();
+    for _ in 0..config.n_steps() {
+        scene.step()?;
+        if let Some(region) = &guard {
+            let rb = &scene.world.bodies[body];
+            // How far the stone can get in the next step, with a factor of two for the speed
+            // it may pick up during the step (gravity, contact impulses).
+            let travel = 2.0 * (f64::from(rb.linvel().length()) + config.gravity * config.dt) * config.dt;
+            let inside = scene
+                .body_aabb(body)
+                .is_some_and(|aabb| region.contains(&aabb.loosened(reach + travel)));
+            if !inside {
+                return Ok(None);
+            }
+        }
+    }
+    let rb = &scene.world.bodies[body];
+    let final_speed = f64::from(rb.linvel().length());
+    let rotation_deg = rotation_angle_deg(&initial_rotation, &rotation_from_rapier(rb.rotation()));
+    let displacement = (vector_from_rapier(rb.center_of_mass()) - initial_com).norm();
+    let settled_pose: Isometry3<f64> = pose_from_rapier(rb.position());
+    if !settled_pose.translation.vector.iter().all(|x| x.is_finite()) {
+        return Err(SettleError::Engine("the settled pose is not finite".to_string()));
+    }
+    Ok(Some(LocalVerdict {
+        stable: final_speed < config.local_max_speed
+            && rotation_deg < config.local_max_rotation_deg,
+        settled_pose,
+        final_speed,
+        rotation_deg,
+        displacement,
+        simulated_s: config.n_steps() as f64 * config.dt,
+    }))
+}
+
+/// The angle of the rotation taking orientation `from` to orientation `to`, degrees in [0, 180].
+pub(crate) fn rotation_angle_deg(from: &UnitQuaternion<f64>, to: &UnitQuaternion<f64>) -> f64 {
+    from.angle_to(to).to_degrees()
+}

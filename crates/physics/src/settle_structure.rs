@@ -1,0 +1,155 @@
+//! The global check: a finished structure with every stone free (METHOD.md, "Global check").
+
+use nalgebra::Isometry3;
+use rapier3d::dynamics::RigidBodyHandle;
+
+use cairn_planner::{Ground, PlacedStone, SettleError, StoneId};
+
+use crate::config::PhysicsConfig;
+use crate::convert::{pose_from_rapier, rotation_from_rapier, vector_from_rapier};
+use crate::scene::{Scene, stone_shape};
+use crate::settle_one::rotation_angle_deg;
+
+/// The outcome of the global check of a structure.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GlobalReport {
+    /// True iff every stone's final speed is below `global_max_speed` and its displacement below
+    /// `global_max_displacement`. Vacuously true for no stones.
+    pub stands: bool,
+    /// One entry per input stone, in input order.
+    pub stones: Vec<StoneSettlement>,
+    /// Simulated time, seconds.
+    pub simulated_s: f64,
+}
+
+/// How one stone of a structure ended the global check.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StoneSettlement {
+    /// The stone's identifier in its stock.
+    pub id: StoneId,
+    /// The stone's index in the `stones` slice given to [`settle_structure`] (a stock stone may
+    /// appear more than once, so the id alone is not unique).
+    pub index: usize,
+    /// Speed of the stone's centre of mass at the end, m/s.
+    pub final_speed: f64,
+    /// Distance its centre of mass moved from start to end, metres.
+    pub displacement: f64,
+    /// Angle between its initial and final orientation, degrees.
+    pub rotation_deg: f64,
+    /// Its pose at the end (world from canonical frame, metres).
+    pub settled_pose: Isometry3<f64>,
+}
+
+/// A snapshot of every stone during the global check, for animation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SettleFrame {
+    /// Simulated time of the snapshot, seconds from the start.
+    pub time_s: f64,
+    /// One entry per input stone, in input order.
+    pub stones: Vec<FrameStone>,
+}
+
+/// One stone in a [`SettleFrame`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrameStone {
+    /// The stone's identifier in its stock.
+    pub id: StoneId,
+    /// World from canonical frame at this instant, metres.
+    pub pose: Isometry3<f64>,
+    /// Speed of the stone's centre of mass at this instant, m/s.
+    pub speed: f64,
+}
+
+/// Simulates a finished structure with the ground fixed and every stone free (METHOD.md,
+/// "Global check") and reports how each stone ended.
+///
+/// Every stone becomes a dynamic body at its pose, at rest, with `density × MassProperties` of
+/// its closed mesh, colliding through the shape chosen by `config.collider`; the ground is built
+/// as in the local check. The world is simulated for `config.duration` seconds at `config.dt`.
+///
+/// `frames` is called with the state at time 0, then at the first step at or after each
+/// multiple of `1 / config.frame_rate_hz`, and once more at the end if the last step was not
+/// already a frame time.
+///
+/// The result is bit-identical for any rayon thread count: rapier is built without its
+/// `parallel` feature and runs on the calling thread.
+///
+/// # Errors
+/// [`SettleError::Engine`] for an invalid `config`, a ground mesh rapier rejects, or a state
+/// that became non-finite; [`SettleError::Collider`] for a stone whose collider or mass
+/// properties cannot be built.
+pub fn settle_structure(
+    ground: &Ground,
+    stones: &[PlacedStone<'_>],
+    config: &PhysicsConfig,
+    frames: &mut dyn FnMut(&SettleFrame),
+) -> Result<GlobalReport, SettleError> {
+    config.validate().map_err(|err| SettleError::Engine(err.to_string()))?;
+    let mut scene = Scene::new(config);
+    scene.add_ground(ground, config)?;
+    let mut bodies: Vec<RigidBodyHandle> = Vec::with_capacity(stones.len());
+    for placed in stones {
+        let shape = stone_shape(placed.stone, config.collider)?;
+        bodies.push(scene.add_dynamic_stone(placed, shape, config)?);
+    }
+    let initial: Vec<_> = bodies
+        .iter()
+        .map(|h| {
+            let rb = &scene.world.bodies[*h];
+            (rotation_from_rapier(rb.rotation()), vector_from_rapier(rb.center_of_mass()))
+        })
+        .collect();
+
+    let mut frame = SettleFrame { time_s: 0.0, stones: Vec::with_capacity(stones.len()) };
+    let mut record = |scene: &Scene, time_s: f64| {
+        frame.time_s = time_s;
+        frame.stones.clear();
+        frame.stones.extend(stones.iter().zip(&bodies).map(|(placed, h)| {
+            let rb = &scene.world.bodies[*h];
+            FrameStone {
+                id: placed.stone.id,
+                pose: pose_from_rapier(rb.position()),
+                speed: f64::from(rb.linvel().length()),
+            }
+        }));
+        frames(&frame);
+    };
+    record(&scene, 0.0);
+    let n_steps = config.n_steps();
+    let mut n_frames_done: u64 = 1;
+    for step_idx in 1..=n_steps {
+        scene.step()?;
+        let time_s = step_idx as f64 * config.dt;
+        // Frame k is due at k / rate; a small tolerance keeps `k / rate` that equals a step time
+        // up to rounding from slipping to the next step.
+        let due = n_frames_done as f64 / config.frame_rate_hz <= time_s + 1e-9 * config.dt;
+        if due || step_idx == n_steps {
+            record(&scene, time_s);
+            while n_frames_done as f64 / config.frame_rate_hz <= time_s + 1e-9 * config.dt {
+                n_frames_done += 1;
+            }
+        }
+    }
+
+    let settlements: Vec<StoneSettlement> = stones
+        .iter()
+        .zip(&bodies)
+        .zip(&initial)
+        .enumerate()
+        .map(|(index, ((placed, h), (rotation0, com0)))| {
+            let rb = &scene.world.bodies[*h];
+            StoneSettlement {
+                id: placed.stone.id,
+                index,
+                final_speed: f64::from(rb.linvel().length()),
+                displacement: (vector_from_rapier(rb.center_of_mass()) - com0).norm(),
+                rotation_deg: rotation_angle_deg(rotation0, &rotation_from_rapier(rb.rotation())),
+                settled_pose: pose_from_rapier(rb.position()),
+            }
+        })
+        .collect();
+    let stands = settlements.iter().all(|s| {
+        s.final_speed < config.global_max_speed && s.displacement < config.global_max_displacement
+    });
+    Ok(GlobalReport { stands, stones: settlements, simulated_s: n_steps as f64 * config.dt })
+}

@@ -1,0 +1,14 @@
+//! Known-answer tests of cairn-physics: each one can fail, and the stable and unstable variants
+//! of a layout differ by one parameter.
+
+/// Box, hexahedron and pose helpers shared by every module.
+mod util;
+
+/// Local check: boxes on the ground, on a support box and on slopes.
+mod local_check;
+
+/// Global check: corbels and a semicircular arch.
+mod global_check;
+
+/// Bit-identical results for repeated runs and for 1- and 2-thread rayon pools.
+mod determinism;

@@ -1,0 +1,423 @@
+use std::f64::consts::FRAC_PI_2;
+
+use cairn_voxel::{BitGrid, GridSpec, Weights, rasterize_trimesh};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
+
+use super::*;
+use crate::observer::NoObserver;
+use crate::placement::PlacementParams;
+use crate::pose::pose_rotations;
+use crate::stability::StabilityParams;
+use crate::testutil::lumpy_stone;
+
+fn small_params() -> DomeParams {
+    DomeParams {
+        inner_radius: 0.4,
+        transition_elevation_deg: 30.0,
+        thickness: 0.12,
+        segment_width: 0.15,
+        segment_height: 0.12,
+        extension: 0.06,
+        voxel_size: 0.02,
+        max_rings: Some(2),
+        segment_patience: 6,
+    }
+}
+
+fn small_stones() -> Vec<Stone> {
+    let sizes = [
+        [0.08, 0.06, 0.04],
+        [0.06, 0.05, 0.04],
+        [0.10, 0.06, 0.05],
+        [0.07, 0.07, 0.04],
+        [0.09, 0.05, 0.04],
+    ];
+    sizes
+        .iter()
+        .enumerate()
+        .map(|(i, &s)| lumpy_stone(i as u32, s))
+        .collect()
+}
+
+fn config(seed: u64) -> PlanConfig {
+    PlanConfig {
+        placement: PlacementParams {
+            weights: Weights {
+                ground: 1.0,
+                boundary: 1.0,
+                guide: 0.5,
+            },
+            stability: StabilityParams {
+                delta: 0.01,
+                alpha: 0.005,
+            },
+            rotations: pose_rotations(4),
+        },
+        seed,
+        draw: DrawMode::WithoutReplacement,
+        max_consecutive_failures: 3,
+        layer_patience: 3,
+        max_stones: None,
+    }
+}
+
+/// A grid on the global lattice over the whole quarter shell (with a margin beyond the planes).
+fn shell_grid(params: &DomeParams) -> GridSpec {
+    let tau = params.voxel_size;
+    let reach = params.inner_radius + params.thickness + 4.0 * tau;
+    let n_lo = (reach / tau).ceil() as i64;
+    let n_z = ((params.meridian_top() + reach) / tau).ceil() as usize;
+    let origin = Point3::new(-(n_lo as f64) * tau, -(n_lo as f64) * tau, -2.0 * tau);
+    let n = 2 * n_lo as usize;
+    GridSpec::new(origin, tau, [n, n, n_z.min(4 * n_lo as usize)]).unwrap()
+}
+
+#[test]
+fn default_geometry_matches_the_paper() {
+    let p = DomeParams::default();
+    assert!((p.inner_apex_height() - 2.0).abs() < 1e-12);
+    let g = Geometry::new(&p);
+    // The sphere turns into the cone at z = 0.5 m, r = 0.866 m on the inner surface.
+    let s_break = g.rho_mid * g.e;
+    let (r, z) = g.meridian_point(s_break, -g.half_t);
+    assert!(
+        (r - 0.75f64.sqrt()).abs() < 1e-12 && (z - 0.5).abs() < 1e-12,
+        "{r} {z}"
+    );
+    // The inner cone's apex: r = 0 at z = 2.
+    let (r, z) = g.meridian_point(1e3, -g.half_t);
+    assert!(r.abs() < 1e-12 && (z - 2.0).abs() < 1e-12, "{r} {z}");
+    // Shell coordinates invert the meridian map on both parts.
+    for &(s, w) in &[
+        (0.1, 0.0),
+        (0.4, -0.15),
+        (0.9, 0.1),
+        (1.8, -0.19),
+        (2.3, 0.19),
+    ] {
+        let (r, z) = g.meridian_point(s, w);
+        let (s2, w2) = g.shell_coords(r, z);
+        assert!(
+            (s - s2).abs() < 1e-12 && (w - w2).abs() < 1e-12,
+            "({s}, {w}) → ({s2}, {w2})"
+        );
+    }
+    assert_eq!(p.ring_count(), 11); // s_max = 1.2·π/6 + 1.4·√3 = 3.053 m
+}
+
+#[test]
+fn envelope_volume_matches_a_voxel_count() {
+    let mut params = small_params();
+    params.voxel_size = 0.005;
+    let g = Geometry::new(&params);
+    let spec = shell_grid(&params);
+    for s_top in [0.1, 0.3, 0.5, 10.0] {
+        let mut count = 0usize;
+        let [nx, ny, nz] = spec.dims;
+        for i in 0..nx {
+            for j in 0..ny {
+                let c = spec.center([i, j, 0]);
+                if c.x < 0.0 || c.y < 0.0 {
+                    continue;
+                }
+                for k in 0..nz {
+                    let z = spec.center([i, j, k]).z;
+                    let (s, w) = g.shell_coords(c.x.hypot(c.y), z);
+                    if z >= 0.0 && w.abs() <= g.half_t && s <= s_top {
+                        count += 1;
+                    }
+                }
+            }
+        }
+        let voxels = count as f64 * params.voxel_size.powi(3);
+        let exact = params.envelope_volume(s_top);
+        assert!(
+            (voxels - exact).abs() < 0.01 * exact,
+            "s_top {s_top}: {voxels} vs {exact}"
+        );
+    }
+    // The whole quarter shell: a quarter of the difference of two similar solids.
+    let solid = |rho: f64| {
+        let e = g.e;
+        let sphere = 2.0 / 3.0 * std::f64::consts::PI * rho.powi(3) * e.sin();
+        // Above the elevation e: two cones on the circle (r0, z0), apices at 0 and at the apex.
+        let r0 = rho * e.cos();
+        let cone = std::f64::consts::PI * r0 * r0 * (rho / e.sin()) / 3.0;
+        (sphere + cone) / 4.0
+    };
+    let whole = solid(g.rho_out) - solid(g.rho_in);
+    assert!(
+        (params.envelope_volume(1e3) - whole).abs() < 1e-12,
+        "{whole}"
+    );
+}
+
+#[test]
+fn mirrored_stones_are_exact_mirror_images() {
+    let stone = lumpy_stone(0, [0.1, 0.07, 0.05]);
+    let pose = Isometry3::from_parts(
+        Translation3::new(0.3, 0.05, 0.2),
+        UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1),
+    );
+    for plane in [MirrorPlane::Phi0, MirrorPlane::Phi90] {
+        let (mirror, mpose) = mirror_stone(&stone, &pose, plane, StoneId(7)).unwrap();
+        assert_eq!(mirror.id, StoneId(7));
+        assert!((mirror.volume() - stone.volume()).abs() < 1e-12);
+        let world: Vec<Point3<f64>> = mirror.mesh.vertices().iter().map(|v| mpose * v).collect();
+        for v in stone.mesh.vertices() {
+            let image = plane.reflect(&(pose * v));
+            let nearest = world
+                .iter()
+                .map(|w| (w - image).norm())
+                .fold(f64::INFINITY, f64::min);
+            assert!(nearest < 1e-9, "{plane:?}: {nearest}");
+        }
+        // The centre of mass is mirrored too, and the mesh stays outward (positive volume).
+        let com = plane.reflect(&Point3::from(pose.translation.vector));
+        assert!((Point3::from(mpose.translation.vector) - com).norm() < 1e-9);
+        assert!(mirror.mesh.mesh().signed_volume() > 0.0);
+    }
+}
+
+fn stone_voxels(spec: GridSpec, stone: &Stone, pose: &Isometry3<f64>) -> BitGrid {
+    let mut grid = BitGrid::new(spec);
+    rasterize_trimesh(
+        &mut grid,
+        stone.mesh.vertices(),
+        stone.mesh.triangles(),
+        pose,
+    )
+    .unwrap();
+    grid
+}
+
+#[test]
+#[allow(clippy::print_stderr)]
+fn plans_a_small_quarter_dome() {
+    let params = small_params();
+    let stones = small_stones();
+    let run = |seed| plan_dome(&params, &stones, &config(seed), None, &mut NoObserver).unwrap();
+    let dome = run(11);
+    let placed = &dome.layout.placed;
+    eprintln!(
+        "small dome: {} placed of {} drawn, filling {:.3}, peak grid {} voxels",
+        placed.len(),
+        dome.layout.summary.n_drawn,
+        dome.filling_ratio,
+        dome.peak_grid_voxels
+    );
+    for s in &dome.segments {
+        eprintln!("  {s:?}");
+    }
+    assert!(placed.len() >= 8, "only {} stones placed", placed.len());
+    assert_eq!(dome.rings, 2);
+    assert_eq!(dome.layout.summary.n_placed, placed.len());
+    assert_eq!(
+        dome.segments.iter().map(|s| s.n_placed).sum::<usize>(),
+        placed.len()
+    );
+    assert_eq!(
+        dome.segments.iter().map(|s| s.n_drawn).sum::<usize>(),
+        dome.layout.summary.n_drawn
+    );
+    assert!(
+        dome.segments
+            .iter()
+            .any(|s| s.converging == Some(MirrorPlane::Phi0) && s.n_placed > 0)
+    );
+    assert!(
+        dome.filling_ratio > 0.0 && dome.filling_ratio < 1.0,
+        "{}",
+        dome.filling_ratio
+    );
+    assert!((dome.layout.summary.density - dome.filling_ratio).abs() < 1e-15);
+    assert!(
+        (dome.envelope_volume - params.envelope_volume(2.0 * params.segment_height)).abs() < 1e-12
+    );
+    assert!(dome.peak_grid_voxels > 0);
+    // Rings ordered from the ground up; regular segments clockwise (decreasing azimuth).
+    for pair in dome.segments.windows(2) {
+        assert!(pair[0].ring <= pair[1].ring);
+        if pair[0].ring == pair[1].ring
+            && pair[0].converging.is_none()
+            && pair[1].converging.is_none()
+        {
+            assert!(pair[1].azimuth_deg[1] <= pair[0].azimuth_deg[0] + 1e-9);
+        }
+    }
+
+    // Every real stone lies in the quarter shell (one voxel of tolerance), and no two overlap.
+    let g = Geometry::new(&params);
+    let tau = params.voxel_size;
+    let spec = shell_grid(&params);
+    let mut union = BitGrid::new(spec);
+    let mut total = 0usize;
+    for record in placed {
+        let stone = &stones[record.stone.0 as usize];
+        let voxels = stone_voxels(spec, stone, &record.pose);
+        assert!(voxels.count_ones() > 0);
+        for v in voxels.iter_ones() {
+            let c = spec.center(v);
+            let (s, w) = g.shell_coords(c.x.hypot(c.y), c.z);
+            assert!(
+                c.z > -tau,
+                "stone {:?} below the ground at {c}",
+                record.stone
+            );
+            assert!(
+                w.abs() <= g.half_t + tau,
+                "stone {:?} outside the shell at {c} (w {w})",
+                record.stone
+            );
+            assert!(
+                c.x > -tau && c.y > -tau,
+                "stone {:?} outside the quarter at {c}",
+                record.stone
+            );
+            assert!(
+                s <= 2.0 * params.segment_height + tau,
+                "stone {:?} above the rings at {c}",
+                record.stone
+            );
+        }
+        total += voxels.count_ones();
+        union.or_assign(&voxels);
+    }
+    assert!(
+        total - union.count_ones() <= 1,
+        "overlap of {} voxels",
+        total - union.count_ones()
+    );
+
+    // Fictitious stones: each real stone mirrored across both planes, exactly.
+    assert_eq!(dome.mirrored.len(), 2 * placed.len());
+    for m in &dome.mirrored {
+        let record = &placed[m.source];
+        let stone = &stones[record.stone.0 as usize];
+        let world: Vec<Point3<f64>> = m.stone.mesh.vertices().iter().map(|v| m.pose * v).collect();
+        for v in stone.mesh.vertices().iter().step_by(3) {
+            let image = m.plane.reflect(&(record.pose * v));
+            assert!(world.iter().any(|w| (w - image).norm() < 1e-9));
+        }
+        let (a, b) = (
+            stone_voxels(spec, stone, &record.pose),
+            stone_voxels(spec, &m.stone, &m.pose),
+        );
+        assert!((a.count_ones() as i64 - b.count_ones() as i64).abs() <= 1);
+    }
+
+    // Deterministic for a seed; another seed gives another layout.
+    let again = run(11);
+    assert_eq!(again.layout.placed, dome.layout.placed.to_vec());
+    assert_eq!(again.segments, dome.segments);
+    let other = run(12);
+    assert_ne!(other.layout.placed, dome.layout.placed);
+    let _ = FRAC_PI_2;
+}
+
+#[test]
+fn rejects_bad_parameters() {
+    let stones = small_stones();
+    for bad in [
+        DomeParams {
+            thickness: 0.0,
+            ..small_params()
+        },
+        DomeParams {
+            transition_elevation_deg: 0.0,
+            ..small_params()
+        },
+        DomeParams {
+            transition_elevation_deg: 95.0,
+            ..small_params()
+        },
+        DomeParams {
+            voxel_size: 0.1,
+            ..small_params()
+        },
+        DomeParams {
+            segment_patience: 0,
+            ..small_params()
+        },
+        DomeParams {
+            max_rings: Some(0),
+            ..small_params()
+        },
+    ] {
+        let err = plan_dome(&bad, &stones, &config(1), None, &mut NoObserver).unwrap_err();
+        assert!(matches!(err, PlanError::InvalidParameter { .. }), "{err}");
+    }
+    let err = plan_dome(&small_params(), &[], &config(1), None, &mut NoObserver).unwrap_err();
+    assert!(matches!(err, PlanError::EmptyStock));
+}
+
+/// A real-size quarter dome from the limestone scans, run only with `CAIRN_SLOW=1` (use a release
+/// build). `CAIRN_DOME_RINGS` (default 2), `CAIRN_DOME_VOXEL` (default 0.02 m) and
+/// `CAIRN_DOME_PATIENCE` (default 10) bound it.
+#[test]
+#[allow(clippy::print_stderr)]
+fn limestone_quarter_dome() {
+    if std::env::var("CAIRN_SLOW").is_err() {
+        return;
+    }
+    let env = |name: &str, default: f64| {
+        std::env::var(name)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(default)
+    };
+    let pattern = format!(
+        "{}/../../../shared/stones/limestone-132",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let stock = crate::load_stock(&crate::StockSource {
+        pattern,
+        scale: 0.01,
+    })
+    .unwrap();
+    let params = DomeParams {
+        voxel_size: env("CAIRN_DOME_VOXEL", 0.02),
+        max_rings: Some(env("CAIRN_DOME_RINGS", 2.0) as usize),
+        segment_patience: env("CAIRN_DOME_PATIENCE", 10.0) as usize,
+        ..DomeParams::default()
+    };
+    let mut cfg = config(1);
+    cfg.placement.rotations = pose_rotations(crate::DEFAULT_YAW_STEPS);
+    let started = std::time::Instant::now();
+    let dome = plan_dome(&params, &stock.stones, &cfg, None, &mut NoObserver).unwrap();
+    let seconds = started.elapsed().as_secs_f64();
+    let n = dome.layout.placed.len();
+    eprintln!(
+        "limestone quarter dome: {} stones, τ {} m, {} rings, {} segments: {n} placed of {} drawn, \
+         filling ratio {:.3} (stone {:.4} m³ / envelope {:.4} m³), {:.1} s, {:.2} s per placed stone, \
+         {:.2} s per draw, peak grid {} voxels",
+        stock.stones.len(),
+        params.voxel_size,
+        dome.rings,
+        dome.segments.len(),
+        dome.layout.summary.n_drawn,
+        dome.filling_ratio,
+        dome.layout.summary.stone_volume,
+        dome.envelope_volume,
+        seconds,
+        seconds / n.max(1) as f64,
+        seconds / dome.layout.summary.n_drawn.max(1) as f64,
+        dome.peak_grid_voxels
+    );
+    for s in &dome.segments {
+        eprintln!(
+            "  ring {} seg {} {:?}: φ {:.1}–{:.1}°, z {:.2}–{:.2} m, grid {:?}, {} placed / {} drawn",
+            s.ring,
+            s.index,
+            s.converging,
+            s.azimuth_deg[0],
+            s.azimuth_deg[1],
+            s.z_range[0],
+            s.z_range[1],
+            s.grid_dims,
+            s.n_placed,
+            s.n_drawn
+        );
+    }
+    assert!(n > 0);
+}
