@@ -125,8 +125,8 @@ pub fn global_check(
     let mut on_frame = |frame: &cairn_physics::SettleFrame| {
         if let Some(recorder) = recorder.as_deref_mut() {
             let poses: Vec<(StoneId, Isometry3<f64>, f64)> =
-                frame.stones.iter().map(|s| (s.stone, s.pose, s.speed)).collect();
-            recorder.settle_frame(frame.time, &poses);
+                frame.stones.iter().map(|s| (s.id, s.pose, s.speed)).collect();
+            recorder.settle_frame(frame.time_s, &poses);
         }
     };
     let report = settle_structure(ground, &stones, physics, &mut on_frame)
