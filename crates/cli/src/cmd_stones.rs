@@ -18,10 +18,10 @@ pub struct GenerateArgs {
     /// Folder to write `stone_000.ply`, `stone_001.ply`, ... into (created if missing).
     #[arg(long)]
     pub out: PathBuf,
-    /// Smallest largest dimension of a stone, metres.
+    /// Lower bound of each stone's largest dimension, metres.
     #[arg(long, default_value_t = 0.05)]
     pub min_size: f64,
-    /// Largest largest dimension of a stone, metres.
+    /// Upper bound of each stone's largest dimension, metres.
     #[arg(long, default_value_t = 0.4)]
     pub max_size: f64,
 }

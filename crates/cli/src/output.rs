@@ -24,13 +24,12 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     result.with_context(|| format!("writing {}", path.display()))
 }
 
-/// The colour of stone `order` out of `count`: blue first, red last, like the paper's figures.
+/// The colour of stone `order` out of `count`: blue first, red last, like the paper's figures and
+/// the same ramp as the MCAP recording.
 pub fn order_color(order: usize, count: usize) -> [u8; 3] {
-    let t = if count > 1 { order as f64 / (count - 1) as f64 } else { 0.0 };
-    // Blue → cyan → green → yellow → red, the classic jet ramp.
-    let ramp = |x: f64| (1.5 - (4.0 * t - x).abs()).clamp(0.0, 1.0);
-    let to_u8 = |v: f64| (v * 255.0).round() as u8;
-    [to_u8(ramp(3.0)), to_u8(ramp(2.0)), to_u8(ramp(1.0))]
+    let c = crate::run_log::style::placement_colour(order, count);
+    let to_u8 = |v: f64| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+    [to_u8(c.r), to_u8(c.g), to_u8(c.b)]
 }
 
 /// Encodes world-space meshes, one colour each, as a binary little-endian PLY with per-vertex
@@ -74,10 +73,12 @@ mod tests {
 
     #[test]
     fn ramp_runs_from_blue_to_red() {
-        assert_eq!(order_color(0, 10), [0, 0, 255]);
-        assert_eq!(order_color(9, 10), [255, 0, 0]);
-        let mid = order_color(5, 11);
-        assert!(mid[1] > 200, "{mid:?}");
+        let [r0, _, b0] = order_color(0, 10);
+        let [r9, _, b9] = order_color(9, 10);
+        assert!(b0 > 200 && r0 < 50, "first is blue");
+        assert!(r9 > 200 && b9 < 50, "last is red");
+        let [r5, _, b5] = order_color(5, 11);
+        assert!(r0 < r5 && r5 < r9 && b0 > b5 && b5 > b9, "monotone in between");
     }
 
     #[test]

@@ -52,7 +52,7 @@
 
 mod metrics;
 mod scene;
-mod style;
+pub(crate) mod style;
 mod surface;
 #[cfg(test)]
 mod tests;

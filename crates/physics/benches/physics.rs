@@ -13,7 +13,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 
 use cairn_physics::{PhysicsConfig, RapierSettler, settle_structure};
-use cairn_planner::{Ground, PlacedStone, Settler, Stone, StockSource, load_stock};
+use cairn_planner::{Ground, PlacedStone, Settler, StockSource, Stone, load_stock};
 
 /// Footprint of the wall, metres.
 const WALL_LENGTH: f64 = 0.8;
@@ -22,14 +22,24 @@ const WALL_WIDTH: f64 = 0.4;
 const GAP: f64 = 0.005;
 
 fn stock_dir() -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/stones/limestone-132");
-    assert!(dir.is_dir(), "the limestone stock is missing: {}", dir.display());
+    let dir =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/stones/limestone-132");
+    assert!(
+        dir.is_dir(),
+        "the limestone stock is missing: {}",
+        dir.display()
+    );
     dir
 }
 
 fn load_stones() -> Vec<Stone> {
-    let source = StockSource { pattern: stock_dir().display().to_string(), scale: 0.01 };
-    load_stock(&source).expect("the limestone stock loads").stones
+    let source = StockSource {
+        pattern: stock_dir().display().to_string(),
+        scale: 0.01,
+    };
+    load_stock(&source)
+        .expect("the limestone stock loads")
+        .stones
 }
 
 /// World bounding box of a placed stone, metres.
@@ -45,8 +55,12 @@ fn aabb(placed: &PlacedStone<'_>) -> (Point3<f64>, Point3<f64>) {
 }
 
 /// Lays the stones in courses and settles each on what is already there; returns the settled
-/// poses of the stones that came to rest (unstable ones are left out).
-fn build_wall<'a>(stones: &'a [Stone], ground: &Ground, settler: &RapierSettler) -> Vec<PlacedStone<'a>> {
+/// poses of the stones that came to rest (those still moving are left out).
+fn build_wall<'a>(
+    stones: &'a [Stone],
+    ground: &Ground,
+    settler: &RapierSettler,
+) -> Vec<PlacedStone<'a>> {
     let mut wall: Vec<PlacedStone<'a>> = Vec::new();
     let (mut x, mut y, mut row_depth) = (0.0, 0.0, 0.0f64);
     for stone in stones {
@@ -60,14 +74,19 @@ fn build_wall<'a>(stones: &'a [Stone], ground: &Ground, settler: &RapierSettler)
             y = 0.0;
         }
         // Canonical frame: centre of mass at the origin, so centre the box on the slot.
-        let probe = PlacedStone { stone, pose: Isometry3::identity() };
+        let probe = PlacedStone {
+            stone,
+            pose: Isometry3::identity(),
+        };
         let (lo, hi) = aabb(&probe);
         let slot_lo = Point3::new(x, y, 0.0);
         let slot_hi = Point3::new(x + (hi.x - lo.x), y + (hi.y - lo.y), 0.0);
         let floor = wall
             .iter()
             .map(aabb)
-            .filter(|(a, b)| a.x < slot_hi.x && slot_lo.x < b.x && a.y < slot_hi.y && slot_lo.y < b.y)
+            .filter(|(a, b)| {
+                a.x < slot_hi.x && slot_lo.x < b.x && a.y < slot_hi.y && slot_lo.y < b.y
+            })
             .map(|(_, b)| b.z)
             .fold(0.0, f64::max);
         let pose = Isometry3::from_parts(
@@ -77,8 +96,13 @@ fn build_wall<'a>(stones: &'a [Stone], ground: &Ground, settler: &RapierSettler)
         let verdict = settler
             .settle_one(ground, &wall, PlacedStone { stone, pose })
             .expect("a verdict");
-        if verdict.stable {
-            wall.push(PlacedStone { stone, pose: verdict.settled_pose });
+        // A stone that tipped into a gap but came to rest is still part of a plausible wall;
+        // only stones still moving after 5 s are left out.
+        if verdict.final_speed < 0.05 {
+            wall.push(PlacedStone {
+                stone,
+                pose: verdict.settled_pose,
+            });
         }
         x += ext.x + GAP;
         row_depth = row_depth.max(ext.y);
@@ -88,8 +112,13 @@ fn build_wall<'a>(stones: &'a [Stone], ground: &Ground, settler: &RapierSettler)
 
 fn benches(c: &mut Criterion) {
     let stones = load_stones();
-    let ground = Ground { plane_z: Some(0.0), meshes: Vec::new() };
-    let settler = RapierSettler { config: PhysicsConfig::default() };
+    let ground = Ground {
+        plane_z: Some(0.0),
+        meshes: Vec::new(),
+    };
+    let settler = RapierSettler {
+        config: PhysicsConfig::default(),
+    };
     let wall = build_wall(&stones, &ground, &settler);
     let (fixed, top) = wall.split_at(wall.len() - 1);
     let top = top[0];
@@ -104,7 +133,11 @@ fn benches(c: &mut Criterion) {
     );
 
     c.bench_function("local check: one limestone on a wall of limestones", |b| {
-        b.iter(|| settler.settle_one(&ground, black_box(fixed), black_box(top)).expect("a verdict"))
+        b.iter(|| {
+            settler
+                .settle_one(&ground, black_box(fixed), black_box(top))
+                .expect("a verdict")
+        })
     });
 
     let report = settle_structure(&ground, &wall, &settler.config, &mut |_| {}).expect("a report");
@@ -113,9 +146,16 @@ fn benches(c: &mut Criterion) {
         .iter()
         .filter(|s| s.final_speed >= 0.05 || s.displacement >= 0.02)
         .count();
-    eprintln!("global check: stands {}, {} of {} stones over the limits", report.stands, moving, wall.len());
+    eprintln!(
+        "global check: stands {}, {} of {} stones over the limits",
+        report.stands,
+        moving,
+        wall.len()
+    );
     let mut group = c.benchmark_group("global");
-    group.sample_size(10).measurement_time(Duration::from_secs(20));
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(20));
     group.bench_function("global check: limestone wall, 5 s simulated", |b| {
         b.iter(|| {
             settle_structure(&ground, black_box(&wall), &settler.config, &mut |_| {})

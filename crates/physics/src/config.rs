@@ -171,10 +171,14 @@ impl PhysicsConfig {
             }
         }
         if self.solver_substeps == 0 {
-            return Err(ConfigError::ZeroIterations { field: "solver_substeps" });
+            return Err(ConfigError::ZeroIterations {
+                field: "solver_substeps",
+            });
         }
         if self.pgs_iterations == 0 {
-            return Err(ConfigError::ZeroIterations { field: "pgs_iterations" });
+            return Err(ConfigError::ZeroIterations {
+                field: "pgs_iterations",
+            });
         }
         Ok(())
     }
@@ -198,7 +202,16 @@ mod tests {
 
     #[test]
     fn rejects_zero_dt() {
-        let config = PhysicsConfig { dt: 0.0, ..PhysicsConfig::default() };
-        assert_eq!(config.validate(), Err(ConfigError::NotPositive { field: "dt", value: 0.0 }));
+        let config = PhysicsConfig {
+            dt: 0.0,
+            ..PhysicsConfig::default()
+        };
+        assert_eq!(
+            config.validate(),
+            Err(ConfigError::NotPositive {
+                field: "dt",
+                value: 0.0
+            })
+        );
     }
 }

@@ -5,9 +5,9 @@
 //! are about a metre, so the round trip loses about 1e-7 m, far below every tolerance used here.
 
 use nalgebra::{Isometry3, Matrix3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use parry3d::bounding_volume::Aabb as RapierAabb;
 use rapier3d::dynamics::MassProperties as RapierMassProperties;
 use rapier3d::math::{Pose, Rotation, Vector};
-use parry3d::bounding_volume::Aabb as RapierAabb;
 
 use cairn_planner::MassProperties;
 
@@ -23,7 +23,10 @@ impl Aabb {
     pub(crate) fn of_points(points: impl IntoIterator<Item = Point3<f64>>) -> Option<Aabb> {
         let mut it = points.into_iter();
         let first = it.next()?;
-        let mut res = Aabb { mins: first, maxs: first };
+        let mut res = Aabb {
+            mins: first,
+            maxs: first,
+        };
         for p in it {
             res.mins = res.mins.inf(&p);
             res.maxs = res.maxs.sup(&p);
@@ -34,7 +37,10 @@ impl Aabb {
     /// This box grown by `margin` on every side.
     pub(crate) fn loosened(&self, margin: f64) -> Aabb {
         let m = Vector3::repeat(margin);
-        Aabb { mins: self.mins - m, maxs: self.maxs + m }
+        Aabb {
+            mins: self.mins - m,
+            maxs: self.maxs + m,
+        }
     }
 
     /// True iff the two closed boxes share a point.
@@ -75,7 +81,10 @@ pub(crate) fn rotation_from_rapier(q: &Rotation) -> UnitQuaternion<f64> {
 }
 
 pub(crate) fn pose_to_rapier(iso: &Isometry3<f64>) -> Pose {
-    Pose::from_parts(vector_to_rapier(&iso.translation.vector), rotation_to_rapier(&iso.rotation))
+    Pose::from_parts(
+        vector_to_rapier(&iso.translation.vector),
+        rotation_to_rapier(&iso.rotation),
+    )
 }
 
 pub(crate) fn pose_from_rapier(pose: &Pose) -> Isometry3<f64> {

@@ -23,7 +23,10 @@ const HEXAHEDRON_TRIANGLES: [[u32; 3]; 12] = [
 
 /// A hexahedron from its eight corners ordered as in [`HEXAHEDRON_TRIANGLES`].
 pub fn hexahedron(corners: [Point3<f64>; 8]) -> TriMesh {
-    TriMesh { vertices: corners.to_vec(), triangles: HEXAHEDRON_TRIANGLES.to_vec() }
+    TriMesh {
+        vertices: corners.to_vec(),
+        triangles: HEXAHEDRON_TRIANGLES.to_vec(),
+    }
 }
 
 /// A box of size `size` (metres) with its minimum corner at the origin of its file frame.
@@ -39,8 +42,14 @@ pub fn box_mesh(size: Vector3<f64>) -> TriMesh {
 
 /// A stone from a mesh given in metres.
 pub fn stone(id: u32, mesh: TriMesh) -> Stone {
-    Stone::from_mesh(StoneId(id), format!("test-{id}"), format!("test-{id}").into(), 1.0, mesh)
-        .expect("a valid test stone")
+    Stone::from_mesh(
+        StoneId(id),
+        format!("test-{id}"),
+        format!("test-{id}").into(),
+        1.0,
+        mesh,
+    )
+    .expect("a valid test stone")
 }
 
 /// A box stone of size `size`, metres.
@@ -55,12 +64,23 @@ pub fn pose(stone: &Stone, world_from_file: Isometry3<f64>) -> Isometry3<f64> {
 
 /// A box stone of size `size` placed axis-aligned with its minimum corner at `min_corner`.
 pub fn place_box(stone: &Stone, min_corner: Point3<f64>) -> PlacedStone<'_> {
-    PlacedStone { stone, pose: pose(stone, Isometry3::translation(min_corner.x, min_corner.y, min_corner.z)) }
+    PlacedStone {
+        stone,
+        pose: pose(
+            stone,
+            Isometry3::translation(min_corner.x, min_corner.y, min_corner.z),
+        ),
+    }
 }
 
 /// A closed box mesh in world coordinates: `size` centred at `centre`, turned by `rotation`.
-pub fn world_box(size: Vector3<f64>, centre: Point3<f64>, rotation: UnitQuaternion<f64>) -> ClosedMesh {
-    let world_from_file = Translation3::from(centre.coords) * rotation * Translation3::from(-size / 2.0);
+pub fn world_box(
+    size: Vector3<f64>,
+    centre: Point3<f64>,
+    rotation: UnitQuaternion<f64>,
+) -> ClosedMesh {
+    let world_from_file =
+        Translation3::from(centre.coords) * rotation * Translation3::from(-size / 2.0);
     let mut mesh = box_mesh(size);
     for p in &mut mesh.vertices {
         *p = world_from_file * *p;

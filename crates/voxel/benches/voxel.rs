@@ -267,6 +267,36 @@ fn benches(c: &mut Criterion) {
         .build()
         .unwrap();
 
+    let run_poses = |prepared: bool| {
+        let shared = PreparedInputs::new(&inputs, &weights);
+        let best: Vec<Option<Candidate>> = all_poses
+            .par_iter()
+            .map(|pose| {
+                let k = Kernel::from_trimesh(&median.0, &median.1, pose, 0.01).ok()?;
+                if prepared {
+                    shared.feasible_candidates(&k).first().copied()
+                } else {
+                    feasible_candidates(&inputs, &k, &weights).first().copied()
+                }
+            })
+            .collect();
+        best
+    };
+    // Profiling mode (fixed work, for `perf stat`): CAIRN_VOXEL_PROFILE=<workload>:<iterations>.
+    let profile = std::env::var("CAIRN_VOXEL_PROFILE").ok();
+    if let Some((work, n)) = profile.as_deref().and_then(|v| v.split_once(':')) {
+        for _ in 0..n.parse::<usize>().unwrap_or(0) {
+            pool.install(|| match work {
+                "prep" => drop(black_box(prep(&wall))),
+                "one" => drop(black_box(feasible_candidates(&inputs, &kernel, &weights))),
+                "poses" => drop(black_box(run_poses(true))),
+                "dense" => drop(black_box(metric_maps(&inputs, &kernel))),
+                _ => {}
+            });
+        }
+        return;
+    }
+
     c.bench_function("prepare: dilation + 3 distance fields (72x42x72)", |b| {
         b.iter(|| pool.install(|| black_box(prep(black_box(&wall)))))
     });
