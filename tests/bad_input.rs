@@ -15,7 +15,10 @@ fn missing_config_file() {
 #[test]
 fn unknown_key_names_key_and_line() {
     let dir = TestDir::new();
-    dir.write("w.toml", "seed = 1\n[planner]\nvoxel_size = 0.01\nvoxle = 2\n");
+    dir.write(
+        "w.toml",
+        "seed = 1\n[planner]\nvoxel_size = 0.01\nvoxle = 2\n",
+    );
     let out = dir.cairn(&["plan", "w.toml"]);
     assert_clean_error(&out, &["w.toml:4", "voxle"]);
 }
@@ -23,7 +26,10 @@ fn unknown_key_names_key_and_line() {
 #[test]
 fn wrong_type_names_key_and_line() {
     let dir = TestDir::new();
-    dir.write("w.toml", "[structure]\nkind = \"wall\"\nlength = \"long\"\n");
+    dir.write(
+        "w.toml",
+        "[structure]\nkind = \"wall\"\nlength = \"long\"\n",
+    );
     let out = dir.cairn(&["plan", "w.toml"]);
     assert_clean_error(&out, &["w.toml:3", "invalid type"]);
 }
@@ -39,7 +45,10 @@ fn negative_size_names_key_and_line() {
 #[test]
 fn voxel_larger_than_structure_is_refused() {
     let dir = TestDir::new();
-    dir.write("w.toml", "[structure]\nkind = \"wall\"\nheight = 0.1\n[planner]\nvoxel_size = 0.5\n");
+    dir.write(
+        "w.toml",
+        "[structure]\nkind = \"wall\"\nheight = 0.1\n[planner]\nvoxel_size = 0.5\n",
+    );
     let out = dir.cairn(&["plan", "w.toml"]);
     assert_clean_error(&out, &["w.toml:5", "voxel_size"]);
 }
@@ -84,5 +93,8 @@ fn bad_stone_is_skipped_with_a_warning_or_refused_with_strict() {
     crate::util::assert_success(&out);
     let out = dir.cairn(&["plan", "w.toml"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("broken.obj"), "no warning naming the bad stone:\n{stderr}");
+    assert!(
+        stderr.contains("broken.obj"),
+        "no warning naming the bad stone:\n{stderr}"
+    );
 }

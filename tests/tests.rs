@@ -8,3 +8,6 @@ mod plan_wall;
 
 // Bad input: every error is one clear line, a non-zero exit and no panic.
 mod bad_input;
+
+// run.mcap of real runs, read back, and of a killed run.
+mod run_log;

@@ -5,8 +5,9 @@ use std::time::Instant;
 
 use anyhow::Context;
 use cairn_planner::{
-    ArchParams, ArchProfile, ClosedMesh, CustomParams, Layout, LogLevel, PlacementParams, PlanConfig, PlanObserver, Stone, StabilityParams,
-    Structure, WallParams, arch, custom, energy_per_cubic_metre, plan, pose_rotations, read_mesh, wall,
+    ArchParams, ArchProfile, ClosedMesh, CustomParams, Layout, LogLevel, PlacementParams,
+    PlanConfig, PlanObserver, StabilityParams, Stone, Structure, WallParams, arch, custom,
+    energy_per_cubic_metre, plan, pose_rotations, read_mesh, wall,
 };
 use cairn_voxel::Weights;
 
@@ -98,7 +99,14 @@ pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
         "arch" => {
             check_structure_keys(
                 config,
-                &["profile", "base_angle_deg", "span", "base_thickness", "crown_height", "depth"],
+                &[
+                    "profile",
+                    "base_angle_deg",
+                    "span",
+                    "base_thickness",
+                    "crown_height",
+                    "depth",
+                ],
             )?;
             let s = &file.structure;
             let profile = match s.profile.as_deref().unwrap_or("round") {
@@ -134,7 +142,10 @@ pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
             arch(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?
         }
         "custom" => {
-            check_structure_keys(config, &["region", "ground", "guide", "mesh_scale", "layer_height"])?;
+            check_structure_keys(
+                config,
+                &["region", "ground", "guide", "mesh_scale", "layer_height"],
+            )?;
             let s = &file.structure;
             let scale = s.mesh_scale.unwrap_or(1.0);
             config.require_positive("structure", "mesh_scale", scale)?;
@@ -174,7 +185,10 @@ pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
                 boundary: p.weight_boundary,
                 guide: p.weight_guide,
             },
-            stability: StabilityParams { delta: p.delta, alpha: p.alpha },
+            stability: StabilityParams {
+                delta: p.delta,
+                alpha: p.alpha,
+            },
             rotations: pose_rotations(p.yaw_steps),
         },
         seed: file.seed,
@@ -224,7 +238,10 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     let validated = validate(&config)?;
     let (stock_pattern, scale) = match &args.stones {
         Some(pattern) => (PathBuf::from(pattern), args.scale.unwrap_or(1.0)),
-        None => (config.resolve(&config.file.stock.path), config.file.stock.scale),
+        None => (
+            config.resolve(&config.file.stock.path),
+            config.file.stock.scale,
+        ),
     };
     if !(scale.is_finite() && scale > 0.0) {
         return Err(config.key_error("stock", "scale", &format!("must be positive, got {scale}")));
@@ -241,7 +258,11 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             seed: config.file.seed,
             config_name: config.path.display().to_string(),
             config_text: config.text.clone(),
-            expected_stones: validated.plan.max_stones.unwrap_or(stones.len()).min(stones.len()),
+            expected_stones: validated
+                .plan
+                .max_stones
+                .unwrap_or(stones.len())
+                .min(stones.len()),
         };
         let mut recorder = crate::run_log::RunRecorder::create(&out_dir.join("run.mcap"), &meta)?;
         recorder.write_scene(&crate::run_log::scene_of(&validated.structure));
@@ -290,7 +311,10 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     let layout_file = layout_file(&config, &validated, &stones, &layout, total_s)?;
     let json = serde_json::to_vec_pretty(&layout_file).context("encoding layout.json")?;
     write_atomic(&out_dir.join("layout.json"), &json)?;
-    write_atomic(&out_dir.join("structure.ply"), &structure_ply(&stones, &layout))?;
+    write_atomic(
+        &out_dir.join("structure.ply"),
+        &structure_ply(&stones, &layout),
+    )?;
     print_summary(&layout_file.summary, &out_dir);
 
     if let Some(physics) = &validated.global_physics {
@@ -324,8 +348,13 @@ fn output_dir(config: &LoadedConfig, out: Option<&Path>) -> PathBuf {
     if !config.file.output.dir.is_empty() {
         return config.resolve(&config.file.output.dir);
     }
-    let stem = config.path.file_stem().map(|s| s.to_string_lossy().into_owned());
-    config.base_dir.join(stem.unwrap_or_else(|| "cairn-out".into()))
+    let stem = config
+        .path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned());
+    config
+        .base_dir
+        .join(stem.unwrap_or_else(|| "cairn-out".into()))
 }
 
 fn layout_file(
@@ -373,7 +402,11 @@ fn layout_file(
                 },
                 stability: StabilityEntry {
                     stable: placement.stability.stable,
-                    margin: placement.stability.margin.is_finite().then_some(placement.stability.margin),
+                    margin: placement
+                        .stability
+                        .margin
+                        .is_finite()
+                        .then_some(placement.stability.margin),
                     contacts: placement.stability.n_contacts,
                 },
                 physics: record.physics.map(|v| PhysicsEntry {
@@ -452,7 +485,11 @@ pub fn median(values: &[f64]) -> f64 {
     let mut sorted = values.to_vec();
     sorted.sort_by(f64::total_cmp);
     let mid = sorted.len() / 2;
-    if sorted.len() % 2 == 1 { sorted[mid] } else { 0.5 * (sorted[mid - 1] + sorted[mid]) }
+    if sorted.len() % 2 == 1 {
+        sorted[mid]
+    } else {
+        0.5 * (sorted[mid - 1] + sorted[mid])
+    }
 }
 
 #[allow(clippy::print_stdout, reason = "the summary is the command's output")]

@@ -190,7 +190,12 @@ impl PoseEntry {
         let t = iso.translation.vector;
         PoseEntry {
             position: [t.x, t.y, t.z],
-            orientation: QuaternionEntry { w: q.w, x: q.i, y: q.j, z: q.k },
+            orientation: QuaternionEntry {
+                w: q.w,
+                x: q.i,
+                y: q.j,
+                z: q.k,
+            },
         }
     }
 
@@ -206,7 +211,10 @@ impl PoseEntry {
 impl StoneEntry {
     /// The final pose: world = R·(scale·p) + t.
     pub fn pose(&self) -> PoseEntry {
-        PoseEntry { position: self.position, orientation: self.orientation }
+        PoseEntry {
+            position: self.position,
+            orientation: self.orientation,
+        }
     }
 }
 

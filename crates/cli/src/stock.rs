@@ -3,13 +3,22 @@
 use std::path::Path;
 
 use anyhow::Context;
-use cairn_planner::{Stone, StockSource, load_stock};
+use cairn_planner::{StockSource, Stone, load_stock};
 
 /// Loads every stone matching `pattern` (a folder or a glob) at `scale`. Bad stones are reported on
 /// stderr and skipped, or with `strict` make the whole load fail.
-pub fn load_stones(pattern: &Path, scale: f64, strict: bool, quiet: bool) -> anyhow::Result<Vec<Stone>> {
-    let source = StockSource { pattern: pattern.to_string_lossy().into_owned(), scale };
-    let loaded = load_stock(&source).with_context(|| format!("loading stones from {}", pattern.display()))?;
+pub fn load_stones(
+    pattern: &Path,
+    scale: f64,
+    strict: bool,
+    quiet: bool,
+) -> anyhow::Result<Vec<Stone>> {
+    let source = StockSource {
+        pattern: pattern.to_string_lossy().into_owned(),
+        scale,
+    };
+    let loaded = load_stock(&source)
+        .with_context(|| format!("loading stones from {}", pattern.display()))?;
     if strict {
         return loaded
             .into_strict()
@@ -24,7 +33,11 @@ pub fn load_stones(pattern: &Path, scale: f64, strict: bool, quiet: bool) -> any
         }
     }
     if loaded.stones.is_empty() {
-        anyhow::bail!("{}: no usable stone ({} rejected)", pattern.display(), loaded.rejected.len());
+        anyhow::bail!(
+            "{}: no usable stone ({} rejected)",
+            pattern.display(),
+            loaded.rejected.len()
+        );
     }
     Ok(loaded.stones)
 }

@@ -5,6 +5,9 @@
 //! local check itself, so every stone rests on real contacts and none overlaps another.
 //! The stock is read from `../shared/stones/limestone-132` (centimetres, scale 0.01).
 
+// The bench reports what it measured (wall size, verdicts) on stderr, next to criterion's output.
+#![allow(clippy::print_stderr)]
+
 use std::hint::black_box;
 use std::path::PathBuf;
 use std::time::Duration;

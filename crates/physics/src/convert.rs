@@ -112,7 +112,7 @@ pub(crate) fn mass_properties_to_rapier(
 ) -> Option<RapierMassProperties> {
     let mass = unit.volume * density;
     let inertia: Matrix3<f64> = unit.inertia * density;
-    if !(mass.is_finite() && mass > 0.0) || !inertia.iter().all(|x| x.is_finite()) {
+    if !(mass.is_finite() && mass > 0.0 && inertia.iter().all(|x| x.is_finite())) {
         return None;
     }
     let eigen = inertia.symmetric_eigen();

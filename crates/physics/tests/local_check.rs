@@ -125,3 +125,47 @@ fn box_slides_just_above_the_friction_angle_at_the_coulomb_rate() {
         "{expected}: {verdict:?}"
     );
 }
+
+/// The support of `box_on_support` plus, when `with_catcher`, a 0.3 m tall fixed box 0.12 m
+/// beyond its toppling edge: outside the first neighbourhood, inside the path of the fall.
+fn toppling_box(margin: f64, with_catcher: bool) -> LocalVerdict {
+    let support = box_stone(0, Vector3::new(0.2, 0.2, 0.25));
+    let catcher = box_stone(2, Vector3::new(0.2, 0.2, 0.2));
+    let top = box_stone(1, Vector3::new(0.3, 0.1, 0.05));
+    let mut fixed = vec![place_box(&support, Point3::new(0.0, 0.0, 0.0))];
+    if with_catcher {
+        fixed.push(place_box(&catcher, Point3::new(0.5, 0.0, 0.0)));
+    }
+    let new = place_box(&top, Point3::new(0.2 + 0.03 - 0.15, 0.05, 0.25));
+    let config = PhysicsConfig { neighbourhood_margin: margin, ..PhysicsConfig::default() };
+    RapierSettler { config }.settle_one(&ground_plane(), &fixed, new).expect("a verdict")
+}
+
+#[test]
+fn neighbourhood_restarts_give_the_full_simulation() {
+    // With a 5 cm margin the catcher is left out at first; the falling box leaves the
+    // neighbourhood, and the restart must include the catcher.
+    let narrow = toppling_box(0.05, true);
+    let full = toppling_box(10.0, true);
+    assert_eq!(narrow, full);
+    // The catcher matters: without it the box ends elsewhere.
+    let without = toppling_box(10.0, false);
+    assert!(
+        (without.settled_pose.translation.vector - full.settled_pose.translation.vector).norm()
+            > 0.01,
+        "{without:?} vs {full:?}"
+    );
+}
+
+#[test]
+fn convex_decomposition_box_stays_on_the_ground() {
+    let stone = box_stone(0, Vector3::new(0.25, 0.15, 0.08));
+    let config = PhysicsConfig {
+        collider: cairn_physics::ColliderMode::ConvexDecomposition,
+        ..PhysicsConfig::default()
+    };
+    let verdict = RapierSettler { config }
+        .settle_one(&ground_plane(), &[], place_box(&stone, Point3::new(0.0, 0.0, 0.0)))
+        .expect("a verdict");
+    assert!(verdict.stable && verdict.displacement < 1e-3, "{verdict:?}");
+}

@@ -20,8 +20,12 @@ fn main() {
     if std::env::args().skip(1).any(|a| !a.starts_with("--")) {
         return;
     }
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/stones/limestone-132");
-    let source = StockSource { pattern: dir.to_string_lossy().into_owned(), scale: 0.01 };
+    let dir =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/stones/limestone-132");
+    let source = StockSource {
+        pattern: dir.to_string_lossy().into_owned(),
+        scale: 0.01,
+    };
     let stones = match load_stock(&source) {
         Ok(loaded) => loaded.stones,
         Err(err) => {
@@ -30,14 +34,26 @@ fn main() {
         }
     };
     let structure = wall(
-        &WallParams { length: 0.7, width: 0.4, height: 0.7, layer_height: Some(0.12) },
+        &WallParams {
+            length: 0.7,
+            width: 0.4,
+            height: 0.7,
+            layer_height: Some(0.12),
+        },
         0.01,
     )
     .expect("wall");
     let config = PlanConfig {
         placement: PlacementParams {
-            weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
-            stability: StabilityParams { delta: 0.01, alpha: 0.005 },
+            weights: Weights {
+                ground: 1.0,
+                boundary: 1.0,
+                guide: 0.5,
+            },
+            stability: StabilityParams {
+                delta: 0.01,
+                alpha: 0.005,
+            },
             rotations: pose_rotations(12),
         },
         seed: 1,
@@ -54,11 +70,16 @@ fn main() {
     let mut steps = s.step_seconds.clone();
     steps.sort_by(f64::total_cmp);
     let median = steps.get(steps.len() / 2).copied().unwrap_or(0.0);
-    println!("wall_limestone: 132 limestones, 0.7 x 0.4 x 0.7 m, tau 0.01 m, 24 poses, {threads} threads");
+    println!(
+        "wall_limestone: 132 limestones, 0.7 x 0.4 x 0.7 m, tau 0.01 m, 24 poses, {threads} threads"
+    );
     println!("  stop reason      {}", s.stop.as_str());
     println!("  stones drawn     {}", s.n_drawn);
     println!("  stones placed    {}", s.n_placed);
-    println!("  rejected         no feasible {}, not stable {}", s.n_no_feasible, s.n_not_stable);
+    println!(
+        "  rejected         no feasible {}, not stable {}",
+        s.n_no_feasible, s.n_not_stable
+    );
     println!("  height reached   {:.3} m", s.top_z);
     println!("  packing density  {:.3}", s.density);
     println!("  median per stone {:.3} s", median);

@@ -1,7 +1,8 @@
 //! The design space of METHOD.md: ground G, boundary B, guiding surface U and their distance fields.
 
 use cairn_voxel::{
-    BitGrid, FieldGrid, GridSpec, MetricInputs, VoxelError, dilate_vertical, distance_field, rasterize_trimesh,
+    BitGrid, FieldGrid, GridSpec, MetricInputs, VoxelError, dilate_vertical, distance_field,
+    rasterize_trimesh,
 };
 use nalgebra::Isometry3;
 
@@ -30,12 +31,20 @@ impl DesignSpace {
     /// # Panics
     /// Panics if the three grids do not share one [`GridSpec`]; structures always build them on one.
     pub fn new(ground: BitGrid, boundary: BitGrid, guide: BitGrid) -> DesignSpace {
-        assert_eq!(ground.spec(), boundary.spec(), "G and B must share one grid");
+        assert_eq!(
+            ground.spec(),
+            boundary.spec(),
+            "G and B must share one grid"
+        );
         assert_eq!(ground.spec(), guide.spec(), "G and U must share one grid");
         let ground_dilated = dilate_vertical(&ground);
         let dist_ground = distance_field(&ground);
         let dist_boundary = distance_field(&boundary);
-        let dist_guide = if guide.is_empty() { None } else { Some(distance_field(&guide)) };
+        let dist_guide = if guide.is_empty() {
+            None
+        } else {
+            Some(distance_field(&guide))
+        };
         DesignSpace {
             ground,
             ground_dilated,
@@ -96,7 +105,11 @@ impl DesignSpace {
     ///
     /// # Errors
     /// [`VoxelError`] when the posed mesh has a non-finite vertex (a non-finite pose).
-    pub fn add_stone(&mut self, mesh: &ClosedMesh, pose: &Isometry3<f64>) -> Result<BitGrid, VoxelError> {
+    pub fn add_stone(
+        &mut self,
+        mesh: &ClosedMesh,
+        pose: &Isometry3<f64>,
+    ) -> Result<BitGrid, VoxelError> {
         let mut stone = BitGrid::new(*self.spec());
         rasterize_trimesh(&mut stone, mesh.vertices(), mesh.triangles(), pose)?;
         self.ground.or_assign(&stone);

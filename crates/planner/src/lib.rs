@@ -20,25 +20,28 @@ mod testutil;
 pub use design_space::DesignSpace;
 pub use error::PlanError;
 pub use mass::MassProperties;
+pub use mesh::{Aabb, MeshError};
 pub use mesh::{ClosedMesh, TriMesh};
 pub use observer::{LogLevel, NoObserver, PhaseTimes, PlanObserver, RejectReason, StepEvent};
-pub use placement::{Placement, PlacementParams, PlacementSearch, find_placement, kernel_world_pose};
+pub use placement::{
+    Placement, PlacementParams, PlacementSearch, find_placement, kernel_world_pose,
+};
 pub use plan::{
-    DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, StopReason, energy_per_cubic_metre, plan,
-    plan_among,
+    DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, StopReason, energy_per_cubic_metre,
+    plan, plan_among,
 };
 pub use pose::pose_rotations;
+pub use pose::{DEFAULT_YAW_STEPS, pose_rotation};
 pub use settle::{Ground, LocalVerdict, PlacedStone, SettleError, Settler};
 pub use stability::{Stability, StabilityParams, stability_of_kernel, stability_of_voxels};
-pub use stone::{Stone, StoneId};
-pub use mesh::{Aabb, MeshError};
-pub use pose::{DEFAULT_YAW_STEPS, pose_rotation};
 pub use stock::{
     GeneratorError, GeneratorParams, LoadProblem, LoadedStock, StockError, StockSource,
     StoneLoadError, generate_stones, load_stock, read_mesh, write_ply_binary,
 };
 pub use stone::StoneError;
+pub use stone::{Stone, StoneId};
 pub use structure::{
-    ArchParams, ArchProfile, Completion, CustomParams, DomeLayout, DomeParams, MirrorPlane, MirroredStone,
-    SegmentReport, Structure, WallParams, arch, custom, mirror_stone, plan_dome, wall,
+    ArchParams, ArchProfile, Completion, CustomParams, DomeLayout, DomeParams, MirrorPlane,
+    MirroredStone, SegmentReport, Structure, WallParams, arch, custom, mirror_stone, plan_dome,
+    wall,
 };

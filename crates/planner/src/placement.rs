@@ -95,9 +95,9 @@ pub fn find_placement(
         .into_par_iter()
         .map(|pose_index| {
             let kernel = kernels[pose_index].as_ref()?;
-            candidates[pose_index]
-                .iter()
-                .find_map(|candidate| stable_placement(space, kernel, params, pose_index, candidate))
+            candidates[pose_index].iter().find_map(|candidate| {
+                stable_placement(space, kernel, params, pose_index, candidate)
+            })
         })
         .collect();
     let stability_s = started.elapsed().as_secs_f64();
@@ -110,7 +110,13 @@ pub fn find_placement(
             .then(a.position[0].cmp(&b.position[0]))
             .then(a.pose_index.cmp(&b.pose_index))
     });
-    PlacementSearch { best, n_feasible, kernels_s, metrics_s, stability_s }
+    PlacementSearch {
+        best,
+        n_feasible,
+        kernels_s,
+        metrics_s,
+        stability_s,
+    }
 }
 
 /// The world pose (world from canonical frame) of a stone whose kernel at `rotation` sits with its
@@ -123,7 +129,8 @@ pub fn kernel_world_pose(
 ) -> Isometry3<f64> {
     let spec = space.spec();
     let corner = spec.origin.coords
-        + Vector3::new(position[0] as f64, position[1] as f64, position[2] as f64) * spec.voxel_size;
+        + Vector3::new(position[0] as f64, position[1] as f64, position[2] as f64)
+            * spec.voxel_size;
     let translation = corner - kernel.origin().coords;
     Isometry3::from_parts(Translation3::from(translation), *rotation)
 }
@@ -173,8 +180,8 @@ mod tests {
 
     /// A small uneven ground with side boundaries: the brute-force search below is exhaustive.
     fn small_space() -> DesignSpace {
-        let spec = GridSpec::new(Point3::new(-0.02, -0.02, -0.02), 0.02, [12, 10, 9])
-            .expect("grid");
+        let spec =
+            GridSpec::new(Point3::new(-0.02, -0.02, -0.02), 0.02, [12, 10, 9]).expect("grid");
         let mut ground = BitGrid::new(spec);
         let mut boundary = BitGrid::new(spec);
         for i in 0..12 {
@@ -194,7 +201,11 @@ mod tests {
     }
 
     /// METHOD.md's placement problem by its definition: every pose, every position, every sum.
-    fn brute_force(space: &DesignSpace, stone: &Stone, params: &PlacementParams) -> Option<(f64, [usize; 3], usize)> {
+    fn brute_force(
+        space: &DesignSpace,
+        stone: &Stone,
+        params: &PlacementParams,
+    ) -> Option<(f64, [usize; 3], usize)> {
         let spec = *space.spec();
         let d_g = distance_field(space.ground());
         let d_b = distance_field(space.boundary());
@@ -223,22 +234,37 @@ mod tests {
                         let mut contact = [0; 4];
                         for u in kernel.iter_ones() {
                             let w = [i + u[0], j + u[1], k + u[2]];
-                            overlap += usize::from(space.ground().get(w) || space.boundary().get(w));
+                            overlap +=
+                                usize::from(space.ground().get(w) || space.boundary().get(w));
                             objective += params.weights.ground * f64::from(d_g.get(w))
                                 + params.weights.boundary * f64::from(d_b.get(w));
                             let touching = usize::from(g_dilated.get(w));
                             let (cx, cy) = (2 * u[0] + 1, 2 * u[1] + 1);
-                            if cx < kx { contact[0] += touching }
-                            if cx > kx { contact[1] += touching }
-                            if cy < ky { contact[2] += touching }
-                            if cy > ky { contact[3] += touching }
+                            if cx < kx {
+                                contact[0] += touching
+                            }
+                            if cx > kx {
+                                contact[1] += touching
+                            }
+                            if cy < ky {
+                                contact[2] += touching
+                            }
+                            if cy > ky {
+                                contact[3] += touching
+                            }
                         }
                         if overlap > 0 || contact.contains(&0) {
                             continue;
                         }
                         let world = kernel_world_pose(space, &kernel, rotation, [i, j, k]);
                         let com = Point3::from(world.translation.vector);
-                        let st = stability_of_kernel(space.ground(), &kernel, [i, j, k], &com, &params.stability);
+                        let st = stability_of_kernel(
+                            space.ground(),
+                            &kernel,
+                            [i, j, k],
+                            &com,
+                            &params.stability,
+                        );
                         if !st.stable {
                             continue;
                         }
@@ -265,11 +291,21 @@ mod tests {
     fn search_finds_the_brute_force_optimum() {
         let space = small_space();
         let params = PlacementParams {
-            weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
-            stability: StabilityParams { delta: 0.02, alpha: 0.005 },
+            weights: Weights {
+                ground: 1.0,
+                boundary: 1.0,
+                guide: 0.5,
+            },
+            stability: StabilityParams {
+                delta: 0.02,
+                alpha: 0.005,
+            },
             rotations: pose_rotations(4),
         };
-        for (id, size) in [[0.07, 0.05, 0.03], [0.09, 0.04, 0.05], [0.05, 0.05, 0.05]].iter().enumerate() {
+        for (id, size) in [[0.07, 0.05, 0.03], [0.09, 0.04, 0.05], [0.05, 0.05, 0.05]]
+            .iter()
+            .enumerate()
+        {
             let stone = lumpy_stone(id as u32, *size);
             let search = find_placement(&space, &stone, &params);
             let expected = brute_force(&space, &stone, &params);
@@ -290,13 +326,28 @@ mod tests {
         let space = small_space();
         let stone = lumpy_stone(0, [0.07, 0.05, 0.03]);
         let params = PlacementParams {
-            weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
-            stability: StabilityParams { delta: 0.02, alpha: 0.005 },
+            weights: Weights {
+                ground: 1.0,
+                boundary: 1.0,
+                guide: 0.5,
+            },
+            stability: StabilityParams {
+                delta: 0.02,
+                alpha: 0.005,
+            },
             rotations: pose_rotations(4),
         };
-        let best = find_placement(&space, &stone, &params).best.expect("a placement");
+        let best = find_placement(&space, &stone, &params)
+            .best
+            .expect("a placement");
         let mut placed = BitGrid::new(*space.spec());
-        cairn_voxel::rasterize_trimesh(&mut placed, stone.mesh.vertices(), stone.mesh.triangles(), &best.pose).expect("rasterize");
+        cairn_voxel::rasterize_trimesh(
+            &mut placed,
+            stone.mesh.vertices(),
+            stone.mesh.triangles(),
+            &best.pose,
+        )
+        .expect("rasterize");
         let kernel = Kernel::from_trimesh(
             stone.mesh.vertices(),
             stone.mesh.triangles(),
@@ -306,7 +357,13 @@ mod tests {
         .expect("kernel");
         let expected: Vec<[usize; 3]> = kernel
             .iter_ones()
-            .map(|u| [u[0] + best.position[0], u[1] + best.position[1], u[2] + best.position[2]])
+            .map(|u| {
+                [
+                    u[0] + best.position[0],
+                    u[1] + best.position[1],
+                    u[2] + best.position[2],
+                ]
+            })
             .collect();
         let mut got: Vec<[usize; 3]> = placed.iter_ones().collect();
         got.sort_unstable();

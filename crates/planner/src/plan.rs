@@ -185,8 +185,12 @@ pub fn plan_among(
     let mut pool: Vec<usize> = (0..stones.len()).collect();
     let mut layer = 0;
     if let Some(&top) = structure.layers.first() {
-        ctx.space.set_extra_boundary(Some(&structure.layer_top(top)));
-        observer.on_message(LogLevel::Info, &format!("layer 1: top boundary at {top:.3} m"));
+        ctx.space
+            .set_extra_boundary(Some(&structure.layer_top(top)));
+        observer.on_message(
+            LogLevel::Info,
+            &format!("layer 1: top boundary at {top:.3} m"),
+        );
     }
     let mut step_seconds = Vec::new();
     let mut counts = [0usize; 3];
@@ -216,7 +220,8 @@ pub fn plan_among(
             layer += 1;
             layer_failures = 0;
             let top = structure.layers[layer];
-            ctx.space.set_extra_boundary(Some(&structure.layer_top(top)));
+            ctx.space
+                .set_extra_boundary(Some(&structure.layer_top(top)));
             observer.on_message(
                 LogLevel::Info,
                 &format!("layer {}: top boundary at {top:.3} m", layer + 1),
@@ -228,9 +233,12 @@ pub fn plan_among(
         let step = step_seconds.len();
         let outcome = ctx.try_stone(stone_idx)?;
         let (rejected, pose_index, pose, objective) = match &outcome.result {
-            Ok(record) => {
-                (None, Some(record.placement.pose_index), Some(record.pose), Some(record.placement.objective))
-            }
+            Ok(record) => (
+                None,
+                Some(record.placement.pose_index),
+                Some(record.pose),
+                Some(record.placement.objective),
+            ),
             Err((reason, placement)) => (
                 Some(*reason),
                 placement.as_ref().map(|p| p.pose_index),
@@ -249,7 +257,10 @@ pub fn plan_among(
                 failures = 0;
                 layer_failures = 0;
                 if closed {
-                    observer.on_message(LogLevel::Info, "the arch has closed: one contact graph joins both bases");
+                    observer.on_message(
+                        LogLevel::Info,
+                        "the arch has closed: one contact graph joins both bases",
+                    );
                     finished = true;
                 }
             }
@@ -262,7 +273,8 @@ pub fn plan_among(
         let seconds = started.elapsed().as_secs_f64();
         step_seconds.push(seconds);
         let mut times = outcome.times;
-        times.update_s = seconds - times.kernels_s - times.metrics_s - times.stability_s - times.physics_s;
+        times.update_s =
+            seconds - times.kernels_s - times.metrics_s - times.stability_s - times.physics_s;
         observer.on_step(&StepEvent {
             step,
             stone: stones[stone_idx].id,
@@ -292,7 +304,10 @@ pub fn plan_among(
         step_seconds,
         closed: ctx.contacts.as_mut().map(ContactGraph::closed),
     };
-    Ok(Layout { placed: ctx.placed, summary })
+    Ok(Layout {
+        placed: ctx.placed,
+        summary,
+    })
 }
 
 struct Ctx<'a> {
@@ -327,7 +342,11 @@ impl ContactGraph {
         for v in right.iter_ones() {
             owner[spec.linear(v)] = 1;
         }
-        ContactGraph { owner, parent: vec![0, 1], spec }
+        ContactGraph {
+            owner,
+            parent: vec![0, 1],
+            spec,
+        }
     }
 
     fn find(&mut self, node: u32) -> u32 {
@@ -364,10 +383,17 @@ impl ContactGraph {
                 for dj in -1i64..=1 {
                     for dk in -1i64..=1 {
                         let (a, b, c) = (i as i64 + di, j as i64 + dj, k as i64 + dk);
-                        if a < 0 || b < 0 || c < 0 || a >= nx as i64 || b >= ny as i64 || c >= nz as i64 {
+                        if a < 0
+                            || b < 0
+                            || c < 0
+                            || a >= nx as i64
+                            || b >= ny as i64
+                            || c >= nz as i64
+                        {
                             continue;
                         }
-                        let other = self.owner[self.spec.linear([a as usize, b as usize, c as usize])];
+                        let other =
+                            self.owner[self.spec.linear([a as usize, b as usize, c as usize])];
                         if other != u32::MAX && other != node {
                             self.union(node, other);
                         }
@@ -408,7 +434,11 @@ impl Ctx<'_> {
             } else {
                 RejectReason::NotStable
             };
-            return Ok(Outcome { result: Err((reason, None)), n_feasible, times });
+            return Ok(Outcome {
+                result: Err((reason, None)),
+                n_feasible,
+                times,
+            });
         };
         let mut physics = None;
         let mut pose = placement.pose;
@@ -426,7 +456,10 @@ impl Ctx<'_> {
             let verdict = settler.settle_one(
                 &self.structure.ground,
                 &fixed,
-                PlacedStone { stone, pose: placement.pose },
+                PlacedStone {
+                    stone,
+                    pose: placement.pose,
+                },
             )?;
             times.physics_s = started.elapsed().as_secs_f64();
             if !verdict.stable {
@@ -439,8 +472,19 @@ impl Ctx<'_> {
             pose = verdict.settled_pose;
             physics = Some(verdict);
         }
-        let record = PlacedRecord { stone: stone.id, step: 0, layer: 0, placement, physics, pose };
-        Ok(Outcome { result: Ok(record), n_feasible, times })
+        let record = PlacedRecord {
+            stone: stone.id,
+            step: 0,
+            layer: 0,
+            placement,
+            physics,
+            pose,
+        };
+        Ok(Outcome {
+            result: Ok(record),
+            n_feasible,
+            times,
+        })
     }
 
     /// Adds a placed stone; returns whether this closed the structure (arches).
@@ -467,7 +511,11 @@ impl Ctx<'_> {
 
     fn density(&self) -> f64 {
         let volume = self.structure.volume_up_to(self.top_z);
-        if volume > 0.0 { self.stone_volume / volume } else { 0.0 }
+        if volume > 0.0 {
+            self.stone_volume / volume
+        } else {
+            0.0
+        }
     }
 }
 
@@ -488,7 +536,11 @@ mod tests {
                 let f = idx as f64;
                 lumpy_stone(
                     idx as u32,
-                    [0.06 + 0.01 * (f % 4.0), 0.04 + 0.01 * (f % 3.0), 0.03 + 0.005 * (f % 2.0)],
+                    [
+                        0.06 + 0.01 * (f % 4.0),
+                        0.04 + 0.01 * (f % 3.0),
+                        0.03 + 0.005 * (f % 2.0),
+                    ],
                 )
             })
             .collect()
@@ -497,8 +549,15 @@ mod tests {
     fn config(seed: u64, draw: DrawMode) -> PlanConfig {
         PlanConfig {
             placement: PlacementParams {
-                weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
-                stability: StabilityParams { delta: 0.01, alpha: 0.005 },
+                weights: Weights {
+                    ground: 1.0,
+                    boundary: 1.0,
+                    guide: 0.5,
+                },
+                stability: StabilityParams {
+                    delta: 0.01,
+                    alpha: 0.005,
+                },
                 rotations: pose_rotations(4),
             },
             seed,
@@ -510,19 +569,36 @@ mod tests {
     }
 
     fn small_wall() -> Structure {
-        wall(&WallParams { length: 0.24, width: 0.12, height: 0.1, layer_height: Some(0.05) }, 0.01)
-            .expect("wall")
+        wall(
+            &WallParams {
+                length: 0.24,
+                width: 0.12,
+                height: 0.1,
+                layer_height: Some(0.05),
+            },
+            0.01,
+        )
+        .expect("wall")
     }
 
     #[test]
     fn wall_loop_places_stones_without_overlap_and_counts_right() {
         let structure = small_wall();
         let stock = stones(12);
-        let layout = plan(&structure, &stock, &config(3, DrawMode::WithoutReplacement), None, &mut NoObserver)
-            .expect("plan");
+        let layout = plan(
+            &structure,
+            &stock,
+            &config(3, DrawMode::WithoutReplacement),
+            None,
+            &mut NoObserver,
+        )
+        .expect("plan");
         let s = &layout.summary;
         assert!(s.n_placed >= 3, "{s:?}");
-        assert_eq!(s.n_drawn, s.n_placed + s.n_no_feasible + s.n_not_stable + s.n_physics_rejected);
+        assert_eq!(
+            s.n_drawn,
+            s.n_placed + s.n_no_feasible + s.n_not_stable + s.n_physics_rejected
+        );
         assert!(!s.physics_checked);
         // Without replacement no stone is placed twice.
         let mut ids: Vec<_> = layout.placed.iter().map(|r| r.stone).collect();
@@ -530,7 +606,11 @@ mod tests {
         ids.dedup();
         assert_eq!(ids.len(), layout.placed.len());
         // Density by hand: stone volume over 0.24 × 0.12 × top.
-        let volume: f64 = layout.placed.iter().map(|r| stock[r.stone.0 as usize].mass.volume).sum();
+        let volume: f64 = layout
+            .placed
+            .iter()
+            .map(|r| stock[r.stone.0 as usize].mass.volume)
+            .sum();
         assert!((s.density - volume / (0.24 * 0.12 * s.top_z)).abs() < 1e-9);
         assert!(s.density > 0.0 && s.density < 1.0);
     }
@@ -540,11 +620,20 @@ mod tests {
         let structure = small_wall();
         let stock = stones(10);
         let run = |threads: usize| {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("pool");
             pool.install(|| {
-                plan(&structure, &stock, &config(9, DrawMode::WithoutReplacement), None, &mut NoObserver)
-                    .expect("plan")
-                    .placed
+                plan(
+                    &structure,
+                    &stock,
+                    &config(9, DrawMode::WithoutReplacement),
+                    None,
+                    &mut NoObserver,
+                )
+                .expect("plan")
+                .placed
             })
         };
         let one = run(1);

@@ -58,7 +58,9 @@ impl Stone {
     /// 2. Computes the exact [`MassProperties`].
     /// 3. Finds the principal axes: the eigenvectors of the inertia tensor (faer's self-adjoint
     ///    eigen-decomposition). The mesh's extent along each axis is the spread of the vertices'
-    ///    projections on it.
+    ///    projections on it. Where principal moments coincide (relative gap ≤ 1e-7: a cube, a
+    ///    square cross-section) the axes are not unique; the basis of the shared eigenspace
+    ///    closest to the file axes is used, so symmetric solids keep their file orientation.
     /// 4. Turns the stone into its **canonical frame**: centre of mass at the origin, the axis of
     ///    longest extent along x, the middle along y and the shortest along z (equal extents keep
     ///    the eigenvalue order).
@@ -139,9 +141,13 @@ fn principal_rotation(
         .self_adjoint_eigen(faer::Side::Lower)
         .map_err(|_| StoneError::PrincipalAxes)?;
     let u = eig.U();
-    let mut axes: Vec<(Vector3<f64>, f64, f64, f64)> = (0..3)
-        .map(|k| {
-            let axis = Vector3::new(u[(0, k)], u[(1, k)], u[(2, k)]).normalize();
+    let lambda = eig.S().column_vector();
+    let eigenvectors: [Vector3<f64>; 3] =
+        std::array::from_fn(|k| Vector3::new(u[(0, k)], u[(1, k)], u[(2, k)]).normalize());
+    let basis = snap_degenerate(eigenvectors, [lambda[0], lambda[1], lambda[2]]);
+    let mut axes: Vec<(Vector3<f64>, f64, f64, f64)> = basis
+        .into_iter()
+        .map(|axis| {
             let (lo, hi) = projection_range(mesh.vertices(), &mass.center_of_mass, &axis);
             (axis, hi - lo, lo, hi)
         })
@@ -173,6 +179,38 @@ fn principal_rotation(
     Ok(UnitQuaternion::from_rotation_matrix(
         &Rotation3::from_matrix_unchecked(m),
     ))
+}
+
+/// Relative gap below which two principal moments count as equal.
+const DEGENERATE_EPS: f64 = 1e-7;
+
+/// Principal axes with (near-)equal moments are not unique: any orthonormal basis of their
+/// eigenspace is principal. Pick the one closest to the file axes, so that symmetric solids (a
+/// cube, a box with a square cross-section) keep their file orientation rather than an arbitrary
+/// one. `lambda` is sorted non-decreasing, `v` are the matching unit eigenvectors.
+fn snap_degenerate(v: [Vector3<f64>; 3], lambda: [f64; 3]) -> [Vector3<f64>; 3] {
+    let tol = DEGENERATE_EPS * lambda[2].abs();
+    if lambda[2] - lambda[0] <= tol {
+        return [Vector3::x(), Vector3::y(), Vector3::z()];
+    }
+    let unique = if lambda[1] - lambda[0] <= tol {
+        v[2]
+    } else if lambda[2] - lambda[1] <= tol {
+        v[0]
+    } else {
+        return v;
+    };
+    // The file axis most nearly in the degenerate plane, projected into it.
+    let file_axes = [Vector3::x(), Vector3::y(), Vector3::z()];
+    let mut best = file_axes[0];
+    for e in &file_axes[1..] {
+        if e.dot(&unique).abs() < best.dot(&unique).abs() {
+            best = *e;
+        }
+    }
+    let a = (best - unique * best.dot(&unique)).normalize();
+    let b = unique.cross(&a);
+    [a, b, unique]
 }
 
 /// Minimum and maximum of `(p − origin)·axis` over `points`.
@@ -251,6 +289,35 @@ mod tests {
         }
         let d = a.dimensions();
         assert!(d.x >= d.y && d.y >= d.z);
+    }
+
+    #[test]
+    fn symmetric_boxes_keep_their_file_axes() {
+        for size in [
+            [0.1, 0.1, 0.1],
+            [0.1, 0.1, 0.05],
+            [0.2, 0.1, 0.1],
+            [0.04, 0.1, 0.1],
+        ] {
+            let stone = Stone::from_mesh(
+                StoneId(0),
+                "b".into(),
+                "b".into(),
+                1.0,
+                box_mesh(
+                    [1.0, 2.0, 3.0],
+                    [1.0 + size[0], 2.0 + size[1], 3.0 + size[2]],
+                ),
+            )
+            .unwrap();
+            let mut sorted = size;
+            sorted.sort_by(|a, b| b.total_cmp(a));
+            let d = stone.dimensions();
+            assert!(
+                (d - Vector3::from(sorted)).norm() < 1e-12,
+                "{size:?}: canonical extents {d}"
+            );
+        }
     }
 
     #[test]

@@ -96,11 +96,16 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
             });
         }
     }
-    let min_side = params.base_thickness.min(params.depth).min(params.crown_height);
+    let min_side = params
+        .base_thickness
+        .min(params.depth)
+        .min(params.crown_height);
     if voxel_size * 2.0 > min_side {
         return Err(PlanError::InvalidParameter {
             name: "planner.voxel_size",
-            reason: format!("{voxel_size} m is more than half the arch's thinnest part ({min_side} m)"),
+            reason: format!(
+                "{voxel_size} m is more than half the arch's thinnest part ({min_side} m)"
+            ),
         });
     }
     let half_outer = params.span / 2.0 + params.base_thickness;
@@ -120,10 +125,15 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
         for j in 0..ny {
             for k in 0..nz {
                 let c = spec.center([i, j, k]);
-                let outside = c.x.abs() > half_outer || c.y < 0.0 || c.y > params.depth || c.z > top;
+                let outside =
+                    c.x.abs() > half_outer || c.y < 0.0 || c.y > params.depth || c.z > top;
                 if c.z < 0.0 && c.x.abs() > half {
                     ground.set([i, j, k], true);
-                    if c.x < 0.0 { left.set([i, j, k], true) } else { right.set([i, j, k], true) }
+                    if c.x < 0.0 {
+                        left.set([i, j, k], true)
+                    } else {
+                        right.set([i, j, k], true)
+                    }
                 } else if outside {
                     boundary.set([i, j, k], true);
                 }
@@ -139,8 +149,10 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
     rasterize_solid(&mut boundary, &inner);
     let mut guide = BitGrid::new(spec);
     rasterize_surface(&mut guide, &inner);
-    let below_ground: Vec<[usize; 3]> =
-        guide.iter_ones().filter(|&v| spec.center(v).z < 0.0).collect();
+    let below_ground: Vec<[usize; 3]> = guide
+        .iter_ones()
+        .filter(|&v| spec.center(v).z < 0.0)
+        .collect();
     for v in below_ground {
         guide.set(v, false);
     }
@@ -150,7 +162,9 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
             let inner_width = match params.profile {
                 _ if z < 0.0 || z > top => return 0.0,
                 ArchProfile::Round => 2.0 * (half * half - z * z).max(0.0).sqrt(),
-                ArchProfile::Triangle { .. } => 2.0 * half * (1.0 - z / params.apex_height()).max(0.0),
+                ArchProfile::Triangle { .. } => {
+                    2.0 * half * (1.0 - z / params.apex_height()).max(0.0)
+                }
             };
             (2.0 * half_outer - inner_width) * params.depth
         })
@@ -163,7 +177,10 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
     Ok(Structure {
         kind: "arch",
         space: DesignSpace::new(ground, boundary, guide),
-        ground: Ground { plane_z: None, meshes: ground_meshes },
+        ground: Ground {
+            plane_z: None,
+            meshes: ground_meshes,
+        },
         layers: Vec::new(),
         slice_area,
         base_z: 0.0,

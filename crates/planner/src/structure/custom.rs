@@ -38,7 +38,9 @@ pub fn custom(params: &CustomParams, voxel_size: f64) -> Result<Structure, PlanE
     if voxel_size * 2.0 > min_side {
         return Err(PlanError::InvalidParameter {
             name: "planner.voxel_size",
-            reason: format!("{voxel_size} m is more than half the region's smallest side ({min_side} m)"),
+            reason: format!(
+                "{voxel_size} m is more than half the region's smallest side ({min_side} m)"
+            ),
         });
     }
     let tau = voxel_size;
@@ -82,9 +84,9 @@ pub fn custom(params: &CustomParams, voxel_size: f64) -> Result<Structure, PlanE
                 [i, j, k.wrapping_sub(1)],
                 [i, j, k + 1],
             ];
-            let on_surface = neighbours.iter().any(|&[a, b, c]| {
-                a >= nx || b >= ny || c >= nz || !solid.get([a, b, c])
-            });
+            let on_surface = neighbours
+                .iter()
+                .any(|&[a, b, c]| a >= nx || b >= ny || c >= nz || !solid.get([a, b, c]));
             if on_surface {
                 guide.set(v, true);
             }
@@ -101,8 +103,14 @@ pub fn custom(params: &CustomParams, voxel_size: f64) -> Result<Structure, PlanE
         })
         .collect();
     let physics_ground = match &params.ground {
-        Some(mesh) => Ground { plane_z: None, meshes: vec![mesh.clone()] },
-        None => Ground { plane_z: Some(lo.z), meshes: Vec::new() },
+        Some(mesh) => Ground {
+            plane_z: None,
+            meshes: vec![mesh.clone()],
+        },
+        None => Ground {
+            plane_z: Some(lo.z),
+            meshes: Vec::new(),
+        },
     };
     let layers = match params.layer_height {
         Some(step) => {

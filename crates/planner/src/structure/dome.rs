@@ -250,6 +250,8 @@ pub struct SegmentReport {
     pub z_range: [f64; 2],
     /// Dimensions of the segment's grid, voxels.
     pub grid_dims: [usize; 3],
+    /// The seed of the segment's stone draws (derived from the run's seed).
+    pub seed: u64,
     /// Stones placed in the segment.
     pub n_placed: usize,
     /// Stones drawn for the segment.
@@ -909,6 +911,7 @@ impl Run<'_> {
             meridian: plan.s,
             z_range,
             grid_dims: spec.dims,
+            seed: segment_seed(self.config.seed, self.sequence),
             n_placed: 0,
             n_drawn: 0,
         };
@@ -930,7 +933,6 @@ impl Run<'_> {
                 neighbours.len()
             ),
         );
-        let sequence = self.sequence;
         self.sequence += 1;
         if base_k == nz {
             self.segments.push(report);
@@ -951,7 +953,7 @@ impl Run<'_> {
         };
         let mut seg_config = self.config.clone();
         seg_config.draw = DrawMode::WithReplacement;
-        seg_config.seed = segment_seed(self.config.seed, sequence);
+        seg_config.seed = report.seed;
         seg_config.max_consecutive_failures = self.params.segment_patience;
         seg_config.layer_patience = self.params.segment_patience;
         seg_config.max_stones = self

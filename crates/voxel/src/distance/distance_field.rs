@@ -27,23 +27,23 @@ pub fn distance_field(bits: &BitGrid) -> FieldGrid {
         let words = bits.column(col / ny, col % ny);
         let on = |k: usize| (words[k / 64] >> (k % 64)) & 1 == 1;
         let mut last: Option<usize> = None;
-        for k in 0..nz {
+        for (k, o) in out.iter_mut().enumerate() {
             if on(k) {
                 last = Some(k);
             }
             if let Some(l) = last {
                 let d = (k - l) as i64;
-                out[k] = d * d;
+                *o = d * d;
             }
         }
         let mut next: Option<usize> = None;
-        for k in (0..nz).rev() {
+        for (k, o) in out.iter_mut().enumerate().rev() {
             if on(k) {
                 next = Some(k);
             }
             if let Some(n) = next {
                 let d = (n - k) as i64;
-                out[k] = out[k].min(d * d);
+                *o = (*o).min(d * d);
             }
         }
     });
@@ -107,6 +107,8 @@ struct Scratch {
     f: Vec<i64>,
     out: Vec<i64>,
     v: Vec<usize>,
+    /// Whether the squared distances may overflow i64 products (an axis over 2^15 voxels).
+    wide: bool,
 }
 
 impl Scratch {
@@ -115,58 +117,58 @@ impl Scratch {
             f: vec![0; n],
             out: vec![0; n],
             v: vec![0; n],
+            wide: n > 1 << 15,
         }
     }
 
     /// `out[q] = min_p (q − p)² + f[p]` over the first `n` entries (sites with `f = NONE` are
     /// skipped; `out = NONE` when there is none).
     fn envelope(&mut self, n: usize) {
-        let f = &self.f;
+        if self.wide {
+            self.envelope_with::<true>(n)
+        } else {
+            self.envelope_with::<false>(n)
+        }
+    }
+
+    fn envelope_with<const WIDE: bool>(&mut self, n: usize) {
+        let f = &self.f[..n];
         let v = &mut self.v;
-        // Does parabola at q (value fq) hide the envelope's last parabola p before it starts?
-        // Intersection of parabolas at p < q: s = ((fq + q²) − (fp + p²)) / (2(q − p)).
-        let inter_num = |p: usize, q: usize| -> i64 {
-            let (p2, q2) = ((p * p) as i64, (q * q) as i64);
-            (f[q] + q2) - (f[p] + p2)
+        // Parabola q hides the envelope's last parabola b (after a) iff their intersection
+        // s(b, q) ≤ s(a, b), with s(p, q) = ((f_q + q²) − (f_p + p²)) / (2(q − p)); compared by
+        // cross-multiplication, exactly.
+        let num = |p: usize, q: usize| (f[q] + (q * q) as i64) - (f[p] + (p * p) as i64);
+        let hides = |a: usize, b: usize, q: usize| -> bool {
+            if WIDE {
+                i128::from(num(b, q)) * (b - a) as i128 <= i128::from(num(a, b)) * (q - b) as i128
+            } else {
+                num(b, q) * (b - a) as i64 <= num(a, b) * (q - b) as i64
+            }
         };
-        let mut m = 0usize; // number of parabolas in the envelope
-        // boundary z[m] of parabola m: stored implicitly via intersections recomputed on demand
-        for q in 0..n {
-            if f[q] == NONE {
+        let mut m = 0usize;
+        for (q, &fq) in f.iter().enumerate() {
+            if fq == NONE {
                 continue;
             }
-            while m >= 2 {
-                // s(v[m-1], q) <= s(v[m-2], v[m-1])  =>  drop v[m-1]
-                let (a, b) = (v[m - 2], v[m - 1]);
-                let lhs = i128::from(inter_num(b, q)) * (2 * (b - a)) as i128;
-                let rhs = i128::from(inter_num(a, b)) * (2 * (q - b)) as i128;
-                if lhs <= rhs {
-                    m -= 1;
-                } else {
-                    break;
-                }
+            while m >= 2 && hides(v[m - 2], v[m - 1], q) {
+                m -= 1;
             }
             v[m] = q;
             m += 1;
         }
+        let out = &mut self.out[..n];
         if m == 0 {
-            self.out[..n].fill(NONE);
+            out.fill(NONE);
             return;
         }
         let mut c = 0usize;
-        for q in 0..n {
-            // advance while the next parabola is at least as low at q
-            while c + 1 < m {
-                let (a, b) = (v[c], v[c + 1]);
-                let da = (q as i64 - a as i64).pow(2) + f[a];
-                let db = (q as i64 - b as i64).pow(2) + f[b];
-                if db <= da {
-                    c += 1;
-                } else {
-                    break;
-                }
+        for (q, o) in out.iter_mut().enumerate() {
+            let at = |p: usize| (q as i64 - p as i64).pow(2) + f[p];
+            // The minimising parabola moves right monotonically.
+            while c + 1 < m && at(v[c + 1]) <= at(v[c]) {
+                c += 1;
             }
-            self.out[q] = (q as i64 - v[c] as i64).pow(2) + f[v[c]];
+            *o = at(v[c]);
         }
     }
 }

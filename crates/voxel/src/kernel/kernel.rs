@@ -35,7 +35,8 @@ impl Kernel {
     /// Rasterizes the closed mesh `(vertices, triangles)` (mesh frame, metres) posed by `pose`.
     ///
     /// The kernel's origin is the minimum corner of the posed vertices' bounding box, its dims are
-    /// `⌈extent/τ⌉` (at least 1) per axis, and a voxel is set iff its centre is inside the posed
+    /// `⌈extent/τ − 10⁻⁹⌉` (at least 1) per axis (the tolerance only drops a layer that could
+    /// hold no centre), and a voxel is set iff its centre is inside the posed
     /// mesh (same rule as [`crate::rasterize_trimesh`]).
     ///
     /// # Errors
@@ -65,7 +66,8 @@ impl Kernel {
             hi = hi.sup(p);
         }
         let dim = |e: f64| -> usize {
-            let n = (e / voxel_size).ceil();
+            // A layer starting within 1e-9 voxel of the far side would have no centre inside.
+            let n = (e / voxel_size - 1e-9).ceil();
             if n >= 1.0 {
                 // Saturating: an absurd extent is caught by GridSpec::new.
                 n.min(usize::MAX as f64 / 4.0) as usize
@@ -97,38 +99,21 @@ impl Kernel {
     /// A kernel from any grid, possibly empty (half masks of thin kernels).
     pub(crate) fn from_bits_unchecked(bits: BitGrid) -> Kernel {
         let [kx, ky, _] = bits.spec().dims;
+        let nz = bits.spec().dims[2];
         let mut runs = Vec::new();
         for a in 0..kx {
             for b in 0..ky {
                 let col = bits.column(a, b);
-                let mut start: Option<usize> = None;
                 let mut k = 0;
-                for (w, &word) in col.iter().enumerate() {
-                    for bit in 0..64 {
-                        k = w * 64 + bit;
-                        let on = (word >> bit) & 1 == 1;
-                        match (on, start) {
-                            (true, None) => start = Some(k),
-                            (false, Some(s)) => {
-                                runs.push(Run {
-                                    a: a as u32,
-                                    b: b as u32,
-                                    z0: s as u32,
-                                    z1: k as u32,
-                                });
-                                start = None;
-                            }
-                            _ => {}
-                        }
-                    }
-                }
-                if let Some(s) = start {
+                while let Some(z0) = next_bit(col, k, true) {
+                    let z1 = next_bit(col, z0, false).unwrap_or(nz).min(nz);
                     runs.push(Run {
                         a: a as u32,
                         b: b as u32,
-                        z0: s as u32,
-                        z1: k as u32 + 1,
+                        z0: z0 as u32,
+                        z1: z1 as u32,
                     });
+                    k = z1;
                 }
             }
         }
@@ -180,5 +165,102 @@ impl Kernel {
     /// The z-runs of set voxels, ordered by column `(a, b)` then z.
     pub(crate) fn runs(&self) -> &[Run] {
         &self.runs
+    }
+}
+
+/// The first bit at index ≥ `from` equal to `value` in a multi-word column.
+fn next_bit(col: &[u64], from: usize, value: bool) -> Option<usize> {
+    let mut w = from / 64;
+    if w >= col.len() {
+        return None;
+    }
+    let flip = |x: u64| if value { x } else { !x };
+    let mut word = flip(col[w]) & (u64::MAX << (from % 64));
+    loop {
+        if word != 0 {
+            return Some(w * 64 + word.trailing_zeros() as usize);
+        }
+        w += 1;
+        if w >= col.len() {
+            return None;
+        }
+        word = flip(col[w]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn runs_of_columns() {
+        let spec = GridSpec::new(Point3::origin(), 0.1, [2, 1, 130]).unwrap();
+        let mut g = BitGrid::new(spec);
+        for k in (3..70).chain(80..81).chain(127..130) {
+            g.set([1, 0, k], true);
+        }
+        g.set([0, 0, 0], true);
+        let k = Kernel::from_bit_grid(g.clone()).unwrap();
+        let runs: Vec<_> = k.runs().iter().map(|r| (r.a, r.z0, r.z1)).collect();
+        assert_eq!(
+            runs,
+            vec![(0, 0, 1), (1, 3, 70), (1, 80, 81), (1, 127, 130)]
+        );
+        assert_eq!(k.n_voxels(), 1 + 67 + 1 + 3);
+        assert_eq!(
+            k.iter_ones().collect::<Vec<_>>(),
+            g.iter_ones().collect::<Vec<_>>()
+        );
+        assert!(matches!(
+            Kernel::from_bit_grid(BitGrid::new(spec)),
+            Err(VoxelError::EmptyKernel { .. })
+        ));
+    }
+
+    #[test]
+    fn from_trimesh_box() {
+        // A 0.1 × 0.06 × 0.04 m box, rotated 90° about z: dims 6 × 10 × 4 at τ = 0.01.
+        let (lo, hi) = (Point3::new(0.3, 0.2, 0.1), Point3::new(0.4, 0.26, 0.14));
+        let v: Vec<Point3<f64>> = (0..8)
+            .map(|n| {
+                Point3::new(
+                    if n & 1 == 0 { lo.x } else { hi.x },
+                    if n & 2 == 0 { lo.y } else { hi.y },
+                    if n & 4 == 0 { lo.z } else { hi.z },
+                )
+            })
+            .collect();
+        let t = [
+            [0, 2, 1],
+            [1, 2, 3],
+            [4, 5, 6],
+            [5, 7, 6],
+            [0, 1, 4],
+            [1, 5, 4],
+            [2, 6, 3],
+            [3, 6, 7],
+            [0, 4, 2],
+            [2, 4, 6],
+            [1, 3, 5],
+            [3, 7, 5],
+        ];
+        let pose = Isometry3::rotation(nalgebra::Vector3::z() * std::f64::consts::FRAC_PI_2);
+        let k = Kernel::from_trimesh(&v, &t, &pose, 0.01).unwrap();
+        assert_eq!(k.dims(), [6, 10, 4]);
+        assert_eq!(k.n_voxels(), 240);
+        assert!((k.origin() - Point3::new(-0.26, 0.3, 0.1)).norm() < 1e-12);
+        assert_eq!(k.voxel_size(), 0.01);
+        assert!(matches!(
+            Kernel::from_trimesh(&v, &t, &pose, 0.5),
+            Err(VoxelError::EmptyKernel { .. })
+        ));
+        assert!(matches!(
+            Kernel::from_trimesh(&[], &t, &pose, 0.01),
+            Err(VoxelError::EmptyMesh)
+        ));
+        assert!(matches!(
+            Kernel::from_trimesh(&v, &t, &pose, -1.0),
+            Err(VoxelError::InvalidVoxelSize { .. })
+        ));
     }
 }

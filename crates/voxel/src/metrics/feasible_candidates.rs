@@ -363,30 +363,39 @@ fn dilations(bits: &[&BitGrid], levels: usize) -> Vec<u64> {
     let [nx, ny, _] = bits[0].spec().dims;
     let ncols = nx * ny;
     let wpc = bits[0].words_per_column();
-    let n = ncols * wpc;
-    let mut cols = vec![0u64; n];
-    for b in bits {
-        cols.par_iter_mut()
-            .zip(b.words().par_iter())
-            .for_each(|(c, w)| *c |= w);
-    }
-    let mut out = vec![0u64; n * levels];
-    out.par_chunks_mut(n).enumerate().for_each(|(m, level)| {
-        let mut cur = vec![0u64; wpc];
-        let mut tmp = vec![0u64; wpc];
-        for col in 0..ncols {
-            cur.copy_from_slice(&cols[col * wpc..(col + 1) * wpc]);
-            for l in 0..m {
-                shr_dyn(&cur, 1 << l, &mut tmp);
-                for (c, t) in cur.iter_mut().zip(&tmp) {
-                    *c |= t;
+    // Column-major first: [col][m][word].
+    let mut by_col = vec![0u64; ncols * levels * wpc];
+    by_col
+        .par_chunks_mut(levels * wpc)
+        .enumerate()
+        .for_each(|(col, out)| {
+            let (first, rest) = out.split_at_mut(wpc);
+            for b in bits {
+                for (d, s) in first.iter_mut().zip(&b.words()[col * wpc..(col + 1) * wpc]) {
+                    *d |= s;
                 }
             }
-            for (w, &c) in cur.iter().enumerate() {
-                level[w * ncols + col] = c;
+            let mut prev: &[u64] = first;
+            let mut rest = rest;
+            for m in 1..levels {
+                let (cur, next) = rest.split_at_mut(wpc);
+                shr_dyn(prev, 1 << (m - 1), cur);
+                for (c, p) in cur.iter_mut().zip(prev) {
+                    *c |= p;
+                }
+                prev = cur;
+                rest = next;
             }
-        }
-    });
+        });
+    let mut out = vec![0u64; ncols * levels * wpc];
+    out.par_chunks_mut(ncols)
+        .enumerate()
+        .for_each(|(plane, dst)| {
+            // plane = m·wpc + w
+            for (col, d) in dst.iter_mut().enumerate() {
+                *d = by_col[col * levels * wpc + plane];
+            }
+        });
     out
 }
 

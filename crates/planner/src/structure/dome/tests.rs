@@ -310,6 +310,17 @@ fn plans_a_small_quarter_dome() {
     let again = run(11);
     assert_eq!(again.layout.placed, dome.layout.placed.to_vec());
     assert_eq!(again.segments, dome.segments);
+    for threads in [1, 3] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let in_pool = pool.install(|| run(11));
+        assert_eq!(
+            in_pool.layout.placed, dome.layout.placed,
+            "{threads} threads"
+        );
+    }
     let other = run(12);
     assert_ne!(other.layout.placed, dome.layout.placed);
     let _ = FRAC_PI_2;
@@ -420,4 +431,47 @@ fn limestone_quarter_dome() {
         );
     }
     assert!(n > 0);
+}
+
+/// A settler that accepts every stone where it is and records what it was given.
+#[derive(Default)]
+struct Recorder {
+    calls: std::sync::Mutex<Vec<(Option<f64>, usize, usize)>>,
+    n_real: u32,
+}
+
+impl crate::settle::Settler for Recorder {
+    fn settle_one(
+        &self,
+        ground: &Ground,
+        fixed: &[PlacedStone<'_>],
+        new: PlacedStone<'_>,
+    ) -> Result<crate::settle::LocalVerdict, crate::settle::SettleError> {
+        let fictitious = fixed.iter().filter(|p| p.stone.id.0 >= self.n_real).count();
+        self.calls.lock().unwrap().push((ground.plane_z, fixed.len(), fictitious));
+        Ok(crate::settle::LocalVerdict {
+            stable: true,
+            settled_pose: new.pose,
+            final_speed: 0.0,
+            rotation_deg: 0.0,
+            displacement: 0.0,
+            simulated_s: 0.0,
+        })
+    }
+}
+
+#[test]
+fn the_local_check_holds_neighbours_and_mirrors_fixed() {
+    let params = DomeParams { max_rings: Some(1), ..small_params() };
+    let stones = small_stones();
+    let settler = Recorder { n_real: stones.len() as u32, ..Recorder::default() };
+    let dome = plan_dome(&params, &stones, &config(5), Some(&settler), &mut NoObserver).unwrap();
+    let calls = settler.calls.lock().unwrap();
+    assert_eq!(calls.len(), dome.layout.placed.len());
+    assert!(dome.layout.summary.physics_checked);
+    assert!(calls.iter().all(|c| c.0 == Some(0.0)));
+    // Later stones rest among fixed neighbours; the converging segments see mirrored ones.
+    assert!(calls.iter().any(|c| c.1 > 0));
+    assert!(calls.iter().any(|c| c.2 > 0), "no fictitious neighbour was ever held fixed");
+    assert!(dome.layout.placed.iter().all(|r| r.physics.is_some()));
 }

@@ -1,0 +1,169 @@
+//! `run.mcap` of real runs, read back with the `mcap` crate: channels, one stone entity per placed
+//! stone at the layout's pose, and a killed run that still leaves a readable recording.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use cairn_planner::{Stone, StoneId, read_mesh};
+use foxglove::Decode;
+use foxglove::messages::SceneUpdate;
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use serde_json::Value;
+
+use crate::util::{TestDir, assert_success};
+
+const WALL: &str = r#"
+seed = 2
+[stock]
+path = "stones"
+[structure]
+kind = "wall"
+length = 0.3
+width = 0.16
+height = 0.12
+layer_height = 0.06
+[planner]
+yaw_steps = 6
+max_consecutive_failures = 6
+layer_patience = 3
+[physics]
+local_check = false
+"#;
+
+fn messages(bytes: &[u8]) -> Vec<mcap::Message<'static>> {
+    let options = mcap::read::Options::IgnoreEndMagic.into();
+    match mcap::MessageStream::new_with_options(bytes, options) {
+        Ok(stream) => stream.map_while(Result::ok).collect(),
+        Err(_) => Vec::new(),
+    }
+}
+
+fn iso(position: &Value, orientation: &Value) -> Isometry3<f64> {
+    let f = |v: &Value| v.as_f64().expect("number");
+    Isometry3::from_parts(
+        Translation3::new(f(&position[0]), f(&position[1]), f(&position[2])),
+        UnitQuaternion::from_quaternion(Quaternion::new(
+            f(&orientation["w"]),
+            f(&orientation["x"]),
+            f(&orientation["y"]),
+            f(&orientation["z"]),
+        )),
+    )
+}
+
+#[test]
+fn recording_holds_one_entity_per_placed_stone_at_the_layout_pose() {
+    let dir = TestDir::new();
+    dir.small_stones(12, 8);
+    dir.write("wall.toml", WALL);
+    assert_success(&dir.cairn(&["plan", "wall.toml", "--quiet"]));
+    let layout: Value = serde_json::from_slice(
+        &std::fs::read(dir.path().join("wall/layout.json")).expect("layout"),
+    )
+    .expect("json");
+    let bytes = std::fs::read(dir.path().join("wall/run.mcap")).expect("run.mcap");
+    let summary = mcap::Summary::read(&bytes).expect("readable").expect("a finished file has a summary");
+    let mut topics: Vec<(String, String)> = summary
+        .channels
+        .values()
+        .map(|c| (c.topic.clone(), c.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default()))
+        .collect();
+    topics.sort();
+    for (topic, schema) in [
+        ("/log", "foxglove.Log"),
+        ("/metrics", "cairn.StepMetrics"),
+        ("/scene", "foxglove.SceneUpdate"),
+        ("/tf", "foxglove.FrameTransform"),
+    ] {
+        assert!(
+            topics.iter().any(|(t, s)| t == topic && s == schema),
+            "missing {topic} ({schema}) in {topics:?}"
+        );
+    }
+
+    // Stone entities, first appearance of each.
+    let mut poses = std::collections::BTreeMap::new();
+    for message in messages(&bytes).iter().filter(|m| m.channel.topic == "/scene") {
+        let update = SceneUpdate::decode(&message.data[..]).expect("SceneUpdate");
+        for entity in update.entities {
+            if let Some(id) = entity.id.strip_prefix("stone_") {
+                let pose = entity.triangles.first().and_then(|t| t.pose.clone()).expect("pose");
+                poses.entry(id.parse::<u32>().expect("id")).or_insert(pose);
+            }
+        }
+    }
+    let stones = layout["stones"].as_array().expect("stones");
+    assert!(!stones.is_empty());
+    assert_eq!(poses.len(), stones.len(), "one stone entity per placed stone");
+    let root = Path::new(layout["mesh_root"].as_str().expect("root"));
+    for entry in stones {
+        let id = entry["stone_id"].as_u64().expect("id") as u32;
+        let mesh = read_mesh(&root.join(entry["mesh"].as_str().expect("mesh"))).expect("mesh");
+        let scale = entry["scale"].as_f64().expect("scale");
+        let stone = Stone::from_mesh(StoneId(id), String::new(), "x".into(), scale, mesh).expect("stone");
+        // The recording draws the canonical mesh; the layout poses the file's mesh.
+        let want = iso(&entry["position"], &entry["orientation"]) * stone.canonical_from_file.inverse();
+        let got = &poses[&id];
+        let p = got.position.as_ref().expect("position");
+        let q = got.orientation.as_ref().expect("orientation");
+        let t = want.translation.vector;
+        assert!((p.x - t.x).abs() + (p.y - t.y).abs() + (p.z - t.z).abs() < 1e-9, "stone {id}");
+        let w = want.rotation.into_inner();
+        let dot = q.w * w.w + q.x * w.i + q.y * w.j + q.z * w.k;
+        assert!((dot.abs() - 1.0).abs() < 1e-9, "stone {id} orientation");
+    }
+
+    // Every metrics message is JSON with the documented keys.
+    let metrics: Vec<Value> = messages(&bytes)
+        .iter()
+        .filter(|m| m.channel.topic == "/metrics")
+        .map(|m| serde_json::from_slice(&m.data).expect("json metrics"))
+        .collect();
+    assert_eq!(metrics.len() as u64, layout["summary"]["drawn"].as_u64().expect("drawn"));
+    for m in &metrics {
+        for key in ["stone_id", "pose_index", "objective", "n_feasible", "density", "times"] {
+            assert!(m.get(key).is_some(), "metrics without {key}: {m}");
+        }
+    }
+}
+
+#[test]
+fn a_killed_run_leaves_a_readable_recording_and_no_layout() {
+    let dir = TestDir::new();
+    dir.small_stones(40, 9);
+    // A wall big enough that the run takes a while; killed once it has recorded some steps.
+    dir.write(
+        "wall.toml",
+        WALL.replace("length = 0.3", "length = 1.2").replace("width = 0.16", "width = 0.5")
+            .replace("height = 0.12", "height = 0.6"),
+    );
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_cairn"))
+        .args(["plan", "wall.toml", "--quiet"])
+        .current_dir(dir.path())
+        .spawn()
+        .expect("spawn");
+    let mcap_path = dir.path().join("wall/run.mcap");
+    let started = Instant::now();
+    let mut steps = 0;
+    while started.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(50));
+        if let Ok(bytes) = std::fs::read(&mcap_path) {
+            steps = messages(&bytes).iter().filter(|m| m.channel.topic == "/metrics").count();
+            if steps >= 3 {
+                break;
+            }
+        }
+        if child.try_wait().expect("poll").is_some() {
+            break;
+        }
+    }
+    let finished_early = child.try_wait().expect("poll").is_some();
+    child.kill().ok();
+    child.wait().expect("reap");
+    assert!(!finished_early, "the run finished before it could be killed; make the wall bigger");
+    assert!(steps >= 3, "no steps recorded before the kill");
+    let bytes = std::fs::read(&mcap_path).expect("run.mcap survives");
+    let after = messages(&bytes).iter().filter(|m| m.channel.topic == "/metrics").count();
+    assert!(after >= steps, "the recording lost steps: {after} < {steps}");
+    assert!(!dir.path().join("wall/layout.json").exists(), "a killed run left a layout");
+}
