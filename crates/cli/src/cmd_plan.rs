@@ -5,9 +5,9 @@ use std::time::Instant;
 
 use anyhow::Context;
 use cairn_planner::{
-    ArchParams, ArchProfile, ClosedMesh, CustomParams, Layout, LogLevel, PlacementParams,
+    ArchParams, ArchProfile, ClosedMesh, CustomParams, DomeParams, Ground, Layout, LogLevel, PlacementParams,
     PlanConfig, PlanObserver, StabilityParams, Stone, Structure, WallParams, arch, custom,
-    energy_per_cubic_metre, plan, pose_rotations, read_mesh, wall,
+    energy_per_cubic_metre, plan, plan_dome, pose_rotations, read_mesh, wall,
 };
 use cairn_voxel::Weights;
 
@@ -42,10 +42,36 @@ pub struct PlanArgs {
     pub strict: bool,
 }
 
+/// What is planned: one structure, or a dome planned segment by segment.
+pub enum Target {
+    /// A wall, an arch or a custom structure, planned in one design space.
+    Structure(Structure),
+    /// The quarter dome, planned in its own segment grids.
+    Dome(DomeParams),
+}
+
+impl Target {
+    /// The structure kind's name.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Target::Structure(structure) => structure.kind,
+            Target::Dome(_) => "dome",
+        }
+    }
+
+    /// The fixed ground of the physics checks.
+    pub fn ground(&self) -> Ground {
+        match self {
+            Target::Structure(structure) => structure.ground.clone(),
+            Target::Dome(_) => Ground { plane_z: Some(0.0), meshes: Vec::new() },
+        }
+    }
+}
+
 /// Everything the planner needs, validated.
 pub struct Validated {
-    /// The structure to plan.
-    pub structure: Structure,
+    /// What to plan.
+    pub target: Target,
     /// The design-loop config.
     pub plan: PlanConfig,
     /// The physics config, when the local check is on.
@@ -75,7 +101,7 @@ pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
     if p.max_consecutive_failures == 0 {
         return Err(config.key_error("planner", "max_consecutive_failures", "must be at least 1"));
     }
-    let structure = match file.structure.kind.as_str() {
+    let target = match file.structure.kind.as_str() {
         "wall" => {
             check_structure_keys(config, &["length", "width", "height", "layer_height"])?;
             let s = &file.structure;
@@ -94,7 +120,7 @@ pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
             if let Some(h) = params.layer_height {
                 config.require_positive("structure", "layer_height", h)?;
             }
-            wall(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?
+            Target::Structure(wall(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?)
         }
         "arch" => {
             check_structure_keys(
@@ -139,7 +165,7 @@ pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
                 depth: s.depth.unwrap_or(0.2),
                 arc_segments: 96,
             };
-            arch(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?
+            Target::Structure(arch(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?)
         }
         "custom" => {
             check_structure_keys(
@@ -166,7 +192,47 @@ pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
             if let Some(h) = params.layer_height {
                 config.require_positive("structure", "layer_height", h)?;
             }
-            custom(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?
+            Target::Structure(custom(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?)
+        }
+        "dome" => {
+            check_structure_keys(
+                config,
+                &[
+                    "inner_radius",
+                    "transition_elevation_deg",
+                    "thickness",
+                    "segment_width",
+                    "segment_height",
+                    "extension",
+                    "max_rings",
+                ],
+            )?;
+            let s = &file.structure;
+            let defaults = DomeParams::default();
+            let params = DomeParams {
+                inner_radius: s.inner_radius.unwrap_or(defaults.inner_radius),
+                transition_elevation_deg: s
+                    .transition_elevation_deg
+                    .unwrap_or(defaults.transition_elevation_deg),
+                thickness: s.thickness.unwrap_or(defaults.thickness),
+                segment_width: s.segment_width.unwrap_or(defaults.segment_width),
+                segment_height: s.segment_height.unwrap_or(defaults.segment_height),
+                extension: s.extension.unwrap_or(defaults.extension),
+                voxel_size: p.voxel_size,
+                max_rings: s.max_rings.filter(|&n| n > 0),
+                segment_patience: p.max_consecutive_failures,
+            };
+            for (key, value) in [
+                ("inner_radius", params.inner_radius),
+                ("thickness", params.thickness),
+                ("segment_width", params.segment_width),
+                ("segment_height", params.segment_height),
+                ("transition_elevation_deg", params.transition_elevation_deg),
+            ] {
+                config.require_positive("structure", key, value)?;
+            }
+            config.require_non_negative("structure", "extension", params.extension)?;
+            Target::Dome(params)
         }
         other => {
             return Err(config.key_error(
@@ -199,7 +265,7 @@ pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
     };
     let physics = crate::cmd_settle::physics_config(config)?;
     Ok(Validated {
-        structure,
+        target,
         plan,
         local_physics: file.physics.local_check.then(|| physics.clone()),
         global_physics: file.physics.global_check.then_some(physics),
@@ -265,7 +331,11 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
                 .min(stones.len()),
         };
         let mut recorder = crate::run_log::RunRecorder::create(&out_dir.join("run.mcap"), &meta)?;
-        recorder.write_scene(&crate::run_log::scene_of(&validated.structure));
+        let scene = match &validated.target {
+            Target::Structure(structure) => crate::run_log::scene_of(structure),
+            Target::Dome(_) => crate::run_log::ground_scene(&validated.target.ground(), &[]),
+        };
+        recorder.write_scene(&scene);
         recorder.add_stone_meshes(&stones);
         Some(recorder)
     } else {
@@ -291,19 +361,37 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             LogLevel::Info,
             &format!(
                 "planning a {} from {} stones, {} poses, voxel {} m",
-                validated.structure.kind,
+                validated.target.kind(),
                 stones.len(),
                 validated.plan.placement.rotations.len(),
                 config.file.planner.voxel_size
             ),
         );
-        let result = plan(
-            &validated.structure,
-            &stones,
-            &validated.plan,
-            settler.as_ref().map(|s| s as &dyn cairn_planner::Settler),
-            &mut observer,
-        );
+        let settler = settler.as_ref().map(|s| s as &dyn cairn_planner::Settler);
+        let result = match &validated.target {
+            Target::Structure(structure) => {
+                plan(structure, &stones, &validated.plan, settler, &mut observer)
+            }
+            Target::Dome(params) => {
+                plan_dome(params, &stones, &validated.plan, settler, &mut observer).map(|dome| {
+                    observer.on_message(
+                        LogLevel::Info,
+                        &format!(
+                            "dome: {} rings in {} segments, filling ratio {:.3} (stone volume \
+                             {:.4} m³ over the quarter shell's envelope {:.4} m³ up to the \
+                             planned rings), largest segment grid {} voxels",
+                            dome.rings,
+                            dome.segments.len(),
+                            dome.filling_ratio,
+                            dome.layout.summary.stone_volume,
+                            dome.envelope_volume,
+                            dome.peak_grid_voxels
+                        ),
+                    );
+                    dome.layout
+                })
+            }
+        };
         observer.finish();
         result.with_context(|| format!("planning {}", config.path.display()))?
     };
@@ -324,7 +412,7 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             .map(|record| (&stones[record.stone.0 as usize], record.pose))
             .collect();
         crate::cmd_settle::global_check(
-            &validated.structure.ground,
+            &validated.target.ground(),
             &placed,
             physics,
             &out_dir,
@@ -431,7 +519,7 @@ fn layout_file(
         seed: config.file.seed,
         config_path: config.path.display().to_string(),
         mesh_root: mesh_root.display().to_string(),
-        structure: validated.structure.kind.into(),
+        structure: validated.target.kind().into(),
         voxel_size: config.file.planner.voxel_size,
         config: config_json,
         stones: entries,

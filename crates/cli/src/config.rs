@@ -75,6 +75,20 @@ pub struct StructureFile {
     pub guide: Option<String>,
     /// Custom: unit scale of the meshes (file units to metres).
     pub mesh_scale: Option<f64>,
+    /// Dome: radius of the inner sphere, metres.
+    pub inner_radius: Option<f64>,
+    /// Dome: elevation where the inner sphere turns into the tangent cone, degrees.
+    pub transition_elevation_deg: Option<f64>,
+    /// Dome: shell thickness, metres.
+    pub thickness: Option<f64>,
+    /// Dome: segment width along the mid-surface, metres.
+    pub segment_width: Option<f64>,
+    /// Dome: ring height along the meridian, metres.
+    pub segment_height: Option<f64>,
+    /// Dome: extension of each segment's stacking region, metres.
+    pub extension: Option<f64>,
+    /// Dome: plan at most this many rings (0: up to the apex).
+    pub max_rings: Option<usize>,
 }
 
 /// `[planner]`.
@@ -185,6 +199,13 @@ impl Default for StructureFile {
             ground: None,
             guide: None,
             mesh_scale: None,
+            inner_radius: None,
+            transition_elevation_deg: None,
+            thickness: None,
+            segment_width: None,
+            segment_height: None,
+            extension: None,
+            max_rings: None,
         }
     }
 }
@@ -362,6 +383,13 @@ pub fn check_structure_keys(config: &LoadedConfig, allowed: &[&str]) -> anyhow::
         ("ground", s.ground.is_some()),
         ("guide", s.guide.is_some()),
         ("mesh_scale", s.mesh_scale.is_some()),
+        ("inner_radius", s.inner_radius.is_some()),
+        ("transition_elevation_deg", s.transition_elevation_deg.is_some()),
+        ("thickness", s.thickness.is_some()),
+        ("segment_width", s.segment_width.is_some()),
+        ("segment_height", s.segment_height.is_some()),
+        ("extension", s.extension.is_some()),
+        ("max_rings", s.max_rings.is_some()),
     ];
     for (key, present) in given {
         if present && !allowed.contains(&key) {

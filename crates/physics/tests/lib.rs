@@ -12,4 +12,3 @@ mod global_check;
 
 /// Bit-identical results for repeated runs and for 1- and 2-thread rayon pools.
 mod determinism;
-mod scratch_tmp;

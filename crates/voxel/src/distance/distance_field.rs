@@ -21,6 +21,9 @@ pub fn distance_field(bits: &BitGrid) -> FieldGrid {
         return FieldGrid::new(spec, f32::INFINITY);
     }
     let plane = ny * nz;
+    // Products in the envelope are at most ~ 3·m²·2m for m the longest axis.
+    let m = nx.max(ny).max(nz) as u128;
+    let wide = 6 * m * m * m >= 1 << 62;
     // Pass 1, along z: squared distance to the nearest set voxel in the column.
     let mut d2 = vec![NONE; nx * ny * nz];
     d2.par_chunks_mut(nz).enumerate().for_each(|(col, out)| {
@@ -49,7 +52,7 @@ pub fn distance_field(bits: &BitGrid) -> FieldGrid {
     });
     // Pass 2, along y: within each x-plane, lines over j for each k.
     d2.par_chunks_mut(plane).for_each_init(
-        || Scratch::new(ny.max(nx)),
+        || Scratch::new(ny.max(nx), wide),
         |s, p| {
             for k in 0..nz {
                 for j in 0..ny {
@@ -66,7 +69,7 @@ pub fn distance_field(bits: &BitGrid) -> FieldGrid {
     let slabs: Vec<Vec<i64>> = (0..ny)
         .into_par_iter()
         .map_init(
-            || Scratch::new(ny.max(nx)),
+            || Scratch::new(ny.max(nx), wide),
             |s, j| {
                 let mut slab = vec![0i64; nx * nz];
                 for i in 0..nx {
@@ -107,17 +110,17 @@ struct Scratch {
     f: Vec<i64>,
     out: Vec<i64>,
     v: Vec<usize>,
-    /// Whether the squared distances may overflow i64 products (an axis over 2^15 voxels).
+    /// Whether the intersection products may overflow i64 (only for axes of ~2^19 voxels).
     wide: bool,
 }
 
 impl Scratch {
-    fn new(n: usize) -> Self {
+    fn new(n: usize, wide: bool) -> Self {
         Self {
             f: vec![0; n],
             out: vec![0; n],
             v: vec![0; n],
-            wide: n > 1 << 15,
+            wide,
         }
     }
 

@@ -165,8 +165,8 @@ pub(crate) fn brute_maps(s: &Space, kernel: &Kernel) -> MetricMaps {
                 if let Some(p) = &mut m.p_u {
                     p.push(pu);
                 }
-                for n in 0..4 {
-                    m.contact[n].push(c[n]);
+                for (mc, c) in m.contact.iter_mut().zip(c) {
+                    mc.push(c);
                 }
             }
         }

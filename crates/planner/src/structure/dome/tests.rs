@@ -448,7 +448,10 @@ impl crate::settle::Settler for Recorder {
         new: PlacedStone<'_>,
     ) -> Result<crate::settle::LocalVerdict, crate::settle::SettleError> {
         let fictitious = fixed.iter().filter(|p| p.stone.id.0 >= self.n_real).count();
-        self.calls.lock().unwrap().push((ground.plane_z, fixed.len(), fictitious));
+        self.calls
+            .lock()
+            .unwrap()
+            .push((ground.plane_z, fixed.len(), fictitious));
         Ok(crate::settle::LocalVerdict {
             stable: true,
             settled_pose: new.pose,
@@ -462,16 +465,29 @@ impl crate::settle::Settler for Recorder {
 
 #[test]
 fn the_local_check_holds_neighbours_and_mirrors_fixed() {
-    let params = DomeParams { max_rings: Some(1), ..small_params() };
+    let params = small_params();
     let stones = small_stones();
-    let settler = Recorder { n_real: stones.len() as u32, ..Recorder::default() };
-    let dome = plan_dome(&params, &stones, &config(5), Some(&settler), &mut NoObserver).unwrap();
+    let settler = Recorder {
+        n_real: stones.len() as u32,
+        ..Recorder::default()
+    };
+    let dome = plan_dome(
+        &params,
+        &stones,
+        &config(5),
+        Some(&settler),
+        &mut NoObserver,
+    )
+    .unwrap();
     let calls = settler.calls.lock().unwrap();
     assert_eq!(calls.len(), dome.layout.placed.len());
     assert!(dome.layout.summary.physics_checked);
     assert!(calls.iter().all(|c| c.0 == Some(0.0)));
     // Later stones rest among fixed neighbours; the converging segments see mirrored ones.
     assert!(calls.iter().any(|c| c.1 > 0));
-    assert!(calls.iter().any(|c| c.2 > 0), "no fictitious neighbour was ever held fixed");
+    assert!(
+        calls.iter().any(|c| c.2 > 0),
+        "no fictitious neighbour was ever held fixed"
+    );
     assert!(dome.layout.placed.iter().all(|r| r.physics.is_some()));
 }
