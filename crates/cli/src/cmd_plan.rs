@@ -262,6 +262,7 @@ pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
         max_consecutive_failures: p.max_consecutive_failures,
         layer_patience: p.layer_patience.max(1),
         max_stones: (p.max_stones > 0).then_some(p.max_stones),
+        max_settle_displacement: file.physics.local_max_displacement,
     };
     let physics = crate::cmd_settle::physics_config(config)?;
     Ok(Validated {
@@ -417,7 +418,6 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             physics,
             &out_dir,
             recorder.as_mut(),
-            quiet,
         )?;
     }
     if let Some(mut recorder) = recorder {

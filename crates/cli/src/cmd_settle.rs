@@ -84,6 +84,12 @@ fn physics_from_file(
             ));
         }
     }
+    if !(p.local_max_displacement > 0.0) {
+        return Err(key_error(
+            "local_max_displacement",
+            &format!("must be positive (or inf), got {}", p.local_max_displacement),
+        ));
+    }
     if !(p.friction.is_finite() && p.friction >= 0.0) {
         return Err(key_error(
             "friction",
@@ -129,7 +135,6 @@ pub fn global_check(
     physics: &PhysicsConfig,
     out_dir: &Path,
     mut recorder: Option<&mut RunRecorder>,
-    quiet: bool,
 ) -> anyhow::Result<GlobalReport> {
     let stones: Vec<PlacedStone<'_>> = placed
         .iter()
@@ -183,7 +188,7 @@ pub fn global_check(
     };
     let json = serde_json::to_vec_pretty(&file).context("encoding settle.json")?;
     write_atomic(&out_dir.join("settle.json"), &json)?;
-    if !quiet {
+    {
         #[allow(clippy::print_stdout, reason = "the verdict is the command's output")]
         {
             println!(
@@ -202,7 +207,7 @@ pub fn global_check(
 }
 
 /// Runs `cairn settle`.
-pub fn run(args: &SettleArgs, quiet: bool) -> anyhow::Result<()> {
+pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
     let layout = LayoutFile::read(&args.layout)?;
     let config: ConfigFile = serde_json::from_value(layout.config.clone())
         .with_context(|| format!("{}: the embedded config is invalid", args.layout.display()))?;
@@ -259,10 +264,17 @@ pub fn run(args: &SettleArgs, quiet: bool) -> anyhow::Result<()> {
     };
     let mut recorder = RunRecorder::create(&out_dir.join("run.mcap"), &meta)?;
     recorder.add_stone_meshes(&stones);
-    let ground = Ground {
-        plane_z: Some(0.0),
-        meshes: Vec::new(),
+    // The ground is the structure's own: rebuild it from the config the layout embeds.
+    let rebuilt = LoadedConfig {
+        path: PathBuf::from(&layout.config_path),
+        base_dir: mesh_root.clone(),
+        text: String::new(),
+        file: config.clone(),
     };
+    let ground = crate::cmd_plan::validate(&rebuilt)
+        .with_context(|| format!("{}: rebuilding the structure", args.layout.display()))?
+        .target
+        .ground();
     recorder.write_scene(&crate::run_log::ground_scene(&ground, &placed));
     global_check(
         &ground,
@@ -270,7 +282,6 @@ pub fn run(args: &SettleArgs, quiet: bool) -> anyhow::Result<()> {
         &physics,
         &out_dir,
         Some(&mut recorder),
-        quiet,
     )?;
     let layout_bytes = std::fs::read(&args.layout)
         .with_context(|| format!("reading {}", args.layout.display()))?;

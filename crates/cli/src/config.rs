@@ -141,6 +141,9 @@ pub struct PhysicsFile {
     pub local_max_speed: f64,
     /// Local check: largest rotation, degrees.
     pub local_max_rotation_deg: f64,
+    /// Local check: largest displacement of a stone that came to rest, metres (cairn's addition
+    /// to METHOD.md, which judges by speed and rotation only; `inf` turns it off).
+    pub local_max_displacement: f64,
     /// Global check: largest final speed, m/s.
     pub global_max_speed: f64,
     /// Global check: largest displacement, metres.
@@ -240,6 +243,7 @@ impl Default for PhysicsFile {
             collider: "convex_hull".into(),
             local_max_speed: 1.0,
             local_max_rotation_deg: 36.0,
+            local_max_displacement: 0.03,
             global_max_speed: 0.05,
             global_max_displacement: 0.02,
         }

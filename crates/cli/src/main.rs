@@ -74,7 +74,7 @@ fn run() -> anyhow::Result<ExitCode> {
     }
     match &args.command {
         Command::Plan(plan) => cmd_plan::run(plan, args.quiet)?,
-        Command::Settle(settle) => cmd_settle::run(settle, args.quiet)?,
+        Command::Settle(settle) => cmd_settle::run(settle)?,
         Command::Stones(StonesCommand::Generate(generate)) => {
             cmd_stones::run_generate(generate, args.quiet)?;
         }

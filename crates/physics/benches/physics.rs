@@ -2,7 +2,10 @@
 //!
 //! The wall is built once per run: the stones are laid in courses along a 0.8 m × 0.4 m
 //! footprint, each dropped from just above the bounding boxes below it and settled with the
-//! local check itself, so every stone rests on real contacts and none overlaps another.
+//! local check itself, so every stone rests on real contacts and none overlaps another (a stone
+//! that tips into a gap but comes to rest is kept: the wall is plausible, not well built, and
+//! does not stand the global check). The local-check benchmark releases the last stone of the
+//! wall, already resting on top, onto all the others held fixed.
 //! The stock is read from `../shared/stones/limestone-132` (centimetres, scale 0.01).
 
 // The bench reports what it measured (wall size, verdicts) on stderr, next to criterion's output.
@@ -142,6 +145,33 @@ fn benches(c: &mut Criterion) {
                 .expect("a verdict")
         })
     });
+
+    // The same stone dropped from one stone-length above its resting place, turned 60° about
+    // x: it tumbles, leaves its first neighbourhood and exercises the restarts.
+    let lift = top.stone.largest_dimension();
+    let tilted = PlacedStone {
+        stone: top.stone,
+        pose: Translation3::new(0.0, 0.0, lift)
+            * top.pose
+            * UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), 60f64.to_radians()),
+    };
+    let verdict = settler
+        .settle_one(&ground, fixed, tilted)
+        .expect("a verdict");
+    eprintln!(
+        "tilted drop: stable {}, rotation {:.1} deg, displacement {:.3} m",
+        verdict.stable, verdict.rotation_deg, verdict.displacement
+    );
+    c.bench_function(
+        "local check: one limestone dropped tilted onto the wall",
+        |b| {
+            b.iter(|| {
+                settler
+                    .settle_one(&ground, black_box(fixed), black_box(tilted))
+                    .expect("a verdict")
+            })
+        },
+    );
 
     let report = settle_structure(&ground, &wall, &settler.config, &mut |_| {}).expect("a report");
     let moving = report

@@ -28,7 +28,10 @@ pub enum FrictionModel {
     ///
     /// In rapier 0.36.1 this model delivers only about 0.873 μ, whatever the substeps,
     /// iterations, softness or warm-starting: with μ = 0.6 a box slides from 28° on, at the
-    /// acceleration of μ = 0.524. It is kept for comparison, not for verdicts.
+    /// acceleration of μ = 0.524. (A likely cause: each point's 2 × 2 friction impulse is solved
+    /// in the effective-mass metric and then clipped to the cone in the Euclidean one, which
+    /// turns a saturated impulse away from the slip direction.) It is kept for comparison, not
+    /// for verdicts.
     PerContact,
 }
 

@@ -16,6 +16,8 @@ use crate::scene::{Scene, placed_aabb, stone_shape};
 const FIXED_AABB_SLACK: f64 = 0.002;
 /// Each restart of the local check multiplies the neighbourhood margin by this.
 const MARGIN_GROWTH: f64 = 4.0;
+/// After this many restarts the local check takes every fixed stone (5 cm · 4⁴ = 12.8 m).
+const MAX_RESTARTS: usize = 4;
 
 /// The rapier implementation of [`Settler`].
 ///
@@ -33,7 +35,7 @@ const MARGIN_GROWTH: f64 = 4.0;
 /// can travel in the next step, must stay inside the initial box grown by the margin. Every
 /// omitted stone lies entirely outside that region, so it cannot have touched the new stone.
 /// If the stone leaves the region, the simulation restarts from the beginning with a margin
-/// four times as large, and eventually with every fixed stone and no region at all. A stone
+/// four times as large, and after four restarts with every fixed stone and no region. A stone
 /// that stays put (the common case in the design loop) is therefore simulated once with a
 /// handful of neighbours; one that falls pays for a few short aborted runs.
 ///
@@ -67,11 +69,17 @@ impl Settler for RapierSettler {
         // Shapes of fixed stones, built on first use and kept across restarts of this call.
         let mut fixed_shapes: Vec<Option<SharedShape>> = vec![None; fixed.len()];
         let mut margin = config.neighbourhood_margin;
+        let mut restart_idx = 0;
         loop {
             let region = new_aabb.loosened(margin);
-            let selected: Vec<usize> = (0..fixed.len())
+            let mut selected: Vec<usize> = (0..fixed.len())
                 .filter(|&idx| fixed_aabbs[idx].intersects(&region))
                 .collect();
+            // The last resort takes every fixed stone, so the loop ends even for stones whose
+            // boxes are not finite (rapier then reports them as an engine error).
+            if restart_idx == MAX_RESTARTS {
+                selected = (0..fixed.len()).collect();
+            }
             let guard = (selected.len() < fixed.len()).then_some(region);
             let mut scene = Scene::new(config);
             scene.add_ground(ground, config)?;
@@ -86,10 +94,20 @@ impl Settler for RapierSettler {
                 };
                 scene.add_fixed_stone(&fixed[idx], shape, config);
             }
-            if let Some(verdict) = simulate(scene, &new, new_shape.clone(), guard, config)? {
-                return Ok(verdict);
+            let complete = guard.is_none();
+            match simulate(scene, &new, new_shape.clone(), guard, config)? {
+                Some(verdict) => return Ok(verdict),
+                // Without a guard `simulate` always ends with a verdict.
+                None if complete => {
+                    return Err(SettleError::Engine(
+                        "the local check left a neighbourhood it did not have".to_string(),
+                    ));
+                }
+                None => {
+                    margin *= MARGIN_GROWTH;
+                    restart_idx += 1;
+                }
             }
-            margin *= MARGIN_GROWTH;
         }
     }
 }

@@ -137,8 +137,13 @@ fn toppling_box(margin: f64, with_catcher: bool) -> LocalVerdict {
         fixed.push(place_box(&catcher, Point3::new(0.5, 0.0, 0.0)));
     }
     let new = place_box(&top, Point3::new(0.2 + 0.03 - 0.15, 0.05, 0.25));
-    let config = PhysicsConfig { neighbourhood_margin: margin, ..PhysicsConfig::default() };
-    RapierSettler { config }.settle_one(&ground_plane(), &fixed, new).expect("a verdict")
+    let config = PhysicsConfig {
+        neighbourhood_margin: margin,
+        ..PhysicsConfig::default()
+    };
+    RapierSettler { config }
+        .settle_one(&ground_plane(), &fixed, new)
+        .expect("a verdict")
 }
 
 #[test]
@@ -165,7 +170,29 @@ fn convex_decomposition_box_stays_on_the_ground() {
         ..PhysicsConfig::default()
     };
     let verdict = RapierSettler { config }
-        .settle_one(&ground_plane(), &[], place_box(&stone, Point3::new(0.0, 0.0, 0.0)))
+        .settle_one(
+            &ground_plane(),
+            &[],
+            place_box(&stone, Point3::new(0.0, 0.0, 0.0)),
+        )
         .expect("a verdict");
     assert!(verdict.stable && verdict.displacement < 1e-3, "{verdict:?}");
+}
+
+#[test]
+fn invalid_config_is_an_error_not_a_verdict() {
+    let stone = box_stone(0, Vector3::new(0.2, 0.1, 0.05));
+    let config = PhysicsConfig {
+        dt: -0.01,
+        ..PhysicsConfig::default()
+    };
+    let res = RapierSettler { config }.settle_one(
+        &ground_plane(),
+        &[],
+        place_box(&stone, Point3::new(0.0, 0.0, 0.0)),
+    );
+    assert!(
+        matches!(&res, Err(cairn_planner::SettleError::Engine(msg)) if msg.contains("`dt`")),
+        "{res:?}"
+    );
 }

@@ -40,6 +40,10 @@ pub struct PlanConfig {
     pub layer_patience: usize,
     /// Stop after placing this many stones.
     pub max_stones: Option<usize>,
+    /// Reject a stone whose local physical check moved its centre of mass farther than this,
+    /// metres, even when it came to rest (it slid or fell off its planned place). METHOD.md judges
+    /// by speed and rotation only; `f64::INFINITY` reproduces that exactly.
+    pub max_settle_displacement: f64,
 }
 
 /// Why the design loop stopped.
@@ -462,7 +466,7 @@ impl Ctx<'_> {
                 },
             )?;
             times.physics_s = started.elapsed().as_secs_f64();
-            if !verdict.stable {
+            if !verdict.stable || verdict.displacement > self.config.max_settle_displacement {
                 return Ok(Outcome {
                     result: Err((RejectReason::Physics, Some(placement))),
                     n_feasible,
@@ -565,6 +569,7 @@ mod tests {
             max_consecutive_failures: 5,
             layer_patience: 3,
             max_stones: None,
+            max_settle_displacement: f64::INFINITY,
         }
     }
 

@@ -81,3 +81,90 @@ pub use shapes::{
     BoxShape, Complement, ConeShell, Difference, ExtrudedProfile, HalfSpace, Intersection,
     RevolvedProfile, Shape, SphereShell, Union,
 };
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metrics::brute_force::{Rng, random_kernel, random_space};
+    use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
+
+    /// Everything a planning step computes, as bits.
+    fn pipeline() -> Vec<u64> {
+        let mut rng = Rng(42);
+        let s = random_space([23, 17, 90], &mut rng, true, true);
+        let mut out = Vec::new();
+        let d = distance_field(&s.ground);
+        out.extend(d.values().iter().map(|v| u64::from(v.to_bits())));
+        out.extend(dilate_vertical(&s.ground).iter_ones().map(|v| v[2] as u64));
+        let mut g = BitGrid::new(*s.ground.spec());
+        let shell = SphereShell {
+            center: Point3::new(-0.2, 0.25, 0.3),
+            inner_radius: 0.05,
+            outer_radius: 0.1,
+        };
+        rasterize_solid(&mut g, &shell);
+        rasterize_surface(
+            &mut g,
+            &HalfSpace {
+                point: Point3::new(0.0, 0.0, 0.5),
+                normal: Vector3::new(0.1, 0.2, 1.0),
+            },
+        );
+        out.extend(
+            g.iter_ones()
+                .map(|v| (v[0] * 1000 + v[1] * 100 + v[2]) as u64),
+        );
+        let kernel = random_kernel([4, 3, 5], &mut rng);
+        let m = metric_maps(&s.inputs(), &kernel);
+        out.extend(
+            m.p_g
+                .iter()
+                .chain(&m.p_b)
+                .chain(m.p_u.as_deref().unwrap_or(&[]))
+                .map(|v| v.to_bits()),
+        );
+        out.extend(
+            m.o_g
+                .iter()
+                .chain(&m.o_b)
+                .chain(m.contact.iter().flatten())
+                .map(|&v| u64::from(v)),
+        );
+        let w = Weights {
+            ground: 1.0,
+            boundary: 1.0,
+            guide: 0.5,
+        };
+        for c in feasible_candidates(&s.inputs(), &kernel, &w) {
+            out.extend(c.position.map(|x| x as u64));
+            out.push(c.objective.to_bits());
+        }
+        let (v, t) = crate::rasterize::rasterize_trimesh::tests::icosphere(0.05, 2);
+        let pose = Isometry3::from_parts(
+            Point3::new(-0.2, 0.3, 0.2).coords.into(),
+            UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3),
+        );
+        let mut h = BitGrid::new(*s.ground.spec());
+        rasterize_trimesh(&mut h, &v, &t, &pose).unwrap();
+        out.extend(
+            h.iter_ones()
+                .map(|v| (v[0] * 1000 + v[1] * 100 + v[2]) as u64),
+        );
+        out
+    }
+
+    #[test]
+    fn bit_identical_for_any_thread_count() {
+        let run = |n: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .unwrap()
+                .install(pipeline)
+        };
+        let one = run(1);
+        assert!(one.len() > 10_000);
+        assert_eq!(one, run(2));
+        assert_eq!(one, run(3));
+    }
+}

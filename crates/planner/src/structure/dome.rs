@@ -100,7 +100,7 @@ pub struct DomeParams {
     /// Plan at most this many rings from the ground up; `None` plans up to the apex.
     pub max_rings: Option<usize>,
     /// A segment is finished after this many consecutive drawn stones fail to be placed in it
-    /// (its `max_consecutive_failures`) [30].
+    /// (its `max_consecutive_failures`) [default 30].
     pub segment_patience: usize,
 }
 

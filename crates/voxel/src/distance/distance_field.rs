@@ -148,6 +148,11 @@ impl Scratch {
                 num(b, q) * (b - a) as i64 <= num(a, b) * (q - b) as i64
             }
         };
+        if f.iter().all(|&x| x == 0) {
+            // Every voxel of the line is a site (inside the set).
+            self.out[..n].fill(0);
+            return;
+        }
         let mut m = 0usize;
         for (q, &fq) in f.iter().enumerate() {
             if fq == NONE {

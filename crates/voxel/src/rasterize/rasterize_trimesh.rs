@@ -169,7 +169,7 @@ fn edge(p: LocalVertex, q: LocalVertex, s: (i64, i64)) -> (i128, i32) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::GridSpec;
     use nalgebra::{Translation3, UnitQuaternion, Vector3};
