@@ -15,10 +15,7 @@ fn missing_config_file() {
 #[test]
 fn unknown_key_names_key_and_line() {
     let dir = TestDir::new();
-    dir.write(
-        "w.toml",
-        "seed = 1\n[planner]\nvoxel_size = 0.01\nvoxle = 2\n",
-    );
+    dir.write("w.toml", "seed = 1\n[planner]\nvoxel_size = 0.01\nvoxle = 2\n");
     let out = dir.cairn(&["plan", "w.toml"]);
     assert_clean_error(&out, &["w.toml:4", "voxle"]);
 }
@@ -26,10 +23,7 @@ fn unknown_key_names_key_and_line() {
 #[test]
 fn wrong_type_names_key_and_line() {
     let dir = TestDir::new();
-    dir.write(
-        "w.toml",
-        "[structure]\nkind = \"wall\"\nlength = \"long\"\n",
-    );
+    dir.write("w.toml", "[structure]\nkind = \"wall\"\nlength = \"long\"\n");
     let out = dir.cairn(&["plan", "w.toml"]);
     assert_clean_error(&out, &["w.toml:3", "invalid type"]);
 }
@@ -93,8 +87,5 @@ fn bad_stone_is_skipped_with_a_warning_or_refused_with_strict() {
     crate::util::assert_success(&out);
     let out = dir.cairn(&["plan", "w.toml"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        stderr.contains("broken.obj"),
-        "no warning naming the bad stone:\n{stderr}"
-    );
+    assert!(stderr.contains("broken.obj"), "no warning naming the bad stone:\n{stderr}");
 }

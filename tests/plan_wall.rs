@@ -77,56 +77,33 @@ fn planned_wall_has_no_overlap_stays_inside_and_every_stone_passes_st() {
     assert_eq!(layout["schema"], "cairn.layout");
     let stones = layout["stones"].as_array().expect("stones");
     assert!(stones.len() >= 3, "only {} stones placed", stones.len());
-    assert_eq!(
-        layout["summary"]["placed"].as_u64(),
-        Some(stones.len() as u64)
-    );
+    assert_eq!(layout["summary"]["placed"].as_u64(), Some(stones.len() as u64));
 
     let structure = wall(
-        &WallParams {
-            length: 0.3,
-            width: 0.16,
-            height: 0.14,
-            layer_height: Some(0.07),
-        },
+        &WallParams { length: 0.3, width: 0.16, height: 0.14, layer_height: Some(0.07) },
         0.01,
     )
     .expect("wall");
     let spec = *structure.space.spec();
     let mut support = structure.space.ground().clone();
     let boundary = structure.space.base_boundary();
-    let params = StabilityParams {
-        delta: 0.01,
-        alpha: 0.005,
-    };
+    let params = StabilityParams { delta: 0.01, alpha: 0.005 };
     for entry in stones {
         let mesh = file_mesh(&layout, entry);
         let pose = pose_of(entry);
         let mut voxels = BitGrid::new(spec);
-        rasterize_trimesh(&mut voxels, &mesh.vertices, &mesh.triangles, &pose);
+        rasterize_trimesh(&mut voxels, &mesh.vertices, &mesh.triangles, &pose).expect("rasterize");
         assert!(voxels.count_ones() > 0);
         let mut overlap = 0;
         for v in voxels.iter_ones() {
-            assert!(
-                !boundary.get(v),
-                "stone {} leaves the boundary at {v:?}",
-                entry["order"]
-            );
+            assert!(!boundary.get(v), "stone {} leaves the boundary at {v:?}", entry["order"]);
             overlap += usize::from(support.get(v));
         }
-        assert_eq!(
-            overlap, 0,
-            "stone {} overlaps ground or earlier stones",
-            entry["order"]
-        );
+        assert_eq!(overlap, 0, "stone {} overlaps ground or earlier stones", entry["order"]);
         let closed = ClosedMesh::new(mesh).expect("closed");
         let com = pose * MassProperties::of(&closed).center_of_mass;
         let st = stability_of_voxels(&support, &voxels, &com, &params);
-        assert!(
-            st.stable,
-            "stone {} fails ST at its recorded pose: {st:?}",
-            entry["order"]
-        );
+        assert!(st.stable, "stone {} fails ST at its recorded pose: {st:?}", entry["order"]);
         support.or_assign(&voxels);
     }
     let ply = std::fs::read(dir.path().join("wall/structure.ply")).expect("structure.ply");
@@ -140,15 +117,8 @@ fn determinism_same_seed_same_layout_any_thread_count() {
     dir.write("wall.toml", WALL);
     let mut runs = Vec::new();
     for (threads, out) in [("1", "a"), ("2", "b"), ("2", "c")] {
-        let output = dir.cairn(&[
-            "plan",
-            "wall.toml",
-            "--quiet",
-            "--threads",
-            threads,
-            "--out",
-            out,
-        ]);
+        let output =
+            dir.cairn(&["plan", "wall.toml", "--quiet", "--threads", threads, "--out", out]);
         assert_success(&output);
         let layout = read_json(&dir.path().join(out).join("layout.json"));
         runs.push(layout["stones"].clone());
@@ -159,10 +129,7 @@ fn determinism_same_seed_same_layout_any_thread_count() {
     let output = dir.cairn(&["plan", "wall.toml", "--quiet", "--seed", "99", "--out", "d"]);
     assert_success(&output);
     let other = read_json(&dir.path().join("d/layout.json"));
-    assert_ne!(
-        other["stones"], runs[0],
-        "a different seed should change the layout"
-    );
+    assert_ne!(other["stones"], runs[0], "a different seed should change the layout");
 }
 
 #[test]

@@ -62,7 +62,8 @@ fn recording_holds_one_entity_per_placed_stone_at_the_layout_pose() {
     )
     .expect("json");
     let bytes = std::fs::read(dir.path().join("wall/run.mcap")).expect("run.mcap");
-    let summary = mcap::Summary::read(&bytes).expect("readable").expect("a finished file has a summary");
+    let summary =
+        mcap::Summary::read(&bytes).expect("readable").expect("a finished file has a summary");
     let mut topics: Vec<(String, String)> = summary
         .channels
         .values()
@@ -87,7 +88,7 @@ fn recording_holds_one_entity_per_placed_stone_at_the_layout_pose() {
         let update = SceneUpdate::decode(&message.data[..]).expect("SceneUpdate");
         for entity in update.entities {
             if let Some(id) = entity.id.strip_prefix("stone_") {
-                let pose = entity.triangles.first().and_then(|t| t.pose.clone()).expect("pose");
+                let pose = entity.triangles.first().and_then(|t| t.pose).expect("pose");
                 poses.entry(id.parse::<u32>().expect("id")).or_insert(pose);
             }
         }
@@ -100,9 +101,11 @@ fn recording_holds_one_entity_per_placed_stone_at_the_layout_pose() {
         let id = entry["stone_id"].as_u64().expect("id") as u32;
         let mesh = read_mesh(&root.join(entry["mesh"].as_str().expect("mesh"))).expect("mesh");
         let scale = entry["scale"].as_f64().expect("scale");
-        let stone = Stone::from_mesh(StoneId(id), String::new(), "x".into(), scale, mesh).expect("stone");
+        let stone =
+            Stone::from_mesh(StoneId(id), String::new(), "x".into(), scale, mesh).expect("stone");
         // The recording draws the canonical mesh; the layout poses the file's mesh.
-        let want = iso(&entry["position"], &entry["orientation"]) * stone.canonical_from_file.inverse();
+        let want =
+            iso(&entry["position"], &entry["orientation"]) * stone.canonical_from_file.inverse();
         let got = &poses[&id];
         let p = got.position.as_ref().expect("position");
         let q = got.orientation.as_ref().expect("orientation");
@@ -134,7 +137,8 @@ fn a_killed_run_leaves_a_readable_recording_and_no_layout() {
     // A wall big enough that the run takes a while; killed once it has recorded some steps.
     dir.write(
         "wall.toml",
-        WALL.replace("length = 0.3", "length = 1.2").replace("width = 0.16", "width = 0.5")
+        WALL.replace("length = 0.3", "length = 1.2")
+            .replace("width = 0.16", "width = 0.5")
             .replace("height = 0.12", "height = 0.6"),
     );
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_cairn"))

@@ -11,9 +11,7 @@ pub struct TestDir {
 impl TestDir {
     /// A fresh empty folder.
     pub fn new() -> TestDir {
-        TestDir {
-            dir: tempfile::tempdir().expect("creating a temp dir"),
-        }
+        TestDir { dir: tempfile::tempdir().expect("creating a temp dir") }
     }
 
     /// The folder's path.
@@ -75,24 +73,12 @@ pub fn assert_success(out: &Output) {
 /// Asserts a failure whose stderr is one `error:` line containing every `needle`, and no panic.
 pub fn assert_clean_error(out: &Output, needles: &[&str]) {
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !out.status.success(),
-        "expected a failure, got success; stderr:\n{stderr}"
-    );
+    assert!(!out.status.success(), "expected a failure, got success; stderr:\n{stderr}");
     assert!(!stderr.contains("panicked"), "cairn panicked:\n{stderr}");
     let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
     assert_eq!(lines.len(), 1, "expected one error line, got:\n{stderr}");
     assert!(lines[0].starts_with("error: "), "{stderr}");
     for needle in needles {
-        assert!(
-            lines[0].contains(needle),
-            "missing {needle:?} in: {}",
-            lines[0]
-        );
+        assert!(lines[0].contains(needle), "missing {needle:?} in: {}", lines[0]);
     }
-}
-
-/// The workspace root.
-pub fn workspace_root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }

@@ -5,9 +5,9 @@ use std::time::Instant;
 
 use anyhow::Context;
 use cairn_planner::{
-    ArchParams, ArchProfile, ClosedMesh, CustomParams, DomeParams, Ground, Layout, LogLevel, PlacementParams,
-    PlanConfig, PlanObserver, StabilityParams, Stone, Structure, WallParams, arch, custom,
-    energy_per_cubic_metre, plan, plan_dome, pose_rotations, read_mesh, wall,
+    ArchParams, ArchProfile, ClosedMesh, CustomParams, DomeParams, Ground, Layout, LogLevel,
+    PlacementParams, PlanConfig, PlanObserver, StabilityParams, Stone, Structure, WallParams, arch,
+    custom, energy_per_cubic_metre, plan, plan_dome, pose_rotations, read_mesh, wall,
 };
 use cairn_voxel::Weights;
 
@@ -45,7 +45,7 @@ pub struct PlanArgs {
 /// What is planned: one structure, or a dome planned segment by segment.
 pub enum Target {
     /// A wall, an arch or a custom structure, planned in one design space.
-    Structure(Structure),
+    Structure(Box<Structure>),
     /// The quarter dome, planned in its own segment grids.
     Dome(DomeParams),
 }
@@ -109,10 +109,7 @@ pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
                 length: s.length.unwrap_or(0.7),
                 width: s.width.unwrap_or(0.4),
                 height: s.height.unwrap_or(0.7),
-                layer_height: match s.layer_height.unwrap_or(0.12) {
-                    h if h == 0.0 => None,
-                    h => Some(h),
-                },
+                layer_height: Some(s.layer_height.unwrap_or(0.12)).filter(|&h| h != 0.0),
             };
             config.require_positive("structure", "length", params.length)?;
             config.require_positive("structure", "width", params.width)?;
@@ -120,19 +117,14 @@ pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
             if let Some(h) = params.layer_height {
                 config.require_positive("structure", "layer_height", h)?;
             }
-            Target::Structure(wall(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?)
+            Target::Structure(Box::new(
+                wall(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?,
+            ))
         }
         "arch" => {
             check_structure_keys(
                 config,
-                &[
-                    "profile",
-                    "base_angle_deg",
-                    "span",
-                    "base_thickness",
-                    "crown_height",
-                    "depth",
-                ],
+                &["profile", "base_angle_deg", "span", "base_thickness", "crown_height", "depth"],
             )?;
             let s = &file.structure;
             let profile = match s.profile.as_deref().unwrap_or("round") {
@@ -146,9 +138,9 @@ pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
                     }
                     ArchProfile::Round
                 }
-                "triangle" => ArchProfile::Triangle {
-                    base_angle_deg: s.base_angle_deg.unwrap_or(60.0),
-                },
+                "triangle" => {
+                    ArchProfile::Triangle { base_angle_deg: s.base_angle_deg.unwrap_or(60.0) }
+                }
                 other => {
                     return Err(config.key_error(
                         "structure",
@@ -165,7 +157,9 @@ pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
                 depth: s.depth.unwrap_or(0.2),
                 arc_segments: 96,
             };
-            Target::Structure(arch(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?)
+            Target::Structure(Box::new(
+                arch(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?,
+            ))
         }
         "custom" => {
             check_structure_keys(
@@ -192,7 +186,9 @@ pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
             if let Some(h) = params.layer_height {
                 config.require_positive("structure", "layer_height", h)?;
             }
-            Target::Structure(custom(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?)
+            Target::Structure(Box::new(
+                custom(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?,
+            ))
         }
         "dome" => {
             check_structure_keys(
@@ -251,10 +247,7 @@ pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
                 boundary: p.weight_boundary,
                 guide: p.weight_guide,
             },
-            stability: StabilityParams {
-                delta: p.delta,
-                alpha: p.alpha,
-            },
+            stability: StabilityParams { delta: p.delta, alpha: p.alpha },
             rotations: pose_rotations(p.yaw_steps),
         },
         seed: file.seed,
@@ -305,10 +298,7 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     let validated = validate(&config)?;
     let (stock_pattern, scale) = match &args.stones {
         Some(pattern) => (PathBuf::from(pattern), args.scale.unwrap_or(1.0)),
-        None => (
-            config.resolve(&config.file.stock.path),
-            config.file.stock.scale,
-        ),
+        None => (config.resolve(&config.file.stock.path), config.file.stock.scale),
     };
     if !(scale.is_finite() && scale > 0.0) {
         return Err(config.key_error("stock", "scale", &format!("must be positive, got {scale}")));
@@ -325,11 +315,7 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             seed: config.file.seed,
             config_name: config.path.display().to_string(),
             config_text: config.text.clone(),
-            expected_stones: validated
-                .plan
-                .max_stones
-                .unwrap_or(stones.len())
-                .min(stones.len()),
+            expected_stones: validated.plan.max_stones.unwrap_or(stones.len()).min(stones.len()),
         };
         let mut recorder = crate::run_log::RunRecorder::create(&out_dir.join("run.mcap"), &meta)?;
         let scene = match &validated.target {
@@ -400,10 +386,7 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     let layout_file = layout_file(&config, &validated, &stones, &layout, total_s)?;
     let json = serde_json::to_vec_pretty(&layout_file).context("encoding layout.json")?;
     write_atomic(&out_dir.join("layout.json"), &json)?;
-    write_atomic(
-        &out_dir.join("structure.ply"),
-        &structure_ply(&stones, &layout),
-    )?;
+    write_atomic(&out_dir.join("structure.ply"), &structure_ply(&stones, &layout))?;
     print_summary(&layout_file.summary, &out_dir);
 
     if let Some(physics) = &validated.global_physics {
@@ -436,13 +419,8 @@ fn output_dir(config: &LoadedConfig, out: Option<&Path>) -> PathBuf {
     if !config.file.output.dir.is_empty() {
         return config.resolve(&config.file.output.dir);
     }
-    let stem = config
-        .path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned());
-    config
-        .base_dir
-        .join(stem.unwrap_or_else(|| "cairn-out".into()))
+    let stem = config.path.file_stem().map(|s| s.to_string_lossy().into_owned());
+    config.base_dir.join(stem.unwrap_or_else(|| "cairn-out".into()))
 }
 
 fn layout_file(
@@ -573,11 +551,7 @@ pub fn median(values: &[f64]) -> f64 {
     let mut sorted = values.to_vec();
     sorted.sort_by(f64::total_cmp);
     let mid = sorted.len() / 2;
-    if sorted.len() % 2 == 1 {
-        sorted[mid]
-    } else {
-        0.5 * (sorted[mid - 1] + sorted[mid])
-    }
+    if sorted.len() % 2 == 1 { sorted[mid] } else { 0.5 * (sorted[mid - 1] + sorted[mid]) }
 }
 
 #[allow(clippy::print_stdout, reason = "the summary is the command's output")]

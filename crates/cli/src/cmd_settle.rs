@@ -57,9 +57,7 @@ struct SettledEntry {
 
 /// The physics config from `[physics]`, with every value checked.
 pub fn physics_config(config: &LoadedConfig) -> anyhow::Result<PhysicsConfig> {
-    physics_from_file(&config.file, |key, message| {
-        config.key_error("physics", key, message)
-    })
+    physics_from_file(&config.file, |key, message| config.key_error("physics", key, message))
 }
 
 fn physics_from_file(
@@ -78,29 +76,20 @@ fn physics_from_file(
         ("global_max_displacement", p.global_max_displacement),
     ] {
         if !(value.is_finite() && value > 0.0) {
-            return Err(key_error(
-                key,
-                &format!("must be a positive number, got {value}"),
-            ));
+            return Err(key_error(key, &format!("must be a positive number, got {value}")));
         }
     }
-    if !(p.local_max_displacement > 0.0) {
+    if p.local_max_displacement.is_nan() || p.local_max_displacement <= 0.0 {
         return Err(key_error(
             "local_max_displacement",
             &format!("must be positive (or inf), got {}", p.local_max_displacement),
         ));
     }
     if !(p.friction.is_finite() && p.friction >= 0.0) {
-        return Err(key_error(
-            "friction",
-            &format!("must not be negative, got {}", p.friction),
-        ));
+        return Err(key_error("friction", &format!("must not be negative, got {}", p.friction)));
     }
     if p.time_step > p.duration {
-        return Err(key_error(
-            "time_step",
-            "is longer than the simulated duration",
-        ));
+        return Err(key_error("time_step", "is longer than the simulated duration"));
     }
     let collider = match p.collider.as_str() {
         "convex_hull" => ColliderMode::ConvexHull,
@@ -136,17 +125,12 @@ pub fn global_check(
     out_dir: &Path,
     mut recorder: Option<&mut RunRecorder>,
 ) -> anyhow::Result<GlobalReport> {
-    let stones: Vec<PlacedStone<'_>> = placed
-        .iter()
-        .map(|(stone, pose)| PlacedStone { stone, pose: *pose })
-        .collect();
+    let stones: Vec<PlacedStone<'_>> =
+        placed.iter().map(|(stone, pose)| PlacedStone { stone, pose: *pose }).collect();
     let mut on_frame = |frame: &cairn_physics::SettleFrame| {
         if let Some(recorder) = recorder.as_deref_mut() {
-            let poses: Vec<(StoneId, Isometry3<f64>, f64)> = frame
-                .stones
-                .iter()
-                .map(|s| (s.id, s.pose, s.speed))
-                .collect();
+            let poses: Vec<(StoneId, Isometry3<f64>, f64)> =
+                frame.stones.iter().map(|s| (s.id, s.pose, s.speed)).collect();
             recorder.settle_frame(frame.time_s, &poses);
         }
     };
@@ -212,10 +196,7 @@ pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
     let config: ConfigFile = serde_json::from_value(layout.config.clone())
         .with_context(|| format!("{}: the embedded config is invalid", args.layout.display()))?;
     let physics = physics_from_file(&config, |key, message| {
-        anyhow::anyhow!(
-            "{}: config `physics.{key}`: {message}",
-            args.layout.display()
-        )
+        anyhow::anyhow!("{}: config `physics.{key}`: {message}", args.layout.display())
     })?;
     let mesh_root = PathBuf::from(&layout.mesh_root);
     let mut stones = Vec::with_capacity(layout.stones.len());
@@ -236,23 +217,14 @@ pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
         .iter()
         .zip(&layout.stones)
         .map(|(stone, entry)| {
-            (
-                stone,
-                entry.pose().to_isometry() * stone.canonical_from_file.inverse(),
-            )
+            (stone, entry.pose().to_isometry() * stone.canonical_from_file.inverse())
         })
         .collect();
-    let out_dir = args.out.clone().unwrap_or_else(|| {
-        args.layout
-            .parent()
-            .map(Path::to_path_buf)
-            .unwrap_or_default()
-    });
-    let out_dir = if out_dir.as_os_str().is_empty() {
-        PathBuf::from(".")
-    } else {
-        out_dir
-    };
+    let out_dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| args.layout.parent().map(Path::to_path_buf).unwrap_or_default());
+    let out_dir = if out_dir.as_os_str().is_empty() { PathBuf::from(".") } else { out_dir };
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("creating output folder {}", out_dir.display()))?;
     let meta = RunMeta {
@@ -276,20 +248,10 @@ pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
         .target
         .ground();
     recorder.write_scene(&crate::run_log::ground_scene(&ground, &placed));
-    global_check(
-        &ground,
-        &placed,
-        &physics,
-        &out_dir,
-        Some(&mut recorder),
-    )?;
+    global_check(&ground, &placed, &physics, &out_dir, Some(&mut recorder))?;
     let layout_bytes = std::fs::read(&args.layout)
         .with_context(|| format!("reading {}", args.layout.display()))?;
-    recorder.attach(
-        "config.toml",
-        "application/toml",
-        meta.config_text.as_bytes(),
-    );
+    recorder.attach("config.toml", "application/toml", meta.config_text.as_bytes());
     recorder.attach("layout.json", "application/json", &layout_bytes);
     recorder.finish().context("finishing run.mcap")?;
     Ok(())

@@ -252,10 +252,7 @@ impl Default for PhysicsFile {
 
 impl Default for OutputFile {
     fn default() -> Self {
-        OutputFile {
-            dir: String::new(),
-            mcap: true,
-        }
+        OutputFile { dir: String::new(), mcap: true }
     }
 }
 
@@ -286,26 +283,13 @@ impl LoadedConfig {
             }
         })?;
         let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-        let base_dir = if base_dir.as_os_str().is_empty() {
-            PathBuf::from(".")
-        } else {
-            base_dir
-        };
-        Ok(LoadedConfig {
-            path: path.to_path_buf(),
-            base_dir,
-            text,
-            file,
-        })
+        let base_dir = if base_dir.as_os_str().is_empty() { PathBuf::from(".") } else { base_dir };
+        Ok(LoadedConfig { path: path.to_path_buf(), base_dir, text, file })
     }
 
     /// An error about `table.key`, naming the file and the key's line when it is in the file.
     pub fn key_error(&self, table: &str, key: &str, message: &str) -> anyhow::Error {
-        let dotted = if table.is_empty() {
-            key.to_string()
-        } else {
-            format!("{table}.{key}")
-        };
+        let dotted = if table.is_empty() { key.to_string() } else { format!("{table}.{key}") };
         match find_key_line(&self.text, table, key) {
             Some(line) => {
                 anyhow::anyhow!("{}:{line}: `{dotted}`: {message}", self.path.display())
@@ -319,11 +303,7 @@ impl LoadedConfig {
         if value.is_finite() && value > 0.0 {
             return Ok(());
         }
-        Err(self.key_error(
-            table,
-            key,
-            &format!("must be a positive number, got {value}"),
-        ))
+        Err(self.key_error(table, key, &format!("must be a positive number, got {value}")))
     }
 
     /// Checks that `value` is finite and not negative, else a key error.
@@ -337,11 +317,7 @@ impl LoadedConfig {
     /// Resolves a path of the file against the config's folder.
     pub fn resolve(&self, relative: &str) -> PathBuf {
         let path = Path::new(relative);
-        if path.is_absolute() {
-            path.to_path_buf()
-        } else {
-            self.base_dir.join(path)
-        }
+        if path.is_absolute() { path.to_path_buf() } else { self.base_dir.join(path) }
     }
 }
 
@@ -434,28 +410,18 @@ mod tests {
         assert_eq!(file.planner.voxel_size, 0.01);
         assert_eq!(file.planner.yaw_steps * 2, 24);
         assert_eq!(
-            (
-                file.planner.weight_ground,
-                file.planner.weight_boundary,
-                file.planner.weight_guide
-            ),
+            (file.planner.weight_ground, file.planner.weight_boundary, file.planner.weight_guide),
             (1.0, 1.0, 0.5)
         );
         assert_eq!((file.planner.delta, file.planner.alpha), (0.01, 0.005));
         assert_eq!((file.physics.gravity, file.physics.friction), (1.62, 0.6));
         assert_eq!((file.physics.time_step, file.physics.duration), (0.01, 5.0));
         assert_eq!(
-            (
-                file.physics.local_max_speed,
-                file.physics.local_max_rotation_deg
-            ),
+            (file.physics.local_max_speed, file.physics.local_max_rotation_deg),
             (1.0, 36.0)
         );
         assert_eq!(
-            (
-                file.physics.global_max_speed,
-                file.physics.global_max_displacement
-            ),
+            (file.physics.global_max_speed, file.physics.global_max_displacement),
             (0.05, 0.02)
         );
     }

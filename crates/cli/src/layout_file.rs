@@ -190,17 +190,12 @@ impl PoseEntry {
         let t = iso.translation.vector;
         PoseEntry {
             position: [t.x, t.y, t.z],
-            orientation: QuaternionEntry {
-                w: q.w,
-                x: q.i,
-                y: q.j,
-                z: q.k,
-            },
+            orientation: QuaternionEntry { w: q.w, x: q.i, y: q.j, z: q.k },
         }
     }
 
     /// To an isometry (the quaternion is renormalised).
-    pub fn to_isometry(&self) -> Isometry3<f64> {
+    pub fn to_isometry(self) -> Isometry3<f64> {
         let o = self.orientation;
         let rotation = UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z));
         let [x, y, z] = self.position;
@@ -211,10 +206,7 @@ impl PoseEntry {
 impl StoneEntry {
     /// The final pose: world = R·(scale·p) + t.
     pub fn pose(&self) -> PoseEntry {
-        PoseEntry {
-            position: self.position,
-            orientation: self.orientation,
-        }
+        PoseEntry { position: self.position, orientation: self.orientation }
     }
 }
 

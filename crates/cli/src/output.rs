@@ -9,14 +9,8 @@ use cairn_planner::TriMesh;
 /// Writes `bytes` to `path` atomically: into a temporary file in the same folder, flushed and
 /// synced, then renamed over `path`. A failed or killed run never leaves a truncated file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
     let result = (|| -> std::io::Result<()> {
         let mut file = std::fs::File::create(&tmp)?;
@@ -84,10 +78,7 @@ mod tests {
         assert!(b0 > 200 && r0 < 50, "first is blue");
         assert!(r9 > 200 && b9 < 50, "last is red");
         let [r5, _, b5] = order_color(5, 11);
-        assert!(
-            r0 < r5 && r5 < r9 && b0 > b5 && b5 > b9,
-            "monotone in between"
-        );
+        assert!(r0 < r5 && r5 < r9 && b0 > b5 && b5 > b9, "monotone in between");
     }
 
     #[test]

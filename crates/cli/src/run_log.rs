@@ -134,13 +134,7 @@ enum Topic {
 }
 
 impl Topic {
-    const ALL: [Topic; 5] = [
-        Topic::Scene,
-        Topic::Tf,
-        Topic::Metrics,
-        Topic::Settle,
-        Topic::Log,
-    ];
+    const ALL: [Topic; 5] = [Topic::Scene, Topic::Tf, Topic::Metrics, Topic::Settle, Topic::Log];
 
     fn name(self) -> &'static str {
         match self {
@@ -156,12 +150,7 @@ impl Topic {
     fn schema(self) -> (String, String, Vec<u8>, String) {
         fn of<M: Encode>() -> (String, String, Vec<u8>, String) {
             let s = M::get_schema().expect("Foxglove message types have schemas");
-            (
-                s.name,
-                s.encoding,
-                s.data.into_owned(),
-                M::get_message_encoding(),
-            )
+            (s.name, s.encoding, s.data.into_owned(), M::get_message_encoding())
         }
         let json = |name: &str, schema: &str| {
             (
@@ -272,10 +261,7 @@ impl RunRecorder {
             ("seed".to_owned(), meta.seed.to_string()),
             ("config_name".to_owned(), meta.config_name.clone()),
             ("config".to_owned(), meta.config_text.clone()),
-            (
-                "expected_stones".to_owned(),
-                meta.expected_stones.to_string(),
-            ),
+            ("expected_stones".to_owned(), meta.expected_stones.to_string()),
             (
                 "timeline".to_owned(),
                 "synthetic clock from 0: scene at 0 s, planning step n at (n+1)*0.25 s, settle \
@@ -283,10 +269,7 @@ impl RunRecorder {
                     .to_owned(),
             ),
         ]);
-        recorder.writer.write_metadata(&Metadata {
-            name: "cairn".to_owned(),
-            metadata,
-        })?;
+        recorder.writer.write_metadata(&Metadata { name: "cairn".to_owned(), metadata })?;
         recorder.try_attach(
             "foxglove-layout.json",
             "application/json",
@@ -306,11 +289,7 @@ impl RunRecorder {
     pub fn add_stone_mesh(&mut self, id: StoneId, name: &str, mesh: &TriMesh) {
         let mesh = StoneMesh {
             name: name.to_owned(),
-            points: mesh
-                .vertices
-                .iter()
-                .map(|p| point(p.coords.map(quantize).into()))
-                .collect(),
+            points: mesh.vertices.iter().map(|p| point(p.coords.map(quantize).into())).collect(),
             indices: mesh.triangles.iter().flatten().copied().collect(),
         };
         self.meshes.insert(id, mesh);
@@ -341,21 +320,11 @@ impl RunRecorder {
             frame_id: WORLD_FRAME.to_owned(),
             id: id.to_owned(),
             metadata: vec![kv("kind", id)],
-            triangles: meshes
-                .iter()
-                .map(|m| world_triangles(m, colour, smooth))
-                .collect(),
+            triangles: meshes.iter().map(|m| world_triangles(m, colour, smooth)).collect(),
             ..Default::default()
         })
         .collect();
-        self.write(
-            Topic::Scene,
-            t,
-            &SceneUpdate {
-                deletions: vec![],
-                entities,
-            },
-        )?;
+        self.write(Topic::Scene, t, &SceneUpdate { deletions: vec![], entities })?;
         // Makes `world` the root of the transform tree from the first message on.
         let root = frame_transform(t, "scene", &Isometry3::identity());
         self.write(Topic::Tf, t, &root)?;
@@ -438,10 +407,7 @@ impl RunRecorder {
     fn record_step(&mut self, event: &StepEvent) -> anyhow::Result<()> {
         let t = secs_to_ns((event.step + 1) as f64 * STEP_PERIOD_S).max(self.now_ns);
         self.now_ns = t;
-        let name = self
-            .meshes
-            .get(&event.stone)
-            .map_or("", |m| m.name.as_str());
+        let name = self.meshes.get(&event.stone).map_or("", |m| m.name.as_str());
         let metrics = serde_json::to_vec(&metrics::StepMetrics::new(event, name))?;
         self.write_raw(Topic::Metrics, t, &metrics)?;
 
@@ -500,10 +466,7 @@ impl RunRecorder {
             self.write(
                 Topic::Scene,
                 t,
-                &SceneUpdate {
-                    deletions: vec![],
-                    entities: vec![entity],
-                },
+                &SceneUpdate { deletions: vec![], entities: vec![entity] },
             )?;
             if event.rejected.is_none() {
                 let tf = frame_transform(t, &stone_frame(event.stone), pose);
@@ -518,10 +481,7 @@ impl RunRecorder {
         sim_time_s: f64,
         stones: &[(StoneId, Isometry3<f64>, f64)],
     ) -> anyhow::Result<()> {
-        let mut state = self
-            .settle
-            .take()
-            .expect("settle state is set before a frame");
+        let mut state = self.settle.take().expect("settle state is set before a frame");
         let result = self.write_settle_frame_with(&mut state, sim_time_s, stones);
         self.settle = Some(state);
         result
@@ -589,14 +549,7 @@ impl RunRecorder {
             }
         }
         if !entities.is_empty() {
-            self.write(
-                Topic::Scene,
-                t,
-                &SceneUpdate {
-                    deletions: vec![],
-                    entities,
-                },
-            )?;
+            self.write(Topic::Scene, t, &SceneUpdate { deletions: vec![], entities })?;
         }
         let summary = metrics::SettleMetrics::new(sim_time_s, stones.iter().map(|s| s.2));
         self.write_raw(Topic::Settle, t, &serde_json::to_vec(&summary)?)?;
@@ -623,19 +576,10 @@ impl RunRecorder {
             .collect();
         changed.sort();
         let t = self.now_ns;
-        let entities: Vec<_> = changed
-            .into_iter()
-            .filter_map(|(id, bin)| self.settle_entity(t, id, bin))
-            .collect();
+        let entities: Vec<_> =
+            changed.into_iter().filter_map(|(id, bin)| self.settle_entity(t, id, bin)).collect();
         if !entities.is_empty() {
-            self.write(
-                Topic::Scene,
-                t,
-                &SceneUpdate {
-                    deletions: vec![],
-                    entities,
-                },
-            )?;
+            self.write(Topic::Scene, t, &SceneUpdate { deletions: vec![], entities })?;
         }
         Ok(())
     }
@@ -645,9 +589,8 @@ impl RunRecorder {
     fn settle_entity(&self, t: u64, id: StoneId, bin: u8) -> Option<SceneEntity> {
         let mesh = self.meshes.get(&id)?;
         let colour = style::speed_colour(bin);
-        let upper = style::SPEED_BIN_EDGES
-            .get(usize::from(bin))
-            .map_or("inf".into(), f64::to_string);
+        let upper =
+            style::SPEED_BIN_EDGES.get(usize::from(bin)).map_or("inf".into(), f64::to_string);
         Some(SceneEntity {
             timestamp: Some(timestamp(t)),
             frame_id: stone_frame(id),
@@ -682,9 +625,7 @@ impl RunRecorder {
 
     fn write<M: Encode>(&mut self, topic: Topic, log_time: u64, message: &M) -> anyhow::Result<()> {
         let mut data = Vec::with_capacity(message.encoded_len().unwrap_or(256));
-        message
-            .encode(&mut data)
-            .map_err(|e| anyhow!("cannot encode a {topic:?} message: {e}"))?;
+        message.encode(&mut data).map_err(|e| anyhow!("cannot encode a {topic:?} message: {e}"))?;
         self.write_raw(topic, log_time, &data)
     }
 
@@ -750,57 +691,31 @@ fn quantize(x: f64) -> f64 {
 }
 
 fn secs_to_ns(s: f64) -> u64 {
-    if s.is_finite() {
-        (s.max(0.0) * 1e9).round() as u64
-    } else {
-        0
-    }
+    if s.is_finite() { (s.max(0.0) * 1e9).round() as u64 } else { 0 }
 }
 
 fn timestamp(ns: u64) -> Timestamp {
-    Timestamp::new(
-        u32::try_from(ns / NS_PER_S).unwrap_or(u32::MAX),
-        (ns % NS_PER_S) as u32,
-    )
+    Timestamp::new(u32::try_from(ns / NS_PER_S).unwrap_or(u32::MAX), (ns % NS_PER_S) as u32)
 }
 
 fn duration(ns: u64) -> Duration {
-    Duration::new(
-        i32::try_from(ns / NS_PER_S).unwrap_or(i32::MAX),
-        (ns % NS_PER_S) as u32,
-    )
+    Duration::new(i32::try_from(ns / NS_PER_S).unwrap_or(i32::MAX), (ns % NS_PER_S) as u32)
 }
 
 fn kv(key: &str, value: &str) -> KeyValuePair {
-    KeyValuePair {
-        key: key.to_owned(),
-        value: value.to_owned(),
-    }
+    KeyValuePair { key: key.to_owned(), value: value.to_owned() }
 }
 
 fn point(p: [f64; 3]) -> Point3 {
-    Point3 {
-        x: p[0],
-        y: p[1],
-        z: p[2],
-    }
+    Point3 { x: p[0], y: p[1], z: p[2] }
 }
 
 fn pose(iso: &Isometry3<f64>) -> Pose {
     let t = iso.translation.vector;
     let q = iso.rotation.coords; // [i, j, k, w]
     Pose {
-        position: Some(Vector3 {
-            x: t.x,
-            y: t.y,
-            z: t.z,
-        }),
-        orientation: Some(Quaternion {
-            x: q[0],
-            y: q[1],
-            z: q[2],
-            w: q[3],
-        }),
+        position: Some(Vector3 { x: t.x, y: t.y, z: t.z }),
+        orientation: Some(Quaternion { x: q[0], y: q[1], z: q[2], w: q[3] }),
     }
 }
 
@@ -830,11 +745,7 @@ fn stone_triangles(mesh: &StoneMesh, iso: &Isometry3<f64>, colour: Color) -> Tri
 /// coordinates rounded like stone meshes.
 fn world_triangles(mesh: &TriMesh, colour: Color, smooth: bool) -> TriangleListPrimitive {
     let (points, indices) = if smooth {
-        let points = mesh
-            .vertices
-            .iter()
-            .map(|p| point(p.coords.map(quantize).into()))
-            .collect();
+        let points = mesh.vertices.iter().map(|p| point(p.coords.map(quantize).into())).collect();
         (points, mesh.triangles.iter().flatten().copied().collect())
     } else {
         let points = mesh

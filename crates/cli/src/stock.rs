@@ -13,10 +13,7 @@ pub fn load_stones(
     strict: bool,
     quiet: bool,
 ) -> anyhow::Result<Vec<Stone>> {
-    let source = StockSource {
-        pattern: pattern.to_string_lossy().into_owned(),
-        scale,
-    };
+    let source = StockSource { pattern: pattern.to_string_lossy().into_owned(), scale };
     let loaded = load_stock(&source)
         .with_context(|| format!("loading stones from {}", pattern.display()))?;
     if strict {

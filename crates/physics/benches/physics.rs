@@ -30,22 +30,13 @@ const GAP: f64 = 0.005;
 fn stock_dir() -> PathBuf {
     let dir =
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/stones/limestone-132");
-    assert!(
-        dir.is_dir(),
-        "the limestone stock is missing: {}",
-        dir.display()
-    );
+    assert!(dir.is_dir(), "the limestone stock is missing: {}", dir.display());
     dir
 }
 
 fn load_stones() -> Vec<Stone> {
-    let source = StockSource {
-        pattern: stock_dir().display().to_string(),
-        scale: 0.01,
-    };
-    load_stock(&source)
-        .expect("the limestone stock loads")
-        .stones
+    let source = StockSource { pattern: stock_dir().display().to_string(), scale: 0.01 };
+    load_stock(&source).expect("the limestone stock loads").stones
 }
 
 /// World bounding box of a placed stone, metres.
@@ -80,10 +71,7 @@ fn build_wall<'a>(
             y = 0.0;
         }
         // Canonical frame: centre of mass at the origin, so centre the box on the slot.
-        let probe = PlacedStone {
-            stone,
-            pose: Isometry3::identity(),
-        };
+        let probe = PlacedStone { stone, pose: Isometry3::identity() };
         let (lo, hi) = aabb(&probe);
         let slot_lo = Point3::new(x, y, 0.0);
         let slot_hi = Point3::new(x + (hi.x - lo.x), y + (hi.y - lo.y), 0.0);
@@ -99,16 +87,12 @@ fn build_wall<'a>(
             Translation3::new(x - lo.x, y - lo.y, floor + 0.001 - lo.z),
             UnitQuaternion::identity(),
         );
-        let verdict = settler
-            .settle_one(ground, &wall, PlacedStone { stone, pose })
-            .expect("a verdict");
+        let verdict =
+            settler.settle_one(ground, &wall, PlacedStone { stone, pose }).expect("a verdict");
         // A stone that tipped into a gap but came to rest is still part of a plausible wall;
         // only stones still moving after 5 s are left out.
         if verdict.final_speed < 0.05 {
-            wall.push(PlacedStone {
-                stone,
-                pose: verdict.settled_pose,
-            });
+            wall.push(PlacedStone { stone, pose: verdict.settled_pose });
         }
         x += ext.x + GAP;
         row_depth = row_depth.max(ext.y);
@@ -118,13 +102,8 @@ fn build_wall<'a>(
 
 fn benches(c: &mut Criterion) {
     let stones = load_stones();
-    let ground = Ground {
-        plane_z: Some(0.0),
-        meshes: Vec::new(),
-    };
-    let settler = RapierSettler {
-        config: PhysicsConfig::default(),
-    };
+    let ground = Ground { plane_z: Some(0.0), meshes: Vec::new() };
+    let settler = RapierSettler { config: PhysicsConfig::default() };
     let wall = build_wall(&stones, &ground, &settler);
     let (fixed, top) = wall.split_at(wall.len() - 1);
     let top = top[0];
@@ -139,11 +118,7 @@ fn benches(c: &mut Criterion) {
     );
 
     c.bench_function("local check: one limestone on a wall of limestones", |b| {
-        b.iter(|| {
-            settler
-                .settle_one(&ground, black_box(fixed), black_box(top))
-                .expect("a verdict")
-        })
+        b.iter(|| settler.settle_one(&ground, black_box(fixed), black_box(top)).expect("a verdict"))
     });
 
     // The same stone dropped from one stone-length above its resting place, turned 60° about
@@ -155,30 +130,20 @@ fn benches(c: &mut Criterion) {
             * top.pose
             * UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), 60f64.to_radians()),
     };
-    let verdict = settler
-        .settle_one(&ground, fixed, tilted)
-        .expect("a verdict");
+    let verdict = settler.settle_one(&ground, fixed, tilted).expect("a verdict");
     eprintln!(
         "tilted drop: stable {}, rotation {:.1} deg, displacement {:.3} m",
         verdict.stable, verdict.rotation_deg, verdict.displacement
     );
-    c.bench_function(
-        "local check: one limestone dropped tilted onto the wall",
-        |b| {
-            b.iter(|| {
-                settler
-                    .settle_one(&ground, black_box(fixed), black_box(tilted))
-                    .expect("a verdict")
-            })
-        },
-    );
+    c.bench_function("local check: one limestone dropped tilted onto the wall", |b| {
+        b.iter(|| {
+            settler.settle_one(&ground, black_box(fixed), black_box(tilted)).expect("a verdict")
+        })
+    });
 
     let report = settle_structure(&ground, &wall, &settler.config, &mut |_| {}).expect("a report");
-    let moving = report
-        .stones
-        .iter()
-        .filter(|s| s.final_speed >= 0.05 || s.displacement >= 0.02)
-        .count();
+    let moving =
+        report.stones.iter().filter(|s| s.final_speed >= 0.05 || s.displacement >= 0.02).count();
     eprintln!(
         "global check: stands {}, {} of {} stones over the limits",
         report.stands,
@@ -186,9 +151,7 @@ fn benches(c: &mut Criterion) {
         wall.len()
     );
     let mut group = c.benchmark_group("global");
-    group
-        .sample_size(10)
-        .measurement_time(Duration::from_secs(20));
+    group.sample_size(10).measurement_time(Duration::from_secs(20));
     group.bench_function("global check: limestone wall, 5 s simulated", |b| {
         b.iter(|| {
             settle_structure(&ground, black_box(&wall), &settler.config, &mut |_| {})

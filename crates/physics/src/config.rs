@@ -174,14 +174,10 @@ impl PhysicsConfig {
             }
         }
         if self.solver_substeps == 0 {
-            return Err(ConfigError::ZeroIterations {
-                field: "solver_substeps",
-            });
+            return Err(ConfigError::ZeroIterations { field: "solver_substeps" });
         }
         if self.pgs_iterations == 0 {
-            return Err(ConfigError::ZeroIterations {
-                field: "pgs_iterations",
-            });
+            return Err(ConfigError::ZeroIterations { field: "pgs_iterations" });
         }
         Ok(())
     }
@@ -205,16 +201,7 @@ mod tests {
 
     #[test]
     fn rejects_zero_dt() {
-        let config = PhysicsConfig {
-            dt: 0.0,
-            ..PhysicsConfig::default()
-        };
-        assert_eq!(
-            config.validate(),
-            Err(ConfigError::NotPositive {
-                field: "dt",
-                value: 0.0
-            })
-        );
+        let config = PhysicsConfig { dt: 0.0, ..PhysicsConfig::default() };
+        assert_eq!(config.validate(), Err(ConfigError::NotPositive { field: "dt", value: 0.0 }));
     }
 }

@@ -23,10 +23,7 @@ impl Aabb {
     pub(crate) fn of_points(points: impl IntoIterator<Item = Point3<f64>>) -> Option<Aabb> {
         let mut it = points.into_iter();
         let first = it.next()?;
-        let mut res = Aabb {
-            mins: first,
-            maxs: first,
-        };
+        let mut res = Aabb { mins: first, maxs: first };
         for p in it {
             res.mins = res.mins.inf(&p);
             res.maxs = res.maxs.sup(&p);
@@ -37,10 +34,7 @@ impl Aabb {
     /// This box grown by `margin` on every side.
     pub(crate) fn loosened(&self, margin: f64) -> Aabb {
         let m = Vector3::repeat(margin);
-        Aabb {
-            mins: self.mins - m,
-            maxs: self.maxs + m,
-        }
+        Aabb { mins: self.mins - m, maxs: self.maxs + m }
     }
 
     /// True iff the two closed boxes share a point.
@@ -81,10 +75,7 @@ pub(crate) fn rotation_from_rapier(q: &Rotation) -> UnitQuaternion<f64> {
 }
 
 pub(crate) fn pose_to_rapier(iso: &Isometry3<f64>) -> Pose {
-    Pose::from_parts(
-        vector_to_rapier(&iso.translation.vector),
-        rotation_to_rapier(&iso.rotation),
-    )
+    Pose::from_parts(vector_to_rapier(&iso.translation.vector), rotation_to_rapier(&iso.rotation))
 }
 
 pub(crate) fn pose_from_rapier(pose: &Pose) -> Isometry3<f64> {

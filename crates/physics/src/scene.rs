@@ -58,11 +58,9 @@ impl Scene {
         if let Some(plane_z) = ground.plane_z {
             // A half-space is exact for an infinite floor: no box edge a stone could slide off,
             // no thin slab it could tunnel through.
-            let collider = material(
-                ColliderBuilder::new(SharedShape::halfspace(Vector::Z)),
-                config,
-            )
-            .translation(Vector::new(0.0, 0.0, plane_z as f32));
+            let collider =
+                material(ColliderBuilder::new(SharedShape::halfspace(Vector::Z)), config)
+                    .translation(Vector::new(0.0, 0.0, plane_z as f32));
             self.world.colliders.insert(collider);
         }
         for (mesh_idx, mesh) in ground.meshes.iter().enumerate() {
@@ -74,9 +72,7 @@ impl Scene {
             let flags = TriMeshFlags::ORIENTED | TriMeshFlags::FIX_INTERNAL_EDGES;
             let shape = SharedShape::trimesh_with_flags(vertices, triangles, flags)
                 .map_err(|err| SettleError::Engine(format!("ground mesh {mesh_idx}: {err}")))?;
-            self.world
-                .colliders
-                .insert(material(ColliderBuilder::new(shape), config));
+            self.world.colliders.insert(material(ColliderBuilder::new(shape), config));
         }
         Ok(())
     }
@@ -116,14 +112,10 @@ impl Scene {
         })?;
         // Sleeping is off: a slowly toppling or creeping stone must never be frozen before the
         // verdict is taken. Damping stays at rapier's 0, so nothing but friction stops a stone.
-        let body = RigidBodyBuilder::dynamic()
-            .pose(pose_to_rapier(&placed.pose))
-            .can_sleep(false);
+        let body = RigidBodyBuilder::dynamic().pose(pose_to_rapier(&placed.pose)).can_sleep(false);
         let handle = self.world.bodies.insert(body);
         let collider = material(ColliderBuilder::new(shape), config).mass_properties(mass);
-        self.world
-            .colliders
-            .insert_with_parent(collider, handle, &mut self.world.bodies);
+        self.world.colliders.insert_with_parent(collider, handle, &mut self.world.bodies);
         Ok(handle)
     }
 
@@ -151,10 +143,7 @@ impl Scene {
         rb.colliders()
             .iter()
             .map(|h| aabb_from_rapier(&self.world.colliders[*h].compute_aabb()))
-            .reduce(|a, b| Aabb {
-                mins: a.mins.inf(&b.mins),
-                maxs: a.maxs.sup(&b.maxs),
-            })
+            .reduce(|a, b| Aabb { mins: a.mins.inf(&b.mins), maxs: a.maxs.sup(&b.maxs) })
     }
 }
 

@@ -57,24 +57,19 @@ impl Settler for RapierSettler {
         new: PlacedStone<'_>,
     ) -> Result<LocalVerdict, SettleError> {
         let config = &self.config;
-        config
-            .validate()
-            .map_err(|err| SettleError::Engine(err.to_string()))?;
+        config.validate().map_err(|err| SettleError::Engine(err.to_string()))?;
         let new_shape = stone_shape(new.stone, config.collider)?;
         let new_aabb = placed_aabb(&new);
-        let fixed_aabbs: Vec<Aabb> = fixed
-            .iter()
-            .map(|placed| placed_aabb(placed).loosened(FIXED_AABB_SLACK))
-            .collect();
+        let fixed_aabbs: Vec<Aabb> =
+            fixed.iter().map(|placed| placed_aabb(placed).loosened(FIXED_AABB_SLACK)).collect();
         // Shapes of fixed stones, built on first use and kept across restarts of this call.
         let mut fixed_shapes: Vec<Option<SharedShape>> = vec![None; fixed.len()];
         let mut margin = config.neighbourhood_margin;
         let mut restart_idx = 0;
         loop {
             let region = new_aabb.loosened(margin);
-            let mut selected: Vec<usize> = (0..fixed.len())
-                .filter(|&idx| fixed_aabbs[idx].intersects(&region))
-                .collect();
+            let mut selected: Vec<usize> =
+                (0..fixed.len()).filter(|&idx| fixed_aabbs[idx].intersects(&region)).collect();
             // The last resort takes every fixed stone, so the loop ends even for stones whose
             // boxes are not finite (rapier then reports them as an engine error).
             if restart_idx == MAX_RESTARTS {
@@ -147,15 +142,8 @@ fn simulate(
     let rotation_deg = rotation_angle_deg(&initial_rotation, &rotation_from_rapier(rb.rotation()));
     let displacement = (vector_from_rapier(rb.center_of_mass()) - initial_com).norm();
     let settled_pose: Isometry3<f64> = pose_from_rapier(rb.position());
-    if !settled_pose
-        .translation
-        .vector
-        .iter()
-        .all(|x| x.is_finite())
-    {
-        return Err(SettleError::Engine(
-            "the settled pose is not finite".to_string(),
-        ));
+    if !settled_pose.translation.vector.iter().all(|x| x.is_finite()) {
+        return Err(SettleError::Engine("the settled pose is not finite".to_string()));
     }
     Ok(Some(LocalVerdict {
         stable: final_speed < config.local_max_speed

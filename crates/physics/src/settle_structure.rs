@@ -84,9 +84,7 @@ pub fn settle_structure(
     config: &PhysicsConfig,
     frames: &mut dyn FnMut(&SettleFrame),
 ) -> Result<GlobalReport, SettleError> {
-    config
-        .validate()
-        .map_err(|err| SettleError::Engine(err.to_string()))?;
+    config.validate().map_err(|err| SettleError::Engine(err.to_string()))?;
     let mut scene = Scene::new(config);
     scene.add_ground(ground, config)?;
     let mut bodies: Vec<RigidBodyHandle> = Vec::with_capacity(stones.len());
@@ -98,30 +96,22 @@ pub fn settle_structure(
         .iter()
         .map(|h| {
             let rb = &scene.world.bodies[*h];
-            (
-                rotation_from_rapier(rb.rotation()),
-                vector_from_rapier(rb.center_of_mass()),
-            )
+            (rotation_from_rapier(rb.rotation()), vector_from_rapier(rb.center_of_mass()))
         })
         .collect();
 
-    let mut frame = SettleFrame {
-        time_s: 0.0,
-        stones: Vec::with_capacity(stones.len()),
-    };
+    let mut frame = SettleFrame { time_s: 0.0, stones: Vec::with_capacity(stones.len()) };
     let mut record = |scene: &Scene, time_s: f64| {
         frame.time_s = time_s;
         frame.stones.clear();
-        frame
-            .stones
-            .extend(stones.iter().zip(&bodies).map(|(placed, h)| {
-                let rb = &scene.world.bodies[*h];
-                FrameStone {
-                    id: placed.stone.id,
-                    pose: pose_from_rapier(rb.position()),
-                    speed: f64::from(rb.linvel().length()),
-                }
-            }));
+        frame.stones.extend(stones.iter().zip(&bodies).map(|(placed, h)| {
+            let rb = &scene.world.bodies[*h];
+            FrameStone {
+                id: placed.stone.id,
+                pose: pose_from_rapier(rb.position()),
+                speed: f64::from(rb.linvel().length()),
+            }
+        }));
         frames(&frame);
     };
     record(&scene, 0.0);
@@ -161,9 +151,5 @@ pub fn settle_structure(
     let stands = settlements.iter().all(|s| {
         s.final_speed < config.global_max_speed && s.displacement < config.global_max_displacement
     });
-    Ok(GlobalReport {
-        stands,
-        stones: settlements,
-        simulated_s: n_steps as f64 * config.dt,
-    })
+    Ok(GlobalReport { stands, stones: settlements, simulated_s: n_steps as f64 * config.dt })
 }

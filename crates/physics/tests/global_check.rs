@@ -6,35 +6,20 @@ use cairn_planner::{Ground, PlacedStone, Stone};
 use crate::util::{arch_voussoirs, box_stone, place_box, pose, stone};
 
 fn ground_plane() -> Ground {
-    Ground {
-        plane_z: Some(0.0),
-        meshes: Vec::new(),
-    }
+    Ground { plane_z: Some(0.0), meshes: Vec::new() }
 }
 
 /// Three 0.3 × 0.15 × 0.1 m boxes stacked, each overhanging the one below by `fraction` of its
 /// length along +x.
 fn corbel(fraction: f64) -> GlobalReport {
-    let boxes: Vec<Stone> = (0..3)
-        .map(|i| box_stone(i, Vector3::new(0.3, 0.15, 0.1)))
-        .collect();
+    let boxes: Vec<Stone> = (0..3).map(|i| box_stone(i, Vector3::new(0.3, 0.15, 0.1))).collect();
     let placed: Vec<PlacedStone<'_>> = boxes
         .iter()
         .enumerate()
-        .map(|(i, b)| {
-            place_box(
-                b,
-                Point3::new(0.3 * fraction * i as f64, 0.0, 0.1 * i as f64),
-            )
-        })
+        .map(|(i, b)| place_box(b, Point3::new(0.3 * fraction * i as f64, 0.0, 0.1 * i as f64)))
         .collect();
-    settle_structure(
-        &ground_plane(),
-        &placed,
-        &PhysicsConfig::default(),
-        &mut |_| {},
-    )
-    .expect("a report")
+    settle_structure(&ground_plane(), &placed, &PhysicsConfig::default(), &mut |_| {})
+        .expect("a report")
 }
 
 /// A semicircular arch of 12 voussoirs (inner radius 0.4 m, 0.15 m thick, 0.2 m deep) on the
@@ -49,18 +34,10 @@ fn arch(missing: &[usize]) -> GlobalReport {
         .iter()
         .enumerate()
         .filter(|(k, _)| !missing.contains(k))
-        .map(|(_, s)| PlacedStone {
-            stone: s,
-            pose: pose(s, Isometry3::identity()),
-        })
+        .map(|(_, s)| PlacedStone { stone: s, pose: pose(s, Isometry3::identity()) })
         .collect();
-    settle_structure(
-        &ground_plane(),
-        &placed,
-        &PhysicsConfig::default(),
-        &mut |_| {},
-    )
-    .expect("a report")
+    settle_structure(&ground_plane(), &placed, &PhysicsConfig::default(), &mut |_| {})
+        .expect("a report")
 }
 
 #[test]
@@ -95,20 +72,12 @@ fn arch_without_keystone_falls() {
 fn frames_arrive_at_the_configured_rate() {
     let boxes = [box_stone(0, Vector3::new(0.2, 0.1, 0.05))];
     let placed = [place_box(&boxes[0], Point3::new(0.0, 0.0, 0.0))];
-    let config = PhysicsConfig {
-        duration: 1.0,
-        ..PhysicsConfig::default()
-    };
+    let config = PhysicsConfig { duration: 1.0, ..PhysicsConfig::default() };
     let mut times = Vec::new();
-    let report = settle_structure(
-        &ground_plane(),
-        &placed,
-        &config,
-        &mut |frame: &SettleFrame| {
-            assert_eq!(frame.stones.len(), 1);
-            times.push(frame.time_s);
-        },
-    )
+    let report = settle_structure(&ground_plane(), &placed, &config, &mut |frame: &SettleFrame| {
+        assert_eq!(frame.stones.len(), 1);
+        times.push(frame.time_s);
+    })
     .expect("a report");
     assert!(report.stands);
     // Frames at 0, then the first step at or after each k/30 s, k = 1..=30.
@@ -117,9 +86,6 @@ fn frames_arrive_at_the_configured_rate() {
     assert!((times[30] - 1.0).abs() < 1e-12, "{times:?}");
     for (k, t) in times.iter().enumerate() {
         let due = k as f64 / 30.0;
-        assert!(
-            *t >= due - 1e-9 && *t < due + 0.01 + 1e-9,
-            "frame {k} at {t}"
-        );
+        assert!(*t >= due - 1e-9 && *t < due + 0.01 + 1e-9, "frame {k} at {t}");
     }
 }

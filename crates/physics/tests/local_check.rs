@@ -6,16 +6,11 @@ use cairn_planner::{Ground, LocalVerdict, PlacedStone, Settler};
 use crate::util::{box_stone, place_box, world_box};
 
 fn settler() -> RapierSettler {
-    RapierSettler {
-        config: PhysicsConfig::default(),
-    }
+    RapierSettler { config: PhysicsConfig::default() }
 }
 
 fn ground_plane() -> Ground {
-    Ground {
-        plane_z: Some(0.0),
-        meshes: Vec::new(),
-    }
+    Ground { plane_z: Some(0.0), meshes: Vec::new() }
 }
 
 /// A 0.3 × 0.1 × 0.05 m box resting on a 0.2 × 0.2 × 0.25 m support box, its centre of mass
@@ -26,9 +21,7 @@ fn box_on_support(overhang: f64) -> LocalVerdict {
     let top = box_stone(1, Vector3::new(0.3, 0.1, 0.05));
     let fixed = [place_box(&support, Point3::new(0.0, 0.0, 0.0))];
     let new = place_box(&top, Point3::new(0.2 + overhang - 0.15, 0.05, 0.25));
-    settler()
-        .settle_one(&ground_plane(), &fixed, new)
-        .expect("a verdict")
+    settler().settle_one(&ground_plane(), &fixed, new).expect("a verdict")
 }
 
 /// A 0.2 × 0.2 × 0.05 m box on a plane tilted by `slope_deg` about y (a ground mesh).
@@ -36,24 +29,14 @@ fn box_on_slope(slope_deg: f64) -> LocalVerdict {
     let tilt = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -slope_deg.to_radians());
     // A 10 × 1 × 0.2 m slab whose top face passes through the origin; the box starts 4 m up
     // the slope, so that it cannot slide off the slab (3.7 m) within 5 s.
-    let slab = world_box(
-        Vector3::new(10.0, 1.0, 0.2),
-        tilt * Point3::new(0.0, 0.0, -0.1),
-        tilt,
-    );
-    let ground = Ground {
-        plane_z: Some(-5.0),
-        meshes: vec![slab],
-    };
+    let slab = world_box(Vector3::new(10.0, 1.0, 0.2), tilt * Point3::new(0.0, 0.0, -0.1), tilt);
+    let ground = Ground { plane_z: Some(-5.0), meshes: vec![slab] };
     let stone = box_stone(0, Vector3::new(0.2, 0.2, 0.05));
     let world_from_file = nalgebra::Isometry3::from_parts(
         nalgebra::Translation3::from(tilt * Vector3::new(4.0 - 0.1, -0.1, 0.0)),
         tilt,
     );
-    let new = PlacedStone {
-        stone: &stone,
-        pose: crate::util::pose(&stone, world_from_file),
-    };
+    let new = PlacedStone { stone: &stone, pose: crate::util::pose(&stone, world_from_file) };
     settler().settle_one(&ground, &[], new).expect("a verdict")
 }
 
@@ -61,11 +44,7 @@ fn box_on_slope(slope_deg: f64) -> LocalVerdict {
 fn box_flat_on_ground_stays() {
     let stone = box_stone(0, Vector3::new(0.25, 0.15, 0.08));
     let verdict = settler()
-        .settle_one(
-            &ground_plane(),
-            &[],
-            place_box(&stone, Point3::new(0.1, -0.2, 0.0)),
-        )
+        .settle_one(&ground_plane(), &[], place_box(&stone, Point3::new(0.1, -0.2, 0.0)))
         .expect("a verdict");
     assert!(verdict.stable, "{verdict:?}");
     assert!(verdict.displacement < 1e-3, "{verdict:?}");
@@ -98,10 +77,7 @@ fn box_sticks_on_25_degree_slope() {
 fn box_slides_on_40_degree_slope() {
     let verdict = box_on_slope(40.0);
     assert!(!verdict.stable, "{verdict:?}");
-    assert!(
-        verdict.rotation_deg < 5.0,
-        "slides rather than tips: {verdict:?}"
-    );
+    assert!(verdict.rotation_deg < 5.0, "slides rather than tips: {verdict:?}");
     // Coulomb friction: a = g (sin 40° − 0.6 cos 40°) = 0.297 m/s², 1.48 m/s after 5 s.
     assert!((verdict.final_speed - 1.484).abs() < 0.02, "{verdict:?}");
 }
@@ -120,10 +96,7 @@ fn box_slides_just_above_the_friction_angle_at_the_coulomb_rate() {
     // a = g (sin 32.5° − 0.6 cos 32.5°) = 0.0507 m/s²: 0.253 m/s after 5 s (still "stable" by
     // the speed limit of 1 m/s; the point here is the rate).
     let expected = 1.62 * (32.5f64.to_radians().sin() - 0.6 * 32.5f64.to_radians().cos()) * 5.0;
-    assert!(
-        (verdict.final_speed - expected).abs() < 0.02,
-        "{expected}: {verdict:?}"
-    );
+    assert!((verdict.final_speed - expected).abs() < 0.02, "{expected}: {verdict:?}");
 }
 
 /// The support of `box_on_support` plus, when `with_catcher`, a 0.3 m tall fixed box 0.12 m
@@ -137,13 +110,8 @@ fn toppling_box(margin: f64, with_catcher: bool) -> LocalVerdict {
         fixed.push(place_box(&catcher, Point3::new(0.5, 0.0, 0.0)));
     }
     let new = place_box(&top, Point3::new(0.2 + 0.03 - 0.15, 0.05, 0.25));
-    let config = PhysicsConfig {
-        neighbourhood_margin: margin,
-        ..PhysicsConfig::default()
-    };
-    RapierSettler { config }
-        .settle_one(&ground_plane(), &fixed, new)
-        .expect("a verdict")
+    let config = PhysicsConfig { neighbourhood_margin: margin, ..PhysicsConfig::default() };
+    RapierSettler { config }.settle_one(&ground_plane(), &fixed, new).expect("a verdict")
 }
 
 #[test]
@@ -170,11 +138,7 @@ fn convex_decomposition_box_stays_on_the_ground() {
         ..PhysicsConfig::default()
     };
     let verdict = RapierSettler { config }
-        .settle_one(
-            &ground_plane(),
-            &[],
-            place_box(&stone, Point3::new(0.0, 0.0, 0.0)),
-        )
+        .settle_one(&ground_plane(), &[], place_box(&stone, Point3::new(0.0, 0.0, 0.0)))
         .expect("a verdict");
     assert!(verdict.stable && verdict.displacement < 1e-3, "{verdict:?}");
 }
@@ -182,10 +146,7 @@ fn convex_decomposition_box_stays_on_the_ground() {
 #[test]
 fn invalid_config_is_an_error_not_a_verdict() {
     let stone = box_stone(0, Vector3::new(0.2, 0.1, 0.05));
-    let config = PhysicsConfig {
-        dt: -0.01,
-        ..PhysicsConfig::default()
-    };
+    let config = PhysicsConfig { dt: -0.01, ..PhysicsConfig::default() };
     let res = RapierSettler { config }.settle_one(
         &ground_plane(),
         &[],

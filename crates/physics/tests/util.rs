@@ -23,10 +23,7 @@ const HEXAHEDRON_TRIANGLES: [[u32; 3]; 12] = [
 
 /// A hexahedron from its eight corners ordered as in [`HEXAHEDRON_TRIANGLES`].
 pub fn hexahedron(corners: [Point3<f64>; 8]) -> TriMesh {
-    TriMesh {
-        vertices: corners.to_vec(),
-        triangles: HEXAHEDRON_TRIANGLES.to_vec(),
-    }
+    TriMesh { vertices: corners.to_vec(), triangles: HEXAHEDRON_TRIANGLES.to_vec() }
 }
 
 /// A box of size `size` (metres) with its minimum corner at the origin of its file frame.
@@ -42,14 +39,8 @@ pub fn box_mesh(size: Vector3<f64>) -> TriMesh {
 
 /// A stone from a mesh given in metres.
 pub fn stone(id: u32, mesh: TriMesh) -> Stone {
-    Stone::from_mesh(
-        StoneId(id),
-        format!("test-{id}"),
-        format!("test-{id}").into(),
-        1.0,
-        mesh,
-    )
-    .expect("a valid test stone")
+    Stone::from_mesh(StoneId(id), format!("test-{id}"), format!("test-{id}").into(), 1.0, mesh)
+        .expect("a valid test stone")
 }
 
 /// A box stone of size `size`, metres.
@@ -66,10 +57,7 @@ pub fn pose(stone: &Stone, world_from_file: Isometry3<f64>) -> Isometry3<f64> {
 pub fn place_box(stone: &Stone, min_corner: Point3<f64>) -> PlacedStone<'_> {
     PlacedStone {
         stone,
-        pose: pose(
-            stone,
-            Isometry3::translation(min_corner.x, min_corner.y, min_corner.z),
-        ),
+        pose: pose(stone, Isometry3::translation(min_corner.x, min_corner.y, min_corner.z)),
     }
 }
 

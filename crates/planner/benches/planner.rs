@@ -3,6 +3,8 @@
 //! `cargo bench -p cairn-planner --bench planner`. The stones are the 132 limestone scans in
 //! `../shared/stones/limestone-132` (centimetres, scaled to metres).
 
+#![allow(clippy::print_stderr, reason = "a bench says why it skips")]
+
 use std::path::PathBuf;
 
 use cairn_planner::{
@@ -18,25 +20,15 @@ fn limestone_dir() -> PathBuf {
 
 fn placement_params() -> PlacementParams {
     PlacementParams {
-        weights: Weights {
-            ground: 1.0,
-            boundary: 1.0,
-            guide: 0.5,
-        },
-        stability: StabilityParams {
-            delta: 0.01,
-            alpha: 0.005,
-        },
+        weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
+        stability: StabilityParams { delta: 0.01, alpha: 0.005 },
         rotations: pose_rotations(12),
     }
 }
 
 fn bench_placement(c: &mut Criterion) {
     let dir = limestone_dir();
-    let source = StockSource {
-        pattern: dir.to_string_lossy().into_owned(),
-        scale: 0.01,
-    };
+    let source = StockSource { pattern: dir.to_string_lossy().into_owned(), scale: 0.01 };
     let stones = match load_stock(&source) {
         Ok(loaded) => loaded.stones,
         Err(err) => {
@@ -45,16 +37,9 @@ fn bench_placement(c: &mut Criterion) {
         }
     };
     // Build the lower layers of the wall with the planner itself, then time one more search.
-    let structure = wall(
-        &WallParams {
-            length: 0.7,
-            width: 0.4,
-            height: 0.7,
-            layer_height: Some(0.12),
-        },
-        0.01,
-    )
-    .expect("wall");
+    let structure =
+        wall(&WallParams { length: 0.7, width: 0.4, height: 0.7, layer_height: Some(0.12) }, 0.01)
+            .expect("wall");
     let config = PlanConfig {
         placement: placement_params(),
         seed: 1,
@@ -67,9 +52,7 @@ fn bench_placement(c: &mut Criterion) {
     let layout = plan(&structure, &stones, &config, None, &mut NoObserver).expect("plan");
     let mut space = structure.space.clone();
     for record in &layout.placed {
-        space
-            .add_stone(&stones[record.stone.0 as usize].mesh, &record.pose)
-            .expect("rasterize");
+        space.add_stone(&stones[record.stone.0 as usize].mesh, &record.pose).expect("rasterize");
     }
     space.set_extra_boundary(Some(&structure.layer_top(0.7)));
     let median_stone = {
@@ -78,10 +61,7 @@ fn bench_placement(c: &mut Criterion) {
         by_volume[by_volume.len() / 2]
     };
     let params = placement_params();
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(2)
-        .build()
-        .expect("pool");
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().expect("pool");
     c.bench_function("find_placement_24_poses_2_threads", |b| {
         b.iter(|| pool.install(|| find_placement(&space, median_stone, &params)))
     });

@@ -22,10 +22,7 @@ fn main() {
     }
     let dir =
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/stones/limestone-132");
-    let source = StockSource {
-        pattern: dir.to_string_lossy().into_owned(),
-        scale: 0.01,
-    };
+    let source = StockSource { pattern: dir.to_string_lossy().into_owned(), scale: 0.01 };
     let stones = match load_stock(&source) {
         Ok(loaded) => loaded.stones,
         Err(err) => {
@@ -33,27 +30,13 @@ fn main() {
             return;
         }
     };
-    let structure = wall(
-        &WallParams {
-            length: 0.7,
-            width: 0.4,
-            height: 0.7,
-            layer_height: Some(0.12),
-        },
-        0.01,
-    )
-    .expect("wall");
+    let structure =
+        wall(&WallParams { length: 0.7, width: 0.4, height: 0.7, layer_height: Some(0.12) }, 0.01)
+            .expect("wall");
     let config = PlanConfig {
         placement: PlacementParams {
-            weights: Weights {
-                ground: 1.0,
-                boundary: 1.0,
-                guide: 0.5,
-            },
-            stability: StabilityParams {
-                delta: 0.01,
-                alpha: 0.005,
-            },
+            weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
+            stability: StabilityParams { delta: 0.01, alpha: 0.005 },
             rotations: pose_rotations(12),
         },
         seed: 1,
@@ -77,10 +60,7 @@ fn main() {
     println!("  stop reason      {}", s.stop.as_str());
     println!("  stones drawn     {}", s.n_drawn);
     println!("  stones placed    {}", s.n_placed);
-    println!(
-        "  rejected         no feasible {}, not stable {}",
-        s.n_no_feasible, s.n_not_stable
-    );
+    println!("  rejected         no feasible {}, not stable {}", s.n_no_feasible, s.n_not_stable);
     println!("  height reached   {:.3} m", s.top_z);
     println!("  packing density  {:.3}", s.density);
     println!("  median per stone {:.3} s", median);

@@ -56,11 +56,7 @@ fn run() -> Result<(), String> {
     let mut stdout = std::io::stdout().lock();
     let mut line = |s: String| writeln!(stdout, "{s}").map_err(|e| e.to_string());
     line(format!("{:?}", params))?;
-    line(format!(
-        "wrote {} stones to {}",
-        volumes.len(),
-        out.display()
-    ))?;
+    line(format!("wrote {} stones to {}", volumes.len(), out.display()))?;
     line(format!("total volume {total:.4} m³"))?;
     for (name, values, unit, factor) in [
         ("largest dimension", &mut largest, "m", 1.0),

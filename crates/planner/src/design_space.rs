@@ -31,20 +31,12 @@ impl DesignSpace {
     /// # Panics
     /// Panics if the three grids do not share one [`GridSpec`]; structures always build them on one.
     pub fn new(ground: BitGrid, boundary: BitGrid, guide: BitGrid) -> DesignSpace {
-        assert_eq!(
-            ground.spec(),
-            boundary.spec(),
-            "G and B must share one grid"
-        );
+        assert_eq!(ground.spec(), boundary.spec(), "G and B must share one grid");
         assert_eq!(ground.spec(), guide.spec(), "G and U must share one grid");
         let ground_dilated = dilate_vertical(&ground);
         let dist_ground = distance_field(&ground);
         let dist_boundary = distance_field(&boundary);
-        let dist_guide = if guide.is_empty() {
-            None
-        } else {
-            Some(distance_field(&guide))
-        };
+        let dist_guide = if guide.is_empty() { None } else { Some(distance_field(&guide)) };
         DesignSpace {
             ground,
             ground_dilated,

@@ -69,11 +69,7 @@ impl MassProperties {
             *v *= f;
         }
         let volume = integral[0];
-        let (cx, cy, cz) = (
-            integral[1] / volume,
-            integral[2] / volume,
-            integral[3] / volume,
-        );
+        let (cx, cy, cz) = (integral[1] / volume, integral[2] / volume, integral[3] / volume);
         let ixx = integral[5] + integral[6] - volume * (cy * cy + cz * cz);
         let iyy = integral[4] + integral[6] - volume * (cz * cz + cx * cx);
         let izz = integral[4] + integral[5] - volume * (cx * cx + cy * cy);

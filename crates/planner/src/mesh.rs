@@ -67,10 +67,7 @@ impl Aabb {
     #[must_use]
     pub fn of_points(points: &[Point3<f64>]) -> Option<Aabb> {
         let first = *points.first()?;
-        let mut b = Aabb {
-            min: first,
-            max: first,
-        };
+        let mut b = Aabb { min: first, max: first };
         for p in &points[1..] {
             b.min = b.min.inf(p);
             b.max = b.max.sup(p);
@@ -190,28 +187,16 @@ impl ClosedMesh {
         }
         for (index, p) in mesh.vertices.iter().enumerate() {
             if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
-                return Err(MeshError::NonFiniteVertex {
-                    index,
-                    x: p.x,
-                    y: p.y,
-                    z: p.z,
-                });
+                return Err(MeshError::NonFiniteVertex { index, x: p.x, y: p.y, z: p.z });
             }
         }
         let vertex_count = mesh.vertices.len();
         for (triangle, t) in mesh.triangles.iter().enumerate() {
             if let Some(&index) = t.iter().find(|&&i| i as usize >= vertex_count) {
-                return Err(MeshError::IndexOutOfRange {
-                    triangle,
-                    index,
-                    vertex_count,
-                });
+                return Err(MeshError::IndexOutOfRange { triangle, index, vertex_count });
             }
             if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
-                return Err(MeshError::DegenerateTriangle {
-                    triangle,
-                    indices: *t,
-                });
+                return Err(MeshError::DegenerateTriangle { triangle, indices: *t });
             }
         }
         check_edges(&mesh.triangles)?;
@@ -283,10 +268,8 @@ impl ClosedMesh {
     #[must_use]
     pub fn aabb(&self) -> Aabb {
         // A closed mesh has at least one triangle, hence at least three used vertices.
-        Aabb::of_points(&self.mesh.vertices).unwrap_or(Aabb {
-            min: Point3::origin(),
-            max: Point3::origin(),
-        })
+        Aabb::of_points(&self.mesh.vertices)
+            .unwrap_or(Aabb { min: Point3::origin(), max: Point3::origin() })
     }
 
     /// The enclosed volume (positive).
@@ -323,14 +306,10 @@ fn check_edges(triangles: &[[u32; 3]]) -> Result<(), MeshError> {
         return Err(MeshError::NotClosed { open_edges: open });
     }
     if non_manifold > 0 {
-        return Err(MeshError::NonManifold {
-            edges: non_manifold,
-        });
+        return Err(MeshError::NonManifold { edges: non_manifold });
     }
     if inconsistent > 0 {
-        return Err(MeshError::InconsistentOrientation {
-            edges: inconsistent,
-        });
+        return Err(MeshError::InconsistentOrientation { edges: inconsistent });
     }
     Ok(())
 }
@@ -389,10 +368,7 @@ pub(crate) mod fixtures {
             triangles.push([q[0], q[1], q[2]]);
             triangles.push([q[0], q[2], q[3]]);
         }
-        TriMesh {
-            vertices,
-            triangles,
-        }
+        TriMesh { vertices, triangles }
     }
 
     /// The tetrahedron (0,0,0), (1,0,0), (0,1,0), (0,0,1) scaled by `s`, outward oriented.
@@ -438,10 +414,7 @@ pub(crate) mod fixtures {
                 triangles.push([a, d, b]);
             }
         }
-        TriMesh {
-            vertices,
-            triangles,
-        }
+        TriMesh { vertices, triangles }
     }
 }
 
@@ -453,11 +426,7 @@ mod tests {
 
     #[test]
     fn fixtures_are_valid_and_outward() {
-        for mesh in [
-            box_mesh([0.0; 3], [1.0, 2.0, 3.0]),
-            tetrahedron(1.0),
-            uv_sphere(1.0, 8, 12),
-        ] {
+        for mesh in [box_mesh([0.0; 3], [1.0, 2.0, 3.0]), tetrahedron(1.0), uv_sphere(1.0, 8, 12)] {
             assert!(mesh.signed_volume() > 0.0);
             let closed = ClosedMesh::new(mesh.clone()).unwrap();
             assert_eq!(closed.mesh(), &mesh);
@@ -467,10 +436,7 @@ mod tests {
 
     #[test]
     fn rejects_empty() {
-        let mesh = TriMesh {
-            vertices: vec![Point3::origin()],
-            triangles: vec![],
-        };
+        let mesh = TriMesh { vertices: vec![Point3::origin()], triangles: vec![] };
         assert_eq!(ClosedMesh::new(mesh), Err(MeshError::NoFaces));
     }
 
@@ -480,11 +446,7 @@ mod tests {
         m.triangles[2][1] = 7;
         assert_eq!(
             ClosedMesh::new(m),
-            Err(MeshError::IndexOutOfRange {
-                triangle: 2,
-                index: 7,
-                vertex_count: 4
-            })
+            Err(MeshError::IndexOutOfRange { triangle: 2, index: 7, vertex_count: 4 })
         );
         let mut m = tetrahedron(1.0);
         m.triangles[1] = [1, 1, 3];
@@ -494,10 +456,7 @@ mod tests {
         ));
         let mut m = tetrahedron(1.0);
         m.vertices[3].y = f64::NAN;
-        assert!(matches!(
-            ClosedMesh::new(m),
-            Err(MeshError::NonFiniteVertex { index: 3, .. })
-        ));
+        assert!(matches!(ClosedMesh::new(m), Err(MeshError::NonFiniteVertex { index: 3, .. })));
     }
 
     #[test]
@@ -513,10 +472,7 @@ mod tests {
     fn rejects_inconsistent_orientation() {
         let mut m = box_mesh([0.0; 3], [1.0; 3]);
         m.triangles[0].swap(1, 2);
-        assert_eq!(
-            ClosedMesh::new(m),
-            Err(MeshError::InconsistentOrientation { edges: 3 })
-        );
+        assert_eq!(ClosedMesh::new(m), Err(MeshError::InconsistentOrientation { edges: 3 }));
     }
 
     #[test]
@@ -526,12 +482,8 @@ mod tests {
         let mut m = tetrahedron(1.0);
         m.vertices.push(Point3::new(1.0, 1.0, 1.0));
         // Second tetrahedron on the face [1,2,3]: faces [1,3,2] (inner) + three outer ones.
-        m.triangles
-            .extend_from_slice(&[[1, 3, 2], [1, 2, 4], [2, 3, 4], [3, 1, 4]]);
-        assert!(matches!(
-            ClosedMesh::new(m),
-            Err(MeshError::NonManifold { edges: 3 })
-        ));
+        m.triangles.extend_from_slice(&[[1, 3, 2], [1, 2, 4], [2, 3, 4], [3, 1, 4]]);
+        assert!(matches!(ClosedMesh::new(m), Err(MeshError::NonManifold { edges: 3 })));
     }
 
     #[test]
@@ -548,10 +500,7 @@ mod tests {
     #[test]
     fn rejects_flat_mesh() {
         let m = box_mesh([0.0; 3], [1.0, 1.0, 0.0]);
-        assert!(matches!(
-            ClosedMesh::new(m),
-            Err(MeshError::NonPositiveVolume { .. })
-        ));
+        assert!(matches!(ClosedMesh::new(m), Err(MeshError::NonPositiveVolume { .. })));
     }
 
     #[test]

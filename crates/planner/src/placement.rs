@@ -110,13 +110,7 @@ pub fn find_placement(
             .then(a.position[0].cmp(&b.position[0]))
             .then(a.pose_index.cmp(&b.pose_index))
     });
-    PlacementSearch {
-        best,
-        n_feasible,
-        kernels_s,
-        metrics_s,
-        stability_s,
-    }
+    PlacementSearch { best, n_feasible, kernels_s, metrics_s, stability_s }
 }
 
 /// The world pose (world from canonical frame) of a stone whose kernel at `rotation` sits with its
@@ -291,20 +285,12 @@ mod tests {
     fn search_finds_the_brute_force_optimum() {
         let space = small_space();
         let params = PlacementParams {
-            weights: Weights {
-                ground: 1.0,
-                boundary: 1.0,
-                guide: 0.5,
-            },
-            stability: StabilityParams {
-                delta: 0.02,
-                alpha: 0.005,
-            },
+            weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
+            stability: StabilityParams { delta: 0.02, alpha: 0.005 },
             rotations: pose_rotations(4),
         };
-        for (id, size) in [[0.07, 0.05, 0.03], [0.09, 0.04, 0.05], [0.05, 0.05, 0.05]]
-            .iter()
-            .enumerate()
+        for (id, size) in
+            [[0.07, 0.05, 0.03], [0.09, 0.04, 0.05], [0.05, 0.05, 0.05]].iter().enumerate()
         {
             let stone = lumpy_stone(id as u32, *size);
             let search = find_placement(&space, &stone, &params);
@@ -326,20 +312,11 @@ mod tests {
         let space = small_space();
         let stone = lumpy_stone(0, [0.07, 0.05, 0.03]);
         let params = PlacementParams {
-            weights: Weights {
-                ground: 1.0,
-                boundary: 1.0,
-                guide: 0.5,
-            },
-            stability: StabilityParams {
-                delta: 0.02,
-                alpha: 0.005,
-            },
+            weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
+            stability: StabilityParams { delta: 0.02, alpha: 0.005 },
             rotations: pose_rotations(4),
         };
-        let best = find_placement(&space, &stone, &params)
-            .best
-            .expect("a placement");
+        let best = find_placement(&space, &stone, &params).best.expect("a placement");
         let mut placed = BitGrid::new(*space.spec());
         cairn_voxel::rasterize_trimesh(
             &mut placed,
@@ -357,13 +334,7 @@ mod tests {
         .expect("kernel");
         let expected: Vec<[usize; 3]> = kernel
             .iter_ones()
-            .map(|u| {
-                [
-                    u[0] + best.position[0],
-                    u[1] + best.position[1],
-                    u[2] + best.position[2],
-                ]
-            })
+            .map(|u| [u[0] + best.position[0], u[1] + best.position[1], u[2] + best.position[2]])
             .collect();
         let mut got: Vec<[usize; 3]> = placed.iter_ones().collect();
         got.sort_unstable();

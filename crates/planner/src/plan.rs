@@ -189,12 +189,8 @@ pub fn plan_among(
     let mut pool: Vec<usize> = (0..stones.len()).collect();
     let mut layer = 0;
     if let Some(&top) = structure.layers.first() {
-        ctx.space
-            .set_extra_boundary(Some(&structure.layer_top(top)));
-        observer.on_message(
-            LogLevel::Info,
-            &format!("layer 1: top boundary at {top:.3} m"),
-        );
+        ctx.space.set_extra_boundary(Some(&structure.layer_top(top)));
+        observer.on_message(LogLevel::Info, &format!("layer 1: top boundary at {top:.3} m"));
     }
     let mut step_seconds = Vec::new();
     let mut counts = [0usize; 3];
@@ -224,8 +220,7 @@ pub fn plan_among(
             layer += 1;
             layer_failures = 0;
             let top = structure.layers[layer];
-            ctx.space
-                .set_extra_boundary(Some(&structure.layer_top(top)));
+            ctx.space.set_extra_boundary(Some(&structure.layer_top(top)));
             observer.on_message(
                 LogLevel::Info,
                 &format!("layer {}: top boundary at {top:.3} m", layer + 1),
@@ -308,10 +303,7 @@ pub fn plan_among(
         step_seconds,
         closed: ctx.contacts.as_mut().map(ContactGraph::closed),
     };
-    Ok(Layout {
-        placed: ctx.placed,
-        summary,
-    })
+    Ok(Layout { placed: ctx.placed, summary })
 }
 
 struct Ctx<'a> {
@@ -346,11 +338,7 @@ impl ContactGraph {
         for v in right.iter_ones() {
             owner[spec.linear(v)] = 1;
         }
-        ContactGraph {
-            owner,
-            parent: vec![0, 1],
-            spec,
-        }
+        ContactGraph { owner, parent: vec![0, 1], spec }
     }
 
     fn find(&mut self, node: u32) -> u32 {
@@ -438,11 +426,7 @@ impl Ctx<'_> {
             } else {
                 RejectReason::NotStable
             };
-            return Ok(Outcome {
-                result: Err((reason, None)),
-                n_feasible,
-                times,
-            });
+            return Ok(Outcome { result: Err((reason, None)), n_feasible, times });
         };
         let mut physics = None;
         let mut pose = placement.pose;
@@ -460,10 +444,7 @@ impl Ctx<'_> {
             let verdict = settler.settle_one(
                 &self.structure.ground,
                 &fixed,
-                PlacedStone {
-                    stone,
-                    pose: placement.pose,
-                },
+                PlacedStone { stone, pose: placement.pose },
             )?;
             times.physics_s = started.elapsed().as_secs_f64();
             if !verdict.stable || verdict.displacement > self.config.max_settle_displacement {
@@ -476,19 +457,8 @@ impl Ctx<'_> {
             pose = verdict.settled_pose;
             physics = Some(verdict);
         }
-        let record = PlacedRecord {
-            stone: stone.id,
-            step: 0,
-            layer: 0,
-            placement,
-            physics,
-            pose,
-        };
-        Ok(Outcome {
-            result: Ok(record),
-            n_feasible,
-            times,
-        })
+        let record = PlacedRecord { stone: stone.id, step: 0, layer: 0, placement, physics, pose };
+        Ok(Outcome { result: Ok(record), n_feasible, times })
     }
 
     /// Adds a placed stone; returns whether this closed the structure (arches).
@@ -515,11 +485,7 @@ impl Ctx<'_> {
 
     fn density(&self) -> f64 {
         let volume = self.structure.volume_up_to(self.top_z);
-        if volume > 0.0 {
-            self.stone_volume / volume
-        } else {
-            0.0
-        }
+        if volume > 0.0 { self.stone_volume / volume } else { 0.0 }
     }
 }
 
@@ -540,11 +506,7 @@ mod tests {
                 let f = idx as f64;
                 lumpy_stone(
                     idx as u32,
-                    [
-                        0.06 + 0.01 * (f % 4.0),
-                        0.04 + 0.01 * (f % 3.0),
-                        0.03 + 0.005 * (f % 2.0),
-                    ],
+                    [0.06 + 0.01 * (f % 4.0), 0.04 + 0.01 * (f % 3.0), 0.03 + 0.005 * (f % 2.0)],
                 )
             })
             .collect()
@@ -553,15 +515,8 @@ mod tests {
     fn config(seed: u64, draw: DrawMode) -> PlanConfig {
         PlanConfig {
             placement: PlacementParams {
-                weights: Weights {
-                    ground: 1.0,
-                    boundary: 1.0,
-                    guide: 0.5,
-                },
-                stability: StabilityParams {
-                    delta: 0.01,
-                    alpha: 0.005,
-                },
+                weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
+                stability: StabilityParams { delta: 0.01, alpha: 0.005 },
                 rotations: pose_rotations(4),
             },
             seed,
@@ -574,16 +529,8 @@ mod tests {
     }
 
     fn small_wall() -> Structure {
-        wall(
-            &WallParams {
-                length: 0.24,
-                width: 0.12,
-                height: 0.1,
-                layer_height: Some(0.05),
-            },
-            0.01,
-        )
-        .expect("wall")
+        wall(&WallParams { length: 0.24, width: 0.12, height: 0.1, layer_height: Some(0.05) }, 0.01)
+            .expect("wall")
     }
 
     #[test]
@@ -600,10 +547,7 @@ mod tests {
         .expect("plan");
         let s = &layout.summary;
         assert!(s.n_placed >= 3, "{s:?}");
-        assert_eq!(
-            s.n_drawn,
-            s.n_placed + s.n_no_feasible + s.n_not_stable + s.n_physics_rejected
-        );
+        assert_eq!(s.n_drawn, s.n_placed + s.n_no_feasible + s.n_not_stable + s.n_physics_rejected);
         assert!(!s.physics_checked);
         // Without replacement no stone is placed twice.
         let mut ids: Vec<_> = layout.placed.iter().map(|r| r.stone).collect();
@@ -611,11 +555,7 @@ mod tests {
         ids.dedup();
         assert_eq!(ids.len(), layout.placed.len());
         // Density by hand: stone volume over 0.24 × 0.12 × top.
-        let volume: f64 = layout
-            .placed
-            .iter()
-            .map(|r| stock[r.stone.0 as usize].mass.volume)
-            .sum();
+        let volume: f64 = layout.placed.iter().map(|r| stock[r.stone.0 as usize].mass.volume).sum();
         assert!((s.density - volume / (0.24 * 0.12 * s.top_z)).abs() < 1e-9);
         assert!(s.density > 0.0 && s.density < 1.0);
     }
@@ -625,10 +565,7 @@ mod tests {
         let structure = small_wall();
         let stock = stones(10);
         let run = |threads: usize| {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .expect("pool");
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
             pool.install(|| {
                 plan(
                     &structure,

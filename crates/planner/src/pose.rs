@@ -36,9 +36,7 @@ pub fn pose_rotation(n_yaw: usize, index: usize) -> Option<UnitQuaternion<f64>> 
 /// `n_yaw = 0`. With [`DEFAULT_YAW_STEPS`] this gives METHOD.md's 24 poses.
 #[must_use]
 pub fn pose_rotations(n_yaw: usize) -> Vec<UnitQuaternion<f64>> {
-    (0..2 * n_yaw)
-        .filter_map(|p| pose_rotation(n_yaw, p))
-        .collect()
+    (0..2 * n_yaw).filter_map(|p| pose_rotation(n_yaw, p)).collect()
 }
 
 #[cfg(test)]
@@ -52,10 +50,7 @@ mod tests {
         for (i, a) in poses.iter().enumerate() {
             let z = a * Vector3::z();
             let expected = if i < 12 { 1.0 } else { -1.0 };
-            assert!(
-                (z - Vector3::z() * expected).norm() < 1e-12,
-                "pose {i}: {z}"
-            );
+            assert!((z - Vector3::z() * expected).norm() < 1e-12, "pose {i}: {z}");
             for b in &poses[i + 1..] {
                 assert!(a.angle_to(b) > 1e-6, "pose {i} repeated");
             }

@@ -89,11 +89,7 @@ pub fn stability_of_voxels(
 /// the stone voxel and a support voxel m below is (m − 1)·τ, which must be less than δ.
 fn reach_voxels(delta: f64, voxel_size: f64) -> usize {
     let reach = (delta / voxel_size - 1e-9).ceil();
-    if reach.is_finite() && reach >= 1.0 {
-        reach as usize
-    } else {
-        1
-    }
+    if reach.is_finite() && reach >= 1.0 { reach as usize } else { 1 }
 }
 
 /// True iff some G voxel lies in the `reach` voxels directly below `voxel`.
@@ -113,26 +109,15 @@ fn stability_from_contacts(
     let n_contacts = contacts.len();
     let hull = convex_hull(&contacts);
     if hull.len() < 3 {
-        return Stability {
-            stable: false,
-            margin: f64::NEG_INFINITY,
-            n_contacts,
-        };
+        return Stability { stable: false, margin: f64::NEG_INFINITY, n_contacts };
     }
     let tau = spec.voxel_size;
     let to_world = |p: [i64; 2]| {
-        [
-            spec.origin.x + (p[0] as f64 + 0.5) * tau,
-            spec.origin.y + (p[1] as f64 + 0.5) * tau,
-        ]
+        [spec.origin.x + (p[0] as f64 + 0.5) * tau, spec.origin.y + (p[1] as f64 + 0.5) * tau]
     };
     let polygon: Vec<[f64; 2]> = hull.iter().map(|&p| to_world(p)).collect();
     let margin = signed_distance_to_polygon(&polygon, [com.x, com.y]);
-    Stability {
-        stable: margin >= params.alpha,
-        margin,
-        n_contacts,
-    }
+    Stability { stable: margin >= params.alpha, margin, n_contacts }
 }
 
 /// Andrew's monotone chain on sorted, distinct integer points: the hull counter-clockwise, without
@@ -217,15 +202,8 @@ mod tests {
 
     #[test]
     fn stability_from_a_hand_made_footprint() {
-        let spec = GridSpec {
-            origin: Point3::origin(),
-            voxel_size: 0.01,
-            dims: [10, 10, 10],
-        };
-        let params = StabilityParams {
-            delta: 0.01,
-            alpha: 0.005,
-        };
+        let spec = GridSpec { origin: Point3::origin(), voxel_size: 0.01, dims: [10, 10, 10] };
+        let params = StabilityParams { delta: 0.01, alpha: 0.005 };
         // Contact columns 0..=4 in x and y: centres span 0.005..0.045 m.
         let contacts: Vec<[i64; 2]> = (0..5).flat_map(|i| (0..5).map(move |j| [i, j])).collect();
         let centre = Point3::new(0.025, 0.025, 0.05);

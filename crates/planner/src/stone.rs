@@ -99,15 +99,7 @@ impl Stone {
         );
         let mesh = closed.transformed(&canonical_from_file);
         let mass = MassProperties::of(&mesh);
-        Ok(Stone {
-            id,
-            name,
-            source,
-            scale,
-            mesh,
-            mass,
-            canonical_from_file,
-        })
+        Ok(Stone { id, name, source, scale, mesh, mass, canonical_from_file })
     }
 
     /// Edge lengths of the axis-aligned bounding box in the canonical frame, metres:
@@ -137,9 +129,7 @@ fn principal_rotation(
 ) -> Result<UnitQuaternion<f64>, StoneError> {
     let inertia = mass.inertia;
     let a = faer::Mat::<f64>::from_fn(3, 3, |i, j| inertia[(i, j)]);
-    let eig = a
-        .self_adjoint_eigen(faer::Side::Lower)
-        .map_err(|_| StoneError::PrincipalAxes)?;
+    let eig = a.self_adjoint_eigen(faer::Side::Lower).map_err(|_| StoneError::PrincipalAxes)?;
     let u = eig.U();
     let lambda = eig.S().column_vector();
     let eigenvectors: [Vector3<f64>; 3] =
@@ -152,10 +142,7 @@ fn principal_rotation(
             (axis, hi - lo, lo, hi)
         })
         .collect();
-    if axes
-        .iter()
-        .any(|(axis, ..)| !axis.iter().all(|c| c.is_finite()))
-    {
+    if axes.iter().any(|(axis, ..)| !axis.iter().all(|c| c.is_finite())) {
         return Err(StoneError::PrincipalAxes);
     }
     // Longest extent first; a stable sort keeps the eigenvalue order for equal extents.
@@ -176,9 +163,7 @@ fn principal_rotation(
     let y = (y - x * x.dot(&y)).normalize();
     let z = x.cross(&y);
     let m = Matrix3::from_rows(&[x.transpose(), y.transpose(), z.transpose()]);
-    Ok(UnitQuaternion::from_rotation_matrix(
-        &Rotation3::from_matrix_unchecked(m),
-    ))
+    Ok(UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m)))
 }
 
 /// Relative gap below which two principal moments count as equal.
@@ -219,12 +204,10 @@ fn projection_range(
     origin: &Point3<f64>,
     axis: &Vector3<f64>,
 ) -> (f64, f64) {
-    points
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-            let s = (p - origin).dot(axis);
-            (lo.min(s), hi.max(s))
-        })
+    points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+        let s = (p - origin).dot(axis);
+        (lo.min(s), hi.max(s))
+    })
 }
 
 #[cfg(test)]
@@ -293,30 +276,19 @@ mod tests {
 
     #[test]
     fn symmetric_boxes_keep_their_file_axes() {
-        for size in [
-            [0.1, 0.1, 0.1],
-            [0.1, 0.1, 0.05],
-            [0.2, 0.1, 0.1],
-            [0.04, 0.1, 0.1],
-        ] {
+        for size in [[0.1, 0.1, 0.1], [0.1, 0.1, 0.05], [0.2, 0.1, 0.1], [0.04, 0.1, 0.1]] {
             let stone = Stone::from_mesh(
                 StoneId(0),
                 "b".into(),
                 "b".into(),
                 1.0,
-                box_mesh(
-                    [1.0, 2.0, 3.0],
-                    [1.0 + size[0], 2.0 + size[1], 3.0 + size[2]],
-                ),
+                box_mesh([1.0, 2.0, 3.0], [1.0 + size[0], 2.0 + size[1], 3.0 + size[2]]),
             )
             .unwrap();
             let mut sorted = size;
             sorted.sort_by(|a, b| b.total_cmp(a));
             let d = stone.dimensions();
-            assert!(
-                (d - Vector3::from(sorted)).norm() < 1e-12,
-                "{size:?}: canonical extents {d}"
-            );
+            assert!((d - Vector3::from(sorted)).norm() < 1e-12, "{size:?}: canonical extents {d}");
         }
     }
 

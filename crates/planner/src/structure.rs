@@ -128,11 +128,7 @@ pub fn wall(params: &WallParams, voxel_size: f64) -> Result<Structure, PlanError
         });
     }
     let cells = |extent: f64| (extent / voxel_size - 1e-9).ceil() as usize + 2;
-    let dims = [
-        cells(params.length),
-        cells(params.width),
-        cells(params.height),
-    ];
+    let dims = [cells(params.length), cells(params.width), cells(params.height)];
     let origin = Point3::new(-voxel_size, -voxel_size, -voxel_size);
     let spec = GridSpec::new(origin, voxel_size, dims)?;
     let mut ground = BitGrid::new(spec);
@@ -163,10 +159,7 @@ pub fn wall(params: &WallParams, voxel_size: f64) -> Result<Structure, PlanError
     Ok(Structure {
         kind: "wall",
         space: DesignSpace::new(ground, boundary, guide),
-        ground: Ground {
-            plane_z: Some(0.0),
-            meshes: Vec::new(),
-        },
+        ground: Ground { plane_z: Some(0.0), meshes: Vec::new() },
         layers,
         slice_area: vec![params.length * params.width; nz],
         base_z: 0.0,
@@ -178,10 +171,7 @@ pub(crate) fn positive(name: &'static str, value: f64) -> Result<(), PlanError> 
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(PlanError::InvalidParameter {
-            name,
-            reason: format!("must be positive, got {value}"),
-        })
+        Err(PlanError::InvalidParameter { name, reason: format!("must be positive, got {value}") })
     }
 }
 
@@ -212,11 +202,7 @@ pub(crate) fn box_ground_mesh(min: [f64; 3], max: [f64; 3]) -> Result<ClosedMesh
         [1, 3, 5],
         [3, 7, 5],
     ];
-    ClosedMesh::new(TriMesh {
-        vertices,
-        triangles,
-    })
-    .map_err(|err| PlanError::InvalidParameter {
+    ClosedMesh::new(TriMesh { vertices, triangles }).map_err(|err| PlanError::InvalidParameter {
         name: "structure",
         reason: format!("cannot build the ground box: {err}"),
     })
@@ -225,7 +211,5 @@ pub(crate) fn box_ground_mesh(min: [f64; 3], max: [f64; 3]) -> Result<ClosedMesh
 /// Top-boundary heights of layers of `step` from `base` up to `top` (the last one is `top`).
 pub(crate) fn layer_heights(base: f64, top: f64, step: f64) -> Vec<f64> {
     let n = ((top - base) / step - 1e-9).ceil().max(1.0) as usize;
-    (1..=n)
-        .map(|idx| (base + idx as f64 * step).min(top))
-        .collect()
+    (1..=n).map(|idx| (base + idx as f64 * step).min(top)).collect()
 }

@@ -35,22 +35,13 @@ pub(crate) fn box_mesh(min: [f64; 3], max: [f64; 3]) -> TriMesh {
         [3, 0, 4],
         [3, 4, 7],
     ];
-    TriMesh {
-        vertices,
-        triangles,
-    }
+    TriMesh { vertices, triangles }
 }
 
 /// A stone made from a mesh in metres.
 pub(crate) fn stone(id: u32, mesh: TriMesh) -> Stone {
-    Stone::from_mesh(
-        StoneId(id),
-        format!("test_{id}"),
-        PathBuf::from("test"),
-        1.0,
-        mesh,
-    )
-    .expect("test stone is valid")
+    Stone::from_mesh(StoneId(id), format!("test_{id}"), PathBuf::from("test"), 1.0, mesh)
+        .expect("test stone is valid")
 }
 
 /// A lumpy closed stone: a box with its top face's centre raised into a low pyramid and one
@@ -60,12 +51,9 @@ pub(crate) fn lumpy_stone(id: u32, size: [f64; 3]) -> Stone {
     let mut mesh = box_mesh([0.0, 0.0, 0.0], [sx, sy, sz]);
     // Raise the top into a ridge by adding an apex vertex over the top face.
     let apex = mesh.vertices.len() as u32;
-    mesh.vertices
-        .push(Point3::new(0.3 * sx, 0.6 * sy, 1.4 * sz));
-    mesh.triangles
-        .retain(|t| *t != [4, 5, 6] && *t != [4, 6, 7]);
-    mesh.triangles
-        .extend([[4, 5, apex], [5, 6, apex], [6, 7, apex], [7, 4, apex]]);
+    mesh.vertices.push(Point3::new(0.3 * sx, 0.6 * sy, 1.4 * sz));
+    mesh.triangles.retain(|t| *t != [4, 5, 6] && *t != [4, 6, 7]);
+    mesh.triangles.extend([[4, 5, apex], [5, 6, apex], [6, 7, apex], [7, 4, apex]]);
     // Pull one bottom corner inwards and up.
     mesh.vertices[1] = Point3::new(0.8 * sx, 0.1 * sy, 0.25 * sz);
     stone(id, mesh)

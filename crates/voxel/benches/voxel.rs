@@ -49,11 +49,7 @@ fn read_obj(path: &Path, scale: f64) -> Option<Mesh> {
 fn volume((v, t): &Mesh) -> f64 {
     t.iter()
         .map(|[a, b, c]| {
-            let (a, b, c) = (
-                v[*a as usize].coords,
-                v[*b as usize].coords,
-                v[*c as usize].coords,
-            );
+            let (a, b, c) = (v[*a as usize].coords, v[*b as usize].coords, v[*c as usize].coords);
             a.dot(&b.cross(&c)) / 6.0
         })
         .sum::<f64>()
@@ -185,16 +181,9 @@ fn build_wall(stones: &[Mesh]) -> Wall {
     let mut guide = BitGrid::new(spec);
     rasterize_surface(
         &mut guide,
-        &HalfSpace {
-            point: Point3::new(0.0, 0.0, 0.5),
-            normal: Vector3::new(0.0, 0.3, 1.0),
-        },
+        &HalfSpace { point: Point3::new(0.0, 0.0, 0.5), normal: Vector3::new(0.0, 0.3, 1.0) },
     );
-    Wall {
-        ground,
-        boundary,
-        guide,
-    }
+    Wall { ground, boundary, guide }
 }
 
 fn stones_dir() -> PathBuf {
@@ -209,10 +198,7 @@ fn benches(c: &mut Criterion) {
         .filter(|m| !m.0.is_empty())
         .collect();
     if stones.is_empty() {
-        eprintln!(
-            "cairn-voxel bench: no stones found under {} — skipping",
-            dir.display()
-        );
+        eprintln!("cairn-voxel bench: no stones found under {} — skipping", dir.display());
         return;
     }
     stones.sort_by(|a, b| volume(a).total_cmp(&volume(b)));
@@ -235,22 +221,13 @@ fn benches(c: &mut Criterion) {
         dist_boundary: &db,
         dist_guide: None,
     };
-    let weights = Weights {
-        ground: 1.0,
-        boundary: 1.0,
-        guide: 0.5,
-    };
+    let weights = Weights { ground: 1.0, boundary: 1.0, guide: 0.5 };
     let base = canonical(&median);
     let all_poses = poses(&base);
     let kernel = Kernel::from_trimesh(&median.0, &median.1, &base, 0.01).unwrap();
     let cands = feasible_candidates(&inputs, &kernel, &weights);
     let mean_top = (0..72 * 42)
-        .map(|c| {
-            (0..72)
-                .rev()
-                .find(|&k| wall.ground.get([c / 42, c % 42, k]))
-                .map_or(0, |k| k + 1)
-        })
+        .map(|c| (0..72).rev().find(|&k| wall.ground.get([c / 42, c % 42, k])).map_or(0, |k| k + 1))
         .sum::<usize>() as f64
         / (72.0 * 42.0);
     eprintln!("wall: mean ground height {:.3} m", mean_top * 0.01 - 0.01);
@@ -262,10 +239,7 @@ fn benches(c: &mut Criterion) {
         kernel.n_voxels(),
         cands.len()
     );
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(2)
-        .build()
-        .unwrap();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
 
     let run_poses = |prepared: bool| {
         let shared = PreparedInputs::new(&inputs, &weights);
@@ -308,22 +282,14 @@ fn benches(c: &mut Criterion) {
     c.bench_function("24 poses incl. kernel rasterization (2 threads)", |b| {
         b.iter(|| pool.install(|| black_box(run_poses(true))))
     });
-    c.bench_function(
-        "24 poses, unprepared feasible_candidates per pose (2 threads)",
-        |b| b.iter(|| pool.install(|| black_box(run_poses(false)))),
-    );
+    c.bench_function("24 poses, unprepared feasible_candidates per pose (2 threads)", |b| {
+        b.iter(|| pool.install(|| black_box(run_poses(false))))
+    });
     c.bench_function("metric_maps: one pose (dense)", |b| {
         b.iter(|| pool.install(|| black_box(metric_maps(&inputs, black_box(&kernel)))))
     });
     c.bench_function("kernel rasterization: one pose", |b| {
-        b.iter(|| {
-            black_box(Kernel::from_trimesh(
-                &median.0,
-                &median.1,
-                black_box(&base),
-                0.01,
-            ))
-        })
+        b.iter(|| black_box(Kernel::from_trimesh(&median.0, &median.1, black_box(&base), 0.01)))
     });
 }
 

@@ -105,36 +105,18 @@ mod tests {
         rasterize_solid(&mut g, &shell);
         rasterize_surface(
             &mut g,
-            &HalfSpace {
-                point: Point3::new(0.0, 0.0, 0.5),
-                normal: Vector3::new(0.1, 0.2, 1.0),
-            },
+            &HalfSpace { point: Point3::new(0.0, 0.0, 0.5), normal: Vector3::new(0.1, 0.2, 1.0) },
         );
-        out.extend(
-            g.iter_ones()
-                .map(|v| (v[0] * 1000 + v[1] * 100 + v[2]) as u64),
-        );
+        out.extend(g.iter_ones().map(|v| (v[0] * 1000 + v[1] * 100 + v[2]) as u64));
         let kernel = random_kernel([4, 3, 5], &mut rng);
         let m = metric_maps(&s.inputs(), &kernel);
         out.extend(
-            m.p_g
-                .iter()
-                .chain(&m.p_b)
-                .chain(m.p_u.as_deref().unwrap_or(&[]))
-                .map(|v| v.to_bits()),
+            m.p_g.iter().chain(&m.p_b).chain(m.p_u.as_deref().unwrap_or(&[])).map(|v| v.to_bits()),
         );
         out.extend(
-            m.o_g
-                .iter()
-                .chain(&m.o_b)
-                .chain(m.contact.iter().flatten())
-                .map(|&v| u64::from(v)),
+            m.o_g.iter().chain(&m.o_b).chain(m.contact.iter().flatten()).map(|&v| u64::from(v)),
         );
-        let w = Weights {
-            ground: 1.0,
-            boundary: 1.0,
-            guide: 0.5,
-        };
+        let w = Weights { ground: 1.0, boundary: 1.0, guide: 0.5 };
         for c in feasible_candidates(&s.inputs(), &kernel, &w) {
             out.extend(c.position.map(|x| x as u64));
             out.push(c.objective.to_bits());
@@ -146,21 +128,14 @@ mod tests {
         );
         let mut h = BitGrid::new(*s.ground.spec());
         rasterize_trimesh(&mut h, &v, &t, &pose).unwrap();
-        out.extend(
-            h.iter_ones()
-                .map(|v| (v[0] * 1000 + v[1] * 100 + v[2]) as u64),
-        );
+        out.extend(h.iter_ones().map(|v| (v[0] * 1000 + v[1] * 100 + v[2]) as u64));
         out
     }
 
     #[test]
     fn bit_identical_for_any_thread_count() {
         let run = |n: usize| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(n)
-                .build()
-                .unwrap()
-                .install(pipeline)
+            rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap().install(pipeline)
         };
         let one = run(1);
         assert!(one.len() > 10_000);

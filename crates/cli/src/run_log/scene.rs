@@ -20,12 +20,8 @@ const GROUND_SLAB_M: f64 = 0.02;
 /// Empty parts are left out.
 pub fn scene_of(structure: &Structure) -> SceneGeometry {
     let space = &structure.space;
-    let mut ground: Vec<TriMesh> = structure
-        .ground
-        .meshes
-        .iter()
-        .map(|m| m.mesh().clone())
-        .collect();
+    let mut ground: Vec<TriMesh> =
+        structure.ground.meshes.iter().map(|m| m.mesh().clone()).collect();
     if let Some(z) = structure.ground.plane_z {
         ground.push(ground_slab(space.spec(), z));
     }
@@ -66,34 +62,19 @@ pub fn ground_scene(ground: &Ground, placed: &[(&Stone, Isometry3<f64>)]) -> Sce
             [hi[0] + margin, hi[1] + margin, z],
         ));
     }
-    SceneGeometry {
-        ground: meshes,
-        ..SceneGeometry::default()
-    }
+    SceneGeometry { ground: meshes, ..SceneGeometry::default() }
 }
 
 fn non_empty(mesh: TriMesh) -> Vec<TriMesh> {
-    if mesh.triangles.is_empty() {
-        Vec::new()
-    } else {
-        vec![mesh]
-    }
+    if mesh.triangles.is_empty() { Vec::new() } else { vec![mesh] }
 }
 
 /// A slab under the plane `z`, around the grid's footprint.
 fn ground_slab(spec: &GridSpec, z: f64) -> TriMesh {
     let extent = |axis: usize| spec.dims[axis] as f64 * spec.voxel_size;
     let margin = 0.25 * extent(0).max(extent(1));
-    let min = [
-        spec.origin.x - margin,
-        spec.origin.y - margin,
-        z - GROUND_SLAB_M,
-    ];
-    let max = [
-        spec.origin.x + extent(0) + margin,
-        spec.origin.y + extent(1) + margin,
-        z,
-    ];
+    let min = [spec.origin.x - margin, spec.origin.y - margin, z - GROUND_SLAB_M];
+    let max = [spec.origin.x + extent(0) + margin, spec.origin.y + extent(1) + margin, z];
     box_mesh(min, max)
 }
 
@@ -106,22 +87,10 @@ pub(crate) fn box_mesh(min: [f64; 3], max: [f64; 3]) -> TriMesh {
         })
         .collect();
     // Corner i has x from bit 1, y from bit 2, z from bit 4.
-    let quads = [
-        [0, 2, 3, 1],
-        [4, 5, 7, 6],
-        [0, 1, 5, 4],
-        [2, 6, 7, 3],
-        [0, 4, 6, 2],
-        [1, 3, 7, 5],
-    ];
-    let triangles = quads
-        .iter()
-        .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
-        .collect();
-    TriMesh {
-        vertices,
-        triangles,
-    }
+    let quads =
+        [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
+    let triangles = quads.iter().flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]).collect();
+    TriMesh { vertices, triangles }
 }
 
 #[cfg(test)]
@@ -149,10 +118,7 @@ mod tests {
     fn a_settle_ground_reaches_around_the_stones() {
         let stone = crate::run_log::tests::stone(0);
         let pose = Isometry3::translation(2.0, 3.0, 0.03);
-        let ground = Ground {
-            plane_z: Some(0.0),
-            meshes: Vec::new(),
-        };
+        let ground = Ground { plane_z: Some(0.0), meshes: Vec::new() };
         let scene = ground_scene(&ground, &[(&stone, pose)]);
         assert_eq!(scene.ground.len(), 1);
         assert!(scene.boundary.is_empty() && scene.guide.is_empty());
@@ -165,20 +131,11 @@ mod tests {
 
     #[test]
     fn a_wall_scene_has_a_ground_slab_and_a_boundary() {
-        let params = WallParams {
-            length: 0.6,
-            width: 0.2,
-            height: 0.4,
-            layer_height: None,
-        };
+        let params = WallParams { length: 0.6, width: 0.2, height: 0.4, layer_height: None };
         let structure = wall(&params, 0.05).unwrap();
         let scene = scene_of(&structure);
         assert_eq!(scene.ground.len(), 1);
-        let top = scene.ground[0]
-            .vertices
-            .iter()
-            .map(|p| p.z)
-            .fold(f64::MIN, f64::max);
+        let top = scene.ground[0].vertices.iter().map(|p| p.z).fold(f64::MIN, f64::max);
         assert_eq!(top, 0.0);
         let xs = scene.ground[0].vertices.iter().map(|p| p.x);
         assert!(xs.clone().fold(f64::MAX, f64::min) < -0.1);

@@ -23,11 +23,7 @@ const fn rgba(r: f64, g: f64, b: f64, a: f64) -> Color {
 
 /// The blue→red ramp at `t` in \[0, 1\] (clamped): blue at 0, red at 1, through violet.
 pub(crate) fn ramp(t: f64) -> Color {
-    let t = if t.is_finite() {
-        t.clamp(0.0, 1.0)
-    } else {
-        1.0
-    };
+    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 1.0 };
     let mix = |i: usize| BLUE[i] + (RED[i] - BLUE[i]) * t;
     rgba(mix(0), mix(1), mix(2), 1.0)
 }
@@ -46,10 +42,7 @@ pub(crate) fn speed_bin(speed: f64) -> u8 {
     if !speed.is_finite() {
         return SPEED_BIN_EDGES.len() as u8;
     }
-    SPEED_BIN_EDGES
-        .iter()
-        .take_while(|&&edge| speed >= edge)
-        .count() as u8
+    SPEED_BIN_EDGES.iter().take_while(|&&edge| speed >= edge).count() as u8
 }
 
 /// The colour of a speed bin: the blue→red ramp sampled at `bin / 6`.

@@ -12,10 +12,7 @@ use nalgebra::Point3;
 pub fn voxel_surface_mesh(grid: &BitGrid) -> TriMesh {
     let spec = *grid.spec();
     let dims = spec.dims;
-    let mut mesh = TriMesh {
-        vertices: Vec::new(),
-        triangles: Vec::new(),
-    };
+    let mut mesh = TriMesh { vertices: Vec::new(), triangles: Vec::new() };
     let corner = |idx: [usize; 3]| {
         let t = spec.voxel_size;
         Point3::new(
@@ -120,9 +117,8 @@ mod tests {
 
     #[test]
     fn a_block_gives_its_six_faces_outward() {
-        let set: Vec<_> = (0..2)
-            .flat_map(|i| (0..3).flat_map(move |j| (0..4).map(move |k| [i, j, k])))
-            .collect();
+        let set: Vec<_> =
+            (0..2).flat_map(|i| (0..3).flat_map(move |j| (0..4).map(move |k| [i, j, k]))).collect();
         let m = voxel_surface_mesh(&grid([2, 3, 4], &set));
         let (sum, area) = normal_sum_and_area(&m);
         // 1 × 1.5 × 2 m box: surface 2(1.5 + 2 + 3) = 13 m².
@@ -144,15 +140,9 @@ mod tests {
 
     #[test]
     fn an_empty_grid_has_no_surface_and_a_hole_has_inner_faces() {
-        assert!(
-            voxel_surface_mesh(&grid([3, 3, 3], &[]))
-                .triangles
-                .is_empty()
-        );
-        let all_but_centre: Vec<_> = (0..27)
-            .map(|n| [n / 9, (n / 3) % 3, n % 3])
-            .filter(|&v| v != [1, 1, 1])
-            .collect();
+        assert!(voxel_surface_mesh(&grid([3, 3, 3], &[])).triangles.is_empty());
+        let all_but_centre: Vec<_> =
+            (0..27).map(|n| [n / 9, (n / 3) % 3, n % 3]).filter(|&v| v != [1, 1, 1]).collect();
         let m = voxel_surface_mesh(&grid([3, 3, 3], &all_but_centre));
         let (_, area) = normal_sum_and_area(&m);
         // Outer 6 · 1.5² = 13.5 m² plus the cavity 6 · 0.5² = 1.5 m².

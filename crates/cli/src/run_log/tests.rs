@@ -32,33 +32,17 @@ fn cuboid(half: [f64; 3]) -> TriMesh {
             P3::new(s(1, x), s(2, y), s(4, z))
         })
         .collect();
-    let quads = [
-        [0, 2, 3, 1],
-        [4, 5, 7, 6],
-        [0, 1, 5, 4],
-        [2, 6, 7, 3],
-        [0, 4, 6, 2],
-        [1, 3, 7, 5],
-    ];
-    let triangles = quads
-        .iter()
-        .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
-        .collect();
-    TriMesh {
-        vertices,
-        triangles,
-    }
+    let quads =
+        [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
+    let triangles = quads.iter().flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]).collect();
+    TriMesh { vertices, triangles }
 }
 
 /// A bumpy sphere with `2·rings·segments` triangles, deterministic "noise" on the radius.
 fn pebble(radius: f64, rings: usize, segments: usize, seed: u64) -> TriMesh {
-    let mut state = seed
-        .wrapping_mul(6364136223846793005)
-        .wrapping_add(1442695040888963407);
+    let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
     let mut noise = || {
-        state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         (state >> 11) as f64 / (1u64 << 53) as f64
     };
     let mut vertices = vec![P3::new(0.0, 0.0, radius), P3::new(0.0, 0.0, -radius)];
@@ -84,10 +68,7 @@ fn pebble(radius: f64, rings: usize, segments: usize, seed: u64) -> TriMesh {
             triangles.push([at(r, s), at(r + 1, s + 1), at(r, s + 1)]);
         }
     }
-    TriMesh {
-        vertices,
-        triangles,
-    }
+    TriMesh { vertices, triangles }
 }
 
 fn pose_of(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
@@ -110,11 +91,7 @@ fn step(
         pose_index: pose.map(|_| step % 4),
         pose,
         objective: pose.map(|_| -0.5 * step as f64),
-        n_feasible: if rejected == Some(RejectReason::NoFeasiblePosition) {
-            0
-        } else {
-            40 + step
-        },
+        n_feasible: if rejected == Some(RejectReason::NoFeasiblePosition) { 0 } else { 40 + step },
         rejected,
         layer: step / 3,
         density: 0.1 * n_placed as f64,
@@ -144,13 +121,7 @@ fn scene() -> SceneGeometry {
 fn plan_steps() -> Vec<StepEvent> {
     vec![
         step(0, 0, Some(pose_of(0.0, 0.0, 0.05, 0.0)), None, 1),
-        step(
-            1,
-            1,
-            Some(pose_of(0.2, 0.0, 0.3, 0.5)),
-            Some(RejectReason::NotStable),
-            1,
-        ),
+        step(1, 1, Some(pose_of(0.2, 0.0, 0.3, 0.5)), Some(RejectReason::NotStable), 1),
         step(2, 2, Some(pose_of(0.2, 0.0, 0.05, 1.0)), None, 2),
         step(3, 3, None, Some(RejectReason::NoFeasiblePosition), 2),
         step(4, 4, Some(pose_of(0.1, 0.0, 0.15, -0.7)), None, 3),
@@ -202,19 +173,13 @@ fn scene_updates(msgs: &[mcap::Message<'static>]) -> Vec<(u64, SceneUpdate)> {
 }
 
 fn meta_value<'a>(e: &'a SceneEntity, key: &str) -> Option<&'a str> {
-    e.metadata
-        .iter()
-        .find(|kv| kv.key == key)
-        .map(|kv| kv.value.as_str())
+    e.metadata.iter().find(|kv| kv.key == key).map(|kv| kv.value.as_str())
 }
 
 fn assert_pose_eq(p: &Pose, iso: &Isometry3<f64>) {
     let want = pose(iso);
     let (a, b) = (p.position.unwrap(), want.position.unwrap());
-    assert!(
-        (a.x - b.x).abs() + (a.y - b.y).abs() + (a.z - b.z).abs() < 1e-12,
-        "{a:?} vs {b:?}"
-    );
+    assert!((a.x - b.x).abs() + (a.y - b.y).abs() + (a.z - b.z).abs() < 1e-12, "{a:?} vs {b:?}");
     let (a, b) = (p.orientation.unwrap(), want.orientation.unwrap());
     let dot = a.x * b.x + a.y * b.y + a.z * b.z + a.w * b.w;
     assert!((dot.abs() - 1.0).abs() < 1e-12, "{a:?} vs {b:?}");
@@ -247,10 +212,8 @@ fn validate(schema: &Value, value: &Value, at: &str) -> Result<(), String> {
     {
         return Err(format!("{at}: {value} not in {allowed:?}"));
     }
-    if let (Some(min), Some(x)) = (
-        schema.get("minimum").and_then(Value::as_f64),
-        value.as_f64(),
-    ) && x < min
+    if let (Some(min), Some(x)) = (schema.get("minimum").and_then(Value::as_f64), value.as_f64())
+        && x < min
     {
         return Err(format!("{at}: {x} < {min}"));
     }
@@ -261,10 +224,9 @@ fn validate(schema: &Value, value: &Value, at: &str) -> Result<(), String> {
             }
         }
     }
-    if let (Some(props), Some(obj)) = (
-        schema.get("properties").and_then(Value::as_object),
-        value.as_object(),
-    ) {
+    if let (Some(props), Some(obj)) =
+        (schema.get("properties").and_then(Value::as_object), value.as_object())
+    {
         for (key, sub) in props {
             if let Some(v) = obj.get(key) {
                 validate(sub, v, &format!("{at}.{key}"))?;
@@ -295,20 +257,13 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
     rec.finish().unwrap();
 
     let bytes = std::fs::read(&path).unwrap();
-    let summary = mcap::Summary::read(&bytes)
-        .unwrap()
-        .expect("a finished file has a summary");
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("a finished file has a summary");
     let mut channels: Vec<_> = summary
         .channels
         .values()
         .map(|c| {
             let s = c.schema.as_ref().unwrap();
-            (
-                c.topic.clone(),
-                s.name.clone(),
-                s.encoding.clone(),
-                c.message_encoding.clone(),
-            )
+            (c.topic.clone(), s.name.clone(), s.encoding.clone(), c.message_encoding.clone())
         })
         .collect();
     channels.sort();
@@ -324,16 +279,8 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
         .map(|(a, b, c, d)| (a.to_string(), b.to_string(), c.to_string(), d.to_string()))
         .collect();
     assert_eq!(channels, want);
-    assert!(
-        summary.chunk_indexes.len() > 3,
-        "chunks are closed every step"
-    );
-    assert!(
-        summary
-            .chunk_indexes
-            .iter()
-            .all(|c| c.compression == "zstd")
-    );
+    assert!(summary.chunk_indexes.len() > 3, "chunks are closed every step");
+    assert!(summary.chunk_indexes.iter().all(|c| c.compression == "zstd"));
 
     // Metadata and attachments.
     assert_eq!(summary.metadata_indexes.len(), 1);
@@ -356,10 +303,7 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
     assert!(layout["configById"].is_object());
 
     let msgs = stream(&bytes);
-    assert_eq!(
-        msgs.len() as u64,
-        summary.stats.as_ref().unwrap().message_count
-    );
+    assert_eq!(msgs.len() as u64, summary.stats.as_ref().unwrap().message_count);
 
     // The scene: ground, boundary and guide at t = 0.
     let updates = scene_updates(&msgs);
@@ -368,20 +312,9 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
     let ids: Vec<_> = first.entities.iter().map(|e| e.id.as_str()).collect();
     assert_eq!(ids, ["ground", "boundary", "guide"]);
     let boundary = &first.entities[1].triangles[0];
-    assert!(
-        boundary.color.unwrap().a < 0.5,
-        "the boundary is translucent"
-    );
-    assert_eq!(
-        boundary.points.len(),
-        36,
-        "flat: one point per triangle corner"
-    );
-    assert_eq!(
-        first.entities[2].triangles[0].indices.len(),
-        36,
-        "the guide is indexed"
-    );
+    assert!(boundary.color.unwrap().a < 0.5, "the boundary is translucent");
+    assert_eq!(boundary.points.len(), 36, "flat: one point per triangle corner");
+    assert_eq!(first.entities[2].triangles[0].indices.len(), 36, "the guide is indexed");
 
     // One entity per placed stone, posed as given, coloured blue first and red last.
     let stones: Vec<_> = updates
@@ -399,22 +332,11 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
         assert_pose_eq(tri.pose.as_ref().unwrap(), event.pose.as_ref().unwrap());
         assert_eq!(tri.points.len(), 8);
         assert_eq!(tri.indices.len(), 36);
-        assert_eq!(
-            meta_value(entity, "step"),
-            Some(event.step.to_string().as_str())
-        );
+        assert_eq!(meta_value(entity, "step"), Some(event.step.to_string().as_str()));
     }
     let colour = |i: usize| stones[i].1.triangles[0].color.unwrap();
-    assert!(
-        colour(0).b > 0.9 && colour(0).r < 0.2,
-        "first stone blue: {:?}",
-        colour(0)
-    );
-    assert!(
-        colour(2).r > 0.9 && colour(2).b < 0.2,
-        "last stone red: {:?}",
-        colour(2)
-    );
+    assert!(colour(0).b > 0.9 && colour(0).r < 0.2, "first stone blue: {:?}", colour(0));
+    assert!(colour(2).r > 0.9 && colour(2).b < 0.2, "last stone red: {:?}", colour(2));
 
     // The rejected candidate with a pose flashes orange with its reason; the one without a pose
     // has no entity.
@@ -428,10 +350,7 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
     assert_eq!(meta_value(rejected[0], "rejected"), Some("not_stable"));
     assert_eq!(rejected[0].lifetime, Some(Duration::new(1, 0)));
     assert_eq!(rejected[0].triangles[0].color, Some(style::REJECTED));
-    assert_pose_eq(
-        rejected[0].triangles[0].pose.as_ref().unwrap(),
-        &steps[1].pose.unwrap(),
-    );
+    assert_pose_eq(rejected[0].triangles[0].pose.as_ref().unwrap(), &steps[1].pose.unwrap());
 
     // /tf: the root frame, then world → stone_<id> at each placement.
     let tfs: Vec<_> = on(&msgs, "/tf")
@@ -488,10 +407,8 @@ fn a_settle_is_thinned_to_30_hz_and_animates_the_moving_stones() {
     for i in 0..=1000 {
         let t = i as f64 / 1000.0;
         let falling = pose_of(0.0, 0.5 * t * t, 0.05, 2.0 * t);
-        last = vec![
-            (StoneId(0), falling, 1.0 * t),
-            (StoneId(1), pose_of(0.3, 0.0, 0.05, 0.0), 0.0),
-        ];
+        last =
+            vec![(StoneId(0), falling, 1.0 * t), (StoneId(1), pose_of(0.3, 0.0, 0.05, 0.0), 0.0)];
         rec.settle_frame(t, &last);
     }
     // The last frame comes 0.5 ms after the one before: thinned, then recorded by finish.
@@ -519,11 +436,8 @@ fn a_settle_is_thinned_to_30_hz_and_animates_the_moving_stones() {
         .map(|m| (m.log_time, FrameTransform::decode(&m.data[..]).unwrap()))
         .filter(|(t, _)| *t >= start)
         .collect();
-    let of = |child: &str| {
-        tfs.iter()
-            .filter(|(_, t)| t.child_frame_id == child)
-            .collect::<Vec<_>>()
-    };
+    let of =
+        |child: &str| tfs.iter().filter(|(_, t)| t.child_frame_id == child).collect::<Vec<_>>();
     assert_eq!(of("stone_1").len(), 1, "a still stone gets one transform");
     let falling = of("stone_0");
     assert_eq!(falling.len(), 32);
@@ -539,22 +453,12 @@ fn a_settle_is_thinned_to_30_hz_and_animates_the_moving_stones() {
         .filter(|(t, _)| *t >= start)
         .flat_map(|(t, u)| u.entities.into_iter().map(move |e| (t, e)))
         .collect();
-    let stone0: Vec<_> = settle_entities
-        .iter()
-        .filter(|(_, e)| e.id == "stone_0")
-        .collect();
-    let stone1: Vec<_> = settle_entities
-        .iter()
-        .filter(|(_, e)| e.id == "stone_1")
-        .collect();
+    let stone0: Vec<_> = settle_entities.iter().filter(|(_, e)| e.id == "stone_0").collect();
+    let stone1: Vec<_> = settle_entities.iter().filter(|(_, e)| e.id == "stone_1").collect();
     assert_eq!(stone1.len(), 1);
     assert!(stone1[0].1.frame_locked && stone1[0].1.frame_id == "stone_1");
     assert_eq!(stone1[0].1.triangles[0].color, Some(style::speed_colour(0)));
-    assert!(
-        stone0.len() > 2 && stone0.len() <= 7,
-        "{} recolours",
-        stone0.len()
-    );
+    assert!(stone0.len() > 2 && stone0.len() <= 7, "{} recolours", stone0.len());
     for w in stone0.windows(2) {
         assert!(
             w[1].0 - w[0].0 >= secs_to_ns(SETTLE_COLOUR_HOLD_S) - 1
@@ -562,14 +466,8 @@ fn a_settle_is_thinned_to_30_hz_and_animates_the_moving_stones() {
         );
     }
     let final_colour = stone0.last().unwrap().1.triangles[0].color;
-    assert_eq!(
-        final_colour,
-        Some(style::speed_colour(style::speed_bin(1.5)))
-    );
-    assert_pose_eq(
-        stone0[0].1.triangles[0].pose.as_ref().unwrap(),
-        &Isometry3::identity(),
-    );
+    assert_eq!(final_colour, Some(style::speed_colour(style::speed_bin(1.5))));
+    assert_pose_eq(stone0[0].1.triangles[0].pose.as_ref().unwrap(), &Isometry3::identity());
 }
 
 #[test]
@@ -588,11 +486,7 @@ fn a_cut_off_recording_is_readable_up_to_its_last_complete_step() {
     assert!(mcap::Summary::read(&bytes).is_err() || mcap::Summary::read(&bytes).unwrap().is_none());
     let msgs = stream(&bytes);
     assert_eq!(on(&msgs, "/metrics").len(), 3);
-    assert_eq!(
-        scene_updates(&msgs).len(),
-        1 + 3,
-        "scene, 2 stones, 1 rejected candidate"
-    );
+    assert_eq!(scene_updates(&msgs).len(), 1 + 3, "scene, 2 stones, 1 rejected candidate");
 
     // A finished file cut at every 97th byte: a streaming reader gets a prefix of its messages,
     // and every step whose chunk is complete.
@@ -643,14 +537,7 @@ fn a_150_stone_run_with_a_collapse_stays_a_few_megabytes() {
     }
     rec.write_scene(&scene());
     let poses: Vec<_> = (0..n)
-        .map(|i| {
-            pose_of(
-                0.15 * (i % 10) as f64,
-                0.0,
-                0.06 + 0.1 * (i / 10) as f64,
-                i as f64,
-            )
-        })
+        .map(|i| pose_of(0.15 * (i % 10) as f64, 0.0, 0.06 + 0.1 * (i / 10) as f64, i as f64))
         .collect();
     for (i, p) in poses.iter().enumerate() {
         rec.on_step(&step(i, i as u32, Some(*p), None, i + 1));
@@ -692,12 +579,7 @@ fn a_150_stone_run_with_a_collapse_stays_a_few_megabytes() {
     eprintln!("messages and uncompressed bytes per topic: {per_topic:?}");
     assert_eq!(
         stream(&bytes).len() as u64,
-        mcap::Summary::read(&bytes)
-            .unwrap()
-            .unwrap()
-            .stats
-            .unwrap()
-            .message_count
+        mcap::Summary::read(&bytes).unwrap().unwrap().stats.unwrap().message_count
     );
 }
 
@@ -712,10 +594,7 @@ fn a_voxel_boundary_is_drawn_flat_from_its_surface() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
     let mut rec = RunRecorder::create(&path, &meta(0)).unwrap();
-    let scene = SceneGeometry {
-        boundary: vec![surface.clone()],
-        ..SceneGeometry::default()
-    };
+    let scene = SceneGeometry { boundary: vec![surface.clone()], ..SceneGeometry::default() };
     rec.write_scene(&scene);
     rec.finish().unwrap();
     let msgs = stream(&std::fs::read(&path).unwrap());
@@ -724,21 +603,14 @@ fn a_voxel_boundary_is_drawn_flat_from_its_surface() {
     let entities = &updates[0].1.entities;
     assert_eq!(entities.len(), 1, "empty ground and guide are left out");
     assert_eq!(entities[0].id, "boundary");
-    assert_eq!(
-        entities[0].triangles[0].points.len(),
-        3 * surface.triangles.len()
-    );
+    assert_eq!(entities[0].triangles[0].points.len(), 3 * surface.triangles.len());
 }
 
 #[test]
 #[allow(clippy::print_stderr)]
 fn a_wall_scene_at_one_centimetre_stays_small() {
-    let params = cairn_planner::WallParams {
-        length: 1.5,
-        width: 0.5,
-        height: 1.0,
-        layer_height: None,
-    };
+    let params =
+        cairn_planner::WallParams { length: 1.5, width: 0.5, height: 1.0, layer_height: None };
     let structure = cairn_planner::wall(&params, 0.01).unwrap();
     let scene = scene_of(&structure);
     let dir = tempfile::tempdir().unwrap();
@@ -756,11 +628,6 @@ fn a_wall_scene_at_one_centimetre_stays_small() {
     );
     assert!(size < 3_000_000, "scene {size} bytes");
     let msgs = stream(&std::fs::read(&path).unwrap());
-    let ids: Vec<_> = scene_updates(&msgs)[0]
-        .1
-        .entities
-        .iter()
-        .map(|e| e.id.clone())
-        .collect();
+    let ids: Vec<_> = scene_updates(&msgs)[0].1.entities.iter().map(|e| e.id.clone()).collect();
     assert_eq!(ids, ["ground", "boundary"]);
 }

@@ -133,10 +133,7 @@ impl GeneratorParams {
         let bad = |name, message: String| Err(GeneratorError::InvalidParameter { name, message });
         let positive = |x: f64| x.is_finite() && x > 0.0;
         if !positive(self.min_size) {
-            return bad(
-                "min_size",
-                format!("{} is not a positive length", self.min_size),
-            );
+            return bad("min_size", format!("{} is not a positive length", self.min_size));
         }
         if !(positive(self.max_size) && self.max_size >= self.min_size) {
             return bad(
@@ -145,25 +142,16 @@ impl GeneratorParams {
             );
         }
         if !positive(self.median_size) {
-            return bad(
-                "median_size",
-                format!("{} is not a positive length", self.median_size),
-            );
+            return bad("median_size", format!("{} is not a positive length", self.median_size));
         }
         if !(self.size_log_sigma.is_finite() && self.size_log_sigma >= 0.0) {
-            return bad(
-                "size_log_sigma",
-                format!("{} is negative", self.size_log_sigma),
-            );
+            return bad("size_log_sigma", format!("{} is negative", self.size_log_sigma));
         }
         let ratio_range = |(lo, hi): (f64, f64)| {
             lo.is_finite() && hi.is_finite() && 0.05 <= lo && lo <= hi && hi <= 1.0
         };
         if !ratio_range(self.flatness) {
-            return bad(
-                "flatness",
-                format!("{:?} is not a range within [0.05, 1]", self.flatness),
-            );
+            return bad("flatness", format!("{:?} is not a range within [0.05, 1]", self.flatness));
         }
         if !ratio_range(self.elongation) {
             return bad(
@@ -172,10 +160,7 @@ impl GeneratorParams {
             );
         }
         if self.facets.0 > self.facets.1 || self.facets.1 > 10_000 {
-            return bad(
-                "facets",
-                format!("{:?} is not a range within [0, 10000]", self.facets),
-            );
+            return bad("facets", format!("{:?} is not a range within [0, 10000]", self.facets));
         }
         if self.fractures.0 > self.fractures.1 || self.fractures.1 > 100 {
             return bad(
@@ -184,16 +169,10 @@ impl GeneratorParams {
             );
         }
         if !(self.lumpiness.is_finite() && (0.0..=0.3).contains(&self.lumpiness)) {
-            return bad(
-                "lumpiness",
-                format!("{} is not within [0, 0.3]", self.lumpiness),
-            );
+            return bad("lumpiness", format!("{} is not within [0, 0.3]", self.lumpiness));
         }
         if !(self.roughness.is_finite() && (0.0..=0.2).contains(&self.roughness)) {
-            return bad(
-                "roughness",
-                format!("{} is not within [0, 0.2]", self.roughness),
-            );
+            return bad("roughness", format!("{} is not within [0, 0.2]", self.roughness));
         }
         if !(self.grain.is_finite() && (0.0..=0.1).contains(&self.grain)) {
             return bad("grain", format!("{} is not within [0, 0.1]", self.grain));
@@ -205,10 +184,7 @@ impl GeneratorParams {
             return bad("bend", format!("{} is not within [0, 0.5]", self.bend));
         }
         if !(1..=64).contains(&self.subdivision) {
-            return bad(
-                "subdivision",
-                format!("{} is not within [1, 64]", self.subdivision),
-            );
+            return bad("subdivision", format!("{} is not within [1, 64]", self.subdivision));
         }
         if self.count > 1_000_000 {
             return bad("count", format!("{} is more than 1000000", self.count));
@@ -228,10 +204,7 @@ impl GeneratorParams {
 pub fn generate_stones(params: &GeneratorParams) -> Result<Vec<TriMesh>, GeneratorError> {
     params.validate()?;
     let sphere = geodesic_sphere(params.subdivision);
-    (0..params.count)
-        .into_par_iter()
-        .map(|k| generate_one(params, &sphere, k))
-        .collect()
+    (0..params.count).into_par_iter().map(|k| generate_one(params, &sphere, k)).collect()
 }
 
 fn generate_one(
@@ -284,19 +257,11 @@ fn unit_vector(rng: &mut ChaCha8Rng) -> Vector3<f64> {
 }
 
 fn uniform(rng: &mut ChaCha8Rng, (lo, hi): (f64, f64)) -> f64 {
-    if hi > lo {
-        rng.random_range(lo..=hi)
-    } else {
-        lo
-    }
+    if hi > lo { rng.random_range(lo..=hi) } else { lo }
 }
 
 fn uniform_count(rng: &mut ChaCha8Rng, (lo, hi): (usize, usize)) -> usize {
-    if hi > lo {
-        rng.random_range(lo..=hi)
-    } else {
-        lo
-    }
+    if hi > lo { rng.random_range(lo..=hi) } else { lo }
 }
 
 /// The stone before canonicalisation and sizing (longest half-axis about 1).
@@ -338,11 +303,7 @@ fn raw_stone(params: &GeneratorParams, sphere: &TriMesh, rng: &mut ChaCha8Rng) -
     let bend_y = rng.random_range(-1.0..=1.0) * params.bend * 0.5;
     let deform = |p: Vector3<f64>| {
         let x = p.x.clamp(-1.2, 1.2);
-        Vector3::new(
-            p.x,
-            p.y + bend_y * x * x,
-            p.z * (1.0 + taper * x / 1.2) + bend_z * x * x,
-        )
+        Vector3::new(p.x, p.y + bend_y * x * x, p.z * (1.0 + taper * x / 1.2) + bend_z * x * x)
     };
 
     let vertices = sphere
@@ -366,10 +327,7 @@ fn raw_stone(params: &GeneratorParams, sphere: &TriMesh, rng: &mut ChaCha8Rng) -
             Point3::from(deform(dir * (r * (1.0 + noise))))
         })
         .collect();
-    TriMesh {
-        vertices,
-        triangles: sphere.triangles.clone(),
-    }
+    TriMesh { vertices, triangles: sphere.triangles.clone() }
 }
 
 /// A smooth random field on the unit sphere: `amplitude · Σ aᵢ sin(fᵢ kᵢ·u + φᵢ) / Σ aᵢ`.
@@ -390,10 +348,7 @@ impl Waves {
             })
             .collect();
         let sum: f64 = waves.iter().map(|w| w.3).sum();
-        Waves {
-            waves,
-            scale: if sum > 0.0 { amplitude / sum } else { 0.0 },
-        }
+        Waves { waves, scale: if sum > 0.0 { amplitude / sum } else { 0.0 } }
     }
 
     fn at(&self, u: &Vector3<f64>) -> f64 {
@@ -465,11 +420,7 @@ fn geodesic_sphere(f: usize) -> TriMesh {
     for [a, b, c] in faces {
         // Grid point (i, j): weight i on b, j on c, the rest on a.
         let grid: Vec<Vec<u32>> = (0..=f)
-            .map(|i| {
-                (0..=f - i)
-                    .map(|j| vertex([(a, f - i - j), (b, i), (c, j)]))
-                    .collect()
-            })
+            .map(|i| (0..=f - i).map(|j| vertex([(a, f - i - j), (b, i), (c, j)])).collect())
             .collect();
         for i in 0..f {
             for j in 0..f - i {
@@ -480,10 +431,7 @@ fn geodesic_sphere(f: usize) -> TriMesh {
             }
         }
     }
-    TriMesh {
-        vertices,
-        triangles,
-    }
+    TriMesh { vertices, triangles }
 }
 
 #[cfg(test)]
@@ -492,11 +440,7 @@ mod tests {
     use crate::mesh::ClosedMesh;
 
     fn small(count: usize) -> GeneratorParams {
-        GeneratorParams {
-            count,
-            seed: 7,
-            ..GeneratorParams::default()
-        }
+        GeneratorParams { count, seed: 7, ..GeneratorParams::default() }
     }
 
     #[test]
@@ -520,14 +464,9 @@ mod tests {
             assert_eq!(mesh.triangles.len(), 980);
             let closed = ClosedMesh::new(mesh.clone()).unwrap();
             assert_eq!(closed.mesh(), mesh, "stone {k} needed fixing");
-            let stone = Stone::from_mesh(
-                StoneId(0),
-                String::new(),
-                Default::default(),
-                1.0,
-                mesh.clone(),
-            )
-            .unwrap();
+            let stone =
+                Stone::from_mesh(StoneId(0), String::new(), Default::default(), 1.0, mesh.clone())
+                    .unwrap();
             let d = stone.dimensions();
             assert!(
                 d.x >= params.min_size - 1e-9 && d.x <= params.max_size + 1e-9,
@@ -547,11 +486,7 @@ mod tests {
         assert_eq!(a, b);
         let c = generate_stones(&small(3)).unwrap();
         assert_eq!(&a[..3], &c[..]);
-        let other = generate_stones(&GeneratorParams {
-            seed: 8,
-            ..small(1)
-        })
-        .unwrap();
+        let other = generate_stones(&GeneratorParams { seed: 8, ..small(1) }).unwrap();
         assert_ne!(a[0], other[0]);
     }
 
@@ -569,22 +504,12 @@ mod tests {
             let x = stone.dimensions().x;
             assert!((0.1 - 1e-9..=0.12 + 1e-9).contains(&x), "{x}");
         }
-        let bad = GeneratorParams {
-            min_size: 0.3,
-            max_size: 0.2,
-            ..GeneratorParams::default()
-        };
+        let bad = GeneratorParams { min_size: 0.3, max_size: 0.2, ..GeneratorParams::default() };
         assert!(matches!(
             generate_stones(&bad),
-            Err(GeneratorError::InvalidParameter {
-                name: "max_size",
-                ..
-            })
+            Err(GeneratorError::InvalidParameter { name: "max_size", .. })
         ));
-        let bad = GeneratorParams {
-            flatness: (0.7, 0.2),
-            ..GeneratorParams::default()
-        };
+        let bad = GeneratorParams { flatness: (0.7, 0.2), ..GeneratorParams::default() };
         assert!(generate_stones(&bad).is_err());
     }
 }

@@ -27,14 +27,9 @@ use crate::mesh::TriMesh;
 /// A [`StoneLoadError`] naming `path`: unreadable file, unsupported extension, or malformed
 /// content (OBJ errors give the line number).
 pub fn read_mesh(path: &Path) -> Result<TriMesh, StoneLoadError> {
-    let fail = |problem| StoneLoadError {
-        path: path.to_path_buf(),
-        problem,
-    };
-    let extension = path
-        .extension()
-        .map(|e| e.to_string_lossy().to_ascii_lowercase())
-        .unwrap_or_default();
+    let fail = |problem| StoneLoadError { path: path.to_path_buf(), problem };
+    let extension =
+        path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
     let parse = match extension.as_str() {
         "ply" => parse_ply,
         "obj" => parse_obj,
@@ -106,10 +101,8 @@ fn parse_ply(bytes: &[u8]) -> Result<TriMesh, LoadProblem> {
     let ply = Parser::<PlyElement>::new()
         .read_ply(&mut reader)
         .map_err(|e| bad(one_line(&e.to_string())))?;
-    let vertex_elems = ply
-        .payload
-        .get("vertex")
-        .ok_or_else(|| bad("no `vertex` element".to_string()))?;
+    let vertex_elems =
+        ply.payload.get("vertex").ok_or_else(|| bad("no `vertex` element".to_string()))?;
     let mut vertices = Vec::with_capacity(vertex_elems.len());
     for (i, v) in vertex_elems.iter().enumerate() {
         match v.xyz {
@@ -136,10 +129,7 @@ fn parse_ply(bytes: &[u8]) -> Result<TriMesh, LoadProblem> {
                 .map_err(|n| bad(format!("face {i} has only {n} corners")))?;
         }
     }
-    Ok(TriMesh {
-        vertices,
-        triangles,
-    })
+    Ok(TriMesh { vertices, triangles })
 }
 
 /// Splits a polygon into a triangle fan; `Err(n)` for fewer than three corners.
@@ -155,11 +145,7 @@ fn fan(corners: &[u32], triangles: &mut Vec<[u32; 3]>) -> Result<(), usize> {
 
 /// Folds a multi-line message (ply-rs writes some) onto one line.
 fn one_line(s: &str) -> String {
-    s.lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .collect::<Vec<_>>()
-        .join("; ")
+    s.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join("; ")
 }
 
 fn parse_obj(bytes: &[u8]) -> Result<TriMesh, LoadProblem> {
@@ -171,10 +157,7 @@ fn parse_obj(bytes: &[u8]) -> Result<TriMesh, LoadProblem> {
     let mut corners = Vec::new();
     for (n, raw) in bytes.split(|&b| b == b'\n').enumerate() {
         let line_no = n + 1;
-        let err = |message: String| LoadProblem::Obj {
-            line: line_no,
-            message,
-        };
+        let err = |message: String| LoadProblem::Obj { line: line_no, message };
         let text = std::str::from_utf8(raw).map_err(|_| err("not UTF-8 text".to_string()))?;
         let text = text.split('#').next().unwrap_or("");
         let mut tokens = text.split_whitespace();
@@ -195,9 +178,8 @@ fn parse_obj(bytes: &[u8]) -> Result<TriMesh, LoadProblem> {
                 corners.clear();
                 for tok in tokens {
                     let first = tok.split('/').next().unwrap_or("");
-                    let index: i64 = first
-                        .parse()
-                        .map_err(|_| err(format!("invalid face corner {tok:?}")))?;
+                    let index: i64 =
+                        first.parse().map_err(|_| err(format!("invalid face corner {tok:?}")))?;
                     let resolved = match index {
                         0 => return Err(err("face index 0 (OBJ indices start at 1)".to_string())),
                         i if i > 0 => i - 1,
@@ -232,10 +214,7 @@ fn parse_obj(bytes: &[u8]) -> Result<TriMesh, LoadProblem> {
             ),
         });
     }
-    Ok(TriMesh {
-        vertices,
-        triangles,
-    })
+    Ok(TriMesh { vertices, triangles })
 }
 
 /// Writes `mesh` as a binary little-endian PLY file: `double` x, y, z per vertex and a
@@ -287,11 +266,8 @@ pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> io::Result<()> {
             format!("{} is not a file path", path.display()),
         )
     })?;
-    let tmp = path.with_file_name(format!(
-        ".{}.tmp-{}",
-        file_name.to_string_lossy(),
-        std::process::id()
-    ));
+    let tmp =
+        path.with_file_name(format!(".{}.tmp-{}", file_name.to_string_lossy(), std::process::id()));
     let result = (|| {
         let mut f = fs::File::create(&tmp)?;
         f.write_all(bytes)?;
@@ -404,10 +380,7 @@ end_header\n"
             (&b"\x00\x01garbage\xff\xfe"[..], "garbage"),
             (b"", "empty"),
             (&ASCII_CUBE.as_bytes()[..ASCII_CUBE.len() - 30], "truncated"),
-            (
-                ASCII_CUBE.replace("1 1 1 1\n", "1 x 1 1\n").as_bytes(),
-                "bad number",
-            ),
+            (ASCII_CUBE.replace("1 1 1 1\n", "1 x 1 1\n").as_bytes(), "bad number"),
         ] {
             fs::write(&path, content).unwrap();
             let err = read_mesh(&path).unwrap_err();
@@ -425,10 +398,7 @@ end_header\n"
         // Negative index.
         fs::write(&path, ASCII_CUBE.replace("4 1 3 7 5", "4 1 3 -7 5")).unwrap();
         let err = read_mesh(&path).unwrap_err().to_string();
-        assert!(
-            err.contains("face 5 has an invalid vertex index -7"),
-            "{err}"
-        );
+        assert!(err.contains("face 5 has an invalid vertex index -7"), "{err}");
     }
 
     #[test]
@@ -438,17 +408,11 @@ vt 0 0\ns off\nf 1/1 3/1 2/1\nf 1//1 2//1 4//1\nf -4/1/1 -1/1/1 -2/1/1\nf 2 3 4\
         let dir = tmp();
         let path = dir.path().join("t.obj");
         fs::write(&path, obj).unwrap();
-        assert_eq!(
-            read_mesh(&path).unwrap(),
-            crate::mesh::fixtures::tetrahedron(1.0)
-        );
+        assert_eq!(read_mesh(&path).unwrap(), crate::mesh::fixtures::tetrahedron(1.0));
         // Quads are fanned.
         let quad = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n";
         fs::write(&path, quad).unwrap();
-        assert_eq!(
-            read_mesh(&path).unwrap().triangles,
-            vec![[0, 1, 2], [0, 2, 3]]
-        );
+        assert_eq!(read_mesh(&path).unwrap().triangles, vec![[0, 1, 2], [0, 2, 3]]);
     }
 
     #[test]
@@ -462,11 +426,7 @@ vt 0 0\ns off\nf 1/1 3/1 2/1\nf 1//1 2//1 4//1\nf -4/1/1 -1/1/1 -2/1/1\nf 2 3 4\
             ("v 0 0 0\nf 1 2 x\n", 2, "invalid face corner"),
             ("v 0 0 0\nf 1 0 1\n", 2, "index 0"),
             ("v 0 0 0\nf 1 -3 1\n", 2, "before the first vertex"),
-            (
-                "v 0 0 0\nf 1 2 3\nf 1 9 2\nv 1 1 1\n",
-                3,
-                "beyond the last vertex",
-            ),
+            ("v 0 0 0\nf 1 2 3\nf 1 9 2\nv 1 1 1\n", 3, "beyond the last vertex"),
             ("v 0 0 0\n\u{0}\u{ff}\u{fe}\n", 2, "UTF-8"),
         ] {
             let mut bytes = content.as_bytes().to_vec();

@@ -37,11 +37,7 @@ impl LoadedStock {
         let count = self.rejected.len();
         match self.rejected.into_iter().next() {
             None => Ok(self.stones),
-            Some(first) => Err(StockError::Rejected {
-                count,
-                total,
-                first: Box::new(first),
-            }),
+            Some(first) => Err(StockError::Rejected { count, total, first: Box::new(first) }),
         }
     }
 
@@ -67,15 +63,11 @@ impl LoadedStock {
 /// [`StockError::Rejected`] when not a single file loads.
 pub fn load_stock(source: &StockSource) -> Result<LoadedStock, StockError> {
     if !(source.scale.is_finite() && source.scale > 0.0) {
-        return Err(StockError::InvalidScale {
-            scale: source.scale,
-        });
+        return Err(StockError::InvalidScale { scale: source.scale });
     }
     let files = stock_files(&source.pattern)?;
-    let results: Vec<Result<Stone, StoneLoadError>> = files
-        .par_iter()
-        .map(|path| load_one(path, source.scale))
-        .collect();
+    let results: Vec<Result<Stone, StoneLoadError>> =
+        files.par_iter().map(|path| load_one(path, source.scale)).collect();
     let total = results.len();
     let mut stones = Vec::with_capacity(total);
     let mut rejected = Vec::new();
@@ -92,32 +84,18 @@ pub fn load_stock(source: &StockSource) -> Result<LoadedStock, StockError> {
         let count = rejected.len();
         let mut rejected = rejected.into_iter();
         if let Some(first) = rejected.next() {
-            return Err(StockError::Rejected {
-                count,
-                total,
-                first: Box::new(first),
-            });
+            return Err(StockError::Rejected { count, total, first: Box::new(first) });
         }
-        return Ok(LoadedStock {
-            stones,
-            rejected: Vec::new(),
-        });
+        return Ok(LoadedStock { stones, rejected: Vec::new() });
     }
     Ok(LoadedStock { stones, rejected })
 }
 
 fn load_one(path: &Path, scale: f64) -> Result<Stone, StoneLoadError> {
     let mesh = read_mesh(path)?;
-    let name = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    Stone::from_mesh(StoneId(0), name, path.to_path_buf(), scale, mesh).map_err(|e| {
-        StoneLoadError {
-            path: path.to_path_buf(),
-            problem: LoadProblem::Stone(e),
-        }
-    })
+    let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    Stone::from_mesh(StoneId(0), name, path.to_path_buf(), scale, mesh)
+        .map_err(|e| StoneLoadError { path: path.to_path_buf(), problem: LoadProblem::Stone(e) })
 }
 
 fn is_mesh_file(path: &Path) -> bool {
@@ -131,16 +109,12 @@ fn is_mesh_file(path: &Path) -> bool {
 fn stock_files(pattern: &str) -> Result<Vec<PathBuf>, StockError> {
     let path = Path::new(pattern);
     let mut files = if path.is_dir() {
-        let entries = std::fs::read_dir(path).map_err(|source| StockError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let entries = std::fs::read_dir(path)
+            .map_err(|source| StockError::Io { path: path.to_path_buf(), source })?;
         let mut files = Vec::new();
         for entry in entries {
-            let entry = entry.map_err(|source| StockError::Io {
-                path: path.to_path_buf(),
-                source,
-            })?;
+            let entry =
+                entry.map_err(|source| StockError::Io { path: path.to_path_buf(), source })?;
             let p = entry.path();
             if p.is_file() && is_mesh_file(&p) {
                 files.push(p);
@@ -154,10 +128,8 @@ fn stock_files(pattern: &str) -> Result<Vec<PathBuf>, StockError> {
         })?;
         let mut files = Vec::new();
         for entry in paths {
-            let p = entry.map_err(|e| StockError::Io {
-                path: e.path().to_path_buf(),
-                source: e.into(),
-            })?;
+            let p = entry
+                .map_err(|e| StockError::Io { path: e.path().to_path_buf(), source: e.into() })?;
             if p.is_file() {
                 files.push(p);
             }
@@ -166,14 +138,10 @@ fn stock_files(pattern: &str) -> Result<Vec<PathBuf>, StockError> {
     } else if path.is_file() {
         vec![path.to_path_buf()]
     } else {
-        return Err(StockError::NotFound {
-            path: path.to_path_buf(),
-        });
+        return Err(StockError::NotFound { path: path.to_path_buf() });
     };
     if files.is_empty() {
-        return Err(StockError::NoMatch {
-            pattern: pattern.to_string(),
-        });
+        return Err(StockError::NoMatch { pattern: pattern.to_string() });
     }
     files.sort();
     Ok(files)
@@ -199,11 +167,9 @@ mod tests {
     #[test]
     fn loads_all_limestones() {
         let dir = limestone_dir();
-        let stock = load_stock(&StockSource {
-            pattern: dir.to_string_lossy().into_owned(),
-            scale: 0.01,
-        })
-        .unwrap();
+        let stock =
+            load_stock(&StockSource { pattern: dir.to_string_lossy().into_owned(), scale: 0.01 })
+                .unwrap();
         assert!(stock.rejected.is_empty(), "{:?}", stock.rejected);
         assert_eq!(stock.stones.len(), 132);
         let volume = stock.total_volume();
@@ -226,11 +192,9 @@ mod tests {
         let median = 0.5 * (largest[65] + largest[66]);
         assert!((median - 0.173).abs() < 0.01, "median {median}");
         // The glob form finds the same files.
-        let glob = load_stock(&StockSource {
-            pattern: format!("{}/*.obj", dir.display()),
-            scale: 0.01,
-        })
-        .unwrap();
+        let glob =
+            load_stock(&StockSource { pattern: format!("{}/*.obj", dir.display()), scale: 0.01 })
+                .unwrap();
         assert_eq!(glob.stones.len(), 132);
         assert_eq!(glob.stones[7].source, stock.stones[7].source);
         assert_eq!(glob.stones[7].mesh, stock.stones[7].mesh);
@@ -239,20 +203,13 @@ mod tests {
     #[test]
     fn partial_failure_is_reported() {
         let dir = tempfile::tempdir().unwrap();
-        write_ply_binary(
-            &dir.path().join("b.ply"),
-            &box_mesh([0.0; 3], [1.0, 2.0, 3.0]),
-        )
-        .unwrap();
+        write_ply_binary(&dir.path().join("b.ply"), &box_mesh([0.0; 3], [1.0, 2.0, 3.0])).unwrap();
         let mut open = box_mesh([0.0; 3], [1.0; 3]);
         open.triangles.pop();
         write_ply_binary(&dir.path().join("a.ply"), &open).unwrap();
         std::fs::write(dir.path().join("c.obj"), "v 0 0 0\nf 1 2\n").unwrap();
         std::fs::write(dir.path().join("notes.txt"), "ignored").unwrap();
-        let source = StockSource {
-            pattern: dir.path().to_string_lossy().into_owned(),
-            scale: 0.5,
-        };
+        let source = StockSource { pattern: dir.path().to_string_lossy().into_owned(), scale: 0.5 };
         let stock = load_stock(&source).unwrap();
         assert_eq!(stock.stones.len(), 1);
         assert_eq!(stock.stones[0].id, StoneId(0));
@@ -262,25 +219,17 @@ mod tests {
         assert_eq!(messages.len(), 2);
         assert_eq!(
             messages[0],
-            format!(
-                "{}: not closed (3 open edges)",
-                dir.path().join("a.ply").display()
-            )
+            format!("{}: not closed (3 open edges)", dir.path().join("a.ply").display())
         );
         assert!(messages[1].ends_with("c.obj: malformed OBJ, line 2: face has only 2 corners"));
         let err = stock.into_strict().unwrap_err();
-        assert!(
-            err.to_string().starts_with("2 of 3 stone files failed"),
-            "{err}"
-        );
+        assert!(err.to_string().starts_with("2 of 3 stone files failed"), "{err}");
     }
 
     #[test]
     fn generated_stones_load_unchanged() {
-        let params = crate::stock::GeneratorParams {
-            count: 3,
-            ..crate::stock::GeneratorParams::default()
-        };
+        let params =
+            crate::stock::GeneratorParams { count: 3, ..crate::stock::GeneratorParams::default() };
         let meshes = crate::stock::generate_stones(&params).unwrap();
         let dir = tempfile::tempdir().unwrap();
         for (k, m) in meshes.iter().enumerate() {
@@ -306,13 +255,11 @@ mod tests {
     #[test]
     fn committed_stock_matches_the_generator() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/stones");
-        let stones = load_stock(&StockSource {
-            pattern: dir.to_string_lossy().into_owned(),
-            scale: 1.0,
-        })
-        .unwrap()
-        .into_strict()
-        .unwrap();
+        let stones =
+            load_stock(&StockSource { pattern: dir.to_string_lossy().into_owned(), scale: 1.0 })
+                .unwrap()
+                .into_strict()
+                .unwrap();
         let params = crate::stock::GeneratorParams::default();
         assert_eq!(stones.len(), params.count);
         // Regenerating gives the committed files (README.md there gives the command).
@@ -332,14 +279,8 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let src = |pattern: String, scale| StockSource { pattern, scale };
         let d = dir.path().to_string_lossy().into_owned();
-        assert!(matches!(
-            load_stock(&src(d.clone(), 1.0)),
-            Err(StockError::NoMatch { .. })
-        ));
-        assert!(matches!(
-            load_stock(&src(d.clone(), 0.0)),
-            Err(StockError::InvalidScale { .. })
-        ));
+        assert!(matches!(load_stock(&src(d.clone(), 1.0)), Err(StockError::NoMatch { .. })));
+        assert!(matches!(load_stock(&src(d.clone(), 0.0)), Err(StockError::InvalidScale { .. })));
         assert!(matches!(
             load_stock(&src(format!("{d}/missing"), 1.0)),
             Err(StockError::NotFound { .. })
@@ -354,20 +295,7 @@ mod tests {
         ));
         std::fs::write(dir.path().join("x.obj"), "garbage\n").unwrap();
         let err = load_stock(&src(d, 1.0)).unwrap_err();
-        assert!(
-            matches!(
-                err,
-                StockError::Rejected {
-                    count: 1,
-                    total: 1,
-                    ..
-                }
-            ),
-            "{err}"
-        );
-        assert!(
-            err.to_string().contains("x.obj: mesh has no faces"),
-            "{err}"
-        );
+        assert!(matches!(err, StockError::Rejected { count: 1, total: 1, .. }), "{err}");
+        assert!(err.to_string().contains("x.obj: mesh has no faces"), "{err}");
     }
 }

@@ -88,18 +88,15 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
     positive("structure.base_thickness", params.base_thickness)?;
     positive("structure.crown_height", params.crown_height)?;
     positive("structure.depth", params.depth)?;
-    if let ArchProfile::Triangle { base_angle_deg } = params.profile {
-        if !(base_angle_deg > 0.0 && base_angle_deg < 90.0) {
-            return Err(PlanError::InvalidParameter {
-                name: "structure.base_angle_deg",
-                reason: format!("must lie strictly between 0 and 90 degrees, got {base_angle_deg}"),
-            });
-        }
+    if let ArchProfile::Triangle { base_angle_deg } = params.profile
+        && !(base_angle_deg > 0.0 && base_angle_deg < 90.0)
+    {
+        return Err(PlanError::InvalidParameter {
+            name: "structure.base_angle_deg",
+            reason: format!("must lie strictly between 0 and 90 degrees, got {base_angle_deg}"),
+        });
     }
-    let min_side = params
-        .base_thickness
-        .min(params.depth)
-        .min(params.crown_height);
+    let min_side = params.base_thickness.min(params.depth).min(params.crown_height);
     if voxel_size * 2.0 > min_side {
         return Err(PlanError::InvalidParameter {
             name: "planner.voxel_size",
@@ -129,11 +126,7 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
                     c.x.abs() > half_outer || c.y < 0.0 || c.y > params.depth || c.z > top;
                 if c.z < 0.0 && c.x.abs() > half {
                     ground.set([i, j, k], true);
-                    if c.x < 0.0 {
-                        left.set([i, j, k], true)
-                    } else {
-                        right.set([i, j, k], true)
-                    }
+                    if c.x < 0.0 { left.set([i, j, k], true) } else { right.set([i, j, k], true) }
                 } else if outside {
                     boundary.set([i, j, k], true);
                 }
@@ -149,10 +142,8 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
     rasterize_solid(&mut boundary, &inner);
     let mut guide = BitGrid::new(spec);
     rasterize_surface(&mut guide, &inner);
-    let below_ground: Vec<[usize; 3]> = guide
-        .iter_ones()
-        .filter(|&v| spec.center(v).z < 0.0)
-        .collect();
+    let below_ground: Vec<[usize; 3]> =
+        guide.iter_ones().filter(|&v| spec.center(v).z < 0.0).collect();
     for v in below_ground {
         guide.set(v, false);
     }
@@ -177,10 +168,7 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
     Ok(Structure {
         kind: "arch",
         space: DesignSpace::new(ground, boundary, guide),
-        ground: Ground {
-            plane_z: None,
-            meshes: ground_meshes,
-        },
+        ground: Ground { plane_z: None, meshes: ground_meshes },
         layers: Vec::new(),
         slice_area,
         base_z: 0.0,

@@ -103,14 +103,8 @@ pub fn custom(params: &CustomParams, voxel_size: f64) -> Result<Structure, PlanE
         })
         .collect();
     let physics_ground = match &params.ground {
-        Some(mesh) => Ground {
-            plane_z: None,
-            meshes: vec![mesh.clone()],
-        },
-        None => Ground {
-            plane_z: Some(lo.z),
-            meshes: Vec::new(),
-        },
+        Some(mesh) => Ground { plane_z: None, meshes: vec![mesh.clone()] },
+        None => Ground { plane_z: Some(lo.z), meshes: Vec::new() },
     };
     let layers = match params.layer_height {
         Some(step) => {

@@ -314,25 +314,16 @@ pub fn plan_dome(
     if stones.is_empty() {
         return Err(PlanError::EmptyStock);
     }
-    if let Some((i, s)) = stones
-        .iter()
-        .enumerate()
-        .find(|(i, s)| s.id != StoneId(*i as u32))
-    {
+    if let Some((i, s)) = stones.iter().enumerate().find(|(i, s)| s.id != StoneId(*i as u32)) {
         return Err(PlanError::InvalidParameter {
             name: "stones",
-            reason: format!(
-                "stone {i} has id {}; ids must equal the stock order",
-                s.id.0
-            ),
+            reason: format!("stone {i} has id {}; ids must equal the stock order", s.id.0),
         });
     }
     let geo = Geometry::new(params);
     let tau = params.voxel_size;
     let n_rings_total = geo.ring_count(params.segment_height, tau);
-    let n_rings = params
-        .max_rings
-        .map_or(n_rings_total, |m| m.min(n_rings_total));
+    let n_rings = params.max_rings.map_or(n_rings_total, |m| m.min(n_rings_total));
     let ring_s = |ring: usize| {
         let s0 = ring as f64 * params.segment_height;
         let s1 = if ring + 1 == n_rings_total {
@@ -373,27 +364,17 @@ pub fn plan_dome(
     let mut stop = StopReason::Complete;
     'rings: for ring in 0..n_rings {
         let [s0, s1] = ring_s(ring);
-        let s_hi = if ring + 1 == n_rings {
-            s1
-        } else {
-            (s1 + params.extension).min(geo.s_max)
-        };
+        let s_hi = if ring + 1 == n_rings { s1 } else { (s1 + params.extension).min(geo.s_max) };
         let ext_s = [s0 - params.extension, s_hi];
         let r_mid = geo.mid_radius((s0 + s1) / 2.0);
         let n_parts = ((r_mid * FRAC_PI_2 / params.segment_width).round() as usize).max(1);
         let delta = FRAC_PI_2 / n_parts as f64;
-        let phi_ext = if r_mid > 1e-9 {
-            (params.extension / r_mid).min(FRAC_PI_2)
-        } else {
-            FRAC_PI_2
-        };
+        let phi_ext =
+            if r_mid > 1e-9 { (params.extension / r_mid).min(FRAC_PI_2) } else { FRAC_PI_2 };
         let envelope_now = geo.envelope(s1);
         let mut plans = Vec::new();
         for m in (0..n_parts - 1).rev() {
-            let phi = [
-                delta / 2.0 + m as f64 * delta,
-                delta / 2.0 + (m + 1) as f64 * delta,
-            ];
+            let phi = [delta / 2.0 + m as f64 * delta, delta / 2.0 + (m + 1) as f64 * delta];
             plans.push(SegmentPlan {
                 ring,
                 index: plans.len(),
@@ -401,14 +382,8 @@ pub fn plan_dome(
                 s: [s0, s1],
                 ext_s,
                 phi,
-                allowed_phi: [
-                    (phi[0] - phi_ext).max(0.0),
-                    (phi[1] + phi_ext).min(FRAC_PI_2),
-                ],
-                grid_phi: [
-                    (phi[0] - phi_ext).max(0.0),
-                    (phi[1] + phi_ext).min(FRAC_PI_2),
-                ],
+                allowed_phi: [(phi[0] - phi_ext).max(0.0), (phi[1] + phi_ext).min(FRAC_PI_2)],
+                grid_phi: [(phi[0] - phi_ext).max(0.0), (phi[1] + phi_ext).min(FRAC_PI_2)],
             });
         }
         for plane in [MirrorPlane::Phi0, MirrorPlane::Phi90] {
@@ -459,11 +434,8 @@ pub fn plan_dome(
     }
     let rings = run.segments.last().map_or(0, |s| s.ring + 1);
     let envelope_volume = geo.envelope(envelope_top);
-    let filling_ratio = if envelope_volume > 0.0 {
-        run.stone_volume / envelope_volume
-    } else {
-        0.0
-    };
+    let filling_ratio =
+        if envelope_volume > 0.0 { run.stone_volume / envelope_volume } else { 0.0 };
     let summary = PlanSummary {
         n_drawn: run.step_seconds.len(),
         n_placed: run.placed.len(),
@@ -480,10 +452,7 @@ pub fn plan_dome(
         closed: None,
     };
     Ok(DomeLayout {
-        layout: Layout {
-            placed: run.placed,
-            summary,
-        },
+        layout: Layout { placed: run.placed, summary },
         segments: run.segments,
         mirrored: run.mirrored,
         rings,
@@ -507,18 +476,8 @@ pub fn mirror_stone(
     plane: MirrorPlane,
     id: StoneId,
 ) -> Result<(Stone, Isometry3<f64>), PlanError> {
-    let vertices = stone
-        .mesh
-        .vertices()
-        .iter()
-        .map(|v| plane.reflect(&(stone_pose * v)))
-        .collect();
-    let triangles = stone
-        .mesh
-        .triangles()
-        .iter()
-        .map(|&[a, b, c]| [a, c, b])
-        .collect();
+    let vertices = stone.mesh.vertices().iter().map(|v| plane.reflect(&(stone_pose * v))).collect();
+    let triangles = stone.mesh.triangles().iter().map(|&[a, b, c]| [a, c, b]).collect();
     let name = format!(
         "{}_mirror_{}",
         stone.name,
@@ -528,20 +487,11 @@ pub fn mirror_stone(
         }
     );
     let source: PathBuf = stone.source.clone();
-    let mirrored = Stone::from_mesh(
-        id,
-        name,
-        source,
-        1.0,
-        TriMesh {
-            vertices,
-            triangles,
-        },
-    )
-    .map_err(|err| PlanError::InvalidParameter {
-        name: "stones",
-        reason: format!("cannot mirror stone {}: {err}", stone.id.0),
-    })?;
+    let mirrored = Stone::from_mesh(id, name, source, 1.0, TriMesh { vertices, triangles })
+        .map_err(|err| PlanError::InvalidParameter {
+            name: "stones",
+            reason: format!("cannot mirror stone {}: {err}", stone.id.0),
+        })?;
     let pose = mirrored.canonical_from_file.inverse();
     Ok((mirrored, pose))
 }
@@ -590,10 +540,7 @@ impl Geometry {
         if u <= 0.0 {
             (self.rho_mid * z.atan2(r), r.hypot(z) - self.rho_mid)
         } else {
-            (
-                self.rho_mid * self.e + u,
-                r * self.cos_e + z * self.sin_e - self.rho_mid,
-            )
+            (self.rho_mid * self.e + u, r * self.cos_e + z * self.sin_e - self.rho_mid)
         }
     }
 
@@ -606,10 +553,7 @@ impl Geometry {
             (rho * theta.cos(), rho * theta.sin())
         } else {
             let u = (s - s_break).min(rho * self.cos_e / self.sin_e);
-            (
-                (rho * self.cos_e - u * self.sin_e).max(0.0),
-                rho * self.sin_e + u * self.cos_e,
-            )
+            ((rho * self.cos_e - u * self.sin_e).max(0.0), rho * self.sin_e + u * self.cos_e)
         }
     }
 
@@ -743,12 +687,7 @@ impl Run<'_> {
                 let id = StoneId((self.stones.len() + self.mirrored.len()) as u32);
                 let (mirror, pose) = mirror_stone(stone, &record.pose, plane, id)?;
                 self.mirrored_boxes.push(world_aabb(&mirror, &pose));
-                self.mirrored.push(MirroredStone {
-                    source,
-                    plane,
-                    stone: mirror,
-                    pose,
-                });
+                self.mirrored.push(MirroredStone { source, plane, stone: mirror, pose });
             }
             self.n_mirrored_sources += 1;
         }
@@ -762,9 +701,8 @@ impl Run<'_> {
         let s_lo = plan.ext_s[0].max(0.0);
         let s_hi = plan.ext_s[1].min(geo.s_max);
         let n = 32;
-        let mut ss: Vec<f64> = (0..=n)
-            .map(|a| s_lo + (s_hi - s_lo) * a as f64 / n as f64)
-            .collect();
+        let mut ss: Vec<f64> =
+            (0..=n).map(|a| s_lo + (s_hi - s_lo) * a as f64 / n as f64).collect();
         ss.push((geo.rho_mid * geo.e).clamp(s_lo, s_hi));
         let mut phis: Vec<f64> = (0..=n)
             .map(|a| plan.grid_phi[0] + (plan.grid_phi[1] - plan.grid_phi[0]) * a as f64 / n as f64)
@@ -790,11 +728,8 @@ impl Run<'_> {
         let cell_hi = |x: f64| (x / tau).ceil() as i64 + 2;
         let lo_idx = [cell_lo(lo.x), cell_lo(lo.y), cell_lo(lo.z).max(-2)];
         let hi_idx = [cell_hi(hi.x), cell_hi(hi.y), cell_hi(hi.z)];
-        let origin = Point3::new(
-            lo_idx[0] as f64 * tau,
-            lo_idx[1] as f64 * tau,
-            lo_idx[2] as f64 * tau,
-        );
+        let origin =
+            Point3::new(lo_idx[0] as f64 * tau, lo_idx[1] as f64 * tau, lo_idx[2] as f64 * tau);
         let dims = [0, 1, 2].map(|a| (hi_idx[a] - lo_idx[a]).max(1) as usize);
         Ok(GridSpec::new(origin, tau, dims)?)
     }
@@ -844,11 +779,7 @@ impl Run<'_> {
         let mut guide = BitGrid::new(spec);
         rasterize_surface(
             &mut guide,
-            &SphereCone {
-                rho: geo.rho_in,
-                sin_e: geo.sin_e,
-                cos_e: geo.cos_e,
-            },
+            &SphereCone { rho: geo.rho_in, sin_e: geo.sin_e, cos_e: geo.cos_e },
         );
         let outside: Vec<[usize; 3]> = guide
             .iter_ones()
@@ -877,10 +808,7 @@ impl Run<'_> {
         }
         for (mirror, bounds) in self.mirrored.iter().zip(&self.mirrored_boxes) {
             if boxes_meet(bounds, &lo_m, &hi_m) {
-                neighbours.push(PlacedStone {
-                    stone: &mirror.stone,
-                    pose: mirror.pose,
-                });
+                neighbours.push(PlacedStone { stone: &mirror.stone, pose: mirror.pose });
             }
         }
         for n in &neighbours {
@@ -942,10 +870,7 @@ impl Run<'_> {
         let structure = Structure {
             kind: "dome",
             space: DesignSpace::new(ground, boundary, guide),
-            ground: Ground {
-                plane_z: Some(0.0),
-                meshes: Vec::new(),
-            },
+            ground: Ground { plane_z: Some(0.0), meshes: Vec::new() },
             layers: Vec::new(),
             slice_area: region_count.iter().map(|&n| n as f64 * tau * tau).collect(),
             base_z,
@@ -956,10 +881,8 @@ impl Run<'_> {
         seg_config.seed = report.seed;
         seg_config.max_consecutive_failures = self.params.segment_patience;
         seg_config.layer_patience = self.params.segment_patience;
-        seg_config.max_stones = self
-            .config
-            .max_stones
-            .map(|max| max.saturating_sub(self.placed.len()));
+        seg_config.max_stones =
+            self.config.max_stones.map(|max| max.saturating_sub(self.placed.len()));
         let mut wrapped = SegmentObserver {
             inner: observer,
             stones: self.stones,
@@ -1021,11 +944,7 @@ impl PlanObserver for SegmentObserver<'_> {
         event.step += self.step_offset;
         event.n_placed += self.placed_offset;
         event.layer = self.ring;
-        event.density = if self.envelope > 0.0 {
-            self.stone_volume / self.envelope
-        } else {
-            0.0
-        };
+        event.density = if self.envelope > 0.0 { self.stone_volume / self.envelope } else { 0.0 };
         self.inner.on_step(&event);
     }
 

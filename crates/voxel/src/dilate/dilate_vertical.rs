@@ -11,15 +11,14 @@ pub fn dilate_vertical(bits: &BitGrid) -> BitGrid {
     let wpc = bits.words_per_column();
     let last_mask = bits.word_mask(wpc - 1);
     let src = bits.words();
-    out.words_mut()
-        .par_chunks_mut(wpc * 64)
-        .zip(src.par_chunks(wpc * 64))
-        .for_each(|(dst, src)| {
+    out.words_mut().par_chunks_mut(wpc * 64).zip(src.par_chunks(wpc * 64)).for_each(
+        |(dst, src)| {
             for (d, s) in dst.chunks_exact_mut(wpc).zip(src.chunks_exact(wpc)) {
                 dilate_column(s, d);
                 d[wpc - 1] &= last_mask;
             }
-        });
+        },
+    );
     out
 }
 
@@ -49,10 +48,8 @@ mod tests {
         }
         g.set([1, 0, 5], true);
         let d = dilate_vertical(&g);
-        let mut expect: Vec<[usize; 3]> = [0, 1, 9, 10, 11, 62, 63, 64, 65, 128, 129]
-            .iter()
-            .map(|&k| [0, 0, k])
-            .collect();
+        let mut expect: Vec<[usize; 3]> =
+            [0, 1, 9, 10, 11, 62, 63, 64, 65, 128, 129].iter().map(|&k| [0, 0, k]).collect();
         expect.extend([[1, 0, 4], [1, 0, 5], [1, 0, 6]]);
         assert_eq!(d.iter_ones().collect::<Vec<_>>(), expect);
         // nz = 64 exactly: no bit leaks past the top.

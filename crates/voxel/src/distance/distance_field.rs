@@ -94,11 +94,8 @@ pub fn distance_field(bits: &BitGrid) -> FieldGrid {
         for (j, slab) in slabs.iter().enumerate() {
             for k in 0..nz {
                 let q = slab[i * nz + k];
-                p[j * nz + k] = if q == NONE {
-                    f32::INFINITY
-                } else {
-                    (tau * (q as f64).sqrt()) as f32
-                };
+                p[j * nz + k] =
+                    if q == NONE { f32::INFINITY } else { (tau * (q as f64).sqrt()) as f32 };
             }
         }
     });
@@ -116,22 +113,13 @@ struct Scratch {
 
 impl Scratch {
     fn new(n: usize, wide: bool) -> Self {
-        Self {
-            f: vec![0; n],
-            out: vec![0; n],
-            v: vec![0; n],
-            wide,
-        }
+        Self { f: vec![0; n], out: vec![0; n], v: vec![0; n], wide }
     }
 
     /// `out[q] = min_p (q − p)² + f[p]` over the first `n` entries (sites with `f = NONE` are
     /// skipped; `out = NONE` when there is none).
     fn envelope(&mut self, n: usize) {
-        if self.wide {
-            self.envelope_with::<true>(n)
-        } else {
-            self.envelope_with::<false>(n)
-        }
+        if self.wide { self.envelope_with::<true>(n) } else { self.envelope_with::<false>(n) }
     }
 
     fn envelope_with<const WIDE: bool>(&mut self, n: usize) {

@@ -17,11 +17,7 @@ impl BitGrid {
     /// An all-zero grid.
     pub fn new(spec: GridSpec) -> Self {
         let wpc = spec.dims[2].div_ceil(64);
-        Self {
-            spec,
-            wpc,
-            words: vec![0; spec.dims[0] * spec.dims[1] * wpc],
-        }
+        Self { spec, wpc, words: vec![0; spec.dims[0] * spec.dims[1] * wpc] }
     }
 
     /// The grid's geometry.
@@ -92,11 +88,7 @@ impl BitGrid {
     pub(crate) fn word_mask(&self, w: usize) -> u64 {
         let nz = self.spec.dims[2];
         let bits = nz - w * 64;
-        if bits >= 64 {
-            u64::MAX
-        } else {
-            (1u64 << bits) - 1
-        }
+        if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 }
     }
 
     /// Number of set voxels.
@@ -106,10 +98,7 @@ impl BitGrid {
 
     /// `self |= other`. Panics if the specs differ.
     pub fn or_assign(&mut self, other: &BitGrid) {
-        assert_eq!(
-            self.spec, other.spec,
-            "BitGrid::or_assign needs equal specs"
-        );
+        assert_eq!(self.spec, other.spec, "BitGrid::or_assign needs equal specs");
         for (a, b) in self.words.iter_mut().zip(&other.words) {
             *a |= *b;
         }
@@ -124,16 +113,12 @@ impl BitGrid {
     pub fn iter_ones(&self) -> impl Iterator<Item = [usize; 3]> + '_ {
         let ny = self.spec.dims[1];
         let wpc = self.wpc;
-        self.words
-            .iter()
-            .enumerate()
-            .filter(|(_, w)| **w != 0)
-            .flat_map(move |(n, &w)| {
-                let col = n / wpc;
-                let (i, j) = (col / ny, col % ny);
-                let base = (n % wpc) * 64;
-                BitIter(w).map(move |b| [i, j, base + b])
-            })
+        self.words.iter().enumerate().filter(|(_, w)| **w != 0).flat_map(move |(n, &w)| {
+            let col = n / wpc;
+            let (i, j) = (col / ny, col % ny);
+            let base = (n % wpc) * 64;
+            BitIter(w).map(move |b| [i, j, base + b])
+        })
     }
 }
 
@@ -145,11 +130,7 @@ pub(crate) fn set_bit_range(col: &mut [u64], a: usize, b: usize) {
         let w = k / 64;
         let lo = k % 64;
         let hi = (b - w * 64).min(64);
-        let mask = if hi - lo == 64 {
-            u64::MAX
-        } else {
-            ((1u64 << (hi - lo)) - 1) << lo
-        };
+        let mask = if hi - lo == 64 { u64::MAX } else { ((1u64 << (hi - lo)) - 1) << lo };
         col[w] |= mask;
         k = w * 64 + hi;
     }
@@ -191,10 +172,7 @@ mod tests {
         assert!(g.get([0, 1, 64]) && !g.get([0, 1, 65]));
         assert_eq!(g.column(0, 1), &[1u64 << 63, 1]);
         let ones: Vec<_> = g.iter_ones().collect();
-        assert_eq!(
-            ones,
-            vec![[0, 0, 0], [0, 1, 63], [0, 1, 64], [1, 0, 5], [2, 1, 69]]
-        );
+        assert_eq!(ones, vec![[0, 0, 0], [0, 1, 63], [0, 1, 64], [1, 0, 5], [2, 1, 69]]);
         g.set([0, 0, 0], false);
         assert_eq!(g.count_ones(), 4);
         let mut h = BitGrid::new(spec);

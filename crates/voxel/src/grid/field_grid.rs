@@ -14,10 +14,7 @@ pub struct FieldGrid {
 impl FieldGrid {
     /// A field with every voxel set to `fill`.
     pub fn new(spec: GridSpec, fill: f32) -> Self {
-        Self {
-            spec,
-            values: vec![fill; spec.n_voxels()],
-        }
+        Self { spec, values: vec![fill; spec.n_voxels()] }
     }
 
     /// Wraps `values` (length `spec.n_voxels()`, linear layout).

@@ -30,28 +30,15 @@ impl GridSpec {
             return Err(VoxelError::InvalidVoxelSize { voxel_size });
         }
         if !(origin.x.is_finite() && origin.y.is_finite() && origin.z.is_finite()) {
-            return Err(VoxelError::NonFiniteOrigin {
-                x: origin.x,
-                y: origin.y,
-                z: origin.z,
-            });
+            return Err(VoxelError::NonFiniteOrigin { x: origin.x, y: origin.y, z: origin.z });
         }
         if dims.contains(&0) {
             return Err(VoxelError::EmptyDims { dims });
         }
-        let total = dims[0]
-            .checked_mul(dims[1])
-            .and_then(|n| n.checked_mul(dims[2]));
+        let total = dims[0].checked_mul(dims[1]).and_then(|n| n.checked_mul(dims[2]));
         match total {
-            Some(n) if n <= MAX_VOXELS => Ok(Self {
-                origin,
-                voxel_size,
-                dims,
-            }),
-            _ => Err(VoxelError::TooLarge {
-                dims,
-                limit: MAX_VOXELS,
-            }),
+            Some(n) if n <= MAX_VOXELS => Ok(Self { origin, voxel_size, dims }),
+            _ => Err(VoxelError::TooLarge { dims, limit: MAX_VOXELS }),
         }
     }
 
@@ -64,11 +51,7 @@ impl GridSpec {
     /// grid (see [`GridSpec::contains`]).
     pub fn voxel_of(&self, p: &Point3<f64>) -> [i64; 3] {
         let f = |x: f64, x0: f64| ((x - x0) / self.voxel_size).floor() as i64;
-        [
-            f(p.x, self.origin.x),
-            f(p.y, self.origin.y),
-            f(p.z, self.origin.z),
-        ]
+        [f(p.x, self.origin.x), f(p.y, self.origin.y), f(p.z, self.origin.z)]
     }
 
     /// Centre of voxel `idx`, metres: `origin + (idx + 0.5)·τ`.
@@ -123,10 +106,7 @@ mod tests {
             GridSpec::new(Point3::new(f64::INFINITY, 0.0, 0.0), 0.1, [1, 1, 1]),
             Err(VoxelError::NonFiniteOrigin { .. })
         ));
-        assert!(matches!(
-            GridSpec::new(o, 0.1, [1, 0, 1]),
-            Err(VoxelError::EmptyDims { .. })
-        ));
+        assert!(matches!(GridSpec::new(o, 0.1, [1, 0, 1]), Err(VoxelError::EmptyDims { .. })));
         assert!(matches!(
             GridSpec::new(o, 0.1, [1 << 11, 1 << 10, 1 << 11]),
             Err(VoxelError::TooLarge { .. })

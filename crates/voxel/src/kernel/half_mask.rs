@@ -24,12 +24,8 @@ pub enum HalfMask {
 impl HalfMask {
     /// All four masks, in the order used by [`crate::MetricMaps::contact`]: Left, Right, Front,
     /// Back.
-    pub const ALL: [HalfMask; 4] = [
-        HalfMask::Left,
-        HalfMask::Right,
-        HalfMask::Front,
-        HalfMask::Back,
-    ];
+    pub const ALL: [HalfMask; 4] =
+        [HalfMask::Left, HalfMask::Right, HalfMask::Front, HalfMask::Back];
 
     /// Whether kernel column `(a, b)` belongs to this half of a kernel with dims `kx × ky`.
     #[inline]
@@ -53,8 +49,7 @@ impl Kernel {
         for a in 0..kx {
             for b in 0..ky {
                 if mask.keeps(a, b, kx, ky) {
-                    bits.column_mut(a, b)
-                        .copy_from_slice(self.bits().column(a, b));
+                    bits.column_mut(a, b).copy_from_slice(self.bits().column(a, b));
                 }
             }
         }

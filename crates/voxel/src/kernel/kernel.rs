@@ -107,22 +107,13 @@ impl Kernel {
                 let mut k = 0;
                 while let Some(z0) = next_bit(col, k, true) {
                     let z1 = next_bit(col, z0, false).unwrap_or(nz).min(nz);
-                    runs.push(Run {
-                        a: a as u32,
-                        b: b as u32,
-                        z0: z0 as u32,
-                        z1: z1 as u32,
-                    });
+                    runs.push(Run { a: a as u32, b: b as u32, z0: z0 as u32, z1: z1 as u32 });
                     k = z1;
                 }
             }
         }
         let n_voxels = bits.count_ones();
-        Kernel {
-            bits,
-            runs,
-            n_voxels,
-        }
+        Kernel { bits, runs, n_voxels }
     }
 
     /// Number of voxels of the kernel's bounding grid along x, y, z.
@@ -202,15 +193,9 @@ mod tests {
         g.set([0, 0, 0], true);
         let k = Kernel::from_bit_grid(g.clone()).unwrap();
         let runs: Vec<_> = k.runs().iter().map(|r| (r.a, r.z0, r.z1)).collect();
-        assert_eq!(
-            runs,
-            vec![(0, 0, 1), (1, 3, 70), (1, 80, 81), (1, 127, 130)]
-        );
+        assert_eq!(runs, vec![(0, 0, 1), (1, 3, 70), (1, 80, 81), (1, 127, 130)]);
         assert_eq!(k.n_voxels(), 1 + 67 + 1 + 3);
-        assert_eq!(
-            k.iter_ones().collect::<Vec<_>>(),
-            g.iter_ones().collect::<Vec<_>>()
-        );
+        assert_eq!(k.iter_ones().collect::<Vec<_>>(), g.iter_ones().collect::<Vec<_>>());
         assert!(matches!(
             Kernel::from_bit_grid(BitGrid::new(spec)),
             Err(VoxelError::EmptyKernel { .. })
@@ -254,10 +239,7 @@ mod tests {
             Kernel::from_trimesh(&v, &t, &pose, 0.5),
             Err(VoxelError::EmptyKernel { .. })
         ));
-        assert!(matches!(
-            Kernel::from_trimesh(&[], &t, &pose, 0.01),
-            Err(VoxelError::EmptyMesh)
-        ));
+        assert!(matches!(Kernel::from_trimesh(&[], &t, &pose, 0.01), Err(VoxelError::EmptyMesh)));
         assert!(matches!(
             Kernel::from_trimesh(&v, &t, &pose, -1.0),
             Err(VoxelError::InvalidVoxelSize { .. })

@@ -77,14 +77,7 @@ pub(crate) fn random_space(dims: [usize; 3], rng: &mut Rng, terrain: bool, guide
     let dilated = dilate_vertical(&ground);
     let (dg, db) = (distance_field(&ground), distance_field(&boundary));
     let du = guide.then(|| distance_field(&u));
-    Space {
-        ground,
-        boundary,
-        dilated,
-        dg,
-        db,
-        du,
-    }
+    Space { ground, boundary, dilated, dg, db, du }
 }
 
 /// A random non-empty kernel of the given dims: a random blob, sometimes with holes.
@@ -102,10 +95,7 @@ pub(crate) fn random_kernel(dims: [usize; 3], rng: &mut Rng) -> Kernel {
         }
     }
     if b.is_empty() {
-        b.set(
-            [rng.below(dims[0]), rng.below(dims[1]), rng.below(dims[2])],
-            true,
-        );
+        b.set([rng.below(dims[0]), rng.below(dims[1]), rng.below(dims[2])], true);
     }
     Kernel::from_bit_grid(b).unwrap()
 }
@@ -185,10 +175,7 @@ pub(crate) fn brute_candidates(s: &Space, kernel: &Kernel, w: &Weights) -> Vec<C
             if let Some(u) = &m.p_u {
                 objective += w.guide * u[n];
             }
-            out.push(Candidate {
-                position: [n / (py * pz), (n / pz) % py, n % pz],
-                objective,
-            });
+            out.push(Candidate { position: [n / (py * pz), (n / pz) % py, n % pz], objective });
         }
     }
     out.sort_by(|a, b| {

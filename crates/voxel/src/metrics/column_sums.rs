@@ -34,10 +34,7 @@ impl<'a> FieldSums<'a> {
     pub(crate) fn combined(terms: &[(f64, &'a FieldGrid)]) -> Option<FieldSums<'a>> {
         let (_, first) = terms.first()?;
         let [nx, ny, nz] = first.spec().dims;
-        if !terms
-            .iter()
-            .all(|(_, f)| f.values().iter().all(|v| v.is_finite()))
-        {
+        if !terms.iter().all(|(_, f)| f.values().iter().all(|v| v.is_finite())) {
             return None;
         }
         let mut out = vec![0f64; nx * ny * (nz + 1)];
@@ -71,10 +68,7 @@ impl<'a> FieldSums<'a> {
             }
             FieldSums::Direct(f) => {
                 let nz = f.spec().dims[2];
-                f.values()[col * nz + k + z0..col * nz + k + z1]
-                    .iter()
-                    .map(|&v| f64::from(v))
-                    .sum()
+                f.values()[col * nz + k + z0..col * nz + k + z1].iter().map(|&v| f64::from(v)).sum()
             }
         }
     }

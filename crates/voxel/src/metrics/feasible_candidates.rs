@@ -158,8 +158,7 @@ impl<'a> PreparedInputs<'a> {
                 let mut free = vec![0u64; n];
                 for r in &runs {
                     let base = r.off + row;
-                    or_shifted(&self.blk, base, ncols, wpc, py, r.z0, &mut free, None);
-                    or_shifted(&self.blk, base, ncols, wpc, py, r.z0b, &mut free, None);
+                    or_shifted(&self.blk, base, ncols, wpc, py, (r.z0, r.z0b), &mut free, None);
                 }
                 let mut any_free = 0;
                 for (w, plane) in free.chunks_exact_mut(py).enumerate() {
@@ -184,18 +183,7 @@ impl<'a> PreparedInputs<'a> {
                             (&mut x[s], Some(&mut y[0]))
                         }
                     };
-                    let mut d2 = d2;
-                    or_shifted(
-                        &self.touch,
-                        base,
-                        ncols,
-                        wpc,
-                        py,
-                        r.z0,
-                        d1,
-                        d2.as_deref_mut(),
-                    );
-                    or_shifted(&self.touch, base, ncols, wpc, py, r.z0b, d1, d2);
+                    or_shifted(&self.touch, base, ncols, wpc, py, (r.z0, r.z0b), d1, d2);
                 }
                 for j in 0..py {
                     for w in 0..wpc {
@@ -227,10 +215,8 @@ struct Objective<'a> {
 
 impl<'a> Objective<'a> {
     fn new(inputs: &MetricInputs<'a>, weights: &Weights) -> Self {
-        let mut terms: Vec<(f64, &'a FieldGrid)> = vec![
-            (weights.ground, inputs.dist_ground),
-            (weights.boundary, inputs.dist_boundary),
-        ];
+        let mut terms: Vec<(f64, &'a FieldGrid)> =
+            vec![(weights.ground, inputs.dist_ground), (weights.boundary, inputs.dist_boundary)];
         if let Some(u) = inputs.dist_guide {
             terms.push((weights.guide, u));
         }
@@ -250,11 +236,7 @@ impl<'a> Objective<'a> {
                 direct.push((w, FieldSums::Direct(f)));
             }
         }
-        Objective {
-            prefix: FieldSums::combined(&finite),
-            direct,
-            constant,
-        }
+        Objective { prefix: FieldSums::combined(&finite), direct, constant }
     }
 
     /// Objective at position column `pcol` offset by each run's column, height k.
@@ -296,8 +278,9 @@ struct RunPlan {
 }
 
 /// For `py` consecutive columns starting at column `base` of a word-planar array (`src[w·stride +
-/// col]` is word w of column col), `dst[w·py + j] |= word w of (column(base + j) >> s)`, and the
-/// same into `dst2` if given. The shift is the same for the whole row, so the loops vectorise.
+/// col]` is word w of column col), `dst[w·py + j] |= word w of ((column(base + j) >> s1) |
+/// (column(base + j) >> s2))`, and the same into `dst2` if given. The shifts are the same for the
+/// whole row, so the loops vectorise.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn or_shifted(
@@ -306,18 +289,27 @@ fn or_shifted(
     stride: usize,
     wpc: usize,
     py: usize,
-    s: usize,
+    (s1, s2): (usize, usize),
     dst: &mut [u64],
     mut dst2: Option<&mut [u64]>,
 ) {
-    let (ws, bs) = (s / 64, (s % 64) as u32);
+    let (w1, b1) = (s1 / 64, (s1 % 64) as u32);
+    let (w2, b2) = (s2 / 64, (s2 % 64) as u32);
+    if w1 != w2 {
+        or_shifted(src, base, stride, wpc, py, (s1, s1), dst, dst2.as_deref_mut());
+        or_shifted(src, base, stride, wpc, py, (s2, s2), dst, dst2);
+        return;
+    }
+    let ws = w1;
+    // (h << (64 − b)) without the undefined shift by 64 when b = 0.
+    let f =
+        |l: u64, h: u64| (l >> b1) | ((h << (63 - b1)) << 1) | (l >> b2) | ((h << (63 - b2)) << 1);
+    let g = |l: u64| (l >> b1) | (l >> b2);
     for w in 0..wpc.saturating_sub(ws) {
         let lo = &src[(w + ws) * stride + base..][..py];
         let d = &mut dst[w * py..(w + 1) * py];
         if w + ws + 1 < wpc {
             let hi = &src[(w + ws + 1) * stride + base..][..py];
-            // (h << (64 − bs)) without the undefined shift by 64 when bs = 0.
-            let f = |l: u64, h: u64| (l >> bs) | ((h << (63 - bs)) << 1);
             for ((d, &l), &h) in d.iter_mut().zip(lo).zip(hi) {
                 *d |= f(l, h);
             }
@@ -329,12 +321,12 @@ fn or_shifted(
             }
         } else {
             for (d, &l) in d.iter_mut().zip(lo) {
-                *d |= l >> bs;
+                *d |= g(l);
             }
             if let Some(d2) = dst2.as_deref_mut() {
                 let d2 = &mut d2[w * py..(w + 1) * py];
                 for (d, &l) in d2.iter_mut().zip(lo) {
-                    *d |= l >> bs;
+                    *d |= g(l);
                 }
             }
         }
@@ -365,37 +357,32 @@ fn dilations(bits: &[&BitGrid], levels: usize) -> Vec<u64> {
     let wpc = bits[0].words_per_column();
     // Column-major first: [col][m][word].
     let mut by_col = vec![0u64; ncols * levels * wpc];
-    by_col
-        .par_chunks_mut(levels * wpc)
-        .enumerate()
-        .for_each(|(col, out)| {
-            let (first, rest) = out.split_at_mut(wpc);
-            for b in bits {
-                for (d, s) in first.iter_mut().zip(&b.words()[col * wpc..(col + 1) * wpc]) {
-                    *d |= s;
-                }
+    by_col.par_chunks_mut(levels * wpc).enumerate().for_each(|(col, out)| {
+        let (first, rest) = out.split_at_mut(wpc);
+        for b in bits {
+            for (d, s) in first.iter_mut().zip(&b.words()[col * wpc..(col + 1) * wpc]) {
+                *d |= s;
             }
-            let mut prev: &[u64] = first;
-            let mut rest = rest;
-            for m in 1..levels {
-                let (cur, next) = rest.split_at_mut(wpc);
-                shr_dyn(prev, 1 << (m - 1), cur);
-                for (c, p) in cur.iter_mut().zip(prev) {
-                    *c |= p;
-                }
-                prev = cur;
-                rest = next;
+        }
+        let mut prev: &[u64] = first;
+        let mut rest = rest;
+        for m in 1..levels {
+            let (cur, next) = rest.split_at_mut(wpc);
+            shr_dyn(prev, 1 << (m - 1), cur);
+            for (c, p) in cur.iter_mut().zip(prev) {
+                *c |= p;
             }
-        });
+            prev = cur;
+            rest = next;
+        }
+    });
     let mut out = vec![0u64; ncols * levels * wpc];
-    out.par_chunks_mut(ncols)
-        .enumerate()
-        .for_each(|(plane, dst)| {
-            // plane = m·wpc + w
-            for (col, d) in dst.iter_mut().enumerate() {
-                *d = by_col[col * levels * wpc + plane];
-            }
-        });
+    out.par_chunks_mut(ncols).enumerate().for_each(|(plane, dst)| {
+        // plane = m·wpc + w
+        for (col, d) in dst.iter_mut().enumerate() {
+            *d = by_col[col * levels * wpc + plane];
+        }
+    });
     out
 }
 
@@ -411,10 +398,7 @@ fn dense(inputs: &MetricInputs, kernel: &Kernel, weights: &Weights) -> Vec<Candi
             if let Some(u) = &m.p_u {
                 objective += term(weights.guide, u[n]);
             }
-            out.push(Candidate {
-                position: [n / (py * pz), (n / pz) % py, n % pz],
-                objective,
-            });
+            out.push(Candidate { position: [n / (py * pz), (n / pz) % py, n % pz], objective });
         }
     }
     out
@@ -475,11 +459,7 @@ mod tests {
     fn prepared_inputs_are_reusable() {
         let mut rng = Rng(5);
         let s = random_space([10, 9, 70], &mut rng, true, true);
-        let w = Weights {
-            ground: 1.0,
-            boundary: 0.5,
-            guide: 0.5,
-        };
+        let w = Weights { ground: 1.0, boundary: 0.5, guide: 0.5 };
         let prepared = PreparedInputs::new(&s.inputs(), &w);
         for n in 0..6 {
             let kernel = random_kernel([1 + n % 3, 2 + n % 2, 1 + n], &mut rng);
@@ -498,17 +478,10 @@ mod tests {
             let mut rng = Rng(seed);
             let s = random_space([12, 10, 40], &mut rng, true, seed % 2 == 0);
             let kernel = random_kernel([3, 3, 4], &mut rng);
-            let w = Weights {
-                ground: 1.0,
-                boundary: 1.0,
-                guide: 0.5,
-            };
+            let w = Weights { ground: 1.0, boundary: 1.0, guide: 0.5 };
             total += check(&s, &kernel, &w);
         }
-        assert!(
-            total > 50,
-            "the test cases must exercise feasible positions: {total}"
-        );
+        assert!(total > 50, "the test cases must exercise feasible positions: {total}");
     }
 
     #[test]
@@ -518,11 +491,7 @@ mod tests {
             let mut rng = Rng(nz as u64);
             let s = random_space([n, n, nz], &mut rng, true, false);
             let kernel = random_kernel([2, 2, 3], &mut rng);
-            let w = Weights {
-                ground: 1.0,
-                boundary: 0.0,
-                guide: 0.5,
-            };
+            let w = Weights { ground: 1.0, boundary: 0.0, guide: 0.5 };
             check(&s, &kernel, &w);
         }
         // Empty boundary with weight 0 contributes nothing; with weight 1 everything is ∞.
@@ -531,18 +500,10 @@ mod tests {
         s.boundary = BitGrid::new(*s.ground.spec());
         s.db = crate::distance_field(&s.boundary);
         let kernel = random_kernel([2, 2, 2], &mut rng);
-        let w0 = Weights {
-            ground: 1.0,
-            boundary: 0.0,
-            guide: 0.0,
-        };
+        let w0 = Weights { ground: 1.0, boundary: 0.0, guide: 0.0 };
         let c0 = feasible_candidates(&s.inputs(), &kernel, &w0);
         assert!(!c0.is_empty() && c0.iter().all(|c| c.objective.is_finite()));
-        let w1 = Weights {
-            ground: 1.0,
-            boundary: 1.0,
-            guide: 0.0,
-        };
+        let w1 = Weights { ground: 1.0, boundary: 1.0, guide: 0.0 };
         let c1 = feasible_candidates(&s.inputs(), &kernel, &w1);
         assert_eq!(c1.len(), c0.len());
         assert!(c1.iter().all(|c| c.objective == f64::INFINITY));

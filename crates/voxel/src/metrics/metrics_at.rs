@@ -32,11 +32,7 @@ pub fn metrics_at(
 ) -> Option<PointMetrics> {
     let spec = inputs.checked_spec();
     let kd = kernel.dims();
-    if (0..3).any(|a| {
-        position[a]
-            .checked_add(kd[a])
-            .is_none_or(|e| e > spec.dims[a])
-    }) {
+    if (0..3).any(|a| position[a].checked_add(kd[a]).is_none_or(|e| e > spec.dims[a])) {
         return None;
     }
     let mut m = PointMetrics {

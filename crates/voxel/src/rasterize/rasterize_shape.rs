@@ -10,11 +10,7 @@ fn axis_range(a: f64, b: f64, pad: f64, x0: f64, tau: f64, n: usize) -> Option<(
     let lo = ((a - pad - x0) / tau - 0.5).ceil();
     let hi = ((b + pad - x0) / tau - 0.5).floor();
     let lo = if lo.is_nan() { 0.0 } else { lo.max(0.0) };
-    let hi = if hi.is_nan() {
-        n as f64 - 1.0
-    } else {
-        hi.min(n as f64 - 1.0)
-    };
+    let hi = if hi.is_nan() { n as f64 - 1.0 } else { hi.min(n as f64 - 1.0) };
     (lo <= hi).then_some((lo as usize, hi as usize))
 }
 
@@ -57,9 +53,7 @@ fn rasterize_with(
 
 /// Sets (OR) every voxel whose centre `c` has `shape.signed_distance(c) ≤ 0`.
 pub fn rasterize_solid(grid: &mut BitGrid, shape: &dyn Shape) {
-    rasterize_with(grid, shape, 0.0, &|spec, idx| {
-        shape.signed_distance(&spec.center(idx)) <= 0.0
-    });
+    rasterize_with(grid, shape, 0.0, &|spec, idx| shape.signed_distance(&spec.center(idx)) <= 0.0);
 }
 
 /// Sets (OR) every voxel the shape's surface passes through: the voxel's 8 corners do not all
@@ -114,10 +108,7 @@ mod tests {
         let mut g = grid(10, 0.1, 0.0);
         rasterize_solid(
             &mut g,
-            &BoxShape {
-                min: Point3::new(0.1, 0.2, 0.3),
-                max: Point3::new(0.5, 0.5, 0.5),
-            },
+            &BoxShape { min: Point3::new(0.1, 0.2, 0.3), max: Point3::new(0.5, 0.5, 0.5) },
         );
         // centres 0.05 + 0.1 n: x ∈ {1..4}, y ∈ {2..4}, z ∈ {3, 4}
         assert_eq!(g.count_ones(), 4 * 3 * 2);
@@ -125,23 +116,15 @@ mod tests {
         let mut h = grid(10, 0.1, 0.0);
         rasterize_solid(
             &mut h,
-            &HalfSpace {
-                point: Point3::new(0.0, 0.0, 0.32),
-                normal: Vector3::new(0.0, 0.0, 2.0),
-            },
+            &HalfSpace { point: Point3::new(0.0, 0.0, 0.32), normal: Vector3::new(0.0, 0.0, 2.0) },
         );
         assert_eq!(h.count_ones(), 100 * 3);
         let mut s = grid(10, 0.1, 0.0);
         rasterize_solid(
             &mut s,
-            &HalfSpace {
-                point: Point3::new(0.5, 0.5, 0.5),
-                normal: Vector3::new(1.0, 1.0, 1.0),
-            },
+            &HalfSpace { point: Point3::new(0.5, 0.5, 0.5), normal: Vector3::new(1.0, 1.0, 1.0) },
         );
-        let expect = (0..1000)
-            .filter(|n| n / 100 + (n / 10) % 10 + n % 10 <= 13)
-            .count();
+        let expect = (0..1000).filter(|n| n / 100 + (n / 10) % 10 + n % 10 <= 13).count();
         assert_eq!(s.count_ones(), expect);
     }
 
@@ -196,20 +179,11 @@ mod tests {
             Point2::new(0.6, 0.4),
             Point2::new(0.0, 0.4),
         ];
-        let ex = ExtrudedProfile {
-            polygon: sq.clone(),
-            y_min: 0.0,
-            y_max: 0.5,
-        };
-        let bx = BoxShape {
-            min: Point3::new(0.0, 0.0, 0.0),
-            max: Point3::new(0.6, 0.5, 0.4),
-        };
-        for p in [
-            Point3::new(0.3, 0.2, 0.1),
-            Point3::new(1.0, 0.7, -0.3),
-            Point3::new(0.7, 0.25, 0.2),
-        ] {
+        let ex = ExtrudedProfile { polygon: sq.clone(), y_min: 0.0, y_max: 0.5 };
+        let bx = BoxShape { min: Point3::new(0.0, 0.0, 0.0), max: Point3::new(0.6, 0.5, 0.4) };
+        for p in
+            [Point3::new(0.3, 0.2, 0.1), Point3::new(1.0, 0.7, -0.3), Point3::new(0.7, 0.25, 0.2)]
+        {
             assert!((ex.signed_distance(&p) - bx.signed_distance(&p)).abs() < 1e-12);
         }
         // Revolving a rectangle [0.5, 0.9] × [0, 0.3] gives an annular cylinder.
@@ -252,10 +226,7 @@ mod tests {
         // s = 0.5 from the apex; the shell's outer offset is 0.2.
         assert!((cone.signed_distance(&r) - 0.3).abs() < 1e-12);
         let b = |lo: f64, hi: f64| -> Box<dyn Shape> {
-            Box::new(BoxShape {
-                min: Point3::new(lo, lo, lo),
-                max: Point3::new(hi, hi, hi),
-            })
+            Box::new(BoxShape { min: Point3::new(lo, lo, lo), max: Point3::new(hi, hi, hi) })
         };
         let mut g = grid(10, 0.1, 0.0);
         rasterize_solid(&mut g, &Difference(b(0.0, 1.0), b(0.2, 0.8)));

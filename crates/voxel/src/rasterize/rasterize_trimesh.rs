@@ -89,11 +89,7 @@ pub(crate) fn rasterize_posed(
         if !(x.abs() <= FIX_LIMIT && y.abs() <= FIX_LIMIT && z.abs() <= FIX_LIMIT) {
             return Err(VoxelError::NonFiniteVertex { index });
         }
-        local.push(LocalVertex {
-            x: x as i64,
-            y: y as i64,
-            z: z / FIX,
-        });
+        local.push(LocalVertex { x: x as i64, y: y as i64, z: z / FIX });
     }
     let [nx, ny, nz] = spec.dims;
     let fix = FIX as i64;
@@ -299,11 +295,8 @@ pub(crate) mod tests {
     fn mesh_volume(v: &[Point3<f64>], t: &[[u32; 3]]) -> f64 {
         t.iter()
             .map(|[a, b, c]| {
-                let (a, b, c) = (
-                    v[*a as usize].coords,
-                    v[*b as usize].coords,
-                    v[*c as usize].coords,
-                );
+                let (a, b, c) =
+                    (v[*a as usize].coords, v[*b as usize].coords, v[*c as usize].coords);
                 a.dot(&b.cross(&c)) / 6.0
             })
             .sum::<f64>()
@@ -354,10 +347,7 @@ pub(crate) mod tests {
     #[test]
     fn box_on_column_centres_is_exact() {
         // τ = 0.25: column centres at 0.125 + 0.25·n. Box faces on centres along every axis.
-        let (v, t) = box_mesh(
-            Point3::new(0.125, 0.375, 0.125),
-            Point3::new(0.875, 1.125, 0.625),
-        );
+        let (v, t) = box_mesh(Point3::new(0.125, 0.375, 0.125), Point3::new(0.875, 1.125, 0.625));
         let mut g = grid(Point3::origin(), 0.25, [5, 6, 4]);
         rasterize_trimesh(&mut g, &v, &t, &Isometry3::identity()).unwrap();
         let mut expect = grid(Point3::origin(), 0.25, [5, 6, 4]);
@@ -442,10 +432,7 @@ pub(crate) mod tests {
         let mut g = grid(Point3::origin(), 0.1, [2, 2, 2]);
         let v = [Point3::origin(); 3];
         let e = rasterize_trimesh(&mut g, &v, &[[0, 1, 3]], &Isometry3::identity());
-        assert!(matches!(
-            e,
-            Err(VoxelError::VertexIndexOutOfRange { vertex: 3, .. })
-        ));
+        assert!(matches!(e, Err(VoxelError::VertexIndexOutOfRange { vertex: 3, .. })));
         let v = [Point3::new(f64::NAN, 0.0, 0.0); 3];
         let e = rasterize_trimesh(&mut g, &v, &[[0, 1, 2]], &Isometry3::identity());
         assert!(matches!(e, Err(VoxelError::NonFiniteVertex { index: 0 })));

@@ -33,11 +33,7 @@ impl ConeShell {
         let r = (w - self.axis.into_inner() * h).norm();
         let (sin, cos) = self.half_angle.sin_cos();
         // Beyond the apex' polar cone the nearest point of K is the apex.
-        if h * cos + r * sin < 0.0 {
-            w.norm()
-        } else {
-            r * cos - h * sin
-        }
+        if h * cos + r * sin < 0.0 { w.norm() } else { r * cos - h * sin }
     }
 }
 

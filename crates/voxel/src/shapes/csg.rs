@@ -16,10 +16,7 @@ pub struct Complement(pub Box<dyn Shape>);
 
 impl Shape for Union {
     fn signed_distance(&self, p: &Point3<f64>) -> f64 {
-        self.0
-            .iter()
-            .map(|s| s.signed_distance(p))
-            .fold(f64::INFINITY, f64::min)
+        self.0.iter().map(|s| s.signed_distance(p)).fold(f64::INFINITY, f64::min)
     }
     fn aabb(&self) -> (Point3<f64>, Point3<f64>) {
         let inf = f64::INFINITY;
@@ -36,10 +33,7 @@ impl Shape for Union {
 
 impl Shape for Intersection {
     fn signed_distance(&self, p: &Point3<f64>) -> f64 {
-        self.0
-            .iter()
-            .map(|s| s.signed_distance(p))
-            .fold(f64::NEG_INFINITY, f64::max)
+        self.0.iter().map(|s| s.signed_distance(p)).fold(f64::NEG_INFINITY, f64::max)
     }
     fn aabb(&self) -> (Point3<f64>, Point3<f64>) {
         let (mut lo, mut hi) = infinite_aabb();

@@ -26,9 +26,6 @@ impl Shape for ExtrudedProfile {
     }
     fn aabb(&self) -> (Point3<f64>, Point3<f64>) {
         let (lo, hi) = polygon_bounds(&self.polygon);
-        (
-            Point3::new(lo.x, self.y_min, lo.y),
-            Point3::new(hi.x, self.y_max, hi.y),
-        )
+        (Point3::new(lo.x, self.y_min, lo.y), Point3::new(hi.x, self.y_max, hi.y))
     }
 }

@@ -17,11 +17,7 @@ pub(crate) fn polygon_sdf(poly: &[Point2<f64>], p: Point2<f64>) -> f64 {
         let e = b - a;
         let w = p - a;
         let len2 = e.norm_squared();
-        let t = if len2 > 0.0 {
-            (w.dot(&e) / len2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
+        let t = if len2 > 0.0 { (w.dot(&e) / len2).clamp(0.0, 1.0) } else { 0.0 };
         d2 = d2.min((w - e * t).norm_squared());
         if (a.y > p.y) != (b.y > p.y) {
             let x = a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x);

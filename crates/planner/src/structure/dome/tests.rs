@@ -32,25 +32,14 @@ fn small_stones() -> Vec<Stone> {
         [0.07, 0.07, 0.04],
         [0.09, 0.05, 0.04],
     ];
-    sizes
-        .iter()
-        .enumerate()
-        .map(|(i, &s)| lumpy_stone(i as u32, s))
-        .collect()
+    sizes.iter().enumerate().map(|(i, &s)| lumpy_stone(i as u32, s)).collect()
 }
 
 fn config(seed: u64) -> PlanConfig {
     PlanConfig {
         placement: PlacementParams {
-            weights: Weights {
-                ground: 1.0,
-                boundary: 1.0,
-                guide: 0.5,
-            },
-            stability: StabilityParams {
-                delta: 0.01,
-                alpha: 0.005,
-            },
+            weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
+            stability: StabilityParams { delta: 0.01, alpha: 0.005 },
             rotations: pose_rotations(4),
         },
         seed,
@@ -58,6 +47,7 @@ fn config(seed: u64) -> PlanConfig {
         max_consecutive_failures: 3,
         layer_patience: 3,
         max_stones: None,
+        max_settle_displacement: f64::INFINITY,
     }
 }
 
@@ -80,27 +70,15 @@ fn default_geometry_matches_the_paper() {
     // The sphere turns into the cone at z = 0.5 m, r = 0.866 m on the inner surface.
     let s_break = g.rho_mid * g.e;
     let (r, z) = g.meridian_point(s_break, -g.half_t);
-    assert!(
-        (r - 0.75f64.sqrt()).abs() < 1e-12 && (z - 0.5).abs() < 1e-12,
-        "{r} {z}"
-    );
+    assert!((r - 0.75f64.sqrt()).abs() < 1e-12 && (z - 0.5).abs() < 1e-12, "{r} {z}");
     // The inner cone's apex: r = 0 at z = 2.
     let (r, z) = g.meridian_point(1e3, -g.half_t);
     assert!(r.abs() < 1e-12 && (z - 2.0).abs() < 1e-12, "{r} {z}");
     // Shell coordinates invert the meridian map on both parts.
-    for &(s, w) in &[
-        (0.1, 0.0),
-        (0.4, -0.15),
-        (0.9, 0.1),
-        (1.8, -0.19),
-        (2.3, 0.19),
-    ] {
+    for &(s, w) in &[(0.1, 0.0), (0.4, -0.15), (0.9, 0.1), (1.8, -0.19), (2.3, 0.19)] {
         let (r, z) = g.meridian_point(s, w);
         let (s2, w2) = g.shell_coords(r, z);
-        assert!(
-            (s - s2).abs() < 1e-12 && (w - w2).abs() < 1e-12,
-            "({s}, {w}) → ({s2}, {w2})"
-        );
+        assert!((s - s2).abs() < 1e-12 && (w - w2).abs() < 1e-12, "({s}, {w}) → ({s2}, {w2})");
     }
     assert_eq!(p.ring_count(), 11); // s_max = 1.2·π/6 + 1.4·√3 = 3.053 m
 }
@@ -131,10 +109,7 @@ fn envelope_volume_matches_a_voxel_count() {
         }
         let voxels = count as f64 * params.voxel_size.powi(3);
         let exact = params.envelope_volume(s_top);
-        assert!(
-            (voxels - exact).abs() < 0.01 * exact,
-            "s_top {s_top}: {voxels} vs {exact}"
-        );
+        assert!((voxels - exact).abs() < 0.01 * exact, "s_top {s_top}: {voxels} vs {exact}");
     }
     // The whole quarter shell: a quarter of the difference of two similar solids.
     let solid = |rho: f64| {
@@ -146,10 +121,7 @@ fn envelope_volume_matches_a_voxel_count() {
         (sphere + cone) / 4.0
     };
     let whole = solid(g.rho_out) - solid(g.rho_in);
-    assert!(
-        (params.envelope_volume(1e3) - whole).abs() < 1e-12,
-        "{whole}"
-    );
+    assert!((params.envelope_volume(1e3) - whole).abs() < 1e-12, "{whole}");
 }
 
 #[test]
@@ -166,10 +138,7 @@ fn mirrored_stones_are_exact_mirror_images() {
         let world: Vec<Point3<f64>> = mirror.mesh.vertices().iter().map(|v| mpose * v).collect();
         for v in stone.mesh.vertices() {
             let image = plane.reflect(&(pose * v));
-            let nearest = world
-                .iter()
-                .map(|w| (w - image).norm())
-                .fold(f64::INFINITY, f64::min);
+            let nearest = world.iter().map(|w| (w - image).norm()).fold(f64::INFINITY, f64::min);
             assert!(nearest < 1e-9, "{plane:?}: {nearest}");
         }
         // The centre of mass is mirrored too, and the mesh stays outward (positive volume).
@@ -181,13 +150,7 @@ fn mirrored_stones_are_exact_mirror_images() {
 
 fn stone_voxels(spec: GridSpec, stone: &Stone, pose: &Isometry3<f64>) -> BitGrid {
     let mut grid = BitGrid::new(spec);
-    rasterize_trimesh(
-        &mut grid,
-        stone.mesh.vertices(),
-        stone.mesh.triangles(),
-        pose,
-    )
-    .unwrap();
+    rasterize_trimesh(&mut grid, stone.mesh.vertices(), stone.mesh.triangles(), pose).unwrap();
     grid
 }
 
@@ -212,24 +175,12 @@ fn plans_a_small_quarter_dome() {
     assert!(placed.len() >= 8, "only {} stones placed", placed.len());
     assert_eq!(dome.rings, 2);
     assert_eq!(dome.layout.summary.n_placed, placed.len());
-    assert_eq!(
-        dome.segments.iter().map(|s| s.n_placed).sum::<usize>(),
-        placed.len()
-    );
-    assert_eq!(
-        dome.segments.iter().map(|s| s.n_drawn).sum::<usize>(),
-        dome.layout.summary.n_drawn
-    );
+    assert_eq!(dome.segments.iter().map(|s| s.n_placed).sum::<usize>(), placed.len());
+    assert_eq!(dome.segments.iter().map(|s| s.n_drawn).sum::<usize>(), dome.layout.summary.n_drawn);
     assert!(
-        dome.segments
-            .iter()
-            .any(|s| s.converging == Some(MirrorPlane::Phi0) && s.n_placed > 0)
+        dome.segments.iter().any(|s| s.converging == Some(MirrorPlane::Phi0) && s.n_placed > 0)
     );
-    assert!(
-        dome.filling_ratio > 0.0 && dome.filling_ratio < 1.0,
-        "{}",
-        dome.filling_ratio
-    );
+    assert!(dome.filling_ratio > 0.0 && dome.filling_ratio < 1.0, "{}", dome.filling_ratio);
     assert!((dome.layout.summary.density - dome.filling_ratio).abs() < 1e-15);
     assert!(
         (dome.envelope_volume - params.envelope_volume(2.0 * params.segment_height)).abs() < 1e-12
@@ -259,11 +210,7 @@ fn plans_a_small_quarter_dome() {
         for v in voxels.iter_ones() {
             let c = spec.center(v);
             let (s, w) = g.shell_coords(c.x.hypot(c.y), c.z);
-            assert!(
-                c.z > -tau,
-                "stone {:?} below the ground at {c}",
-                record.stone
-            );
+            assert!(c.z > -tau, "stone {:?} below the ground at {c}", record.stone);
             assert!(
                 w.abs() <= g.half_t + tau,
                 "stone {:?} outside the shell at {c} (w {w})",
@@ -283,11 +230,7 @@ fn plans_a_small_quarter_dome() {
         total += voxels.count_ones();
         union.or_assign(&voxels);
     }
-    assert!(
-        total - union.count_ones() <= 1,
-        "overlap of {} voxels",
-        total - union.count_ones()
-    );
+    assert!(total - union.count_ones() <= 1, "overlap of {} voxels", total - union.count_ones());
 
     // Fictitious stones: each real stone mirrored across both planes, exactly.
     assert_eq!(dome.mirrored.len(), 2 * placed.len());
@@ -299,10 +242,8 @@ fn plans_a_small_quarter_dome() {
             let image = m.plane.reflect(&(record.pose * v));
             assert!(world.iter().any(|w| (w - image).norm() < 1e-9));
         }
-        let (a, b) = (
-            stone_voxels(spec, stone, &record.pose),
-            stone_voxels(spec, &m.stone, &m.pose),
-        );
+        let (a, b) =
+            (stone_voxels(spec, stone, &record.pose), stone_voxels(spec, &m.stone, &m.pose));
         assert!((a.count_ones() as i64 - b.count_ones() as i64).abs() <= 1);
     }
 
@@ -311,15 +252,9 @@ fn plans_a_small_quarter_dome() {
     assert_eq!(again.layout.placed, dome.layout.placed.to_vec());
     assert_eq!(again.segments, dome.segments);
     for threads in [1, 3] {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         let in_pool = pool.install(|| run(11));
-        assert_eq!(
-            in_pool.layout.placed, dome.layout.placed,
-            "{threads} threads"
-        );
+        assert_eq!(in_pool.layout.placed, dome.layout.placed, "{threads} threads");
     }
     let other = run(12);
     assert_ne!(other.layout.placed, dome.layout.placed);
@@ -330,30 +265,12 @@ fn plans_a_small_quarter_dome() {
 fn rejects_bad_parameters() {
     let stones = small_stones();
     for bad in [
-        DomeParams {
-            thickness: 0.0,
-            ..small_params()
-        },
-        DomeParams {
-            transition_elevation_deg: 0.0,
-            ..small_params()
-        },
-        DomeParams {
-            transition_elevation_deg: 95.0,
-            ..small_params()
-        },
-        DomeParams {
-            voxel_size: 0.1,
-            ..small_params()
-        },
-        DomeParams {
-            segment_patience: 0,
-            ..small_params()
-        },
-        DomeParams {
-            max_rings: Some(0),
-            ..small_params()
-        },
+        DomeParams { thickness: 0.0, ..small_params() },
+        DomeParams { transition_elevation_deg: 0.0, ..small_params() },
+        DomeParams { transition_elevation_deg: 95.0, ..small_params() },
+        DomeParams { voxel_size: 0.1, ..small_params() },
+        DomeParams { segment_patience: 0, ..small_params() },
+        DomeParams { max_rings: Some(0), ..small_params() },
     ] {
         let err = plan_dome(&bad, &stones, &config(1), None, &mut NoObserver).unwrap_err();
         assert!(matches!(err, PlanError::InvalidParameter { .. }), "{err}");
@@ -372,20 +289,10 @@ fn limestone_quarter_dome() {
         return;
     }
     let env = |name: &str, default: f64| {
-        std::env::var(name)
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(default)
+        std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
     };
-    let pattern = format!(
-        "{}/../../../shared/stones/limestone-132",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let stock = crate::load_stock(&crate::StockSource {
-        pattern,
-        scale: 0.01,
-    })
-    .unwrap();
+    let pattern = format!("{}/../../../shared/stones/limestone-132", env!("CARGO_MANIFEST_DIR"));
+    let stock = crate::load_stock(&crate::StockSource { pattern, scale: 0.01 }).unwrap();
     let params = DomeParams {
         voxel_size: env("CAIRN_DOME_VOXEL", 0.02),
         max_rings: Some(env("CAIRN_DOME_RINGS", 2.0) as usize),
@@ -448,10 +355,7 @@ impl crate::settle::Settler for Recorder {
         new: PlacedStone<'_>,
     ) -> Result<crate::settle::LocalVerdict, crate::settle::SettleError> {
         let fictitious = fixed.iter().filter(|p| p.stone.id.0 >= self.n_real).count();
-        self.calls
-            .lock()
-            .unwrap()
-            .push((ground.plane_z, fixed.len(), fictitious));
+        self.calls.lock().unwrap().push((ground.plane_z, fixed.len(), fictitious));
         Ok(crate::settle::LocalVerdict {
             stable: true,
             settled_pose: new.pose,
@@ -467,27 +371,14 @@ impl crate::settle::Settler for Recorder {
 fn the_local_check_holds_neighbours_and_mirrors_fixed() {
     let params = small_params();
     let stones = small_stones();
-    let settler = Recorder {
-        n_real: stones.len() as u32,
-        ..Recorder::default()
-    };
-    let dome = plan_dome(
-        &params,
-        &stones,
-        &config(5),
-        Some(&settler),
-        &mut NoObserver,
-    )
-    .unwrap();
+    let settler = Recorder { n_real: stones.len() as u32, ..Recorder::default() };
+    let dome = plan_dome(&params, &stones, &config(5), Some(&settler), &mut NoObserver).unwrap();
     let calls = settler.calls.lock().unwrap();
     assert_eq!(calls.len(), dome.layout.placed.len());
     assert!(dome.layout.summary.physics_checked);
     assert!(calls.iter().all(|c| c.0 == Some(0.0)));
     // Later stones rest among fixed neighbours; the converging segments see mirrored ones.
     assert!(calls.iter().any(|c| c.1 > 0));
-    assert!(
-        calls.iter().any(|c| c.2 > 0),
-        "no fictitious neighbour was ever held fixed"
-    );
+    assert!(calls.iter().any(|c| c.2 > 0), "no fictitious neighbour was ever held fixed");
     assert!(dome.layout.placed.iter().all(|r| r.physics.is_some()));
 }
