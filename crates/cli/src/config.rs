@@ -1,7 +1,7 @@
 //! The TOML config file (`wall.toml` and friends) and its validation into library configs.
 //!
 //! Three layers, as in fd and ripgrep: [`ConfigFile`] is the serde image of the file, the CLI's
-//! flags override some of it, and [`validate`] turns both into the plain library configs. Every
+//! flags override some of it, and `cmd_plan::validate` turns both into the plain library configs. Every
 //! problem names the key and, where it can be found, its line.
 
 use std::path::{Path, PathBuf};

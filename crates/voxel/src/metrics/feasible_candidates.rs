@@ -472,6 +472,46 @@ mod tests {
     }
 
     #[test]
+    fn tall_kernels_on_multiword_columns() {
+        // Runs starting at z0 ≥ 64 exercise word offsets in the shifts.
+        let mut total = 0;
+        for seed in 0..8u64 {
+            let mut rng = Rng(seed + 100);
+            let mut s = random_space([6, 5, 230], &mut rng, true, seed % 2 == 1);
+            // Boundary: the top layer only, so that the tall kernels fit somewhere.
+            s.boundary = BitGrid::new(*s.ground.spec());
+            for i in 0..6 {
+                for j in 0..5 {
+                    s.boundary.set([i, j, 229], true);
+                }
+            }
+            s.db = crate::distance_field(&s.boundary);
+            let mut b = BitGrid::new(
+                crate::GridSpec::new(
+                    nalgebra::Point3::origin(),
+                    0.01,
+                    [2, 2, 100 + 15 * seed as usize],
+                )
+                .unwrap(),
+            );
+            let kz = b.spec().dims[2];
+            for k in 0..kz {
+                for (a, c) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                    // Solid bottom and top, a sparse middle: many runs, some beyond 64 and 128.
+                    if k < 3 || k + 3 >= kz || rng.unit() < 0.3 {
+                        b.set([a, c, k], true);
+                    }
+                }
+            }
+            let kernel = Kernel::from_bit_grid(b).unwrap();
+            assert!(kernel.runs().iter().any(|r| r.z0 >= 64));
+            let w = Weights { ground: 1.0, boundary: 1.0, guide: 0.5 };
+            total += check(&s, &kernel, &w);
+        }
+        assert!(total > 0);
+    }
+
+    #[test]
     fn finds_candidates_on_terrain() {
         let mut total = 0;
         for seed in 1..20 {
