@@ -3,8 +3,11 @@
 //! Design space: the paper's wall, 0.7 m (x) × 0.4 m (y) × 0.7 m (z) at τ = 0.01 m, stored as a
 //! 72 × 42 × 72 grid with origin (−0.01, −0.01, −0.01) m: B is the one-voxel shell outside the
 //! 0.7 × 0.4 region plus the top layer, G is the layer below z = 0 plus stones from
-//! `limestone-132` dropped (seeded) onto the current height field until the lower half
-//! (z < 0.35 m) is filled.
+//! `limestone-132` (canonical pose, seeded random yaw, lowest of 24 random spots) dropped onto the
+//! current height field until no more stones fit below z = 0.35 m (mean surface ≈ 0.24 m).
+//!
+//! Profiling mode: `CAIRN_VOXEL_PROFILE=<prep|one|poses|dense>:<iterations>` runs a fixed amount
+//! of one workload instead of criterion (for `perf stat` / `perf record`).
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};

@@ -11,7 +11,8 @@
 //! * [`Kernel`] is a posed stone on its own grid (tensor S); [`HalfMask`] splits it for contacts.
 //! * [`metric_maps`] computes the dense, exact O_G, O_B, P_G, P_B, P_U and contact maps for every
 //!   position; [`feasible_candidates`] is the fast path returning only the feasible positions,
-//!   sorted by objective; [`metrics_at`] evaluates one placement directly.
+//!   sorted by objective ([`PreparedInputs`] shares its pose-independent work between the poses
+//!   of one step); [`metrics_at`] evaluates one placement directly.
 //!
 //! Every result is bit-identical for any rayon thread count.
 //!
