@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use cairn_physics::{ColliderMode, GlobalReport, PhysicsConfig, settle_structure};
+use cairn_physics::{ColliderMode, FrictionModel, GlobalReport, PhysicsConfig, settle_structure};
 use cairn_planner::{Ground, PlacedStone, Stone, StoneId, read_mesh};
 use nalgebra::Isometry3;
 use serde::Serialize;
@@ -101,7 +101,18 @@ fn physics_from_file(
             ));
         }
     };
+    let friction_model = match p.friction_model.as_str() {
+        "manifold" => FrictionModel::Manifold,
+        "per_contact" => FrictionModel::PerContact,
+        other => {
+            return Err(key_error(
+                "friction_model",
+                &format!("expected \"manifold\" or \"per_contact\", got \"{other}\""),
+            ));
+        }
+    };
     Ok(PhysicsConfig {
+        friction_model,
         gravity: p.gravity,
         friction: p.friction,
         density: p.density,

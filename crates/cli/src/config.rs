@@ -137,6 +137,9 @@ pub struct PhysicsFile {
     pub duration: f64,
     /// `"convex_hull"` or `"convex_decomposition"`.
     pub collider: String,
+    /// `"manifold"` (Coulomb's law per contact manifold, rapier's `Simplified`) or
+    /// `"per_contact"` (rapier's `Coulomb`, which under-grips by about 13% in rapier 0.36).
+    pub friction_model: String,
     /// Local check: largest final speed, m/s.
     pub local_max_speed: f64,
     /// Local check: largest rotation, degrees.
@@ -241,6 +244,7 @@ impl Default for PhysicsFile {
             time_step: 0.01,
             duration: 5.0,
             collider: "convex_hull".into(),
+            friction_model: "manifold".into(),
             local_max_speed: 1.0,
             local_max_rotation_deg: 36.0,
             local_max_displacement: 0.03,

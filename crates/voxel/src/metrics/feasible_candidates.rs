@@ -1,5 +1,7 @@
 //! The fast path: feasible positions only, sorted by objective.
 
+use std::sync::OnceLock;
+
 use rayon::prelude::*;
 
 use super::column_sums::FieldSums;
@@ -59,11 +61,10 @@ pub struct PreparedInputs<'a> {
     weights: Weights,
     spec: GridSpec,
     objective: Objective<'a>,
-    /// `R_{2^m}(G | B)` per level m, word w and column, layout `[m][w][col]`; empty when the
-    /// columns are too tall for the bit-parallel path.
-    blk: Vec<u64>,
-    /// `R_{2^m}(G')`, same layout.
-    touch: Vec<u64>,
+    /// Run-length dilations of `G | B`, computed on first use.
+    blk: Dilations<'a>,
+    /// Run-length dilations of `G'`.
+    touch: Dilations<'a>,
 }
 
 /// Largest words-per-column of the bit-parallel path (taller grids, over 4096 voxels, use the
@@ -77,16 +78,9 @@ impl<'a> PreparedInputs<'a> {
     /// If the tensors of `inputs` are not all on the same [`crate::GridSpec`].
     pub fn new(inputs: &MetricInputs<'a>, weights: &Weights) -> Self {
         let spec = inputs.checked_spec();
-        let wpc = inputs.ground.words_per_column();
         let levels = (usize::BITS - spec.dims[2].leading_zeros()) as usize;
-        let (blk, touch) = if wpc <= MAX_WORDS {
-            (
-                dilations(&[inputs.ground, inputs.boundary], levels),
-                dilations(&[inputs.ground_dilated], levels),
-            )
-        } else {
-            (Vec::new(), Vec::new())
-        };
+        let blk = Dilations::new(vec![inputs.ground, inputs.boundary], levels);
+        let touch = Dilations::new(vec![inputs.ground_dilated], levels);
         PreparedInputs {
             inputs: *inputs,
             weights: *weights,
@@ -136,13 +130,16 @@ impl<'a> PreparedInputs<'a> {
                     dcol: a * ny + b,
                     z0: r.z0 as usize,
                     z1: r.z1 as usize,
-                    off: level * wpc * ncols + a * ny + b,
+                    level,
                     z0b: r.z0 as usize + len - (1 << level),
                     lr: side(HalfMask::Left, 0).min(side(HalfMask::Right, 1)),
                     fb: side(HalfMask::Front, 2).min(side(HalfMask::Back, 3)),
                 }
             })
             .collect();
+        let max_level = runs.iter().map(|r| r.level).max().unwrap_or(0);
+        let blk: Vec<&[u64]> = (0..=max_level).map(|m| self.blk.level(m)).collect();
+        let touch: Vec<&[u64]> = (0..=max_level).map(|m| self.touch.level(m)).collect();
         let mut valid = vec![0u64; wpc];
         set_bit_range(&mut valid, 0, pz);
         let objective = &self.objective;
@@ -157,8 +154,8 @@ impl<'a> PreparedInputs<'a> {
                 // word-planar ([word][j]): blocked k = OR over runs of R_L(col) >> z0.
                 let mut free = vec![0u64; n];
                 for r in &runs {
-                    let base = r.off + row;
-                    or_shifted(&self.blk, base, ncols, wpc, py, (r.z0, r.z0b), &mut free, None);
+                    let (src, base) = (blk[r.level], r.dcol + row);
+                    or_shifted(src, base, ncols, wpc, py, (r.z0, r.z0b), &mut free, None);
                 }
                 let mut any_free = 0;
                 for (w, plane) in free.chunks_exact_mut(py).enumerate() {
@@ -173,7 +170,7 @@ impl<'a> PreparedInputs<'a> {
                 // Contacts with G' for the four half masks, same layout.
                 let mut hit: [Vec<u64>; 4] = std::array::from_fn(|_| vec![0u64; n]);
                 for r in &runs {
-                    let base = r.off + row;
+                    let (src, base) = (touch[r.level], r.dcol + row);
                     let (d1, d2): (&mut [u64], Option<&mut [u64]>) = match (r.lr, r.fb) {
                         (4, 4) => continue,
                         (4, t) => (&mut hit[t], None),
@@ -183,7 +180,7 @@ impl<'a> PreparedInputs<'a> {
                             (&mut x[s], Some(&mut y[0]))
                         }
                     };
-                    or_shifted(&self.touch, base, ncols, wpc, py, (r.z0, r.z0b), d1, d2);
+                    or_shifted(src, base, ncols, wpc, py, (r.z0, r.z0b), d1, d2);
                 }
                 for j in 0..py {
                     for w in 0..wpc {
@@ -266,9 +263,8 @@ struct RunPlan {
     dcol: usize,
     z0: usize,
     z1: usize,
-    /// Index of this run's dilation level and column offset: `m·ncols + a·ny + b`, with
-    /// m = ⌊log2 L⌋ for the run length L.
-    off: usize,
+    /// Dilation level m = ⌊log2 L⌋ for the run length L.
+    level: usize,
     /// Second shift `z0 + L − 2^m`.
     z0b: usize,
     /// Contact slot along x: 0 Left, 1 Right, 4 neither.
@@ -350,40 +346,49 @@ fn shr_dyn(src: &[u64], s: usize, dst: &mut [u64]) {
 }
 
 /// Run-length dilations `R_{2^m}(c) = OR_{t < 2^m} (c >> t)` of every column (c = the OR of
-/// `bits`) for `m = 0..levels`, stored word-planar: `[m][word][col]`.
-fn dilations(bits: &[&BitGrid], levels: usize) -> Vec<u64> {
-    let [nx, ny, _] = bits[0].spec().dims;
-    let ncols = nx * ny;
-    let wpc = bits[0].words_per_column();
-    // Column-major first: [col][m][word].
-    let mut by_col = vec![0u64; ncols * levels * wpc];
-    by_col.par_chunks_mut(levels * wpc).enumerate().for_each(|(col, out)| {
-        let (first, rest) = out.split_at_mut(wpc);
-        for b in bits {
-            for (d, s) in first.iter_mut().zip(&b.words()[col * wpc..(col + 1) * wpc]) {
-                *d |= s;
+/// `bits`), level m stored word-planar (`[word][col]`) and computed on first use from level m − 1,
+/// so memory follows the tallest kernel run actually seen. Deterministic whichever thread fills a
+/// level first.
+struct Dilations<'a> {
+    bits: Vec<&'a BitGrid>,
+    levels: Vec<OnceLock<Vec<u64>>>,
+}
+
+impl<'a> Dilations<'a> {
+    fn new(bits: Vec<&'a BitGrid>, levels: usize) -> Self {
+        Dilations { bits, levels: (0..levels).map(|_| OnceLock::new()).collect() }
+    }
+
+    /// Level m, `[word][col]`.
+    fn level(&self, m: usize) -> &[u64] {
+        self.levels[m].get_or_init(|| {
+            let [nx, ny, _] = self.bits[0].spec().dims;
+            let ncols = nx * ny;
+            let wpc = self.bits[0].words_per_column();
+            let mut out = vec![0u64; ncols * wpc];
+            if m == 0 {
+                for (w, plane) in out.chunks_exact_mut(ncols).enumerate() {
+                    plane.par_iter_mut().enumerate().for_each(|(col, d)| {
+                        *d = self.bits.iter().fold(0, |acc, b| acc | b.words()[col * wpc + w]);
+                    });
+                }
+            } else {
+                let prev = self.level(m - 1);
+                let shift = 1usize << (m - 1);
+                let (ws, bs) = (shift / 64, (shift % 64) as u32);
+                for (w, plane) in out.chunks_exact_mut(ncols).enumerate() {
+                    let get = |word: usize, col: usize| {
+                        if word < wpc { prev[word * ncols + col] } else { 0 }
+                    };
+                    plane.par_iter_mut().enumerate().for_each(|(col, d)| {
+                        let (lo, hi) = (get(w + ws, col), get(w + ws + 1, col));
+                        *d = get(w, col) | (lo >> bs) | ((hi << (63 - bs)) << 1);
+                    });
+                }
             }
-        }
-        let mut prev: &[u64] = first;
-        let mut rest = rest;
-        for m in 1..levels {
-            let (cur, next) = rest.split_at_mut(wpc);
-            shr_dyn(prev, 1 << (m - 1), cur);
-            for (c, p) in cur.iter_mut().zip(prev) {
-                *c |= p;
-            }
-            prev = cur;
-            rest = next;
-        }
-    });
-    let mut out = vec![0u64; ncols * levels * wpc];
-    out.par_chunks_mut(ncols).enumerate().for_each(|(plane, dst)| {
-        // plane = m·wpc + w
-        for (col, d) in dst.iter_mut().enumerate() {
-            *d = by_col[col * levels * wpc + plane];
-        }
-    });
-    out
+            out
+        })
+    }
 }
 
 /// Fallback for very tall grids: filter the dense maps.
