@@ -89,3 +89,35 @@ fn frames_arrive_at_the_configured_rate() {
         assert!(*t >= due - 1e-9 && *t < due + 0.01 + 1e-9, "frame {k} at {t}");
     }
 }
+
+/// A running-bond wall of 8 courses of bricks 0.2 × 0.1 × 0.07 m, two bricks deep: every brick
+/// rests flat on the course below. A tall stack of many contacts must stand still, or the solver
+/// cannot be trusted with planned walls.
+#[test]
+fn running_bond_brick_wall_stands() {
+    let size = Vector3::new(0.2, 0.1, 0.07);
+    let mut corners = Vec::new();
+    for course in 0..8 {
+        let offset = if course % 2 == 0 { 0.0 } else { 0.1 };
+        for row in 0..2 {
+            // Odd courses are shifted by half a brick and one brick shorter, so no brick
+            // overhangs the course below.
+            for col in 0..(5 - course % 2) {
+                corners.push(Point3::new(
+                    offset + 0.2 * col as f64,
+                    0.1 * row as f64,
+                    0.07 * course as f64,
+                ));
+            }
+        }
+    }
+    let bricks: Vec<Stone> = (0..corners.len()).map(|i| box_stone(i as u32, size)).collect();
+    let placed: Vec<PlacedStone<'_>> =
+        bricks.iter().zip(&corners).map(|(b, c)| place_box(b, *c)).collect();
+    let report = settle_structure(&ground_plane(), &placed, &PhysicsConfig::default(), &mut |_| {})
+        .expect("a report");
+    let worst = report.stones.iter().map(|s| s.displacement).fold(0.0, f64::max);
+    assert!(report.stands, "worst displacement {worst} m");
+    // Measured: 2.0 mm with the default 8 substeps × 2 iterations.
+    assert!(worst < 0.005, "bricks crept {worst} m");
+}

@@ -122,6 +122,17 @@ mod tests {
             out.extend(c.position.map(|x| x as u64));
             out.push(c.objective.to_bits());
         }
+        // Poses in parallel on one shared PreparedInputs, as the planner does.
+        let kernels: Vec<Kernel> =
+            (0..6).map(|n| random_kernel([2 + n % 3, 3, 2 + 20 * n], &mut rng)).collect();
+        let prepared = PreparedInputs::new(&s.inputs(), &w);
+        use rayon::prelude::*;
+        let per_pose: Vec<Vec<Candidate>> =
+            kernels.par_iter().map(|k| prepared.feasible_candidates(k)).collect();
+        for (k, c) in kernels.iter().zip(&per_pose) {
+            assert_eq!(c, &feasible_candidates(&s.inputs(), k, &w));
+            out.extend(c.iter().map(|c| c.objective.to_bits()));
+        }
         let (v, t) = crate::rasterize::rasterize_trimesh::tests::icosphere(0.05, 2);
         let pose = Isometry3::from_parts(
             Point3::new(-0.2, 0.3, 0.2).coords.into(),

@@ -32,7 +32,11 @@ impl BitGrid {
 
     #[inline]
     fn col_start(&self, i: usize, j: usize) -> usize {
-        debug_assert!(i < self.spec.dims[0] && j < self.spec.dims[1]);
+        assert!(
+            i < self.spec.dims[0] && j < self.spec.dims[1],
+            "column ({i}, {j}) outside the grid {:?}",
+            self.spec.dims
+        );
         (i * self.spec.dims[1] + j) * self.wpc
     }
 
@@ -57,7 +61,8 @@ impl BitGrid {
         }
     }
 
-    /// The `words_per_column` words of column `(i, j)`; bit k is voxel `(i, j, k)`.
+    /// The `words_per_column` words of column `(i, j)`; bit k is voxel `(i, j, k)`. Panics if the
+    /// column is outside the grid.
     #[inline]
     pub fn column(&self, i: usize, j: usize) -> &[u64] {
         let s = self.col_start(i, j);

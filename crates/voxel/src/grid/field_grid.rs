@@ -31,14 +31,14 @@ impl FieldGrid {
     /// Value at voxel `idx`. Panics if `idx` is outside the grid.
     #[inline]
     pub fn get(&self, idx: [usize; 3]) -> f32 {
-        assert!(idx[2] < self.spec.dims[2], "voxel index out of range");
+        assert!((0..3).all(|a| idx[a] < self.spec.dims[a]), "voxel index out of range");
         self.values[self.spec.linear(idx)]
     }
 
     /// Sets the value at voxel `idx`. Panics if `idx` is outside the grid.
     #[inline]
     pub fn set(&mut self, idx: [usize; 3], value: f32) {
-        assert!(idx[2] < self.spec.dims[2], "voxel index out of range");
+        assert!((0..3).all(|a| idx[a] < self.spec.dims[a]), "voxel index out of range");
         let at = self.spec.linear(idx);
         self.values[at] = value;
     }

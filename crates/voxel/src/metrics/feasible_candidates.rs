@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use super::column_sums::FieldSums;
 use super::metric_inputs::position_dims;
 use crate::grid::bit_grid::{BitIter, set_bit_range};
-use crate::{BitGrid, FieldGrid, GridSpec, HalfMask, Kernel, MetricInputs, metric_maps};
+use crate::{BitGrid, FieldGrid, GridSpec, HalfMask, Kernel, MetricInputs};
 
 /// Weights of the placement objective `w1·P_G + w2·P_B + w3·P_U` (METHOD.md defaults 1, 1, 0.5).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -39,6 +39,10 @@ pub struct Candidate {
 /// prefix sums of the combined field `w1·D_G + w2·D_B + w3·D_U` in f64. Results do not depend on
 /// the thread count.
 ///
+/// Positions are voxel indices (see [`Kernel`]'s placement convention); the kernel's voxel size is
+/// assumed to equal the grid's. A kernel one voxel wide in x or y has an empty half mask, so by
+/// METHOD.md's contact rule it has no feasible position.
+///
 /// Evaluating several kernels (poses) on the same design space? [`PreparedInputs`] shares the
 /// pose-independent work between them.
 ///
@@ -58,7 +62,6 @@ pub fn feasible_candidates(
 /// pose (it is `Sync`: poses can run in parallel).
 pub struct PreparedInputs<'a> {
     inputs: MetricInputs<'a>,
-    weights: Weights,
     spec: GridSpec,
     objective: Objective<'a>,
     /// Run-length dilations of `G | B`, computed on first use.
@@ -66,10 +69,6 @@ pub struct PreparedInputs<'a> {
     /// Run-length dilations of `G'`.
     touch: Dilations<'a>,
 }
-
-/// Largest words-per-column of the bit-parallel path (taller grids, over 4096 voxels, use the
-/// dense maps).
-const MAX_WORDS: usize = 64;
 
 impl<'a> PreparedInputs<'a> {
     /// Prepares `inputs` for many [`PreparedInputs::feasible_candidates`] calls.
@@ -83,7 +82,6 @@ impl<'a> PreparedInputs<'a> {
         let touch = Dilations::new(vec![inputs.ground_dilated], levels);
         PreparedInputs {
             inputs: *inputs,
-            weights: *weights,
             spec,
             objective: Objective::new(inputs, weights),
             blk,
@@ -97,11 +95,7 @@ impl<'a> PreparedInputs<'a> {
         if pdims.contains(&0) {
             return Vec::new();
         }
-        let mut out = if self.inputs.ground.words_per_column() <= MAX_WORDS {
-            self.fast(kernel)
-        } else {
-            dense(&self.inputs, kernel, &self.weights)
-        };
+        let mut out = self.fast(kernel);
         out.sort_unstable_by(|a, b| {
             a.objective
                 .total_cmp(&b.objective)
@@ -329,26 +323,11 @@ fn or_shifted(
     }
 }
 
-/// `dst = src >> s` over multi-word columns of equal length.
-#[inline]
-fn shr_dyn(src: &[u64], s: usize, dst: &mut [u64]) {
-    let n = src.len();
-    let (ws, bs) = (s / 64, s % 64);
-    for (w, o) in dst.iter_mut().enumerate() {
-        let lo = if w + ws < n { src[w + ws] } else { 0 };
-        *o = if bs == 0 {
-            lo
-        } else {
-            let hi = if w + ws + 1 < n { src[w + ws + 1] } else { 0 };
-            (lo >> bs) | (hi << (64 - bs))
-        };
-    }
-}
-
 /// Run-length dilations `R_{2^m}(c) = OR_{t < 2^m} (c >> t)` of every column (c = the OR of
 /// `bits`), level m stored word-planar (`[word][col]`) and computed on first use from level m − 1,
 /// so memory follows the tallest kernel run actually seen. Deterministic whichever thread fills a
-/// level first.
+/// level first. A level is computed serially: a rayon join inside `get_or_init` could let the
+/// waiting thread steal another pose's task and re-enter the same `OnceLock`.
 struct Dilations<'a> {
     bits: Vec<&'a BitGrid>,
     levels: Vec<OnceLock<Vec<u64>>>,
@@ -368,9 +347,9 @@ impl<'a> Dilations<'a> {
             let mut out = vec![0u64; ncols * wpc];
             if m == 0 {
                 for (w, plane) in out.chunks_exact_mut(ncols).enumerate() {
-                    plane.par_iter_mut().enumerate().for_each(|(col, d)| {
+                    for (col, d) in plane.iter_mut().enumerate() {
                         *d = self.bits.iter().fold(0, |acc, b| acc | b.words()[col * wpc + w]);
-                    });
+                    }
                 }
             } else {
                 let prev = self.level(m - 1);
@@ -380,33 +359,15 @@ impl<'a> Dilations<'a> {
                     let get = |word: usize, col: usize| {
                         if word < wpc { prev[word * ncols + col] } else { 0 }
                     };
-                    plane.par_iter_mut().enumerate().for_each(|(col, d)| {
+                    for (col, d) in plane.iter_mut().enumerate() {
                         let (lo, hi) = (get(w + ws, col), get(w + ws + 1, col));
                         *d = get(w, col) | (lo >> bs) | ((hi << (63 - bs)) << 1);
-                    });
+                    }
                 }
             }
             out
         })
     }
-}
-
-/// Fallback for very tall grids: filter the dense maps.
-fn dense(inputs: &MetricInputs, kernel: &Kernel, weights: &Weights) -> Vec<Candidate> {
-    let m = metric_maps(inputs, kernel);
-    let [_, py, pz] = m.dims;
-    let mut out = Vec::new();
-    for n in 0..m.o_g.len() {
-        if m.o_g[n] == 0 && m.o_b[n] == 0 && m.contact.iter().all(|c| c[n] >= 1) {
-            let term = |w: f64, p: f64| if w == 0.0 { 0.0 } else { w * p };
-            let mut objective = term(weights.ground, m.p_g[n]) + term(weights.boundary, m.p_b[n]);
-            if let Some(u) = &m.p_u {
-                objective += term(weights.guide, u[n]);
-            }
-            out.push(Candidate { position: [n / (py * pz), (n / pz) % py, n % pz], objective });
-        }
-    }
-    out
 }
 
 #[cfg(test)]
@@ -531,7 +492,7 @@ mod tests {
 
     #[test]
     fn tall_grids_and_zero_weights() {
-        // nz > 4096 takes the dense fallback; 300 and 600 wide word counts.
+        // Many words per column (5, 10 and 66).
         for (n, nz) in [(4, 300), (4, 600), (2, 4200)] {
             let mut rng = Rng(nz as u64);
             let s = random_space([n, n, nz], &mut rng, true, false);
