@@ -387,7 +387,7 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     let json = serde_json::to_vec_pretty(&layout_file).context("encoding layout.json")?;
     write_atomic(&out_dir.join("layout.json"), &json)?;
     write_atomic(&out_dir.join("structure.ply"), &structure_ply(&stones, &layout))?;
-    print_summary(&layout_file.summary, &out_dir);
+    print_summary(&layout_file.structure, &layout_file.summary, &out_dir);
 
     if let Some(physics) = &validated.global_physics {
         let placed: Vec<(&Stone, nalgebra::Isometry3<f64>)> = layout
@@ -555,7 +555,7 @@ pub fn median(values: &[f64]) -> f64 {
 }
 
 #[allow(clippy::print_stdout, reason = "the summary is the command's output")]
-fn print_summary(s: &SummaryEntry, out_dir: &Path) {
+fn print_summary(kind: &str, s: &SummaryEntry, out_dir: &Path) {
     println!("cairn plan: {}", s.stop_reason.replace('_', " "));
     println!("  stones drawn      {}", s.drawn);
     println!("  stones placed     {}", s.placed);
@@ -570,7 +570,13 @@ fn print_summary(s: &SummaryEntry, out_dir: &Path) {
         println!("  physics check     off (geometric stability test only)");
     }
     println!("  height reached    {:.3} m", s.height);
-    println!("  packing density   {:.3}", s.packing_density);
+    if kind == "dome" {
+        // The dome's figure is the paper's filling ratio: stone volume over the quarter shell's
+        // envelope up to the planned rings.
+        println!("  filling ratio     {:.3}", s.packing_density);
+    } else {
+        println!("  packing density   {:.3}", s.packing_density);
+    }
     if let Some(closed) = s.closed {
         println!("  arch closed       {}", if closed { "yes" } else { "no" });
     }

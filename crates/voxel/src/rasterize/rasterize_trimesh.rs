@@ -427,6 +427,62 @@ pub(crate) mod tests {
         assert_eq!(g, expect);
     }
 
+    /// Exact comparison against the analytic inside test of a posed convex mesh: every voxel
+    /// whose centre is clearly inside (or outside) every face plane must be set (or clear).
+    fn convex_matches(v: &[Point3<f64>], t: &[[u32; 3]], pose: &Isometry3<f64>, tau: f64) {
+        let posed: Vec<Point3<f64>> = v.iter().map(|p| pose * p).collect();
+        let planes: Vec<(Vector3<f64>, f64)> = t
+            .iter()
+            .map(|&[a, b, c]| {
+                let (a, b, c) = (posed[a as usize], posed[b as usize], posed[c as usize]);
+                let n = (b - a).cross(&(c - a)).normalize();
+                (n, n.dot(&a.coords))
+            })
+            .collect();
+        let n = (2.0 / tau) as usize;
+        let mut g = grid(Point3::new(-1.0, -1.0, -1.0), tau, [n, n, n]);
+        rasterize_trimesh(&mut g, v, t, pose).unwrap();
+        let spec = *g.spec();
+        let mut checked = 0;
+        for i in 0..n {
+            for j in 0..n {
+                for k in 0..n {
+                    let c = spec.center([i, j, k]);
+                    let d = planes
+                        .iter()
+                        .map(|(n, o)| n.dot(&c.coords) - o)
+                        .fold(f64::NEG_INFINITY, f64::max);
+                    if d.abs() > 1e-9 {
+                        assert_eq!(g.get([i, j, k]), d < 0.0, "voxel {:?}, d = {d}", [i, j, k]);
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert!(checked > n * n * n / 2);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+        #[test]
+        fn posed_convex_meshes_are_exact(
+            angles in (-3.2f64..3.2, -1.6f64..1.6, -3.2f64..3.2),
+            shift in (-0.2f64..0.2, -0.2f64..0.2, -0.2f64..0.2),
+            which in 0usize..2,
+        ) {
+            let pose = Isometry3::from_parts(
+                Translation3::new(shift.0, shift.1, shift.2),
+                UnitQuaternion::from_euler_angles(angles.0, angles.1, angles.2),
+            );
+            let (v, t) = if which == 0 {
+                box_mesh(Point3::new(-0.5, -0.3, -0.2), Point3::new(0.4, 0.35, 0.25))
+            } else {
+                icosphere(0.7, 1)
+            };
+            convex_matches(&v, &t, &pose, 0.05);
+        }
+    }
+
     #[test]
     fn bad_index_is_an_error() {
         let mut g = grid(Point3::origin(), 0.1, [2, 2, 2]);
