@@ -19,6 +19,35 @@ pub struct TriMesh {
 }
 
 impl TriMesh {
+    /// The axis-aligned box from `min` to `max`, metres: 8 vertices (vertex `n` takes x, y, z from
+    /// `max` where bit 0, 1, 2 of `n` is set) and 12 outward counter-clockwise triangles.
+    pub fn cuboid(min: Point3<f64>, max: Point3<f64>) -> TriMesh {
+        let vertices = (0..8)
+            .map(|n| {
+                Point3::new(
+                    if n & 1 == 0 { min.x } else { max.x },
+                    if n & 2 == 0 { min.y } else { max.y },
+                    if n & 4 == 0 { min.z } else { max.z },
+                )
+            })
+            .collect();
+        let triangles = vec![
+            [0, 2, 1],
+            [1, 2, 3],
+            [4, 5, 6],
+            [5, 7, 6],
+            [0, 1, 4],
+            [1, 5, 4],
+            [2, 6, 3],
+            [3, 6, 7],
+            [0, 4, 2],
+            [2, 4, 6],
+            [1, 3, 5],
+            [3, 7, 5],
+        ];
+        TriMesh { vertices, triangles }
+    }
+
     /// Signed volume enclosed by the triangles (positive when they are wound counter-clockwise
     /// seen from outside). Meaningful only for closed meshes; indices must be in range.
     ///

@@ -177,32 +177,8 @@ pub(crate) fn positive(name: &'static str, value: f64) -> Result<(), PlanError> 
 
 /// A closed box mesh from `min` to `max` for fixed physical ground.
 pub(crate) fn box_ground_mesh(min: [f64; 3], max: [f64; 3]) -> Result<ClosedMesh, PlanError> {
-    let [x0, y0, z0] = min;
-    let [x1, y1, z1] = max;
-    let vertices = (0..8)
-        .map(|n| {
-            Point3::new(
-                if n & 1 == 0 { x0 } else { x1 },
-                if n & 2 == 0 { y0 } else { y1 },
-                if n & 4 == 0 { z0 } else { z1 },
-            )
-        })
-        .collect();
-    let triangles = vec![
-        [0, 2, 1],
-        [1, 2, 3],
-        [4, 5, 6],
-        [5, 7, 6],
-        [0, 1, 4],
-        [1, 5, 4],
-        [2, 6, 3],
-        [3, 6, 7],
-        [0, 4, 2],
-        [2, 4, 6],
-        [1, 3, 5],
-        [3, 7, 5],
-    ];
-    ClosedMesh::new(TriMesh { vertices, triangles }).map_err(|err| PlanError::InvalidParameter {
+    let mesh = TriMesh::cuboid(Point3::from(min), Point3::from(max));
+    ClosedMesh::new(mesh).map_err(|err| PlanError::InvalidParameter {
         name: "structure",
         reason: format!("cannot build the ground box: {err}"),
     })
