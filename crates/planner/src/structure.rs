@@ -9,7 +9,6 @@ use nalgebra::Point3;
 
 use crate::design_space::DesignSpace;
 use crate::error::PlanError;
-use crate::mesh::{ClosedMesh, TriMesh};
 use crate::settle::Ground;
 
 pub use arch::{ArchParams, ArchProfile, arch};
@@ -173,15 +172,6 @@ pub(crate) fn positive(name: &'static str, value: f64) -> Result<(), PlanError> 
     } else {
         Err(PlanError::InvalidParameter { name, reason: format!("must be positive, got {value}") })
     }
-}
-
-/// A closed box mesh from `min` to `max` for fixed physical ground.
-pub(crate) fn box_ground_mesh(min: [f64; 3], max: [f64; 3]) -> Result<ClosedMesh, PlanError> {
-    let mesh = TriMesh::cuboid(Point3::from(min), Point3::from(max));
-    ClosedMesh::new(mesh).map_err(|err| PlanError::InvalidParameter {
-        name: "structure",
-        reason: format!("cannot build the ground box: {err}"),
-    })
 }
 
 /// Top-boundary heights of layers of `step` from `base` up to `top` (the last one is `top`).

@@ -8,7 +8,7 @@ use nalgebra::{Point2, Point3};
 use crate::design_space::DesignSpace;
 use crate::error::PlanError;
 use crate::settle::Ground;
-use crate::structure::{Completion, Structure, box_ground_mesh, positive};
+use crate::structure::{Completion, Structure, positive};
 
 /// The inner profile of an arch.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -160,15 +160,12 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
             (2.0 * half_outer - inner_width) * params.depth
         })
         .collect();
-    let big = 10.0 * half_outer;
-    let ground_meshes = vec![
-        box_ground_mesh([-big, -big, -1.0], [-half, big, 0.0])?,
-        box_ground_mesh([half, -big, -1.0], [big, big, 0.0])?,
-    ];
     Ok(Structure {
         kind: "arch",
         space: DesignSpace::new(ground, boundary, guide),
-        ground: Ground { plane_z: None, meshes: ground_meshes },
+        // Physically the arch stands on a floor that runs under the opening too; only the design
+        // tensor G leaves the opening out, so that no stone is planned to rest there.
+        ground: Ground { plane_z: Some(0.0), meshes: Vec::new() },
         layers: Vec::new(),
         slice_area,
         base_z: 0.0,

@@ -107,13 +107,14 @@ struct Scratch {
     f: Vec<i64>,
     out: Vec<i64>,
     v: Vec<usize>,
+    g: Vec<i64>,
     /// Whether the intersection products may overflow i64 (only for axes of ~2^19 voxels).
     wide: bool,
 }
 
 impl Scratch {
     fn new(n: usize, wide: bool) -> Self {
-        Self { f: vec![0; n], out: vec![0; n], v: vec![0; n], wide }
+        Self { f: vec![0; n], out: vec![0; n], v: vec![0; n], g: vec![0; n], wide }
     }
 
     /// `out[q] = min_p (q − p)² + f[p]` over the first `n` entries (sites with `f = NONE` are
@@ -124,26 +125,31 @@ impl Scratch {
 
     fn envelope_with<const WIDE: bool>(&mut self, n: usize) {
         let f = &self.f[..n];
-        let v = &mut self.v;
-        // Parabola q hides the envelope's last parabola b (after a) iff their intersection
-        // s(b, q) ≤ s(a, b), with s(p, q) = ((f_q + q²) − (f_p + p²)) / (2(q − p)); compared by
-        // cross-multiplication, exactly.
-        let num = |p: usize, q: usize| (f[q] + (q * q) as i64) - (f[p] + (p * p) as i64);
-        let hides = |a: usize, b: usize, q: usize| -> bool {
-            if WIDE {
-                i128::from(num(b, q)) * (b - a) as i128 <= i128::from(num(a, b)) * (q - b) as i128
-            } else {
-                num(b, q) * (b - a) as i64 <= num(a, b) * (q - b) as i64
-            }
-        };
         if f.iter().all(|&x| x == 0) {
             // Every voxel of the line is a site (inside the set).
             self.out[..n].fill(0);
             return;
         }
+        // g[q] = f[q] + q² for the sites: parabola p at q is q² − 2qp + g[p].
+        for (q, (gq, &fq)) in self.g.iter_mut().zip(f).enumerate() {
+            *gq = if fq == NONE { NONE } else { fq + (q * q) as i64 };
+        }
+        let g = &self.g[..n];
+        let v = &mut self.v;
+        // Parabola q hides the envelope's last parabola b (after a) iff their intersection
+        // s(b, q) ≤ s(a, b), with s(p, q) = (g[q] − g[p]) / (2(q − p)); compared by
+        // cross-multiplication, exactly.
+        let hides = |a: usize, b: usize, q: usize| -> bool {
+            let (nbq, nab) = (g[q] - g[b], g[b] - g[a]);
+            if WIDE {
+                i128::from(nbq) * (b - a) as i128 <= i128::from(nab) * (q - b) as i128
+            } else {
+                nbq * (b - a) as i64 <= nab * (q - b) as i64
+            }
+        };
         let mut m = 0usize;
-        for (q, &fq) in f.iter().enumerate() {
-            if fq == NONE {
+        for (q, &gq) in g.iter().enumerate() {
+            if gq == NONE {
                 continue;
             }
             while m >= 2 && hides(v[m - 2], v[m - 1], q) {
@@ -159,12 +165,22 @@ impl Scratch {
         }
         let mut c = 0usize;
         for (q, o) in out.iter_mut().enumerate() {
-            let at = |p: usize| (q as i64 - p as i64).pow(2) + f[p];
-            // The minimising parabola moves right monotonically.
-            while c + 1 < m && at(v[c + 1]) <= at(v[c]) {
+            // The minimising parabola moves right monotonically: b = v[c+1] is at least as low
+            // as a = v[c] at q iff g[b] − g[a] ≤ 2q(b − a).
+            while c + 1 < m {
+                let (a, b) = (v[c], v[c + 1]);
+                let lower = if WIDE {
+                    i128::from(g[b] - g[a]) <= 2 * q as i128 * (b - a) as i128
+                } else {
+                    g[b] - g[a] <= 2 * (q * (b - a)) as i64
+                };
+                if !lower {
+                    break;
+                }
                 c += 1;
             }
-            *o = at(v[c]);
+            let d = q as i64 - v[c] as i64;
+            *o = d * d + f[v[c]];
         }
     }
 }
