@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use cairn_voxel::{Candidate, Kernel, PointMetrics, Weights, feasible_candidates, metrics_at};
+use cairn_voxel::{Candidate, Kernel, PointMetrics, PreparedInputs, Weights, metrics_at};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 
@@ -79,11 +79,12 @@ pub fn find_placement(
     let kernels_s = started.elapsed().as_secs_f64();
 
     let started = Instant::now();
-    let inputs = space.metric_inputs();
+    // The pose-independent work (combined field, prefix sums, blocked columns) is done once.
+    let prepared = PreparedInputs::new(&space.metric_inputs(), &params.weights);
     let candidates: Vec<Vec<Candidate>> = kernels
         .par_iter()
         .map(|kernel| match kernel {
-            Some(kernel) => feasible_candidates(&inputs, kernel, &params.weights),
+            Some(kernel) => prepared.feasible_candidates(kernel),
             None => Vec::new(),
         })
         .collect();
