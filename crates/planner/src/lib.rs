@@ -41,7 +41,7 @@ pub use stock::{
 pub use stone::StoneError;
 pub use stone::{Stone, StoneId};
 pub use structure::{
-    ArchParams, ArchProfile, Completion, CustomParams, DomeLayout, DomeParams, MirrorPlane,
-    MirroredStone, SegmentReport, Structure, WallParams, arch, custom, mirror_stone, plan_dome,
-    wall,
+    ArchParams, ArchProfile, Completion, CustomParams, DomeLayout, DomeParams, MAX_DESIGN_VOXELS,
+    MirrorPlane, MirroredStone, SegmentReport, Structure, WallParams, arch, custom, mirror_stone,
+    plan_dome, wall,
 };

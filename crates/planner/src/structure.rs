@@ -129,7 +129,7 @@ pub fn wall(params: &WallParams, voxel_size: f64) -> Result<Structure, PlanError
     let cells = |extent: f64| (extent / voxel_size - 1e-9).ceil() as usize + 2;
     let dims = [cells(params.length), cells(params.width), cells(params.height)];
     let origin = Point3::new(-voxel_size, -voxel_size, -voxel_size);
-    let spec = GridSpec::new(origin, voxel_size, dims)?;
+    let spec = design_grid(origin, voxel_size, dims)?;
     let mut ground = BitGrid::new(spec);
     let mut boundary = BitGrid::new(spec);
     let [nx, ny, nz] = dims;
@@ -164,6 +164,34 @@ pub fn wall(params: &WallParams, voxel_size: f64) -> Result<Structure, PlanError
         base_z: 0.0,
         completion: Completion::Filled,
     })
+}
+
+/// The most voxels a design space may have: it holds about 40 bytes per voxel (G, G', B, U and
+/// layer bits, three f32 distance fields, the f64 prefix sums of the objective and the per-voxel
+/// owners of the contact graph), so 2²⁸ voxels take about 10 GiB.
+pub const MAX_DESIGN_VOXELS: usize = 1 << 28;
+
+/// A design-space grid, refused before anything is allocated when it would not fit in memory.
+pub(crate) fn design_grid(
+    origin: Point3<f64>,
+    voxel_size: f64,
+    dims: [usize; 3],
+) -> Result<GridSpec, PlanError> {
+    let n = dims.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d));
+    match n {
+        Some(n) if n <= MAX_DESIGN_VOXELS => Ok(GridSpec::new(origin, voxel_size, dims)?),
+        _ => Err(PlanError::InvalidParameter {
+            name: "planner.voxel_size",
+            reason: format!(
+                "a grid of {} × {} × {} voxels needs about {:.0} GiB, more than the limit of {} voxels; use a larger voxel",
+                dims[0],
+                dims[1],
+                dims[2],
+                dims.iter().map(|&d| d as f64).product::<f64>() * 40.0 / (1u64 << 30) as f64,
+                MAX_DESIGN_VOXELS
+            ),
+        }),
+    }
 }
 
 pub(crate) fn positive(name: &'static str, value: f64) -> Result<(), PlanError> {

@@ -2,13 +2,13 @@
 
 use std::f64::consts::PI;
 
-use cairn_voxel::{BitGrid, ExtrudedProfile, GridSpec, rasterize_solid, rasterize_surface};
+use cairn_voxel::{BitGrid, ExtrudedProfile, rasterize_solid, rasterize_surface};
 use nalgebra::{Point2, Point3};
 
 use crate::design_space::DesignSpace;
 use crate::error::PlanError;
 use crate::settle::Ground;
-use crate::structure::{Completion, Structure, positive};
+use crate::structure::{Completion, Structure, design_grid, positive};
 
 /// The inner profile of an arch.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -110,7 +110,7 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
     let tau = voxel_size;
     let cells = |extent: f64| (extent / tau - 1e-9).ceil() as usize + 2;
     let dims = [cells(2.0 * half_outer), cells(params.depth), cells(top)];
-    let spec = GridSpec::new(Point3::new(-half_outer - tau, -tau, -tau), tau, dims)?;
+    let spec = design_grid(Point3::new(-half_outer - tau, -tau, -tau), tau, dims)?;
 
     let mut ground = BitGrid::new(spec);
     let mut left = BitGrid::new(spec);
