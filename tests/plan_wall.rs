@@ -153,3 +153,36 @@ fn config_paths_are_relative_to_the_config_file() {
     let b = read_json(&sub.join("again/layout.json"));
     assert_eq!(a["stones"], b["stones"]);
 }
+
+#[test]
+fn settle_judges_a_planned_layout_and_stones_override_the_stock() {
+    let dir = TestDir::new();
+    // The config's own stock folder does not exist: `--stones` replaces it.
+    dir.small_stones(10, 6);
+    std::fs::rename(dir.path().join("stones"), dir.path().join("mine")).expect("rename");
+    dir.write("wall.toml", WALL);
+    assert_success(&dir.cairn(&[
+        "plan",
+        "wall.toml",
+        "--quiet",
+        "--stones",
+        "mine",
+        "--scale",
+        "1.0",
+    ]));
+    let layout = read_json(&dir.path().join("wall/layout.json"));
+    let n = layout["stones"].as_array().expect("stones").len();
+    assert!(n > 0);
+    assert!(layout["stones"][0]["mesh"].as_str().expect("mesh").starts_with("mine/"));
+    let out = dir.cairn(&["settle", "wall/layout.json"]);
+    assert_success(&out);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("global check: the structure"), "{stdout}");
+    let settle = read_json(&dir.path().join("wall/settle/settle.json"));
+    let stones = settle["stones"].as_array().expect("stones");
+    assert_eq!(stones.len(), n);
+    // The verdict is the conjunction of the per-stone limits.
+    let all_stand = stones.iter().all(|s| s["stands"].as_bool().expect("bool"));
+    assert_eq!(settle["stands"].as_bool(), Some(all_stand));
+    assert!(dir.path().join("wall/settle/run.mcap").exists());
+}

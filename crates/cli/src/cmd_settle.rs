@@ -18,7 +18,7 @@ use crate::run_log::{RunMeta, RunRecorder};
 pub struct SettleArgs {
     /// A layout written by `cairn plan`.
     pub layout: PathBuf,
-    /// Output folder for settle.json and run.mcap; default: the layout's folder.
+    /// Output folder for settle.json and run.mcap; default: `settle/` beside the layout.
     #[arg(long)]
     pub out: Option<PathBuf>,
 }
@@ -231,11 +231,10 @@ pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
             (stone, entry.pose().to_isometry() * stone.canonical_from_file.inverse())
         })
         .collect();
-    let out_dir = args
-        .out
-        .clone()
-        .unwrap_or_else(|| args.layout.parent().map(Path::to_path_buf).unwrap_or_default());
-    let out_dir = if out_dir.as_os_str().is_empty() { PathBuf::from(".") } else { out_dir };
+    // By default a folder `settle` beside the layout, so the planning run's own `run.mcap` stays.
+    let out_dir = args.out.clone().unwrap_or_else(|| {
+        args.layout.parent().map(Path::to_path_buf).unwrap_or_default().join("settle")
+    });
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("creating output folder {}", out_dir.display()))?;
     let meta = RunMeta {
