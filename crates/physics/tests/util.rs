@@ -4,37 +4,9 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
 use cairn_planner::{ClosedMesh, PlacedStone, Stone, StoneId, TriMesh};
 
-/// The triangles of a hexahedron whose corner `i` is (a, b, c) = (i & 1, (i >> 1) & 1, i >> 2)
-/// in a right-handed parametrisation, counter-clockwise seen from outside.
-const HEXAHEDRON_TRIANGLES: [[u32; 3]; 12] = [
-    [0, 2, 1],
-    [1, 2, 3],
-    [4, 5, 6],
-    [5, 7, 6],
-    [0, 1, 4],
-    [1, 5, 4],
-    [2, 6, 3],
-    [3, 6, 7],
-    [0, 4, 2],
-    [2, 4, 6],
-    [1, 3, 5],
-    [3, 7, 5],
-];
-
-/// A hexahedron from its eight corners ordered as in [`HEXAHEDRON_TRIANGLES`].
-pub fn hexahedron(corners: [Point3<f64>; 8]) -> TriMesh {
-    TriMesh { vertices: corners.to_vec(), triangles: HEXAHEDRON_TRIANGLES.to_vec() }
-}
-
 /// A box of size `size` (metres) with its minimum corner at the origin of its file frame.
 pub fn box_mesh(size: Vector3<f64>) -> TriMesh {
-    hexahedron(std::array::from_fn(|i| {
-        Point3::new(
-            size.x * (i & 1) as f64,
-            size.y * ((i >> 1) & 1) as f64,
-            size.z * (i >> 2) as f64,
-        )
-    }))
+    TriMesh::cuboid(Point3::origin(), Point3::from(size))
 }
 
 /// A stone from a mesh given in metres.
@@ -83,7 +55,7 @@ pub fn arch_voussoirs(n: usize, r_inner: f64, r_outer: f64, depth: f64) -> Vec<T
     (0..n)
         .map(|k| {
             let angles = [PI * k as f64 / n as f64, PI * (k + 1) as f64 / n as f64];
-            hexahedron(std::array::from_fn(|i| {
+            TriMesh::hexahedron(std::array::from_fn(|i| {
                 // a: angle, b: radius, c: depth. (angle, radius, depth) is right-handed.
                 let theta = angles[i & 1];
                 let r = if (i >> 1) & 1 == 0 { r_inner } else { r_outer };

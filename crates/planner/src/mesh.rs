@@ -19,18 +19,22 @@ pub struct TriMesh {
 }
 
 impl TriMesh {
-    /// The axis-aligned box from `min` to `max`, metres: 8 vertices (vertex `n` takes x, y, z from
-    /// `max` where bit 0, 1, 2 of `n` is set) and 12 outward counter-clockwise triangles.
+    /// The axis-aligned box from `min` to `max`, metres (see [`TriMesh::hexahedron`] for the
+    /// vertex order).
     pub fn cuboid(min: Point3<f64>, max: Point3<f64>) -> TriMesh {
-        let vertices = (0..8)
-            .map(|n| {
-                Point3::new(
-                    if n & 1 == 0 { min.x } else { max.x },
-                    if n & 2 == 0 { min.y } else { max.y },
-                    if n & 4 == 0 { min.z } else { max.z },
-                )
-            })
-            .collect();
+        TriMesh::hexahedron(std::array::from_fn(|n| {
+            Point3::new(
+                if n & 1 == 0 { min.x } else { max.x },
+                if n & 2 == 0 { min.y } else { max.y },
+                if n & 4 == 0 { min.z } else { max.z },
+            )
+        }))
+    }
+
+    /// A hexahedron (a box, a wedge, a voussoir) from its eight corners, corner `n` standing for
+    /// parameters (n & 1, (n >> 1) & 1, n >> 2) of a right-handed parametrisation; 12 triangles,
+    /// counter-clockwise seen from outside when the corners are not inverted.
+    pub fn hexahedron(corners: [Point3<f64>; 8]) -> TriMesh {
         let triangles = vec![
             [0, 2, 1],
             [1, 2, 3],
@@ -45,7 +49,7 @@ impl TriMesh {
             [1, 3, 5],
             [3, 7, 5],
         ];
-        TriMesh { vertices, triangles }
+        TriMesh { vertices: corners.to_vec(), triangles }
     }
 
     /// Signed volume enclosed by the triangles (positive when they are wound counter-clockwise
