@@ -5,9 +5,10 @@ use std::time::Instant;
 
 use anyhow::Context;
 use cairn_planner::{
-    ArchParams, ArchProfile, ClosedMesh, CustomParams, DomeParams, Ground, Layout, LogLevel,
-    PlacementParams, PlanConfig, PlanObserver, StabilityParams, Stone, Structure, WallParams, arch,
-    custom, energy_per_cubic_metre, plan, plan_dome, pose_rotations, read_mesh, wall,
+    ArchParams, ArchProfile, ClosedMesh, CustomParams, DomeParams, DrawMode, Ground, Layout,
+    LogLevel, PlacementParams, PlanConfig, PlanObserver, StabilityParams, Stone, Structure,
+    WallParams, arch, custom, energy_per_cubic_metre, plan, plan_dome, pose_rotations, read_mesh,
+    wall,
 };
 use cairn_voxel::Weights;
 
@@ -332,7 +333,11 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
         .local_physics
         .clone()
         .map(|physics| cairn_physics::RapierSettler { config: physics });
-    let expected = validated.plan.max_stones.unwrap_or(stones.len()) as u64;
+    let expected = match (validated.plan.max_stones, validated.plan.draw, &validated.target) {
+        (Some(max), _, _) => Some(max as u64),
+        (None, DrawMode::WithoutReplacement, Target::Structure(_)) => Some(stones.len() as u64),
+        _ => None,
+    };
     let started = Instant::now();
     let layout = {
         let next = recorder.as_mut().map(|r| r as &mut dyn PlanObserver);

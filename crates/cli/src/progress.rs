@@ -15,17 +15,23 @@ pub struct CliObserver<'a> {
 }
 
 impl<'a> CliObserver<'a> {
-    /// A bar over `expected` steps.
-    pub fn new(expected: u64, quiet: bool, next: Option<&'a mut dyn PlanObserver>) -> Self {
-        let bar = ProgressBar::new(expected);
+    /// A bar over `expected` placed stones, or a counter without a bar when the count is not
+    /// known in advance (`None`: stones drawn with replacement).
+    pub fn new(expected: Option<u64>, quiet: bool, next: Option<&'a mut dyn PlanObserver>) -> Self {
+        let (bar, template) = match expected {
+            Some(n) => (
+                ProgressBar::new(n),
+                "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} placed · {msg}",
+            ),
+            None => {
+                (ProgressBar::no_length(), "{spinner} [{elapsed_precise}] {pos} placed · {msg}")
+            }
+        };
         if quiet || !std::io::stderr().is_terminal() {
             bar.set_draw_target(ProgressDrawTarget::hidden());
         }
         bar.set_style(
-            ProgressStyle::with_template(
-                "{spinner} [{elapsed_precise}] {bar:30} {pos} placed · {msg}",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            ProgressStyle::with_template(template).unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
         CliObserver { bar, quiet, next }
     }
