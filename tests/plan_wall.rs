@@ -186,3 +186,49 @@ fn settle_judges_a_planned_layout_and_stones_override_the_stock() {
     assert_eq!(settle["stands"].as_bool(), Some(all_stand));
     assert!(dir.path().join("wall/settle/run.mcap").exists());
 }
+
+/// An OBJ box from `min` to `max`, outward triangles.
+fn box_obj(min: [f64; 3], max: [f64; 3]) -> String {
+    let mesh = TriMesh::cuboid(Point3::from(min), Point3::from(max));
+    let mut obj = String::new();
+    for v in &mesh.vertices {
+        obj.push_str(&format!("v {} {} {}\n", v.x, v.y, v.z));
+    }
+    for t in &mesh.triangles {
+        obj.push_str(&format!("f {} {} {}\n", t[0] + 1, t[1] + 1, t[2] + 1));
+    }
+    obj
+}
+
+#[test]
+fn custom_structure_from_the_users_meshes() {
+    let dir = TestDir::new();
+    dir.small_stones(12, 7);
+    // A stacking region on a raised plinth, in centimetres: stones must stay inside the region.
+    dir.write("geometry/region.obj", box_obj([0.0, 0.0, 5.0], [30.0, 16.0, 17.0]));
+    dir.write("geometry/plinth.obj", box_obj([-10.0, -10.0, -5.0], [40.0, 26.0, 5.0]));
+    dir.write(
+        "custom.toml",
+        "seed = 3\n[structure]\nkind = \"custom\"\nregion = \"geometry/region.obj\"\n\
+         ground = \"geometry/plinth.obj\"\nmesh_scale = 0.01\n[planner]\nyaw_steps = 6\n\
+         max_consecutive_failures = 6\n[physics]\nlocal_check = false\n[output]\nmcap = false\n",
+    );
+    assert_success(&dir.cairn(&["plan", "custom.toml", "--quiet"]));
+    let layout = read_json(&dir.path().join("custom/layout.json"));
+    let stones = layout["stones"].as_array().expect("stones");
+    assert!(!stones.is_empty(), "nothing placed in the custom region");
+    for entry in stones {
+        let mesh = file_mesh(&layout, entry);
+        let pose = pose_of(entry);
+        for v in &mesh.vertices {
+            let w = pose * v;
+            // Inside the region, or out of it by at most one voxel (the rule is on voxel centres).
+            let tol = 0.01 + 1e-9;
+            assert!(w.x > -tol && w.x < 0.30 + tol && w.y > -tol && w.y < 0.16 + tol, "{w:?}");
+            assert!(
+                w.z > 0.04 && w.z < 0.18,
+                "stone below the plinth top or above the region: {w:?}"
+            );
+        }
+    }
+}
