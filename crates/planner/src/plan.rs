@@ -603,11 +603,10 @@ mod tests {
         assert!((mortar - 2.27).abs() < 0.005, "{mortar}");
     }
 
-    #[test]
-    fn a_small_arch_closes() {
+    fn small_arch(profile: ArchProfile, seed: u64) -> Layout {
         let structure = arch(
             &ArchParams {
-                profile: ArchProfile::Round,
+                profile,
                 span: 0.12,
                 base_thickness: 0.08,
                 crown_height: 0.06,
@@ -621,10 +620,30 @@ mod tests {
         let stock: Vec<Stone> = (0..6)
             .map(|idx| lumpy_stone(idx, [0.07 + 0.04 * f64::from(idx % 3), 0.04, 0.03]))
             .collect();
-        let mut cfg = config(2, DrawMode::WithReplacement);
+        let mut cfg = config(seed, DrawMode::WithReplacement);
         cfg.max_consecutive_failures = 12;
-        let layout = plan(&structure, &stock, &cfg, None, &mut NoObserver).expect("plan");
-        assert_eq!(layout.summary.closed, Some(true), "{:?}", layout.summary);
-        assert_eq!(layout.summary.stop, StopReason::Complete);
+        plan(&structure, &stock, &cfg, None, &mut NoObserver).expect("plan")
+    }
+
+    #[test]
+    fn small_arches_close() {
+        for profile in [
+            ArchProfile::Round,
+            ArchProfile::Triangle { base_angle_deg: 50.0 },
+            ArchProfile::Triangle { base_angle_deg: 70.0 },
+        ] {
+            let layout = small_arch(profile, 2);
+            assert_eq!(layout.summary.closed, Some(true), "{profile:?}: {:?}", layout.summary);
+            assert_eq!(layout.summary.stop, StopReason::Complete);
+        }
+    }
+
+    #[test]
+    fn small_triangle_60_arch_does_not_close_yet() {
+        // FIXME: with these six stones the small ArchTri60 stops open for every seed tried (1–5),
+        // while the 50° and 70° ones close; the full-size arches are reported in the issue notes.
+        let layout = small_arch(ArchProfile::Triangle { base_angle_deg: 60.0 }, 2);
+        assert_eq!(layout.summary.closed, Some(false));
+        assert!(layout.summary.n_placed >= 4, "{:?}", layout.summary);
     }
 }
