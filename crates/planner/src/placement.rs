@@ -92,24 +92,42 @@ pub fn find_placement(
     let n_feasible = candidates.iter().map(Vec::len).sum();
 
     let started = Instant::now();
-    let per_pose: Vec<Option<Placement>> = (0..kernels.len())
+    // Per pose, the best candidate that passes ST (candidates come sorted best first).
+    let per_pose: Vec<Option<(usize, &Candidate, Stability)>> = (0..kernels.len())
         .into_par_iter()
         .map(|pose_index| {
             let kernel = kernels[pose_index].as_ref()?;
             candidates[pose_index].iter().find_map(|candidate| {
-                stable_placement(space, kernel, params, pose_index, candidate)
+                let stability = stability_at(space, kernel, params, pose_index, candidate);
+                stability.stable.then_some((pose_index, candidate, stability))
             })
         })
         .collect();
     let stability_s = started.elapsed().as_secs_f64();
 
-    let best = per_pose.into_iter().flatten().min_by(|a, b| {
+    let best = per_pose.into_iter().flatten().min_by(|(pa, a, _), (pb, b, _)| {
         a.objective
             .total_cmp(&b.objective)
             .then(a.position[2].cmp(&b.position[2]))
             .then(a.position[1].cmp(&b.position[1]))
             .then(a.position[0].cmp(&b.position[0]))
-            .then(a.pose_index.cmp(&b.pose_index))
+            .then(pa.cmp(pb))
+    });
+    // The full metrics are computed for the winner only.
+    let best = best.and_then(|(pose_index, candidate, stability)| {
+        let kernel = kernels[pose_index].as_ref()?;
+        let pose =
+            kernel_world_pose(space, kernel, &params.rotations[pose_index], candidate.position);
+        Some(Placement {
+            pose_index,
+            position: candidate.position,
+            objective: candidate.objective,
+            pose,
+            // The canonical frame has the centre of mass at its origin.
+            center_of_mass: Point3::from(pose.translation.vector),
+            metrics: metrics_at(&space.metric_inputs(), kernel, candidate.position)?,
+            stability,
+        })
     });
     PlacementSearch { best, n_feasible, kernels_s, metrics_s, stability_s }
 }
@@ -130,38 +148,24 @@ pub fn kernel_world_pose(
     Isometry3::from_parts(Translation3::from(translation), *rotation)
 }
 
-/// The placement of one candidate if it passes ST; the metrics are computed only then.
-fn stable_placement(
+/// ST of one candidate.
+fn stability_at(
     space: &DesignSpace,
     kernel: &Kernel,
     params: &PlacementParams,
     pose_index: usize,
     candidate: &Candidate,
-) -> Option<Placement> {
-    let rotation = &params.rotations[pose_index];
-    let pose = kernel_world_pose(space, kernel, rotation, candidate.position);
+) -> Stability {
+    let pose = kernel_world_pose(space, kernel, &params.rotations[pose_index], candidate.position);
     // The canonical frame has the centre of mass at its origin.
     let center_of_mass = Point3::from(pose.translation.vector);
-    let stability = stability_of_kernel(
+    stability_of_kernel(
         space.ground(),
         kernel,
         candidate.position,
         &center_of_mass,
         &params.stability,
-    );
-    if !stability.stable {
-        return None;
-    }
-    let metrics = metrics_at(&space.metric_inputs(), kernel, candidate.position)?;
-    Some(Placement {
-        pose_index,
-        position: candidate.position,
-        objective: candidate.objective,
-        pose,
-        center_of_mass,
-        metrics,
-        stability,
-    })
+    )
 }
 
 #[cfg(test)]

@@ -103,14 +103,7 @@ mod tests {
     fn a_box_is_closed_and_outward() {
         let m = box_mesh([0.0, 0.0, 0.0], [1.0, 2.0, 3.0]);
         assert_eq!(m.triangles.len(), 12);
-        let volume: f64 = m
-            .triangles
-            .iter()
-            .map(|t| {
-                let [p, q, r] = t.map(|i| m.vertices[i as usize].coords);
-                p.dot(&q.cross(&r)) / 6.0
-            })
-            .sum();
+        let volume = m.signed_volume();
         assert!((volume - 6.0).abs() < 1e-12, "volume {volume}");
     }
 

@@ -125,14 +125,7 @@ mod tests {
         assert!((area - 13.0).abs() < 1e-9, "area {area}");
         assert!(sum.norm() < 1e-9);
         // Outward: the signed volume (divergence theorem) is positive, 3 m³.
-        let volume: f64 = m
-            .triangles
-            .iter()
-            .map(|t| {
-                let [p, q, r] = t.map(|i| m.vertices[i as usize].coords);
-                p.dot(&q.cross(&r)) / 6.0
-            })
-            .sum();
+        let volume = m.signed_volume();
         assert!((volume - 3.0).abs() < 1e-9, "volume {volume}");
         // Strips: each face is merged along one axis, so far fewer than 2·(number of voxel faces).
         assert!(m.triangles.len() < 2 * 52);
