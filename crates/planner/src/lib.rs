@@ -27,8 +27,8 @@ pub use placement::{
     Placement, PlacementParams, PlacementSearch, find_placement, kernel_world_pose,
 };
 pub use plan::{
-    DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, StopReason, energy_per_cubic_metre,
-    plan, plan_among,
+    DomeLayout, DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, SegmentReport, StopReason,
+    energy_per_cubic_metre, plan, plan_among, plan_dome,
 };
 pub use pose::pose_rotations;
 pub use pose::{DEFAULT_YAW_STEPS, pose_rotation};
@@ -41,7 +41,6 @@ pub use stock::{
 pub use stone::StoneError;
 pub use stone::{Stone, StoneId};
 pub use structure::{
-    ArchParams, ArchProfile, Completion, CustomParams, DomeLayout, DomeParams, MAX_DESIGN_VOXELS,
-    MirrorPlane, MirroredStone, SegmentReport, Structure, WallParams, arch, custom, mirror_stone,
-    plan_dome, wall,
+    ArchParams, ArchProfile, Completion, CustomParams, DomeParams, MAX_DESIGN_VOXELS, MirrorPlane,
+    MirroredStone, Structure, WallParams, arch, custom, mirror_stone, wall,
 };

@@ -15,6 +15,10 @@ use crate::stone::{Stone, StoneId};
 use crate::structure::{Completion, Structure};
 use cairn_voxel::BitGrid;
 
+mod dome;
+
+pub use dome::{DomeLayout, SegmentReport, plan_dome};
+
 /// How stones are drawn from the stock.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DrawMode {

@@ -2,7 +2,7 @@
 
 mod arch;
 mod custom;
-mod dome;
+pub(crate) mod dome;
 
 use cairn_voxel::{BitGrid, GridSpec};
 use nalgebra::Point3;
@@ -13,9 +13,7 @@ use crate::settle::Ground;
 
 pub use arch::{ArchParams, ArchProfile, arch};
 pub use custom::{CustomParams, custom};
-pub use dome::{
-    DomeLayout, DomeParams, MirrorPlane, MirroredStone, SegmentReport, mirror_stone, plan_dome,
-};
+pub use dome::{DomeParams, MirrorPlane, MirroredStone, mirror_stone};
 
 /// When a structure is complete.
 #[derive(Clone, Debug)]

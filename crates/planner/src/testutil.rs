@@ -2,10 +2,12 @@
 
 use std::path::PathBuf;
 
+use cairn_voxel::GridSpec;
 use nalgebra::Point3;
 
 use crate::mesh::TriMesh;
 use crate::stone::{Stone, StoneId};
+use crate::structure::DomeParams;
 
 /// An axis-aligned box mesh from `min` to `max`, outward counter-clockwise triangles.
 pub(crate) fn box_mesh(min: [f64; 3], max: [f64; 3]) -> TriMesh {
@@ -57,4 +59,30 @@ pub(crate) fn lumpy_stone(id: u32, size: [f64; 3]) -> Stone {
     // Pull one bottom corner inwards and up.
     mesh.vertices[1] = Point3::new(0.8 * sx, 0.1 * sy, 0.25 * sz);
     stone(id, mesh)
+}
+
+/// A small quarter dome of two rings on a 2 cm lattice, quick to plan.
+pub(crate) fn small_dome_params() -> DomeParams {
+    DomeParams {
+        inner_radius: 0.4,
+        transition_elevation_deg: 30.0,
+        thickness: 0.12,
+        segment_width: 0.15,
+        segment_height: 0.12,
+        extension: 0.06,
+        voxel_size: 0.02,
+        max_rings: Some(2),
+        segment_patience: 6,
+    }
+}
+
+/// A grid on the global lattice over the whole quarter shell (with a margin beyond the planes).
+pub(crate) fn dome_shell_grid(params: &DomeParams) -> GridSpec {
+    let tau = params.voxel_size;
+    let reach = params.inner_radius + params.thickness + 4.0 * tau;
+    let n_lo = (reach / tau).ceil() as i64;
+    let n_z = ((params.meridian_top() + reach) / tau).ceil() as usize;
+    let origin = Point3::new(-(n_lo as f64) * tau, -(n_lo as f64) * tau, -2.0 * tau);
+    let n = 2 * n_lo as usize;
+    GridSpec::new(origin, tau, [n, n, n_z.min(4 * n_lo as usize)]).unwrap()
 }

@@ -1,28 +1,14 @@
 use std::f64::consts::FRAC_PI_2;
 
 use cairn_voxel::{BitGrid, GridSpec, Weights, rasterize_trimesh};
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3};
 
 use super::*;
 use crate::observer::NoObserver;
 use crate::placement::PlacementParams;
 use crate::pose::pose_rotations;
 use crate::stability::StabilityParams;
-use crate::testutil::lumpy_stone;
-
-fn small_params() -> DomeParams {
-    DomeParams {
-        inner_radius: 0.4,
-        transition_elevation_deg: 30.0,
-        thickness: 0.12,
-        segment_width: 0.15,
-        segment_height: 0.12,
-        extension: 0.06,
-        voxel_size: 0.02,
-        max_rings: Some(2),
-        segment_patience: 6,
-    }
-}
+use crate::testutil::{dome_shell_grid, lumpy_stone, small_dome_params};
 
 fn small_stones() -> Vec<Stone> {
     let sizes = [
@@ -51,103 +37,6 @@ fn config(seed: u64) -> PlanConfig {
     }
 }
 
-/// A grid on the global lattice over the whole quarter shell (with a margin beyond the planes).
-fn shell_grid(params: &DomeParams) -> GridSpec {
-    let tau = params.voxel_size;
-    let reach = params.inner_radius + params.thickness + 4.0 * tau;
-    let n_lo = (reach / tau).ceil() as i64;
-    let n_z = ((params.meridian_top() + reach) / tau).ceil() as usize;
-    let origin = Point3::new(-(n_lo as f64) * tau, -(n_lo as f64) * tau, -2.0 * tau);
-    let n = 2 * n_lo as usize;
-    GridSpec::new(origin, tau, [n, n, n_z.min(4 * n_lo as usize)]).unwrap()
-}
-
-#[test]
-fn default_geometry_matches_the_paper() {
-    let p = DomeParams::default();
-    assert!((p.inner_apex_height() - 2.0).abs() < 1e-12);
-    let g = Geometry::new(&p);
-    // The sphere turns into the cone at z = 0.5 m, r = 0.866 m on the inner surface.
-    let s_break = g.rho_mid * g.e;
-    let (r, z) = g.meridian_point(s_break, -g.half_t);
-    assert!((r - 0.75f64.sqrt()).abs() < 1e-12 && (z - 0.5).abs() < 1e-12, "{r} {z}");
-    // The inner cone's apex: r = 0 at z = 2.
-    let (r, z) = g.meridian_point(1e3, -g.half_t);
-    assert!(r.abs() < 1e-12 && (z - 2.0).abs() < 1e-12, "{r} {z}");
-    // Shell coordinates invert the meridian map on both parts.
-    for &(s, w) in &[(0.1, 0.0), (0.4, -0.15), (0.9, 0.1), (1.8, -0.19), (2.3, 0.19)] {
-        let (r, z) = g.meridian_point(s, w);
-        let (s2, w2) = g.shell_coords(r, z);
-        assert!((s - s2).abs() < 1e-12 && (w - w2).abs() < 1e-12, "({s}, {w}) → ({s2}, {w2})");
-    }
-    assert_eq!(p.ring_count(), 11); // s_max = 1.2·π/6 + 1.4·√3 = 3.053 m
-}
-
-#[test]
-fn envelope_volume_matches_a_voxel_count() {
-    let mut params = small_params();
-    params.voxel_size = 0.005;
-    let g = Geometry::new(&params);
-    let spec = shell_grid(&params);
-    for s_top in [0.1, 0.3, 0.5, 10.0] {
-        let mut count = 0usize;
-        let [nx, ny, nz] = spec.dims;
-        for i in 0..nx {
-            for j in 0..ny {
-                let c = spec.center([i, j, 0]);
-                if c.x < 0.0 || c.y < 0.0 {
-                    continue;
-                }
-                for k in 0..nz {
-                    let z = spec.center([i, j, k]).z;
-                    let (s, w) = g.shell_coords(c.x.hypot(c.y), z);
-                    if z >= 0.0 && w.abs() <= g.half_t && s <= s_top {
-                        count += 1;
-                    }
-                }
-            }
-        }
-        let voxels = count as f64 * params.voxel_size.powi(3);
-        let exact = params.envelope_volume(s_top);
-        assert!((voxels - exact).abs() < 0.01 * exact, "s_top {s_top}: {voxels} vs {exact}");
-    }
-    // The whole quarter shell: a quarter of the difference of two similar solids.
-    let solid = |rho: f64| {
-        let e = g.e;
-        let sphere = 2.0 / 3.0 * std::f64::consts::PI * rho.powi(3) * e.sin();
-        // Above the elevation e: two cones on the circle (r0, z0), apices at 0 and at the apex.
-        let r0 = rho * e.cos();
-        let cone = std::f64::consts::PI * r0 * r0 * (rho / e.sin()) / 3.0;
-        (sphere + cone) / 4.0
-    };
-    let whole = solid(g.rho_out) - solid(g.rho_in);
-    assert!((params.envelope_volume(1e3) - whole).abs() < 1e-12, "{whole}");
-}
-
-#[test]
-fn mirrored_stones_are_exact_mirror_images() {
-    let stone = lumpy_stone(0, [0.1, 0.07, 0.05]);
-    let pose = Isometry3::from_parts(
-        Translation3::new(0.3, 0.05, 0.2),
-        UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1),
-    );
-    for plane in [MirrorPlane::Phi0, MirrorPlane::Phi90] {
-        let (mirror, mpose) = mirror_stone(&stone, &pose, plane, StoneId(7)).unwrap();
-        assert_eq!(mirror.id, StoneId(7));
-        assert!((mirror.volume() - stone.volume()).abs() < 1e-12);
-        let world: Vec<Point3<f64>> = mirror.mesh.vertices().iter().map(|v| mpose * v).collect();
-        for v in stone.mesh.vertices() {
-            let image = plane.reflect(&(pose * v));
-            let nearest = world.iter().map(|w| (w - image).norm()).fold(f64::INFINITY, f64::min);
-            assert!(nearest < 1e-9, "{plane:?}: {nearest}");
-        }
-        // The centre of mass is mirrored too, and the mesh stays outward (positive volume).
-        let com = plane.reflect(&Point3::from(pose.translation.vector));
-        assert!((Point3::from(mpose.translation.vector) - com).norm() < 1e-9);
-        assert!(mirror.mesh.mesh().signed_volume() > 0.0);
-    }
-}
-
 fn stone_voxels(spec: GridSpec, stone: &Stone, pose: &Isometry3<f64>) -> BitGrid {
     let mut grid = BitGrid::new(spec);
     rasterize_trimesh(&mut grid, stone.mesh.vertices(), stone.mesh.triangles(), pose).unwrap();
@@ -157,7 +46,7 @@ fn stone_voxels(spec: GridSpec, stone: &Stone, pose: &Isometry3<f64>) -> BitGrid
 #[test]
 #[allow(clippy::print_stderr)]
 fn plans_a_small_quarter_dome() {
-    let params = small_params();
+    let params = small_dome_params();
     let stones = small_stones();
     let run = |seed| plan_dome(&params, &stones, &config(seed), None, &mut NoObserver).unwrap();
     let dome = run(11);
@@ -200,7 +89,7 @@ fn plans_a_small_quarter_dome() {
     // Every real stone lies in the quarter shell (one voxel of tolerance), and no two overlap.
     let g = Geometry::new(&params);
     let tau = params.voxel_size;
-    let spec = shell_grid(&params);
+    let spec = dome_shell_grid(&params);
     let mut union = BitGrid::new(spec);
     let mut total = 0usize;
     for record in placed {
@@ -265,17 +154,17 @@ fn plans_a_small_quarter_dome() {
 fn rejects_bad_parameters() {
     let stones = small_stones();
     for bad in [
-        DomeParams { thickness: 0.0, ..small_params() },
-        DomeParams { transition_elevation_deg: 0.0, ..small_params() },
-        DomeParams { transition_elevation_deg: 95.0, ..small_params() },
-        DomeParams { voxel_size: 0.1, ..small_params() },
-        DomeParams { segment_patience: 0, ..small_params() },
-        DomeParams { max_rings: Some(0), ..small_params() },
+        DomeParams { thickness: 0.0, ..small_dome_params() },
+        DomeParams { transition_elevation_deg: 0.0, ..small_dome_params() },
+        DomeParams { transition_elevation_deg: 95.0, ..small_dome_params() },
+        DomeParams { voxel_size: 0.1, ..small_dome_params() },
+        DomeParams { segment_patience: 0, ..small_dome_params() },
+        DomeParams { max_rings: Some(0), ..small_dome_params() },
     ] {
         let err = plan_dome(&bad, &stones, &config(1), None, &mut NoObserver).unwrap_err();
         assert!(matches!(err, PlanError::InvalidParameter { .. }), "{err}");
     }
-    let err = plan_dome(&small_params(), &[], &config(1), None, &mut NoObserver).unwrap_err();
+    let err = plan_dome(&small_dome_params(), &[], &config(1), None, &mut NoObserver).unwrap_err();
     assert!(matches!(err, PlanError::EmptyStock));
 }
 
@@ -369,7 +258,7 @@ impl crate::settle::Settler for Recorder {
 
 #[test]
 fn the_local_check_holds_neighbours_and_mirrors_fixed() {
-    let params = small_params();
+    let params = small_dome_params();
     let stones = small_stones();
     let settler = Recorder { n_real: stones.len() as u32, ..Recorder::default() };
     let dome = plan_dome(&params, &stones, &config(5), Some(&settler), &mut NoObserver).unwrap();

@@ -1,0 +1,629 @@
+//! The paper's dome, planned segment by segment (METHOD.md, "The structures of the paper" → Dome):
+//! the design loop over the rings and segments of the shell whose geometry (shell coordinates
+//! `s`, `w`, `φ`) `structure/dome.rs` defines.
+//!
+//! # Segments and order
+//!
+//! The quarter is cut into **rings** of [`DomeParams::segment_height`] along `s` (the last ring
+//! ends at the outer apex, `s_max = ρ·e + (R + t)·cot e`), and each ring into azimuthal
+//! **segments**: with `r_m` the mid-surface radius at the ring's mid height, the quarter's arc
+//! `r_m·π/2` is split into `n = max(1, round(r_m·π/2 / segment_width))` parts of `Δ = 90°/n`
+//! (higher rings have fewer segments). The ring's *regular* segments are the `n − 1` full
+//! segments `[Δ/2 + mΔ, Δ/2 + (m+1)Δ]`; the two half segments at the ends belong to the
+//! **converging segments** centred on the mirror planes φ = 0° and φ = 90°.
+//!
+//! Rings are planned from the ground up. In each ring the regular segments are planned
+//! **clockwise seen from above** (from φ = 90° towards φ = 0°, decreasing φ); then every real
+//! stone placed so far is mirrored across the planes φ = 0° (the x-z plane, `y → −y`) and
+//! φ = 90° (the y-z plane, `x → −x`) into fictitious neighbours, and the converging segment on
+//! φ = 0° is planned, then the one on φ = 90°. A converging segment's grid straddles its plane
+//! (`[−Δ/2 − ext, Δ/2 + ext]` about it) so the mirrored stones beyond it are part of G and held
+//! fixed in the physical check, but its stacking region keeps only the half on the quarter's side
+//! (the plane is boundary): real stones never cross the planes, so the quarter stays a quarter
+//! and a stone never meets its own mirror image. In a full dome the converging segment is the
+//! ring's last, closed between stones on both sides; by symmetry its stones on the far side are
+//! the mirror images of those on the near side, which the plane-as-boundary stands in for.
+//!
+//! # One segment
+//!
+//! Each segment is planned with [`crate::plan_among`] in its own small axis-aligned grid: the
+//! bounding box of the *extended* segment (the segment grown by [`DomeParams::extension`] along
+//! the mid-surface on both sides in width, and along `s` below and above, clipped to the quarter
+//! and, for the last planned ring, to its top), on the global voxel lattice (voxel faces on
+//! multiples of τ, so x = 0, y = 0 and z = 0 lie on voxel faces and every grid rasterizes a stone
+//! alike). G = the ground `z < 0` plus every placed stone, real or fictitious, rasterized at its
+//! world pose; B = every voxel above the ground outside the shell or outside the extended segment;
+//! U = the voxels the inner surface passes through, above the ground and within the extended
+//! segment's `s` and φ range. Stones are drawn with replacement with a seed derived from the
+//! run's seed and the segment's sequence number; the placed and fictitious stones whose bounding
+//! boxes reach the grid are the fixed neighbours of the local physical check.
+use std::f64::consts::FRAC_PI_2;
+
+use cairn_voxel::{BitGrid, GridSpec, rasterize_surface, rasterize_trimesh};
+use nalgebra::{Isometry3, Point3};
+
+use super::{DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, StopReason, plan_among};
+use crate::design_space::DesignSpace;
+use crate::error::PlanError;
+use crate::mesh::Aabb;
+use crate::observer::{LogLevel, PlanObserver, StepEvent};
+use crate::settle::{Ground, PlacedStone, Settler};
+use crate::stone::{Stone, StoneId};
+use crate::structure::dome::{
+    DomeParams, Geometry, MirrorPlane, MirroredStone, SphereCone, mirror_stone,
+};
+use crate::structure::{Completion, Structure};
+
+/// What happened in one segment.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SegmentReport {
+    /// Ring, 0 at the ground.
+    pub ring: usize,
+    /// Position in the ring's planning order (regular segments clockwise, then the converging
+    /// segments on φ = 0° and φ = 90°).
+    pub index: usize,
+    /// `Some(plane)` for a converging segment centred on that plane.
+    pub converging: Option<MirrorPlane>,
+    /// Azimuth range of the segment itself (without the extension; the quarter's half for a
+    /// converging segment), degrees.
+    pub azimuth_deg: [f64; 2],
+    /// Meridian coordinate range `s` of the segment itself (its ring), metres.
+    pub meridian: [f64; 2],
+    /// World z range of the segment itself across the shell's thickness, metres.
+    pub z_range: [f64; 2],
+    /// Dimensions of the segment's grid, voxels.
+    pub grid_dims: [usize; 3],
+    /// The seed of the segment's stone draws (derived from the run's seed).
+    pub seed: u64,
+    /// Stones placed in the segment.
+    pub n_placed: usize,
+    /// Stones drawn for the segment.
+    pub n_drawn: usize,
+}
+
+/// The result of [`plan_dome`].
+#[derive(Clone, Debug)]
+pub struct DomeLayout {
+    /// Every real placed stone in placement order. `pose` is in world coordinates;
+    /// `placement.position` is the voxel in its segment's grid; `step` counts the draws of the
+    /// whole run; `layer` is the ring. The summary's counts and `step_seconds` run over all
+    /// segments; `structure_volume` is [`DomeLayout::envelope_volume`] and `density` the
+    /// filling ratio.
+    pub layout: Layout,
+    /// The segments in planning order.
+    pub segments: Vec<SegmentReport>,
+    /// The fictitious mirrored neighbours made so far, in creation order.
+    pub mirrored: Vec<MirroredStone>,
+    /// Number of rings planned.
+    pub rings: usize,
+    /// Meridian coordinate `s` of the top of the planned rings, metres.
+    pub envelope_top: f64,
+    /// The envelope: volume of the quarter shell (0° ≤ φ ≤ 90°, between the inner and outer
+    /// surfaces, above the ground) below `s = envelope_top`, exact, cubic metres.
+    pub envelope_volume: f64,
+    /// Filling ratio: total volume of the real stones over the envelope volume (the paper's
+    /// 0.62). The last planned ring's stacking region stops at `envelope_top`, so every stone lies
+    /// in the envelope.
+    pub filling_ratio: f64,
+    /// The largest segment grid, voxels.
+    pub peak_grid_voxels: usize,
+}
+
+/// Plans a quarter dome (φ from 0° to 90°) segment by segment, as the module documentation
+/// describes.
+///
+/// `config` gives the placement constants, the seed (each segment gets its own seed derived from
+/// it and the segment's sequence number) and the stone budget (`max_stones`, over the whole run);
+/// its draw mode is ignored (stones are always drawn with replacement, as in the paper) and so
+/// are `max_consecutive_failures` and `layer_patience` (a segment ends after
+/// [`DomeParams::segment_patience`] consecutive failures). `stones[i].id` must be `StoneId(i)`.
+/// With a `settler` every stone passes the local physical check with the ground plane z = 0 and
+/// the placed and fictitious stones around its segment held fixed.
+///
+/// The result depends only on the inputs and the seed, not on the thread count.
+///
+/// # Errors
+/// [`PlanError::EmptyStock`] for no stones, [`PlanError::InvalidParameter`] for impossible
+/// parameters or stone ids out of order, [`PlanError::Voxel`] for a grid too large,
+/// [`PlanError::Settle`] when the physics engine fails.
+pub fn plan_dome(
+    params: &DomeParams,
+    stones: &[Stone],
+    config: &PlanConfig,
+    settler: Option<&dyn Settler>,
+    observer: &mut dyn PlanObserver,
+) -> Result<DomeLayout, PlanError> {
+    params.validate()?;
+    if stones.is_empty() {
+        return Err(PlanError::EmptyStock);
+    }
+    if let Some((i, s)) = stones.iter().enumerate().find(|(i, s)| s.id != StoneId(*i as u32)) {
+        return Err(PlanError::InvalidParameter {
+            name: "stones",
+            reason: format!("stone {i} has id {}; ids must equal the stock order", s.id.0),
+        });
+    }
+    let geo = Geometry::new(params);
+    let tau = params.voxel_size;
+    let n_rings_total = geo.ring_count(params.segment_height, tau);
+    let n_rings = params.max_rings.map_or(n_rings_total, |m| m.min(n_rings_total));
+    let ring_s = |ring: usize| {
+        let s0 = ring as f64 * params.segment_height;
+        let s1 = if ring + 1 == n_rings_total {
+            geo.s_max
+        } else {
+            ((ring + 1) as f64 * params.segment_height).min(geo.s_max)
+        };
+        [s0, s1]
+    };
+    let envelope_top = ring_s(n_rings - 1)[1];
+    observer.on_message(
+        LogLevel::Info,
+        &format!(
+            "dome: {n_rings} of {n_rings_total} rings, shell top at s = {:.3} m, planned to s = {envelope_top:.3} m",
+            geo.s_max
+        ),
+    );
+
+    let mut run = Run {
+        geo: &geo,
+        params,
+        stones,
+        config,
+        settler,
+        placed: Vec::new(),
+        placed_boxes: Vec::new(),
+        mirrored: Vec::new(),
+        mirrored_boxes: Vec::new(),
+        n_mirrored_sources: 0,
+        segments: Vec::new(),
+        step_seconds: Vec::new(),
+        counts: [0; 3],
+        stone_volume: 0.0,
+        top_z: 0.0,
+        peak_grid_voxels: 0,
+        sequence: 0,
+    };
+    let mut stop = StopReason::Complete;
+    'rings: for ring in 0..n_rings {
+        let [s0, s1] = ring_s(ring);
+        let s_hi = if ring + 1 == n_rings { s1 } else { (s1 + params.extension).min(geo.s_max) };
+        let ext_s = [s0 - params.extension, s_hi];
+        let r_mid = geo.mid_radius((s0 + s1) / 2.0);
+        let n_parts = ((r_mid * FRAC_PI_2 / params.segment_width).round() as usize).max(1);
+        let delta = FRAC_PI_2 / n_parts as f64;
+        let phi_ext =
+            if r_mid > 1e-9 { (params.extension / r_mid).min(FRAC_PI_2) } else { FRAC_PI_2 };
+        let envelope_now = geo.envelope(s1);
+        let mut plans = Vec::new();
+        for m in (0..n_parts - 1).rev() {
+            let phi = [delta / 2.0 + m as f64 * delta, delta / 2.0 + (m + 1) as f64 * delta];
+            plans.push(SegmentPlan {
+                ring,
+                index: plans.len(),
+                converging: None,
+                s: [s0, s1],
+                ext_s,
+                phi,
+                allowed_phi: [(phi[0] - phi_ext).max(0.0), (phi[1] + phi_ext).min(FRAC_PI_2)],
+                grid_phi: [(phi[0] - phi_ext).max(0.0), (phi[1] + phi_ext).min(FRAC_PI_2)],
+            });
+        }
+        for plane in [MirrorPlane::Phi0, MirrorPlane::Phi90] {
+            let c = match plane {
+                MirrorPlane::Phi0 => 0.0,
+                MirrorPlane::Phi90 => FRAC_PI_2,
+            };
+            let half = delta / 2.0 + phi_ext;
+            let phi = match plane {
+                MirrorPlane::Phi0 => [0.0, delta / 2.0],
+                MirrorPlane::Phi90 => [FRAC_PI_2 - delta / 2.0, FRAC_PI_2],
+            };
+            plans.push(SegmentPlan {
+                ring,
+                index: plans.len(),
+                converging: Some(plane),
+                s: [s0, s1],
+                ext_s,
+                phi,
+                allowed_phi: [(c - half).max(0.0), (c + half).min(FRAC_PI_2)],
+                grid_phi: [c - half, c + half],
+            });
+        }
+        for plan in &plans {
+            if plan.converging.is_some() {
+                run.mirror_new_stones()?;
+            }
+            if config.max_stones.is_some_and(|max| run.placed.len() >= max) {
+                stop = StopReason::StoneBudget;
+                break 'rings;
+            }
+            let segment_stop = run.plan_segment(plan, envelope_now, observer)?;
+            if segment_stop == StopReason::StoneBudget {
+                stop = StopReason::StoneBudget;
+                break 'rings;
+            }
+        }
+        run.mirror_new_stones()?;
+        observer.on_message(
+            LogLevel::Info,
+            &format!(
+                "dome ring {}: {} stones placed so far, filling ratio {:.3}",
+                ring + 1,
+                run.placed.len(),
+                run.stone_volume / envelope_now
+            ),
+        );
+    }
+    let rings = run.segments.last().map_or(0, |s| s.ring + 1);
+    let envelope_volume = geo.envelope(envelope_top);
+    let filling_ratio =
+        if envelope_volume > 0.0 { run.stone_volume / envelope_volume } else { 0.0 };
+    let summary = PlanSummary {
+        n_drawn: run.step_seconds.len(),
+        n_placed: run.placed.len(),
+        n_no_feasible: run.counts[0],
+        n_not_stable: run.counts[1],
+        n_physics_rejected: run.counts[2],
+        physics_checked: settler.is_some(),
+        stop,
+        top_z: run.top_z,
+        stone_volume: run.stone_volume,
+        structure_volume: envelope_volume,
+        density: filling_ratio,
+        step_seconds: run.step_seconds,
+        closed: None,
+    };
+    Ok(DomeLayout {
+        layout: Layout { placed: run.placed, summary },
+        segments: run.segments,
+        mirrored: run.mirrored,
+        rings,
+        envelope_top,
+        envelope_volume,
+        filling_ratio,
+        peak_grid_voxels: run.peak_grid_voxels,
+    })
+}
+
+/// One segment to plan: its own range and its extended stacking region.
+#[derive(Clone, Debug)]
+struct SegmentPlan {
+    ring: usize,
+    index: usize,
+    converging: Option<MirrorPlane>,
+    /// The ring's `s` range.
+    s: [f64; 2],
+    /// The extended stacking region's `s` range.
+    ext_s: [f64; 2],
+    /// The segment's own azimuth range, radians.
+    phi: [f64; 2],
+    /// The extended stacking region's azimuth range (inside the quarter), radians.
+    allowed_phi: [f64; 2],
+    /// The azimuth range the grid covers, radians.
+    grid_phi: [f64; 2],
+}
+
+/// The state of a run.
+struct Run<'a> {
+    geo: &'a Geometry,
+    params: &'a DomeParams,
+    stones: &'a [Stone],
+    config: &'a PlanConfig,
+    settler: Option<&'a dyn Settler>,
+    placed: Vec<PlacedRecord>,
+    placed_boxes: Vec<Aabb>,
+    mirrored: Vec<MirroredStone>,
+    mirrored_boxes: Vec<Aabb>,
+    /// Real stones `0..n_mirrored_sources` have been mirrored.
+    n_mirrored_sources: usize,
+    segments: Vec<SegmentReport>,
+    step_seconds: Vec<f64>,
+    counts: [usize; 3],
+    stone_volume: f64,
+    top_z: f64,
+    peak_grid_voxels: usize,
+    sequence: u64,
+}
+
+fn world_aabb(stone: &Stone, pose: &Isometry3<f64>) -> Aabb {
+    let points: Vec<Point3<f64>> = stone.mesh.vertices().iter().map(|v| pose * v).collect();
+    Aabb::of_points(&points).expect("a closed mesh has vertices")
+}
+
+fn boxes_meet(a: &Aabb, lo: &Point3<f64>, hi: &Point3<f64>) -> bool {
+    a.min.x <= hi.x
+        && a.max.x >= lo.x
+        && a.min.y <= hi.y
+        && a.max.y >= lo.y
+        && a.min.z <= hi.z
+        && a.max.z >= lo.z
+}
+
+/// SplitMix64 of the run's seed and a segment's sequence number.
+fn segment_seed(seed: u64, sequence: u64) -> u64 {
+    let mut z = seed ^ sequence.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+impl Run<'_> {
+    /// Mirrors every real stone not mirrored yet across both planes.
+    fn mirror_new_stones(&mut self) -> Result<(), PlanError> {
+        while self.n_mirrored_sources < self.placed.len() {
+            let source = self.n_mirrored_sources;
+            let record = &self.placed[source];
+            let stone = &self.stones[record.stone.0 as usize];
+            for plane in [MirrorPlane::Phi0, MirrorPlane::Phi90] {
+                let id = StoneId((self.stones.len() + self.mirrored.len()) as u32);
+                let (mirror, pose) = mirror_stone(stone, &record.pose, plane, id)?;
+                self.mirrored_boxes.push(world_aabb(&mirror, &pose));
+                self.mirrored.push(MirroredStone { source, plane, stone: mirror, pose });
+            }
+            self.n_mirrored_sources += 1;
+        }
+        Ok(())
+    }
+
+    /// The grid of a segment: the bounding box of its extended region on the global lattice.
+    fn segment_grid(&self, plan: &SegmentPlan) -> Result<GridSpec, PlanError> {
+        let geo = self.geo;
+        let tau = self.params.voxel_size;
+        let s_lo = plan.ext_s[0].max(0.0);
+        let s_hi = plan.ext_s[1].min(geo.s_max);
+        let n = 32;
+        let mut ss: Vec<f64> =
+            (0..=n).map(|a| s_lo + (s_hi - s_lo) * a as f64 / n as f64).collect();
+        ss.push((geo.rho_mid * geo.e).clamp(s_lo, s_hi));
+        let mut phis: Vec<f64> = (0..=n)
+            .map(|a| plan.grid_phi[0] + (plan.grid_phi[1] - plan.grid_phi[0]) * a as f64 / n as f64)
+            .collect();
+        for axis in [-FRAC_PI_2, 0.0, FRAC_PI_2, 2.0 * FRAC_PI_2] {
+            if axis > plan.grid_phi[0] && axis < plan.grid_phi[1] {
+                phis.push(axis);
+            }
+        }
+        let mut lo = Point3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);
+        let mut hi = Point3::new(f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+        for &s in &ss {
+            for w in [-geo.half_t, 0.0, geo.half_t] {
+                let (r, z) = geo.meridian_point(s, w);
+                for &phi in &phis {
+                    let p = Point3::new(r * phi.cos(), r * phi.sin(), z);
+                    lo = lo.inf(&p);
+                    hi = hi.sup(&p);
+                }
+            }
+        }
+        let cell_lo = |x: f64| (x / tau).floor() as i64 - 2;
+        let cell_hi = |x: f64| (x / tau).ceil() as i64 + 2;
+        let lo_idx = [cell_lo(lo.x), cell_lo(lo.y), cell_lo(lo.z).max(-2)];
+        let hi_idx = [cell_hi(hi.x), cell_hi(hi.y), cell_hi(hi.z)];
+        let origin =
+            Point3::new(lo_idx[0] as f64 * tau, lo_idx[1] as f64 * tau, lo_idx[2] as f64 * tau);
+        let dims = [0, 1, 2].map(|a| (hi_idx[a] - lo_idx[a]).max(1) as usize);
+        Ok(GridSpec::new(origin, tau, dims)?)
+    }
+
+    fn plan_segment(
+        &mut self,
+        plan: &SegmentPlan,
+        envelope_now: f64,
+        observer: &mut dyn PlanObserver,
+    ) -> Result<StopReason, PlanError> {
+        let geo = *self.geo;
+        let tau = self.params.voxel_size;
+        let spec = self.segment_grid(plan)?;
+        let [nx, ny, nz] = spec.dims;
+        self.peak_grid_voxels = self.peak_grid_voxels.max(spec.n_voxels());
+
+        // G (ground), B and the stacking region's slice areas.
+        let mut ground = BitGrid::new(spec);
+        let mut boundary = BitGrid::new(spec);
+        let mut region_count = vec![0usize; nz];
+        let mut base_k = nz;
+        let in_phi = |phi: f64, range: &[f64; 2]| phi >= range[0] && phi <= range[1];
+        let in_s = |s: f64| s >= plan.ext_s[0] && s <= plan.ext_s[1];
+        for i in 0..nx {
+            for j in 0..ny {
+                let c = spec.center([i, j, 0]);
+                let r = c.x.hypot(c.y);
+                let phi = c.y.atan2(c.x);
+                let phi_ok = in_phi(phi, &plan.allowed_phi);
+                for (k, count) in region_count.iter_mut().enumerate() {
+                    let z = spec.center([i, j, k]).z;
+                    if z < 0.0 {
+                        ground.set([i, j, k], true);
+                        continue;
+                    }
+                    let (s, w) = geo.shell_coords(r, z);
+                    if phi_ok && in_s(s) && w.abs() <= geo.half_t {
+                        *count += 1;
+                        base_k = base_k.min(k);
+                    } else {
+                        boundary.set([i, j, k], true);
+                    }
+                }
+            }
+        }
+        // U: the inner surface within the extended segment's s and azimuth range.
+        let mut guide = BitGrid::new(spec);
+        rasterize_surface(
+            &mut guide,
+            &SphereCone { rho: geo.rho_in, sin_e: geo.sin_e, cos_e: geo.cos_e },
+        );
+        let outside: Vec<[usize; 3]> = guide
+            .iter_ones()
+            .filter(|&v| {
+                let c = spec.center(v);
+                let (s, _) = geo.shell_coords(c.x.hypot(c.y), c.z);
+                c.z < 0.0 || !in_s(s) || !in_phi(c.y.atan2(c.x), &plan.allowed_phi)
+            })
+            .collect();
+        for v in outside {
+            guide.set(v, false);
+        }
+        // Neighbours: every placed stone, real or fictitious, whose box reaches the grid.
+        let lo = spec.origin;
+        let hi = spec.origin + nalgebra::Vector3::new(nx as f64, ny as f64, nz as f64) * tau;
+        let margin = nalgebra::Vector3::repeat(tau);
+        let (lo_m, hi_m) = (lo - margin, hi + margin);
+        let mut neighbours: Vec<PlacedStone<'_>> = Vec::new();
+        for (record, bounds) in self.placed.iter().zip(&self.placed_boxes) {
+            if boxes_meet(bounds, &lo_m, &hi_m) {
+                neighbours.push(PlacedStone {
+                    stone: &self.stones[record.stone.0 as usize],
+                    pose: record.pose,
+                });
+            }
+        }
+        for (mirror, bounds) in self.mirrored.iter().zip(&self.mirrored_boxes) {
+            if boxes_meet(bounds, &lo_m, &hi_m) {
+                neighbours.push(PlacedStone { stone: &mirror.stone, pose: mirror.pose });
+            }
+        }
+        for n in &neighbours {
+            rasterize_trimesh(
+                &mut ground,
+                n.stone.mesh.vertices(),
+                n.stone.mesh.triangles(),
+                &n.pose,
+            )?;
+        }
+
+        let z_range = {
+            let mut z = [f64::INFINITY, f64::NEG_INFINITY];
+            for a in 0..=16 {
+                let s = plan.s[0] + (plan.s[1] - plan.s[0]) * a as f64 / 16.0;
+                for w in [-geo.half_t, geo.half_t] {
+                    let (_, zz) = geo.meridian_point(s, w);
+                    z = [z[0].min(zz), z[1].max(zz)];
+                }
+            }
+            [z[0].max(0.0), z[1]]
+        };
+        let mut report = SegmentReport {
+            ring: plan.ring,
+            index: plan.index,
+            converging: plan.converging,
+            azimuth_deg: plan.phi.map(f64::to_degrees),
+            meridian: plan.s,
+            z_range,
+            grid_dims: spec.dims,
+            seed: segment_seed(self.config.seed, self.sequence),
+            n_placed: 0,
+            n_drawn: 0,
+        };
+        observer.on_message(
+            LogLevel::Info,
+            &format!(
+                "dome ring {} segment {}{}: φ {:.1}°–{:.1}°, s {:.3}–{:.3} m, grid {nx}×{ny}×{nz}, {} neighbours",
+                plan.ring + 1,
+                plan.index + 1,
+                match plan.converging {
+                    Some(MirrorPlane::Phi0) => " (converging on φ = 0°)",
+                    Some(MirrorPlane::Phi90) => " (converging on φ = 90°)",
+                    None => "",
+                },
+                report.azimuth_deg[0],
+                report.azimuth_deg[1],
+                plan.s[0],
+                plan.s[1],
+                neighbours.len()
+            ),
+        );
+        self.sequence += 1;
+        if base_k == nz {
+            self.segments.push(report);
+            return Ok(StopReason::Complete);
+        }
+        let base_z = spec.origin.z + base_k as f64 * tau;
+        let structure = Structure {
+            kind: "dome",
+            space: DesignSpace::new(ground, boundary, guide),
+            ground: Ground { plane_z: Some(0.0), meshes: Vec::new() },
+            layers: Vec::new(),
+            slice_area: region_count.iter().map(|&n| n as f64 * tau * tau).collect(),
+            base_z,
+            completion: Completion::Filled,
+        };
+        let mut seg_config = self.config.clone();
+        seg_config.draw = DrawMode::WithReplacement;
+        seg_config.seed = report.seed;
+        seg_config.max_consecutive_failures = self.params.segment_patience;
+        seg_config.layer_patience = self.params.segment_patience;
+        seg_config.max_stones =
+            self.config.max_stones.map(|max| max.saturating_sub(self.placed.len()));
+        let mut wrapped = SegmentObserver {
+            inner: observer,
+            stones: self.stones,
+            step_offset: self.step_seconds.len(),
+            placed_offset: self.placed.len(),
+            ring: plan.ring,
+            stone_volume: self.stone_volume,
+            envelope: envelope_now,
+        };
+        let layout = plan_among(
+            &structure,
+            self.stones,
+            &neighbours,
+            &seg_config,
+            self.settler,
+            &mut wrapped,
+        )?;
+        drop(neighbours);
+        let step_offset = self.step_seconds.len();
+        report.n_placed = layout.summary.n_placed;
+        report.n_drawn = layout.summary.n_drawn;
+        self.counts[0] += layout.summary.n_no_feasible;
+        self.counts[1] += layout.summary.n_not_stable;
+        self.counts[2] += layout.summary.n_physics_rejected;
+        self.step_seconds.extend(&layout.summary.step_seconds);
+        for mut record in layout.placed {
+            record.step += step_offset;
+            record.layer = plan.ring;
+            let stone = &self.stones[record.stone.0 as usize];
+            let bounds = world_aabb(stone, &record.pose);
+            self.top_z = self.top_z.max(bounds.max.z);
+            self.stone_volume += stone.volume();
+            self.placed_boxes.push(bounds);
+            self.placed.push(record);
+        }
+        self.segments.push(report);
+        Ok(layout.summary.stop)
+    }
+}
+
+/// Forwards a segment's events with run-wide step and stone counts, the ring as layer and the
+/// running filling ratio (against the envelope up to the current ring's top) as density.
+struct SegmentObserver<'a> {
+    inner: &'a mut dyn PlanObserver,
+    stones: &'a [Stone],
+    step_offset: usize,
+    placed_offset: usize,
+    ring: usize,
+    stone_volume: f64,
+    envelope: f64,
+}
+
+impl PlanObserver for SegmentObserver<'_> {
+    fn on_step(&mut self, event: &StepEvent) {
+        if event.rejected.is_none() {
+            self.stone_volume += self.stones[event.stone.0 as usize].volume();
+        }
+        let mut event = event.clone();
+        event.step += self.step_offset;
+        event.n_placed += self.placed_offset;
+        event.layer = self.ring;
+        event.density = if self.envelope > 0.0 { self.stone_volume / self.envelope } else { 0.0 };
+        self.inner.on_step(&event);
+    }
+
+    fn on_message(&mut self, level: LogLevel, text: &str) {
+        self.inner.on_message(level, text);
+    }
+}
+
+#[cfg(test)]
+mod tests;
