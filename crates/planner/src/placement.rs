@@ -105,14 +105,10 @@ pub fn find_placement(
         .collect();
     let stability_s = started.elapsed().as_secs_f64();
 
-    let best = per_pose.into_iter().flatten().min_by(|(pa, a, _), (pb, b, _)| {
-        a.objective
-            .total_cmp(&b.objective)
-            .then(a.position[2].cmp(&b.position[2]))
-            .then(a.position[1].cmp(&b.position[1]))
-            .then(a.position[0].cmp(&b.position[0]))
-            .then(pa.cmp(pb))
-    });
+    let best = per_pose
+        .into_iter()
+        .flatten()
+        .min_by(|(pa, a, _), (pb, b, _)| a.rank_cmp(b).then(pa.cmp(pb)));
     // The full metrics are computed for the winner only.
     let best = best.and_then(|(pose_index, candidate, stability)| {
         let kernel = kernels[pose_index].as_ref()?;

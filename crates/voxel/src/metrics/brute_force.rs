@@ -178,13 +178,9 @@ pub(crate) fn brute_candidates(s: &Space, kernel: &Kernel, w: &Weights) -> Vec<C
             out.push(Candidate { position: [n / (py * pz), (n / pz) % py, n % pz], objective });
         }
     }
-    out.sort_by(|a, b| {
-        a.objective
-            .total_cmp(&b.objective)
-            .then(a.position[2].cmp(&b.position[2]))
-            .then(a.position[1].cmp(&b.position[1]))
-            .then(a.position[0].cmp(&b.position[0]))
-    });
+    // The ordering rule is the specification, shared; the metrics above are computed here
+    // independently of the fast path.
+    out.sort_by(Candidate::rank_cmp);
     out
 }
 

@@ -29,6 +29,17 @@ pub struct Candidate {
     pub objective: f64,
 }
 
+impl Candidate {
+    /// The order of candidates, best first: the lower objective (by [`f64::total_cmp`]), then
+    /// the lower k, j and i of the position. It is total, so a sort by it does not depend on the
+    /// input order or the thread count.
+    pub fn rank_cmp(&self, other: &Candidate) -> std::cmp::Ordering {
+        let [i, j, k] = self.position;
+        let [oi, oj, ok] = other.position;
+        self.objective.total_cmp(&other.objective).then((k, j, i).cmp(&(ok, oj, oi)))
+    }
+}
+
 /// Every position `v` where the kernel fits inside the grid with `O_G(v) = 0`, `O_B(v) = 0` and
 /// all four half-mask contacts `C_M(v) ≥ 1`, with its objective `w1·P_G + w2·P_B + w3·P_U` (the
 /// P_U term only when `dist_guide` is `Some`; a term whose weight is 0 is left out, so an infinite
@@ -96,13 +107,7 @@ impl<'a> PreparedInputs<'a> {
             return Vec::new();
         }
         let mut out = self.fast(kernel);
-        out.sort_unstable_by(|a, b| {
-            a.objective
-                .total_cmp(&b.objective)
-                .then(a.position[2].cmp(&b.position[2]))
-                .then(a.position[1].cmp(&b.position[1]))
-                .then(a.position[0].cmp(&b.position[0]))
-        });
+        out.sort_unstable_by(Candidate::rank_cmp);
         out
     }
 
