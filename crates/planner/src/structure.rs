@@ -5,7 +5,7 @@ mod custom;
 pub(crate) mod dome;
 
 use cairn_voxel::{BitGrid, GridSpec};
-use nalgebra::Point3;
+use nalgebra::{Point3, Vector3};
 
 use crate::design_space::DesignSpace;
 use crate::error::PlanError;
@@ -124,13 +124,11 @@ pub fn wall(params: &WallParams, voxel_size: f64) -> Result<Structure, PlanError
             ),
         });
     }
-    let cells = |extent: f64| (extent / voxel_size - 1e-9).ceil() as usize + 2;
-    let dims = [cells(params.length), cells(params.width), cells(params.height)];
-    let origin = Point3::new(-voxel_size, -voxel_size, -voxel_size);
-    let spec = design_grid(origin, voxel_size, dims)?;
+    let extent = Vector3::new(params.length, params.width, params.height);
+    let spec = padded_design_grid(Point3::origin(), extent, voxel_size)?;
     let mut ground = BitGrid::new(spec);
     let mut boundary = BitGrid::new(spec);
-    let [nx, ny, nz] = dims;
+    let [nx, ny, nz] = spec.dims;
     for i in 0..nx {
         for j in 0..ny {
             for k in 0..nz {
@@ -168,6 +166,20 @@ pub fn wall(params: &WallParams, voxel_size: f64) -> Result<Structure, PlanError
 /// layer bits, three f32 distance fields, the f64 prefix sums of the objective and the per-voxel
 /// owners of the contact graph), so 2²⁸ voxels take about 10 GiB.
 pub const MAX_DESIGN_VOXELS: usize = 1 << 28;
+
+/// The design grid over the box from `lo` to `lo + extent` (metres) with one voxel of margin on
+/// every side, so a structure's ground and boundary can be one voxel thick around it; each axis
+/// has `⌈extent/τ − 10⁻⁹⌉ + 2` voxels of `voxel_size` τ (the tolerance drops a layer of rounding
+/// error), the first one starting at `lo − τ`. Refused like [`design_grid`].
+pub(crate) fn padded_design_grid(
+    lo: Point3<f64>,
+    extent: Vector3<f64>,
+    voxel_size: f64,
+) -> Result<GridSpec, PlanError> {
+    let cells = |e: f64| (e / voxel_size - 1e-9).ceil() as usize + 2;
+    let dims = [cells(extent.x), cells(extent.y), cells(extent.z)];
+    design_grid(lo - Vector3::repeat(voxel_size), voxel_size, dims)
+}
 
 /// A design-space grid, refused before anything is allocated when it would not fit in memory.
 pub(crate) fn design_grid(

@@ -3,12 +3,12 @@
 use std::f64::consts::PI;
 
 use cairn_voxel::{BitGrid, ExtrudedProfile, rasterize_solid, rasterize_surface};
-use nalgebra::{Point2, Point3};
+use nalgebra::{Point2, Point3, Vector3};
 
 use crate::design_space::DesignSpace;
 use crate::error::PlanError;
 use crate::settle::Ground;
-use crate::structure::{Completion, Structure, design_grid, positive};
+use crate::structure::{Completion, Structure, padded_design_grid, positive};
 
 /// The inner profile of an arch.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -108,16 +108,18 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
     let half_outer = params.span / 2.0 + params.base_thickness;
     let top = params.apex_height() + params.crown_height;
     let tau = voxel_size;
-    let cells = |extent: f64| (extent / tau - 1e-9).ceil() as usize + 2;
-    let dims = [cells(2.0 * half_outer), cells(params.depth), cells(top)];
-    let spec = design_grid(Point3::new(-half_outer - tau, -tau, -tau), tau, dims)?;
+    let spec = padded_design_grid(
+        Point3::new(-half_outer, 0.0, 0.0),
+        Vector3::new(2.0 * half_outer, params.depth, top),
+        tau,
+    )?;
 
     let mut ground = BitGrid::new(spec);
     let mut left = BitGrid::new(spec);
     let mut right = BitGrid::new(spec);
     let mut boundary = BitGrid::new(spec);
     let half = params.span / 2.0;
-    let [nx, ny, nz] = dims;
+    let [nx, ny, nz] = spec.dims;
     for i in 0..nx {
         for j in 0..ny {
             for k in 0..nz {

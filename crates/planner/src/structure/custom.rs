@@ -1,13 +1,13 @@
 //! Structures of the user's own geometry: ground, stacking region and guiding surface as meshes.
 
 use cairn_voxel::{BitGrid, rasterize_trimesh};
-use nalgebra::{Isometry3, Point3};
+use nalgebra::Isometry3;
 
 use crate::design_space::DesignSpace;
 use crate::error::PlanError;
 use crate::mesh::ClosedMesh;
 use crate::settle::Ground;
-use crate::structure::{Completion, Structure, design_grid, layer_heights, positive};
+use crate::structure::{Completion, Structure, layer_heights, padded_design_grid, positive};
 
 /// The user's geometry, in world coordinates (metres, z up).
 #[derive(Clone, Debug)]
@@ -44,9 +44,7 @@ pub fn custom(params: &CustomParams, voxel_size: f64) -> Result<Structure, PlanE
         });
     }
     let tau = voxel_size;
-    let cells = |e: f64| (e / tau - 1e-9).ceil() as usize + 2;
-    let dims = [cells(extent.x), cells(extent.y), cells(extent.z)];
-    let spec = design_grid(Point3::new(lo.x - tau, lo.y - tau, lo.z - tau), tau, dims)?;
+    let spec = padded_design_grid(lo, extent, tau)?;
     let identity = Isometry3::identity();
     let rasterize = |mesh: &ClosedMesh| -> Result<BitGrid, PlanError> {
         let mut bits = BitGrid::new(spec);
@@ -54,7 +52,7 @@ pub fn custom(params: &CustomParams, voxel_size: f64) -> Result<Structure, PlanE
         Ok(bits)
     };
     let inside = rasterize(&params.region)?;
-    let [nx, ny, nz] = dims;
+    let [nx, ny, nz] = spec.dims;
     let mut boundary = BitGrid::new(spec);
     let mut ground = match &params.ground {
         Some(mesh) => rasterize(mesh)?,
