@@ -39,18 +39,6 @@ fn load_stones() -> Vec<Stone> {
     load_stock(&source).expect("the limestone stock loads").stones
 }
 
-/// World bounding box of a placed stone, metres.
-fn aabb(placed: &PlacedStone<'_>) -> (Point3<f64>, Point3<f64>) {
-    let mut lo = Point3::from([f64::INFINITY; 3]);
-    let mut hi = Point3::from([f64::NEG_INFINITY; 3]);
-    for p in placed.stone.mesh.vertices() {
-        let w = placed.pose * p;
-        lo = lo.inf(&w);
-        hi = hi.sup(&w);
-    }
-    (lo, hi)
-}
-
 /// Lays the stones in courses and settles each on what is already there; returns the settled
 /// poses of the stones that came to rest (those still moving are left out).
 fn build_wall<'a>(
@@ -71,17 +59,20 @@ fn build_wall<'a>(
             y = 0.0;
         }
         // Canonical frame: centre of mass at the origin, so centre the box on the slot.
-        let probe = PlacedStone { stone, pose: Isometry3::identity() };
-        let (lo, hi) = aabb(&probe);
+        let own = stone.world_aabb(&Isometry3::identity());
+        let (lo, hi) = (own.min, own.max);
         let slot_lo = Point3::new(x, y, 0.0);
         let slot_hi = Point3::new(x + (hi.x - lo.x), y + (hi.y - lo.y), 0.0);
         let floor = wall
             .iter()
-            .map(aabb)
-            .filter(|(a, b)| {
-                a.x < slot_hi.x && slot_lo.x < b.x && a.y < slot_hi.y && slot_lo.y < b.y
+            .map(|placed| placed.stone.world_aabb(&placed.pose))
+            .filter(|b| {
+                b.min.x < slot_hi.x
+                    && slot_lo.x < b.max.x
+                    && b.min.y < slot_hi.y
+                    && slot_lo.y < b.max.y
             })
-            .map(|(_, b)| b.z)
+            .map(|b| b.max.z)
             .fold(0.0, f64::max);
         let pose = Isometry3::from_parts(
             Translation3::new(x - lo.x, y - lo.y, floor + 0.001 - lo.z),

@@ -9,44 +9,7 @@ use parry3d::bounding_volume::Aabb as RapierAabb;
 use rapier3d::dynamics::MassProperties as RapierMassProperties;
 use rapier3d::math::{Pose, Rotation, Vector};
 
-use cairn_planner::MassProperties;
-
-/// An axis-aligned box in world coordinates, metres.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) struct Aabb {
-    pub(crate) mins: Point3<f64>,
-    pub(crate) maxs: Point3<f64>,
-}
-
-impl Aabb {
-    /// The bounding box of points, `None` for no points.
-    pub(crate) fn of_points(points: impl IntoIterator<Item = Point3<f64>>) -> Option<Aabb> {
-        let mut it = points.into_iter();
-        let first = it.next()?;
-        let mut res = Aabb { mins: first, maxs: first };
-        for p in it {
-            res.mins = res.mins.inf(&p);
-            res.maxs = res.maxs.sup(&p);
-        }
-        Some(res)
-    }
-
-    /// This box grown by `margin` on every side.
-    pub(crate) fn loosened(&self, margin: f64) -> Aabb {
-        let m = Vector3::repeat(margin);
-        Aabb { mins: self.mins - m, maxs: self.maxs + m }
-    }
-
-    /// True iff the two closed boxes share a point.
-    pub(crate) fn intersects(&self, other: &Aabb) -> bool {
-        (0..3).all(|i| self.mins[i] <= other.maxs[i] && other.mins[i] <= self.maxs[i])
-    }
-
-    /// True iff `other` lies inside this closed box.
-    pub(crate) fn contains(&self, other: &Aabb) -> bool {
-        (0..3).all(|i| self.mins[i] <= other.mins[i] && other.maxs[i] <= self.maxs[i])
-    }
-}
+use cairn_planner::{Aabb, MassProperties};
 
 pub(crate) fn point_to_rapier(p: &Point3<f64>) -> Vector {
     Vector::new(p.x as f32, p.y as f32, p.z as f32)
@@ -87,8 +50,8 @@ pub(crate) fn pose_from_rapier(pose: &Pose) -> Isometry3<f64> {
 
 pub(crate) fn aabb_from_rapier(aabb: &RapierAabb) -> Aabb {
     Aabb {
-        mins: Point3::from(vector_from_rapier(aabb.mins)),
-        maxs: Point3::from(vector_from_rapier(aabb.maxs)),
+        min: Point3::from(vector_from_rapier(aabb.mins)),
+        max: Point3::from(vector_from_rapier(aabb.maxs)),
     }
 }
 

@@ -8,11 +8,11 @@ use rapier3d::geometry::{ColliderBuilder, SharedShape, TriMeshFlags};
 use rapier3d::math::Vector;
 use rapier3d::pipeline::PhysicsWorld;
 
-use cairn_planner::{Ground, PlacedStone, SettleError, Stone};
+use cairn_planner::{Aabb, Ground, PlacedStone, SettleError, Stone};
 
 use crate::config::{ColliderMode, FrictionModel, PhysicsConfig};
 use crate::convert::{
-    Aabb, aabb_from_rapier, mass_properties_to_rapier, point_to_rapier, pose_to_rapier,
+    aabb_from_rapier, mass_properties_to_rapier, point_to_rapier, pose_to_rapier,
 };
 
 /// Rapier's `length_unit`: the typical size of the simulated objects, metres.
@@ -143,7 +143,7 @@ impl Scene {
         rb.colliders()
             .iter()
             .map(|h| aabb_from_rapier(&self.world.colliders[*h].compute_aabb()))
-            .reduce(|a, b| Aabb { mins: a.mins.inf(&b.mins), maxs: a.maxs.sup(&b.maxs) })
+            .reduce(|a, b| Aabb { min: a.min.inf(&b.min), max: a.max.sup(&b.max) })
     }
 }
 
@@ -165,16 +165,6 @@ pub(crate) fn stone_shape(stone: &Stone, mode: ColliderMode) -> Result<SharedSha
             Ok(SharedShape::convex_decomposition(&vertices, &triangles))
         }
     }
-}
-
-/// The world-space bounding box of a placed stone's mesh vertices, metres.
-pub(crate) fn placed_aabb(placed: &PlacedStone<'_>) -> Aabb {
-    let points = placed.stone.mesh.vertices().iter().map(|p| placed.pose * p);
-    // A closed mesh has at least four vertices, so the box always exists.
-    Aabb::of_points(points).unwrap_or(Aabb {
-        mins: placed.pose.translation.vector.into(),
-        maxs: placed.pose.translation.vector.into(),
-    })
 }
 
 /// Rapier's integration parameters for cairn, from `config`.

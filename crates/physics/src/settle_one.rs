@@ -4,11 +4,11 @@
 use nalgebra::{Isometry3, UnitQuaternion};
 use rapier3d::geometry::SharedShape;
 
-use cairn_planner::{Ground, LocalVerdict, PlacedStone, SettleError, Settler};
+use cairn_planner::{Aabb, Ground, LocalVerdict, PlacedStone, SettleError, Settler};
 
 use crate::config::PhysicsConfig;
-use crate::convert::{Aabb, pose_from_rapier, rotation_from_rapier, vector_from_rapier};
-use crate::scene::{Scene, placed_aabb, stone_shape};
+use crate::convert::{pose_from_rapier, rotation_from_rapier, vector_from_rapier};
+use crate::scene::{Scene, stone_shape};
 
 /// Slack added to the vertex bounding box of a fixed stone when deciding whether it is near the
 /// new stone, metres: covers `f32` rounding and convex-decomposition parts that bulge slightly
@@ -59,9 +59,9 @@ impl Settler for RapierSettler {
         let config = &self.config;
         config.validate().map_err(|err| SettleError::Engine(err.to_string()))?;
         let new_shape = stone_shape(new.stone, config.collider)?;
-        let new_aabb = placed_aabb(&new);
+        let new_aabb = new.stone.world_aabb(&new.pose);
         let fixed_aabbs: Vec<Aabb> =
-            fixed.iter().map(|placed| placed_aabb(placed).loosened(FIXED_AABB_SLACK)).collect();
+            fixed.iter().map(|p| p.stone.world_aabb(&p.pose).loosened(FIXED_AABB_SLACK)).collect();
         // Shapes of fixed stones, built on first use and kept across restarts of this call.
         let mut fixed_shapes: Vec<Option<SharedShape>> = vec![None; fixed.len()];
         let mut margin = config.neighbourhood_margin;

@@ -5,6 +5,7 @@
 //! coordinates that bounds a positive volume. Validation never fails silently: every problem is a
 //! [`MeshError`] variant carrying the offending values.
 
+use std::borrow::Borrow;
 use std::collections::HashMap;
 
 use nalgebra::{Isometry3, Point3, Vector3};
@@ -96,16 +97,37 @@ pub struct Aabb {
 }
 
 impl Aabb {
-    /// The smallest box containing all `points`; `None` for no points.
+    /// The smallest box containing all `points` (a slice, a `Vec`'s references or an iterator of
+    /// points); `None` for no points.
     #[must_use]
-    pub fn of_points(points: &[Point3<f64>]) -> Option<Aabb> {
-        let first = *points.first()?;
+    pub fn of_points<P: Borrow<Point3<f64>>>(points: impl IntoIterator<Item = P>) -> Option<Aabb> {
+        let mut points = points.into_iter();
+        let first = *points.next()?.borrow();
         let mut b = Aabb { min: first, max: first };
-        for p in &points[1..] {
-            b.min = b.min.inf(p);
-            b.max = b.max.sup(p);
+        for p in points {
+            b.min = b.min.inf(p.borrow());
+            b.max = b.max.sup(p.borrow());
         }
         Some(b)
+    }
+
+    /// This box grown by `margin` (metres) on every side.
+    #[must_use]
+    pub fn loosened(&self, margin: f64) -> Aabb {
+        let m = Vector3::repeat(margin);
+        Aabb { min: self.min - m, max: self.max + m }
+    }
+
+    /// True iff the two closed boxes share a point.
+    #[must_use]
+    pub fn intersects(&self, other: &Aabb) -> bool {
+        (0..3).all(|i| self.min[i] <= other.max[i] && other.min[i] <= self.max[i])
+    }
+
+    /// True iff `other` lies inside this closed box.
+    #[must_use]
+    pub fn contains(&self, other: &Aabb) -> bool {
+        (0..3).all(|i| self.min[i] <= other.min[i] && other.max[i] <= self.max[i])
     }
 
     /// Edge lengths along x, y and z.

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 use crate::mass::MassProperties;
-use crate::mesh::{ClosedMesh, MeshError, TriMesh};
+use crate::mesh::{Aabb, ClosedMesh, MeshError, TriMesh};
 
 /// Identifier of a stone in its stock: its index in load order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -107,6 +107,14 @@ impl Stone {
     #[must_use]
     pub fn dimensions(&self) -> Vector3<f64> {
         self.mesh.aabb().extents()
+    }
+
+    /// The world bounding box of the stone's mesh at `pose` (world from its canonical frame),
+    /// metres.
+    pub fn world_aabb(&self, pose: &Isometry3<f64>) -> Aabb {
+        // A closed mesh has at least four vertices, so the box always exists.
+        Aabb::of_points(self.mesh.vertices().iter().map(|v| pose * v))
+            .expect("a closed mesh has vertices")
     }
 
     /// The stone's volume, cubic metres.

@@ -40,7 +40,7 @@
 use std::f64::consts::FRAC_PI_2;
 
 use cairn_voxel::{BitGrid, GridSpec, rasterize_surface, rasterize_trimesh};
-use nalgebra::{Isometry3, Point3};
+use nalgebra::Point3;
 
 use super::{DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, StopReason, plan_among};
 use crate::design_space::DesignSpace;
@@ -326,20 +326,6 @@ struct Run<'a> {
     sequence: u64,
 }
 
-fn world_aabb(stone: &Stone, pose: &Isometry3<f64>) -> Aabb {
-    let points: Vec<Point3<f64>> = stone.mesh.vertices().iter().map(|v| pose * v).collect();
-    Aabb::of_points(&points).expect("a closed mesh has vertices")
-}
-
-fn boxes_meet(a: &Aabb, lo: &Point3<f64>, hi: &Point3<f64>) -> bool {
-    a.min.x <= hi.x
-        && a.max.x >= lo.x
-        && a.min.y <= hi.y
-        && a.max.y >= lo.y
-        && a.min.z <= hi.z
-        && a.max.z >= lo.z
-}
-
 /// SplitMix64 of the run's seed and a segment's sequence number.
 fn segment_seed(seed: u64, sequence: u64) -> u64 {
     let mut z = seed ^ sequence.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
@@ -358,7 +344,7 @@ impl Run<'_> {
             for plane in [MirrorPlane::Phi0, MirrorPlane::Phi90] {
                 let id = StoneId((self.stones.len() + self.mirrored.len()) as u32);
                 let (mirror, pose) = mirror_stone(stone, &record.pose, plane, id)?;
-                self.mirrored_boxes.push(world_aabb(&mirror, &pose));
+                self.mirrored_boxes.push(mirror.world_aabb(&pose));
                 self.mirrored.push(MirroredStone { source, plane, stone: mirror, pose });
             }
             self.n_mirrored_sources += 1;
@@ -467,11 +453,10 @@ impl Run<'_> {
         // Neighbours: every placed stone, real or fictitious, whose box reaches the grid.
         let lo = spec.origin;
         let hi = spec.origin + nalgebra::Vector3::new(nx as f64, ny as f64, nz as f64) * tau;
-        let margin = nalgebra::Vector3::repeat(tau);
-        let (lo_m, hi_m) = (lo - margin, hi + margin);
+        let reach = Aabb { min: lo, max: hi }.loosened(tau);
         let mut neighbours: Vec<PlacedStone<'_>> = Vec::new();
         for (record, bounds) in self.placed.iter().zip(&self.placed_boxes) {
-            if boxes_meet(bounds, &lo_m, &hi_m) {
+            if bounds.intersects(&reach) {
                 neighbours.push(PlacedStone {
                     stone: &self.stones[record.stone.0 as usize],
                     pose: record.pose,
@@ -479,7 +464,7 @@ impl Run<'_> {
             }
         }
         for (mirror, bounds) in self.mirrored.iter().zip(&self.mirrored_boxes) {
-            if boxes_meet(bounds, &lo_m, &hi_m) {
+            if bounds.intersects(&reach) {
                 neighbours.push(PlacedStone { stone: &mirror.stone, pose: mirror.pose });
             }
         }
@@ -584,7 +569,7 @@ impl Run<'_> {
             record.step += step_offset;
             record.layer = plan.ring;
             let stone = &self.stones[record.stone.0 as usize];
-            let bounds = world_aabb(stone, &record.pose);
+            let bounds = stone.world_aabb(&record.pose);
             self.top_z = self.top_z.max(bounds.max.z);
             self.stone_volume += stone.volume();
             self.placed_boxes.push(bounds);
