@@ -35,8 +35,9 @@ pub use pose::{DEFAULT_YAW_STEPS, pose_rotation};
 pub use settle::{Ground, LocalVerdict, PlacedStone, SettleError, Settler};
 pub use stability::{Stability, StabilityParams, stability_of_kernel, stability_of_voxels};
 pub use stock::{
-    GeneratorError, GeneratorParams, LoadProblem, LoadedStock, StockError, StockSource,
-    StoneLoadError, generate_stones, load_stock, read_mesh, write_ply_binary,
+    GeneratorError, GeneratorParams, LoadProblem, LoadedStock, PlyCoordinates, StockError,
+    StockSource, StoneLoadError, encode_ply_binary, generate_stones, load_stock, read_mesh,
+    write_atomic, write_ply_binary,
 };
 pub use stone::StoneError;
 pub use stone::{Stone, StoneId};

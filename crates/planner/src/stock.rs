@@ -1,7 +1,8 @@
 //! Loading, validating and generating stone stocks.
 //!
 //! * [`read_mesh`] reads one PLY or OBJ file into a [`TriMesh`](crate::TriMesh),
-//!   [`write_ply_binary`] writes one atomically.
+//!   [`write_ply_binary`] writes one atomically; [`encode_ply_binary`] encodes several meshes,
+//!   optionally coloured, as one PLY, and [`write_atomic`] writes any file atomically.
 //! * [`load_stock`] loads a whole folder or glob of meshes into [`Stone`](crate::Stone)s; files
 //!   that fail are reported in [`LoadedStock::rejected`] rather than failing the whole stock.
 //! * [`generate_stones`] makes realistic synthetic stones from a seed.
@@ -13,5 +14,5 @@ mod load;
 
 pub use error::{LoadProblem, StockError, StoneLoadError};
 pub use generate::{GeneratorError, GeneratorParams, generate_stones};
-pub use io::{read_mesh, write_ply_binary};
+pub use io::{PlyCoordinates, encode_ply_binary, read_mesh, write_atomic, write_ply_binary};
 pub use load::{LoadedStock, StockSource, load_stock};

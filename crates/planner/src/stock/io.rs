@@ -217,49 +217,108 @@ fn parse_obj(bytes: &[u8]) -> Result<TriMesh, LoadProblem> {
     Ok(TriMesh { vertices, triangles })
 }
 
-/// Writes `mesh` as a binary little-endian PLY file: `double` x, y, z per vertex and a
-/// `vertex_indices` list (`uchar` count, `int` indices) per face.
+/// The type of the vertex coordinates of a binary PLY.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlyCoordinates {
+    /// `float`, 4 bytes: enough for viewing (about 0.1 µm at a metre).
+    F32,
+    /// `double`, 8 bytes: exact, for stones read back by cairn.
+    F64,
+}
+
+/// Encodes meshes as one binary little-endian PLY: the vertices of every mesh in turn, as
+/// `coordinates` x, y, z, followed by `uchar` red, green, blue when `colours` gives one colour per
+/// mesh; then every triangle as a `vertex_indices` list (`uchar` count, `int` indices, offset by
+/// the vertices of the meshes before it).
 ///
 /// The payload is encoded here rather than by ply-rs, whose 0.1.3 binary writer writes the element
 /// count instead of the list length before each list; the result is read back with ply-rs in the
-/// tests. The file is written to a temporary file in the same folder first and then renamed onto
-/// `path`, so readers never see a half-written file.
+/// tests.
+///
+/// # Errors
+/// `InvalidInput` when `colours` does not have one entry per mesh or a vertex index does not fit
+/// a PLY `int`.
+pub fn encode_ply_binary(
+    meshes: &[&TriMesh],
+    colours: Option<&[[u8; 3]]>,
+    coordinates: PlyCoordinates,
+) -> io::Result<Vec<u8>> {
+    let invalid = |message: String| io::Error::new(io::ErrorKind::InvalidInput, message);
+    if let Some(colours) = colours
+        && colours.len() != meshes.len()
+    {
+        return Err(invalid(format!("{} colours for {} meshes", colours.len(), meshes.len())));
+    }
+    let n_vertices: usize = meshes.iter().map(|m| m.vertices.len()).sum();
+    let n_faces: usize = meshes.iter().map(|m| m.triangles.len()).sum();
+    let scalar = match coordinates {
+        PlyCoordinates::F32 => "float",
+        PlyCoordinates::F64 => "double",
+    };
+    let colour_properties = if colours.is_some() {
+        "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+    } else {
+        ""
+    };
+    let header = format!(
+        "ply\nformat binary_little_endian 1.0\ncomment written by cairn {}\n\
+         element vertex {n_vertices}\nproperty {scalar} x\nproperty {scalar} y\n\
+         property {scalar} z\n{colour_properties}\
+         element face {n_faces}\nproperty list uchar int vertex_indices\nend_header\n",
+        env!("CARGO_PKG_VERSION")
+    );
+    let vertex_bytes = match coordinates {
+        PlyCoordinates::F32 => 12,
+        PlyCoordinates::F64 => 24,
+    } + if colours.is_some() { 3 } else { 0 };
+    let mut bytes = Vec::with_capacity(header.len() + vertex_bytes * n_vertices + 13 * n_faces);
+    bytes.extend_from_slice(header.as_bytes());
+    for (index, mesh) in meshes.iter().enumerate() {
+        for p in &mesh.vertices {
+            for c in [p.x, p.y, p.z] {
+                match coordinates {
+                    PlyCoordinates::F32 => bytes.extend_from_slice(&(c as f32).to_le_bytes()),
+                    PlyCoordinates::F64 => bytes.extend_from_slice(&c.to_le_bytes()),
+                }
+            }
+            if let Some(colours) = colours {
+                bytes.extend_from_slice(&colours[index]);
+            }
+        }
+    }
+    let mut offset = 0usize;
+    for mesh in meshes {
+        for t in &mesh.triangles {
+            bytes.push(3);
+            for &i in t {
+                let index = i32::try_from(offset + i as usize).map_err(|_| {
+                    invalid(format!("vertex index {} does not fit a PLY int", offset + i as usize))
+                })?;
+                bytes.extend_from_slice(&index.to_le_bytes());
+            }
+        }
+        offset += mesh.vertices.len();
+    }
+    Ok(bytes)
+}
+
+/// Writes `mesh` as a binary little-endian PLY file ([`encode_ply_binary`] with `double`
+/// coordinates and no colours), atomically ([`write_atomic`]), so readers never see a
+/// half-written file.
 ///
 /// # Errors
 /// Any I/O error; `InvalidInput` when a vertex index does not fit a PLY `int`.
 pub fn write_ply_binary(path: &Path, mesh: &TriMesh) -> io::Result<()> {
-    let header = format!(
-        "ply\nformat binary_little_endian 1.0\ncomment written by cairn\n\
-         element vertex {}\nproperty double x\nproperty double y\nproperty double z\n\
-         element face {}\nproperty list uchar int vertex_indices\nend_header\n",
-        mesh.vertices.len(),
-        mesh.triangles.len()
-    );
-    let mut bytes =
-        Vec::with_capacity(header.len() + 24 * mesh.vertices.len() + 13 * mesh.triangles.len());
-    bytes.extend_from_slice(header.as_bytes());
-    for p in &mesh.vertices {
-        for c in [p.x, p.y, p.z] {
-            bytes.extend_from_slice(&c.to_le_bytes());
-        }
-    }
-    for t in &mesh.triangles {
-        bytes.push(3);
-        for &i in t {
-            let i = i32::try_from(i).map_err(|_| {
-                io::Error::new(
-                    io::ErrorKind::InvalidInput,
-                    format!("vertex index {i} does not fit a PLY int"),
-                )
-            })?;
-            bytes.extend_from_slice(&i.to_le_bytes());
-        }
-    }
-    write_atomically(path, &bytes)
+    write_atomic(path, &encode_ply_binary(&[mesh], None, PlyCoordinates::F64)?)
 }
 
-/// Writes `bytes` to a temporary sibling of `path`, then renames it onto `path`.
-pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> io::Result<()> {
+/// Writes `bytes` to `path` atomically: into a temporary sibling of `path`, flushed and synced,
+/// then renamed onto `path`. A failed or killed run never leaves a truncated file, and a failed
+/// write removes its temporary file.
+///
+/// # Errors
+/// Any I/O error; `InvalidInput` when `path` does not name a file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
     let file_name = path.file_name().ok_or_else(|| {
         io::Error::new(
             io::ErrorKind::InvalidInput,
@@ -342,6 +401,34 @@ end_header
         // Overwriting works.
         write_ply_binary(&path, &box_mesh([0.0; 3], [1.0; 3])).unwrap();
         assert_eq!(read_mesh(&path).unwrap().vertices.len(), 8);
+    }
+
+    #[test]
+    fn coloured_float_ply_reads_back_with_ply_rs() {
+        let a = crate::mesh::fixtures::tetrahedron(0.5);
+        let b = TriMesh::cuboid(Point3::new(1.0, 2.0, 3.0), Point3::new(1.25, 2.5, 3.75));
+        let colours = [[10, 20, 30], [200, 100, 0]];
+        let bytes = encode_ply_binary(&[&a, &b], Some(&colours), PlyCoordinates::F32).unwrap();
+        // The geometry: both meshes, the second one's indices shifted by the first's vertices
+        // (the coordinates are exact in f32).
+        let mesh = parse_ply(&bytes).unwrap();
+        assert_eq!(mesh.vertices, [a.vertices.clone(), b.vertices.clone()].concat());
+        let shifted = b.triangles.iter().map(|t| t.map(|i| i + a.vertices.len() as u32));
+        assert_eq!(mesh.triangles, a.triangles.iter().copied().chain(shifted).collect::<Vec<_>>());
+        // The colours, one per vertex, as ply-rs reads them.
+        let ply = Parser::<ply_rs::ply::DefaultElement>::new().read_ply(&mut &bytes[..]).unwrap();
+        let vertices = &ply.payload["vertex"];
+        assert_eq!(vertices.len(), 12);
+        for (n, vertex) in vertices.iter().enumerate() {
+            let colour = colours[usize::from(n >= a.vertices.len())];
+            for (name, value) in ["red", "green", "blue"].iter().zip(colour) {
+                assert!(matches!(vertex[*name], Property::UChar(v) if v == value), "{n} {name}");
+            }
+            assert!(matches!(vertex["x"], Property::Float(_)));
+        }
+        // A colour list that does not match the meshes is refused.
+        let err = encode_ply_binary(&[&a, &b], Some(&colours[..1]), PlyCoordinates::F32);
+        assert_eq!(err.unwrap_err().kind(), io::ErrorKind::InvalidInput);
     }
 
     #[test]
