@@ -402,28 +402,9 @@ pub(crate) mod fixtures {
     use super::TriMesh;
     use nalgebra::Point3;
 
-    /// An axis-aligned box from `min` to `max`, outward oriented.
+    /// [`TriMesh::cuboid`] from `min` to `max` given as arrays.
     pub(crate) fn box_mesh(min: [f64; 3], max: [f64; 3]) -> TriMesh {
-        let mut vertices = Vec::new();
-        for i in 0..8u32 {
-            let pick = |bit: u32, k: usize| if i & bit == 0 { min[k] } else { max[k] };
-            vertices.push(Point3::new(pick(1, 0), pick(2, 1), pick(4, 2)));
-        }
-        // Vertex i has x from bit 0, y from bit 1, z from bit 2.
-        let quads = [
-            [0, 2, 3, 1], // z = min
-            [4, 5, 7, 6], // z = max
-            [0, 1, 5, 4], // y = min
-            [2, 6, 7, 3], // y = max
-            [0, 4, 6, 2], // x = min
-            [1, 3, 7, 5], // x = max
-        ];
-        let mut triangles = Vec::new();
-        for q in quads {
-            triangles.push([q[0], q[1], q[2]]);
-            triangles.push([q[0], q[2], q[3]]);
-        }
-        TriMesh { vertices, triangles }
+        TriMesh::cuboid(min.into(), max.into())
     }
 
     /// The tetrahedron (0,0,0), (1,0,0), (0,1,0), (0,0,1) scaled by `s`, outward oriented.

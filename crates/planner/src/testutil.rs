@@ -9,37 +9,6 @@ use crate::mesh::TriMesh;
 use crate::stone::{Stone, StoneId};
 use crate::structure::DomeParams;
 
-/// An axis-aligned box mesh from `min` to `max`, outward counter-clockwise triangles.
-pub(crate) fn box_mesh(min: [f64; 3], max: [f64; 3]) -> TriMesh {
-    let [x0, y0, z0] = min;
-    let [x1, y1, z1] = max;
-    let vertices = vec![
-        Point3::new(x0, y0, z0),
-        Point3::new(x1, y0, z0),
-        Point3::new(x1, y1, z0),
-        Point3::new(x0, y1, z0),
-        Point3::new(x0, y0, z1),
-        Point3::new(x1, y0, z1),
-        Point3::new(x1, y1, z1),
-        Point3::new(x0, y1, z1),
-    ];
-    let triangles = vec![
-        [0, 2, 1],
-        [0, 3, 2],
-        [4, 5, 6],
-        [4, 6, 7],
-        [0, 1, 5],
-        [0, 5, 4],
-        [1, 2, 6],
-        [1, 6, 5],
-        [2, 3, 7],
-        [2, 7, 6],
-        [3, 0, 4],
-        [3, 4, 7],
-    ];
-    TriMesh { vertices, triangles }
-}
-
 /// A stone made from a mesh in metres.
 pub(crate) fn stone(id: u32, mesh: TriMesh) -> Stone {
     Stone::from_mesh(StoneId(id), format!("test_{id}"), PathBuf::from("test"), 1.0, mesh)
@@ -50,12 +19,13 @@ pub(crate) fn stone(id: u32, mesh: TriMesh) -> Stone {
 /// bottom corner cut, so poses differ.
 pub(crate) fn lumpy_stone(id: u32, size: [f64; 3]) -> Stone {
     let [sx, sy, sz] = size;
-    let mut mesh = box_mesh([0.0, 0.0, 0.0], [sx, sy, sz]);
-    // Raise the top into a ridge by adding an apex vertex over the top face.
+    let mut mesh = TriMesh::cuboid(Point3::origin(), Point3::new(sx, sy, sz));
+    // Raise the top into a ridge by adding an apex vertex over the top face (corners 4, 5, 7, 6
+    // counter-clockwise seen from above).
     let apex = mesh.vertices.len() as u32;
     mesh.vertices.push(Point3::new(0.3 * sx, 0.6 * sy, 1.4 * sz));
-    mesh.triangles.retain(|t| *t != [4, 5, 6] && *t != [4, 6, 7]);
-    mesh.triangles.extend([[4, 5, apex], [5, 6, apex], [6, 7, apex], [7, 4, apex]]);
+    mesh.triangles.retain(|t| *t != [4, 5, 6] && *t != [5, 7, 6]);
+    mesh.triangles.extend([[4, 5, apex], [5, 7, apex], [7, 6, apex], [6, 4, apex]]);
     // Pull one bottom corner inwards and up.
     mesh.vertices[1] = Point3::new(0.8 * sx, 0.1 * sy, 0.25 * sz);
     stone(id, mesh)

@@ -57,9 +57,9 @@ pub fn ground_scene(ground: &Ground, placed: &[(&Stone, Isometry3<f64>)]) -> Sce
             }
         }
         let margin = (0.25 * (hi[0] - lo[0]).max(hi[1] - lo[1])).max(0.25);
-        meshes.push(box_mesh(
-            [lo[0] - margin, lo[1] - margin, z - GROUND_SLAB_M],
-            [hi[0] + margin, hi[1] + margin, z],
+        meshes.push(TriMesh::cuboid(
+            Point3::new(lo[0] - margin, lo[1] - margin, z - GROUND_SLAB_M),
+            Point3::new(hi[0] + margin, hi[1] + margin, z),
         ));
     }
     SceneGeometry { ground: meshes, ..SceneGeometry::default() }
@@ -73,24 +73,10 @@ fn non_empty(mesh: TriMesh) -> Vec<TriMesh> {
 fn ground_slab(spec: &GridSpec, z: f64) -> TriMesh {
     let extent = |axis: usize| spec.dims[axis] as f64 * spec.voxel_size;
     let margin = 0.25 * extent(0).max(extent(1));
-    let min = [spec.origin.x - margin, spec.origin.y - margin, z - GROUND_SLAB_M];
-    let max = [spec.origin.x + extent(0) + margin, spec.origin.y + extent(1) + margin, z];
-    box_mesh(min, max)
-}
-
-/// An axis-aligned box from `min` to `max`, triangles counter-clockwise seen from outside.
-pub(crate) fn box_mesh(min: [f64; 3], max: [f64; 3]) -> TriMesh {
-    let vertices = (0..8)
-        .map(|i| {
-            let pick = |bit: usize, axis: usize| if i & bit == 0 { min[axis] } else { max[axis] };
-            Point3::new(pick(1, 0), pick(2, 1), pick(4, 2))
-        })
-        .collect();
-    // Corner i has x from bit 1, y from bit 2, z from bit 4.
-    let quads =
-        [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
-    let triangles = quads.iter().flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]).collect();
-    TriMesh { vertices, triangles }
+    let min = Point3::new(spec.origin.x - margin, spec.origin.y - margin, z - GROUND_SLAB_M);
+    let max =
+        Point3::new(spec.origin.x + extent(0) + margin, spec.origin.y + extent(1) + margin, z);
+    TriMesh::cuboid(min, max)
 }
 
 #[cfg(test)]
@@ -98,14 +84,6 @@ mod tests {
     use cairn_planner::{WallParams, wall};
 
     use super::*;
-
-    #[test]
-    fn a_box_is_closed_and_outward() {
-        let m = box_mesh([0.0, 0.0, 0.0], [1.0, 2.0, 3.0]);
-        assert_eq!(m.triangles.len(), 12);
-        let volume = m.signed_volume();
-        assert!((volume - 6.0).abs() < 1e-12, "volume {volume}");
-    }
 
     #[test]
     fn a_settle_ground_reaches_around_the_stones() {

@@ -23,19 +23,9 @@ fn meta(expected_stones: usize) -> RunMeta {
     }
 }
 
-/// An axis-aligned box centred at the origin, triangles counter-clockwise seen from outside.
+/// [`TriMesh::cuboid`] centred at the origin, of half extents `half`.
 fn cuboid(half: [f64; 3]) -> TriMesh {
-    let [x, y, z] = half;
-    let vertices = (0..8)
-        .map(|i| {
-            let s = |bit: usize, h: f64| if i & bit == 0 { -h } else { h };
-            P3::new(s(1, x), s(2, y), s(4, z))
-        })
-        .collect();
-    let quads =
-        [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
-    let triangles = quads.iter().flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]).collect();
-    TriMesh { vertices, triangles }
+    TriMesh::cuboid(P3::from(half.map(|h| -h)), P3::from(half))
 }
 
 /// A bumpy sphere with `2·rings·segments` triangles, deterministic "noise" on the radius.

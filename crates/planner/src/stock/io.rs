@@ -382,7 +382,14 @@ end_header
         let path = dir.path().join("cube.PLY");
         fs::write(&path, ASCII_CUBE).unwrap();
         let mesh = read_mesh(&path).unwrap();
-        assert_eq!(mesh, box_mesh([0.0; 3], [1.0; 3]));
+        // The file's corners are in the order of TriMesh::cuboid's, its quads fanned from their
+        // first corner.
+        assert_eq!(mesh.vertices, box_mesh([0.0; 3], [1.0; 3]).vertices);
+        let quads =
+            [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
+        let fanned: Vec<[u32; 3]> =
+            quads.iter().flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]).collect();
+        assert_eq!(mesh.triangles, fanned);
         // Windows line endings.
         fs::write(&path, ASCII_CUBE.replace('\n', "\r\n")).unwrap();
         assert_eq!(read_mesh(&path).unwrap(), mesh);

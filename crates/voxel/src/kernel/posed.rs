@@ -206,29 +206,7 @@ mod tests {
     fn from_trimesh_box() {
         // A 0.1 × 0.06 × 0.04 m box, rotated 90° about z: dims 6 × 10 × 4 at τ = 0.01.
         let (lo, hi) = (Point3::new(0.3, 0.2, 0.1), Point3::new(0.4, 0.26, 0.14));
-        let v: Vec<Point3<f64>> = (0..8)
-            .map(|n| {
-                Point3::new(
-                    if n & 1 == 0 { lo.x } else { hi.x },
-                    if n & 2 == 0 { lo.y } else { hi.y },
-                    if n & 4 == 0 { lo.z } else { hi.z },
-                )
-            })
-            .collect();
-        let t = [
-            [0, 2, 1],
-            [1, 2, 3],
-            [4, 5, 6],
-            [5, 7, 6],
-            [0, 1, 4],
-            [1, 5, 4],
-            [2, 6, 3],
-            [3, 6, 7],
-            [0, 4, 2],
-            [2, 4, 6],
-            [1, 3, 5],
-            [3, 7, 5],
-        ];
+        let (v, t) = crate::rasterize::rasterize_trimesh::tests::box_mesh(lo, hi);
         let pose = Isometry3::rotation(nalgebra::Vector3::z() * std::f64::consts::FRAC_PI_2);
         let k = Kernel::from_trimesh(&v, &t, &pose, 0.01).unwrap();
         assert_eq!(k.dims(), [6, 10, 4]);
