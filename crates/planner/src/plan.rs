@@ -495,14 +495,11 @@ impl Ctx<'_> {
 
 #[cfg(test)]
 mod tests {
-    use cairn_voxel::Weights;
 
     use super::*;
     use crate::observer::NoObserver;
-    use crate::pose::pose_rotations;
-    use crate::stability::StabilityParams;
     use crate::structure::{ArchParams, ArchProfile, WallParams, arch, wall};
-    use crate::testutil::lumpy_stone;
+    use crate::testutil::{lumpy_stone, plan_config};
 
     fn stones(n: usize) -> Vec<Stone> {
         (0..n)
@@ -517,19 +514,7 @@ mod tests {
     }
 
     fn config(seed: u64, draw: DrawMode) -> PlanConfig {
-        PlanConfig {
-            placement: PlacementParams {
-                weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
-                stability: StabilityParams { delta: 0.01, alpha: 0.005 },
-                rotations: pose_rotations(4),
-            },
-            seed,
-            draw,
-            max_consecutive_failures: 5,
-            layer_patience: 3,
-            max_stones: None,
-            max_settle_displacement: f64::INFINITY,
-        }
+        plan_config(seed, draw, 5)
     }
 
     fn small_wall() -> Structure {

@@ -2,10 +2,14 @@
 
 use std::path::PathBuf;
 
-use cairn_voxel::GridSpec;
+use cairn_voxel::{GridSpec, Weights};
 use nalgebra::Point3;
 
 use crate::mesh::TriMesh;
+use crate::placement::PlacementParams;
+use crate::plan::{DrawMode, PlanConfig};
+use crate::pose::pose_rotations;
+use crate::stability::StabilityParams;
 use crate::stone::{Stone, StoneId};
 use crate::structure::DomeParams;
 
@@ -55,4 +59,26 @@ pub(crate) fn dome_shell_grid(params: &DomeParams) -> GridSpec {
     let origin = Point3::new(-(n_lo as f64) * tau, -(n_lo as f64) * tau, -2.0 * tau);
     let n = 2 * n_lo as usize;
     GridSpec::new(origin, tau, [n, n, n_z.min(4 * n_lo as usize)]).unwrap()
+}
+
+/// The design loop's settings of the unit tests: METHOD.md's weights, δ and α, four yaw steps
+/// (eight poses), a layer patience of 3, no stone budget and no displacement limit.
+pub(crate) fn plan_config(
+    seed: u64,
+    draw: DrawMode,
+    max_consecutive_failures: usize,
+) -> PlanConfig {
+    PlanConfig {
+        placement: PlacementParams {
+            weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
+            stability: StabilityParams { delta: 0.01, alpha: 0.005 },
+            rotations: pose_rotations(4),
+        },
+        seed,
+        draw,
+        max_consecutive_failures,
+        layer_patience: 3,
+        max_stones: None,
+        max_settle_displacement: f64::INFINITY,
+    }
 }

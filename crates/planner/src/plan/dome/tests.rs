@@ -1,14 +1,12 @@
 use std::f64::consts::FRAC_PI_2;
 
-use cairn_voxel::{BitGrid, GridSpec, Weights, rasterize_trimesh};
+use cairn_voxel::{BitGrid, GridSpec, rasterize_trimesh};
 use nalgebra::{Isometry3, Point3};
 
 use super::*;
 use crate::observer::NoObserver;
-use crate::placement::PlacementParams;
 use crate::pose::pose_rotations;
-use crate::stability::StabilityParams;
-use crate::testutil::{dome_shell_grid, lumpy_stone, small_dome_params};
+use crate::testutil::{dome_shell_grid, lumpy_stone, plan_config, small_dome_params};
 
 fn small_stones() -> Vec<Stone> {
     let sizes = [
@@ -22,19 +20,7 @@ fn small_stones() -> Vec<Stone> {
 }
 
 fn config(seed: u64) -> PlanConfig {
-    PlanConfig {
-        placement: PlacementParams {
-            weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
-            stability: StabilityParams { delta: 0.01, alpha: 0.005 },
-            rotations: pose_rotations(4),
-        },
-        seed,
-        draw: DrawMode::WithoutReplacement,
-        max_consecutive_failures: 3,
-        layer_patience: 3,
-        max_stones: None,
-        max_settle_displacement: f64::INFINITY,
-    }
+    plan_config(seed, DrawMode::WithoutReplacement, 3)
 }
 
 fn stone_voxels(spec: GridSpec, stone: &Stone, pose: &Isometry3<f64>) -> BitGrid {
