@@ -20,19 +20,40 @@ pub(crate) fn stone(id: u32, mesh: TriMesh) -> Stone {
 }
 
 /// A lumpy closed stone: a box with its top face's centre raised into a low pyramid and one
-/// bottom corner cut, so poses differ.
+/// bottom corner cut, so poses differ. Not a box, so spelled out: the box's corners go round the
+/// bottom face, then the top one.
 pub(crate) fn lumpy_stone(id: u32, size: [f64; 3]) -> Stone {
     let [sx, sy, sz] = size;
-    let mut mesh = TriMesh::cuboid(Point3::origin(), Point3::new(sx, sy, sz));
-    // Raise the top into a ridge by adding an apex vertex over the top face (corners 4, 5, 7, 6
-    // counter-clockwise seen from above).
-    let apex = mesh.vertices.len() as u32;
-    mesh.vertices.push(Point3::new(0.3 * sx, 0.6 * sy, 1.4 * sz));
-    mesh.triangles.retain(|t| *t != [4, 5, 6] && *t != [5, 7, 6]);
-    mesh.triangles.extend([[4, 5, apex], [5, 7, apex], [7, 6, apex], [6, 4, apex]]);
-    // Pull one bottom corner inwards and up.
-    mesh.vertices[1] = Point3::new(0.8 * sx, 0.1 * sy, 0.25 * sz);
-    stone(id, mesh)
+    let vertices = vec![
+        Point3::new(0.0, 0.0, 0.0),
+        // The cut corner: (sx, 0, 0) pulled inwards and up.
+        Point3::new(0.8 * sx, 0.1 * sy, 0.25 * sz),
+        Point3::new(sx, sy, 0.0),
+        Point3::new(0.0, sy, 0.0),
+        Point3::new(0.0, 0.0, sz),
+        Point3::new(sx, 0.0, sz),
+        Point3::new(sx, sy, sz),
+        Point3::new(0.0, sy, sz),
+        // The apex of the ridge over the top face.
+        Point3::new(0.3 * sx, 0.6 * sy, 1.4 * sz),
+    ];
+    let triangles = vec![
+        [0, 2, 1],
+        [0, 3, 2],
+        [0, 1, 5],
+        [0, 5, 4],
+        [1, 2, 6],
+        [1, 6, 5],
+        [2, 3, 7],
+        [2, 7, 6],
+        [3, 0, 4],
+        [3, 4, 7],
+        [4, 5, 8],
+        [5, 6, 8],
+        [6, 7, 8],
+        [7, 4, 8],
+    ];
+    stone(id, TriMesh { vertices, triangles })
 }
 
 /// A small quarter dome of two rings on a 2 cm lattice, quick to plan.
