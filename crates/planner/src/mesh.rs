@@ -5,6 +5,7 @@
 //! coordinates that bounds a positive volume. Validation never fails silently: every problem is a
 //! [`MeshError`] variant carrying the offending values.
 
+use std::borrow::Borrow;
 use std::collections::HashMap;
 
 use nalgebra::{Isometry3, Point3, Vector3};
@@ -96,16 +97,37 @@ pub struct Aabb {
 }
 
 impl Aabb {
-    /// The smallest box containing all `points`; `None` for no points.
+    /// The smallest box containing all `points` (a slice, a `Vec`'s references or an iterator of
+    /// points); `None` for no points.
     #[must_use]
-    pub fn of_points(points: &[Point3<f64>]) -> Option<Aabb> {
-        let first = *points.first()?;
+    pub fn of_points<P: Borrow<Point3<f64>>>(points: impl IntoIterator<Item = P>) -> Option<Aabb> {
+        let mut points = points.into_iter();
+        let first = *points.next()?.borrow();
         let mut b = Aabb { min: first, max: first };
-        for p in &points[1..] {
-            b.min = b.min.inf(p);
-            b.max = b.max.sup(p);
+        for p in points {
+            b.min = b.min.inf(p.borrow());
+            b.max = b.max.sup(p.borrow());
         }
         Some(b)
+    }
+
+    /// This box grown by `margin` (metres) on every side.
+    #[must_use]
+    pub fn loosened(&self, margin: f64) -> Aabb {
+        let m = Vector3::repeat(margin);
+        Aabb { min: self.min - m, max: self.max + m }
+    }
+
+    /// True iff the two closed boxes share a point.
+    #[must_use]
+    pub fn intersects(&self, other: &Aabb) -> bool {
+        (0..3).all(|i| self.min[i] <= other.max[i] && other.min[i] <= self.max[i])
+    }
+
+    /// True iff `other` lies inside this closed box.
+    #[must_use]
+    pub fn contains(&self, other: &Aabb) -> bool {
+        (0..3).all(|i| self.min[i] <= other.min[i] && other.max[i] <= self.max[i])
     }
 
     /// Edge lengths along x, y and z.
@@ -380,28 +402,9 @@ pub(crate) mod fixtures {
     use super::TriMesh;
     use nalgebra::Point3;
 
-    /// An axis-aligned box from `min` to `max`, outward oriented.
+    /// [`TriMesh::cuboid`] from `min` to `max` given as arrays.
     pub(crate) fn box_mesh(min: [f64; 3], max: [f64; 3]) -> TriMesh {
-        let mut vertices = Vec::new();
-        for i in 0..8u32 {
-            let pick = |bit: u32, k: usize| if i & bit == 0 { min[k] } else { max[k] };
-            vertices.push(Point3::new(pick(1, 0), pick(2, 1), pick(4, 2)));
-        }
-        // Vertex i has x from bit 0, y from bit 1, z from bit 2.
-        let quads = [
-            [0, 2, 3, 1], // z = min
-            [4, 5, 7, 6], // z = max
-            [0, 1, 5, 4], // y = min
-            [2, 6, 7, 3], // y = max
-            [0, 4, 6, 2], // x = min
-            [1, 3, 7, 5], // x = max
-        ];
-        let mut triangles = Vec::new();
-        for q in quads {
-            triangles.push([q[0], q[1], q[2]]);
-            triangles.push([q[0], q[2], q[3]]);
-        }
-        TriMesh { vertices, triangles }
+        TriMesh::cuboid(min.into(), max.into())
     }
 
     /// The tetrahedron (0,0,0), (1,0,0), (0,1,0), (0,0,1) scaled by `s`, outward oriented.

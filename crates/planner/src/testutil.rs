@@ -2,41 +2,16 @@
 
 use std::path::PathBuf;
 
+use cairn_voxel::{GridSpec, Weights};
 use nalgebra::Point3;
 
 use crate::mesh::TriMesh;
+use crate::placement::PlacementParams;
+use crate::plan::{DrawMode, PlanConfig};
+use crate::pose::pose_rotations;
+use crate::stability::StabilityParams;
 use crate::stone::{Stone, StoneId};
-
-/// An axis-aligned box mesh from `min` to `max`, outward counter-clockwise triangles.
-pub(crate) fn box_mesh(min: [f64; 3], max: [f64; 3]) -> TriMesh {
-    let [x0, y0, z0] = min;
-    let [x1, y1, z1] = max;
-    let vertices = vec![
-        Point3::new(x0, y0, z0),
-        Point3::new(x1, y0, z0),
-        Point3::new(x1, y1, z0),
-        Point3::new(x0, y1, z0),
-        Point3::new(x0, y0, z1),
-        Point3::new(x1, y0, z1),
-        Point3::new(x1, y1, z1),
-        Point3::new(x0, y1, z1),
-    ];
-    let triangles = vec![
-        [0, 2, 1],
-        [0, 3, 2],
-        [4, 5, 6],
-        [4, 6, 7],
-        [0, 1, 5],
-        [0, 5, 4],
-        [1, 2, 6],
-        [1, 6, 5],
-        [2, 3, 7],
-        [2, 7, 6],
-        [3, 0, 4],
-        [3, 4, 7],
-    ];
-    TriMesh { vertices, triangles }
-}
+use crate::structure::DomeParams;
 
 /// A stone made from a mesh in metres.
 pub(crate) fn stone(id: u32, mesh: TriMesh) -> Stone {
@@ -45,16 +20,86 @@ pub(crate) fn stone(id: u32, mesh: TriMesh) -> Stone {
 }
 
 /// A lumpy closed stone: a box with its top face's centre raised into a low pyramid and one
-/// bottom corner cut, so poses differ.
+/// bottom corner cut, so poses differ. Not a box, so spelled out: the box's corners go round the
+/// bottom face, then the top one.
 pub(crate) fn lumpy_stone(id: u32, size: [f64; 3]) -> Stone {
     let [sx, sy, sz] = size;
-    let mut mesh = box_mesh([0.0, 0.0, 0.0], [sx, sy, sz]);
-    // Raise the top into a ridge by adding an apex vertex over the top face.
-    let apex = mesh.vertices.len() as u32;
-    mesh.vertices.push(Point3::new(0.3 * sx, 0.6 * sy, 1.4 * sz));
-    mesh.triangles.retain(|t| *t != [4, 5, 6] && *t != [4, 6, 7]);
-    mesh.triangles.extend([[4, 5, apex], [5, 6, apex], [6, 7, apex], [7, 4, apex]]);
-    // Pull one bottom corner inwards and up.
-    mesh.vertices[1] = Point3::new(0.8 * sx, 0.1 * sy, 0.25 * sz);
-    stone(id, mesh)
+    let vertices = vec![
+        Point3::new(0.0, 0.0, 0.0),
+        // The cut corner: (sx, 0, 0) pulled inwards and up.
+        Point3::new(0.8 * sx, 0.1 * sy, 0.25 * sz),
+        Point3::new(sx, sy, 0.0),
+        Point3::new(0.0, sy, 0.0),
+        Point3::new(0.0, 0.0, sz),
+        Point3::new(sx, 0.0, sz),
+        Point3::new(sx, sy, sz),
+        Point3::new(0.0, sy, sz),
+        // The apex of the ridge over the top face.
+        Point3::new(0.3 * sx, 0.6 * sy, 1.4 * sz),
+    ];
+    let triangles = vec![
+        [0, 2, 1],
+        [0, 3, 2],
+        [0, 1, 5],
+        [0, 5, 4],
+        [1, 2, 6],
+        [1, 6, 5],
+        [2, 3, 7],
+        [2, 7, 6],
+        [3, 0, 4],
+        [3, 4, 7],
+        [4, 5, 8],
+        [5, 6, 8],
+        [6, 7, 8],
+        [7, 4, 8],
+    ];
+    stone(id, TriMesh { vertices, triangles })
+}
+
+/// A small quarter dome of two rings on a 2 cm lattice, quick to plan.
+pub(crate) fn small_dome_params() -> DomeParams {
+    DomeParams {
+        inner_radius: 0.4,
+        transition_elevation_deg: 30.0,
+        thickness: 0.12,
+        segment_width: 0.15,
+        segment_height: 0.12,
+        extension: 0.06,
+        voxel_size: 0.02,
+        max_rings: Some(2),
+        segment_patience: 6,
+    }
+}
+
+/// A grid on the global lattice over the whole quarter shell (with a margin beyond the planes).
+pub(crate) fn dome_shell_grid(params: &DomeParams) -> GridSpec {
+    let tau = params.voxel_size;
+    let reach = params.inner_radius + params.thickness + 4.0 * tau;
+    let n_lo = (reach / tau).ceil() as i64;
+    let n_z = ((params.meridian_top() + reach) / tau).ceil() as usize;
+    let origin = Point3::new(-(n_lo as f64) * tau, -(n_lo as f64) * tau, -2.0 * tau);
+    let n = 2 * n_lo as usize;
+    GridSpec::new(origin, tau, [n, n, n_z.min(4 * n_lo as usize)]).unwrap()
+}
+
+/// The design loop's settings of the unit tests: METHOD.md's weights, δ and α, four yaw steps
+/// (eight poses), a layer patience of 3, no stone budget and no displacement limit.
+pub(crate) fn plan_config(
+    seed: u64,
+    draw: DrawMode,
+    max_consecutive_failures: usize,
+) -> PlanConfig {
+    PlanConfig {
+        placement: PlacementParams {
+            weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
+            stability: StabilityParams { delta: 0.01, alpha: 0.005 },
+            rotations: pose_rotations(4),
+        },
+        seed,
+        draw,
+        max_consecutive_failures,
+        layer_patience: 3,
+        max_stones: None,
+        max_settle_displacement: f64::INFINITY,
+    }
 }
