@@ -6,7 +6,7 @@
 //! that tips into a gap but comes to rest is kept: the wall is plausible, not well built, and
 //! does not stand the global check). The local-check benchmark releases the last stone of the
 //! wall, already resting on top, onto all the others held fixed.
-//! The stock is read from `../shared/stones/limestone-132` (centimetres, scale 0.01).
+//! The stock is read from `assets/stones/limestone-132` (centimetres, scale 0.01).
 
 // The bench reports what it measured (wall size, verdicts) on stderr, next to criterion's output.
 #![allow(clippy::print_stderr)]
@@ -28,8 +28,7 @@ const WALL_WIDTH: f64 = 0.4;
 const GAP: f64 = 0.005;
 
 fn stock_dir() -> PathBuf {
-    let dir =
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/stones/limestone-132");
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/stones/limestone-132");
     assert!(dir.is_dir(), "the limestone stock is missing: {}", dir.display());
     dir
 }

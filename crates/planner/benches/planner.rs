@@ -1,7 +1,7 @@
 //! Placement search on a half-built wall of real limestones.
 //!
 //! `cargo bench -p cairn-planner --bench planner`. The stones are the 132 limestone scans in
-//! `../shared/stones/limestone-132` (centimetres, scaled to metres).
+//! `assets/stones/limestone-132` (centimetres, scaled to metres).
 
 #![allow(clippy::print_stderr, reason = "a bench says why it skips")]
 
@@ -15,7 +15,7 @@ use cairn_voxel::Weights;
 use criterion::{Criterion, criterion_group, criterion_main};
 
 fn limestone_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/stones/limestone-132")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/stones/limestone-132")
 }
 
 fn placement_params() -> PlacementParams {

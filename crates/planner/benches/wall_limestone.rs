@@ -20,8 +20,7 @@ fn main() {
     if std::env::args().skip(1).any(|a| !a.starts_with("--")) {
         return;
     }
-    let dir =
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/stones/limestone-132");
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/stones/limestone-132");
     let source = StockSource { pattern: dir.to_string_lossy().into_owned(), scale: 0.01 };
     let stones = match load_stock(&source) {
         Ok(loaded) => loaded.stones,

@@ -4,7 +4,7 @@
 //! cargo run -p cairn-planner --example generate_stock -- [OUT_DIR] [COUNT] [SEED]
 //! ```
 //!
-//! Defaults: `assets/stones` of the workspace, 150 stones, seed 1, and the other
+//! Defaults: `assets/stones/generated` of the workspace, 150 stones, seed 1, and the other
 //! [`GeneratorParams`] defaults. Writes `stone_000.ply`, ... (binary PLY, metres, canonical frame)
 //! and prints the stock's statistics.
 
@@ -27,7 +27,7 @@ fn main() -> ExitCode {
 fn run() -> Result<(), String> {
     let mut args = std::env::args().skip(1);
     let out = args.next().map_or_else(
-        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/stones"),
+        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/stones/generated"),
         PathBuf::from,
     );
     let mut params = GeneratorParams::default();

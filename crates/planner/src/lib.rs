@@ -36,7 +36,7 @@ pub use settle::{Ground, LocalVerdict, PlacedStone, SettleError, Settler};
 pub use stability::{Stability, StabilityParams, stability_of_kernel, stability_of_voxels};
 pub use stock::{
     GeneratorError, GeneratorParams, LoadProblem, LoadedStock, StockError, StockSource,
-    StoneLoadError, generate_stones, load_stock, read_mesh, write_ply_binary,
+    StoneLoadError, generate_stones, load_stock, read_mesh, write_ply_binary, write_ply_binary_f32,
 };
 pub use stone::StoneError;
 pub use stone::{Stone, StoneId};

@@ -21,30 +21,62 @@ use rayon::prelude::*;
 
 type Mesh = (Vec<Point3<f64>>, Vec<[u32; 3]>);
 
-/// Minimal OBJ reader: `v x y z` and `f a[/..] b[/..] c[/..] ...` (fans), scaled.
-fn read_obj(path: &Path, scale: f64) -> Option<Mesh> {
-    let text = std::fs::read_to_string(path).ok()?;
-    let (mut v, mut t) = (Vec::new(), Vec::new());
-    for line in text.lines() {
-        let mut it = line.split_whitespace();
-        match it.next() {
-            Some("v") => {
-                let c: Vec<f64> = it.take(3).filter_map(|x| x.parse().ok()).collect();
-                if c.len() == 3 {
-                    v.push(Point3::new(c[0], c[1], c[2]) * scale);
-                }
-            }
-            Some("f") => {
-                let idx: Vec<u32> = it
-                    .filter_map(|x| x.split('/').next()?.parse::<u32>().ok())
-                    .map(|i| i - 1)
-                    .collect();
-                for n in 1..idx.len().saturating_sub(1) {
-                    t.push([idx[0], idx[n], idx[n + 1]]);
-                }
-            }
+/// Minimal reader of the binary PLY files cairn writes (`write_ply_binary` and
+/// `write_ply_binary_f32` of cairn-planner, which this crate cannot depend on): little endian,
+/// `float` or `double` x, y, z and a `uchar int` `vertex_indices` list of triangles; scaled.
+/// Anything else gives `None`.
+fn read_ply(path: &Path, scale: f64) -> Option<Mesh> {
+    let bytes = std::fs::read(path).ok()?;
+    let end = bytes.windows(11).position(|w| w == b"end_header\n")? + 11;
+    let header = std::str::from_utf8(&bytes[..end]).ok()?;
+    let mut lines = header.lines();
+    if lines.next()? != "ply" || lines.next()? != "format binary_little_endian 1.0" {
+        return None;
+    }
+    let (mut n_vertices, mut n_faces, mut size) = (0usize, 0usize, 0usize);
+    for line in lines {
+        let words: Vec<&str> = line.split_whitespace().collect();
+        match words.as_slice() {
+            ["element", "vertex", n] => n_vertices = n.parse().ok()?,
+            ["element", "face", n] => n_faces = n.parse().ok()?,
+            ["property", "float", "x" | "y" | "z"] => size = 4,
+            ["property", "double", "x" | "y" | "z"] => size = 8,
+            ["property", "list", "uchar", "int", "vertex_indices"] | ["comment", ..] => {}
+            ["end_header"] => break,
+            ["property", ..] | ["element", ..] => return None,
             _ => {}
         }
+    }
+    let body = &bytes[end..];
+    if size == 0 || body.len() != n_vertices * 3 * size + n_faces * 13 {
+        return None;
+    }
+    let coord = |at: usize| -> f64 {
+        let b = &body[at..at + size];
+        if size == 4 {
+            f64::from(f32::from_le_bytes(b.try_into().unwrap()))
+        } else {
+            f64::from_le_bytes(b.try_into().unwrap())
+        }
+    };
+    let v: Vec<Point3<f64>> = (0..n_vertices)
+        .map(|n| {
+            let at = n * 3 * size;
+            Point3::new(coord(at), coord(at + size), coord(at + 2 * size)) * scale
+        })
+        .collect();
+    let faces = &body[n_vertices * 3 * size..];
+    let mut t = Vec::with_capacity(n_faces);
+    for face in faces.chunks_exact(13) {
+        if face[0] != 3 {
+            return None;
+        }
+        let index = |k: usize| {
+            u32::try_from(i32::from_le_bytes(face[1 + 4 * k..5 + 4 * k].try_into().unwrap()))
+                .ok()
+                .filter(|&i| (i as usize) < n_vertices)
+        };
+        t.push([index(0)?, index(1)?, index(2)?]);
     }
     Some((v, t))
 }
@@ -190,14 +222,14 @@ fn build_wall(stones: &[Mesh]) -> Wall {
 }
 
 fn stones_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/stones/limestone-132")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/stones/limestone-132")
 }
 
 #[allow(clippy::print_stderr)]
 fn benches(c: &mut Criterion) {
     let dir = stones_dir();
     let mut stones: Vec<Mesh> = (0..200)
-        .filter_map(|n| read_obj(&dir.join(format!("stone_{n:03}.obj")), 0.01))
+        .filter_map(|n| read_ply(&dir.join(format!("stone_{n:03}.ply")), 0.01))
         .filter(|m| !m.0.is_empty())
         .collect();
     if stones.is_empty() {

@@ -228,34 +228,70 @@ fn parse_obj(bytes: &[u8]) -> Result<TriMesh, LoadProblem> {
 /// # Errors
 /// Any I/O error; `InvalidInput` when a vertex index does not fit a PLY `int`.
 pub fn write_ply_binary(path: &Path, mesh: &TriMesh) -> io::Result<()> {
+    write_atomically(path, &encode_ply_binary(mesh, PlyScalar::Double)?)
+}
+
+/// Writes `mesh` like [`write_ply_binary`], but with `float` (32-bit) vertex coordinates: each
+/// coordinate is rounded to the nearest `f32`, and the file is about a third smaller.
+///
+/// For meshes whose coordinates carry no more than about seven significant digits (scans,
+/// exported OBJ files); the bundled limestone stock is written with it.
+///
+/// # Errors
+/// Any I/O error; `InvalidInput` when a vertex index does not fit a PLY `int` or a coordinate is
+/// not finite as an `f32` (NaN, infinite, or beyond ±3.4·10³⁸).
+pub fn write_ply_binary_f32(path: &Path, mesh: &TriMesh) -> io::Result<()> {
+    write_atomically(path, &encode_ply_binary(mesh, PlyScalar::Float)?)
+}
+
+/// The vertex coordinate type of a binary PLY file that cairn writes.
+#[derive(Clone, Copy)]
+enum PlyScalar {
+    Float,
+    Double,
+}
+
+/// The bytes of a binary little-endian PLY file of `mesh`.
+fn encode_ply_binary(mesh: &TriMesh, scalar: PlyScalar) -> io::Result<Vec<u8>> {
+    let (name, size) = match scalar {
+        PlyScalar::Float => ("float", 4),
+        PlyScalar::Double => ("double", 8),
+    };
     let header = format!(
         "ply\nformat binary_little_endian 1.0\ncomment written by cairn\n\
-         element vertex {}\nproperty double x\nproperty double y\nproperty double z\n\
+         element vertex {}\nproperty {name} x\nproperty {name} y\nproperty {name} z\n\
          element face {}\nproperty list uchar int vertex_indices\nend_header\n",
         mesh.vertices.len(),
         mesh.triangles.len()
     );
-    let mut bytes =
-        Vec::with_capacity(header.len() + 24 * mesh.vertices.len() + 13 * mesh.triangles.len());
+    let invalid = |message: String| io::Error::new(io::ErrorKind::InvalidInput, message);
+    let mut bytes = Vec::with_capacity(
+        header.len() + 3 * size * mesh.vertices.len() + 13 * mesh.triangles.len(),
+    );
     bytes.extend_from_slice(header.as_bytes());
     for p in &mesh.vertices {
         for c in [p.x, p.y, p.z] {
-            bytes.extend_from_slice(&c.to_le_bytes());
+            match scalar {
+                PlyScalar::Double => bytes.extend_from_slice(&c.to_le_bytes()),
+                PlyScalar::Float => {
+                    let f = c as f32;
+                    if !f.is_finite() {
+                        return Err(invalid(format!("coordinate {c} is not a finite PLY float")));
+                    }
+                    bytes.extend_from_slice(&f.to_le_bytes());
+                }
+            }
         }
     }
     for t in &mesh.triangles {
         bytes.push(3);
         for &i in t {
-            let i = i32::try_from(i).map_err(|_| {
-                io::Error::new(
-                    io::ErrorKind::InvalidInput,
-                    format!("vertex index {i} does not fit a PLY int"),
-                )
-            })?;
+            let i = i32::try_from(i)
+                .map_err(|_| invalid(format!("vertex index {i} does not fit a PLY int")))?;
             bytes.extend_from_slice(&i.to_le_bytes());
         }
     }
-    write_atomically(path, &bytes)
+    Ok(bytes)
 }
 
 /// Writes `bytes` to a temporary sibling of `path`, then renames it onto `path`.
@@ -342,6 +378,37 @@ end_header
         // Overwriting works.
         write_ply_binary(&path, &box_mesh([0.0; 3], [1.0; 3])).unwrap();
         assert_eq!(read_mesh(&path).unwrap().vertices.len(), 8);
+    }
+
+    #[test]
+    fn float_writer_rounds_each_coordinate_to_f32() {
+        let dir = tmp();
+        let path = dir.path().join("s.ply");
+        let mut mesh = uv_sphere(12.5, 7, 9);
+        mesh.vertices[3].x = 62.6453;
+        write_ply_binary_f32(&path, &mesh).unwrap();
+        let bytes = fs::read(&path).unwrap();
+        let text = String::from_utf8_lossy(&bytes);
+        assert!(text.starts_with("ply\nformat binary_little_endian 1.0\n"), "{text}");
+        assert!(text.contains("property float x\nproperty float y\nproperty float z\n"));
+        // Header, then 12 bytes per vertex and 13 per triangle.
+        let header = text.find("end_header\n").unwrap() + "end_header\n".len();
+        assert_eq!(bytes.len(), header + 12 * mesh.vertices.len() + 13 * mesh.triangles.len());
+        let back = read_mesh(&path).unwrap();
+        assert_eq!(back.triangles, mesh.triangles);
+        for (p, q) in back.vertices.iter().zip(&mesh.vertices) {
+            for (a, b) in [(p.x, q.x), (p.y, q.y), (p.z, q.z)] {
+                assert_eq!(a, f64::from(b as f32));
+                // Round to nearest: within half a unit in the last place of an f32.
+                assert!((a - b).abs() <= b.abs() * f64::from(f32::EPSILON) / 2.0, "{a} vs {b}");
+            }
+        }
+        // A coordinate beyond f32 is refused, and nothing is left behind.
+        mesh.vertices[0].z = 1e39;
+        let err = write_ply_binary_f32(&dir.path().join("big.ply"), &mesh).unwrap_err();
+        assert_eq!(err.kind(), io::ErrorKind::InvalidInput);
+        assert!(err.to_string().contains("1000000000000000000000000000000000000000"), "{err}");
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
     }
 
     #[test]

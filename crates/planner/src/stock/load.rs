@@ -154,11 +154,11 @@ mod tests {
     use crate::stock::io::write_ply_binary;
 
     fn limestone_dir() -> PathBuf {
-        let dir =
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/stones/limestone-132");
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/stones/limestone-132");
         assert!(
             dir.is_dir(),
-            "the limestone-132 stock is missing: expected it at {} (see METHOD.md, 'Stone stock')",
+            "the limestone-132 stock is missing: expected it at {} (see its SOURCE.md there, and \
+             docs/method.md, 'Stone stocks')",
             dir.display()
         );
         dir
@@ -170,13 +170,18 @@ mod tests {
         let stock =
             load_stock(&StockSource { pattern: dir.to_string_lossy().into_owned(), scale: 0.01 })
                 .unwrap();
+        // Every file loads, so every mesh is closed (watertight), manifold and non-degenerate.
         assert!(stock.rejected.is_empty(), "{:?}", stock.rejected);
         assert_eq!(stock.stones.len(), 132);
+        // SOURCE.md: all 132 together 0.0917 m³.
         let volume = stock.total_volume();
         assert!((volume - 0.0917).abs() < 0.0005, "total volume {volume}");
         let mut largest = Vec::new();
         for (k, s) in stock.stones.iter().enumerate() {
             assert_eq!(s.id, StoneId(k as u32));
+            // The files as shipped: stone_000 … stone_131, 1000 triangles each.
+            assert_eq!(s.name, format!("stone_{k:03}"));
+            assert_eq!(s.mesh.triangles().len(), 1000, "{}", s.name);
             let d = s.dimensions();
             assert!(d.x >= d.y && d.y >= d.z, "{}: {d}", s.name);
             assert!(s.mass.center_of_mass.coords.norm() < 1e-9);
@@ -193,7 +198,7 @@ mod tests {
         assert!((median - 0.173).abs() < 0.01, "median {median}");
         // The glob form finds the same files.
         let glob =
-            load_stock(&StockSource { pattern: format!("{}/*.obj", dir.display()), scale: 0.01 })
+            load_stock(&StockSource { pattern: format!("{}/*.ply", dir.display()), scale: 0.01 })
                 .unwrap();
         assert_eq!(glob.stones.len(), 132);
         assert_eq!(glob.stones[7].source, stock.stones[7].source);
@@ -254,7 +259,7 @@ mod tests {
 
     #[test]
     fn committed_stock_matches_the_generator() {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/stones");
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/stones/generated");
         let stones =
             load_stock(&StockSource { pattern: dir.to_string_lossy().into_owned(), scale: 1.0 })
                 .unwrap()
