@@ -98,7 +98,7 @@ pub struct StoneEntry {
     pub physics: Option<PhysicsEntry>,
 }
 
-/// METHOD.md's metrics at one placement.
+/// docs/method.md's metrics at one placement.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
 pub struct MetricsEntry {
     /// Stone voxels inside the ground (0 for a valid placement).

@@ -35,11 +35,11 @@ pub enum FrictionModel {
     PerContact,
 }
 
-/// Parameters of the simulation and of the stability verdicts (METHOD.md, design loop step 3
+/// Parameters of the simulation and of the stability verdicts (docs/method.md, design loop step 3
 /// and "Global check").
 ///
 /// Units are SI throughout: metres, seconds, kilograms. Gravity points to −z in the world frame.
-/// `Default` gives the values of METHOD.md plus the solver settings documented on each field.
+/// `Default` gives the values of docs/method.md plus the solver settings documented on each field.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PhysicsConfig {
     /// Magnitude of gravity, m/s², pointing to −z (default 1.62, lunar).

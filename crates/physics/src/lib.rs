@@ -2,11 +2,11 @@
 //!
 //! # Brief overview
 //! - [`RapierSettler`] implements the planner's [`cairn_planner::Settler`]: the *local check*
-//!   of METHOD.md (design loop step 3), one new stone released onto fixed supports.
+//!   of docs/method.md (design loop step 3), one new stone released onto fixed supports.
 //! - [`settle_structure`] is the *global check*: a finished structure with every stone free,
 //!   reported per stone in a [`GlobalReport`] and streamed as [`SettleFrame`]s for animation.
 //! - [`PhysicsConfig`] holds every simulation parameter and verdict limit (SI units, gravity
-//!   along −z); its `Default` is METHOD.md's lunar setting.
+//!   along −z); its `Default` is the paper's lunar setting.
 //!
 //! No rapier or glam type appears in this API: poses are nalgebra `Isometry3<f64>` (world from
 //! the stone's canonical frame), and conversion happens in one private module. Rapier is built

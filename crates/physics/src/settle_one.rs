@@ -1,4 +1,4 @@
-//! The local physical check: one new stone released onto fixed supports (METHOD.md, design
+//! The local physical check: one new stone released onto fixed supports (docs/method.md, design
 //! loop step 3).
 
 use nalgebra::{Isometry3, UnitQuaternion};

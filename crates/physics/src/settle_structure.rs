@@ -1,4 +1,4 @@
-//! The global check: a finished structure with every stone free (METHOD.md, "Global check").
+//! The global check: a finished structure with every stone free (docs/method.md, "Global check").
 
 use nalgebra::Isometry3;
 use rapier3d::dynamics::RigidBodyHandle;
@@ -60,7 +60,7 @@ pub struct FrameStone {
     pub speed: f64,
 }
 
-/// Simulates a finished structure with the ground fixed and every stone free (METHOD.md,
+/// Simulates a finished structure with the ground fixed and every stone free (docs/method.md,
 /// "Global check") and reports how each stone ended.
 ///
 /// Every stone becomes a dynamic body at its pose, at rest, with `density × MassProperties` of

@@ -1,4 +1,5 @@
-//! The design space of METHOD.md: ground G, boundary B, guiding surface U and their distance fields.
+//! The design space (docs/method.md, "Tensors of the design space"): ground G, boundary B,
+//! guiding surface U and their distance fields.
 
 use cairn_voxel::{
     BitGrid, FieldGrid, GridSpec, MetricInputs, VoxelError, dilate_vertical, distance_field,

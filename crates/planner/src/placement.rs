@@ -1,4 +1,4 @@
-//! The placement problem of METHOD.md: the best pose and grid position for one stone.
+//! The placement problem of docs/method.md: the best pose and grid position for one stone.
 
 use std::time::Instant;
 
@@ -34,7 +34,7 @@ pub struct Placement {
     pub pose: Isometry3<f64>,
     /// The stone's centre of mass in world coordinates, metres.
     pub center_of_mass: Point3<f64>,
-    /// All METHOD.md metrics at the placement.
+    /// All docs/method.md metrics at the placement.
     pub metrics: PointMetrics,
     /// The stability test at the placement.
     pub stability: Stability,
@@ -199,7 +199,7 @@ mod tests {
         DesignSpace::new(ground, boundary, BitGrid::new(spec))
     }
 
-    /// METHOD.md's placement problem by its definition: every pose, every position, every sum.
+    /// docs/method.md's placement problem by its definition: every pose, every position, every sum.
     fn brute_force(
         space: &DesignSpace,
         stone: &Stone,

@@ -1,4 +1,4 @@
-//! The design loop of METHOD.md: draw, place, check, add, until done.
+//! The design loop of docs/method.md: draw, place, check, add, until done.
 
 use std::time::Instant;
 
@@ -41,8 +41,9 @@ pub struct PlanConfig {
     /// Stop after placing this many stones.
     pub max_stones: Option<usize>,
     /// Reject a stone whose local physical check moved its centre of mass farther than this,
-    /// metres, even when it came to rest (it slid or fell off its planned place). METHOD.md judges
-    /// by speed and rotation only; `f64::INFINITY` reproduces that exactly.
+    /// metres, even when it came to rest (it slid or fell off its planned place). The paper judges
+    /// by speed and rotation only; `f64::INFINITY` reproduces that exactly (docs/method.md,
+    /// "The design loop").
     pub max_settle_displacement: f64,
 }
 
@@ -129,14 +130,15 @@ pub struct Layout {
     pub summary: PlanSummary,
 }
 
-/// Energy per cubic metre of structure for a packing density (METHOD.md "Energy"), GJ/m³:
+/// Energy per cubic metre of structure for a packing density (docs/method.md, "Packing density
+/// and energy"), GJ/m³:
 /// `(dry joints, mortar joints)`.
 pub fn energy_per_cubic_metre(density: f64) -> (f64, f64) {
     let dry = 0.0416 * density;
     (dry, dry + 3.888 * (1.0 - density))
 }
 
-/// Plans `structure` from `stones` with the design loop of METHOD.md.
+/// Plans `structure` from `stones` with the design loop of docs/method.md.
 ///
 /// With a `settler`, each optimised placement goes through the local physical check and the stone
 /// is added at its settled pose; without one, stones are added at their optimised pose.
@@ -599,7 +601,7 @@ mod tests {
     fn energy_matches_method_md() {
         let (dry, mortar) = energy_per_cubic_metre(0.42);
         assert!((dry - 0.017472).abs() < 1e-9);
-        // METHOD.md: the physical wall with mortar needs 2.27 GJ/m³.
+        // docs/method.md: the physical wall with mortar needs 2.27 GJ/m³.
         assert!((mortar - 2.27).abs() < 0.005, "{mortar}");
     }
 

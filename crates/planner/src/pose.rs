@@ -1,4 +1,4 @@
-//! The discrete poses a stone is tried in (METHOD.md, "Poses").
+//! The discrete poses a stone is tried in (docs/method.md, "Poses").
 //!
 //! A stone's mesh is stored in its canonical frame (shortest principal dimension along z, centre of
 //! mass at the origin), so a pose is only a rotation of that frame about the centre of mass: a yaw
@@ -8,8 +8,8 @@ use std::f64::consts::PI;
 
 use nalgebra::{UnitQuaternion, Vector3};
 
-/// METHOD.md's number of yaw steps: 12 rotations of 30° about z, each with and without a flip,
-/// give 24 poses.
+/// The paper's number of yaw steps (docs/method.md, "Poses"): 12 rotations of 30° about z, each
+/// with and without a flip, give 24 poses.
 pub const DEFAULT_YAW_STEPS: usize = 12;
 
 /// The rotation of pose `index` out of `2·n_yaw` (canonical frame → posed frame, about the centre
@@ -33,7 +33,7 @@ pub fn pose_rotation(n_yaw: usize, index: usize) -> Option<UnitQuaternion<f64>> 
 }
 
 /// All `2·n_yaw` pose rotations, in pose index order (see [`pose_rotation`]); empty for
-/// `n_yaw = 0`. With [`DEFAULT_YAW_STEPS`] this gives METHOD.md's 24 poses.
+/// `n_yaw = 0`. With [`DEFAULT_YAW_STEPS`] this gives the paper's 24 poses.
 #[must_use]
 pub fn pose_rotations(n_yaw: usize) -> Vec<UnitQuaternion<f64>> {
     (0..2 * n_yaw).filter_map(|p| pose_rotation(n_yaw, p)).collect()

@@ -26,7 +26,7 @@ pub struct Ground {
     pub meshes: Vec<ClosedMesh>,
 }
 
-/// The outcome of the local physical check of one new stone (METHOD.md, design loop step 3).
+/// The outcome of the local physical check of one new stone (docs/method.md, design loop step 3).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LocalVerdict {
     /// True iff the final speed and the rotation both stay under the configured limits.
@@ -62,7 +62,7 @@ pub enum SettleError {
 /// A physics engine that can judge a new stone resting on fixed supports.
 pub trait Settler: Sync {
     /// Releases `new` under gravity with `fixed` stones and `ground` held in place and reports
-    /// whether it comes to rest (METHOD.md design loop step 3).
+    /// whether it comes to rest (docs/method.md design loop step 3).
     ///
     /// # Errors
     /// [`SettleError`] when the simulation cannot be set up; an unstable stone is an `Ok` verdict.

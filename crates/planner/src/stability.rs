@@ -1,4 +1,4 @@
-//! The geometric stability test ST of METHOD.md.
+//! The geometric stability test ST of docs/method.md.
 //!
 //! The potential contact points are read off the voxel grid: a stone voxel at the bottom of one of
 //! its vertical runs touches the support when a G voxel lies below it within δ (the gap between the

@@ -101,8 +101,9 @@ impl Structure {
     }
 }
 
-/// Builds the wall of METHOD.md: stacking region [0, length] × [0, width] × [0, height], ground
-/// below z = 0, boundary on the four vertical faces and the top, no guiding surface.
+/// Builds the wall (docs/method.md, "The structures"): stacking region [0, length] × [0, width] ×
+/// [0, height], ground below z = 0, boundary on the four vertical faces and the top, no guiding
+/// surface.
 ///
 /// The grid has one voxel of margin on every side, so the ground and boundary are one voxel thick.
 ///

@@ -22,7 +22,7 @@ pub enum ArchProfile {
     },
 }
 
-/// Parameters of an arch (METHOD.md defaults in brackets).
+/// Parameters of an arch (docs/method.md defaults in brackets).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ArchParams {
     /// The inner profile.

@@ -1,4 +1,4 @@
-//! The paper's dome, planned segment by segment (METHOD.md, "The structures of the paper" → Dome).
+//! The paper's dome, planned segment by segment (docs/method.md, "The structures" → Dome).
 //!
 //! # Geometry (world frame: metres, z up, the dome's axis is the z axis)
 //!
@@ -75,7 +75,7 @@ use crate::settle::{Ground, PlacedStone, Settler};
 use crate::stone::{Stone, StoneId};
 use crate::structure::{Completion, Structure, positive};
 
-/// Parameters of the dome (METHOD.md defaults in brackets, [`Default`] gives them). Lengths in
+/// Parameters of the dome (docs/method.md defaults in brackets, [`Default`] gives them). Lengths in
 /// metres, angles in degrees.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DomeParams {

@@ -1,4 +1,4 @@
-//! Vertical dilation (METHOD.md's V3).
+//! Vertical dilation (docs/method.md's V3).
 
 use rayon::prelude::*;
 

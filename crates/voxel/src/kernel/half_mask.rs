@@ -1,4 +1,4 @@
-//! The four half masks of METHOD.md's contact metric.
+//! The four half masks of docs/method.md's contact metric.
 
 use crate::{BitGrid, Kernel};
 

@@ -1,4 +1,4 @@
-//! The posed stone's local voxel grid (METHOD.md tensor S).
+//! The posed stone's local voxel grid (docs/method.md tensor S).
 
 use nalgebra::{Isometry3, Point3};
 
@@ -14,7 +14,7 @@ pub(crate) struct Run {
     pub(crate) z1: u32,
 }
 
-/// A posed stone rasterized on its own local grid (METHOD.md's tensor S).
+/// A posed stone rasterized on its own local grid (docs/method.md's tensor S).
 ///
 /// The kernel's grid starts at [`Kernel::origin`] (the minimum corner of the posed mesh's bounding
 /// box, metres, in the posed frame) and has [`Kernel::dims`] voxels of edge [`Kernel::voxel_size`]

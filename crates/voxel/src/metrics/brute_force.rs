@@ -1,4 +1,4 @@
-//! Test-only direct implementations of METHOD.md's definitions, and random design spaces.
+//! Test-only direct implementations of docs/method.md's definitions, and random design spaces.
 
 use nalgebra::Point3;
 
@@ -100,7 +100,7 @@ pub(crate) fn random_kernel(dims: [usize; 3], rng: &mut Rng) -> Kernel {
     Kernel::from_bit_grid(b).unwrap()
 }
 
-/// METHOD.md's maps by a direct loop over positions and kernel voxels.
+/// docs/method.md's maps by a direct loop over positions and kernel voxels.
 pub(crate) fn brute_maps(s: &Space, kernel: &Kernel) -> MetricMaps {
     let [nx, ny, nz] = s.ground.spec().dims;
     let kd = kernel.dims();

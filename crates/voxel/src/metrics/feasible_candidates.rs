@@ -9,7 +9,8 @@ use super::metric_inputs::position_dims;
 use crate::grid::bit_grid::{BitIter, set_bit_range};
 use crate::{BitGrid, FieldGrid, GridSpec, HalfMask, Kernel, MetricInputs};
 
-/// Weights of the placement objective `w1·P_G + w2·P_B + w3·P_U` (METHOD.md defaults 1, 1, 0.5).
+/// Weights of the placement objective `w1·P_G + w2·P_B + w3·P_U` (defaults 1, 1, 0.5;
+/// docs/method.md, "The placement problem").
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Weights {
     /// w1, weight of the ground proximity P_G (per metre).
@@ -41,7 +42,7 @@ pub struct Candidate {
 ///
 /// Positions are voxel indices (see [`Kernel`]'s placement convention); the kernel's voxel size is
 /// assumed to equal the grid's. A kernel one voxel wide in x or y has an empty half mask, so by
-/// METHOD.md's contact rule it has no feasible position.
+/// the contact rule of docs/method.md it has no feasible position.
 ///
 /// Evaluating several kernels (poses) on the same design space? [`PreparedInputs`] shares the
 /// pose-independent work between them.

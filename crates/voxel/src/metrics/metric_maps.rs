@@ -6,7 +6,7 @@ use super::column_sums::{FieldSums, add_count_runs, prefix_counts};
 use super::metric_inputs::position_dims;
 use crate::{HalfMask, Kernel, MetricInputs};
 
-/// The METHOD.md metrics of one kernel at every position `v` where it fits inside the grid.
+/// The docs/method.md metrics of one kernel at every position `v` where it fits inside the grid.
 ///
 /// Position `v = (i, j, k)` (the grid voxel under kernel voxel `[0, 0, 0]`) has index
 /// `(i·py + j)·pz + k` with `dims = [px, py, pz]`, `p = n − kernel + 1` per axis (0 on an axis where

@@ -2,7 +2,7 @@
 
 use crate::{HalfMask, Kernel, MetricInputs};
 
-/// The METHOD.md metrics of one kernel at one position (see [`crate::MetricMaps`] for units).
+/// The docs/method.md metrics of one kernel at one position (see [`crate::MetricMaps`] for units).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PointMetrics {
     /// O_G, stone voxels in the ground.

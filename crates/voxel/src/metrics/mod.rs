@@ -1,4 +1,4 @@
-//! The all-positions placement metrics of METHOD.md.
+//! The all-positions placement metrics of docs/method.md.
 #[cfg(test)]
 pub(crate) mod brute_force;
 pub(crate) mod column_sums;

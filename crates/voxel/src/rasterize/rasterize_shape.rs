@@ -57,7 +57,7 @@ pub fn rasterize_solid(grid: &mut BitGrid, shape: &dyn Shape) {
 }
 
 /// Sets (OR) every voxel the shape's surface passes through: the voxel's 8 corners do not all
-/// lie on the same side (`sdf ≤ 0` inside, `> 0` outside). The surface layer is METHOD.md's
+/// lie on the same side (`sdf ≤ 0` inside, `> 0` outside). The surface layer is docs/method.md's
 /// guiding tensor U.
 ///
 /// For speed, voxels with `|sdf(centre)| > τ·√3/2` are skipped first; this never drops a voxel
