@@ -11,3 +11,6 @@ mod bad_input;
 
 // run.mcap of real runs, read back, and of a killed run.
 mod run_log;
+
+// The configs shipped in assets/ plan from the stone stocks shipped beside them.
+mod shipped_configs;

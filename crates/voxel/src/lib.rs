@@ -1,5 +1,5 @@
 //! Voxel grids, rasterization, exact distance fields and the all-positions placement metrics of
-//! cairn (METHOD.md, "Tensors of the design space" and "Metrics for every position at once").
+//! cairn (docs/method.md, "Tensors of the design space" and "Metrics for every position at once").
 //!
 //! All geometry is `f64` in metres; a grid is described by a [`GridSpec`] (origin, voxel size τ,
 //! dims) and voxel `(i, j, k)` has linear index `(i·ny + j)·nz + k` (z-columns contiguous).
@@ -145,7 +145,7 @@ mod tests {
     }
 
     #[test]
-    fn bit_identical_for_any_thread_count() {
+    fn determinism_bit_identical_for_any_thread_count() {
         let run = |n: usize| {
             rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap().install(pipeline)
         };

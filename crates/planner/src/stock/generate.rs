@@ -480,7 +480,7 @@ mod tests {
     }
 
     #[test]
-    fn deterministic_and_prefix_stable() {
+    fn determinism_same_seed_same_stones_and_prefix_stable() {
         let a = generate_stones(&small(5)).unwrap();
         let b = generate_stones(&small(5)).unwrap();
         assert_eq!(a, b);

@@ -156,7 +156,7 @@ fn stone_voxels(spec: GridSpec, stone: &Stone, pose: &Isometry3<f64>) -> BitGrid
 
 #[test]
 #[allow(clippy::print_stderr)]
-fn plans_a_small_quarter_dome() {
+fn plans_a_small_quarter_dome_determinism_included() {
     let params = small_params();
     let stones = small_stones();
     let run = |seed| plan_dome(&params, &stones, &config(seed), None, &mut NoObserver).unwrap();
@@ -279,19 +279,18 @@ fn rejects_bad_parameters() {
     assert!(matches!(err, PlanError::EmptyStock));
 }
 
-/// A real-size quarter dome from the limestone scans, run only with `CAIRN_SLOW=1` (use a release
-/// build). `CAIRN_DOME_RINGS` (default 2), `CAIRN_DOME_VOXEL` (default 0.02 m) and
+/// A real-size quarter dome from the limestone scans, minutes long: ignored by default, run with
+/// `cargo test --release -p cairn-planner -- --ignored limestone_quarter_dome`.
+/// `CAIRN_DOME_RINGS` (default 2), `CAIRN_DOME_VOXEL` (default 0.02 m) and
 /// `CAIRN_DOME_PATIENCE` (default 10) bound it.
 #[test]
+#[ignore = "slow: run with cargo test --release -p cairn-planner -- --ignored limestone_quarter_dome"]
 #[allow(clippy::print_stderr)]
 fn limestone_quarter_dome() {
-    if std::env::var("CAIRN_SLOW").is_err() {
-        return;
-    }
     let env = |name: &str, default: f64| {
         std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
     };
-    let pattern = format!("{}/../../../shared/stones/limestone-132", env!("CARGO_MANIFEST_DIR"));
+    let pattern = format!("{}/../../assets/stones/limestone-132", env!("CARGO_MANIFEST_DIR"));
     let stock = crate::load_stock(&crate::StockSource { pattern, scale: 0.01 }).unwrap();
     let params = DomeParams {
         voxel_size: env("CAIRN_DOME_VOXEL", 0.02),
