@@ -37,7 +37,7 @@ pub use stability::{Stability, StabilityParams, stability_of_kernel, stability_o
 pub use stock::{
     GeneratorError, GeneratorParams, LoadProblem, LoadedStock, PlyCoordinates, StockError,
     StockSource, StoneLoadError, encode_ply_binary, generate_stones, load_stock, read_mesh,
-    write_atomic, write_ply_binary,
+    write_atomic, write_ply_binary, write_ply_binary_f32,
 };
 pub use stone::StoneError;
 pub use stone::{Stone, StoneId};

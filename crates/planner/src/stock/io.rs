@@ -236,8 +236,8 @@ pub enum PlyCoordinates {
 /// tests.
 ///
 /// # Errors
-/// `InvalidInput` when `colours` does not have one entry per mesh or a vertex index does not fit
-/// a PLY `int`.
+/// `InvalidInput` when `colours` does not have one entry per mesh, a vertex index does not fit
+/// a PLY `int`, or (with `float` coordinates) a coordinate is not finite as an `f32`.
 pub fn encode_ply_binary(
     meshes: &[&TriMesh],
     colours: Option<&[[u8; 3]]>,
@@ -277,7 +277,13 @@ pub fn encode_ply_binary(
         for p in &mesh.vertices {
             for c in [p.x, p.y, p.z] {
                 match coordinates {
-                    PlyCoordinates::F32 => bytes.extend_from_slice(&(c as f32).to_le_bytes()),
+                    PlyCoordinates::F32 => {
+                        let f = c as f32;
+                        if !f.is_finite() {
+                            return Err(invalid(format!("coordinate {c} is not a finite PLY float")));
+                        }
+                        bytes.extend_from_slice(&f.to_le_bytes());
+                    }
                     PlyCoordinates::F64 => bytes.extend_from_slice(&c.to_le_bytes()),
                 }
             }
@@ -310,6 +316,19 @@ pub fn encode_ply_binary(
 /// Any I/O error; `InvalidInput` when a vertex index does not fit a PLY `int`.
 pub fn write_ply_binary(path: &Path, mesh: &TriMesh) -> io::Result<()> {
     write_atomic(path, &encode_ply_binary(&[mesh], None, PlyCoordinates::F64)?)
+}
+
+/// Writes `mesh` like [`write_ply_binary`], but with `float` (32-bit) vertex coordinates: each
+/// coordinate is rounded to the nearest `f32`, and the file is about a third smaller.
+///
+/// For meshes whose coordinates carry no more than about seven significant digits (scans,
+/// exported OBJ files); the bundled limestone stock is written with it.
+///
+/// # Errors
+/// Any I/O error; `InvalidInput` when a vertex index does not fit a PLY `int` or a coordinate is
+/// not finite as an `f32` (NaN, infinite, or beyond ±3.4·10³⁸).
+pub fn write_ply_binary_f32(path: &Path, mesh: &TriMesh) -> io::Result<()> {
+    write_atomic(path, &encode_ply_binary(&[mesh], None, PlyCoordinates::F32)?)
 }
 
 /// Writes `bytes` to `path` atomically: into a temporary sibling of `path`, flushed and synced,
@@ -436,6 +455,37 @@ end_header
         // A colour list that does not match the meshes is refused.
         let err = encode_ply_binary(&[&a, &b], Some(&colours[..1]), PlyCoordinates::F32);
         assert_eq!(err.unwrap_err().kind(), io::ErrorKind::InvalidInput);
+    }
+
+    #[test]
+    fn float_writer_rounds_each_coordinate_to_f32() {
+        let dir = tmp();
+        let path = dir.path().join("s.ply");
+        let mut mesh = uv_sphere(12.5, 7, 9);
+        mesh.vertices[3].x = 62.6453;
+        write_ply_binary_f32(&path, &mesh).unwrap();
+        let bytes = fs::read(&path).unwrap();
+        let text = String::from_utf8_lossy(&bytes);
+        assert!(text.starts_with("ply\nformat binary_little_endian 1.0\n"), "{text}");
+        assert!(text.contains("property float x\nproperty float y\nproperty float z\n"));
+        // Header, then 12 bytes per vertex and 13 per triangle.
+        let header = text.find("end_header\n").unwrap() + "end_header\n".len();
+        assert_eq!(bytes.len(), header + 12 * mesh.vertices.len() + 13 * mesh.triangles.len());
+        let back = read_mesh(&path).unwrap();
+        assert_eq!(back.triangles, mesh.triangles);
+        for (p, q) in back.vertices.iter().zip(&mesh.vertices) {
+            for (a, b) in [(p.x, q.x), (p.y, q.y), (p.z, q.z)] {
+                assert_eq!(a, f64::from(b as f32));
+                // Round to nearest: within half a unit in the last place of an f32.
+                assert!((a - b).abs() <= b.abs() * f64::from(f32::EPSILON) / 2.0, "{a} vs {b}");
+            }
+        }
+        // A coordinate beyond f32 is refused, and nothing is left behind.
+        mesh.vertices[0].z = 1e39;
+        let err = write_ply_binary_f32(&dir.path().join("big.ply"), &mesh).unwrap_err();
+        assert_eq!(err.kind(), io::ErrorKind::InvalidInput);
+        assert!(err.to_string().contains("1000000000000000000000000000000000000000"), "{err}");
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
     }
 
     #[test]

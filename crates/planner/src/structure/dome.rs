@@ -1,5 +1,5 @@
-//! The paper's dome: its shell, parameters and mirror planes (METHOD.md, "The structures of the
-//! paper" → Dome). The segment-wise design loop that plans it is [`crate::plan_dome`].
+//! The paper's dome: its shell, parameters and mirror planes (docs/method.md, "The structures" →
+//! Dome). The segment-wise design loop that plans it is [`crate::plan_dome`].
 //!
 //! # Geometry (world frame: metres, z up, the dome's axis is the z axis)
 //!
@@ -34,7 +34,7 @@ use crate::mesh::TriMesh;
 use crate::stone::{Stone, StoneId};
 use crate::structure::positive;
 
-/// Parameters of the dome (METHOD.md defaults in brackets, [`Default`] gives them). Lengths in
+/// Parameters of the dome (docs/method.md defaults in brackets, [`Default`] gives them). Lengths in
 /// metres, angles in degrees.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DomeParams {
