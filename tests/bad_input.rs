@@ -89,3 +89,102 @@ fn bad_stone_is_skipped_with_a_warning_or_refused_with_strict() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("broken.obj"), "no warning naming the bad stone:\n{stderr}");
 }
+
+/// Runs `cairn ARGS` on a config and checks it fails quickly with one clean line holding every
+/// needle: the run must be refused by validation, before stones are loaded or grids allocated.
+fn refused_quickly(text: &str, args: &[&str], needles: &[&str]) {
+    let dir = TestDir::new();
+    dir.write("w.toml", text);
+    let mut all = vec!["plan", "w.toml"];
+    all.extend_from_slice(args);
+    let started = std::time::Instant::now();
+    let out = dir.cairn(&all);
+    let seconds = started.elapsed().as_secs_f64();
+    assert_clean_error(&out, needles);
+    assert!(seconds < 10.0, "refusing took {seconds:.1} s");
+}
+
+#[test]
+fn a_million_yaw_steps_are_refused() {
+    refused_quickly(
+        "[planner]\nyaw_steps = 1000000\n",
+        &[],
+        &["w.toml:2", "`planner.yaw_steps`", "between 1 and 72", "1000000"],
+    );
+}
+
+#[test]
+fn a_layer_far_below_the_voxel_is_refused() {
+    refused_quickly(
+        "[structure]\nkind = \"wall\"\nlayer_height = 1e-6\n",
+        &[],
+        &["w.toml:3", "`structure.layer_height`", "one voxel (0.01 m)", "0.000001"],
+    );
+}
+
+#[test]
+fn a_height_of_two_to_the_64_is_refused() {
+    // TOML integers are i64: 2^64 does not even parse, and the error still names key and line.
+    refused_quickly(
+        "[structure]\nkind = \"wall\"\nheight = 18446744073709551616\n",
+        &[],
+        &["w.toml:3", "structure.height"],
+    );
+    refused_quickly(
+        "[structure]\nkind = \"wall\"\nheight = 18446744073709551616.0\n",
+        &[],
+        &["w.toml:3", "`structure.height`", "between 0.01 and 100 m"],
+    );
+}
+
+#[test]
+fn a_width_of_1e308_is_refused() {
+    refused_quickly(
+        "[structure]\nkind = \"wall\"\nwidth = 1e308\n",
+        &[],
+        &["w.toml:3", "`structure.width`", "between 0.01 and 100 m", "1e308"],
+    );
+}
+
+#[test]
+fn a_billion_physics_steps_are_refused() {
+    refused_quickly(
+        "[physics]\ntime_step = 1e-9\nduration = 5\n",
+        &[],
+        &["w.toml:2", "`physics.time_step`", "between 0.00001 and 1 s"],
+    );
+    refused_quickly(
+        "[physics]\ntime_step = 0.00001\nduration = 10000\n",
+        &[],
+        &["w.toml:3", "`physics.duration`", "1000000000 steps"],
+    );
+}
+
+#[test]
+fn a_key_of_another_structure_kind_is_refused_by_its_line() {
+    refused_quickly(
+        "[structure]\nkind = \"wall\"\nlength = 0.7\nspan = 0.8\n",
+        &[],
+        &["w.toml:4", "unknown field `span`"],
+    );
+    refused_quickly(
+        "[structure]\nkind = \"arch\"\nprofile = \"oval\"\n",
+        &[],
+        &["w.toml:3", "`structure.profile`", "unknown variant `oval`"],
+    );
+}
+
+#[test]
+fn bad_flags_are_blamed_on_the_flag() {
+    refused_quickly("", &["--stones", "s", "--scale", "-1"], &["--scale: must be between"]);
+    refused_quickly("", &["--threads", "0"], &["--threads: must be between 1 and 1024, got 0"]);
+}
+
+#[test]
+fn a_grid_over_the_memory_cap_names_the_voxel_size() {
+    refused_quickly(
+        "[structure]\nkind = \"wall\"\nlength = 100\nwidth = 100\nheight = 50\n",
+        &[],
+        &["w.toml", "`planner.voxel_size`", "GiB"],
+    );
+}

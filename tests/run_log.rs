@@ -87,9 +87,9 @@ fn recording_holds_one_entity_per_placed_stone_at_the_layout_pose() {
     for message in messages(&bytes).iter().filter(|m| m.channel.topic == "/scene") {
         let update = SceneUpdate::decode(&message.data[..]).expect("SceneUpdate");
         for entity in update.entities {
-            if let Some(id) = entity.id.strip_prefix("stone_") {
+            if let Some(n) = entity.id.strip_prefix("placement_") {
                 let pose = entity.triangles.first().and_then(|t| t.pose).expect("pose");
-                poses.entry(id.parse::<u32>().expect("id")).or_insert(pose);
+                poses.entry(n.parse::<u64>().expect("placement")).or_insert(pose);
             }
         }
     }
@@ -104,9 +104,8 @@ fn recording_holds_one_entity_per_placed_stone_at_the_layout_pose() {
         let stone =
             Stone::from_mesh(StoneId(id), String::new(), "x".into(), scale, mesh).expect("stone");
         // The recording draws the canonical mesh; the layout poses the file's mesh.
-        let want =
-            iso(&entry["position"], &entry["orientation"]) * stone.canonical_from_file.inverse();
-        let got = &poses[&id];
+        let want = stone.canonical_pose(&iso(&entry["position"], &entry["orientation"]));
+        let got = &poses[&entry["order"].as_u64().expect("order")];
         let p = got.position.as_ref().expect("position");
         let q = got.orientation.as_ref().expect("orientation");
         let t = want.translation.vector;
@@ -128,6 +127,76 @@ fn recording_holds_one_entity_per_placed_stone_at_the_layout_pose() {
             assert!(m.get(key).is_some(), "metrics without {key}: {m}");
         }
     }
+}
+
+/// A wall planned with replacement: every placement is its own entity and frame in both
+/// recordings, and `cairn settle` reports each placement with its real stock id.
+#[test]
+fn with_replacement_every_placement_has_its_own_entity_frame_and_stock_id() {
+    let dir = TestDir::new();
+    dir.small_stones(3, 8);
+    dir.write(
+        "wall.toml",
+        WALL.replace("path = \"stones\"", "path = \"stones\"\ndraw = \"with_replacement\"")
+            .replace("local_check = false", "local_check = false\nduration = 0.5\nglobal_check = true"),
+    );
+    assert_success(&dir.cairn(&["plan", "wall.toml", "--quiet"]));
+    let layout: Value = serde_json::from_slice(
+        &std::fs::read(dir.path().join("wall/layout.json")).expect("layout"),
+    )
+    .expect("json");
+    let entries = layout["stones"].as_array().expect("stones");
+    let n = entries.len();
+    let stock_ids: std::collections::BTreeSet<u64> =
+        entries.iter().map(|e| e["stone_id"].as_u64().expect("id")).collect();
+    assert!(n > stock_ids.len(), "{n} placements of {} stock stones: no stone placed twice", stock_ids.len());
+    for (k, e) in entries.iter().enumerate() {
+        assert_eq!(e["order"].as_u64(), Some(k as u64));
+    }
+
+    let placement_names = |bytes: &[u8]| {
+        let mut entities = std::collections::BTreeSet::new();
+        let mut frames = std::collections::BTreeSet::new();
+        for message in messages(bytes) {
+            match message.channel.topic.as_str() {
+                "/scene" => {
+                    let update = SceneUpdate::decode(&message.data[..]).expect("SceneUpdate");
+                    entities.extend(
+                        update.entities.into_iter().map(|e| e.id).filter(|id| id.starts_with("placement_")),
+                    );
+                }
+                "/tf" => {
+                    let tf = foxglove::messages::FrameTransform::decode(&message.data[..]).expect("tf");
+                    if tf.child_frame_id.starts_with("placement_") {
+                        frames.insert(tf.child_frame_id);
+                    }
+                }
+                _ => {}
+            }
+        }
+        (entities, frames)
+    };
+    let want: std::collections::BTreeSet<String> = (0..n).map(|k| format!("placement_{k}")).collect();
+    let plan_mcap = std::fs::read(dir.path().join("wall/run.mcap")).expect("run.mcap");
+    let (entities, frames) = placement_names(&plan_mcap);
+    assert_eq!((&entities, &frames), (&want, &want), "the plan's recording");
+
+    // The global check of the plan and `cairn settle` both report placements with stock ids.
+    assert_success(&dir.cairn(&["settle", "wall/layout.json", "--out", "again"]));
+    for settle in ["wall/settle.json", "again/settle.json"] {
+        let report: Value =
+            serde_json::from_slice(&std::fs::read(dir.path().join(settle)).expect(settle))
+                .expect("json");
+        let stones = report["stones"].as_array().expect("stones");
+        assert_eq!(stones.len(), n, "{settle}");
+        for (k, (s, e)) in stones.iter().zip(entries).enumerate() {
+            assert_eq!(s["order"].as_u64(), Some(k as u64), "{settle}");
+            assert_eq!(s["stone_id"], e["stone_id"], "{settle} entry {k}");
+        }
+    }
+    let settle_mcap = std::fs::read(dir.path().join("again/run.mcap")).expect("run.mcap");
+    let (entities, frames) = placement_names(&settle_mcap);
+    assert_eq!((&entities, &frames), (&want, &want), "the settle's recording");
 }
 
 #[test]

@@ -4,15 +4,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use cairn_planner::{
-    ArchParams, ArchProfile, ClosedMesh, CustomParams, DomeParams, DrawMode, Ground, Layout,
-    LogLevel, PlacementParams, PlanConfig, PlanObserver, StabilityParams, Stone, Structure,
-    WallParams, arch, custom, energy_per_cubic_metre, plan, plan_dome, pose_rotations, read_mesh,
-    wall,
-};
-use cairn_voxel::Weights;
+use cairn_planner::{DrawMode, Layout, LogLevel, PlanObserver, Stone, energy_per_cubic_metre, plan, plan_dome};
 
-use crate::config::{LoadedConfig, check_structure_keys, parse_draw};
+use crate::config::LoadedConfig;
+use crate::config::validate::{Flags, Settings, Target, validate};
 use crate::layout_file::{
     LAYOUT_SCHEMA, LAYOUT_VERSION, LayoutFile, MetricsEntry, PhysicsEntry, PoseEntry,
     RejectedEntry, StabilityEntry, StoneEntry, SummaryEntry,
@@ -43,285 +38,35 @@ pub struct PlanArgs {
     pub strict: bool,
 }
 
-/// What is planned: one structure, or a dome planned segment by segment.
-pub enum Target {
-    /// A wall, an arch or a custom structure, planned in one design space.
-    Structure(Box<Structure>),
-    /// The quarter dome, planned in its own segment grids.
-    Dome(DomeParams),
-}
-
-impl Target {
-    /// The structure kind's name.
-    pub fn kind(&self) -> &'static str {
-        match self {
-            Target::Structure(structure) => structure.kind,
-            Target::Dome(_) => "dome",
-        }
-    }
-
-    /// The fixed ground of the physics checks.
-    pub fn ground(&self) -> Ground {
-        match self {
-            Target::Structure(structure) => structure.ground.clone(),
-            Target::Dome(_) => Ground { plane_z: Some(0.0), meshes: Vec::new() },
-        }
-    }
-}
-
-/// Everything the planner needs, validated.
-pub struct Validated {
-    /// What to plan.
-    pub target: Target,
-    /// The design-loop config.
-    pub plan: PlanConfig,
-    /// The physics config, when the local check is on.
-    pub local_physics: Option<cairn_physics::PhysicsConfig>,
-    /// The physics config of the global check, when it is on.
-    pub global_physics: Option<cairn_physics::PhysicsConfig>,
-}
-
-/// Validates the config file into library configs; every error names the key and its line.
-pub fn validate(config: &LoadedConfig) -> anyhow::Result<Validated> {
-    let file = &config.file;
-    let p = &file.planner;
-    config.require_positive("planner", "voxel_size", p.voxel_size)?;
-    if p.yaw_steps == 0 {
-        return Err(config.key_error("planner", "yaw_steps", "must be at least 1"));
-    }
-    for (key, value) in [
-        ("weight_ground", p.weight_ground),
-        ("weight_boundary", p.weight_boundary),
-        ("weight_guide", p.weight_guide),
-        ("delta", p.delta),
-        ("alpha", p.alpha),
-    ] {
-        config.require_non_negative("planner", key, value)?;
-    }
-    config.require_positive("planner", "delta", p.delta)?;
-    if p.max_consecutive_failures == 0 {
-        return Err(config.key_error("planner", "max_consecutive_failures", "must be at least 1"));
-    }
-    let target = match file.structure.kind.as_str() {
-        "wall" => {
-            check_structure_keys(config, &["length", "width", "height", "layer_height"])?;
-            let s = &file.structure;
-            let params = WallParams {
-                length: s.length.unwrap_or(0.7),
-                width: s.width.unwrap_or(0.4),
-                height: s.height.unwrap_or(0.7),
-                layer_height: Some(s.layer_height.unwrap_or(0.12)).filter(|&h| h != 0.0),
-            };
-            config.require_positive("structure", "length", params.length)?;
-            config.require_positive("structure", "width", params.width)?;
-            config.require_positive("structure", "height", params.height)?;
-            if let Some(h) = params.layer_height {
-                config.require_positive("structure", "layer_height", h)?;
-            }
-            Target::Structure(Box::new(
-                wall(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?,
-            ))
-        }
-        "arch" => {
-            check_structure_keys(
-                config,
-                &["profile", "base_angle_deg", "span", "base_thickness", "crown_height", "depth"],
-            )?;
-            let s = &file.structure;
-            let profile = match s.profile.as_deref().unwrap_or("round") {
-                "round" => {
-                    if s.base_angle_deg.is_some() {
-                        return Err(config.key_error(
-                            "structure",
-                            "base_angle_deg",
-                            "only a \"triangle\" profile takes a base angle",
-                        ));
-                    }
-                    ArchProfile::Round
-                }
-                "triangle" => {
-                    ArchProfile::Triangle { base_angle_deg: s.base_angle_deg.unwrap_or(60.0) }
-                }
-                other => {
-                    return Err(config.key_error(
-                        "structure",
-                        "profile",
-                        &format!("expected \"round\" or \"triangle\", got \"{other}\""),
-                    ));
-                }
-            };
-            let params = ArchParams {
-                profile,
-                span: s.span.unwrap_or(0.8),
-                base_thickness: s.base_thickness.unwrap_or(0.2),
-                crown_height: s.crown_height.unwrap_or(0.2),
-                depth: s.depth.unwrap_or(0.2),
-                arc_segments: 96,
-            };
-            Target::Structure(Box::new(
-                arch(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?,
-            ))
-        }
-        "custom" => {
-            check_structure_keys(
-                config,
-                &["region", "ground", "guide", "mesh_scale", "layer_height"],
-            )?;
-            let s = &file.structure;
-            let scale = s.mesh_scale.unwrap_or(1.0);
-            config.require_positive("structure", "mesh_scale", scale)?;
-            let Some(region) = &s.region else {
-                return Err(config.key_error(
-                    "structure",
-                    "region",
-                    "a custom structure needs `region`, a closed mesh of where stones may go",
-                ));
-            };
-            let read = |path: &str| read_closed_mesh(&config.resolve(path), scale);
-            let params = CustomParams {
-                region: read(region)?,
-                ground: s.ground.as_deref().map(read).transpose()?,
-                guide: s.guide.as_deref().map(read).transpose()?,
-                layer_height: s.layer_height.filter(|h| *h != 0.0),
-            };
-            if let Some(h) = params.layer_height {
-                config.require_positive("structure", "layer_height", h)?;
-            }
-            Target::Structure(Box::new(
-                custom(&params, p.voxel_size).map_err(|err| planner_key_error(config, err))?,
-            ))
-        }
-        "dome" => {
-            check_structure_keys(
-                config,
-                &[
-                    "inner_radius",
-                    "transition_elevation_deg",
-                    "thickness",
-                    "segment_width",
-                    "segment_height",
-                    "extension",
-                    "max_rings",
-                ],
-            )?;
-            let s = &file.structure;
-            let defaults = DomeParams::default();
-            let params = DomeParams {
-                inner_radius: s.inner_radius.unwrap_or(defaults.inner_radius),
-                transition_elevation_deg: s
-                    .transition_elevation_deg
-                    .unwrap_or(defaults.transition_elevation_deg),
-                thickness: s.thickness.unwrap_or(defaults.thickness),
-                segment_width: s.segment_width.unwrap_or(defaults.segment_width),
-                segment_height: s.segment_height.unwrap_or(defaults.segment_height),
-                extension: s.extension.unwrap_or(defaults.extension),
-                voxel_size: p.voxel_size,
-                max_rings: s.max_rings.filter(|&n| n > 0),
-                segment_patience: p.max_consecutive_failures,
-            };
-            for (key, value) in [
-                ("inner_radius", params.inner_radius),
-                ("thickness", params.thickness),
-                ("segment_width", params.segment_width),
-                ("segment_height", params.segment_height),
-                ("transition_elevation_deg", params.transition_elevation_deg),
-            ] {
-                config.require_positive("structure", key, value)?;
-            }
-            config.require_non_negative("structure", "extension", params.extension)?;
-            Target::Dome(params)
-        }
-        other => {
-            return Err(config.key_error(
-                "structure",
-                "kind",
-                &format!(
-                    "unknown kind \"{other}\" (expected \"wall\", \"arch\", \"dome\" or \"custom\")"
-                ),
-            ));
-        }
-    };
-    let plan = PlanConfig {
-        placement: PlacementParams {
-            weights: Weights {
-                ground: p.weight_ground,
-                boundary: p.weight_boundary,
-                guide: p.weight_guide,
-            },
-            stability: StabilityParams { delta: p.delta, alpha: p.alpha },
-            rotations: pose_rotations(p.yaw_steps),
-        },
-        seed: file.seed,
-        draw: parse_draw(config)?,
-        max_consecutive_failures: p.max_consecutive_failures,
-        layer_patience: p.layer_patience.max(1),
-        max_stones: (p.max_stones > 0).then_some(p.max_stones),
-        max_settle_displacement: file.physics.local_max_displacement,
-    };
-    let physics = crate::cmd_settle::physics_config(config)?;
-    Ok(Validated {
-        target,
-        plan,
-        local_physics: file.physics.local_check.then(|| physics.clone()),
-        global_physics: file.physics.global_check.then_some(physics),
-    })
-}
-
-/// Reads a closed mesh in file units times `scale`, naming the file in any error.
-fn read_closed_mesh(path: &Path, scale: f64) -> anyhow::Result<ClosedMesh> {
-    let mut mesh = read_mesh(path).map_err(|err| anyhow::anyhow!("{err}"))?;
-    for v in &mut mesh.vertices {
-        *v = nalgebra::Point3::from(v.coords * scale);
-    }
-    ClosedMesh::new(mesh).map_err(|err| anyhow::anyhow!("{}: {err}", path.display()))
-}
-
-/// Maps a planner parameter error back to the config key it came from.
-fn planner_key_error(config: &LoadedConfig, err: cairn_planner::PlanError) -> anyhow::Error {
-    match &err {
-        cairn_planner::PlanError::InvalidParameter { name, reason } => {
-            let (table, key) = match name.split_once('.') {
-                Some((table, key)) => (table, key),
-                None => ("planner", *name),
-            };
-            config.key_error(table, key, reason)
-        }
-        _ => anyhow::anyhow!("{}: {err}", config.path.display()),
-    }
-}
-
 /// Runs `cairn plan`.
 pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
-    let mut config = LoadedConfig::read(&args.config)?;
-    if let Some(seed) = args.seed {
-        config.file.seed = seed;
-    }
-    let validated = validate(&config)?;
-    let (stock_pattern, scale) = match &args.stones {
-        Some(pattern) => (PathBuf::from(pattern), args.scale.unwrap_or(1.0)),
-        None => (config.resolve(&config.file.stock.path), config.file.stock.scale),
+    let config = LoadedConfig::read(&args.config)?;
+    let flags = Flags {
+        seed: args.seed,
+        stones: args.stones.clone(),
+        scale: args.scale,
+        strict: args.strict,
+        out: args.out.clone(),
     };
-    if !(scale.is_finite() && scale > 0.0) {
-        return Err(config.key_error("stock", "scale", &format!("must be positive, got {scale}")));
-    }
-    let strict = args.strict || config.file.stock.strict;
-    let stones = load_stones(&stock_pattern, scale, strict, quiet)?;
-    let out_dir = output_dir(&config, args.out.as_deref());
-    std::fs::create_dir_all(&out_dir)
+    let settings = validate(&config, &flags)?;
+    let stock = &settings.stock;
+    let stones = load_stones(&stock.pattern, stock.scale, stock.strict, quiet)?;
+    let out_dir = &settings.out_dir;
+    std::fs::create_dir_all(out_dir)
         .with_context(|| format!("creating output folder {}", out_dir.display()))?;
 
-    let mut recorder = if config.file.output.mcap {
+    let mut recorder = if settings.mcap {
         let meta = crate::run_log::RunMeta {
             version: env!("CARGO_PKG_VERSION").to_string(),
-            seed: config.file.seed,
+            seed: settings.seed,
             config_name: config.path.display().to_string(),
             config_text: config.text.clone(),
-            expected_stones: validated.plan.max_stones.unwrap_or(stones.len()).min(stones.len()),
+            expected_stones: settings.plan.max_stones.unwrap_or(stones.len()).min(stones.len()),
         };
         let mut recorder = crate::run_log::RunRecorder::create(&out_dir.join("run.mcap"), &meta)?;
-        let scene = match &validated.target {
+        let scene = match &settings.target {
             Target::Structure(structure) => crate::run_log::scene_of(structure),
-            Target::Dome(_) => crate::run_log::ground_scene(&validated.target.ground(), &[]),
+            Target::Dome(_) => crate::run_log::ground_scene(&settings.target.ground(), &[]),
         };
         recorder.write_scene(&scene);
         recorder.add_stone_meshes(&stones);
@@ -329,11 +74,9 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     } else {
         None
     };
-    let settler = validated
-        .local_physics
-        .clone()
-        .map(|physics| cairn_physics::RapierSettler { config: physics });
-    let expected = match (validated.plan.max_stones, validated.plan.draw, &validated.target) {
+    let settler =
+        settings.local_physics().map(|physics| cairn_physics::RapierSettler { config: physics.clone() });
+    let expected = match (settings.plan.max_stones, settings.plan.draw, &settings.target) {
         (Some(max), _, _) => Some(max as u64),
         (None, DrawMode::WithoutReplacement, Target::Structure(_)) => Some(stones.len() as u64),
         _ => None,
@@ -353,19 +96,19 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             LogLevel::Info,
             &format!(
                 "planning a {} from {} stones, {} poses, voxel {} m",
-                validated.target.kind(),
+                settings.target.kind(),
                 stones.len(),
-                validated.plan.placement.rotations.len(),
-                config.file.planner.voxel_size
+                settings.plan.placement.rotations.len(),
+                settings.voxel_size
             ),
         );
         let settler = settler.as_ref().map(|s| s as &dyn cairn_planner::Settler);
-        let result = match &validated.target {
+        let result = match &settings.target {
             Target::Structure(structure) => {
-                plan(structure, &stones, &validated.plan, settler, &mut observer)
+                plan(structure, &stones, &settings.plan, settler, &mut observer)
             }
             Target::Dome(params) => {
-                plan_dome(params, &stones, &validated.plan, settler, &mut observer).map(|dome| {
+                plan_dome(params, &stones, &settings.plan, settler, &mut observer).map(|dome| {
                     observer.on_message(
                         LogLevel::Info,
                         &format!(
@@ -385,26 +128,28 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             }
         };
         observer.finish();
-        result.with_context(|| format!("planning {}", config.path.display()))?
+        result
+            .map_err(|err| Settings::planner_error(&config, err))
+            .with_context(|| format!("planning {}", config.path.display()))?
     };
     let total_s = started.elapsed().as_secs_f64();
-    let layout_file = layout_file(&config, &validated, &stones, &layout, total_s)?;
+    let layout_file = layout_file(&config, &settings, &stones, &layout, total_s)?;
     let json = serde_json::to_vec_pretty(&layout_file).context("encoding layout.json")?;
     write_atomic(&out_dir.join("layout.json"), &json)?;
     write_atomic(&out_dir.join("structure.ply"), &structure_ply(&stones, &layout))?;
-    print_summary(&layout_file.structure, &layout_file.summary, &out_dir);
+    print_summary(&layout_file.structure, &layout_file.summary, out_dir);
 
-    if let Some(physics) = &validated.global_physics {
+    if let Some(physics) = settings.global_physics() {
         let placed: Vec<(&Stone, nalgebra::Isometry3<f64>)> = layout
             .placed
             .iter()
             .map(|record| (&stones[record.stone.0 as usize], record.pose))
             .collect();
         crate::cmd_settle::global_check(
-            &validated.target.ground(),
+            &settings.target.ground(),
             &placed,
             physics,
-            &out_dir,
+            out_dir,
             recorder.as_mut(),
         )?;
     }
@@ -416,21 +161,9 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The output folder: `--out`, else `[output].dir`, else a folder named after the config next to it.
-fn output_dir(config: &LoadedConfig, out: Option<&Path>) -> PathBuf {
-    if let Some(out) = out {
-        return out.to_path_buf();
-    }
-    if !config.file.output.dir.is_empty() {
-        return config.resolve(&config.file.output.dir);
-    }
-    let stem = config.path.file_stem().map(|s| s.to_string_lossy().into_owned());
-    config.base_dir.join(stem.unwrap_or_else(|| "cairn-out".into()))
-}
-
 fn layout_file(
     config: &LoadedConfig,
-    validated: &Validated,
+    settings: &Settings,
     stones: &[Stone],
     layout: &Layout,
     total_s: f64,
@@ -438,26 +171,23 @@ fn layout_file(
     let mesh_root = std::path::absolute(&config.base_dir)
         .with_context(|| format!("resolving {}", config.base_dir.display()))?;
     let entries = layout
-        .placed
-        .iter()
-        .enumerate()
-        .map(|(order, record)| {
+        .placements()
+        .map(|(id, record)| {
             let stone = &stones[record.stone.0 as usize];
-            // The layout's pose maps file points: world = pose·canonical_from_file·(scale·p).
-            let to_file = |pose: &nalgebra::Isometry3<f64>| pose * stone.canonical_from_file;
-            let final_pose = PoseEntry::from_isometry(&to_file(&record.pose));
+            let placement = &record.placement;
+            // The layout's poses map file points: world = pose·(scale·p).
+            let final_pose = PoseEntry::from_isometry(&stone.file_pose(&record.pose));
             let source = std::path::absolute(&stone.source).unwrap_or(stone.source.clone());
             let mesh = source.strip_prefix(&mesh_root).unwrap_or(&source);
-            let placement = &record.placement;
             StoneEntry {
-                order,
+                order: id.0,
                 stone_id: stone.id.0,
                 name: stone.name.clone(),
                 mesh: mesh.to_string_lossy().replace('\\', "/"),
                 scale: stone.scale,
                 position: final_pose.position,
                 orientation: final_pose.orientation,
-                planned: PoseEntry::from_isometry(&to_file(&placement.pose)),
+                planned: PoseEntry::from_isometry(&stone.file_pose(&placement.pose)),
                 layer: record.layer,
                 step: record.step,
                 pose_index: placement.pose_index,
@@ -491,19 +221,17 @@ fn layout_file(
         .collect();
     let s = &layout.summary;
     let (dry, mortar) = energy_per_cubic_metre(s.density);
-    let mut config_json = serde_json::to_value(&config.file).context("encoding the config")?;
-    if let Some(obj) = config_json.as_object_mut() {
-        obj.insert("seed".into(), serde_json::json!(config.file.seed));
-    }
+    let config_json =
+        serde_json::to_value(&settings.effective).context("encoding the config")?;
     Ok(LayoutFile {
         schema: LAYOUT_SCHEMA.into(),
         version: LAYOUT_VERSION,
         cairn_version: env!("CARGO_PKG_VERSION").into(),
-        seed: config.file.seed,
+        seed: settings.seed,
         config_path: config.path.display().to_string(),
         mesh_root: mesh_root.display().to_string(),
-        structure: validated.target.kind().into(),
-        voxel_size: config.file.planner.voxel_size,
+        structure: settings.target.kind().into(),
+        voxel_size: settings.voxel_size,
         config: config_json,
         stones: entries,
         summary: SummaryEntry {

@@ -3,11 +3,14 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use cairn_physics::{ColliderMode, FrictionModel, GlobalReport, PhysicsConfig, settle_structure};
-use cairn_planner::{Ground, PlacedStone, Stone, StoneId, read_mesh};
+use std::collections::BTreeMap;
+
+use cairn_physics::{GlobalReport, PhysicsConfig, settle_structure};
+use cairn_planner::{Ground, PlacedStone, PlacementId, Stone, StoneId, read_mesh};
 use nalgebra::Isometry3;
 use serde::Serialize;
 
+use crate::config::validate::{Flags, validate};
 use crate::config::{ConfigFile, LoadedConfig};
 use crate::layout_file::{LayoutFile, PoseEntry};
 use crate::output::write_atomic;
@@ -45,7 +48,9 @@ struct Limits {
 
 #[derive(Clone, Debug, Serialize)]
 struct SettledEntry {
+    /// The placement: the entry's index in layout.json's `stones` (its `order`).
     order: usize,
+    /// The stock stone placed there (layout.json's `stone_id`).
     stone_id: u32,
     final_speed: f64,
     displacement: f64,
@@ -53,78 +58,6 @@ struct SettledEntry {
     stands: bool,
     /// Settled pose, same convention as layout.json: world = R·(scale·p) + t.
     settled: PoseEntry,
-}
-
-/// The physics config from `[physics]`, with every value checked.
-pub fn physics_config(config: &LoadedConfig) -> anyhow::Result<PhysicsConfig> {
-    physics_from_file(&config.file, |key, message| config.key_error("physics", key, message))
-}
-
-fn physics_from_file(
-    file: &ConfigFile,
-    key_error: impl Fn(&str, &str) -> anyhow::Error,
-) -> anyhow::Result<PhysicsConfig> {
-    let p = &file.physics;
-    for (key, value) in [
-        ("gravity", p.gravity),
-        ("density", p.density),
-        ("time_step", p.time_step),
-        ("duration", p.duration),
-        ("local_max_speed", p.local_max_speed),
-        ("local_max_rotation_deg", p.local_max_rotation_deg),
-        ("global_max_speed", p.global_max_speed),
-        ("global_max_displacement", p.global_max_displacement),
-    ] {
-        if !(value.is_finite() && value > 0.0) {
-            return Err(key_error(key, &format!("must be a positive number, got {value}")));
-        }
-    }
-    if p.local_max_displacement.is_nan() || p.local_max_displacement <= 0.0 {
-        return Err(key_error(
-            "local_max_displacement",
-            &format!("must be positive (or inf), got {}", p.local_max_displacement),
-        ));
-    }
-    if !(p.friction.is_finite() && p.friction >= 0.0) {
-        return Err(key_error("friction", &format!("must not be negative, got {}", p.friction)));
-    }
-    if p.time_step > p.duration {
-        return Err(key_error("time_step", "is longer than the simulated duration"));
-    }
-    let collider = match p.collider.as_str() {
-        "convex_hull" => ColliderMode::ConvexHull,
-        "convex_decomposition" => ColliderMode::ConvexDecomposition,
-        other => {
-            return Err(key_error(
-                "collider",
-                &format!("expected \"convex_hull\" or \"convex_decomposition\", got \"{other}\""),
-            ));
-        }
-    };
-    let friction_model = match p.friction_model.as_str() {
-        "manifold" => FrictionModel::Manifold,
-        "per_contact" => FrictionModel::PerContact,
-        other => {
-            return Err(key_error(
-                "friction_model",
-                &format!("expected \"manifold\" or \"per_contact\", got \"{other}\""),
-            ));
-        }
-    };
-    Ok(PhysicsConfig {
-        friction_model,
-        gravity: p.gravity,
-        friction: p.friction,
-        density: p.density,
-        dt: p.time_step,
-        duration: p.duration,
-        collider,
-        local_max_speed: p.local_max_speed,
-        local_max_rotation_deg: p.local_max_rotation_deg,
-        global_max_speed: p.global_max_speed,
-        global_max_displacement: p.global_max_displacement,
-        ..PhysicsConfig::default()
-    })
 }
 
 /// Runs the global check on placed stones, writes `settle.json` into `out_dir`, records the
@@ -140,8 +73,8 @@ pub fn global_check(
         placed.iter().map(|(stone, pose)| PlacedStone { stone, pose: *pose }).collect();
     let mut on_frame = |frame: &cairn_physics::SettleFrame| {
         if let Some(recorder) = recorder.as_deref_mut() {
-            let poses: Vec<(StoneId, Isometry3<f64>, f64)> =
-                frame.stones.iter().map(|s| (s.id, s.pose, s.speed)).collect();
+            let poses: Vec<(PlacementId, StoneId, Isometry3<f64>, f64)> =
+                frame.stones.iter().map(|s| (s.placement, s.stone, s.pose, s.speed)).collect();
             recorder.settle_frame(frame.time_s, &poses);
         }
     };
@@ -150,18 +83,17 @@ pub fn global_check(
     let entries = report
         .stones
         .iter()
-        .enumerate()
-        .map(|(order, s)| {
-            let stone = placed[order].0;
+        .map(|s| {
+            let stone = placed[s.placement.0].0;
             SettledEntry {
-                order,
-                stone_id: stone.id.0,
+                order: s.placement.0,
+                stone_id: s.stone.0,
                 final_speed: s.final_speed,
                 displacement: s.displacement,
                 rotation_deg: s.rotation_deg,
                 stands: s.final_speed < physics.global_max_speed
                     && s.displacement < physics.global_max_displacement,
-                settled: PoseEntry::from_isometry(&(s.settled_pose * stone.canonical_from_file)),
+                settled: PoseEntry::from_isometry(&stone.file_pose(&s.settled_pose)),
             }
         })
         .collect::<Vec<_>>();
@@ -204,31 +136,56 @@ pub fn global_check(
 /// Runs `cairn settle`.
 pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
     let layout = LayoutFile::read(&args.layout)?;
-    let config: ConfigFile = serde_json::from_value(layout.config.clone())
+    let file: ConfigFile = serde_json::from_value(layout.config.clone())
         .with_context(|| format!("{}: the embedded config is invalid", args.layout.display()))?;
-    let physics = physics_from_file(&config, |key, message| {
-        anyhow::anyhow!("{}: config `physics.{key}`: {message}", args.layout.display())
-    })?;
     let mesh_root = PathBuf::from(&layout.mesh_root);
-    let mut stones = Vec::with_capacity(layout.stones.len());
-    for (idx, entry) in layout.stones.iter().enumerate() {
+    // The embedded config goes through the same validation as a config file: errors name the
+    // layout and the key; the structure (for its ground) is rebuilt from it.
+    let config = LoadedConfig {
+        path: args.layout.clone(),
+        base_dir: mesh_root.clone(),
+        text: String::new(),
+        file,
+    };
+    let settings = validate(&config, &Flags::default())
+        .with_context(|| format!("{}: rebuilding the structure", args.layout.display()))?;
+    // One stone per stock id: with replacement a stock stone appears in many entries.
+    let mut stones: BTreeMap<u32, Stone> = BTreeMap::new();
+    for entry in &layout.stones {
         let path = mesh_root.join(&entry.mesh);
+        if let Some(stone) = stones.get(&entry.stone_id) {
+            if stone.source != path || stone.scale != entry.scale {
+                anyhow::bail!(
+                    "{}: stone {} (order {}) has mesh {} at scale {}, but an earlier entry with \
+                     the same stone_id has {} at scale {}",
+                    args.layout.display(),
+                    entry.stone_id,
+                    entry.order,
+                    path.display(),
+                    entry.scale,
+                    stone.source.display(),
+                    stone.scale
+                );
+            }
+            continue;
+        }
         let mesh = read_mesh(&path).map_err(|err| anyhow::anyhow!("{err}"))?;
         let stone = Stone::from_mesh(
-            StoneId(idx as u32),
+            StoneId(entry.stone_id),
             entry.name.clone(),
             path.clone(),
             entry.scale,
             mesh,
         )
         .with_context(|| format!("{}: invalid stone mesh", path.display()))?;
-        stones.push(stone);
+        stones.insert(entry.stone_id, stone);
     }
-    let placed: Vec<(&Stone, Isometry3<f64>)> = stones
+    let placed: Vec<(&Stone, Isometry3<f64>)> = layout
+        .stones
         .iter()
-        .zip(&layout.stones)
-        .map(|(stone, entry)| {
-            (stone, entry.pose().to_isometry() * stone.canonical_from_file.inverse())
+        .map(|entry| {
+            let stone = &stones[&entry.stone_id];
+            (stone, stone.canonical_pose(&entry.pose().to_isometry()))
         })
         .collect();
     // By default a folder `settle` beside the layout, so the planning run's own `run.mcap` stays.
@@ -241,24 +198,16 @@ pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
         version: env!("CARGO_PKG_VERSION").to_string(),
         seed: layout.seed,
         config_name: layout.config_path.clone(),
-        config_text: toml::to_string(&config).unwrap_or_default(),
-        expected_stones: stones.len(),
+        config_text: toml::to_string(&settings.effective).unwrap_or_default(),
+        expected_stones: placed.len(),
     };
     let mut recorder = RunRecorder::create(&out_dir.join("run.mcap"), &meta)?;
-    recorder.add_stone_meshes(&stones);
-    // The ground is the structure's own: rebuild it from the config the layout embeds.
-    let rebuilt = LoadedConfig {
-        path: PathBuf::from(&layout.config_path),
-        base_dir: mesh_root.clone(),
-        text: String::new(),
-        file: config.clone(),
-    };
-    let ground = crate::cmd_plan::validate(&rebuilt)
-        .with_context(|| format!("{}: rebuilding the structure", args.layout.display()))?
-        .target
-        .ground();
+    for stone in stones.values() {
+        recorder.add_stone_mesh(stone.id, &stone.name, stone.mesh.mesh());
+    }
+    let ground = settings.target.ground();
     recorder.write_scene(&crate::run_log::ground_scene(&ground, &placed));
-    global_check(&ground, &placed, &physics, &out_dir, Some(&mut recorder))?;
+    global_check(&ground, &placed, &settings.physics, &out_dir, Some(&mut recorder))?;
     let layout_bytes = std::fs::read(&args.layout)
         .with_context(|| format!("reading {}", args.layout.display()))?;
     recorder.attach("config.toml", "application/toml", meta.config_text.as_bytes());

@@ -64,9 +64,7 @@ fn main() -> ExitCode {
 fn run() -> anyhow::Result<ExitCode> {
     let args = Args::parse();
     if let Some(threads) = args.threads {
-        if threads == 0 {
-            anyhow::bail!("--threads must be at least 1");
-        }
+        let threads = config::validate::threads(threads)?;
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build_global()

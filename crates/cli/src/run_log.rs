@@ -5,11 +5,16 @@
 //!
 //! | topic      | schema                              | content                                     |
 //! |------------|-------------------------------------|---------------------------------------------|
-//! | `/scene`   | `foxglove.SceneUpdate` (protobuf)   | ground, boundary, guide; one entity a stone |
-//! | `/tf`      | `foxglove.FrameTransform` (protobuf)| `world` → `stone_<id>` (z up, metres)      |
+//! | `/scene`   | `foxglove.SceneUpdate` (protobuf)   | ground, boundary, guide; one entity a placement |
+//! | `/tf`      | `foxglove.FrameTransform` (protobuf)| `world` → `placement_<n>` (z up, metres)   |
 //! | `/metrics` | `cairn.StepMetrics` (jsonschema)    | one message a planning step                 |
 //! | `/settle`  | `cairn.SettleMetrics` (jsonschema)  | one message a recorded settle frame         |
 //! | `/log`     | `foxglove.Log` (protobuf)           | the run's messages                          |
+//!
+//! A placed stone's entity and frame are named after its placement (`placement_<n>`, n its
+//! [`cairn_planner::PlacementId`], the order in layout.json), not its stock id: with replacement a
+//! stock stone is placed many times, and each placement is its own entity. Metadata `stone_id`
+//! names the stock stone.
 //!
 //! A metadata record `cairn` holds the version, seed, config name and text, expected stone count
 //! and the timeline; `foxglove-layout.json` (the layout of `assets/`) is always attached, and the
@@ -42,7 +47,7 @@
 //! A stone's mesh is sent once when it is placed (an indexed triangle list in its canonical frame,
 //! posed by the primitive pose; coordinates rounded to 2⁻¹⁶ m ≈ 15 µm so that zstd compresses them
 //! to about half; poses are exact). During a settle each stone's entity is re-sent once in its own
-//! frame `stone_<id>` and then only when its speed bin changes, at most every 0.2 s of simulated
+//! frame `placement_<n>` and then only when its speed bin changes, at most every 0.2 s of simulated
 //! time ([`SETTLE_COLOUR_HOLD_S`]); the motion itself is one `FrameTransform` per stone and frame,
 //! skipped for stones that did not move. Chunks are zstd-compressed and closed and flushed after
 //! every step and every settle frame, so a run that stops or crashes leaves a file that streaming
@@ -64,7 +69,7 @@ use std::io::{BufWriter, Write};
 use std::path::Path;
 
 use anyhow::{Context, anyhow};
-use cairn_planner::{LogLevel, PlanObserver, StepEvent, Stone, StoneId, TriMesh};
+use cairn_planner::{LogLevel, PlacementId, PlanObserver, StepEvent, Stone, StoneId, TriMesh};
 use foxglove::Encode;
 use foxglove::messages::{
     Color, Duration, FrameTransform, KeyValuePair, Log, Point3, Pose, Quaternion, SceneEntity,
@@ -179,6 +184,8 @@ struct StoneMesh {
 
 /// What the settle recording remembers of one stone.
 struct SettleStone {
+    /// The stock stone (for its mesh).
+    stone: StoneId,
     /// The speed bin the stone is shown in.
     shown_bin: u8,
     /// The simulated time at which `shown_bin` was sent.
@@ -192,7 +199,11 @@ struct SettleStone {
 }
 
 /// A settle frame as given to [`RunRecorder::settle_frame`].
-type Frame = (f64, Vec<(StoneId, Isometry3<f64>, f64)>);
+type Frame = (f64, Vec<SettlePose>);
+
+/// One stone of a settle frame: its placement, its stock stone (for the mesh), its pose (world
+/// from canonical) and its speed, m/s.
+pub type SettlePose = (PlacementId, StoneId, Isometry3<f64>, f64);
 
 /// The state of the settle part of a recording.
 struct SettleState {
@@ -206,7 +217,7 @@ struct SettleState {
     next_due_s: f64,
     /// The latest frame given but not recorded (thinned out), recorded by `finish`.
     pending: Option<Frame>,
-    stones: HashMap<StoneId, SettleStone>,
+    stones: HashMap<PlacementId, SettleStone>,
 }
 
 /// Writes `run.mcap` as the run goes. See the [module documentation](self) for what it records.
@@ -331,13 +342,13 @@ impl RunRecorder {
         self.flush()
     }
 
-    /// Records one frame of a settle simulation: each stone's pose (world from canonical) and
-    /// speed (m/s) at `sim_time_s` seconds of simulated time. Frames closer than 1/30 s to the
+    /// Records one frame of a settle simulation: each placement's stock stone, pose (world from
+    /// canonical) and speed (m/s) at `sim_time_s` seconds of simulated time. Frames closer than 1/30 s to the
     /// previous recorded one are thinned out (a frame is recorded at the first call at or after each
     /// multiple of 1/30 s), except that the last one given is recorded by
     /// [`RunRecorder::finish`]. Stones without a registered mesh only get transforms. An error is
     /// kept for [`RunRecorder::finish`].
-    pub fn settle_frame(&mut self, sim_time_s: f64, stones: &[(StoneId, Isometry3<f64>, f64)]) {
+    pub fn settle_frame(&mut self, sim_time_s: f64, stones: &[SettlePose]) {
         if self.error.is_none()
             && let Err(e) = self.try_settle_frame(sim_time_s, stones)
         {
@@ -348,7 +359,7 @@ impl RunRecorder {
     fn try_settle_frame(
         &mut self,
         sim_time_s: f64,
-        stones: &[(StoneId, Isometry3<f64>, f64)],
+        stones: &[SettlePose],
     ) -> anyhow::Result<()> {
         let now = self.now_ns;
         let state = self.settle.get_or_insert_with(|| SettleState {
@@ -428,9 +439,9 @@ impl RunRecorder {
             if let Some(o) = event.objective {
                 metadata.push(kv("objective", &o.to_string()));
             }
-            let entity = match event.rejected {
-                None => {
-                    let order = event.n_placed.saturating_sub(1);
+            let entity = match event.placement() {
+                Some(placement) => {
+                    let order = placement.0;
                     let expected = match self.expected_stones {
                         0 => self.meshes.len(),
                         n => n,
@@ -440,7 +451,7 @@ impl RunRecorder {
                     SceneEntity {
                         timestamp: Some(timestamp(t)),
                         frame_id: WORLD_FRAME.to_owned(),
-                        id: stone_frame(event.stone),
+                        id: placement_frame(placement),
                         metadata,
                         triangles: vec![stone_triangles(
                             mesh,
@@ -450,8 +461,9 @@ impl RunRecorder {
                         ..Default::default()
                     }
                 }
-                Some(reason) => {
-                    metadata.push(kv("rejected", reason.as_str()));
+                None => {
+                    let reason = event.rejected.map_or("unknown", |r| r.as_str());
+                    metadata.push(kv("rejected", reason));
                     SceneEntity {
                         timestamp: Some(timestamp(t)),
                         frame_id: WORLD_FRAME.to_owned(),
@@ -468,8 +480,8 @@ impl RunRecorder {
                 t,
                 &SceneUpdate { deletions: vec![], entities: vec![entity] },
             )?;
-            if event.rejected.is_none() {
-                let tf = frame_transform(t, &stone_frame(event.stone), pose);
+            if let Some(placement) = event.placement() {
+                let tf = frame_transform(t, &placement_frame(placement), pose);
                 self.write(Topic::Tf, t, &tf)?;
             }
         }
@@ -479,7 +491,7 @@ impl RunRecorder {
     fn write_settle_frame(
         &mut self,
         sim_time_s: f64,
-        stones: &[(StoneId, Isometry3<f64>, f64)],
+        stones: &[SettlePose],
     ) -> anyhow::Result<()> {
         let mut state = self.settle.take().expect("settle state is set before a frame");
         let result = self.write_settle_frame_with(&mut state, sim_time_s, stones);
@@ -491,31 +503,32 @@ impl RunRecorder {
         &mut self,
         state: &mut SettleState,
         sim_time_s: f64,
-        stones: &[(StoneId, Isometry3<f64>, f64)],
+        stones: &[SettlePose],
     ) -> anyhow::Result<()> {
         let t = (state.start_ns + secs_to_ns(sim_time_s)).max(self.now_ns);
         let frame = state.frames;
         // Stones that stood still for more than a frame get their old pose again at the previous
         // frame, so that interpolation starts their motion at the right time.
         if let Some((_, last_ns)) = state.last {
-            for (id, pose, _) in stones {
+            for (id, _, pose, _) in stones {
                 if let Some(s) = state.stones.get(id)
                     && s.tf_frame + 1 < frame
                     && moved(&s.tf_pose, pose)
                 {
-                    let tf = frame_transform(last_ns, &stone_frame(*id), &s.tf_pose);
+                    let tf = frame_transform(last_ns, &placement_frame(*id), &s.tf_pose);
                     self.write(Topic::Tf, last_ns, &tf)?;
                 }
             }
         }
         let mut entities = Vec::new();
-        for (id, pose, speed) in stones {
+        for (id, stone, pose, speed) in stones {
             let bin = style::speed_bin(*speed);
             let (write_tf, recolour) = match state.stones.get_mut(id) {
                 None => {
                     state.stones.insert(
                         *id,
                         SettleStone {
+                            stone: *stone,
                             shown_bin: bin,
                             shown_since_s: sim_time_s,
                             latest_bin: bin,
@@ -542,16 +555,16 @@ impl RunRecorder {
                 }
             };
             if write_tf {
-                self.write(Topic::Tf, t, &frame_transform(t, &stone_frame(*id), pose))?;
+                self.write(Topic::Tf, t, &frame_transform(t, &placement_frame(*id), pose))?;
             }
-            if recolour && let Some(entity) = self.settle_entity(t, *id, bin) {
+            if recolour && let Some(entity) = self.settle_entity(t, *id, *stone, bin) {
                 entities.push(entity);
             }
         }
         if !entities.is_empty() {
             self.write(Topic::Scene, t, &SceneUpdate { deletions: vec![], entities })?;
         }
-        let summary = metrics::SettleMetrics::new(sim_time_s, stones.iter().map(|s| s.2));
+        let summary = metrics::SettleMetrics::new(sim_time_s, stones.iter().map(|s| s.3));
         self.write_raw(Topic::Settle, t, &serde_json::to_vec(&summary)?)?;
         state.frames += 1;
         state.last = Some((sim_time_s, t));
@@ -565,39 +578,48 @@ impl RunRecorder {
         let Some(state) = self.settle.as_mut() else {
             return Ok(());
         };
-        let mut changed: Vec<(StoneId, u8)> = state
+        let mut changed: Vec<(PlacementId, StoneId, u8)> = state
             .stones
             .iter_mut()
             .filter(|(_, s)| s.latest_bin != s.shown_bin)
             .map(|(id, s)| {
                 s.shown_bin = s.latest_bin;
-                (*id, s.latest_bin)
+                (*id, s.stone, s.latest_bin)
             })
             .collect();
         changed.sort();
         let t = self.now_ns;
-        let entities: Vec<_> =
-            changed.into_iter().filter_map(|(id, bin)| self.settle_entity(t, id, bin)).collect();
+        let entities: Vec<_> = changed
+            .into_iter()
+            .filter_map(|(id, stone, bin)| self.settle_entity(t, id, stone, bin))
+            .collect();
         if !entities.is_empty() {
             self.write(Topic::Scene, t, &SceneUpdate { deletions: vec![], entities })?;
         }
         Ok(())
     }
 
-    /// The entity of a settling stone: its mesh in its own frame, following the frame, in the
-    /// colour of speed bin `bin`.
-    fn settle_entity(&self, t: u64, id: StoneId, bin: u8) -> Option<SceneEntity> {
-        let mesh = self.meshes.get(&id)?;
+    /// The entity of a settling placement: its stock stone's mesh in the placement's own frame,
+    /// following the frame, in the colour of speed bin `bin`.
+    fn settle_entity(
+        &self,
+        t: u64,
+        id: PlacementId,
+        stone: StoneId,
+        bin: u8,
+    ) -> Option<SceneEntity> {
+        let mesh = self.meshes.get(&stone)?;
         let colour = style::speed_colour(bin);
         let upper =
             style::SPEED_BIN_EDGES.get(usize::from(bin)).map_or("inf".into(), f64::to_string);
         Some(SceneEntity {
             timestamp: Some(timestamp(t)),
-            frame_id: stone_frame(id),
-            id: stone_frame(id),
+            frame_id: placement_frame(id),
+            id: placement_frame(id),
             frame_locked: true,
             metadata: vec![
-                kv("stone_id", &id.0.to_string()),
+                kv("stone_id", &stone.0.to_string()),
+                kv("order", &id.0.to_string()),
                 kv("name", &mesh.name),
                 kv("speed_bin", &bin.to_string()),
                 kv("speed_below_mps", &upper),
@@ -673,9 +695,9 @@ impl PlanObserver for RunRecorder {
     }
 }
 
-/// `stone_<id>`: the entity id and frame of a stone.
-fn stone_frame(id: StoneId) -> String {
-    format!("stone_{}", id.0)
+/// `placement_<n>`: the entity id and frame of a placed stone.
+fn placement_frame(id: PlacementId) -> String {
+    format!("placement_{}", id.0)
 }
 
 fn moved(a: &Isometry3<f64>, b: &Isometry3<f64>) -> bool {

@@ -65,6 +65,11 @@ pub struct PhysicsConfig {
     /// Local check: the new stone is stable only if its final orientation differs from its
     /// initial one by less than this angle, degrees (default 36).
     pub local_max_rotation_deg: f64,
+    /// Local check: the new stone is stable only if its centre of mass moved less than this,
+    /// metres, even when it came to rest: it slid or fell off its planned place (default 0.03).
+    /// This is cairn's addition to METHOD.md, which judges by speed and rotation only;
+    /// `f64::INFINITY` reproduces METHOD.md exactly.
+    pub local_max_displacement: f64,
     /// Global check: the structure stands only if every stone's final speed is below this, m/s
     /// (default 0.05).
     pub global_max_speed: f64,
@@ -104,6 +109,7 @@ impl Default for PhysicsConfig {
             friction_model: FrictionModel::Manifold,
             local_max_speed: 1.0,
             local_max_rotation_deg: 36.0,
+            local_max_displacement: 0.03,
             global_max_speed: 0.05,
             global_max_displacement: 0.02,
             solver_substeps: 8,
@@ -114,70 +120,179 @@ impl Default for PhysicsConfig {
     }
 }
 
+/// The most time steps one check may take (`duration / dt`): 10⁵ steps, e.g. 1000 s at the
+/// default 0.01 s. A local check runs once per drawn stone, so more would stall a plan for days.
+pub const MAX_STEPS: usize = 100_000;
+
+/// A field of [`PhysicsConfig`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum PhysicsField {
+    /// [`PhysicsConfig::gravity`].
+    Gravity,
+    /// [`PhysicsConfig::friction`].
+    Friction,
+    /// [`PhysicsConfig::restitution`].
+    Restitution,
+    /// [`PhysicsConfig::dt`].
+    Dt,
+    /// [`PhysicsConfig::duration`].
+    Duration,
+    /// [`PhysicsConfig::density`].
+    Density,
+    /// [`PhysicsConfig::local_max_speed`].
+    LocalMaxSpeed,
+    /// [`PhysicsConfig::local_max_rotation_deg`].
+    LocalMaxRotationDeg,
+    /// [`PhysicsConfig::local_max_displacement`].
+    LocalMaxDisplacement,
+    /// [`PhysicsConfig::global_max_speed`].
+    GlobalMaxSpeed,
+    /// [`PhysicsConfig::global_max_displacement`].
+    GlobalMaxDisplacement,
+    /// [`PhysicsConfig::solver_substeps`].
+    SolverSubsteps,
+    /// [`PhysicsConfig::pgs_iterations`].
+    PgsIterations,
+    /// [`PhysicsConfig::neighbourhood_margin`].
+    NeighbourhoodMargin,
+    /// [`PhysicsConfig::frame_rate_hz`].
+    FrameRateHz,
+}
+
+impl PhysicsField {
+    /// The field's Rust name.
+    pub fn rust_name(self) -> &'static str {
+        match self {
+            PhysicsField::Gravity => "gravity",
+            PhysicsField::Friction => "friction",
+            PhysicsField::Restitution => "restitution",
+            PhysicsField::Dt => "dt",
+            PhysicsField::Duration => "duration",
+            PhysicsField::Density => "density",
+            PhysicsField::LocalMaxSpeed => "local_max_speed",
+            PhysicsField::LocalMaxRotationDeg => "local_max_rotation_deg",
+            PhysicsField::LocalMaxDisplacement => "local_max_displacement",
+            PhysicsField::GlobalMaxSpeed => "global_max_speed",
+            PhysicsField::GlobalMaxDisplacement => "global_max_displacement",
+            PhysicsField::SolverSubsteps => "solver_substeps",
+            PhysicsField::PgsIterations => "pgs_iterations",
+            PhysicsField::NeighbourhoodMargin => "neighbourhood_margin",
+            PhysicsField::FrameRateHz => "frame_rate_hz",
+        }
+    }
+}
+
+impl std::fmt::Display for PhysicsField {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.rust_name())
+    }
+}
+
 /// A [`PhysicsConfig`] value that cannot drive a simulation.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum ConfigError {
     /// A field that must be a finite number greater than zero is not.
     #[error("physics config: `{field}` must be finite and positive, got {value}")]
     NotPositive {
-        /// The field's name.
-        field: &'static str,
+        /// The field.
+        field: PhysicsField,
         /// The offending value.
         value: f64,
     },
     /// A field that must be a finite number of at least zero is not.
     #[error("physics config: `{field}` must be finite and non-negative, got {value}")]
     Negative {
-        /// The field's name.
-        field: &'static str,
+        /// The field.
+        field: PhysicsField,
         /// The offending value.
         value: f64,
     },
     /// `solver_substeps` or `pgs_iterations` is zero.
     #[error("physics config: `{field}` must be at least 1")]
     ZeroIterations {
-        /// The field's name.
-        field: &'static str,
+        /// The field.
+        field: PhysicsField,
+    },
+    /// `dt` is longer than `duration`.
+    #[error("physics config: `dt` ({dt} s) is longer than `duration` ({duration} s)")]
+    StepLongerThanDuration {
+        /// The time step, seconds.
+        dt: f64,
+        /// The duration, seconds.
+        duration: f64,
+    },
+    /// `duration / dt` is more than [`MAX_STEPS`].
+    #[error("physics config: `duration / dt` is {steps:.0} steps, more than the {MAX_STEPS} allowed")]
+    TooManySteps {
+        /// `duration / dt`.
+        steps: f64,
     },
 }
 
+impl ConfigError {
+    /// The field to blame.
+    pub fn field(&self) -> PhysicsField {
+        match self {
+            ConfigError::NotPositive { field, .. }
+            | ConfigError::Negative { field, .. }
+            | ConfigError::ZeroIterations { field } => *field,
+            ConfigError::StepLongerThanDuration { .. } => PhysicsField::Dt,
+            ConfigError::TooManySteps { .. } => PhysicsField::Duration,
+        }
+    }
+}
+
 impl PhysicsConfig {
-    /// Checks that every field can drive a simulation.
+    /// Checks that every field can drive a simulation: every length, time, speed and limit
+    /// positive (`local_max_displacement` may be infinite), friction and restitution finite and
+    /// non-negative, at least one substep and iteration, `dt ≤ duration` and at most
+    /// [`MAX_STEPS`] steps.
     ///
     /// # Errors
     /// [`ConfigError`] naming the first offending field.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        use PhysicsField as F;
         let positive = [
-            ("dt", self.dt),
-            ("density", self.density),
-            ("local_max_speed", self.local_max_speed),
-            ("local_max_rotation_deg", self.local_max_rotation_deg),
-            ("global_max_speed", self.global_max_speed),
-            ("global_max_displacement", self.global_max_displacement),
-            ("neighbourhood_margin", self.neighbourhood_margin),
-            ("frame_rate_hz", self.frame_rate_hz),
+            (F::Gravity, self.gravity),
+            (F::Dt, self.dt),
+            (F::Duration, self.duration),
+            (F::Density, self.density),
+            (F::LocalMaxSpeed, self.local_max_speed),
+            (F::LocalMaxRotationDeg, self.local_max_rotation_deg),
+            (F::GlobalMaxSpeed, self.global_max_speed),
+            (F::GlobalMaxDisplacement, self.global_max_displacement),
+            (F::NeighbourhoodMargin, self.neighbourhood_margin),
+            (F::FrameRateHz, self.frame_rate_hz),
         ];
         for (field, value) in positive {
             if !(value.is_finite() && value > 0.0) {
                 return Err(ConfigError::NotPositive { field, value });
             }
         }
-        let non_negative = [
-            ("gravity", self.gravity),
-            ("friction", self.friction),
-            ("restitution", self.restitution),
-            ("duration", self.duration),
-        ];
-        for (field, value) in non_negative {
+        let displacement = self.local_max_displacement;
+        if displacement.is_nan() || displacement <= 0.0 {
+            return Err(ConfigError::NotPositive {
+                field: F::LocalMaxDisplacement,
+                value: displacement,
+            });
+        }
+        for (field, value) in [(F::Friction, self.friction), (F::Restitution, self.restitution)] {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(ConfigError::Negative { field, value });
             }
         }
         if self.solver_substeps == 0 {
-            return Err(ConfigError::ZeroIterations { field: "solver_substeps" });
+            return Err(ConfigError::ZeroIterations { field: F::SolverSubsteps });
         }
         if self.pgs_iterations == 0 {
-            return Err(ConfigError::ZeroIterations { field: "pgs_iterations" });
+            return Err(ConfigError::ZeroIterations { field: F::PgsIterations });
+        }
+        if self.dt > self.duration {
+            return Err(ConfigError::StepLongerThanDuration { dt: self.dt, duration: self.duration });
+        }
+        let steps = self.duration / self.dt;
+        if steps.round() > MAX_STEPS as f64 {
+            return Err(ConfigError::TooManySteps { steps });
         }
         Ok(())
     }
@@ -202,6 +317,25 @@ mod tests {
     #[test]
     fn rejects_zero_dt() {
         let config = PhysicsConfig { dt: 0.0, ..PhysicsConfig::default() };
-        assert_eq!(config.validate(), Err(ConfigError::NotPositive { field: "dt", value: 0.0 }));
+        assert_eq!(
+            config.validate(),
+            Err(ConfigError::NotPositive { field: PhysicsField::Dt, value: 0.0 })
+        );
+    }
+
+    #[test]
+    fn rejects_zero_gravity_and_duration_and_too_many_steps() {
+        let zero_g = PhysicsConfig { gravity: 0.0, ..PhysicsConfig::default() };
+        assert_eq!(zero_g.validate().map_err(|e| e.field()), Err(PhysicsField::Gravity));
+        let zero_t = PhysicsConfig { duration: 0.0, ..PhysicsConfig::default() };
+        assert_eq!(zero_t.validate().map_err(|e| e.field()), Err(PhysicsField::Duration));
+        // 5 s at 1e-9 s would be 5·10⁹ steps.
+        let tiny = PhysicsConfig { dt: 1e-9, ..PhysicsConfig::default() };
+        assert_eq!(tiny.validate().map_err(|e| e.field()), Err(PhysicsField::Duration));
+        // Exactly MAX_STEPS is allowed.
+        let most = PhysicsConfig { dt: 5.0 / MAX_STEPS as f64, ..PhysicsConfig::default() };
+        assert_eq!(most.validate(), Ok(()));
+        let off = PhysicsConfig { local_max_displacement: f64::INFINITY, ..PhysicsConfig::default() };
+        assert_eq!(off.validate(), Ok(()));
     }
 }

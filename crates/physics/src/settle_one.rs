@@ -25,8 +25,9 @@ const MAX_RESTARTS: usize = 4;
 /// the ground plane as a fixed half-space, the ground meshes as fixed triangle meshes, the fixed
 /// stones near the new stone as fixed convex colliders, and the new stone as a dynamic body with
 /// `density × MassProperties` of its closed mesh. It then simulates `duration` seconds at `dt`
-/// and judges the stone stable iff its final speed is below `local_max_speed` **and** the angle
-/// between its initial and final orientations is below `local_max_rotation_deg`.
+/// and judges the stone stable iff its final speed is below `local_max_speed`, the angle
+/// between its initial and final orientations is below `local_max_rotation_deg` **and** its centre
+/// of mass moved less than `local_max_displacement`.
 ///
 /// # Neighbourhood
 /// Only fixed stones whose bounding box comes within `neighbourhood_margin` of the new stone's
@@ -147,7 +148,8 @@ fn simulate(
     }
     Ok(Some(LocalVerdict {
         stable: final_speed < config.local_max_speed
-            && rotation_deg < config.local_max_rotation_deg,
+            && rotation_deg < config.local_max_rotation_deg
+            && displacement < config.local_max_displacement,
         settled_pose,
         final_speed,
         rotation_deg,

@@ -3,7 +3,7 @@
 use nalgebra::Isometry3;
 use rapier3d::dynamics::RigidBodyHandle;
 
-use cairn_planner::{Ground, PlacedStone, SettleError, StoneId};
+use cairn_planner::{Ground, PlacedStone, PlacementId, SettleError, StoneId};
 
 use crate::config::PhysicsConfig;
 use crate::convert::{pose_from_rapier, rotation_from_rapier, vector_from_rapier};
@@ -25,11 +25,12 @@ pub struct GlobalReport {
 /// How one stone of a structure ended the global check.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StoneSettlement {
-    /// The stone's identifier in its stock.
-    pub id: StoneId,
-    /// The stone's index in the `stones` slice given to [`settle_structure`] (a stock stone may
-    /// appear more than once, so the id alone is not unique).
-    pub index: usize,
+    /// The placement: the stone's index in the `stones` slice given to [`settle_structure`] (the
+    /// blueprint's order when the slice is a layout's placements).
+    pub placement: PlacementId,
+    /// The stone's identifier in its stock (a stock stone may be placed more than once, so it is
+    /// not unique).
+    pub stone: StoneId,
     /// Speed of the stone's centre of mass at the end, m/s.
     pub final_speed: f64,
     /// Distance its centre of mass moved from start to end, metres.
@@ -52,8 +53,10 @@ pub struct SettleFrame {
 /// One stone in a [`SettleFrame`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FrameStone {
+    /// The placement: the stone's index in the `stones` slice given to [`settle_structure`].
+    pub placement: PlacementId,
     /// The stone's identifier in its stock.
-    pub id: StoneId,
+    pub stone: StoneId,
     /// World from canonical frame at this instant, metres.
     pub pose: Isometry3<f64>,
     /// Speed of the stone's centre of mass at this instant, m/s.
@@ -104,10 +107,11 @@ pub fn settle_structure(
     let mut record = |scene: &Scene, time_s: f64| {
         frame.time_s = time_s;
         frame.stones.clear();
-        frame.stones.extend(stones.iter().zip(&bodies).map(|(placed, h)| {
+        frame.stones.extend(stones.iter().zip(&bodies).enumerate().map(|(index, (placed, h))| {
             let rb = &scene.world.bodies[*h];
             FrameStone {
-                id: placed.stone.id,
+                placement: PlacementId(index),
+                stone: placed.stone.id,
                 pose: pose_from_rapier(rb.position()),
                 speed: f64::from(rb.linvel().length()),
             }
@@ -139,8 +143,8 @@ pub fn settle_structure(
         .map(|(index, ((placed, h), (rotation0, com0)))| {
             let rb = &scene.world.bodies[*h];
             StoneSettlement {
-                id: placed.stone.id,
-                index,
+                placement: PlacementId(index),
+                stone: placed.stone.id,
                 final_speed: f64::from(rb.linvel().length()),
                 displacement: (vector_from_rapier(rb.center_of_mass()) - com0).norm(),
                 rotation_deg: rotation_angle_deg(rotation0, &rotation_from_rapier(rb.rotation())),

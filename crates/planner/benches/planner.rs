@@ -47,7 +47,6 @@ fn bench_placement(c: &mut Criterion) {
         max_consecutive_failures: 20,
         layer_patience: 6,
         max_stones: Some(40),
-        max_settle_displacement: f64::INFINITY,
     };
     let layout = plan(&structure, &stones, &config, None, &mut NoObserver).expect("plan");
     let mut space = structure.space.clone();

@@ -44,7 +44,6 @@ fn main() {
         max_consecutive_failures: 30,
         layer_patience: 8,
         max_stones: None,
-        max_settle_displacement: f64::INFINITY,
     };
     let threads = rayon::current_num_threads();
     let started = Instant::now();

@@ -1,19 +1,102 @@
 //! The planner's error type.
 
+use std::fmt;
+
 use cairn_voxel::VoxelError;
 
 use crate::settle::SettleError;
+
+/// A parameter of the planner's typed inputs, named after its Rust field. The CLI maps each to the
+/// config key it came from; the planner itself knows nothing of config files.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Parameter {
+    /// The voxel size τ given to a structure builder, or [`crate::DomeParams::voxel_size`]; also
+    /// blamed for a design grid too large for memory.
+    VoxelSize,
+    /// [`crate::WallParams::length`].
+    WallLength,
+    /// [`crate::WallParams::width`].
+    WallWidth,
+    /// [`crate::WallParams::height`].
+    WallHeight,
+    /// [`crate::WallParams::layer_height`] or [`crate::CustomParams::layer_height`].
+    LayerHeight,
+    /// [`crate::ArchParams::span`].
+    ArchSpan,
+    /// [`crate::ArchParams::base_thickness`].
+    ArchBaseThickness,
+    /// [`crate::ArchParams::crown_height`].
+    ArchCrownHeight,
+    /// [`crate::ArchParams::depth`].
+    ArchDepth,
+    /// The `base_angle_deg` of [`crate::ArchProfile::Triangle`].
+    ArchBaseAngle,
+    /// [`crate::CustomParams::region`].
+    CustomRegion,
+    /// [`crate::DomeParams::inner_radius`].
+    DomeInnerRadius,
+    /// [`crate::DomeParams::transition_elevation_deg`].
+    DomeTransitionElevation,
+    /// [`crate::DomeParams::thickness`].
+    DomeThickness,
+    /// [`crate::DomeParams::segment_width`].
+    DomeSegmentWidth,
+    /// [`crate::DomeParams::segment_height`].
+    DomeSegmentHeight,
+    /// [`crate::DomeParams::extension`].
+    DomeExtension,
+    /// [`crate::DomeParams::max_rings`].
+    DomeMaxRings,
+    /// [`crate::DomeParams::segment_patience`].
+    DomeSegmentPatience,
+    /// The `stones` slice given to a planning function.
+    Stones,
+}
+
+impl Parameter {
+    /// The Rust path of the parameter, e.g. `WallParams::length`.
+    pub fn rust_name(self) -> &'static str {
+        match self {
+            Parameter::VoxelSize => "voxel_size",
+            Parameter::WallLength => "WallParams::length",
+            Parameter::WallWidth => "WallParams::width",
+            Parameter::WallHeight => "WallParams::height",
+            Parameter::LayerHeight => "layer_height",
+            Parameter::ArchSpan => "ArchParams::span",
+            Parameter::ArchBaseThickness => "ArchParams::base_thickness",
+            Parameter::ArchCrownHeight => "ArchParams::crown_height",
+            Parameter::ArchDepth => "ArchParams::depth",
+            Parameter::ArchBaseAngle => "ArchProfile::Triangle::base_angle_deg",
+            Parameter::CustomRegion => "CustomParams::region",
+            Parameter::DomeInnerRadius => "DomeParams::inner_radius",
+            Parameter::DomeTransitionElevation => "DomeParams::transition_elevation_deg",
+            Parameter::DomeThickness => "DomeParams::thickness",
+            Parameter::DomeSegmentWidth => "DomeParams::segment_width",
+            Parameter::DomeSegmentHeight => "DomeParams::segment_height",
+            Parameter::DomeExtension => "DomeParams::extension",
+            Parameter::DomeMaxRings => "DomeParams::max_rings",
+            Parameter::DomeSegmentPatience => "DomeParams::segment_patience",
+            Parameter::Stones => "stones",
+        }
+    }
+}
+
+impl fmt::Display for Parameter {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.rust_name())
+    }
+}
 
 /// Everything that can stop a planning run.
 #[derive(Debug, thiserror::Error)]
 pub enum PlanError {
     /// A structure or planner parameter is impossible (negative size, voxel larger than the
-    /// structure, …). `name` is the parameter, `reason` says what is wrong with its value.
-    #[error("invalid parameter `{name}`: {reason}")]
+    /// structure, a grid too large for memory, …).
+    #[error("invalid parameter `{parameter}`: {reason}")]
     InvalidParameter {
-        /// The parameter's name, as in the config file.
-        name: &'static str,
-        /// What is wrong.
+        /// The parameter.
+        parameter: Parameter,
+        /// What is wrong with its value.
         reason: String,
     },
     /// The stock holds no stone.

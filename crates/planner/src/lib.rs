@@ -18,7 +18,7 @@ mod structure;
 mod testutil;
 
 pub use design_space::DesignSpace;
-pub use error::PlanError;
+pub use error::{Parameter, PlanError};
 pub use mass::MassProperties;
 pub use mesh::{Aabb, MeshError};
 pub use mesh::{ClosedMesh, TriMesh};
@@ -27,7 +27,7 @@ pub use placement::{
     Placement, PlacementParams, PlacementSearch, find_placement, kernel_world_pose,
 };
 pub use plan::{
-    DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, StopReason, energy_per_cubic_metre,
+    DrawMode, Layout, PlacedRecord, PlacementId, PlanConfig, PlanSummary, StopReason, energy_per_cubic_metre,
     plan, plan_among,
 };
 pub use pose::pose_rotations;
@@ -41,7 +41,8 @@ pub use stock::{
 pub use stone::StoneError;
 pub use stone::{Stone, StoneId};
 pub use structure::{
-    ArchParams, ArchProfile, Completion, CustomParams, DomeLayout, DomeParams, MAX_DESIGN_VOXELS,
+    ArchParams, ArchProfile, Completion, CustomParams, DEFAULT_VOXEL_SIZE, DomeLayout, DomeParams,
+    MAX_DESIGN_VOXELS,
     MirrorPlane, MirroredStone, SegmentReport, Structure, WallParams, arch, custom, mirror_stone,
     plan_dome, wall,
 };

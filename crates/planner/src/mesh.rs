@@ -31,6 +31,16 @@ impl TriMesh {
         }))
     }
 
+    /// The mesh with every vertex multiplied by `factor` (about the origin), e.g. file units to
+    /// metres. The triangles are unchanged, so a negative factor turns the mesh inside out.
+    #[must_use]
+    pub fn scaled(mut self, factor: f64) -> TriMesh {
+        for p in &mut self.vertices {
+            *p *= factor;
+        }
+        self
+    }
+
     /// A hexahedron (a box, a wedge, a voussoir) from its eight corners, corner `n` standing for
     /// parameters (n & 1, (n >> 1) & 1, n >> 2) of a right-handed parametrisation; 12 triangles,
     /// counter-clockwise seen from outside when the corners are not inverted.
@@ -291,10 +301,7 @@ impl ClosedMesh {
     /// [`MeshError::NonPositiveVolume`] or [`MeshError::NonFiniteVertex`] when `factor` is not a
     /// positive finite number (or scaling overflows).
     pub fn scaled(&self, factor: f64) -> Result<ClosedMesh, MeshError> {
-        ClosedMesh::new(TriMesh {
-            vertices: self.mesh.vertices.iter().map(|p| p * factor).collect(),
-            triangles: self.mesh.triangles.clone(),
-        })
+        ClosedMesh::new(self.mesh.clone().scaled(factor))
     }
 
     /// The axis-aligned bounding box of the vertices.

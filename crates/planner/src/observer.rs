@@ -6,6 +6,7 @@
 
 use nalgebra::Isometry3;
 
+use crate::plan::PlacementId;
 use crate::stone::StoneId;
 
 /// How serious a log message is.
@@ -82,6 +83,17 @@ pub struct StepEvent {
     pub n_placed: usize,
     /// Time per phase.
     pub times: PhaseTimes,
+}
+
+impl StepEvent {
+    /// The placement this step made, `None` for a rejected stone: the placed stone is the
+    /// `n_placed`-th, so its id is `n_placed − 1`.
+    pub fn placement(&self) -> Option<PlacementId> {
+        match (self.rejected, self.n_placed) {
+            (None, n) if n > 0 => Some(PlacementId(n - 1)),
+            _ => None,
+        }
+    }
 }
 
 /// Receives the planner's progress. All methods default to doing nothing.

@@ -21,6 +21,18 @@ pub struct PlacementParams {
     pub rotations: Vec<UnitQuaternion<f64>>,
 }
 
+impl Default for PlacementParams {
+    /// METHOD.md's constants: w = (1, 1, 0.5), the default [`StabilityParams`] and the 24 poses of
+    /// [`crate::DEFAULT_YAW_STEPS`].
+    fn default() -> Self {
+        PlacementParams {
+            weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
+            stability: StabilityParams::default(),
+            rotations: crate::pose::pose_rotations(crate::pose::DEFAULT_YAW_STEPS),
+        }
+    }
+}
+
 /// The winning placement of a stone.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Placement {

@@ -40,11 +40,29 @@ pub struct PlanConfig {
     pub layer_patience: usize,
     /// Stop after placing this many stones.
     pub max_stones: Option<usize>,
-    /// Reject a stone whose local physical check moved its centre of mass farther than this,
-    /// metres, even when it came to rest (it slid or fell off its planned place). METHOD.md judges
-    /// by speed and rotation only; `f64::INFINITY` reproduces that exactly.
-    pub max_settle_displacement: f64,
 }
+
+impl Default for PlanConfig {
+    /// The default [`PlacementParams`], seed 1, without replacement, 30 consecutive failures,
+    /// a layer patience of 8 and no stone budget.
+    fn default() -> Self {
+        PlanConfig {
+            placement: PlacementParams::default(),
+            seed: 1,
+            draw: DrawMode::WithoutReplacement,
+            max_consecutive_failures: 30,
+            layer_patience: 8,
+            max_stones: None,
+        }
+    }
+}
+
+/// The identity of one placement: its index in [`Layout::placed`], the blueprint's order.
+///
+/// With [`DrawMode::WithReplacement`] one stock stone ([`StoneId`]) is placed many times; each of
+/// its placements has its own `PlacementId`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct PlacementId(pub usize);
 
 /// Why the design loop stopped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -123,10 +141,17 @@ pub struct PlanSummary {
 /// The result of planning: placed stones in order and the summary.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Layout {
-    /// Placed stones in placement order.
+    /// Placed stones in placement order: entry `n` is placement [`PlacementId`]`(n)`.
     pub placed: Vec<PlacedRecord>,
     /// Counts and figures.
     pub summary: PlanSummary,
+}
+
+impl Layout {
+    /// Every placement with its id, in placement order.
+    pub fn placements(&self) -> impl Iterator<Item = (PlacementId, &PlacedRecord)> {
+        self.placed.iter().enumerate().map(|(n, record)| (PlacementId(n), record))
+    }
 }
 
 /// Energy per cubic metre of structure for a packing density (METHOD.md "Energy"), GJ/m³:
@@ -447,7 +472,7 @@ impl Ctx<'_> {
                 PlacedStone { stone, pose: placement.pose },
             )?;
             times.physics_s = started.elapsed().as_secs_f64();
-            if !verdict.stable || verdict.displacement > self.config.max_settle_displacement {
+            if !verdict.stable {
                 return Ok(Outcome {
                     result: Err((RejectReason::Physics, Some(placement))),
                     n_feasible,
@@ -524,7 +549,6 @@ mod tests {
             max_consecutive_failures: 5,
             layer_patience: 3,
             max_stones: None,
-            max_settle_displacement: f64::INFINITY,
         }
     }
 

@@ -29,7 +29,8 @@ pub struct Ground {
 /// The outcome of the local physical check of one new stone (METHOD.md, design loop step 3).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LocalVerdict {
-    /// True iff the final speed and the rotation both stay under the configured limits.
+    /// True iff the final speed, the rotation and (where the engine limits it) the displacement
+    /// all stay under the configured limits.
     pub stable: bool,
     /// The stone's pose at the end of the simulation (world from canonical frame).
     pub settled_pose: Isometry3<f64>,

@@ -18,6 +18,13 @@ pub struct StabilityParams {
     pub alpha: f64,
 }
 
+impl Default for StabilityParams {
+    /// METHOD.md's δ = 0.01 m and α = 0.005 m.
+    fn default() -> Self {
+        StabilityParams { delta: 0.01, alpha: 0.005 }
+    }
+}
+
 /// The outcome of ST at one placement.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Stability {

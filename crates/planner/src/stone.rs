@@ -86,11 +86,7 @@ impl Stone {
         if !(scale.is_finite() && scale > 0.0) {
             return Err(StoneError::InvalidScale { scale });
         }
-        let mut mesh = mesh_in_file_units;
-        for p in &mut mesh.vertices {
-            *p *= scale;
-        }
-        let closed = ClosedMesh::new(mesh)?;
+        let closed = ClosedMesh::new(mesh_in_file_units.scaled(scale))?;
         let mass = MassProperties::of(&closed);
         let rotation = principal_rotation(&closed, &mass)?;
         let canonical_from_file = Isometry3::from_parts(
@@ -100,6 +96,21 @@ impl Stone {
         let mesh = closed.transformed(&canonical_from_file);
         let mass = MassProperties::of(&mesh);
         Ok(Stone { id, name, source, scale, mesh, mass, canonical_from_file })
+    }
+
+    /// The pose of the mesh *file* for a pose of the stone: `world_from_canonical` maps canonical
+    /// points to the world, the result maps scaled file points `scale·p` to the same world points
+    /// (`world_from_canonical · canonical_from_file`). layout.json stores these poses.
+    #[must_use]
+    pub fn file_pose(&self, world_from_canonical: &Isometry3<f64>) -> Isometry3<f64> {
+        world_from_canonical * self.canonical_from_file
+    }
+
+    /// The inverse of [`Stone::file_pose`]: the stone's pose (world from canonical) for a pose of
+    /// its mesh file (world from scaled file points).
+    #[must_use]
+    pub fn canonical_pose(&self, world_from_file: &Isometry3<f64>) -> Isometry3<f64> {
+        world_from_file * self.canonical_from_file.inverse()
     }
 
     /// Edge lengths of the axis-aligned bounding box in the canonical frame, metres:

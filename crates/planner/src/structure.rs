@@ -8,7 +8,7 @@ use cairn_voxel::{BitGrid, GridSpec};
 use nalgebra::Point3;
 
 use crate::design_space::DesignSpace;
-use crate::error::PlanError;
+use crate::error::{Parameter, PlanError};
 use crate::settle::Ground;
 
 pub use arch::{ArchParams, ArchProfile, arch};
@@ -54,17 +54,28 @@ pub struct Structure {
     pub completion: Completion,
 }
 
-/// The paper's wall: a box-shaped stacking region on a ground plane at z = 0.
+/// METHOD.md's voxel size τ, metres.
+pub const DEFAULT_VOXEL_SIZE: f64 = 0.01;
+
+/// The paper's wall: a box-shaped stacking region on a ground plane at z = 0 (METHOD.md defaults
+/// in brackets, [`Default`] gives them).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WallParams {
-    /// Length along x, metres.
+    /// Length along x, metres [0.7].
     pub length: f64,
-    /// Width along y, metres.
+    /// Width along y, metres [0.4].
     pub width: f64,
-    /// Height, metres.
+    /// Height, metres [0.7].
     pub height: f64,
-    /// Height of each layer's top boundary step, metres; `None` plans the whole height at once.
+    /// Height of each layer's top boundary step, metres; `None` plans the whole height at once
+    /// [0.12].
     pub layer_height: Option<f64>,
+}
+
+impl Default for WallParams {
+    fn default() -> Self {
+        WallParams { length: 0.7, width: 0.4, height: 0.7, layer_height: Some(0.12) }
+    }
 }
 
 impl Structure {
@@ -110,24 +121,23 @@ impl Structure {
 /// [`PlanError::InvalidParameter`] for non-positive or non-finite sizes, a voxel larger than the
 /// wall, or a layer height that is not positive; [`PlanError::Voxel`] for a grid too large.
 pub fn wall(params: &WallParams, voxel_size: f64) -> Result<Structure, PlanError> {
-    positive("voxel_size", voxel_size)?;
-    positive("structure.length", params.length)?;
-    positive("structure.width", params.width)?;
-    positive("structure.height", params.height)?;
+    positive(Parameter::VoxelSize, voxel_size)?;
+    positive(Parameter::WallLength, params.length)?;
+    positive(Parameter::WallWidth, params.width)?;
+    positive(Parameter::WallHeight, params.height)?;
     if let Some(layer) = params.layer_height {
-        positive("structure.layer_height", layer)?;
+        layer_step(layer, voxel_size)?;
     }
     let min_side = params.length.min(params.width).min(params.height);
     if voxel_size * 2.0 > min_side {
         return Err(PlanError::InvalidParameter {
-            name: "voxel_size",
+            parameter: Parameter::VoxelSize,
             reason: format!(
                 "{voxel_size} m is more than half the wall's smallest side ({min_side} m)"
             ),
         });
     }
-    let cells = |extent: f64| (extent / voxel_size - 1e-9).ceil() as usize + 2;
-    let dims = [cells(params.length), cells(params.width), cells(params.height)];
+    let dims = padded_dims([params.length, params.width, params.height], voxel_size)?;
     let origin = Point3::new(-voxel_size, -voxel_size, -voxel_size);
     let spec = design_grid(origin, voxel_size, dims)?;
     let mut ground = BitGrid::new(spec);
@@ -171,6 +181,34 @@ pub fn wall(params: &WallParams, voxel_size: f64) -> Result<Structure, PlanError
 /// owners of the contact graph), so 2²⁸ voxels take about 10 GiB.
 pub const MAX_DESIGN_VOXELS: usize = 1 << 28;
 
+/// The grid dimensions of a design space covering `extents` (metres) with one voxel of margin on
+/// every side, refused when the product exceeds [`MAX_DESIGN_VOXELS`] (before any cast can
+/// overflow or anything is allocated).
+pub(crate) fn padded_dims(extents: [f64; 3], voxel_size: f64) -> Result<[usize; 3], PlanError> {
+    let cells = extents.map(|extent| (extent / voxel_size - 1e-9).ceil().max(0.0) + 2.0);
+    let voxels: f64 = cells.iter().product();
+    if !(voxels.is_finite() && voxels <= MAX_DESIGN_VOXELS as f64) {
+        return Err(grid_too_large(cells));
+    }
+    Ok(cells.map(|c| c as usize))
+}
+
+fn grid_too_large(cells: [f64; 3]) -> PlanError {
+    let voxels: f64 = cells.iter().product();
+    PlanError::InvalidParameter {
+        parameter: Parameter::VoxelSize,
+        reason: format!(
+            "a grid of {:.0} × {:.0} × {:.0} voxels needs about {:.0} GiB, more than the limit of \
+             {} voxels; use a larger voxel or a smaller structure",
+            cells[0],
+            cells[1],
+            cells[2],
+            voxels * 40.0 / (1u64 << 30) as f64,
+            MAX_DESIGN_VOXELS
+        ),
+    }
+}
+
 /// A design-space grid, refused before anything is allocated when it would not fit in memory.
 pub(crate) fn design_grid(
     origin: Point3<f64>,
@@ -180,26 +218,33 @@ pub(crate) fn design_grid(
     let n = dims.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d));
     match n {
         Some(n) if n <= MAX_DESIGN_VOXELS => Ok(GridSpec::new(origin, voxel_size, dims)?),
-        _ => Err(PlanError::InvalidParameter {
-            name: "planner.voxel_size",
-            reason: format!(
-                "a grid of {} × {} × {} voxels needs about {:.0} GiB, more than the limit of {} voxels; use a larger voxel",
-                dims[0],
-                dims[1],
-                dims[2],
-                dims.iter().map(|&d| d as f64).product::<f64>() * 40.0 / (1u64 << 30) as f64,
-                MAX_DESIGN_VOXELS
-            ),
-        }),
+        _ => Err(grid_too_large(dims.map(|d| d as f64))),
     }
 }
 
-pub(crate) fn positive(name: &'static str, value: f64) -> Result<(), PlanError> {
+/// Refuses a value that is not a finite positive number.
+pub(crate) fn positive(parameter: Parameter, value: f64) -> Result<(), PlanError> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(PlanError::InvalidParameter { name, reason: format!("must be positive, got {value}") })
+        Err(PlanError::InvalidParameter {
+            parameter,
+            reason: format!("must be positive, got {value}"),
+        })
     }
+}
+
+/// Refuses a layer height that is not positive or is below one voxel (each layer would then be
+/// an empty slice and a wall would have thousands of them).
+pub(crate) fn layer_step(layer_height: f64, voxel_size: f64) -> Result<(), PlanError> {
+    positive(Parameter::LayerHeight, layer_height)?;
+    if layer_height < voxel_size {
+        return Err(PlanError::InvalidParameter {
+            parameter: Parameter::LayerHeight,
+            reason: format!("{layer_height} m is less than one voxel ({voxel_size} m)"),
+        });
+    }
+    Ok(())
 }
 
 /// Top-boundary heights of layers of `step` from `base` up to `top` (the last one is `top`).

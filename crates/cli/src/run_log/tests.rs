@@ -320,12 +320,13 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
     let stones: Vec<_> = updates
         .iter()
         .flat_map(|(t, u)| u.entities.iter().map(move |e| (*t, e)))
-        .filter(|(_, e)| e.id.starts_with("stone_"))
+        .filter(|(_, e)| e.id.starts_with("placement_"))
         .collect();
     let placed: Vec<_> = steps.iter().filter(|e| e.rejected.is_none()).collect();
     assert_eq!(stones.len(), placed.len());
     for ((t, entity), event) in stones.iter().zip(&placed) {
-        assert_eq!(entity.id, format!("stone_{}", event.stone.0));
+        assert_eq!(entity.id, format!("placement_{}", event.n_placed - 1));
+        assert_eq!(meta_value(entity, "stone_id"), Some(event.stone.0.to_string().as_str()));
         assert_eq!(entity.frame_id, "world");
         assert_eq!(*t, secs_to_ns((event.step + 1) as f64 * STEP_PERIOD_S));
         let tri = &entity.triangles[0];
@@ -352,13 +353,13 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
     assert_eq!(rejected[0].triangles[0].color, Some(style::REJECTED));
     assert_pose_eq(rejected[0].triangles[0].pose.as_ref().unwrap(), &steps[1].pose.unwrap());
 
-    // /tf: the root frame, then world → stone_<id> at each placement.
+    // /tf: the root frame, then world → placement_<n> at each placement.
     let tfs: Vec<_> = on(&msgs, "/tf")
         .into_iter()
         .map(|m| FrameTransform::decode(&m.data[..]).unwrap())
         .collect();
     let children: Vec<_> = tfs.iter().map(|t| t.child_frame_id.as_str()).collect();
-    assert_eq!(children, ["scene", "stone_0", "stone_2", "stone_4"]);
+    assert_eq!(children, ["scene", "placement_0", "placement_1", "placement_2"]);
     assert!(tfs.iter().all(|t| t.parent_frame_id == "world"));
 
     // /metrics: one message per step, valid against its schema.
@@ -396,6 +397,46 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
 }
 
 #[test]
+fn a_stock_stone_placed_twice_is_two_entities_and_two_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    let mut rec = recorder(&path, 3, 2);
+    // Stock stone 1 placed, rejected once, placed again; then stone 0.
+    rec.on_step(&step(0, 1, Some(pose_of(0.0, 0.0, 0.05, 0.0)), None, 1));
+    rec.on_step(&step(1, 1, Some(pose_of(0.1, 0.0, 0.05, 0.0)), Some(RejectReason::Physics), 1));
+    rec.on_step(&step(2, 1, Some(pose_of(0.2, 0.0, 0.05, 0.0)), None, 2));
+    rec.on_step(&step(3, 0, Some(pose_of(0.4, 0.0, 0.05, 0.0)), None, 3));
+    let frame: Vec<_> = [(0, 1), (1, 1), (2, 0)]
+        .into_iter()
+        .map(|(n, id)| (PlacementId(n), StoneId(id), pose_of(0.2 * n as f64, 0.0, 0.0, 0.0), 0.0))
+        .collect();
+    rec.settle_frame(0.0, &frame);
+    let mut moved = frame.clone();
+    moved.iter_mut().for_each(|s| s.2 = pose_of(0.2 * s.0.0 as f64, 0.0, -0.1, 0.0));
+    rec.settle_frame(0.5, &moved);
+    rec.finish().unwrap();
+    let msgs = stream(&std::fs::read(&path).unwrap());
+    let placed: std::collections::BTreeSet<String> = scene_updates(&msgs)
+        .into_iter()
+        .flat_map(|(_, u)| u.entities)
+        .filter(|e| e.id.starts_with("placement_"))
+        .map(|e| {
+            let stock = meta_value(&e, "stone_id").unwrap().to_string();
+            format!("{}:{stock}", e.id)
+        })
+        .collect();
+    let want: std::collections::BTreeSet<String> =
+        ["placement_0:1", "placement_1:1", "placement_2:0"].map(String::from).into();
+    assert_eq!(placed, want);
+    let frames: std::collections::BTreeSet<String> = on(&msgs, "/tf")
+        .into_iter()
+        .map(|m| FrameTransform::decode(&m.data[..]).unwrap().child_frame_id)
+        .filter(|c| c != "scene")
+        .collect();
+    assert_eq!(frames, ["placement_0", "placement_1", "placement_2"].map(String::from).into());
+}
+
+#[test]
 fn a_settle_is_thinned_to_30_hz_and_animates_the_moving_stones() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
@@ -407,13 +448,15 @@ fn a_settle_is_thinned_to_30_hz_and_animates_the_moving_stones() {
     for i in 0..=1000 {
         let t = i as f64 / 1000.0;
         let falling = pose_of(0.0, 0.5 * t * t, 0.05, 2.0 * t);
-        last =
-            vec![(StoneId(0), falling, 1.0 * t), (StoneId(1), pose_of(0.3, 0.0, 0.05, 0.0), 0.0)];
+        last = vec![
+            (PlacementId(0), StoneId(0), falling, 1.0 * t),
+            (PlacementId(1), StoneId(1), pose_of(0.3, 0.0, 0.05, 0.0), 0.0),
+        ];
         rec.settle_frame(t, &last);
     }
     // The last frame comes 0.5 ms after the one before: thinned, then recorded by finish.
-    last[0].1 = pose_of(0.0, 0.6, 0.0, 3.0);
-    last[0].2 = 1.5;
+    last[0].2 = pose_of(0.0, 0.6, 0.0, 3.0);
+    last[0].3 = 1.5;
     rec.settle_frame(1.0005, &last);
     rec.finish().unwrap();
 
@@ -438,11 +481,11 @@ fn a_settle_is_thinned_to_30_hz_and_animates_the_moving_stones() {
         .collect();
     let of =
         |child: &str| tfs.iter().filter(|(_, t)| t.child_frame_id == child).collect::<Vec<_>>();
-    assert_eq!(of("stone_1").len(), 1, "a still stone gets one transform");
-    let falling = of("stone_0");
+    assert_eq!(of("placement_1").len(), 1, "a still stone gets one transform");
+    let falling = of("placement_0");
     assert_eq!(falling.len(), 32);
     let (_, final_tf) = falling.last().unwrap();
-    let want = pose(&last[0].1);
+    let want = pose(&last[0].2);
     assert_eq!(final_tf.translation, want.position);
     assert_eq!(final_tf.rotation, want.orientation);
 
@@ -453,10 +496,12 @@ fn a_settle_is_thinned_to_30_hz_and_animates_the_moving_stones() {
         .filter(|(t, _)| *t >= start)
         .flat_map(|(t, u)| u.entities.into_iter().map(move |e| (t, e)))
         .collect();
-    let stone0: Vec<_> = settle_entities.iter().filter(|(_, e)| e.id == "stone_0").collect();
-    let stone1: Vec<_> = settle_entities.iter().filter(|(_, e)| e.id == "stone_1").collect();
+    let stone0: Vec<_> =
+        settle_entities.iter().filter(|(_, e)| e.id == "placement_0").collect();
+    let stone1: Vec<_> =
+        settle_entities.iter().filter(|(_, e)| e.id == "placement_1").collect();
     assert_eq!(stone1.len(), 1);
-    assert!(stone1[0].1.frame_locked && stone1[0].1.frame_id == "stone_1");
+    assert!(stone1[0].1.frame_locked && stone1[0].1.frame_id == "placement_1");
     assert_eq!(stone1[0].1.triangles[0].color, Some(style::speed_colour(0)));
     assert!(stone0.len() > 2 && stone0.len() <= 7, "{} recolours", stone0.len());
     for w in stone0.windows(2) {
@@ -555,7 +600,7 @@ fn a_150_stone_run_with_a_collapse_stays_a_few_megabytes() {
                     Translation3::new(0.5 * k * t * t, 0.0, -0.2 * k * t * t),
                     UnitQuaternion::from_euler_angles(k * t, 0.0, 0.0),
                 );
-                (StoneId(i as u32), shift * p, k * t * 1.1)
+                (PlacementId(i), StoneId(i as u32), shift * p, k * t * 1.1)
             })
             .collect();
         rec.settle_frame(t, &frame);

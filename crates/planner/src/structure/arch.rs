@@ -6,9 +6,9 @@ use cairn_voxel::{BitGrid, ExtrudedProfile, rasterize_solid, rasterize_surface};
 use nalgebra::{Point2, Point3};
 
 use crate::design_space::DesignSpace;
-use crate::error::PlanError;
+use crate::error::{Parameter, PlanError};
 use crate::settle::Ground;
-use crate::structure::{Completion, Structure, design_grid, positive};
+use crate::structure::{Completion, Structure, design_grid, padded_dims, positive};
 
 /// The inner profile of an arch.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -35,8 +35,27 @@ pub struct ArchParams {
     pub crown_height: f64,
     /// Depth along y, metres [0.2].
     pub depth: f64,
-    /// Number of line segments of a round profile (more is smoother).
+    /// Number of line segments of a round profile (more is smoother) [96].
     pub arc_segments: usize,
+}
+
+impl ArchProfile {
+    /// The base angle of METHOD.md's default triangular arch (ArchTri60), degrees.
+    pub const DEFAULT_BASE_ANGLE_DEG: f64 = 60.0;
+}
+
+impl Default for ArchParams {
+    /// The paper's round arch (ArchRound).
+    fn default() -> Self {
+        ArchParams {
+            profile: ArchProfile::Round,
+            span: 0.8,
+            base_thickness: 0.2,
+            crown_height: 0.2,
+            depth: 0.2,
+            arc_segments: 96,
+        }
+    }
 }
 
 impl ArchParams {
@@ -83,23 +102,23 @@ impl ArchParams {
 /// [`PlanError::InvalidParameter`] for impossible sizes or angles, [`PlanError::Voxel`] for a grid
 /// too large.
 pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError> {
-    positive("planner.voxel_size", voxel_size)?;
-    positive("structure.span", params.span)?;
-    positive("structure.base_thickness", params.base_thickness)?;
-    positive("structure.crown_height", params.crown_height)?;
-    positive("structure.depth", params.depth)?;
+    positive(Parameter::VoxelSize, voxel_size)?;
+    positive(Parameter::ArchSpan, params.span)?;
+    positive(Parameter::ArchBaseThickness, params.base_thickness)?;
+    positive(Parameter::ArchCrownHeight, params.crown_height)?;
+    positive(Parameter::ArchDepth, params.depth)?;
     if let ArchProfile::Triangle { base_angle_deg } = params.profile
         && !(base_angle_deg > 0.0 && base_angle_deg < 90.0)
     {
         return Err(PlanError::InvalidParameter {
-            name: "structure.base_angle_deg",
+            parameter: Parameter::ArchBaseAngle,
             reason: format!("must lie strictly between 0 and 90 degrees, got {base_angle_deg}"),
         });
     }
     let min_side = params.base_thickness.min(params.depth).min(params.crown_height);
     if voxel_size * 2.0 > min_side {
         return Err(PlanError::InvalidParameter {
-            name: "planner.voxel_size",
+            parameter: Parameter::VoxelSize,
             reason: format!(
                 "{voxel_size} m is more than half the arch's thinnest part ({min_side} m)"
             ),
@@ -108,8 +127,7 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
     let half_outer = params.span / 2.0 + params.base_thickness;
     let top = params.apex_height() + params.crown_height;
     let tau = voxel_size;
-    let cells = |extent: f64| (extent / tau - 1e-9).ceil() as usize + 2;
-    let dims = [cells(2.0 * half_outer), cells(params.depth), cells(top)];
+    let dims = padded_dims([2.0 * half_outer, params.depth, top], tau)?;
     let spec = design_grid(Point3::new(-half_outer - tau, -tau, -tau), tau, dims)?;
 
     let mut ground = BitGrid::new(spec);

@@ -4,10 +4,10 @@ use cairn_voxel::{BitGrid, rasterize_trimesh};
 use nalgebra::{Isometry3, Point3};
 
 use crate::design_space::DesignSpace;
-use crate::error::PlanError;
+use crate::error::{Parameter, PlanError};
 use crate::mesh::ClosedMesh;
 use crate::settle::Ground;
-use crate::structure::{Completion, Structure, design_grid, layer_heights, positive};
+use crate::structure::{Completion, Structure, design_grid, layer_heights, layer_step, padded_dims, positive};
 
 /// The user's geometry, in world coordinates (metres, z up).
 #[derive(Clone, Debug)]
@@ -30,22 +30,24 @@ pub struct CustomParams {
 /// [`PlanError::InvalidParameter`] for a voxel too large for the region,
 /// [`PlanError::Voxel`] for a grid too large for memory.
 pub fn custom(params: &CustomParams, voxel_size: f64) -> Result<Structure, PlanError> {
-    positive("planner.voxel_size", voxel_size)?;
+    positive(Parameter::VoxelSize, voxel_size)?;
+    if let Some(step) = params.layer_height {
+        layer_step(step, voxel_size)?;
+    }
     let bounds = params.region.aabb();
     let (lo, hi) = (bounds.min, bounds.max);
     let extent = hi - lo;
     let min_side = extent.x.min(extent.y).min(extent.z);
     if voxel_size * 2.0 > min_side {
         return Err(PlanError::InvalidParameter {
-            name: "planner.voxel_size",
+            parameter: Parameter::VoxelSize,
             reason: format!(
                 "{voxel_size} m is more than half the region's smallest side ({min_side} m)"
             ),
         });
     }
     let tau = voxel_size;
-    let cells = |e: f64| (e / tau - 1e-9).ceil() as usize + 2;
-    let dims = [cells(extent.x), cells(extent.y), cells(extent.z)];
+    let dims = padded_dims([extent.x, extent.y, extent.z], tau)?;
     let spec = design_grid(Point3::new(lo.x - tau, lo.y - tau, lo.z - tau), tau, dims)?;
     let identity = Isometry3::identity();
     let rasterize = |mesh: &ClosedMesh| -> Result<BitGrid, PlanError> {
@@ -107,10 +109,7 @@ pub fn custom(params: &CustomParams, voxel_size: f64) -> Result<Structure, PlanE
         None => Ground { plane_z: Some(lo.z), meshes: Vec::new() },
     };
     let layers = match params.layer_height {
-        Some(step) => {
-            positive("structure.layer_height", step)?;
-            layer_heights(lo.z, hi.z, step)
-        }
+        Some(step) => layer_heights(lo.z, hi.z, step),
         None => Vec::new(),
     };
     Ok(Structure {

@@ -65,7 +65,7 @@ use cairn_voxel::{BitGrid, GridSpec, Shape, rasterize_surface, rasterize_trimesh
 use nalgebra::{Isometry3, Point3};
 
 use crate::design_space::DesignSpace;
-use crate::error::PlanError;
+use crate::error::{Parameter, PlanError};
 use crate::mesh::{Aabb, TriMesh};
 use crate::observer::{LogLevel, PlanObserver, StepEvent};
 use crate::plan::{
@@ -144,34 +144,44 @@ impl DomeParams {
         Geometry::new(self).envelope(s_top)
     }
 
-    fn validate(&self) -> Result<(), PlanError> {
-        positive("structure.inner_radius", self.inner_radius)?;
-        positive("structure.thickness", self.thickness)?;
-        positive("structure.segment_width", self.segment_width)?;
-        positive("structure.segment_height", self.segment_height)?;
-        positive("planner.voxel_size", self.voxel_size)?;
+    /// The dome's fixed ground for the physics checks: the ground plane z = 0 its sphere is
+    /// centred on.
+    pub fn ground(&self) -> Ground {
+        Ground { plane_z: Some(0.0), meshes: Vec::new() }
+    }
+
+    /// Checks every parameter (what [`plan_dome`] checks first).
+    ///
+    /// # Errors
+    /// [`PlanError::InvalidParameter`] naming the first impossible one.
+    pub fn validate(&self) -> Result<(), PlanError> {
+        positive(Parameter::DomeInnerRadius, self.inner_radius)?;
+        positive(Parameter::DomeThickness, self.thickness)?;
+        positive(Parameter::DomeSegmentWidth, self.segment_width)?;
+        positive(Parameter::DomeSegmentHeight, self.segment_height)?;
+        positive(Parameter::VoxelSize, self.voxel_size)?;
         let e = self.transition_elevation_deg;
         if !(e.is_finite() && e > 0.0 && e <= 90.0) {
             return Err(PlanError::InvalidParameter {
-                name: "structure.transition_elevation_deg",
+                parameter: Parameter::DomeTransitionElevation,
                 reason: format!("must lie in (0, 90] degrees, got {e}"),
             });
         }
         if !(self.extension.is_finite() && self.extension >= 0.0) {
             return Err(PlanError::InvalidParameter {
-                name: "structure.extension",
+                parameter: Parameter::DomeExtension,
                 reason: format!("must be zero or positive, got {}", self.extension),
             });
         }
         if self.segment_patience == 0 {
             return Err(PlanError::InvalidParameter {
-                name: "structure.segment_patience",
+                parameter: Parameter::DomeSegmentPatience,
                 reason: "must be at least 1".into(),
             });
         }
         if self.voxel_size * 2.0 > self.thickness {
             return Err(PlanError::InvalidParameter {
-                name: "planner.voxel_size",
+                parameter: Parameter::VoxelSize,
                 reason: format!(
                     "{} m is more than half the dome's thickness ({} m)",
                     self.voxel_size, self.thickness
@@ -180,7 +190,7 @@ impl DomeParams {
         }
         if self.max_rings == Some(0) {
             return Err(PlanError::InvalidParameter {
-                name: "structure.max_rings",
+                parameter: Parameter::DomeMaxRings,
                 reason: "must be at least 1".into(),
             });
         }
@@ -316,7 +326,7 @@ pub fn plan_dome(
     }
     if let Some((i, s)) = stones.iter().enumerate().find(|(i, s)| s.id != StoneId(*i as u32)) {
         return Err(PlanError::InvalidParameter {
-            name: "stones",
+            parameter: Parameter::Stones,
             reason: format!("stone {i} has id {}; ids must equal the stock order", s.id.0),
         });
     }
@@ -489,7 +499,7 @@ pub fn mirror_stone(
     let source: PathBuf = stone.source.clone();
     let mirrored = Stone::from_mesh(id, name, source, 1.0, TriMesh { vertices, triangles })
         .map_err(|err| PlanError::InvalidParameter {
-            name: "stones",
+            parameter: Parameter::Stones,
             reason: format!("cannot mirror stone {}: {err}", stone.id.0),
         })?;
     let pose = mirrored.canonical_from_file.inverse();

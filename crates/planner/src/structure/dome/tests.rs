@@ -47,7 +47,6 @@ fn config(seed: u64) -> PlanConfig {
         max_consecutive_failures: 3,
         layer_patience: 3,
         max_stones: None,
-        max_settle_displacement: f64::INFINITY,
     }
 }
 
