@@ -33,7 +33,7 @@ fn negative_size_names_key_and_line() {
     let dir = TestDir::new();
     dir.write("w.toml", "[structure]\nkind = \"wall\"\nlength = -0.7\n");
     let out = dir.cairn(&["plan", "w.toml"]);
-    assert_clean_error(&out, &["w.toml:3", "structure.length", "positive"]);
+    assert_clean_error(&out, &["w.toml:3", "`structure.length`", "must be between 0.01 and 100 m"]);
 }
 
 #[test]
@@ -52,11 +52,11 @@ fn grid_too_large_for_memory_is_refused() {
     let dir = TestDir::new();
     dir.write(
         "w.toml",
-        "[structure]\nkind = \"wall\"\nlength = 1000.0\nwidth = 1000.0\nheight = 100.0\n\
+        "[structure]\nkind = \"wall\"\nlength = 100.0\nwidth = 100.0\nheight = 50.0\n\
          [planner]\nvoxel_size = 0.001\n",
     );
     let out = dir.cairn(&["plan", "w.toml"]);
-    assert_clean_error(&out, &["w.toml", "voxel"]);
+    assert_clean_error(&out, &["w.toml:7", "`planner.voxel_size`", "GiB"]);
 }
 
 #[test]
@@ -118,7 +118,7 @@ fn a_layer_far_below_the_voxel_is_refused() {
     refused_quickly(
         "[structure]\nkind = \"wall\"\nlayer_height = 1e-6\n",
         &[],
-        &["w.toml:3", "`structure.layer_height`", "one voxel (0.01 m)", "0.000001"],
+        &["w.toml:3", "`structure.layer_height`", "one voxel (0.01 m)", "got 1e-6"],
     );
 }
 
@@ -142,7 +142,7 @@ fn a_width_of_1e308_is_refused() {
     refused_quickly(
         "[structure]\nkind = \"wall\"\nwidth = 1e308\n",
         &[],
-        &["w.toml:3", "`structure.width`", "between 0.01 and 100 m", "1e308"],
+        &["w.toml:3", "`structure.width`", "between 0.01 and 100 m", "got 1e308"],
     );
 }
 
@@ -176,15 +176,6 @@ fn a_key_of_another_structure_kind_is_refused_by_its_line() {
 
 #[test]
 fn bad_flags_are_blamed_on_the_flag() {
-    refused_quickly("", &["--stones", "s", "--scale", "-1"], &["--scale: must be between"]);
+    refused_quickly("", &["--stones", "s", "--scale=-1"], &["--scale: must be between", "got -1"]);
     refused_quickly("", &["--threads", "0"], &["--threads: must be between 1 and 1024, got 0"]);
-}
-
-#[test]
-fn a_grid_over_the_memory_cap_names_the_voxel_size() {
-    refused_quickly(
-        "[structure]\nkind = \"wall\"\nlength = 100\nwidth = 100\nheight = 50\n",
-        &[],
-        &["w.toml", "`planner.voxel_size`", "GiB"],
-    );
 }

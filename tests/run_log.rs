@@ -138,7 +138,10 @@ fn with_replacement_every_placement_has_its_own_entity_frame_and_stock_id() {
     dir.write(
         "wall.toml",
         WALL.replace("path = \"stones\"", "path = \"stones\"\ndraw = \"with_replacement\"")
-            .replace("local_check = false", "local_check = false\nduration = 0.5\nglobal_check = true"),
+            .replace(
+                "local_check = false",
+                "local_check = false\nduration = 0.5\nglobal_check = true",
+            ),
     );
     assert_success(&dir.cairn(&["plan", "wall.toml", "--quiet"]));
     let layout: Value = serde_json::from_slice(
@@ -149,7 +152,11 @@ fn with_replacement_every_placement_has_its_own_entity_frame_and_stock_id() {
     let n = entries.len();
     let stock_ids: std::collections::BTreeSet<u64> =
         entries.iter().map(|e| e["stone_id"].as_u64().expect("id")).collect();
-    assert!(n > stock_ids.len(), "{n} placements of {} stock stones: no stone placed twice", stock_ids.len());
+    assert!(
+        n > stock_ids.len(),
+        "{n} placements of {} stock stones: no stone placed twice",
+        stock_ids.len()
+    );
     for (k, e) in entries.iter().enumerate() {
         assert_eq!(e["order"].as_u64(), Some(k as u64));
     }
@@ -162,11 +169,16 @@ fn with_replacement_every_placement_has_its_own_entity_frame_and_stock_id() {
                 "/scene" => {
                     let update = SceneUpdate::decode(&message.data[..]).expect("SceneUpdate");
                     entities.extend(
-                        update.entities.into_iter().map(|e| e.id).filter(|id| id.starts_with("placement_")),
+                        update
+                            .entities
+                            .into_iter()
+                            .map(|e| e.id)
+                            .filter(|id| id.starts_with("placement_")),
                     );
                 }
                 "/tf" => {
-                    let tf = foxglove::messages::FrameTransform::decode(&message.data[..]).expect("tf");
+                    let tf =
+                        foxglove::messages::FrameTransform::decode(&message.data[..]).expect("tf");
                     if tf.child_frame_id.starts_with("placement_") {
                         frames.insert(tf.child_frame_id);
                     }
@@ -176,7 +188,8 @@ fn with_replacement_every_placement_has_its_own_entity_frame_and_stock_id() {
         }
         (entities, frames)
     };
-    let want: std::collections::BTreeSet<String> = (0..n).map(|k| format!("placement_{k}")).collect();
+    let want: std::collections::BTreeSet<String> =
+        (0..n).map(|k| format!("placement_{k}")).collect();
     let plan_mcap = std::fs::read(dir.path().join("wall/run.mcap")).expect("run.mcap");
     let (entities, frames) = placement_names(&plan_mcap);
     assert_eq!((&entities, &frames), (&want, &want), "the plan's recording");

@@ -4,7 +4,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use cairn_planner::{DrawMode, Layout, LogLevel, PlanObserver, Stone, energy_per_cubic_metre, plan, plan_dome};
+use cairn_planner::{
+    DrawMode, Layout, LogLevel, PlanObserver, Stone, energy_per_cubic_metre, plan, plan_dome,
+};
 
 use crate::config::LoadedConfig;
 use crate::config::validate::{Flags, Settings, Target, validate};
@@ -74,8 +76,9 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     } else {
         None
     };
-    let settler =
-        settings.local_physics().map(|physics| cairn_physics::RapierSettler { config: physics.clone() });
+    let settler = settings
+        .local_physics()
+        .map(|physics| cairn_physics::RapierSettler { config: physics.clone() });
     let expected = match (settings.plan.max_stones, settings.plan.draw, &settings.target) {
         (Some(max), _, _) => Some(max as u64),
         (None, DrawMode::WithoutReplacement, Target::Structure(_)) => Some(stones.len() as u64),
@@ -221,8 +224,7 @@ fn layout_file(
         .collect();
     let s = &layout.summary;
     let (dry, mortar) = energy_per_cubic_metre(s.density);
-    let config_json =
-        serde_json::to_value(&settings.effective).context("encoding the config")?;
+    let config_json = serde_json::to_value(&settings.effective).context("encoding the config")?;
     Ok(LayoutFile {
         schema: LAYOUT_SCHEMA.into(),
         version: LAYOUT_VERSION,

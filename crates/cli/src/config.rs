@@ -483,7 +483,10 @@ mod tests {
         let text = "[planner]\nvoxel_size = \"big\"\n";
         let err = ConfigFile::from_toml(text).expect_err("string for float");
         assert!(err.message().contains("invalid type"), "{}", err.message());
-        assert_eq!(key_at(text, err.span().expect("span").start).as_deref(), Some("planner.voxel_size"));
+        assert_eq!(
+            key_at(text, err.span().expect("span").start).as_deref(),
+            Some("planner.voxel_size")
+        );
         let text = "[structure]\nkind = \"pyramid\"\n";
         let err = ConfigFile::from_toml(text).expect_err("no pyramids");
         assert_eq!(line_of(text, err.span().expect("span").start), 2);

@@ -356,11 +356,7 @@ impl RunRecorder {
         }
     }
 
-    fn try_settle_frame(
-        &mut self,
-        sim_time_s: f64,
-        stones: &[SettlePose],
-    ) -> anyhow::Result<()> {
+    fn try_settle_frame(&mut self, sim_time_s: f64, stones: &[SettlePose]) -> anyhow::Result<()> {
         let now = self.now_ns;
         let state = self.settle.get_or_insert_with(|| SettleState {
             start_ns: now + secs_to_ns(SETTLE_PAUSE_S),
@@ -488,11 +484,7 @@ impl RunRecorder {
         self.flush()
     }
 
-    fn write_settle_frame(
-        &mut self,
-        sim_time_s: f64,
-        stones: &[SettlePose],
-    ) -> anyhow::Result<()> {
+    fn write_settle_frame(&mut self, sim_time_s: f64, stones: &[SettlePose]) -> anyhow::Result<()> {
         let mut state = self.settle.take().expect("settle state is set before a frame");
         let result = self.write_settle_frame_with(&mut state, sim_time_s, stones);
         self.settle = Some(state);

@@ -222,7 +222,9 @@ pub enum ConfigError {
         duration: f64,
     },
     /// `duration / dt` is more than [`MAX_STEPS`].
-    #[error("physics config: `duration / dt` is {steps:.0} steps, more than the {MAX_STEPS} allowed")]
+    #[error(
+        "physics config: `duration / dt` is {steps:.0} steps, more than the {MAX_STEPS} allowed"
+    )]
     TooManySteps {
         /// `duration / dt`.
         steps: f64,
@@ -288,7 +290,10 @@ impl PhysicsConfig {
             return Err(ConfigError::ZeroIterations { field: F::PgsIterations });
         }
         if self.dt > self.duration {
-            return Err(ConfigError::StepLongerThanDuration { dt: self.dt, duration: self.duration });
+            return Err(ConfigError::StepLongerThanDuration {
+                dt: self.dt,
+                duration: self.duration,
+            });
         }
         let steps = self.duration / self.dt;
         if steps.round() > MAX_STEPS as f64 {
@@ -335,7 +340,8 @@ mod tests {
         // Exactly MAX_STEPS is allowed.
         let most = PhysicsConfig { dt: 5.0 / MAX_STEPS as f64, ..PhysicsConfig::default() };
         assert_eq!(most.validate(), Ok(()));
-        let off = PhysicsConfig { local_max_displacement: f64::INFINITY, ..PhysicsConfig::default() };
+        let off =
+            PhysicsConfig { local_max_displacement: f64::INFINITY, ..PhysicsConfig::default() };
         assert_eq!(off.validate(), Ok(()));
     }
 }

@@ -46,7 +46,9 @@ mod scene;
 mod settle_one;
 mod settle_structure;
 
-pub use config::{ColliderMode, ConfigError, FrictionModel, MAX_STEPS, PhysicsConfig, PhysicsField};
+pub use config::{
+    ColliderMode, ConfigError, FrictionModel, MAX_STEPS, PhysicsConfig, PhysicsField,
+};
 pub use settle_one::RapierSettler;
 pub use settle_structure::{
     FrameStone, GlobalReport, SettleFrame, StoneSettlement, settle_structure,

@@ -27,8 +27,8 @@ pub use placement::{
     Placement, PlacementParams, PlacementSearch, find_placement, kernel_world_pose,
 };
 pub use plan::{
-    DrawMode, Layout, PlacedRecord, PlacementId, PlanConfig, PlanSummary, StopReason, energy_per_cubic_metre,
-    plan, plan_among,
+    DrawMode, Layout, PlacedRecord, PlacementId, PlanConfig, PlanSummary, StopReason,
+    energy_per_cubic_metre, plan, plan_among,
 };
 pub use pose::pose_rotations;
 pub use pose::{DEFAULT_YAW_STEPS, pose_rotation};
@@ -42,7 +42,6 @@ pub use stone::StoneError;
 pub use stone::{Stone, StoneId};
 pub use structure::{
     ArchParams, ArchProfile, Completion, CustomParams, DEFAULT_VOXEL_SIZE, DomeLayout, DomeParams,
-    MAX_DESIGN_VOXELS,
-    MirrorPlane, MirroredStone, SegmentReport, Structure, WallParams, arch, custom, mirror_stone,
-    plan_dome, wall,
+    MAX_DESIGN_VOXELS, MirrorPlane, MirroredStone, SegmentReport, Structure, WallParams, arch,
+    custom, mirror_stone, plan_dome, wall,
 };

@@ -155,8 +155,18 @@ impl Bounds {
         value >= self.min && value <= self.max
     }
 
-    fn message(&self, value: impl std::fmt::Display) -> String {
-        format!("must be between {} and {}{}, got {value}", self.min, self.max, self.unit)
+    fn message(&self, value: f64) -> String {
+        format!("must be between {} and {}{}, got {}", self.min, self.max, self.unit, show(value))
+    }
+}
+
+/// A value as a user would write it: `1e308` and `1e-9` rather than hundreds of digits.
+fn show(value: f64) -> String {
+    let magnitude = value.abs();
+    if value.is_finite() && magnitude != 0.0 && !(1e-4..1e6).contains(&magnitude) {
+        format!("{value:e}")
+    } else {
+        value.to_string()
     }
 }
 
@@ -290,8 +300,10 @@ impl Checker<'_> {
             return Err(self.fail(
                 from,
                 &format!(
-                    "must be 0 (no layers) or between one voxel ({} m) and {} m, got {value}",
-                    range.min, range.max
+                    "must be 0 (no layers) or between one voxel ({} m) and {} m, got {}",
+                    range.min,
+                    range.max,
+                    show(value)
                 ),
             ));
         }
@@ -371,8 +383,10 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
     // [planner]
     let p = &mut file.planner;
     let key = |k| Source::Key("planner", k);
-    let voxel_size = check.real(key("voxel_size"), &mut p.voxel_size, DEFAULT_VOXEL_SIZE, VOXEL_SIZE)?;
-    let yaw_steps = check.count(key("yaw_steps"), &mut p.yaw_steps, DEFAULT_YAW_STEPS, YAW_STEPS)?;
+    let voxel_size =
+        check.real(key("voxel_size"), &mut p.voxel_size, DEFAULT_VOXEL_SIZE, VOXEL_SIZE)?;
+    let yaw_steps =
+        check.count(key("yaw_steps"), &mut p.yaw_steps, DEFAULT_YAW_STEPS, YAW_STEPS)?;
     let placement_defaults = PlacementParams::default();
     let (w, s) = (placement_defaults.weights, placement_defaults.stability);
     let weights = Weights {
@@ -694,8 +708,8 @@ fn dome_target(
     // Every segment grid covers an extended segment: a patch of the shell at most
     // `segment_width + 2·extension` wide and `segment_height + 2·extension` high along the
     // mid-surface and `thickness` across, so its bounding box has no side longer than the sum.
-    let side = params.segment_width + params.segment_height + 4.0 * params.extension
-        + params.thickness;
+    let side =
+        params.segment_width + params.segment_height + 4.0 * params.extension + params.thickness;
     let cells = side / voxel_size + 2.0;
     if cells.powi(3) > MAX_DESIGN_VOXELS as f64 {
         return Err(check.fail(
@@ -704,7 +718,10 @@ fn dome_target(
                 "a segment grid could reach {cells:.0}³ voxels (segment {} m × {} m, extension {} \
                  m, thickness {} m at a voxel of {voxel_size} m), more than the limit of {}; use \
                  smaller segments or a larger voxel",
-                params.segment_width, params.segment_height, params.extension, params.thickness,
+                params.segment_width,
+                params.segment_height,
+                params.extension,
+                params.thickness,
                 MAX_DESIGN_VOXELS
             ),
         ));

@@ -496,10 +496,8 @@ fn a_settle_is_thinned_to_30_hz_and_animates_the_moving_stones() {
         .filter(|(t, _)| *t >= start)
         .flat_map(|(t, u)| u.entities.into_iter().map(move |e| (t, e)))
         .collect();
-    let stone0: Vec<_> =
-        settle_entities.iter().filter(|(_, e)| e.id == "placement_0").collect();
-    let stone1: Vec<_> =
-        settle_entities.iter().filter(|(_, e)| e.id == "placement_1").collect();
+    let stone0: Vec<_> = settle_entities.iter().filter(|(_, e)| e.id == "placement_0").collect();
+    let stone1: Vec<_> = settle_entities.iter().filter(|(_, e)| e.id == "placement_1").collect();
     assert_eq!(stone1.len(), 1);
     assert!(stone1[0].1.frame_locked && stone1[0].1.frame_id == "placement_1");
     assert_eq!(stone1[0].1.triangles[0].color, Some(style::speed_colour(0)));

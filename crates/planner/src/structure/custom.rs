@@ -7,7 +7,9 @@ use crate::design_space::DesignSpace;
 use crate::error::{Parameter, PlanError};
 use crate::mesh::ClosedMesh;
 use crate::settle::Ground;
-use crate::structure::{Completion, Structure, design_grid, layer_heights, layer_step, padded_dims, positive};
+use crate::structure::{
+    Completion, Structure, design_grid, layer_heights, layer_step, padded_dims, positive,
+};
 
 /// The user's geometry, in world coordinates (metres, z up).
 #[derive(Clone, Debug)]

@@ -161,7 +161,9 @@ fn relational_checks_name_the_key_and_line() {
     assert!(m.starts_with("t.toml:4: `planner.voxel_size`:"), "{m}");
     assert!(m.contains("half the wall's smallest side"), "{m}");
     // A grid over the planner's memory cap, refused before it is allocated.
-    let m = error("[structure]\nlength = 100\nwidth = 100\nheight = 100\n[planner]\nvoxel_size = 0.01\n");
+    let m = error(
+        "[structure]\nlength = 100\nwidth = 100\nheight = 100\n[planner]\nvoxel_size = 0.01\n",
+    );
     assert!(m.starts_with("t.toml:6: `planner.voxel_size`:") && m.contains("GiB"), "{m}");
     // 10^9 physics steps.
     let m = error("[physics]\ntime_step = 0.00001\nduration = 5000\n");
@@ -169,7 +171,8 @@ fn relational_checks_name_the_key_and_line() {
     let m = error("[physics]\ntime_step = 0.5\nduration = 0.1\n");
     assert!(m.starts_with("t.toml:2: `physics.time_step`:"), "{m}");
     // Dome segment grids over the cap.
-    let m = error("[structure]\nkind = \"dome\"\nsegment_width = 5\n[planner]\nvoxel_size = 0.002\n");
+    let m =
+        error("[structure]\nkind = \"dome\"\nsegment_width = 5\n[planner]\nvoxel_size = 0.002\n");
     assert!(m.starts_with("t.toml:3: `structure.segment_width`:"), "{m}");
     // A dome thinner than two voxels: the planner's own check, mapped to the voxel size.
     let m = error("[structure]\nkind = \"dome\"\nthickness = 0.03\n[planner]\nvoxel_size = 0.02\n");
@@ -178,7 +181,10 @@ fn relational_checks_name_the_key_and_line() {
     let m = error("[structure]\nkind = \"arch\"\nbase_angle_deg = 50\n");
     assert!(m.starts_with("t.toml:3: `structure.base_angle_deg`:"), "{m}");
     let m = error("[structure]\nkind = \"arch\"\nprofile = \"triangle\"\nbase_angle_deg = 90\n");
-    assert!(m.starts_with("t.toml:4: `structure.base_angle_deg`: must be between 1 and 89 degrees"), "{m}");
+    assert!(
+        m.starts_with("t.toml:4: `structure.base_angle_deg`: must be between 1 and 89 degrees"),
+        "{m}"
+    );
     // A custom structure without its region.
     let m = error("[structure]\nkind = \"custom\"\n");
     assert!(m.contains("`structure.region`"), "{m}");
@@ -197,7 +203,9 @@ fn flag_values_are_blamed_on_the_flag() {
     let s = validate(&config, &flags).expect("valid");
     assert_eq!((s.seed, s.stock.scale, s.effective.seed), (99, 1.0, Some(99)));
     assert_eq!(s.stock.pattern, PathBuf::from("s"));
-    assert!(threads(0).unwrap_err().to_string().starts_with("--threads: must be between 1 and 1024"));
+    assert!(
+        threads(0).unwrap_err().to_string().starts_with("--threads: must be between 1 and 1024")
+    );
     assert!(threads(100_000).is_err());
     assert_eq!(threads(4).expect("4 threads"), 4);
 }
@@ -208,7 +216,10 @@ fn an_embedded_config_without_text_names_the_layout() {
     config.path = PathBuf::from("out/layout.json");
     config.text.clear();
     let Err(err) = validate(&config, &Flags::default()) else { panic!("gravity 0 accepted") };
-    assert!(format!("{err:#}").starts_with("out/layout.json: `physics.gravity`: must be"), "{err:#}");
+    assert!(
+        format!("{err:#}").starts_with("out/layout.json: `physics.gravity`: must be"),
+        "{err:#}"
+    );
 }
 
 #[test]
