@@ -55,12 +55,8 @@ fn pose_of(entry: &Value) -> Isometry3<f64> {
 /// The stone's mesh in metres, in its file's frame.
 fn file_mesh(layout: &Value, entry: &Value) -> TriMesh {
     let root = Path::new(layout["mesh_root"].as_str().expect("mesh_root"));
-    let mut mesh = read_mesh(&root.join(entry["mesh"].as_str().expect("mesh"))).expect("mesh file");
-    let scale = entry["scale"].as_f64().expect("scale");
-    for v in &mut mesh.vertices {
-        *v = Point3::from(v.coords * scale);
-    }
-    mesh
+    let mesh = read_mesh(&root.join(entry["mesh"].as_str().expect("mesh"))).expect("mesh file");
+    mesh.scaled(entry["scale"].as_f64().expect("scale"))
 }
 
 #[test]

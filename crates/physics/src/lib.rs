@@ -29,8 +29,8 @@
 //!     [2, 6, 3], [3, 6, 7], [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5],
 //! ];
 //! let stone = Stone::from_mesh(StoneId(0), "box".into(), "box".into(), 1.0, TriMesh { vertices, triangles })?;
-//! // Put the box's file frame on the ground: pose = world_from_file · canonical_from_file⁻¹.
-//! let pose = Isometry3::translation(0.0, 0.0, 0.0) * stone.canonical_from_file.inverse();
+//! // Put the box's file frame on the ground: the stone's pose for that file pose.
+//! let pose = stone.canonical_pose(&Isometry3::translation(0.0, 0.0, 0.0));
 //! let ground = Ground { plane_z: Some(0.0), meshes: Vec::new() };
 //! let settler = RapierSettler { config: PhysicsConfig::default() };
 //! let verdict = settler.settle_one(&ground, &[], PlacedStone { stone: &stone, pose })?;

@@ -22,7 +22,7 @@ pub fn box_stone(id: u32, size: Vector3<f64>) -> Stone {
 
 /// World from canonical frame of a stone whose file frame sits at `world_from_file`.
 pub fn pose(stone: &Stone, world_from_file: Isometry3<f64>) -> Isometry3<f64> {
-    world_from_file * stone.canonical_from_file.inverse()
+    stone.canonical_pose(&world_from_file)
 }
 
 /// A box stone of size `size` placed axis-aligned with its minimum corner at `min_corner`.

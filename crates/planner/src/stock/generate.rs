@@ -220,11 +220,7 @@ fn generate_one(
     let stone = Stone::from_mesh(StoneId(0), String::new(), Default::default(), 1.0, unit)
         .map_err(|e| invalid(e.to_string()))?;
     let factor = largest / stone.dimensions().x;
-    let mut mesh = stone.mesh.into_mesh();
-    for p in &mut mesh.vertices {
-        *p *= factor;
-    }
-    Ok(mesh)
+    Ok(stone.mesh.into_mesh().scaled(factor))
 }
 
 /// A standard normal sample (Box–Muller).
