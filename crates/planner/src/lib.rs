@@ -18,7 +18,7 @@ mod structure;
 mod testutil;
 
 pub use design_space::DesignSpace;
-pub use error::PlanError;
+pub use error::{Parameter, PlanError};
 pub use mass::MassProperties;
 pub use mesh::{Aabb, MeshError};
 pub use mesh::{ClosedMesh, TriMesh};
@@ -27,8 +27,8 @@ pub use placement::{
     Placement, PlacementParams, PlacementSearch, find_placement, kernel_world_pose,
 };
 pub use plan::{
-    DomeLayout, DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, SegmentReport, StopReason,
-    energy_per_cubic_metre, plan, plan_among, plan_dome,
+    DomeLayout, DrawMode, Layout, PlacedRecord, PlacementId, PlanConfig, PlanSummary,
+    SegmentReport, StopReason, energy_per_cubic_metre, plan, plan_among, plan_dome,
 };
 pub use pose::pose_rotations;
 pub use pose::{DEFAULT_YAW_STEPS, pose_rotation};
@@ -42,6 +42,7 @@ pub use stock::{
 pub use stone::StoneError;
 pub use stone::{Stone, StoneId};
 pub use structure::{
-    ArchParams, ArchProfile, Completion, CustomParams, DomeParams, MAX_DESIGN_VOXELS, MirrorPlane,
-    MirroredStone, Structure, WallParams, arch, custom, mirror_stone, wall,
+    ArchParams, ArchProfile, Completion, CustomParams, DEFAULT_VOXEL_SIZE, DomeParams,
+    MAX_DESIGN_VOXELS, MirrorPlane, MirroredStone, Structure, WallParams, arch, custom,
+    mirror_stone, wall,
 };

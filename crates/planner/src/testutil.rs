@@ -100,6 +100,5 @@ pub(crate) fn plan_config(
         max_consecutive_failures,
         layer_patience: 3,
         max_stones: None,
-        max_settle_displacement: f64::INFINITY,
     }
 }

@@ -44,10 +44,10 @@ use nalgebra::Point3;
 
 use super::{DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, StopReason, plan_among};
 use crate::design_space::DesignSpace;
-use crate::error::PlanError;
+use crate::error::{Parameter, PlanError};
 use crate::mesh::Aabb;
 use crate::observer::{LogLevel, PlanObserver, StepEvent};
-use crate::settle::{Ground, PlacedStone, Settler};
+use crate::settle::{PlacedStone, Settler};
 use crate::stone::{Stone, StoneId};
 use crate::structure::dome::{
     DomeParams, Geometry, MirrorPlane, MirroredStone, SphereCone, mirror_stone,
@@ -139,7 +139,7 @@ pub fn plan_dome(
     }
     if let Some((i, s)) = stones.iter().enumerate().find(|(i, s)| s.id != StoneId(*i as u32)) {
         return Err(PlanError::InvalidParameter {
-            name: "stones",
+            parameter: Parameter::Stones,
             reason: format!("stone {i} has id {}; ids must equal the stock order", s.id.0),
         });
     }
@@ -527,7 +527,7 @@ impl Run<'_> {
         let structure = Structure {
             kind: "dome",
             space: DesignSpace::new(ground, boundary, guide),
-            ground: Ground { plane_z: Some(0.0), meshes: Vec::new() },
+            ground: self.params.ground(),
             layers: Vec::new(),
             slice_area: region_count.iter().map(|&n| n as f64 * tau * tau).collect(),
             base_z,

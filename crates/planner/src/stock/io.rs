@@ -280,7 +280,9 @@ pub fn encode_ply_binary(
                     PlyCoordinates::F32 => {
                         let f = c as f32;
                         if !f.is_finite() {
-                            return Err(invalid(format!("coordinate {c} is not a finite PLY float")));
+                            return Err(invalid(format!(
+                                "coordinate {c} is not a finite PLY float"
+                            )));
                         }
                         bytes.extend_from_slice(&f.to_le_bytes());
                     }

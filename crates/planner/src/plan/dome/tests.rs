@@ -6,6 +6,7 @@ use nalgebra::{Isometry3, Point3};
 use super::*;
 use crate::observer::NoObserver;
 use crate::pose::pose_rotations;
+use crate::settle::Ground;
 use crate::testutil::{dome_shell_grid, lumpy_stone, plan_config, small_dome_params};
 
 fn small_stones() -> Vec<Stone> {
