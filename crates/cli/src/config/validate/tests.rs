@@ -47,8 +47,13 @@ fn defaults_are_the_libraries_defaults() {
 fn assets_wall_toml_lists_every_key_with_its_default() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/wall.toml");
     let file = LoadedConfig::read(std::path::Path::new(path)).expect("assets/wall.toml parses");
-    // Every key is set in the file, and set to the value an empty file gets.
-    let defaults = settings("").expect("valid").effective;
+    // Every key is set in the file, and set to the value an empty file gets, except the stock:
+    // the bundled limestone scans, in centimetres.
+    let mut defaults = settings("").expect("valid").effective;
+    assert_eq!(file.file.stock.path.as_deref(), Some("stones/limestone-132"));
+    assert_eq!(file.file.stock.scale, Some(0.01));
+    defaults.stock.path = file.file.stock.path.clone();
+    defaults.stock.scale = file.file.stock.scale;
     assert_eq!(file.file, defaults, "assets/wall.toml differs from the defaults");
 }
 
