@@ -29,7 +29,7 @@ pub struct ConfigImage<S> {
     /// `[structure]`: what is built.
     #[serde(default)]
     pub structure: S,
-    /// `[planner]`: the placement constants of METHOD.md.
+    /// `[planner]`: the placement constants of docs/method.md.
     #[serde(default)]
     pub planner: PlannerFile,
     /// `[physics]`: the physical checks.

@@ -67,8 +67,8 @@ pub struct PhysicsConfig {
     pub local_max_rotation_deg: f64,
     /// Local check: the new stone is stable only if its centre of mass moved less than this,
     /// metres, even when it came to rest: it slid or fell off its planned place (default 0.03).
-    /// This is cairn's addition to METHOD.md, which judges by speed and rotation only;
-    /// `f64::INFINITY` reproduces METHOD.md exactly.
+    /// This is cairn's addition to docs/method.md, which judges by speed and rotation only;
+    /// `f64::INFINITY` reproduces docs/method.md exactly.
     pub local_max_displacement: f64,
     /// Global check: the structure stands only if every stone's final speed is below this, m/s
     /// (default 0.05).

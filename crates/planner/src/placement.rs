@@ -22,7 +22,7 @@ pub struct PlacementParams {
 }
 
 impl Default for PlacementParams {
-    /// METHOD.md's constants: w = (1, 1, 0.5), the default [`StabilityParams`] and the 24 poses of
+    /// docs/method.md's constants: w = (1, 1, 0.5), the default [`StabilityParams`] and the 24 poses of
     /// [`crate::DEFAULT_YAW_STEPS`].
     fn default() -> Self {
         PlacementParams {

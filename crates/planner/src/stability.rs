@@ -19,7 +19,7 @@ pub struct StabilityParams {
 }
 
 impl Default for StabilityParams {
-    /// METHOD.md's δ = 0.01 m and α = 0.005 m.
+    /// docs/method.md's δ = 0.01 m and α = 0.005 m.
     fn default() -> Self {
         StabilityParams { delta: 0.01, alpha: 0.005 }
     }

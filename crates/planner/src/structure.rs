@@ -52,10 +52,10 @@ pub struct Structure {
     pub completion: Completion,
 }
 
-/// METHOD.md's voxel size τ, metres.
+/// docs/method.md's voxel size τ, metres.
 pub const DEFAULT_VOXEL_SIZE: f64 = 0.01;
 
-/// The paper's wall: a box-shaped stacking region on a ground plane at z = 0 (METHOD.md defaults
+/// The paper's wall: a box-shaped stacking region on a ground plane at z = 0 (docs/method.md defaults
 /// in brackets, [`Default`] gives them).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WallParams {

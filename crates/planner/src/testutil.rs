@@ -82,7 +82,7 @@ pub(crate) fn dome_shell_grid(params: &DomeParams) -> GridSpec {
     GridSpec::new(origin, tau, [n, n, n_z.min(4 * n_lo as usize)]).unwrap()
 }
 
-/// The design loop's settings of the unit tests: METHOD.md's weights, δ and α, four yaw steps
+/// The design loop's settings of the unit tests: docs/method.md's weights, δ and α, four yaw steps
 /// (eight poses), a layer patience of 3, no stone budget and no displacement limit.
 pub(crate) fn plan_config(
     seed: u64,

@@ -1,4 +1,4 @@
-//! The paper's dome, planned segment by segment (METHOD.md, "The structures of the paper" → Dome):
+//! The paper's dome, planned segment by segment (docs/method.md, "The structures of the paper" → Dome):
 //! the design loop over the rings and segments of the shell whose geometry (shell coordinates
 //! `s`, `w`, `φ`) `structure/dome.rs` defines.
 //!

@@ -40,7 +40,7 @@ pub struct ArchParams {
 }
 
 impl ArchProfile {
-    /// The base angle of METHOD.md's default triangular arch (ArchTri60), degrees.
+    /// The base angle of docs/method.md's default triangular arch (ArchTri60), degrees.
     pub const DEFAULT_BASE_ANGLE_DEG: f64 = 60.0;
 }
 

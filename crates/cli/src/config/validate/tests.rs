@@ -37,7 +37,7 @@ fn defaults_are_the_libraries_defaults() {
     assert_eq!(s.voxel_size, cairn_planner::DEFAULT_VOXEL_SIZE);
     assert!(s.local_check && !s.global_check && s.mcap);
     assert_eq!(s.target.kind(), "wall");
-    // METHOD.md's figures, independently of the libraries' Default impls.
+    // docs/method.md's figures, independently of the libraries' Default impls.
     assert_eq!(s.plan.placement.rotations.len(), 24);
     assert_eq!((s.physics.gravity, s.physics.friction, s.physics.dt), (1.62, 0.6, 0.01));
     assert_eq!((s.plan.placement.stability.delta, s.plan.placement.stability.alpha), (0.01, 0.005));
