@@ -10,34 +10,34 @@
 //! libraries' typed parameter errors ([`Parameter`], [`PhysicsField`]) are mapped back to keys
 //! here, so no library knows a key name.
 //!
-//! Bounds (units in brackets):
+//! Bounds (units after the range):
 //!
 //! | key | range |
 //! |---|---|
-//! | `planner.voxel_size` | 0.001 – 0.1 [m] |
+//! | `planner.voxel_size` | 0.001 – 0.1 m |
 //! | `planner.yaw_steps` | 1 – 72 (5° steps) |
 //! | `planner.weight_*` | 0 – 1000 |
-//! | `planner.delta` | 0.0001 – 0.5 [m] |
-//! | `planner.alpha` | 0 – 0.5 [m] |
+//! | `planner.delta` | 0.0001 – 0.5 m |
+//! | `planner.alpha` | 0 – 0.5 m |
 //! | `planner.max_consecutive_failures`, `layer_patience` | 1 – 100000 |
 //! | `planner.max_stones` | 0 – 10000000 (0: no budget) |
-//! | wall `length`, `width`, `height` | 0.01 – 100 [m] |
-//! | `layer_height` | 0 (no layers), or one voxel – 100 [m] |
-//! | arch `span` | 0.01 – 100 [m]; `base_thickness`, `crown_height`, `depth` 0.01 – 100 [m] |
-//! | arch `base_angle_deg` | 1 – 89 [degrees] |
+//! | wall `length`, `width`, `height` | 0.01 – 100 m |
+//! | `layer_height` | 0 (no layers), or one voxel – 100 m |
+//! | arch `span` | 0.01 – 100 m; `base_thickness`, `crown_height`, `depth` 0.01 – 100 m |
+//! | arch `base_angle_deg` | 1 – 89 degrees |
 //! | custom `mesh_scale`, `stock.scale`, `--scale` | 0.000001 – 1000 |
-//! | dome `inner_radius` | 0.05 – 100 [m]; `thickness`, `segment_width`, `segment_height` 0.01 – 100 [m] |
-//! | dome `transition_elevation_deg` | 1 – 90 [degrees] |
-//! | dome `extension` | 0 – 10 [m]; `max_rings` 0 – 10000 (0: up to the apex) |
-//! | `physics.gravity` | 0.01 – 100 [m/s²] |
+//! | dome `inner_radius` | 0.05 – 100 m; `thickness`, `segment_width`, `segment_height` 0.01 – 100 m |
+//! | dome `transition_elevation_deg` | 1 – 90 degrees |
+//! | dome `extension` | 0 – 10 m; `max_rings` 0 – 10000 (0: up to the apex) |
+//! | `physics.gravity` | 0.01 – 100 m/s² |
 //! | `physics.friction` | 0 – 10 |
-//! | `physics.density` | 1 – 100000 [kg/m³] |
-//! | `physics.time_step` | 0.00001 – 1 [s], at most `duration` |
-//! | `physics.duration` | 0.001 – 10000 [s], at most 100000 steps |
+//! | `physics.density` | 1 – 100000 kg/m³ |
+//! | `physics.time_step` | 0.00001 – 1 s, at most `duration` |
+//! | `physics.duration` | 0.001 – 10000 s, at most 100000 steps |
 //! | `physics.local_max_speed`, `global_max_speed` | 0.000001 – 1000 [m/s] |
-//! | `physics.local_max_rotation_deg` | 0.001 – 180 [degrees] |
-//! | `physics.local_max_displacement` | 0.00001 – 1000 [m], or `inf` (off) |
-//! | `physics.global_max_displacement` | 0.00001 – 1000 [m] |
+//! | `physics.local_max_rotation_deg` | 0.001 – 180 degrees |
+//! | `physics.local_max_displacement` | 0.00001 – 1000 m, or `inf` (off) |
+//! | `physics.global_max_displacement` | 0.00001 – 1000 m |
 //! | `--threads` | 1 – 1024 |
 
 use std::path::{Path, PathBuf};

@@ -35,7 +35,7 @@ pub struct ArchParams {
     pub crown_height: f64,
     /// Depth along y, metres [0.2].
     pub depth: f64,
-    /// Number of line segments of a round profile (more is smoother) [96].
+    /// Number of line segments of a round profile (more is smoother) (default 96).
     pub arc_segments: usize,
 }
 
