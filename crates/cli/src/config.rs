@@ -244,6 +244,8 @@ pub struct PhysicsFile {
     /// Local check: largest rotation, degrees.
     pub local_max_rotation_deg: Option<f64>,
     /// Local check: largest displacement of a stone that came to rest, metres (`inf`: off).
+    /// JSON has no infinity, so layout.json writes `inf` as the string `"inf"`.
+    #[serde(default, with = "number_or_inf")]
     pub local_max_displacement: Option<f64>,
     /// Global check: largest final speed, m/s.
     pub global_max_speed: Option<f64>,
@@ -437,6 +439,80 @@ fn key_at(text: &str, offset: usize) -> Option<String> {
         .map(|(name, _, _)| name)
 }
 
+/// A number that may be `+inf`, in TOML (which has `inf`) and in JSON (which has not: it is written
+/// as the string `"inf"` there, so layout.json keeps what the run used).
+mod number_or_inf {
+    use std::fmt;
+
+    use serde::de::{self, Visitor};
+    use serde::{Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(value: &Option<f64>, serializer: S) -> Result<S::Ok, S::Error> {
+        match value {
+            Some(v) if *v == f64::INFINITY => serializer.serialize_str("inf"),
+            Some(v) => serializer.serialize_f64(*v),
+            None => serializer.serialize_none(),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(
+        deserializer: D,
+    ) -> Result<Option<f64>, D::Error> {
+        deserializer.deserialize_option(OptionVisitor)
+    }
+
+    struct OptionVisitor;
+
+    impl<'de> Visitor<'de> for OptionVisitor {
+        type Value = Option<f64>;
+
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            f.write_str("a number or inf")
+        }
+
+        fn visit_none<E: de::Error>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+
+        fn visit_unit<E: de::Error>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+
+        fn visit_some<D: Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+            d.deserialize_any(NumberVisitor).map(Some)
+        }
+    }
+
+    struct NumberVisitor;
+
+    impl Visitor<'_> for NumberVisitor {
+        type Value = f64;
+
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            f.write_str("a number or inf")
+        }
+
+        fn visit_f64<E: de::Error>(self, v: f64) -> Result<f64, E> {
+            Ok(v)
+        }
+
+        fn visit_i64<E: de::Error>(self, v: i64) -> Result<f64, E> {
+            Ok(v as f64)
+        }
+
+        fn visit_u64<E: de::Error>(self, v: u64) -> Result<f64, E> {
+            Ok(v as f64)
+        }
+
+        fn visit_str<E: de::Error>(self, v: &str) -> Result<f64, E> {
+            match v {
+                "inf" => Ok(f64::INFINITY),
+                _ => Err(E::invalid_value(de::Unexpected::Str(v), &self)),
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -513,5 +589,22 @@ mod tests {
         let inline = "planner = { voxel_size = 0.5 }\nphysics.gravity = 2\n";
         assert_eq!(key_line(inline, "planner", "voxel_size"), Some(1));
         assert_eq!(key_line(inline, "physics", "gravity"), Some(2));
+    }
+
+    #[test]
+    fn infinite_displacement_limit_survives_json() {
+        let file: ConfigFile = toml::from_str("[physics]\nlocal_max_displacement = inf\n").unwrap();
+        assert_eq!(file.physics.local_max_displacement, Some(f64::INFINITY));
+        let json = serde_json::to_value(&file).unwrap();
+        assert_eq!(json["physics"]["local_max_displacement"], "inf");
+        let back: ConfigFile = serde_json::from_value(json).unwrap();
+        assert_eq!(back, file);
+        // Finite values stay numbers, a missing key stays missing, and other strings are refused.
+        let file: ConfigFile = toml::from_str("[physics]\nlocal_max_displacement = 2\n").unwrap();
+        assert_eq!(file.physics.local_max_displacement, Some(2.0));
+        let file: ConfigFile = toml::from_str("").unwrap();
+        assert_eq!(file.physics.local_max_displacement, None);
+        let err = toml::from_str::<ConfigFile>("[physics]\nlocal_max_displacement = \"off\"\n");
+        assert!(err.unwrap_err().message().contains("a number or inf"));
     }
 }
