@@ -123,9 +123,17 @@ fn recording_holds_one_entity_per_placed_stone_at_the_layout_pose() {
         .collect();
     assert_eq!(metrics.len() as u64, layout["summary"]["drawn"].as_u64().expect("drawn"));
     for m in &metrics {
-        for key in ["stone_id", "pose_index", "objective", "n_feasible", "density", "times"] {
+        for key in ["stone_id", "n_feasible", "verdict", "placed", "n_placed", "times"] {
             assert!(m.get(key).is_some(), "metrics without {key}: {m}");
         }
+        // A placed stone has its pose, objective and the density after it; no key is ever null
+        // (Foxglove-style viewers read one type per key).
+        if m["placed"] == Value::Bool(true) {
+            for key in ["pose_index", "objective", "density"] {
+                assert!(m[key].is_number(), "placed stone without {key}: {m}");
+            }
+        }
+        assert!(m.as_object().expect("object").values().all(|v| !v.is_null()), "{m}");
     }
 }
 

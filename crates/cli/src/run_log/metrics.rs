@@ -9,6 +9,10 @@ pub(crate) const STEP_SCHEMA_NAME: &str = "cairn.StepMetrics";
 pub(crate) const SETTLE_SCHEMA_NAME: &str = "cairn.SettleMetrics";
 
 /// JSON schema of the `/metrics` messages ([`StepMetrics`]).
+///
+/// Every property has one type name: the JSON-schema readers of Foxglove and Lichtblick do not take
+/// a list of types (`["number", "null"]`) and drop the whole channel for one. A value that can be
+/// missing is left out of the message instead of written as `null`.
 pub(crate) const STEP_SCHEMA: &str = r#"{
   "$schema": "https://json-schema.org/draft/2020-12/schema",
   "title": "cairn.StepMetrics",
@@ -18,8 +22,8 @@ pub(crate) const STEP_SCHEMA: &str = r#"{
     "step": { "type": "integer", "minimum": 0, "description": "Zero-based step number" },
     "stone_id": { "type": "integer", "minimum": 0, "description": "Stone id (index in the stock)" },
     "stone_name": { "type": "string", "description": "Stone name (file stem), empty if unknown" },
-    "pose_index": { "type": ["integer", "null"], "minimum": 0, "description": "Index of the winning pose" },
-    "objective": { "type": ["number", "null"], "description": "Objective of the chosen candidate" },
+    "pose_index": { "type": "integer", "minimum": 0, "description": "Index of the winning pose (absent when no pose was chosen)" },
+    "objective": { "type": "number", "description": "Objective of the chosen candidate (absent when none)" },
     "n_feasible": { "type": "integer", "minimum": 0, "description": "Feasible positions over all poses" },
     "verdict": {
       "type": "string",
@@ -27,7 +31,7 @@ pub(crate) const STEP_SCHEMA: &str = r#"{
       "description": "placed, or why the stone was rejected"
     },
     "placed": { "type": "boolean", "description": "Whether the stone was placed" },
-    "density": { "type": ["number", "null"], "description": "Packing density of the built part after this step" },
+    "density": { "type": "number", "description": "Packing density of the built part after this step (absent when undefined)" },
     "n_placed": { "type": "integer", "minimum": 0, "description": "Stones placed after this step" },
     "layer": { "type": "integer", "minimum": 0, "description": "Layer index (0 when not layered)" },
     "times": {
@@ -44,8 +48,8 @@ pub(crate) const STEP_SCHEMA: &str = r#"{
       "required": ["kernels_s", "metrics_s", "stability_s", "physics_s", "update_s", "total_s"]
     }
   },
-  "required": ["step", "stone_id", "stone_name", "pose_index", "objective", "n_feasible", "verdict",
-               "placed", "density", "n_placed", "layer", "times"]
+  "required": ["step", "stone_id", "stone_name", "n_feasible", "verdict", "placed", "n_placed",
+               "layer", "times"]
 }"#;
 
 /// JSON schema of the `/settle` messages ([`SettleMetrics`]).
@@ -81,11 +85,14 @@ pub(crate) struct StepMetrics<'a> {
     step: usize,
     stone_id: u32,
     stone_name: &'a str,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pose_index: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     objective: Option<f64>,
     n_feasible: usize,
     verdict: &'static str,
     placed: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
     density: Option<f64>,
     n_placed: usize,
     layer: usize,

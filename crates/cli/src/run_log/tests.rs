@@ -180,7 +180,9 @@ fn validate(schema: &Value, value: &Value, at: &str) -> Result<(), String> {
     if let Some(ty) = schema.get("type") {
         let types: Vec<&str> = match ty {
             Value::String(s) => vec![s.as_str()],
-            Value::Array(a) => a.iter().filter_map(Value::as_str).collect(),
+            // Foxglove's and Lichtblick's readers take one type name only and drop the channel
+            // otherwise, so a list of types is an error here too.
+            Value::Array(_) => return Err(format!("{at}: a list of types ({ty}) in the schema")),
             _ => return Err(format!("{at}: bad type in schema")),
         };
         let ok = types.iter().any(|t| match *t {
@@ -368,7 +370,7 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
         assert!((m["times"]["metrics_s"].as_f64().unwrap() - e.times.metrics_s).abs() < 1e-12);
         assert_eq!(m["verdict"], e.rejected.map_or("placed", |r| r.as_str()));
     }
-    assert_eq!(metrics[3]["pose_index"], Value::Null);
+    assert!(metrics[3].get("pose_index").is_none(), "{}", metrics[3]);
     assert_eq!(metrics[1]["stone_name"], "s1");
 
     // /log: both messages, with their levels, at the time of the latest event.
@@ -663,4 +665,32 @@ fn a_wall_scene_at_one_centimetre_stays_small() {
     let msgs = stream(&std::fs::read(&path).unwrap());
     let ids: Vec<_> = scene_updates(&msgs)[0].1.entities.iter().map(|e| e.id.clone()).collect();
     assert_eq!(ids, ["ground", "boundary"]);
+}
+
+/// Every `type` in a schema, at any depth, is one type name (what Foxglove-style viewers read).
+fn single_types_only(schema: &Value, at: &str) -> Result<(), String> {
+    match schema {
+        Value::Object(map) => {
+            if let Some(ty) = map.get("type")
+                && !ty.is_string()
+            {
+                return Err(format!("{at}: type {ty} is not one type name"));
+            }
+            map.iter().try_for_each(|(k, v)| single_types_only(v, &format!("{at}.{k}")))
+        }
+        Value::Array(items) => items.iter().try_for_each(|v| single_types_only(v, at)),
+        _ => Ok(()),
+    }
+}
+
+#[test]
+fn every_json_schema_uses_single_type_names() {
+    for (name, text) in [("step", metrics::STEP_SCHEMA), ("settle", metrics::SETTLE_SCHEMA)] {
+        let schema: Value = serde_json::from_str(text).unwrap();
+        single_types_only(&schema, name).unwrap();
+    }
+    // The checker itself catches a list of types.
+    let list = Value::Array(vec!["number".into(), "null".into()]);
+    let bad: Value = serde_json::json!({ "properties": { "x": { "type": list } } });
+    assert!(single_types_only(&bad, "bad").is_err());
 }
