@@ -293,6 +293,13 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
     assert_eq!(attachments["layout.json"], b"{\"stones\": []}");
     let layout: Value = serde_json::from_slice(&attachments["foxglove-layout.json"]).unwrap();
     assert!(layout["configById"].is_object());
+    // The keys the viewers read: a Plot panel's title is `foxglovePanelTitle` (a `title` is
+    // ignored), and the 3D panel preloads transforms so a seek shows every frame.
+    let panels = layout["configById"].as_object().unwrap();
+    for (id, panel) in panels.iter().filter(|(id, _)| id.starts_with("Plot!")) {
+        assert!(panel["foxglovePanelTitle"].is_string() && panel.get("title").is_none(), "{id}");
+    }
+    assert_eq!(panels["3D!cairn3d"]["scene"]["transforms"]["enablePreloading"], true);
 
     let msgs = stream(&bytes);
     assert_eq!(msgs.len() as u64, summary.stats.as_ref().unwrap().message_count);
