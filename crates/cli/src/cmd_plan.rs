@@ -139,7 +139,8 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     let layout_file = layout_file(&config, &settings, &stones, &layout, total_s)?;
     let json = serde_json::to_vec_pretty(&layout_file).context("encoding layout.json")?;
     write_atomic(&out_dir.join("layout.json"), &json)?;
-    write_atomic(&out_dir.join("structure.ply"), &structure_ply(&stones, &layout))?;
+    let ply = structure_ply(&stones, &layout).context("structure.ply")?;
+    write_atomic(&out_dir.join("structure.ply"), &ply)?;
     print_summary(&layout_file.structure, &layout_file.summary, out_dir);
 
     if let Some(physics) = settings.global_physics() {
@@ -260,7 +261,7 @@ fn layout_file(
 }
 
 /// All placed stones as one coloured mesh, blue first, red last.
-fn structure_ply(stones: &[Stone], layout: &Layout) -> Vec<u8> {
+fn structure_ply(stones: &[Stone], layout: &Layout) -> anyhow::Result<Vec<u8>> {
     let count = layout.placed.len();
     let meshes: Vec<_> = layout
         .placed

@@ -23,14 +23,13 @@ pub fn order_color(order: usize, count: usize) -> [u8; 3] {
 /// coordinates and per-vertex colours (readable by MeshLab and Blender), with
 /// [`cairn_planner::encode_ply_binary`].
 ///
-/// # Panics
-/// If the meshes hold more than `i32::MAX` vertices together (a PLY `int` index): more than
-/// 48 GiB of vertices, which could not have been held in memory to get here.
-pub fn colored_ply(meshes: &[(TriMesh, [u8; 3])]) -> Vec<u8> {
+/// # Errors
+/// When the meshes hold more than `i32::MAX` vertices together (a PLY `int` index) or a
+/// coordinate is not finite as an `f32`.
+pub fn colored_ply(meshes: &[(TriMesh, [u8; 3])]) -> anyhow::Result<Vec<u8>> {
     let (meshes, colours): (Vec<&TriMesh>, Vec<[u8; 3]>) =
         meshes.iter().map(|(mesh, colour)| (mesh, *colour)).unzip();
-    encode_ply_binary(&meshes, Some(&colours), PlyCoordinates::F32)
-        .expect("one colour per mesh and fewer than 2^31 vertices")
+    encode_ply_binary(&meshes, Some(&colours), PlyCoordinates::F32).context("encoding the PLY")
 }
 
 #[cfg(test)]
