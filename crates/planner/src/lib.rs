@@ -3,6 +3,7 @@
 
 mod design_space;
 mod error;
+pub mod exact;
 mod mass;
 mod mesh;
 mod observer;

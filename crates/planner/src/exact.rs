@@ -1,0 +1,398 @@
+//! Exact geometry on the real meshes: how deep one stone reaches into another, into the ground or
+//! out of the stacking region (docs/method.md, "Exact blueprints").
+//!
+//! The voxel search is exact for voxels only: a voxel belongs to a stone when its centre is inside
+//! the mesh, so a surface can reach up to about a voxel past the free space. Everything here works
+//! on the triangle meshes themselves.
+//!
+//! # Depth
+//! The depth of solid A in solid B is `max { d(p, ∂B) : p ∈ ∂A, p inside B }`: how far the
+//! surface of A reaches below the surface of B (0 when they do not interpenetrate). The
+//! interpenetration of two stones is the larger of the depths of A in B and B in A; two unit cubes
+//! pushed 3 mm into each other face to face have 3 mm. The breach of a region is the same with
+//! the region's outside as B.
+//!
+//! Both are maxima of a 1-Lipschitz function (a signed distance) over a triangle surface. They are
+//! found by branch and bound: a triangle piece whose centre has signed distance `s` and whose
+//! points lie within `r` of that centre cannot exceed `s + r`, so it is dropped when that bound
+//! does not beat the best value found by more than the resolution, and split in four otherwise.
+//! The reported depth is attained by a real surface point (it is never an overestimate), and the
+//! true maximum exceeds it by at most the resolution.
+//!
+//! Signed distances to a mesh come from parry's point projection on a triangle mesh with
+//! pseudo-normals (`f32`, about 10⁻⁷ m at the scale of a structure), which also decides inside
+//! and outside.
+
+mod obstacles;
+mod region;
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use parry3d::math::Vector as PVector;
+use parry3d::query::PointQueryWithLocation;
+use parry3d::shape::{TriMesh as ParryMesh, TriMeshFlags};
+
+use crate::mesh::{Aabb, ClosedMesh};
+
+pub use obstacles::{CLEAR_DEPTH, Obstacles, Violations};
+pub use region::{Region, RegionShape};
+
+/// Default resolution of the depth searches, metres: the true depth exceeds the reported one by at
+/// most this.
+pub const DEPTH_RESOLUTION: f64 = 2e-5;
+
+/// A closed mesh prepared for exact queries in its own frame.
+#[derive(Clone)]
+pub struct Solid {
+    mesh: ParryMesh,
+    vertices: Vec<Point3<f64>>,
+    triangles: Vec<[u32; 3]>,
+    aabb: Aabb,
+}
+
+impl std::fmt::Debug for Solid {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Solid")
+            .field("vertices", &self.vertices.len())
+            .field("triangles", &self.triangles.len())
+            .field("aabb", &self.aabb)
+            .finish()
+    }
+}
+
+/// The deepest point found by a depth search.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Penetration {
+    /// The depth, metres (0 when nothing penetrates).
+    pub depth: f64,
+    /// The translation of the first solid (world frame) that takes the deepest point out: its
+    /// length is `depth`. Zero when nothing penetrates.
+    pub push: Vector3<f64>,
+    /// The deepest point, world frame (meaningful only when `depth > 0`).
+    pub point: Point3<f64>,
+}
+
+impl Penetration {
+    /// Nothing penetrates.
+    pub const NONE: Penetration = Penetration {
+        depth: 0.0,
+        push: Vector3::new(0.0, 0.0, 0.0),
+        point: Point3::new(0.0, 0.0, 0.0),
+    };
+
+    fn deeper(self, other: Penetration) -> Penetration {
+        if other.depth > self.depth { other } else { self }
+    }
+}
+
+impl Solid {
+    /// Prepares `mesh` (closed and wound counter-clockwise seen from outside, as every
+    /// [`ClosedMesh`] is).
+    pub fn new(mesh: &ClosedMesh) -> Solid {
+        let vertices: Vec<PVector> = mesh
+            .vertices()
+            .iter()
+            .map(|p| PVector::new(p.x as f32, p.y as f32, p.z as f32))
+            .collect();
+        let triangles = mesh.triangles().to_vec();
+        // A closed mesh has at least one face, so the builder cannot fail; pseudo-normals make
+        // the inside test of the point projection reliable.
+        let parry = ParryMesh::with_flags(vertices, triangles.clone(), TriMeshFlags::ORIENTED)
+            .unwrap_or_else(|_| unreachable!("a closed mesh has faces"));
+        Solid { mesh: parry, vertices: mesh.vertices().to_vec(), triangles, aabb: mesh.aabb() }
+    }
+
+    /// The bounding box of the mesh in its own frame.
+    pub fn aabb(&self) -> &Aabb {
+        &self.aabb
+    }
+
+    /// The world bounding box at `pose` (of the posed vertices).
+    pub fn world_aabb(&self, pose: &Isometry3<f64>) -> Aabb {
+        Aabb::of_points(self.vertices.iter().map(|v| pose * v))
+            .unwrap_or(Aabb { min: Point3::origin(), max: Point3::origin() })
+    }
+
+    /// The mesh's vertices in its own frame.
+    pub fn vertices(&self) -> &[Point3<f64>] {
+        &self.vertices
+    }
+
+    /// Signed distance from `p` (own frame) to the surface, positive inside, with the nearest
+    /// surface point.
+    pub fn signed_depth(&self, p: &Point3<f64>) -> (f64, Point3<f64>) {
+        let (depth, nearest, _) = self.signed_depth_with_triangle(p);
+        (depth, nearest)
+    }
+
+    /// [`Solid::signed_depth`] with the index of the triangle the nearest point lies on.
+    fn signed_depth_with_triangle(&self, p: &Point3<f64>) -> (f64, Point3<f64>, usize) {
+        let q = PVector::new(p.x as f32, p.y as f32, p.z as f32);
+        let (proj, (triangle, _)) = self.mesh.project_local_point_and_get_location(q, false);
+        let nearest =
+            Point3::new(f64::from(proj.point.x), f64::from(proj.point.y), f64::from(proj.point.z));
+        let d = (nearest - p).norm();
+        (if proj.is_inside { d } else { -d }, nearest, triangle as usize)
+    }
+
+    /// Distance from `p` (own frame) to triangle `index`, in `f64`.
+    fn distance_to_triangle(&self, index: usize, p: &Point3<f64>) -> f64 {
+        let [a, b, c] = self.triangles[index].map(|i| self.vertices[i as usize]);
+        (closest_on_triangle(p, &a, &b, &c) - p).norm()
+    }
+
+    /// Whether the point (own frame) is inside the solid.
+    pub fn contains(&self, p: &Point3<f64>) -> bool {
+        self.signed_depth(p).0 > 0.0
+    }
+}
+
+/// Interpenetration of solid `a` at `pose_a` and `b` at `pose_b` (the larger of the two depths),
+/// with the translation of `a` that takes the deepest point out.
+pub fn penetration(
+    a: &Solid,
+    pose_a: &Isometry3<f64>,
+    b: &Solid,
+    pose_b: &Isometry3<f64>,
+    resolution: f64,
+) -> Penetration {
+    let a_in_b = depth_in(a, pose_a, b, pose_b, resolution);
+    let b_in_a = depth_in(b, pose_b, a, pose_a, resolution);
+    // B's surface point inside A leaves A when A moves by the opposite of B's push.
+    let b_in_a = Penetration { push: -b_in_a.push, ..b_in_a };
+    a_in_b.deeper(b_in_a)
+}
+
+/// The depth of `a`'s surface in `b` (see the module docs), with the push that takes `a`'s deepest
+/// point to `b`'s surface.
+pub fn depth_in(
+    a: &Solid,
+    pose_a: &Isometry3<f64>,
+    b: &Solid,
+    pose_b: &Isometry3<f64>,
+    resolution: f64,
+) -> Penetration {
+    let a_to_b = pose_b.inverse() * pose_a;
+    let bounds = b.aabb;
+    let field = MeshField { solid: b, outside: false };
+    let mut best = Best::default();
+    for t in &a.triangles {
+        let tri = t.map(|i| a_to_b * a.vertices[i as usize]);
+        let Some(tb) = Aabb::of_points(&tri) else { continue };
+        if tb.intersects(&bounds) {
+            maximise_on_triangle(tri, &field, resolution, &mut best);
+        }
+    }
+    match best.at {
+        Some((p, q)) if best.value > 0.0 => {
+            Penetration { depth: best.value, push: pose_b * (q - p), point: pose_b * p }
+        }
+        _ => Penetration::NONE,
+    }
+}
+
+/// Whether two solids intersect at all (surfaces crossing or one inside the other).
+pub fn intersects(a: &Solid, pose_a: &Isometry3<f64>, b: &Solid, pose_b: &Isometry3<f64>) -> bool {
+    let a_to_b = pose_b.inverse() * pose_a;
+    let c = a_to_b.rotation.as_ref().coords;
+    let pose = parry3d::math::Pose::from_parts(
+        PVector::new(
+            a_to_b.translation.x as f32,
+            a_to_b.translation.y as f32,
+            a_to_b.translation.z as f32,
+        ),
+        parry3d::math::Rotation::from_xyzw(c.x as f32, c.y as f32, c.z as f32, c.w as f32)
+            .normalize(),
+    );
+    // Shapes parry cannot test count as intersecting, so that the depth search runs.
+    let crossing =
+        parry3d::query::intersection_test(&parry3d::math::Pose::IDENTITY, &b.mesh, &pose, &a.mesh)
+            .map_or(true, |hit| hit.intersecting);
+    crossing
+        || a.vertices.first().is_some_and(|v| b.contains(&(a_to_b * v)))
+        || b.vertices.first().is_some_and(|v| a.contains(&(a_to_b.inverse() * v)))
+}
+
+/// How far solid `a` at `pose` reaches below the plane `z = plane_z` (0 when it does not): exact,
+/// a linear function over a polyhedron is lowest at a vertex.
+pub fn below_plane(a: &Solid, pose: &Isometry3<f64>, plane_z: f64) -> Penetration {
+    let lowest = a.vertices.iter().map(|v| pose * v).min_by(|p, q| p.z.total_cmp(&q.z));
+    match lowest {
+        Some(p) if p.z < plane_z => Penetration {
+            depth: plane_z - p.z,
+            push: Vector3::new(0.0, 0.0, plane_z - p.z),
+            point: p,
+        },
+        _ => Penetration::NONE,
+    }
+}
+
+/// How far solid `a` at `pose` reaches out of `region` (0 when it stays inside), with the push
+/// back in along the region's inward normal at the deepest point.
+pub fn breach(a: &Solid, pose: &Isometry3<f64>, region: &Region, resolution: f64) -> Penetration {
+    let mut best = Best::default();
+    match region.shape() {
+        RegionShape::Everywhere => {}
+        RegionShape::Mesh(solid) => {
+            let field = MeshField { solid, outside: true };
+            for t in &a.triangles {
+                let tri = t.map(|i| pose * a.vertices[i as usize]);
+                maximise_on_triangle(tri, &field, resolution, &mut best);
+            }
+        }
+        RegionShape::Shape(shape) if region.is_convex() => {
+            // Outside a convex region the signed distance is convex: its maximum over the stone
+            // is at a vertex.
+            for v in &a.vertices {
+                let p = pose * v;
+                let value = shape.signed_distance(&p);
+                if value > best.value {
+                    best = Best { value, at: Some((p, p)) };
+                }
+            }
+        }
+        RegionShape::Shape(shape) => {
+            let field = ShapeField { shape: shape.as_ref() };
+            // A plain Lipschitz bound is slow on flat plateaus, so the resolution is at least
+            // 0.1 mm here.
+            for t in &a.triangles {
+                let tri = t.map(|i| pose * a.vertices[i as usize]);
+                maximise_on_triangle(tri, &field, resolution.max(1e-4), &mut best);
+            }
+        }
+    }
+    match best.at {
+        Some((p, _)) if best.value > 0.0 => {
+            let normal = region.outward_normal(&p);
+            Penetration { depth: best.value, push: -normal * best.value, point: p }
+        }
+        _ => Penetration::NONE,
+    }
+}
+
+/// The best value found by a search, at a point with its witness (the nearest surface point).
+#[derive(Clone, Copy, Debug, Default)]
+struct Best {
+    value: f64,
+    at: Option<(Point3<f64>, Point3<f64>)>,
+}
+
+/// A 1-Lipschitz function to maximise over triangles, with an upper bound per triangle piece.
+trait Field {
+    /// The value at `p`, its witness point and a hint for [`Field::bound`].
+    fn value(&self, p: &Point3<f64>) -> (f64, Point3<f64>, usize);
+    /// An upper bound of the function over the triangle `tri`, given the hint at its centre.
+    fn bound(&self, tri: &[Point3<f64>; 3], hint: usize) -> f64;
+}
+
+/// The depth below a mesh's surface (inside it), or with `outside` the distance out of it.
+struct MeshField<'a> {
+    solid: &'a Solid,
+    outside: bool,
+}
+
+impl Field for MeshField<'_> {
+    fn value(&self, p: &Point3<f64>) -> (f64, Point3<f64>, usize) {
+        let (depth, nearest, triangle) = self.solid.signed_depth_with_triangle(p);
+        (if self.outside { -depth } else { depth }, nearest, triangle)
+    }
+
+    /// The distance to the surface is the minimum over its triangles of the (convex) distance to
+    /// each, so over a piece it is at most the largest corner distance to any one triangle: the
+    /// one nearest the centre is taken.
+    fn bound(&self, tri: &[Point3<f64>; 3], hint: usize) -> f64 {
+        tri.iter().map(|p| self.solid.distance_to_triangle(hint, p)).fold(0.0, f64::max)
+    }
+}
+
+/// A region's signed distance (positive outside).
+struct ShapeField<'a> {
+    shape: &'a (dyn cairn_voxel::Shape + Send + Sync),
+}
+
+impl Field for ShapeField<'_> {
+    fn value(&self, p: &Point3<f64>) -> (f64, Point3<f64>, usize) {
+        (self.shape.signed_distance(p), *p, 0)
+    }
+
+    fn bound(&self, _tri: &[Point3<f64>; 3], _hint: usize) -> f64 {
+        f64::INFINITY
+    }
+}
+
+/// Branch and bound for the maximum of a 1-Lipschitz `field` over a triangle, raising `best` when
+/// a point beats it. A piece is dropped when its bound (the centre's value plus the piece's
+/// radius, or the field's own bound) cannot beat `best` (or 0) by more than `resolution`.
+fn maximise_on_triangle(
+    tri: [Point3<f64>; 3],
+    field: &dyn Field,
+    resolution: f64,
+    best: &mut Best,
+) {
+    let mut stack = vec![tri];
+    while let Some([a, b, c]) = stack.pop() {
+        let centre = Point3::from((a.coords + b.coords + c.coords) / 3.0);
+        let radius = [a, b, c].iter().map(|v| (v - centre).norm()).fold(0.0, f64::max);
+        let (value, witness, hint) = field.value(&centre);
+        if value > best.value {
+            *best = Best { value, at: Some((centre, witness)) };
+        }
+        let floor = best.value.max(0.0) + resolution;
+        if value + radius <= floor || field.bound(&[a, b, c], hint) <= floor {
+            continue;
+        }
+        // Corners too: the centres alone approach a sharp vertex only slowly.
+        for corner in [a, b, c] {
+            let (value, witness, _) = field.value(&corner);
+            if value > best.value {
+                *best = Best { value, at: Some((corner, witness)) };
+            }
+        }
+        let (ab, bc, ca) = (
+            Point3::from((a.coords + b.coords) / 2.0),
+            Point3::from((b.coords + c.coords) / 2.0),
+            Point3::from((c.coords + a.coords) / 2.0),
+        );
+        stack.extend([[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]);
+    }
+}
+
+/// The point of triangle `abc` nearest to `p` (Ericson, Real-Time Collision Detection, 5.1.5).
+fn closest_on_triangle(
+    p: &Point3<f64>,
+    a: &Point3<f64>,
+    b: &Point3<f64>,
+    c: &Point3<f64>,
+) -> Point3<f64> {
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(&ap), ac.dot(&ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return *a;
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(&bp), ac.dot(&bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return *b;
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return a + ab * (d1 / (d1 - d3));
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(&cp), ac.dot(&cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return *c;
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return a + ac * (d2 / (d2 - d6));
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    }
+    let denom = 1.0 / (va + vb + vc);
+    a + ab * (vb * denom) + ac * (vc * denom)
+}
+
+#[cfg(test)]
+mod tests;

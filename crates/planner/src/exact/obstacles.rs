@@ -1,0 +1,174 @@
+//! Everything a new stone must stay clear of, as exact geometry: the ground, the stacking region
+//! and the stones already placed.
+
+use std::sync::Arc;
+
+use nalgebra::{Isometry3, Translation3, Vector3};
+
+use super::{
+    DEPTH_RESOLUTION, Penetration, Region, Solid, below_plane, breach, intersects, penetration,
+};
+use crate::mesh::Aabb;
+use crate::settle::Ground;
+
+/// Depth up to which a cleared pose counts as free, metres: the push-out stops here.
+pub const CLEAR_DEPTH: f64 = 1e-4;
+/// Each push-out step moves the stone this much further than the deepest point needs, metres, so
+/// that it ends just clear of the surface instead of on it.
+const PUSH_MARGIN: f64 = 5e-5;
+/// Push-out steps before a candidate counts as blocked.
+const MAX_PUSHES: usize = 12;
+
+/// The fixed obstacles of one planning region with the stones placed so far.
+#[derive(Clone, Debug)]
+pub struct Obstacles {
+    region: Region,
+    plane_z: Option<f64>,
+    ground: Vec<(Arc<Solid>, Aabb)>,
+    stones: Vec<(Arc<Solid>, Isometry3<f64>, Aabb)>,
+}
+
+/// The worst violations of one stone at one pose.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Violations {
+    /// Deepest interpenetration with another stone, metres, and that stone's index among the
+    /// obstacles' stones (in the order they were added).
+    pub overlap: (f64, Option<usize>),
+    /// How far it reaches into the ground (plane or meshes), metres.
+    pub ground: f64,
+    /// How far it reaches out of the region, metres.
+    pub boundary: f64,
+}
+
+impl Violations {
+    /// The largest of the three.
+    pub fn worst(&self) -> f64 {
+        self.overlap.0.max(self.ground).max(self.boundary)
+    }
+}
+
+impl Obstacles {
+    /// The obstacles of a structure with no stone yet: its region and ground.
+    pub fn new(region: Region, ground: &Ground) -> Obstacles {
+        let ground_solids = ground
+            .meshes
+            .iter()
+            .map(|mesh| {
+                let solid = Arc::new(Solid::new(mesh));
+                let aabb = *solid.aabb();
+                (solid, aabb)
+            })
+            .collect();
+        Obstacles { region, plane_z: ground.plane_z, ground: ground_solids, stones: Vec::new() }
+    }
+
+    /// The stacking region.
+    pub fn region(&self) -> &Region {
+        &self.region
+    }
+
+    /// Adds a placed stone at its world pose (world from the solid's frame).
+    pub fn add_stone(&mut self, solid: Arc<Solid>, pose: Isometry3<f64>) {
+        let aabb = solid.world_aabb(&pose);
+        self.stones.push((solid, pose, aabb));
+    }
+
+    /// The stones added so far.
+    pub fn n_stones(&self) -> usize {
+        self.stones.len()
+    }
+
+    /// Every violation of `solid` at `pose`, each obstacle's deepest, with `skip` (a stone index
+    /// to leave out, e.g. the stone itself) excluded.
+    pub fn violations(
+        &self,
+        solid: &Solid,
+        pose: &Isometry3<f64>,
+        skip: Option<usize>,
+    ) -> Violations {
+        let own = solid.world_aabb(pose);
+        let mut overlap = (0.0, None);
+        for (idx, (other, other_pose, other_box)) in self.stones.iter().enumerate() {
+            if Some(idx) == skip || !other_box.intersects(&own) {
+                continue;
+            }
+            let depth = penetration(solid, pose, other, other_pose, DEPTH_RESOLUTION).depth;
+            if depth > overlap.0 {
+                overlap = (depth, Some(idx));
+            }
+        }
+        let mut ground = self.plane_z.map_or(0.0, |z| below_plane(solid, pose, z).depth);
+        for (mesh, mesh_box) in &self.ground {
+            if mesh_box.intersects(&own) {
+                let depth =
+                    penetration(solid, pose, mesh, &Isometry3::identity(), DEPTH_RESOLUTION).depth;
+                ground = ground.max(depth);
+            }
+        }
+        let boundary = breach(solid, pose, &self.region, DEPTH_RESOLUTION).depth;
+        Violations { overlap, ground, boundary }
+    }
+
+    /// Moves `solid` from `pose` by the smallest push-out that clears every obstacle to within
+    /// [`CLEAR_DEPTH`]: each step adds up, obstacle by obstacle, the translation that takes its
+    /// deepest point out (plus a hair), until nothing penetrates deeper. `None` when that takes
+    /// more than [`MAX_PUSHES`] steps or moves the stone more than `max_shift` metres: the stone
+    /// is blocked there (wedged between obstacles, or too far in).
+    pub fn clear(
+        &self,
+        solid: &Solid,
+        pose: &Isometry3<f64>,
+        max_shift: f64,
+    ) -> Option<Isometry3<f64>> {
+        let reach = solid.world_aabb(pose).loosened(max_shift);
+        let near: Vec<usize> =
+            (0..self.stones.len()).filter(|&idx| self.stones[idx].2.intersects(&reach)).collect();
+        let near_ground: Vec<usize> =
+            (0..self.ground.len()).filter(|&idx| self.ground[idx].1.intersects(&reach)).collect();
+        let mut shift = Vector3::zeros();
+        for _ in 0..=MAX_PUSHES {
+            let current = Translation3::from(shift) * pose;
+            let mut push = Vector3::zeros();
+            let mut deepest: f64 = 0.0;
+            let mut add = |p: Penetration| {
+                if p.depth > CLEAR_DEPTH {
+                    deepest = deepest.max(p.depth);
+                    let norm = p.push.norm();
+                    if norm > 0.0 {
+                        push += p.push * ((norm + PUSH_MARGIN) / norm);
+                    }
+                }
+            };
+            if let Some(z) = self.plane_z {
+                add(below_plane(solid, &current, z));
+            }
+            add(breach(solid, &current, &self.region, DEPTH_RESOLUTION));
+            for &idx in &near_ground {
+                let mesh = &self.ground[idx].0;
+                if intersects(solid, &current, mesh, &Isometry3::identity()) {
+                    add(penetration(
+                        solid,
+                        &current,
+                        mesh,
+                        &Isometry3::identity(),
+                        DEPTH_RESOLUTION,
+                    ));
+                }
+            }
+            for &idx in &near {
+                let (other, other_pose, _) = &self.stones[idx];
+                if intersects(solid, &current, other, other_pose) {
+                    add(penetration(solid, &current, other, other_pose, DEPTH_RESOLUTION));
+                }
+            }
+            if deepest <= CLEAR_DEPTH {
+                return Some(current);
+            }
+            shift += push;
+            if shift.norm() > max_shift {
+                return None;
+            }
+        }
+        None
+    }
+}

@@ -1,0 +1,164 @@
+use cairn_voxel::BoxShape;
+use nalgebra::{Translation3, UnitQuaternion};
+
+use super::*;
+use crate::mesh::TriMesh;
+use crate::testutil::lumpy_stone;
+
+const RES: f64 = 1e-5;
+
+fn cube(min: [f64; 3], max: [f64; 3]) -> Solid {
+    Solid::new(
+        &ClosedMesh::new(TriMesh::cuboid(Point3::from(min), Point3::from(max))).expect("cube"),
+    )
+}
+
+fn at(x: f64, y: f64, z: f64) -> Isometry3<f64> {
+    Isometry3::translation(x, y, z)
+}
+
+/// An L-shaped prism: the square [0, 2]² minus [1, 2]², extruded over z ∈ [0, 1].
+fn l_shape() -> Solid {
+    let outline = [[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [1.0, 1.0], [1.0, 2.0], [0.0, 2.0]];
+    let mut vertices = Vec::new();
+    for z in [0.0, 1.0] {
+        vertices.extend(outline.iter().map(|[x, y]| Point3::new(*x, *y, z)));
+    }
+    let n = outline.len() as u32;
+    let mut triangles = Vec::new();
+    // Both caps are fans from (0, 0), which sees the whole outline.
+    for i in 1..n - 1 {
+        triangles.push([0, i + 1, i]);
+        triangles.push([n, n + i, n + i + 1]);
+    }
+    for i in 0..n {
+        let j = (i + 1) % n;
+        triangles.push([i, j, n + j]);
+        triangles.push([i, n + j, n + i]);
+    }
+    Solid::new(&ClosedMesh::new(TriMesh { vertices, triangles }).expect("L shape"))
+}
+
+#[test]
+fn cubes_three_millimetres_into_each_other_give_three_millimetres() {
+    let a = cube([0.0; 3], [0.1; 3]);
+    // Face to face, and with the second cube also offset sideways (no shared edges).
+    for (dy, dz) in [(0.0, 0.0), (0.02, -0.013)] {
+        let p = penetration(&a, &at(0.0, 0.0, 0.0), &a, &at(0.097, dy, dz), RES);
+        assert!((p.depth - 0.003).abs() <= 1e-4, "{p:?}");
+        // The push takes the first cube out along −x.
+        assert!((p.push - Vector3::new(-p.depth, 0.0, 0.0)).norm() < 1e-4, "{p:?}");
+        assert!(intersects(&a, &at(0.0, 0.0, 0.0), &a, &at(0.097, dy, dz)));
+    }
+}
+
+#[test]
+fn touching_and_apart_cubes_give_zero() {
+    let a = cube([0.0; 3], [0.1; 3]);
+    for x in [0.1, 0.1005, 0.3] {
+        let p = penetration(&a, &at(0.0, 0.0, 0.0), &a, &at(x, 0.01, 0.0), RES);
+        assert!(p.depth < 1e-6, "{x}: {p:?}");
+    }
+    assert!(!intersects(&a, &at(0.0, 0.0, 0.0), &a, &at(0.1005, 0.0, 0.0)));
+}
+
+#[test]
+fn a_concave_stone_does_not_touch_a_cube_inside_its_hull() {
+    let l = l_shape();
+    let c = cube([1.3, 1.3, 0.3], [1.7, 1.7, 0.7]);
+    let id = Isometry3::identity();
+    assert_eq!(penetration(&l, &id, &c, &id, RES).depth, 0.0);
+    assert!(!intersects(&l, &id, &c, &id));
+    // Moved 5 mm into the L's inner face, it does penetrate.
+    let p = penetration(&l, &id, &c, &at(-0.305, 0.0, 0.0), RES);
+    assert!((p.depth - 0.005).abs() < 1e-4, "{p:?}");
+}
+
+#[test]
+fn a_cube_inside_another_is_found() {
+    let big = cube([0.0; 3], [1.0; 3]);
+    let small = cube([0.4; 3], [0.6; 3]);
+    let id = Isometry3::identity();
+    // The small cube's surface lies 0.4 m deep in the big one at its farthest point; its faces'
+    // centres are 0.4 m from the big cube's faces.
+    let p = penetration(&big, &id, &small, &id, RES);
+    assert!((p.depth - 0.4).abs() < 1e-4, "{p:?}");
+    assert!(intersects(&big, &id, &small, &id));
+}
+
+#[test]
+fn a_stone_four_millimetres_through_a_boundary_face_gives_four_millimetres() {
+    let region = Region::convex(BoxShape {
+        min: Point3::new(0.0, 0.0, 0.0),
+        max: Point3::new(0.7, 0.4, 0.7),
+    });
+    let c = cube([0.0; 3], [0.1; 3]);
+    let b = breach(&c, &at(0.604, 0.2, 0.3), &region, RES);
+    assert!((b.depth - 0.004).abs() < 1e-4, "{b:?}");
+    assert!((b.push - Vector3::new(-0.004, 0.0, 0.0)).norm() < 1e-4, "{b:?}");
+    // Rotated 30° about z and pushed through the y = 0 face by a corner.
+    let pose = Isometry3::from_parts(
+        Translation3::new(0.3, -0.004, 0.2),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, 30f64.to_radians()),
+    );
+    let lowest_y = c.vertices().iter().map(|v| (pose * v).y).fold(f64::INFINITY, f64::min);
+    let b = breach(&c, &pose, &region, RES);
+    assert!((b.depth + lowest_y).abs() < 1e-4, "{b:?} vs {lowest_y}");
+    assert_eq!(breach(&c, &at(0.3, 0.2, 0.3), &region, RES).depth, 0.0);
+}
+
+#[test]
+fn below_plane_is_the_lowest_vertex() {
+    let c = cube([0.0; 3], [0.1; 3]);
+    let pose = Isometry3::from_parts(
+        Translation3::new(0.0, 0.0, 0.05),
+        UnitQuaternion::from_euler_angles(0.3, 0.2, 0.0),
+    );
+    let lowest = c.vertices().iter().map(|v| (pose * v).z).fold(f64::INFINITY, f64::min);
+    assert!((below_plane(&c, &pose, 0.0).depth - (-lowest).max(0.0)).abs() < 1e-12);
+}
+
+/// The depth of A in B by brute force: a dense lattice of points on every triangle of A.
+fn sampled_depth(a: &Solid, pose_a: &Isometry3<f64>, b: &Solid, pose_b: &Isometry3<f64>) -> f64 {
+    let a_to_b = pose_b.inverse() * pose_a;
+    let n = 24;
+    let mut best: f64 = 0.0;
+    for t in &a.triangles {
+        let [p, q, r] = t.map(|i| a_to_b * a.vertices[i as usize]);
+        for i in 0..=n {
+            for j in 0..=n - i {
+                let (u, v) = (i as f64 / n as f64, j as f64 / n as f64);
+                let x = p + (q - p) * u + (r - p) * v;
+                best = best.max(b.signed_depth(&x).0);
+            }
+        }
+    }
+    best
+}
+
+#[test]
+fn branch_and_bound_agrees_with_dense_sampling() {
+    let a = Solid::new(&lumpy_stone(0, [0.08, 0.05, 0.04]).mesh);
+    let b = Solid::new(&lumpy_stone(1, [0.06, 0.07, 0.05]).mesh);
+    let mut compared = 0;
+    for step in 0..30 {
+        let f = f64::from(step);
+        let pose_a = Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, 0.0),
+            UnitQuaternion::from_euler_angles(0.1 * f, 0.05 * f, -0.07 * f),
+        );
+        let pose_b = Isometry3::from_parts(
+            Translation3::new(0.04 + 0.002 * (f % 7.0), 0.01 * (f % 3.0), -0.01 + 0.001 * f),
+            UnitQuaternion::from_euler_angles(-0.04 * f, 0.11 * f, 0.02 * f),
+        );
+        let exact = depth_in(&a, &pose_a, &b, &pose_b, RES).depth;
+        let sampled = sampled_depth(&a, &pose_a, &b, &pose_b);
+        // The search's value is a real point's depth, and at least what any sample found.
+        assert!(exact + RES + 1e-6 >= sampled, "step {step}: {exact} < {sampled}");
+        // The lattice spacing bounds how much a sample can miss (1-Lipschitz).
+        let edge = 0.1 / 24.0;
+        assert!(exact <= sampled + edge, "step {step}: {exact} vs {sampled}");
+        compared += usize::from(sampled > 0.0);
+    }
+    assert!(compared > 5, "only {compared} of the poses interpenetrate");
+}
