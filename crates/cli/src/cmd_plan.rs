@@ -135,20 +135,29 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             .map_err(|err| Settings::planner_error(&config, err))
             .with_context(|| format!("planning {}", config.path.display()))?
     };
+    let placed: Vec<(&Stone, nalgebra::Isometry3<f64>)> = layout
+        .placed
+        .iter()
+        .map(|record| (&stones[record.stone.0 as usize], record.pose))
+        .collect();
+    let exact = crate::cmd_check::check(&settings.target, &placed, settings.plan.tolerance);
     let total_s = started.elapsed().as_secs_f64();
-    let layout_file = layout_file(&config, &settings, &stones, &layout, total_s)?;
+    let layout_file = layout_file(&config, &settings, &stones, &layout, &exact, total_s)?;
     let json = serde_json::to_vec_pretty(&layout_file).context("encoding layout.json")?;
     write_atomic(&out_dir.join("layout.json"), &json)?;
     let ply = structure_ply(&stones, &layout).context("structure.ply")?;
     write_atomic(&out_dir.join("structure.ply"), &ply)?;
     print_summary(&layout_file.structure, &layout_file.summary, out_dir);
 
+    if !exact.passes() {
+        observer_warning(&format!(
+            "the exact check finds stones beyond the {:.3} mm tolerance (`cairn check {}` lists \
+             them)",
+            settings.plan.tolerance * 1e3,
+            out_dir.join("layout.json").display()
+        ));
+    }
     if let Some(physics) = settings.global_physics() {
-        let placed: Vec<(&Stone, nalgebra::Isometry3<f64>)> = layout
-            .placed
-            .iter()
-            .map(|record| (&stones[record.stone.0 as usize], record.pose))
-            .collect();
         crate::cmd_settle::global_check(
             &settings.target.ground(),
             &placed,
@@ -170,6 +179,7 @@ fn layout_file(
     settings: &Settings,
     stones: &[Stone],
     layout: &Layout,
+    exact: &cairn_planner::exact::CheckReport,
     total_s: f64,
 ) -> anyhow::Result<LayoutFile> {
     let mesh_root = std::path::absolute(&config.base_dir)
@@ -244,6 +254,8 @@ fn layout_file(
                 no_feasible_position: s.n_no_feasible,
                 not_stable: s.n_not_stable,
                 physics: s.n_physics_rejected,
+                no_exact_position: s.n_no_exact,
+                settled_out_of_place: s.n_settled_out_of_place,
             },
             physics_checked: s.physics_checked,
             stop_reason: s.stop.as_str().into(),
@@ -256,6 +268,9 @@ fn layout_file(
             energy_mortar_gj_per_m3: mortar,
             median_step_s: median(&s.step_seconds),
             total_s,
+            max_overlap_m: exact.max_overlap(),
+            max_boundary_breach_m: exact.max_boundary_breach(),
+            max_ground_penetration_m: exact.max_ground(),
         },
     })
 }
@@ -296,11 +311,18 @@ fn print_summary(kind: &str, s: &SummaryEntry, out_dir: &Path) {
     println!("  stones drawn      {}", s.drawn);
     println!("  stones placed     {}", s.placed);
     println!(
-        "  rejected          {} (no feasible position {}, not stable {}, physics {})",
-        s.rejected.no_feasible_position + s.rejected.not_stable + s.rejected.physics,
+        "  rejected          {} (no feasible position {}, not stable {}, no exact position {}, \
+         physics {}, settled out of place {})",
+        s.rejected.no_feasible_position
+            + s.rejected.not_stable
+            + s.rejected.no_exact_position
+            + s.rejected.physics
+            + s.rejected.settled_out_of_place,
         s.rejected.no_feasible_position,
         s.rejected.not_stable,
-        s.rejected.physics
+        s.rejected.no_exact_position,
+        s.rejected.physics,
+        s.rejected.settled_out_of_place
     );
     if !s.physics_checked {
         println!("  physics check     off (geometric stability test only)");
@@ -317,6 +339,13 @@ fn print_summary(kind: &str, s: &SummaryEntry, out_dir: &Path) {
         println!("  arch closed       {}", if closed { "yes" } else { "no" });
     }
     println!(
+        "  exact check       deepest overlap {:.3} mm, farthest out of the boundary {:.3} mm, \
+         deepest into the ground {:.3} mm",
+        s.max_overlap_m * 1e3,
+        s.max_boundary_breach_m * 1e3,
+        s.max_ground_penetration_m * 1e3
+    );
+    println!(
         "  energy            {:.4} GJ/m³ dry joints, {:.3} GJ/m³ mortar joints",
         s.energy_dry_gj_per_m3, s.energy_mortar_gj_per_m3
     );
@@ -325,4 +354,10 @@ fn print_summary(kind: &str, s: &SummaryEntry, out_dir: &Path) {
         s.median_step_s, s.total_s
     );
     println!("  written to        {}", out_dir.display());
+}
+
+/// A warning on stderr (shown even with `--quiet`: it is about the result).
+#[allow(clippy::print_stderr, reason = "warnings belong on stderr")]
+fn observer_warning(message: &str) {
+    eprintln!("warning: {message}");
 }

@@ -133,22 +133,46 @@ pub fn global_check(
     Ok(report)
 }
 
-/// Runs `cairn settle`.
-pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
-    let layout = LayoutFile::read(&args.layout)?;
+/// A layout read back with its stones and the settings it was planned with.
+pub struct LoadedLayout {
+    /// The file.
+    pub layout: LayoutFile,
+    /// The embedded config, validated again.
+    pub settings: crate::config::validate::Settings,
+    /// One stone per stock id.
+    pub stones: BTreeMap<u32, Stone>,
+}
+
+impl LoadedLayout {
+    /// Every placement: its stone and its pose (world from canonical frame).
+    pub fn placed(&self) -> Vec<(&Stone, Isometry3<f64>)> {
+        self.layout
+            .stones
+            .iter()
+            .map(|entry| {
+                let stone = &self.stones[&entry.stone_id];
+                (stone, stone.canonical_pose(&entry.pose().to_isometry()))
+            })
+            .collect()
+    }
+}
+
+/// Reads `path`, rebuilds its structure from the embedded config and loads its stones.
+pub fn load_layout(path: &Path) -> anyhow::Result<LoadedLayout> {
+    let layout = LayoutFile::read(path)?;
     let file: ConfigFile = serde_json::from_value(layout.config.clone())
-        .with_context(|| format!("{}: the embedded config is invalid", args.layout.display()))?;
+        .with_context(|| format!("{}: the embedded config is invalid", path.display()))?;
     let mesh_root = PathBuf::from(&layout.mesh_root);
     // The embedded config goes through the same validation as a config file: errors name the
     // layout and the key; the structure (for its ground) is rebuilt from it.
     let config = LoadedConfig {
-        path: args.layout.clone(),
+        path: path.to_path_buf(),
         base_dir: mesh_root.clone(),
         text: String::new(),
         file,
     };
     let settings = validate(&config, &Flags::default())
-        .with_context(|| format!("{}: rebuilding the structure", args.layout.display()))?;
+        .with_context(|| format!("{}: rebuilding the structure", path.display()))?;
     // One stone per stock id: with replacement a stock stone appears in many entries.
     let mut stones: BTreeMap<u32, Stone> = BTreeMap::new();
     for entry in &layout.stones {
@@ -158,7 +182,7 @@ pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
                 anyhow::bail!(
                     "{}: stone {} (order {}) has mesh {} at scale {}, but an earlier entry with \
                      the same stone_id has {} at scale {}",
-                    args.layout.display(),
+                    path.display(),
                     entry.stone_id,
                     entry.order,
                     path.display(),
@@ -180,14 +204,14 @@ pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
         .with_context(|| format!("{}: invalid stone mesh", path.display()))?;
         stones.insert(entry.stone_id, stone);
     }
-    let placed: Vec<(&Stone, Isometry3<f64>)> = layout
-        .stones
-        .iter()
-        .map(|entry| {
-            let stone = &stones[&entry.stone_id];
-            (stone, stone.canonical_pose(&entry.pose().to_isometry()))
-        })
-        .collect();
+    Ok(LoadedLayout { layout, settings, stones })
+}
+
+/// Runs `cairn settle`.
+pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
+    let loaded = load_layout(&args.layout)?;
+    let (layout, settings, stones) = (&loaded.layout, &loaded.settings, &loaded.stones);
+    let placed = loaded.placed();
     // By default a folder `settle` beside the layout, so the planning run's own `run.mcap` stays.
     let out_dir = args.out.clone().unwrap_or_else(|| {
         args.layout.parent().map(Path::to_path_buf).unwrap_or_default().join("settle")

@@ -215,6 +215,9 @@ pub struct PlannerFile {
     pub layer_patience: Option<usize>,
     /// Stop after placing this many stones (0: no budget).
     pub max_stones: Option<usize>,
+    /// How far a settled stone may reach into a neighbour or the ground, or out of the boundary,
+    /// metres.
+    pub tolerance: Option<f64>,
 }
 
 /// `[physics]`.

@@ -170,6 +170,16 @@ pub struct SummaryEntry {
     pub median_step_s: f64,
     /// Total planning time, seconds (varies run to run).
     pub total_s: f64,
+    /// The exact validator at the end of the run (`cairn check`): deepest interpenetration of two
+    /// stones' real meshes, metres.
+    #[serde(default)]
+    pub max_overlap_m: f64,
+    /// Farthest reach of a stone out of the structure's boundary, metres.
+    #[serde(default)]
+    pub max_boundary_breach_m: f64,
+    /// Deepest reach of a stone into the ground, metres.
+    #[serde(default)]
+    pub max_ground_penetration_m: f64,
 }
 
 /// Rejections by reason.
@@ -181,6 +191,12 @@ pub struct RejectedEntry {
     pub not_stable: usize,
     /// The local physical check failed.
     pub physics: usize,
+    /// ST-stable positions existed, but the real mesh could be cleared at none of them.
+    #[serde(default)]
+    pub no_exact_position: usize,
+    /// The stone settled out of the boundary, into the ground or into a neighbour.
+    #[serde(default)]
+    pub settled_out_of_place: usize,
 }
 
 impl PoseEntry {

@@ -3,6 +3,7 @@
 //! The binary only wires the library crates together: it parses arguments and configs, loads
 //! files, and writes layouts, meshes, settlement reports and MCAP run logs.
 
+mod cmd_check;
 mod cmd_plan;
 mod cmd_settle;
 mod cmd_stones;
@@ -37,6 +38,9 @@ enum Command {
     Plan(cmd_plan::PlanArgs),
     /// Settle a planned layout with every stone free (the global check) and write settle.json.
     Settle(cmd_settle::SettleArgs),
+    /// Check a planned layout on the real meshes: interpenetration, ground and boundary; exits
+    /// with 1 when anything exceeds the tolerance.
+    Check(cmd_check::CheckArgs),
     /// Work with stone stocks.
     #[command(subcommand)]
     Stones(StonesCommand),
@@ -73,6 +77,11 @@ fn run() -> anyhow::Result<ExitCode> {
     match &args.command {
         Command::Plan(plan) => cmd_plan::run(plan, args.quiet)?,
         Command::Settle(settle) => cmd_settle::run(settle)?,
+        Command::Check(check) => {
+            if !cmd_check::run(check)? {
+                return Ok(ExitCode::FAILURE);
+            }
+        }
         Command::Stones(StonesCommand::Generate(generate)) => {
             cmd_stones::run_generate(generate, args.quiet)?;
         }

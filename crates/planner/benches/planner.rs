@@ -47,6 +47,7 @@ fn bench_placement(c: &mut Criterion) {
         max_consecutive_failures: 20,
         layer_patience: 6,
         max_stones: Some(40),
+        ..PlanConfig::default()
     };
     let layout = plan(&structure, &stones, &config, None, &mut NoObserver).expect("plan");
     let mut space = structure.space.clone();
@@ -62,7 +63,7 @@ fn bench_placement(c: &mut Criterion) {
     let params = placement_params();
     let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().expect("pool");
     c.bench_function("find_placement_24_poses_2_threads", |b| {
-        b.iter(|| pool.install(|| find_placement(&space, median_stone, &params)))
+        b.iter(|| pool.install(|| find_placement(&space, median_stone, &params, None)))
     });
 }
 

@@ -43,6 +43,7 @@ fn main() {
         max_consecutive_failures: 30,
         layer_patience: 8,
         max_stones: None,
+        ..PlanConfig::default()
     };
     let threads = rayon::current_num_threads();
     let started = Instant::now();
@@ -58,7 +59,10 @@ fn main() {
     println!("  stop reason      {}", s.stop.as_str());
     println!("  stones drawn     {}", s.n_drawn);
     println!("  stones placed    {}", s.n_placed);
-    println!("  rejected         no feasible {}, not stable {}", s.n_no_feasible, s.n_not_stable);
+    println!(
+        "  rejected         no feasible {}, not stable {}, no exact position {}",
+        s.n_no_feasible, s.n_not_stable, s.n_no_exact
+    );
     println!("  height reached   {:.3} m", s.top_z);
     println!("  packing density  {:.3}", s.density);
     println!("  median per stone {:.3} s", median);

@@ -23,6 +23,7 @@
 //! pseudo-normals (`f32`, about 10⁻⁷ m at the scale of a structure), which also decides inside
 //! and outside.
 
+mod check;
 mod obstacles;
 mod region;
 
@@ -33,6 +34,7 @@ use parry3d::shape::{TriMesh as ParryMesh, TriMeshFlags};
 
 use crate::mesh::{Aabb, ClosedMesh};
 
+pub use check::{CheckReport, StoneCheck, check_placements};
 pub use obstacles::{CLEAR_DEPTH, Obstacles, Violations};
 pub use region::{Region, RegionShape};
 

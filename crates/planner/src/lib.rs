@@ -25,11 +25,11 @@ pub use mesh::{Aabb, MeshError};
 pub use mesh::{ClosedMesh, TriMesh};
 pub use observer::{LogLevel, NoObserver, PhaseTimes, PlanObserver, RejectReason, StepEvent};
 pub use placement::{
-    Placement, PlacementParams, PlacementSearch, find_placement, kernel_world_pose,
+    ExactCheck, Placement, PlacementParams, PlacementSearch, find_placement, kernel_world_pose,
 };
 pub use plan::{
-    DomeLayout, DrawMode, Layout, PlacedRecord, PlacementId, PlanConfig, PlanSummary,
-    SegmentReport, StopReason, energy_per_cubic_metre, plan, plan_among, plan_dome,
+    DEFAULT_TOLERANCE, DomeLayout, DrawMode, Layout, PlacedRecord, PlacementId, PlanConfig,
+    PlanSummary, SegmentReport, StopReason, energy_per_cubic_metre, plan, plan_among, plan_dome,
 };
 pub use pose::pose_rotations;
 pub use pose::{DEFAULT_YAW_STEPS, pose_rotation};

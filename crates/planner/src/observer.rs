@@ -29,6 +29,12 @@ pub enum RejectReason {
     NotStable,
     /// The local physical check found the stone unstable at its optimised pose.
     Physics,
+    /// Positions passed ST, but at none of them could the real mesh be cleared of the ground, the
+    /// boundary and the placed stones (docs/method.md, "Exact blueprints").
+    NoExactPosition,
+    /// The stone came to rest where it may not be: out of the boundary, into the ground or into a
+    /// neighbour by more than the tolerance.
+    SettledOutOfPlace,
 }
 
 impl RejectReason {
@@ -38,6 +44,8 @@ impl RejectReason {
             RejectReason::NoFeasiblePosition => "no_feasible_position",
             RejectReason::NotStable => "not_stable",
             RejectReason::Physics => "physics",
+            RejectReason::NoExactPosition => "no_exact_position",
+            RejectReason::SettledOutOfPlace => "settled_out_of_place",
         }
     }
 }
@@ -51,6 +59,8 @@ pub struct PhaseTimes {
     pub metrics_s: f64,
     /// Geometric stability tests of the best candidates.
     pub stability_s: f64,
+    /// Exact mesh checks of the best candidates and of the settled pose.
+    pub exact_s: f64,
     /// The local physical check.
     pub physics_s: f64,
     /// Updating the design space (rasterization and distance fields).

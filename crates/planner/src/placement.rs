@@ -7,6 +7,7 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 
 use crate::design_space::DesignSpace;
+use crate::exact::{Obstacles, Solid};
 use crate::stability::{Stability, StabilityParams, stability_of_kernel};
 use crate::stone::Stone;
 
@@ -42,8 +43,13 @@ pub struct Placement {
     pub position: [usize; 3],
     /// w1·P_G + w2·P_B + w3·P_U at the placement.
     pub objective: f64,
-    /// World from canonical frame, metres: the stone's voxels land exactly on the grid's voxels.
+    /// World from canonical frame, metres: the pose to build. With the exact check it is
+    /// `voxel_pose` moved by the push-out that clears the real mesh of every obstacle; without
+    /// it, `voxel_pose` itself.
     pub pose: Isometry3<f64>,
+    /// World from canonical frame at the grid position: the stone's voxels land exactly on the
+    /// grid's voxels.
+    pub voxel_pose: Isometry3<f64>,
     /// The stone's centre of mass in world coordinates, metres.
     pub center_of_mass: Point3<f64>,
     /// All docs/method.md metrics at the placement.
@@ -65,17 +71,36 @@ pub struct PlacementSearch {
     pub metrics_s: f64,
     /// Wall-clock seconds spent in stability tests.
     pub stability_s: f64,
+    /// Candidates that passed ST but whose real mesh could not be cleared of the obstacles (the
+    /// next-best was taken).
+    pub n_exact_rejected: usize,
+    /// Wall-clock seconds spent in the exact mesh checks.
+    pub exact_s: f64,
+}
+
+/// The exact check of a search: the stone's solid and everything it must stay clear of.
+#[derive(Clone, Copy, Debug)]
+pub struct ExactCheck<'a> {
+    /// The stone's closed mesh prepared for exact queries (canonical frame).
+    pub solid: &'a Solid,
+    /// The ground, region and placed stones.
+    pub obstacles: &'a Obstacles,
 }
 
 /// Solves the placement problem for `stone` in `space`: the minimum of the objective over every
-/// pose and grid position subject to the overlap, boundary, contact and stability constraints.
+/// pose and grid position subject to the overlap, boundary, contact and stability constraints,
+/// and, with `exact`, to exact feasibility: the real mesh at the position, pushed out of every
+/// obstacle by at most one voxel ([`Obstacles::clear`]), interpenetrates nothing.
 ///
 /// Poses are evaluated in parallel. Ties break on the lowest k, then j, then i, then pose index,
-/// so the result does not depend on the thread count.
+/// so the result does not depend on the thread count. The exact check visits the ST-stable
+/// candidates of all poses in that order, best first, and takes the first one it can clear: the
+/// result is the optimum among the exactly feasible positions.
 pub fn find_placement(
     space: &DesignSpace,
     stone: &Stone,
     params: &PlacementParams,
+    exact: Option<ExactCheck<'_>>,
 ) -> PlacementSearch {
     let tau = space.spec().voxel_size;
     let started = Instant::now();
@@ -104,40 +129,81 @@ pub fn find_placement(
     let n_feasible = candidates.iter().map(Vec::len).sum();
 
     let started = Instant::now();
-    // Per pose, the best candidate that passes ST (candidates come sorted best first).
-    let per_pose: Vec<Option<(usize, &Candidate, Stability)>> = (0..kernels.len())
-        .into_par_iter()
-        .map(|pose_index| {
-            let kernel = kernels[pose_index].as_ref()?;
-            candidates[pose_index].iter().find_map(|candidate| {
-                let stability = stability_at(space, kernel, params, pose_index, candidate);
-                stability.stable.then_some((pose_index, candidate, stability))
-            })
-        })
-        .collect();
-    let stability_s = started.elapsed().as_secs_f64();
-
-    let best = per_pose
-        .into_iter()
-        .flatten()
-        .min_by(|(pa, a, _), (pb, b, _)| a.rank_cmp(b).then(pa.cmp(pb)));
-    // The full metrics are computed for the winner only.
-    let best = best.and_then(|(pose_index, candidate, stability)| {
+    // The first candidate at or after `from` of a pose that passes ST (candidates come sorted
+    // best first).
+    let next_stable = |pose_index: usize, from: usize| -> Option<(usize, Stability)> {
         let kernel = kernels[pose_index].as_ref()?;
-        let pose =
+        candidates[pose_index].iter().enumerate().skip(from).find_map(|(idx, candidate)| {
+            let stability = stability_at(space, kernel, params, pose_index, candidate);
+            stability.stable.then_some((idx, stability))
+        })
+    };
+    // Per pose, the best candidate that passes ST.
+    let mut heads: Vec<Option<(usize, Stability)>> =
+        (0..kernels.len()).into_par_iter().map(|pose_index| next_stable(pose_index, 0)).collect();
+    let mut stability_s = started.elapsed().as_secs_f64();
+
+    let mut exact_s = 0.0;
+    let mut n_exact_rejected = 0;
+    let best = loop {
+        let Some(pose_index) =
+            (0..heads.len()).filter(|&p| heads[p].is_some()).min_by(|&pa, &pb| {
+                let (a, b) = (heads[pa].map(|h| h.0), heads[pb].map(|h| h.0));
+                let (a, b) = (&candidates[pa][a.unwrap_or(0)], &candidates[pb][b.unwrap_or(0)]);
+                a.rank_cmp(b).then(pa.cmp(&pb))
+            })
+        else {
+            break None;
+        };
+        let Some((idx, stability)) = heads[pose_index] else { break None };
+        let Some(kernel) = kernels[pose_index].as_ref() else { break None };
+        let candidate = &candidates[pose_index][idx];
+        let voxel_pose =
             kernel_world_pose(space, kernel, &params.rotations[pose_index], candidate.position);
+        let pose = match exact {
+            None => Some(voxel_pose),
+            Some(check) => {
+                let started = Instant::now();
+                let cleared =
+                    check.obstacles.clear(check.solid, &voxel_pose, space.spec().voxel_size);
+                exact_s += started.elapsed().as_secs_f64();
+                cleared
+            }
+        };
+        match pose {
+            Some(pose) => break Some((pose_index, candidate, stability, voxel_pose, pose)),
+            None => {
+                n_exact_rejected += 1;
+                let started = Instant::now();
+                heads[pose_index] = next_stable(pose_index, idx + 1);
+                stability_s += started.elapsed().as_secs_f64();
+            }
+        }
+    };
+    // The full metrics are computed for the winner only.
+    let best = best.and_then(|(pose_index, candidate, stability, voxel_pose, pose)| {
+        let kernel = kernels[pose_index].as_ref()?;
         Some(Placement {
             pose_index,
             position: candidate.position,
             objective: candidate.objective,
             pose,
+            voxel_pose,
             // The canonical frame has the centre of mass at its origin.
             center_of_mass: Point3::from(pose.translation.vector),
             metrics: metrics_at(&space.metric_inputs(), kernel, candidate.position)?,
             stability,
         })
     });
-    PlacementSearch { best, n_feasible, kernels_s, metrics_s, stability_s }
+    PlacementSearch {
+        best,
+        n_feasible,
+        kernels_s,
+        metrics_s,
+        stability_s,
+        n_exact_rejected,
+        exact_s,
+    }
 }
 
 /// The world pose (world from canonical frame) of a stone whose kernel at `rotation` sits with its
@@ -306,7 +372,7 @@ mod tests {
             [[0.07, 0.05, 0.03], [0.09, 0.04, 0.05], [0.05, 0.05, 0.05]].iter().enumerate()
         {
             let stone = lumpy_stone(id as u32, *size);
-            let search = find_placement(&space, &stone, &params);
+            let search = find_placement(&space, &stone, &params, None);
             let expected = brute_force(&space, &stone, &params);
             match (&search.best, expected) {
                 (Some(best), Some((objective, position, pose_index))) => {
@@ -329,13 +395,13 @@ mod tests {
             stability: StabilityParams { delta: 0.02, alpha: 0.005 },
             rotations: pose_rotations(4),
         };
-        let best = find_placement(&space, &stone, &params).best.expect("a placement");
+        let best = find_placement(&space, &stone, &params, None).best.expect("a placement");
         let mut placed = BitGrid::new(*space.spec());
         cairn_voxel::rasterize_trimesh(
             &mut placed,
             stone.mesh.vertices(),
             stone.mesh.triangles(),
-            &best.pose,
+            &best.voxel_pose,
         )
         .expect("rasterize");
         let kernel = Kernel::from_trimesh(

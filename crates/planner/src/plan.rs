@@ -1,15 +1,18 @@
 //! The design loop of docs/method.md: draw, place, check, add, until done.
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use nalgebra::Isometry3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 use crate::design_space::DesignSpace;
 use crate::error::PlanError;
+use crate::exact::{Obstacles, Solid};
 use crate::observer::{LogLevel, PhaseTimes, PlanObserver, RejectReason, StepEvent};
-use crate::placement::{Placement, PlacementParams, find_placement};
+use crate::placement::{ExactCheck, Placement, PlacementParams, find_placement};
 use crate::settle::{LocalVerdict, PlacedStone, Settler};
 use crate::stone::{Stone, StoneId};
 use crate::structure::{Completion, Structure};
@@ -44,11 +47,14 @@ pub struct PlanConfig {
     pub layer_patience: usize,
     /// Stop after placing this many stones.
     pub max_stones: Option<usize>,
+    /// How far a settled stone may reach into a neighbour or the ground, or out of the boundary,
+    /// metres, before it is rejected ([`RejectReason::SettledOutOfPlace`]).
+    pub tolerance: f64,
 }
 
 impl Default for PlanConfig {
     /// The default [`PlacementParams`], seed 1, without replacement, 30 consecutive failures,
-    /// a layer patience of 8 and no stone budget.
+    /// a layer patience of 8, no stone budget and a tolerance of 1 mm.
     fn default() -> Self {
         PlanConfig {
             placement: PlacementParams::default(),
@@ -57,9 +63,13 @@ impl Default for PlanConfig {
             max_consecutive_failures: 30,
             layer_patience: 8,
             max_stones: None,
+            tolerance: DEFAULT_TOLERANCE,
         }
     }
 }
+
+/// The default [`PlanConfig::tolerance`]: 1 mm.
+pub const DEFAULT_TOLERANCE: f64 = 1e-3;
 
 /// The identity of one placement: its index in [`Layout::placed`], the blueprint's order.
 ///
@@ -124,6 +134,10 @@ pub struct PlanSummary {
     pub n_not_stable: usize,
     /// Draws the local physical check rejected.
     pub n_physics_rejected: usize,
+    /// Draws whose ST-stable positions could not be cleared exactly.
+    pub n_no_exact: usize,
+    /// Draws whose settled pose left the boundary or interpenetrated.
+    pub n_settled_out_of_place: usize,
     /// Whether the local physical check ran.
     pub physics_checked: bool,
     /// Why the loop stopped.
@@ -200,12 +214,21 @@ pub fn plan_among(
     if stones.is_empty() {
         return Err(PlanError::EmptyStock);
     }
+    // Every stone's solid, once: with replacement a stone is placed many times.
+    let solids: Vec<Arc<Solid>> =
+        stones.par_iter().map(|s| Arc::new(Solid::new(&s.mesh))).collect();
+    let mut obstacles = Obstacles::new(structure.region.clone(), &structure.ground);
+    for placed in existing {
+        obstacles.add_stone(Arc::new(Solid::new(&placed.stone.mesh)), placed.pose);
+    }
     let mut ctx = Ctx {
         structure,
         stones,
         config,
         settler,
         existing,
+        solids,
+        obstacles,
         space: structure.space.clone(),
         placed: Vec::new(),
         stone_volume: 0.0,
@@ -223,7 +246,7 @@ pub fn plan_among(
         observer.on_message(LogLevel::Info, &format!("layer 1: top boundary at {top:.3} m"));
     }
     let mut step_seconds = Vec::new();
-    let mut counts = [0usize; 3];
+    let mut counts = [0usize; 5];
     let mut failures = 0usize;
     let mut layer_failures = 0usize;
     let mut finished = false;
@@ -302,8 +325,12 @@ pub fn plan_among(
         let seconds = started.elapsed().as_secs_f64();
         step_seconds.push(seconds);
         let mut times = outcome.times;
-        times.update_s =
-            seconds - times.kernels_s - times.metrics_s - times.stability_s - times.physics_s;
+        times.update_s = seconds
+            - times.kernels_s
+            - times.metrics_s
+            - times.stability_s
+            - times.exact_s
+            - times.physics_s;
         observer.on_step(&StepEvent {
             step,
             stone: stones[stone_idx].id,
@@ -324,6 +351,8 @@ pub fn plan_among(
         n_no_feasible: counts[RejectReason::NoFeasiblePosition as usize],
         n_not_stable: counts[RejectReason::NotStable as usize],
         n_physics_rejected: counts[RejectReason::Physics as usize],
+        n_no_exact: counts[RejectReason::NoExactPosition as usize],
+        n_settled_out_of_place: counts[RejectReason::SettledOutOfPlace as usize],
         physics_checked: settler.is_some(),
         stop,
         top_z: ctx.top_z,
@@ -342,6 +371,8 @@ struct Ctx<'a> {
     config: &'a PlanConfig,
     settler: Option<&'a dyn Settler>,
     existing: &'a [PlacedStone<'a>],
+    solids: Vec<Arc<Solid>>,
+    obstacles: Obstacles,
     space: DesignSpace,
     placed: Vec<PlacedRecord>,
     stone_volume: f64,
@@ -442,17 +473,22 @@ struct Outcome {
 impl Ctx<'_> {
     fn try_stone(&self, stone_idx: usize) -> Result<Outcome, PlanError> {
         let stone = &self.stones[stone_idx];
-        let search = find_placement(&self.space, stone, &self.config.placement);
+        let solid = &self.solids[stone_idx];
+        let check = ExactCheck { solid, obstacles: &self.obstacles };
+        let search = find_placement(&self.space, stone, &self.config.placement, Some(check));
         let mut times = PhaseTimes {
             kernels_s: search.kernels_s,
             metrics_s: search.metrics_s,
             stability_s: search.stability_s,
+            exact_s: search.exact_s,
             ..PhaseTimes::default()
         };
         let n_feasible = search.n_feasible;
         let Some(placement) = search.best else {
             let reason = if n_feasible == 0 {
                 RejectReason::NoFeasiblePosition
+            } else if search.n_exact_rejected > 0 {
+                RejectReason::NoExactPosition
             } else {
                 RejectReason::NotStable
             };
@@ -484,6 +520,16 @@ impl Ctx<'_> {
                     times,
                 });
             }
+            let started = Instant::now();
+            let violations = self.obstacles.violations(solid, &verdict.settled_pose, None);
+            times.exact_s += started.elapsed().as_secs_f64();
+            if violations.worst() > self.config.tolerance {
+                return Ok(Outcome {
+                    result: Err((RejectReason::SettledOutOfPlace, Some(placement))),
+                    n_feasible,
+                    times,
+                });
+            }
             pose = verdict.settled_pose;
             physics = Some(verdict);
         }
@@ -495,6 +541,7 @@ impl Ctx<'_> {
     fn add(&mut self, record: PlacedRecord) -> Result<bool, PlanError> {
         let stone = &self.stones[record.stone.0 as usize];
         let voxels = self.space.add_stone(&stone.mesh, &record.pose)?;
+        self.obstacles.add_stone(self.solids[record.stone.0 as usize].clone(), record.pose);
         self.stone_volume += stone.mass.volume;
         let top = stone
             .mesh
@@ -562,7 +609,15 @@ mod tests {
         .expect("plan");
         let s = &layout.summary;
         assert!(s.n_placed >= 3, "{s:?}");
-        assert_eq!(s.n_drawn, s.n_placed + s.n_no_feasible + s.n_not_stable + s.n_physics_rejected);
+        assert_eq!(
+            s.n_drawn,
+            s.n_placed
+                + s.n_no_feasible
+                + s.n_not_stable
+                + s.n_physics_rejected
+                + s.n_no_exact
+                + s.n_settled_out_of_place
+        );
         assert!(!s.physics_checked);
         // Without replacement no stone is placed twice.
         let mut ids: Vec<_> = layout.placed.iter().map(|r| r.stone).collect();

@@ -9,6 +9,7 @@ use nalgebra::{Point3, Vector3};
 
 use crate::design_space::DesignSpace;
 use crate::error::{Parameter, PlanError};
+use crate::exact::Region;
 use crate::settle::Ground;
 
 pub use arch::{ArchParams, ArchProfile, arch};
@@ -39,6 +40,9 @@ pub struct Structure {
     pub space: DesignSpace,
     /// The fixed supporting geometry for the physics checks.
     pub ground: Ground,
+    /// The stacking region as exact geometry (the boundary B without the voxels): where a stone's
+    /// real mesh must stay. The ground is not part of it; it is checked on its own.
+    pub region: Region,
     /// Top-boundary heights of successive layers, metres, increasing; empty when the structure is
     /// planned in one region.
     pub layers: Vec<f64>,
@@ -167,12 +171,21 @@ pub fn wall(params: &WallParams, voxel_size: f64) -> Result<Structure, PlanError
         kind: "wall",
         space: DesignSpace::new(ground, boundary, guide),
         ground: Ground { plane_z: Some(0.0), meshes: Vec::new() },
+        // The ground below z = 0 is checked on its own, so the box reaches far below it.
+        region: Region::convex(cairn_voxel::BoxShape {
+            min: Point3::new(0.0, 0.0, -REGION_DEPTH),
+            max: Point3::new(params.length, params.width, params.height),
+        }),
         layers,
         slice_area: vec![params.length * params.width; nz],
         base_z: 0.0,
         completion: Completion::Filled,
     })
 }
+
+/// How far below the ground a structure's region reaches, metres: far enough that only the ground
+/// check sees a stone below the ground.
+pub(crate) const REGION_DEPTH: f64 = 1e3;
 
 /// The most voxels a design space may have: it holds about 40 bytes per voxel (G, G', B, U and
 /// layer bits, three f32 distance fields, the f64 prefix sums of the objective and the per-voxel

@@ -100,5 +100,6 @@ pub(crate) fn plan_config(
         max_consecutive_failures,
         layer_patience: 3,
         max_stones: None,
+        tolerance: crate::plan::DEFAULT_TOLERANCE,
     }
 }

@@ -19,6 +19,7 @@
 //! | `planner.weight_*` | 0 – 1000 |
 //! | `planner.delta` | 0.0001 – 0.5 m |
 //! | `planner.alpha` | 0 – 0.5 m |
+//! | `planner.tolerance` | 0.00001 – 0.05 m |
 //! | `planner.max_consecutive_failures`, `layer_patience` | 1 – 100000 |
 //! | `planner.max_stones` | 0 – 10000000 (0: no budget) |
 //! | wall `length`, `width`, `height` | 0.01 – 100 m |
@@ -86,6 +87,14 @@ impl Target {
         match self {
             Target::Structure(structure) => structure.kind,
             Target::Dome(_) => "dome",
+        }
+    }
+
+    /// The stacking region as exact geometry, for the exact validator.
+    pub fn region(&self) -> cairn_planner::exact::Region {
+        match self {
+            Target::Structure(structure) => structure.region.clone(),
+            Target::Dome(params) => params.region(),
         }
     }
 
@@ -180,6 +189,8 @@ pub const WEIGHT: Bounds = bounds(0.0, 1000.0, "");
 pub const DELTA: Bounds = bounds(0.0001, 0.5, " m");
 /// `planner.alpha`.
 pub const ALPHA: Bounds = bounds(0.0, 0.5, " m");
+/// `planner.tolerance`.
+pub const TOLERANCE: Bounds = bounds(0.00001, 0.05, " m");
 /// `planner.max_consecutive_failures` and `layer_patience`.
 pub const PATIENCE: (usize, usize) = (1, 100_000);
 /// `planner.max_stones` (0: no budget).
@@ -410,6 +421,8 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         plan_defaults.layer_patience,
         PATIENCE,
     )?;
+    let tolerance =
+        check.real(key("tolerance"), &mut p.tolerance, plan_defaults.tolerance, TOLERANCE)?;
     let max_stones = check.count(
         key("max_stones"),
         &mut p.max_stones,
@@ -475,6 +488,7 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         max_consecutive_failures,
         layer_patience,
         max_stones: (max_stones > 0).then_some(max_stones),
+        tolerance,
     };
     Ok(Settings {
         seed,

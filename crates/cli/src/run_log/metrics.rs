@@ -41,11 +41,12 @@ pub(crate) const STEP_SCHEMA: &str = r#"{
         "kernels_s": { "type": "number" },
         "metrics_s": { "type": "number" },
         "stability_s": { "type": "number" },
+        "exact_s": { "type": "number" },
         "physics_s": { "type": "number" },
         "update_s": { "type": "number" },
         "total_s": { "type": "number" }
       },
-      "required": ["kernels_s", "metrics_s", "stability_s", "physics_s", "update_s", "total_s"]
+      "required": ["kernels_s", "metrics_s", "stability_s", "exact_s", "physics_s", "update_s", "total_s"]
     }
   },
   "required": ["step", "stone_id", "stone_name", "n_feasible", "verdict", "placed", "n_placed",
@@ -74,6 +75,7 @@ pub(crate) struct Times {
     kernels_s: f64,
     metrics_s: f64,
     stability_s: f64,
+    exact_s: f64,
     physics_s: f64,
     update_s: f64,
     total_s: f64,
@@ -120,9 +122,15 @@ impl<'a> StepMetrics<'a> {
                 kernels_s: t.kernels_s,
                 metrics_s: t.metrics_s,
                 stability_s: t.stability_s,
+                exact_s: t.exact_s,
                 physics_s: t.physics_s,
                 update_s: t.update_s,
-                total_s: t.kernels_s + t.metrics_s + t.stability_s + t.physics_s + t.update_s,
+                total_s: t.kernels_s
+                    + t.metrics_s
+                    + t.stability_s
+                    + t.exact_s
+                    + t.physics_s
+                    + t.update_s,
             },
         }
     }

@@ -45,12 +45,13 @@ use nalgebra::Point3;
 use super::{DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, StopReason, plan_among};
 use crate::design_space::DesignSpace;
 use crate::error::{Parameter, PlanError};
+use crate::exact::Region;
 use crate::mesh::Aabb;
 use crate::observer::{LogLevel, PlanObserver, StepEvent};
 use crate::settle::{PlacedStone, Settler};
 use crate::stone::{Stone, StoneId};
 use crate::structure::dome::{
-    DomeParams, Geometry, MirrorPlane, MirroredStone, SphereCone, mirror_stone,
+    DomeParams, Geometry, MirrorPlane, MirroredStone, ShellRegion, SphereCone, mirror_stone,
 };
 use crate::structure::{Completion, Structure};
 
@@ -178,7 +179,7 @@ pub fn plan_dome(
         n_mirrored_sources: 0,
         segments: Vec::new(),
         step_seconds: Vec::new(),
-        counts: [0; 3],
+        counts: [0; 5],
         stone_volume: 0.0,
         top_z: 0.0,
         peak_grid_voxels: 0,
@@ -265,6 +266,8 @@ pub fn plan_dome(
         n_no_feasible: run.counts[0],
         n_not_stable: run.counts[1],
         n_physics_rejected: run.counts[2],
+        n_no_exact: run.counts[3],
+        n_settled_out_of_place: run.counts[4],
         physics_checked: settler.is_some(),
         stop,
         top_z: run.top_z,
@@ -319,7 +322,7 @@ struct Run<'a> {
     n_mirrored_sources: usize,
     segments: Vec<SegmentReport>,
     step_seconds: Vec<f64>,
-    counts: [usize; 3],
+    counts: [usize; 5],
     stone_volume: f64,
     top_z: f64,
     peak_grid_voxels: usize,
@@ -528,6 +531,7 @@ impl Run<'_> {
             kind: "dome",
             space: DesignSpace::new(ground, boundary, guide),
             ground: self.params.ground(),
+            region: Region::from_shape(ShellRegion::new(&geo)),
             layers: Vec::new(),
             slice_area: region_count.iter().map(|&n| n as f64 * tau * tau).collect(),
             base_z,
@@ -564,6 +568,8 @@ impl Run<'_> {
         self.counts[0] += layout.summary.n_no_feasible;
         self.counts[1] += layout.summary.n_not_stable;
         self.counts[2] += layout.summary.n_physics_rejected;
+        self.counts[3] += layout.summary.n_no_exact;
+        self.counts[4] += layout.summary.n_settled_out_of_place;
         self.step_seconds.extend(&layout.summary.step_seconds);
         for mut record in layout.placed {
             record.step += step_offset;

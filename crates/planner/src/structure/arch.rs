@@ -2,13 +2,14 @@
 
 use std::f64::consts::PI;
 
-use cairn_voxel::{BitGrid, ExtrudedProfile, rasterize_solid, rasterize_surface};
+use cairn_voxel::{BitGrid, BoxShape, ExtrudedProfile, Shape, rasterize_solid, rasterize_surface};
 use nalgebra::{Point2, Point3, Vector3};
 
 use crate::design_space::DesignSpace;
 use crate::error::{Parameter, PlanError};
+use crate::exact::Region;
 use crate::settle::Ground;
-use crate::structure::{Completion, Structure, padded_design_grid, positive};
+use crate::structure::{Completion, REGION_DEPTH, Structure, padded_design_grid, positive};
 
 /// The inner profile of an arch.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -161,6 +162,13 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
         y_max: 1.0 + 2.0 * params.depth,
     };
     rasterize_solid(&mut boundary, &inner);
+    let region = Region::from_shape(ArchRegion {
+        outer: BoxShape {
+            min: Point3::new(-half_outer, 0.0, -REGION_DEPTH),
+            max: Point3::new(half_outer, params.depth, top),
+        },
+        opening: inner.clone(),
+    });
     let mut guide = BitGrid::new(spec);
     rasterize_surface(&mut guide, &inner);
     let below_ground: Vec<[usize; 3]> =
@@ -187,9 +195,27 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
         // Physically the arch stands on a floor that runs under the opening too; only the design
         // tensor G leaves the opening out, so that no stone is planned to rest there.
         ground: Ground { plane_z: Some(0.0), meshes: Vec::new() },
+        region,
         layers: Vec::new(),
         slice_area,
         base_z: 0.0,
         completion: Completion::ArchClosure { left, right },
     })
+}
+
+/// The arch's stacking region as exact geometry: the outer box minus the opening under the inner
+/// profile.
+struct ArchRegion {
+    outer: BoxShape,
+    opening: ExtrudedProfile,
+}
+
+impl Shape for ArchRegion {
+    fn signed_distance(&self, p: &Point3<f64>) -> f64 {
+        self.outer.signed_distance(p).max(-self.opening.signed_distance(p))
+    }
+
+    fn aabb(&self) -> (Point3<f64>, Point3<f64>) {
+        self.outer.aabb()
+    }
 }

@@ -5,6 +5,7 @@ use nalgebra::Isometry3;
 
 use crate::design_space::DesignSpace;
 use crate::error::{Parameter, PlanError};
+use crate::exact::{Region, RegionShape, Solid};
 use crate::mesh::ClosedMesh;
 use crate::settle::Ground;
 use crate::structure::{
@@ -117,6 +118,7 @@ pub fn custom(params: &CustomParams, voxel_size: f64) -> Result<Structure, PlanE
         kind: "custom",
         space: DesignSpace::new(ground, boundary, guide),
         ground: physics_ground,
+        region: Region::new(RegionShape::Mesh(std::sync::Arc::new(Solid::new(&params.region)))),
         layers,
         slice_area,
         base_z: lo.z,

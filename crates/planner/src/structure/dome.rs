@@ -110,6 +110,12 @@ impl DomeParams {
         Ground { plane_z: Some(0.0), meshes: Vec::new() }
     }
 
+    /// The dome's stacking region as exact geometry: the shell between the inner and the outer
+    /// sphere-cone (the ground below z = 0 is checked on its own).
+    pub fn region(&self) -> crate::exact::Region {
+        crate::exact::Region::from_shape(ShellRegion::new(&Geometry::new(self)))
+    }
+
     /// Checks every parameter (what [`crate::plan_dome`] checks first).
     ///
     /// # Errors
@@ -321,6 +327,32 @@ impl Geometry {
             0.0
         };
         FRAC_PI_2 * (sphere + cone)
+    }
+}
+
+/// The shell between the inner and the outer sphere-cone: the dome's stacking region as exact
+/// geometry.
+pub(crate) struct ShellRegion {
+    pub(crate) inner: SphereCone,
+    pub(crate) outer: SphereCone,
+}
+
+impl ShellRegion {
+    pub(crate) fn new(geo: &Geometry) -> ShellRegion {
+        ShellRegion {
+            inner: SphereCone { rho: geo.rho_in, sin_e: geo.sin_e, cos_e: geo.cos_e },
+            outer: SphereCone { rho: geo.rho_out, sin_e: geo.sin_e, cos_e: geo.cos_e },
+        }
+    }
+}
+
+impl Shape for ShellRegion {
+    fn signed_distance(&self, p: &Point3<f64>) -> f64 {
+        self.outer.signed_distance(p).max(-self.inner.signed_distance(p))
+    }
+
+    fn aabb(&self) -> (Point3<f64>, Point3<f64>) {
+        self.outer.aabb()
     }
 }
 

@@ -89,6 +89,7 @@ fn every_numeric_key_has_a_lower_and_an_upper_bound() {
         ("planner", "", "max_consecutive_failures", &["0", "1000000000"]),
         ("planner", "", "layer_patience", &["0", "1000000000"]),
         ("planner", "", "max_stones", &["100000000000"]),
+        ("planner", "", "tolerance", &["0", "0.1", "nan"]),
         ("structure", "kind = \"wall\"", "length", &["0", "-1", "1e308", "200"]),
         ("structure", "kind = \"wall\"", "width", &["0.001", "1e308"]),
         ("structure", "kind = \"wall\"", "height", &["-0.7", "1e20"]),

@@ -1,0 +1,110 @@
+//! The exact validator of a blueprint: every stone against every other, the ground and the region.
+
+use std::sync::Arc;
+
+use rayon::prelude::*;
+
+use super::{Obstacles, Region, Solid};
+use crate::plan::PlacementId;
+use crate::settle::{Ground, PlacedStone};
+
+/// How one placed stone stands against everything else, on the real meshes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StoneCheck {
+    /// The placement (index in the checked slice).
+    pub placement: PlacementId,
+    /// Deepest interpenetration with another stone, metres (0 for none).
+    pub overlap: f64,
+    /// The stone it interpenetrates most, if any.
+    pub overlap_with: Option<PlacementId>,
+    /// How far it reaches into the ground, metres.
+    pub ground: f64,
+    /// How far it reaches out of the region, metres.
+    pub boundary: f64,
+}
+
+/// The validator's verdict on a set of placed stones.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CheckReport {
+    /// One entry per stone, in the input order.
+    pub stones: Vec<StoneCheck>,
+    /// The tolerance the verdict uses, metres.
+    pub tolerance: f64,
+}
+
+impl CheckReport {
+    /// The deepest interpenetration between two stones, metres.
+    pub fn max_overlap(&self) -> f64 {
+        self.stones.iter().map(|s| s.overlap).fold(0.0, f64::max)
+    }
+
+    /// The deepest reach into the ground, metres.
+    pub fn max_ground(&self) -> f64 {
+        self.stones.iter().map(|s| s.ground).fold(0.0, f64::max)
+    }
+
+    /// The farthest reach out of the region, metres.
+    pub fn max_boundary_breach(&self) -> f64 {
+        self.stones.iter().map(|s| s.boundary).fold(0.0, f64::max)
+    }
+
+    /// Pairs of stones that interpenetrate by more than the tolerance (each pair once, lower
+    /// placement first), with their depth.
+    pub fn overlapping_pairs(&self) -> Vec<(PlacementId, PlacementId, f64)> {
+        let mut pairs: Vec<(PlacementId, PlacementId, f64)> = self
+            .stones
+            .iter()
+            .filter(|s| s.overlap > self.tolerance)
+            .filter_map(|s| {
+                let other = s.overlap_with?;
+                Some((s.placement.min(other), s.placement.max(other), s.overlap))
+            })
+            .collect();
+        pairs.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+        pairs.dedup_by(|a, b| (a.0, a.1) == (b.0, b.1));
+        pairs
+    }
+
+    /// Stones with any violation above the tolerance.
+    pub fn failing(&self) -> impl Iterator<Item = &StoneCheck> {
+        self.stones.iter().filter(|s| {
+            s.overlap > self.tolerance || s.ground > self.tolerance || s.boundary > self.tolerance
+        })
+    }
+
+    /// True iff nothing exceeds the tolerance.
+    pub fn passes(&self) -> bool {
+        self.failing().next().is_none()
+    }
+}
+
+/// Checks every stone of `stones` against the others, the ground and `region`, on the real meshes
+/// (see the module docs of [`crate::exact`] for the measures), in parallel; the result does not
+/// depend on the thread count.
+pub fn check_placements(
+    region: &Region,
+    ground: &Ground,
+    stones: &[PlacedStone<'_>],
+    tolerance: f64,
+) -> CheckReport {
+    let solids: Vec<Arc<Solid>> =
+        stones.par_iter().map(|p| Arc::new(Solid::new(&p.stone.mesh))).collect();
+    let mut obstacles = Obstacles::new(region.clone(), ground);
+    for (solid, placed) in solids.iter().zip(stones) {
+        obstacles.add_stone(solid.clone(), placed.pose);
+    }
+    let checks = (0..stones.len())
+        .into_par_iter()
+        .map(|idx| {
+            let v = obstacles.violations(&solids[idx], &stones[idx].pose, Some(idx));
+            StoneCheck {
+                placement: PlacementId(idx),
+                overlap: v.overlap.0,
+                overlap_with: v.overlap.1.map(PlacementId),
+                ground: v.ground,
+                boundary: v.boundary,
+            }
+        })
+        .collect();
+    CheckReport { stones: checks, tolerance }
+}
