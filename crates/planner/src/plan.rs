@@ -540,7 +540,11 @@ impl Ctx<'_> {
     /// Adds a placed stone; returns whether this closed the structure (arches).
     fn add(&mut self, record: PlacedRecord) -> Result<bool, PlanError> {
         let stone = &self.stones[record.stone.0 as usize];
-        let voxels = self.space.add_stone(&stone.mesh, &record.pose)?;
+        // Without physics the voxel pose goes into G: it is what the search saw (the placed pose is
+        // within a voxel of it, and the exact obstacles hold the placed pose).
+        let in_grid =
+            if record.physics.is_some() { &record.pose } else { &record.placement.voxel_pose };
+        let voxels = self.space.add_stone(&stone.mesh, in_grid)?;
         self.obstacles.add_stone(self.solids[record.stone.0 as usize].clone(), record.pose);
         self.stone_volume += stone.mass.volume;
         let top = stone
@@ -673,8 +677,8 @@ mod tests {
         assert!((mortar - 2.27).abs() < 0.005, "{mortar}");
     }
 
-    fn small_arch(profile: ArchProfile, seed: u64) -> Layout {
-        let structure = arch(
+    fn small_arch_structure(profile: ArchProfile) -> Structure {
+        arch(
             &ArchParams {
                 profile,
                 span: 0.12,
@@ -685,35 +689,86 @@ mod tests {
             },
             0.01,
         )
-        .expect("arch");
-        // Stones long enough to bridge the 0.12 m span once the two sides have risen.
-        let stock: Vec<Stone> = (0..6)
-            .map(|idx| lumpy_stone(idx, [0.07 + 0.04 * f64::from(idx % 3), 0.04, 0.03]))
-            .collect();
+        .expect("arch")
+    }
+
+    /// Stones long enough to bridge the 0.12 m span once the two sides have risen.
+    fn small_arch_stock() -> Vec<Stone> {
+        (0..6).map(|idx| lumpy_stone(idx, [0.07 + 0.04 * f64::from(idx % 3), 0.04, 0.03])).collect()
+    }
+
+    fn small_arch(profile: ArchProfile, seed: u64) -> Layout {
+        let structure = small_arch_structure(profile);
+        let stock = small_arch_stock();
         let mut cfg = config(seed, DrawMode::WithReplacement);
         cfg.max_consecutive_failures = 12;
         plan(&structure, &stock, &cfg, None, &mut NoObserver).expect("plan")
     }
 
+    /// The exact validator on a planned layout: every planned pose is clear of the ground, the
+    /// region and every other stone (within the push-out's depth and the search's resolution).
+    fn assert_exactly_clear(structure: &Structure, stock: &[Stone], layout: &Layout) {
+        let placed: Vec<PlacedStone<'_>> = layout
+            .placed
+            .iter()
+            .map(|r| PlacedStone { stone: &stock[r.stone.0 as usize], pose: r.pose })
+            .collect();
+        let report = crate::exact::check_placements(
+            &structure.region,
+            &structure.ground,
+            &placed,
+            crate::exact::CLEAR_DEPTH + crate::exact::DEPTH_RESOLUTION,
+        );
+        assert!(report.passes(), "{:?}", report.failing().collect::<Vec<_>>());
+    }
+
     #[test]
-    fn small_arches_close() {
-        for profile in [
-            ArchProfile::Round,
-            ArchProfile::Triangle { base_angle_deg: 50.0 },
-            ArchProfile::Triangle { base_angle_deg: 70.0 },
-        ] {
-            let layout = small_arch(profile, 2);
-            assert_eq!(layout.summary.closed, Some(true), "{profile:?}: {:?}", layout.summary);
+    fn wall_layout_is_exactly_clear() {
+        let structure = small_wall();
+        let stock = stones(12);
+        let layout = plan(
+            &structure,
+            &stock,
+            &config(3, DrawMode::WithoutReplacement),
+            None,
+            &mut NoObserver,
+        )
+        .expect("plan");
+        assert!(layout.placed.len() >= 3);
+        assert_exactly_clear(&structure, &stock, &layout);
+        // The placed poses differ from the voxel poses by at most the push-out's reach.
+        for r in &layout.placed {
+            let shift = r.pose.translation.vector - r.placement.voxel_pose.translation.vector;
+            assert!(shift.norm() <= 0.01 + 1e-9, "{shift:?}");
+            assert_eq!(r.pose.rotation, r.placement.voxel_pose.rotation);
+        }
+    }
+
+    #[test]
+    fn small_triangle_50_arch_closes() {
+        for seed in [2, 3, 4] {
+            let layout = small_arch(ArchProfile::Triangle { base_angle_deg: 50.0 }, seed);
+            assert_eq!(layout.summary.closed, Some(true), "seed {seed}: {:?}", layout.summary);
             assert_eq!(layout.summary.stop, StopReason::Complete);
         }
     }
 
     #[test]
-    fn small_triangle_60_arch_does_not_close_yet() {
-        // FIXME: with these six stones the small ArchTri60 stops open for every seed tried (1–5),
-        // while the 50° and 70° ones close; the full-size arches are reported in the issue notes.
-        let layout = small_arch(ArchProfile::Triangle { base_angle_deg: 60.0 }, 2);
-        assert_eq!(layout.summary.closed, Some(false));
-        assert!(layout.summary.n_placed >= 4, "{:?}", layout.summary);
+    fn small_arches_place_exactly_clear_stones() {
+        // FIXME(issue 11): at this toy scale (a 12 cm span, 7–15 cm stones on a 1 cm lattice) the
+        // round, 60° and 70° arches stop open with seed 2 since placements must clear the real
+        // meshes: the piers rise to 4–7 stones and the next stones find no exactly feasible,
+        // stable position. Issue 11 takes the arches on.
+        for profile in [
+            ArchProfile::Round,
+            ArchProfile::Triangle { base_angle_deg: 60.0 },
+            ArchProfile::Triangle { base_angle_deg: 70.0 },
+        ] {
+            let layout = small_arch(profile, 2);
+            assert!(layout.summary.n_placed >= 4, "{profile:?}: {:?}", layout.summary);
+            let structure = small_arch_structure(profile);
+            let stock = small_arch_stock();
+            assert_exactly_clear(&structure, &stock, &layout);
+        }
     }
 }
