@@ -40,7 +40,7 @@ pub use region::{Region, RegionShape};
 
 /// Default resolution of the depth searches, metres: the true depth exceeds the reported one by at
 /// most this.
-pub const DEPTH_RESOLUTION: f64 = 2e-5;
+pub const DEPTH_RESOLUTION: f64 = 5e-5;
 
 /// A closed mesh prepared for exact queries in its own frame.
 #[derive(Clone)]
@@ -140,6 +140,19 @@ impl Solid {
     fn distance_to_triangle(&self, index: usize, p: &Point3<f64>) -> f64 {
         let [a, b, c] = self.triangles[index].map(|i| self.vertices[i as usize]);
         (closest_on_triangle(p, &a, &b, &c) - p).norm()
+    }
+
+    /// Whether the triangle (own frame) crosses or touches the surface.
+    fn crosses(&self, tri: &[Point3<f64>; 3]) -> bool {
+        let v = |p: &Point3<f64>| PVector::new(p.x as f32, p.y as f32, p.z as f32);
+        let triangle = parry3d::shape::Triangle::new(v(&tri[0]), v(&tri[1]), v(&tri[2]));
+        parry3d::query::intersection_test(
+            &parry3d::math::Pose::IDENTITY,
+            &self.mesh,
+            &parry3d::math::Pose::IDENTITY,
+            &triangle,
+        )
+        .map_or(true, |hit| hit.intersecting)
     }
 
     /// Whether the point (own frame) is inside the solid.
@@ -282,8 +295,9 @@ struct Best {
 trait Field {
     /// The value at `p`, its witness point and a hint for [`Field::bound`].
     fn value(&self, p: &Point3<f64>) -> (f64, Point3<f64>, usize);
-    /// An upper bound of the function over the triangle `tri`, given the hint at its centre.
-    fn bound(&self, tri: &[Point3<f64>; 3], hint: usize) -> f64;
+    /// An upper bound of the function over the triangle `tri`, given its value and hint at its
+    /// centre.
+    fn bound(&self, tri: &[Point3<f64>; 3], centre_value: f64, hint: usize) -> f64;
 }
 
 /// The depth below a mesh's surface (inside it), or with `outside` the distance out of it.
@@ -298,10 +312,15 @@ impl Field for MeshField<'_> {
         (if self.outside { -depth } else { depth }, nearest, triangle)
     }
 
-    /// The distance to the surface is the minimum over its triangles of the (convex) distance to
-    /// each, so over a piece it is at most the largest corner distance to any one triangle: the
-    /// one nearest the centre is taken.
-    fn bound(&self, tri: &[Point3<f64>; 3], hint: usize) -> f64 {
+    /// A piece that crosses no triangle of the surface lies on one side of it: on the side that
+    /// does not count (the centre's value at most 0) it is bounded by 0. Otherwise: the distance
+    /// to the surface is the minimum over its triangles of the (convex) distance to each, so over
+    /// a piece it is at most the largest corner distance to any one triangle, the one nearest the
+    /// centre.
+    fn bound(&self, tri: &[Point3<f64>; 3], centre_value: f64, hint: usize) -> f64 {
+        if centre_value <= 0.0 && !self.solid.crosses(tri) {
+            return 0.0;
+        }
         tri.iter().map(|p| self.solid.distance_to_triangle(hint, p)).fold(0.0, f64::max)
     }
 }
@@ -316,7 +335,7 @@ impl Field for ShapeField<'_> {
         (self.shape.signed_distance(p), *p, 0)
     }
 
-    fn bound(&self, _tri: &[Point3<f64>; 3], _hint: usize) -> f64 {
+    fn bound(&self, _tri: &[Point3<f64>; 3], _centre_value: f64, _hint: usize) -> f64 {
         f64::INFINITY
     }
 }
@@ -339,7 +358,7 @@ fn maximise_on_triangle(
             *best = Best { value, at: Some((centre, witness)) };
         }
         let floor = best.value.max(0.0) + resolution;
-        if value + radius <= floor || field.bound(&[a, b, c], hint) <= floor {
+        if value + radius <= floor || field.bound(&[a, b, c], value, hint) <= floor {
             continue;
         }
         // Corners too: the centres alone approach a sharp vertex only slowly.

@@ -89,7 +89,10 @@ impl Obstacles {
         let own = solid.world_aabb(pose);
         let mut overlap = (0.0, None);
         for (idx, (other, other_pose, other_box)) in self.stones.iter().enumerate() {
-            if Some(idx) == skip || !other_box.intersects(&own) {
+            if Some(idx) == skip
+                || !other_box.intersects(&own)
+                || !intersects(solid, pose, other, other_pose)
+            {
                 continue;
             }
             let depth = penetration(solid, pose, other, other_pose, DEPTH_RESOLUTION).depth;
@@ -99,7 +102,7 @@ impl Obstacles {
         }
         let mut ground = self.plane_z.map_or(0.0, |z| below_plane(solid, pose, z).depth);
         for (mesh, mesh_box) in &self.ground {
-            if mesh_box.intersects(&own) {
+            if mesh_box.intersects(&own) && intersects(solid, pose, mesh, &Isometry3::identity()) {
                 let depth =
                     penetration(solid, pose, mesh, &Isometry3::identity(), DEPTH_RESOLUTION).depth;
                 ground = ground.max(depth);
