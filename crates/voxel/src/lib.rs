@@ -77,7 +77,7 @@ pub use metrics::metric_inputs::MetricInputs;
 pub use metrics::metric_maps::{MetricMaps, metric_maps};
 pub use metrics::metrics_at::{PointMetrics, metrics_at};
 pub use rasterize::rasterize_shape::{rasterize_solid, rasterize_surface};
-pub use rasterize::rasterize_trimesh::rasterize_trimesh;
+pub use rasterize::rasterize_trimesh::{RASTER_TOLERANCE_VOXELS, rasterize_trimesh};
 pub use shapes::{
     BoxShape, Complement, ConeShell, Difference, ExtrudedProfile, HalfSpace, Intersection,
     RevolvedProfile, Shape, SphereShell, Union,

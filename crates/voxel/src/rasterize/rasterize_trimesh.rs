@@ -1,8 +1,9 @@
 //! Solid rasterization of closed triangle meshes by vertical ray casting.
 //!
-//! A voxel is set iff its centre is inside the mesh. One vertical ray is cast through the centre
-//! of every `(i, j)` column; each triangle whose projection onto the x-y plane contains the ray
-//! yields one crossing height, and the voxels between the sorted crossings are filled by parity.
+//! A voxel is set iff its centre is inside the mesh, up to the quantization below. One vertical
+//! ray is cast through the centre of every `(i, j)` column; each triangle whose projection onto
+//! the x-y plane contains the ray yields one crossing height, and the voxels between the sorted
+//! crossings are filled by parity.
 //!
 //! Robustness: vertex coordinates are snapped to a fixed-point lattice of 2⁻¹⁶ voxel (relative
 //! to the grid, with column centres on lattice points), the 2D point-in-triangle test uses exact
@@ -10,9 +11,17 @@
 //! perturbation: the voxel centre is treated as the point `(x + ε², y + ε³, z + ε)` for an
 //! infinitesimal ε > 0. Every shared edge is therefore evaluated identically by its two triangles and a ray
 //! crosses a closed surface an even number of times, whatever the alignment. A voxel centre on a
-//! face counts as inside iff the perturbed centre is (a box `[a, b]` whose faces lie on voxel
-//! centres keeps the centres in `[a, b)` along each axis). A column with an odd number of crossings
-//! (open mesh) ignores its last crossing.
+//! face of the snapped mesh counts as inside iff the perturbed centre is (a box `[a, b]` whose
+//! faces lie on voxel centres keeps the centres in `[a, b)` along each axis). A column with an odd
+//! number of crossings (open mesh) ignores its last crossing.
+//!
+//! **Accuracy.** The set is exact for the *snapped* mesh, not for the given one: snapping moves
+//! each vertex by at most half a lattice step per axis, so the snapped surface can lie up to
+//! `√3·2⁻¹⁷ ≈ 1.32·10⁻⁵` voxel from the given one. A voxel whose centre lies farther than
+//! [`RASTER_TOLERANCE_VOXELS`]` · τ` (2⁻¹⁶ voxel) from the given mesh's surface is classified
+//! exactly (set iff its centre is inside); one whose centre lies closer may go either way. The
+//! bound covers the snapping and the `f64` rounding of the snap and of the crossing heights; its
+//! derivation is at [`RASTER_TOLERANCE_VOXELS`].
 
 use nalgebra::{Isometry3, Point3};
 
@@ -20,20 +29,44 @@ use crate::{BitGrid, VoxelError};
 
 /// Fixed-point scale: lattice points per voxel.
 const FIX: f64 = 65536.0;
-/// Largest absolute fixed-point coordinate accepted (2³⁰ voxels from the grid).
-const FIX_LIMIT: f64 = (1u64 << 46) as f64;
+/// Largest absolute fixed-point coordinate accepted (2²⁸ voxels from the grid origin; the bound
+/// [`RASTER_TOLERANCE_VOXELS`] relies on it).
+const FIX_LIMIT: f64 = (1u64 << 44) as f64;
+
+/// Distance from the mesh surface, in voxels (multiply by τ for metres), beyond which
+/// [`rasterize_trimesh`] classifies a voxel centre exactly: 2⁻¹⁶ voxel, one lattice step.
+///
+/// Derivation (u = 2⁻⁵³, the `f64` unit roundoff; M ≤ 2²⁸ the largest vertex coordinate in
+/// voxels from the grid origin, enforced by the vertex range check):
+/// * the snap `((c − c₀)/τ − ½)·2¹⁶`, rounded to an integer, is within `2⁻¹⁷ + 4u(M + 1)` voxel
+///   of the exact value per axis, so a snapped vertex, and with it (by linear interpolation)
+///   every point of a snapped triangle, lies within `δ = √3·(2⁻¹⁷ + 4u(M + 1)) < 1.76·2⁻¹⁷`
+///   voxel of the given one. Moving the vertices continuously from given to snapped never puts
+///   a surface point on a centre that lies farther than δ from the given surface, so the winding
+///   number, and inside-ness, of that centre is the same for both meshes;
+/// * the 2D ray–triangle test is exact (integers); the crossing height `z = a_z + (w_b·Δz_b +
+///   w_c·Δz_c)/w` (barycentric weights in [0, 1]) is computed in `f64` with an error below
+///   `21u·M < 0.09·2⁻¹⁷` voxel, which cannot flip a centre at vertical (hence at Euclidean)
+///   distance above it from the snapped surface.
+///
+/// So a centre farther than `δ + 0.09·2⁻¹⁷ < 2·2⁻¹⁷` voxel from the given surface is set iff it
+/// is inside the given mesh. (For a convex mesh the largest signed distance to the face planes
+/// never exceeds the distance to the surface in magnitude, so it may stand in for the latter.)
+pub const RASTER_TOLERANCE_VOXELS: f64 = 1.0 / FIX;
 
 /// Rasterizes the closed triangle mesh `(vertices, triangles)`, posed by `pose` (vertices in the
 /// mesh's own frame, metres), into `grid`: every voxel whose centre lies inside the posed mesh is
-/// set (OR: voxels already set stay set). Parts of the mesh outside the grid are ignored.
+/// set (OR: voxels already set stay set), exactly for every centre farther than
+/// [`RASTER_TOLERANCE_VOXELS`]` · τ` from the surface (see the module documentation). Parts of
+/// the mesh outside the grid are ignored.
 ///
 /// The mesh should be closed (watertight); its orientation does not matter. See the module
 /// documentation for the exact rule on centres that lie on the surface.
 ///
 /// # Errors
 /// [`VoxelError::VertexIndexOutOfRange`] for a bad triangle,
-/// [`VoxelError::NonFiniteVertex`] for a vertex that is not finite (or lies more than 2³⁰
-/// voxels from the grid). The grid is unchanged on error.
+/// [`VoxelError::NonFiniteVertex`] for a vertex that is not finite (or lies more than 2²⁸
+/// voxels from the grid origin along some axis). The grid is unchanged on error.
 pub fn rasterize_trimesh(
     grid: &mut BitGrid,
     vertices: &[Point3<f64>],
@@ -427,39 +460,139 @@ pub(crate) mod tests {
         assert_eq!(g, expect);
     }
 
-    /// Exact comparison against the analytic inside test of a posed convex mesh: every voxel
-    /// whose centre is clearly inside (or outside) every face plane must be set (or clear).
-    fn convex_matches(v: &[Point3<f64>], t: &[[u32; 3]], pose: &Isometry3<f64>, tau: f64) {
-        let posed: Vec<Point3<f64>> = v.iter().map(|p| pose * p).collect();
-        let planes: Vec<(Vector3<f64>, f64)> = t
-            .iter()
+    /// Outward face planes `(unit normal, offset)` of a convex mesh with posed vertices `p`.
+    fn face_planes(p: &[Point3<f64>], t: &[[u32; 3]]) -> Vec<(Vector3<f64>, f64)> {
+        t.iter()
             .map(|&[a, b, c]| {
-                let (a, b, c) = (posed[a as usize], posed[b as usize], posed[c as usize]);
+                let (a, b, c) = (p[a as usize], p[b as usize], p[c as usize]);
                 let n = (b - a).cross(&(c - a)).normalize();
                 (n, n.dot(&a.coords))
             })
-            .collect();
+            .collect()
+    }
+
+    /// Largest signed distance of `c` to the planes: < 0 inside the convex mesh, > 0 outside, and
+    /// never larger in magnitude than the distance from `c` to the surface.
+    fn plane_distance(planes: &[(Vector3<f64>, f64)], c: &Point3<f64>) -> f64 {
+        planes.iter().map(|(n, o)| n.dot(&c.coords) - o).fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    /// The posed vertices moved to the rasterizer's documented lattice (2⁻¹⁶ voxel, column
+    /// centres on lattice points), back in metres.
+    fn snapped(posed: &[Point3<f64>], spec: &GridSpec) -> Vec<Point3<f64>> {
+        let (tau, inv) = (spec.voxel_size, 1.0 / spec.voxel_size);
+        let snap = |c: f64, c0: f64| {
+            let q = (((c - c0) * inv - 0.5) * 65536.0).round();
+            c0 + (q / 65536.0 + 0.5) * tau
+        };
+        let o = spec.origin;
+        posed.iter().map(|p| Point3::new(snap(p.x, o.x), snap(p.y, o.y), snap(p.z, o.z))).collect()
+    }
+
+    /// How many voxels [`convex_matches`] compared against the given mesh and against the
+    /// snapped one.
+    struct Checked {
+        exact: usize,
+        near_face: usize,
+    }
+
+    /// Exact comparison of a posed convex mesh, rasterized on a 2 m grid centred on the origin,
+    /// against the analytic inside test of its face planes. A voxel whose centre is farther than
+    /// the documented bound [`RASTER_TOLERANCE_VOXELS`]` · τ` from the surface must be set iff
+    /// it is inside; one within the bound must be set iff it is inside the snapped mesh (the
+    /// mesh the rasterizer is exact for) unless it lies on a snapped face.
+    fn convex_matches(
+        v: &[Point3<f64>],
+        t: &[[u32; 3]],
+        pose: &Isometry3<f64>,
+        tau: f64,
+    ) -> Checked {
+        let posed: Vec<Point3<f64>> = v.iter().map(|p| pose * p).collect();
         let n = (2.0 / tau) as usize;
         let mut g = grid(Point3::new(-1.0, -1.0, -1.0), tau, [n, n, n]);
         rasterize_trimesh(&mut g, v, t, pose).unwrap();
         let spec = *g.spec();
-        let mut checked = 0;
+        let planes = face_planes(&posed, t);
+        let snapped_planes = face_planes(&snapped(&posed, &spec), t);
+        let bound = RASTER_TOLERANCE_VOXELS * tau;
+        // Both sides of the snapped-mesh comparison round in f64: the crossing height by at most
+        // 21u·M voxel (M ≤ 40 here: ≈ 5·10⁻¹⁵ m), the plane test by a few u·1 m. 10⁻¹² m is
+        // far above both and far below the snapping bound (6.6·10⁻⁷ m at τ = 0.05).
+        let on_snapped_face = 1e-12;
+        let mut checked = Checked { exact: 0, near_face: 0 };
         for i in 0..n {
             for j in 0..n {
                 for k in 0..n {
                     let c = spec.center([i, j, k]);
-                    let d = planes
-                        .iter()
-                        .map(|(n, o)| n.dot(&c.coords) - o)
-                        .fold(f64::NEG_INFINITY, f64::max);
-                    if d.abs() > 1e-9 {
+                    let d = plane_distance(&planes, &c);
+                    if d.abs() > bound {
                         assert_eq!(g.get([i, j, k]), d < 0.0, "voxel {:?}, d = {d}", [i, j, k]);
-                        checked += 1;
+                        checked.exact += 1;
+                    } else {
+                        let ds = plane_distance(&snapped_planes, &c);
+                        if ds.abs() > on_snapped_face {
+                            assert_eq!(
+                                g.get([i, j, k]),
+                                ds < 0.0,
+                                "voxel {:?} near a face: d = {d}, snapped d = {ds}",
+                                [i, j, k]
+                            );
+                            checked.near_face += 1;
+                        }
                     }
                 }
             }
         }
-        assert!(checked > n * n * n / 2);
+        assert!(checked.exact > n * n * n / 2);
+        checked
+    }
+
+    /// The pose of [`posed_convex_meshes_are_exact`] for the given angles and shift.
+    fn test_pose(angles: (f64, f64, f64), shift: (f64, f64, f64)) -> Isometry3<f64> {
+        Isometry3::from_parts(
+            Translation3::new(shift.0, shift.1, shift.2),
+            UnitQuaternion::from_euler_angles(angles.0, angles.1, angles.2),
+        )
+    }
+
+    /// The two convex meshes of [`posed_convex_meshes_are_exact`].
+    fn test_mesh(which: usize) -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
+        if which == 0 {
+            box_mesh(Point3::new(-0.5, -0.3, -0.2), Point3::new(0.4, 0.35, 0.25))
+        } else {
+            icosphere(0.7, 1)
+        }
+    }
+
+    /// Regression (a seed that failed with a fixed 10⁻⁹ m oracle tolerance): the centre of voxel
+    /// [8, 26, 28] is 1.005·10⁻⁸ m outside a face of the posed icosphere, but snapping the face's
+    /// vertices to the 2⁻¹⁶-voxel lattice moves that face 2.1·10⁻⁷ m outwards there, so the
+    /// centre is 2.0·10⁻⁷ m inside the snapped mesh, and set. That is within the documented bound
+    /// (6.6·10⁻⁷ m at τ = 0.05), and exact for the snapped mesh.
+    #[test]
+    fn centre_within_the_snapping_bound_follows_the_snapped_mesh() {
+        let pose = test_pose(
+            (-0.37623570615926993, 1.1932491060405908, -0.43384309695710865),
+            (0.007817594045079595, 0.14961048657779025, 0.1379853053031419),
+        );
+        let (v, t) = test_mesh(1);
+        let tau = 0.05;
+        let checked = convex_matches(&v, &t, &pose, tau);
+        assert!(checked.near_face >= 1);
+        // The voxel itself, by hand.
+        let mut g = grid(Point3::new(-1.0, -1.0, -1.0), tau, [40, 40, 40]);
+        rasterize_trimesh(&mut g, &v, &t, &pose).unwrap();
+        let spec = *g.spec();
+        let c = spec.center([8, 26, 28]);
+        let posed: Vec<Point3<f64>> = v.iter().map(|p| pose * p).collect();
+        let d = plane_distance(&face_planes(&posed, &t), &c);
+        let ds = plane_distance(&face_planes(&snapped(&posed, &spec), &t), &c);
+        assert!(d > 0.9e-8 && d < 1.1e-8, "d = {d}");
+        assert!(ds < -1.5e-7 && ds > -2.5e-7, "snapped d = {ds}");
+        assert!(
+            d.abs() < RASTER_TOLERANCE_VOXELS * tau && ds.abs() < RASTER_TOLERANCE_VOXELS * tau
+        );
+        assert!(g.get([8, 26, 28]));
     }
 
     proptest::proptest! {
@@ -470,16 +603,7 @@ pub(crate) mod tests {
             shift in (-0.2f64..0.2, -0.2f64..0.2, -0.2f64..0.2),
             which in 0usize..2,
         ) {
-            let pose = Isometry3::from_parts(
-                Translation3::new(shift.0, shift.1, shift.2),
-                UnitQuaternion::from_euler_angles(angles.0, angles.1, angles.2),
-            );
-            let (v, t) = if which == 0 {
-                box_mesh(Point3::new(-0.5, -0.3, -0.2), Point3::new(0.4, 0.35, 0.25))
-            } else {
-                icosphere(0.7, 1)
-            };
-            convex_matches(&v, &t, &pose, 0.05);
+            convex_matches(&test_mesh(which).0, &test_mesh(which).1, &test_pose(angles, shift), 0.05);
         }
     }
 
