@@ -489,6 +489,23 @@ pub(crate) mod tests {
         posed.iter().map(|p| Point3::new(snap(p.x, o.x), snap(p.y, o.y), snap(p.z, o.z))).collect()
     }
 
+    /// Winding number of the closed mesh `(p, t)` around `c` (sum of the triangles' signed solid
+    /// angles, Van Oosterom–Strackee, over 4π): an integer up to rounding for a point off the
+    /// surface, fractional on it. Valid for any closed mesh, convex or not.
+    fn winding_number(p: &[Point3<f64>], t: &[[u32; 3]], c: &Point3<f64>) -> f64 {
+        let omega: f64 = t
+            .iter()
+            .map(|&[a, b, d]| {
+                let (a, b, d) = (p[a as usize] - c, p[b as usize] - c, p[d as usize] - c);
+                let (la, lb, ld) = (a.norm(), b.norm(), d.norm());
+                let num = a.dot(&b.cross(&d));
+                let den = la * lb * ld + a.dot(&b) * ld + a.dot(&d) * lb + b.dot(&d) * la;
+                2.0 * num.atan2(den)
+            })
+            .sum();
+        omega / (4.0 * std::f64::consts::PI)
+    }
+
     /// How many voxels [`convex_matches`] compared against the given mesh and against the
     /// snapped one.
     struct Checked {
@@ -500,7 +517,9 @@ pub(crate) mod tests {
     /// against the analytic inside test of its face planes. A voxel whose centre is farther than
     /// the documented bound [`RASTER_TOLERANCE_VOXELS`]` · τ` from the surface must be set iff
     /// it is inside; one within the bound must be set iff it is inside the snapped mesh (the
-    /// mesh the rasterizer is exact for) unless it lies on a snapped face.
+    /// mesh the rasterizer is exact for), by the parity of the snapped mesh's winding number
+    /// (the snapped mesh need not be convex: a box face's two triangles fold by up to the
+    /// snapping distance), unless the centre lies on the snapped surface.
     fn convex_matches(
         v: &[Point3<f64>],
         t: &[[u32; 3]],
@@ -513,12 +532,8 @@ pub(crate) mod tests {
         rasterize_trimesh(&mut g, v, t, pose).unwrap();
         let spec = *g.spec();
         let planes = face_planes(&posed, t);
-        let snapped_planes = face_planes(&snapped(&posed, &spec), t);
+        let snapped = snapped(&posed, &spec);
         let bound = RASTER_TOLERANCE_VOXELS * tau;
-        // Both sides of the snapped-mesh comparison round in f64: the crossing height by at most
-        // 21u·M voxel (M ≤ 40 here: ≈ 5·10⁻¹⁵ m), the plane test by a few u·1 m. 10⁻¹² m is
-        // far above both and far below the snapping bound (6.6·10⁻⁷ m at τ = 0.05).
-        let on_snapped_face = 1e-12;
         let mut checked = Checked { exact: 0, near_face: 0 };
         for i in 0..n {
             for j in 0..n {
@@ -529,12 +544,16 @@ pub(crate) mod tests {
                         assert_eq!(g.get([i, j, k]), d < 0.0, "voxel {:?}, d = {d}", [i, j, k]);
                         checked.exact += 1;
                     } else {
-                        let ds = plane_distance(&snapped_planes, &c);
-                        if ds.abs() > on_snapped_face {
+                        // Off the snapped surface the winding number is an integer up to a
+                        // rounding of order u·(mesh size / distance), far below 0.25 unless the
+                        // centre lies within about 10⁻¹⁵ m of that surface (then it is skipped).
+                        let w = winding_number(&snapped, t, &c);
+                        if (w - w.round()).abs() < 0.25 {
+                            let inside = (w.round() as i64).rem_euclid(2) == 1;
                             assert_eq!(
                                 g.get([i, j, k]),
-                                ds < 0.0,
-                                "voxel {:?} near a face: d = {d}, snapped d = {ds}",
+                                inside,
+                                "voxel {:?} near a face: d = {d}, snapped winding number {w}",
                                 [i, j, k]
                             );
                             checked.near_face += 1;
@@ -586,13 +605,47 @@ pub(crate) mod tests {
         let c = spec.center([8, 26, 28]);
         let posed: Vec<Point3<f64>> = v.iter().map(|p| pose * p).collect();
         let d = plane_distance(&face_planes(&posed, &t), &c);
-        let ds = plane_distance(&face_planes(&snapped(&posed, &spec), &t), &c);
+        let snapped = snapped(&posed, &spec);
+        // The snapped icosphere is still convex here, so its planes measure the distance too.
+        let ds = plane_distance(&face_planes(&snapped, &t), &c);
         assert!(d > 0.9e-8 && d < 1.1e-8, "d = {d}");
         assert!(ds < -1.5e-7 && ds > -2.5e-7, "snapped d = {ds}");
         assert!(
             d.abs() < RASTER_TOLERANCE_VOXELS * tau && ds.abs() < RASTER_TOLERANCE_VOXELS * tau
         );
+        assert!(winding_number(&posed, &t, &c).abs() < 1e-6);
+        assert!((winding_number(&snapped, &t, &c) - 1.0).abs() < 1e-6);
         assert!(g.get([8, 26, 28]));
+    }
+
+    /// Regression (a seed that failed with a convex plane test on the snapped mesh): snapping
+    /// folds the box's faces, whose two triangles are no longer coplanar, so the snapped box is
+    /// not convex. The centre of voxel [25, 17, 11] is 3.6·10⁻⁷ m inside the given box and lies
+    /// 3.2·10⁻⁸ m outside one snapped triangle's plane, yet inside the snapped (folded) box
+    /// (winding number 1): the rasterizer sets it, correctly.
+    #[test]
+    fn snapped_box_faces_fold_and_the_rasterizer_follows_the_fold() {
+        let pose = test_pose(
+            (2.5384130305016694, 1.1411976970010749, -2.130228238973029),
+            (0.06196926143311985, 0.0, -0.03135494528666981),
+        );
+        let (v, t) = test_mesh(0);
+        let tau = 0.05;
+        let checked = convex_matches(&v, &t, &pose, tau);
+        assert!(checked.near_face >= 1);
+        let mut g = grid(Point3::new(-1.0, -1.0, -1.0), tau, [40, 40, 40]);
+        rasterize_trimesh(&mut g, &v, &t, &pose).unwrap();
+        let spec = *g.spec();
+        let c = spec.center([25, 17, 11]);
+        let posed: Vec<Point3<f64>> = v.iter().map(|p| pose * p).collect();
+        let snapped = snapped(&posed, &spec);
+        let d = plane_distance(&face_planes(&posed, &t), &c);
+        let ds = plane_distance(&face_planes(&snapped, &t), &c);
+        assert!(d < -3.0e-7 && d > -4.0e-7, "d = {d}");
+        assert!(ds > 2.0e-8 && ds < 4.0e-8, "snapped plane distance {ds}");
+        assert!((winding_number(&posed, &t, &c) - 1.0).abs() < 1e-6);
+        assert!((winding_number(&snapped, &t, &c) - 1.0).abs() < 1e-6);
+        assert!(g.get([25, 17, 11]));
     }
 
     proptest::proptest! {
