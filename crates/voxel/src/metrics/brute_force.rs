@@ -184,7 +184,69 @@ pub(crate) fn brute_candidates(s: &Space, kernel: &Kernel, w: &Weights) -> Vec<C
     out
 }
 
-/// Relative closeness.
-pub(crate) fn close(a: f64, b: f64) -> bool {
-    a == b || (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1e-300)
+/// `a` and `b` agree within `tol`; non-finite values must be equal.
+pub(crate) fn close(a: f64, b: f64, tol: f64) -> bool {
+    a == b || (a - b).abs() <= tol
+}
+
+/// Bound on the `f64` rounding difference between the fast path and [`brute_maps`] for the
+/// weighted kernel sum `Σ_terms w·Σ_kernel field` at `position` (the objective, or one P map with
+/// a single term of weight 1), derived from how both sides sum; u = 2⁻⁵³:
+/// * brute force adds the `n_k` kernel values of each field (finite, non-negative) and then the
+///   weighted sums: error ≤ `(n_k + 3)·u·Σ|w|·S`, with S the exact kernel sum of a field;
+/// * the fast path takes each run's sum as the difference of two column prefix sums of
+///   `Σ w·field` (each prefix off by ≤ `(nz + 3)·u·M`, M the column's mass `Σ_z Σ_terms |w|·field`
+///   over its finite values), or sums a field with infinite values directly (≤ `n_k·u·S`), and
+///   adds the R run sums: error ≤ `Σ_runs (2·nz + 7 + R)·u·M_run`.
+///
+/// `Σ|w|·S ≤ Σ_runs M_run`, so the two differ by at most `(2·nz + 2·R + n_k + 10)·u·Σ_runs M_run`;
+/// twice that covers the second-order terms. A fixed relative tolerance has no such bound: with
+/// a negative weight the objective can cancel to near zero while its rounding error does not.
+pub(crate) fn sum_tolerance(
+    kernel: &Kernel,
+    terms: &[(f64, &FieldGrid)],
+    position: [usize; 3],
+) -> f64 {
+    let Some((_, first)) = terms.first() else {
+        return 0.0;
+    };
+    let [_, _, nz] = first.spec().dims;
+    let [kx, ky, kz] = kernel.dims();
+    let (mut runs, mut n_k, mut mass) = (0usize, 0usize, 0.0f64);
+    for a in 0..kx {
+        for b in 0..ky {
+            let col_runs = (0..kz)
+                .filter(|&c| kernel.get([a, b, c]) && (c == 0 || !kernel.get([a, b, c - 1])))
+                .count();
+            if col_runs == 0 {
+                continue;
+            }
+            n_k += (0..kz).filter(|&c| kernel.get([a, b, c])).count();
+            let (i, j) = (position[0] + a, position[1] + b);
+            let col_mass: f64 = (0..nz)
+                .map(|z| {
+                    terms
+                        .iter()
+                        .map(|(w, f)| {
+                            let v = f64::from(f.get([i, j, z]));
+                            if v.is_finite() { w.abs() * v } else { 0.0 }
+                        })
+                        .sum::<f64>()
+                })
+                .sum();
+            runs += col_runs;
+            mass += col_runs as f64 * col_mass;
+        }
+    }
+    let u = f64::EPSILON / 2.0;
+    2.0 * (2 * nz + 2 * runs + n_k + 10) as f64 * u * mass
+}
+
+/// The objective's terms as the fast path sees them (the guide only when there is one).
+pub(crate) fn objective_terms<'a>(s: &'a Space, w: &Weights) -> Vec<(f64, &'a FieldGrid)> {
+    let mut terms = vec![(w.ground, &s.dg), (w.boundary, &s.db)];
+    if let Some(u) = &s.du {
+        terms.push((w.guide, u));
+    }
+    terms
 }

@@ -390,13 +390,18 @@ mod tests {
         let mut sp: Vec<_> = slow.iter().map(|c| (c.position, c.objective)).collect();
         fp.sort_by_key(|c| c.0);
         sp.sort_by_key(|c| c.0);
+        let terms = objective_terms(s, w);
+        let mut worst = 0.0f64;
         for (a, b) in fp.iter().zip(&sp) {
             assert_eq!(a.0, b.0);
-            assert!(close(a.1, b.1), "{} vs {}", a.1, b.1);
+            let tol = sum_tolerance(kernel, &terms, a.0);
+            assert!(close(a.1, b.1, tol), "{} vs {} (tolerance {tol})", a.1, b.1);
+            worst = worst.max(tol);
         }
-        // Same order up to rounding: objectives agree rank by rank; fast is sorted by its key.
+        // Same order up to rounding: two sorted lists of values, each within `worst` of the
+        // other's, agree rank by rank within `worst`; fast is sorted by its key.
         for (a, b) in fast.iter().zip(&slow) {
-            assert!(close(a.objective, b.objective));
+            assert!(close(a.objective, b.objective, worst));
         }
         for p in fast.windows(2) {
             let key = |c: &Candidate| (c.position[2], c.position[1], c.position[0]);

@@ -143,7 +143,7 @@ struct Plane {
 mod tests {
     use super::*;
     use crate::metrics::brute_force::*;
-    use crate::{BitGrid, metrics_at};
+    use crate::{BitGrid, FieldGrid, metrics_at};
     use proptest::prelude::*;
 
     fn check(s: &Space, kernel: &Kernel) {
@@ -153,27 +153,29 @@ mod tests {
         assert_eq!(fast.o_g, slow.o_g);
         assert_eq!(fast.o_b, slow.o_b);
         assert_eq!(fast.contact, slow.contact);
-        for (a, b) in fast.p_g.iter().zip(&slow.p_g) {
-            assert!(close(*a, *b), "p_g {a} vs {b}");
+        let [_, py, pz] = fast.dims;
+        let pos = |n: usize| [n / (py * pz), (n / pz) % py, n % pz];
+        let tol = |f: &FieldGrid, n: usize| sum_tolerance(kernel, &[(1.0, f)], pos(n));
+        for (n, (a, b)) in fast.p_g.iter().zip(&slow.p_g).enumerate() {
+            assert!(close(*a, *b, tol(&s.dg, n)), "p_g {a} vs {b}");
         }
-        for (a, b) in fast.p_b.iter().zip(&slow.p_b) {
-            assert!(close(*a, *b), "p_b {a} vs {b}");
+        for (n, (a, b)) in fast.p_b.iter().zip(&slow.p_b).enumerate() {
+            assert!(close(*a, *b, tol(&s.db, n)), "p_b {a} vs {b}");
         }
         assert_eq!(fast.p_u.is_some(), slow.p_u.is_some());
-        if let (Some(f), Some(b)) = (&fast.p_u, &slow.p_u) {
-            for (a, b) in f.iter().zip(b) {
-                assert!(close(*a, *b), "p_u {a} vs {b}");
+        if let (Some(f), Some(b), Some(du)) = (&fast.p_u, &slow.p_u, &s.du) {
+            for (n, (a, b)) in f.iter().zip(b).enumerate() {
+                assert!(close(*a, *b, tol(du, n)), "p_u {a} vs {b}");
             }
         }
         assert_eq!(fast.p_g.len(), fast.dims.iter().product::<usize>());
         // metrics_at agrees with the dense maps at a few positions.
-        let [_, py, pz] = fast.dims;
         for n in (0..fast.o_g.len()).step_by(7) {
-            let pos = [n / (py * pz), (n / pz) % py, n % pz];
-            let m = metrics_at(&s.inputs(), kernel, pos).unwrap();
+            let m = metrics_at(&s.inputs(), kernel, pos(n)).unwrap();
             assert_eq!((m.o_g, m.o_b), (slow.o_g[n], slow.o_b[n]));
             assert_eq!(m.contact, std::array::from_fn(|c| slow.contact[c][n]));
-            assert!(close(m.p_g, slow.p_g[n]) && close(m.p_b, slow.p_b[n]));
+            assert!(close(m.p_g, slow.p_g[n], tol(&s.dg, n)));
+            assert!(close(m.p_b, slow.p_b[n], tol(&s.db, n)));
         }
     }
 
