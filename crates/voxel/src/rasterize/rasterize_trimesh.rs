@@ -46,8 +46,8 @@ const FIX_LIMIT: f64 = (1u64 << 44) as f64;
 ///   number, and inside-ness, of that centre is the same for both meshes;
 /// * the 2D ray–triangle test is exact (integers); the crossing height `z = a_z + (w_b·Δz_b +
 ///   w_c·Δz_c)/w` (barycentric weights in [0, 1]) is computed in `f64` with an error below
-///   `21u·M < 0.09·2⁻¹⁷` voxel, which cannot flip a centre at vertical (hence at Euclidean)
-///   distance above it from the snapped surface.
+///   `21u·M < 0.09·2⁻¹⁷` voxel, which cannot flip a centre farther than that from the snapped
+///   surface (its vertical distance to any crossing is at least its distance to the surface).
 ///
 /// So a centre farther than `δ + 0.09·2⁻¹⁷ < 2·2⁻¹⁷` voxel from the given surface is set iff it
 /// is inside the given mesh. (For a convex mesh the largest signed distance to the face planes
