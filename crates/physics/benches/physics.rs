@@ -92,7 +92,7 @@ fn build_wall<'a>(
 
 fn benches(c: &mut Criterion) {
     let stones = load_stones();
-    let ground = Ground { plane_z: Some(0.0), meshes: Vec::new() };
+    let ground = Ground::plane(0.0);
     let settler = RapierSettler { config: PhysicsConfig::default() };
     let wall = build_wall(&stones, &ground, &settler);
     let (fixed, top) = wall.split_at(wall.len() - 1);

@@ -31,7 +31,7 @@
 //! let stone = Stone::from_mesh(StoneId(0), "box".into(), "box".into(), 1.0, TriMesh { vertices, triangles })?;
 //! // Put the box's file frame on the ground: the stone's pose for that file pose.
 //! let pose = stone.canonical_pose(&Isometry3::translation(0.0, 0.0, 0.0));
-//! let ground = Ground { plane_z: Some(0.0), meshes: Vec::new() };
+//! let ground = Ground::plane(0.0);
 //! let settler = RapierSettler { config: PhysicsConfig::default() };
 //! let verdict = settler.settle_one(&ground, &[], PlacedStone { stone: &stone, pose })?;
 //! assert!(verdict.stable && verdict.displacement < 1e-3);

@@ -14,7 +14,7 @@ fn run_layout() -> Vec<u64> {
         .enumerate()
         .map(|(i, b)| place_box(b, Point3::new(0.07 * i as f64, 0.01 * i as f64, 0.1 * i as f64)))
         .collect();
-    let ground = Ground { plane_z: Some(0.0), meshes: Vec::new() };
+    let ground = Ground::plane(0.0);
     let config = PhysicsConfig { duration: 2.0, ..PhysicsConfig::default() };
     let verdict = RapierSettler { config: config.clone() }
         .settle_one(&ground, &placed[..3], placed[3])

@@ -6,7 +6,7 @@ use cairn_planner::{Ground, PlacedStone, Stone};
 use crate::util::{arch_voussoirs, box_stone, place_box, pose, stone};
 
 fn ground_plane() -> Ground {
-    Ground { plane_z: Some(0.0), meshes: Vec::new() }
+    Ground::plane(0.0)
 }
 
 /// Three 0.3 × 0.15 × 0.1 m boxes stacked, each overhanging the one below by `fraction` of its

@@ -10,7 +10,7 @@ fn settler() -> RapierSettler {
 }
 
 fn ground_plane() -> Ground {
-    Ground { plane_z: Some(0.0), meshes: Vec::new() }
+    Ground::plane(0.0)
 }
 
 /// A 0.3 × 0.1 × 0.05 m box resting on a 0.2 × 0.2 × 0.25 m support box, its centre of mass
@@ -30,7 +30,7 @@ fn box_on_slope(slope_deg: f64) -> LocalVerdict {
     // A 10 × 1 × 0.2 m slab whose top face passes through the origin; the box starts 4 m up
     // the slope, so that it cannot slide off the slab (3.7 m) within 5 s.
     let slab = world_box(Vector3::new(10.0, 1.0, 0.2), tilt * Point3::new(0.0, 0.0, -0.1), tilt);
-    let ground = Ground { plane_z: Some(-5.0), meshes: vec![slab] };
+    let ground = Ground { plane_z: Some(-5.0), meshes: vec![slab], formwork: None };
     let stone = box_stone(0, Vector3::new(0.2, 0.2, 0.05));
     let world_from_file = nalgebra::Isometry3::from_parts(
         nalgebra::Translation3::from(tilt * Vector3::new(4.0 - 0.1, -0.1, 0.0)),

@@ -51,6 +51,8 @@ pub enum Parameter {
     DomeSegmentPatience,
     /// The `stones` slice given to a planning function.
     Stones,
+    /// [`crate::Structure::set_formwork`] for a structure without a formwork.
+    Formwork,
 }
 
 impl Parameter {
@@ -77,6 +79,7 @@ impl Parameter {
             Parameter::DomeMaxRings => "DomeParams::max_rings",
             Parameter::DomeSegmentPatience => "DomeParams::segment_patience",
             Parameter::Stones => "stones",
+            Parameter::Formwork => "Structure::formwork",
         }
     }
 }

@@ -32,7 +32,7 @@ pub use plan::{
 };
 pub use pose::pose_rotations;
 pub use pose::{DEFAULT_YAW_STEPS, pose_rotation};
-pub use settle::{Ground, LocalVerdict, PlacedStone, SettleError, Settler};
+pub use settle::{Formwork, Ground, HalfSpace, LocalVerdict, PlacedStone, SettleError, Settler};
 pub use stability::{Stability, StabilityParams, stability_of_kernel, stability_of_voxels};
 pub use stock::{
     GeneratorError, GeneratorParams, LoadProblem, LoadedStock, PlyCoordinates, StockError,

@@ -3,7 +3,7 @@
 //! The planner never depends on a physics engine. It defines [`Settler`]; `cairn-physics`
 //! implements it with rapier, and tests use simple stand-ins.
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Point3, Unit, Vector3};
 
 use crate::mesh::ClosedMesh;
 use crate::stone::{Stone, StoneId};
@@ -24,6 +24,59 @@ pub struct Ground {
     pub plane_z: Option<f64>,
     /// Further fixed closed meshes in world coordinates (scanned ground, abutments).
     pub meshes: Vec<ClosedMesh>,
+    /// The formwork the structure is built in, when it is (fixed like the rest of the ground in
+    /// the local checks; the global check strikes it half-way, see `cairn_physics`).
+    pub formwork: Option<Formwork>,
+}
+
+impl Ground {
+    /// A horizontal ground plane at `z` (metres), nothing else.
+    pub fn plane(z: f64) -> Ground {
+        Ground { plane_z: Some(z), meshes: Vec::new(), formwork: None }
+    }
+
+    /// The same ground without its formwork (the formwork struck).
+    pub fn without_formwork(&self) -> Ground {
+        Ground { formwork: None, ..self.clone() }
+    }
+}
+
+/// A fixed solid bounded by an infinite plane: every point `p` with `(p − point) · normal < 0` is
+/// inside it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HalfSpace {
+    /// A point of the bounding plane, metres.
+    pub point: Point3<f64>,
+    /// The plane's unit normal pointing out of the solid (towards where stones may be).
+    pub normal: Unit<Vector3<f64>>,
+}
+
+impl HalfSpace {
+    /// How deep `p` lies inside the solid, metres (negative: outside, at that distance from the
+    /// plane).
+    pub fn depth(&self, p: &Point3<f64>) -> f64 {
+        -(p - self.point).dot(&self.normal)
+    }
+}
+
+/// Temporary fixed walls a structure is built in, as a mason builds on formwork (the paper's wall
+/// stood in a timber frame; an arch is built on its centering). It is part of the physics checks'
+/// [`Ground`] only when the user builds that way.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Formwork {
+    /// Flat walls, infinite (the exact shape of a formwork face: a stone can neither slide off its
+    /// edge nor tunnel through it).
+    pub walls: Vec<HalfSpace>,
+    /// Convex closed solids in world coordinates (an arch's centering); the physics engine uses
+    /// their convex hull.
+    pub solids: Vec<ClosedMesh>,
+}
+
+impl Formwork {
+    /// True when the formwork has neither walls nor solids.
+    pub fn is_empty(&self) -> bool {
+        self.walls.is_empty() && self.solids.is_empty()
+    }
 }
 
 /// The outcome of the local physical check of one new stone (docs/method.md, design loop step 3).

@@ -5,11 +5,11 @@ mod custom;
 pub(crate) mod dome;
 
 use cairn_voxel::{BitGrid, GridSpec};
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Point3, Unit, Vector3};
 
 use crate::design_space::DesignSpace;
 use crate::error::{Parameter, PlanError};
-use crate::settle::Ground;
+use crate::settle::{Formwork, Ground, HalfSpace};
 
 pub use arch::{ArchParams, ArchProfile, arch};
 pub use custom::{CustomParams, custom};
@@ -50,6 +50,9 @@ pub struct Structure {
     pub base_z: f64,
     /// When the structure is complete.
     pub completion: Completion,
+    /// The formwork this structure can be built in (`None`: it has none), whether or not it is in
+    /// the physics checks (that is [`Ground::formwork`], see [`Structure::set_formwork`]).
+    pub formwork: Option<Formwork>,
 }
 
 /// docs/method.md's voxel size τ, metres.
@@ -77,6 +80,26 @@ impl Default for WallParams {
 }
 
 impl Structure {
+    /// Puts the structure's formwork into the fixed ground of the physics checks (`on`), or takes
+    /// it out.
+    ///
+    /// # Errors
+    /// [`PlanError::InvalidParameter`] naming [`Parameter::Formwork`] when `on` and the structure
+    /// has no formwork (custom structures and domes).
+    pub fn set_formwork(&mut self, on: bool) -> Result<(), PlanError> {
+        self.ground.formwork = match (on, &self.formwork) {
+            (false, _) => None,
+            (true, Some(formwork)) => Some(formwork.clone()),
+            (true, None) => {
+                return Err(PlanError::InvalidParameter {
+                    parameter: Parameter::Formwork,
+                    reason: format!("a {} has no formwork", self.kind),
+                });
+            }
+        };
+        Ok(())
+    }
+
     /// Volume of the structure's stacking region from its base up to `top_z`, cubic metres.
     pub fn volume_up_to(&self, top_z: f64) -> f64 {
         let spec = self.space.spec();
@@ -166,12 +189,31 @@ pub fn wall(params: &WallParams, voxel_size: f64) -> Result<Structure, PlanError
     Ok(Structure {
         kind: "wall",
         space: DesignSpace::new(ground, boundary, guide),
-        ground: Ground { plane_z: Some(0.0), meshes: Vec::new() },
+        ground: Ground::plane(0.0),
         layers,
         slice_area: vec![params.length * params.width; nz],
         base_z: 0.0,
         completion: Completion::Filled,
+        formwork: Some(Formwork {
+            walls: box_sides(0.0, params.length, 0.0, params.width),
+            solids: Vec::new(),
+        }),
     })
+}
+
+/// The four vertical faces of the box [x0, x1] × [y0, y1] as formwork walls, each solid outside
+/// the box.
+pub(crate) fn box_sides(x0: f64, x1: f64, y0: f64, y1: f64) -> Vec<HalfSpace> {
+    let wall = |point: Point3<f64>, normal: Vector3<f64>| HalfSpace {
+        point,
+        normal: Unit::new_normalize(normal),
+    };
+    vec![
+        wall(Point3::new(x0, y0, 0.0), Vector3::x()),
+        wall(Point3::new(x1, y0, 0.0), -Vector3::x()),
+        wall(Point3::new(x0, y0, 0.0), Vector3::y()),
+        wall(Point3::new(x0, y1, 0.0), -Vector3::y()),
+    ]
 }
 
 /// The most voxels a design space may have: it holds about 40 bytes per voxel (G, G', B, U and
@@ -263,4 +305,99 @@ pub(crate) fn layer_step(layer_height: f64, voxel_size: f64) -> Result<(), PlanE
 pub(crate) fn layer_heights(base: f64, top: f64, step: f64) -> Vec<f64> {
     let n = ((top - base) / step - 1e-9).ceil().max(1.0) as usize;
     (1..=n).map(|idx| (base + idx as f64 * step).min(top)).collect()
+}
+
+#[cfg(test)]
+mod formwork_tests {
+    use super::*;
+    use crate::structure::{ArchParams, ArchProfile, CustomParams, arch, custom};
+    use crate::{ClosedMesh, TriMesh};
+
+    /// The distance of `inside` from each wall's plane, on the free side (metres, walls' order).
+    fn clearances(formwork: &Formwork, inside: Point3<f64>) -> Vec<f64> {
+        formwork.walls.iter().map(|w| -w.depth(&inside)).collect()
+    }
+
+    #[test]
+    fn a_wall_is_formed_on_its_four_vertical_faces() {
+        let params = WallParams { length: 0.7, width: 0.4, height: 0.7, layer_height: None };
+        let mut structure = wall(&params, 0.01).unwrap();
+        let formwork = structure.formwork.clone().expect("a wall has a formwork");
+        assert!(formwork.solids.is_empty());
+        // A point at (0.1, 0.3): 0.1 from x = 0, 0.6 from x = 0.7, 0.3 from y = 0, 0.1 from y = 0.4.
+        let c = clearances(&formwork, Point3::new(0.1, 0.3, 0.5));
+        let expected = [0.1, 0.6, 0.3, 0.1];
+        for (got, want) in c.iter().zip(expected) {
+            assert!((got - want).abs() < 1e-12, "{c:?}");
+        }
+        // Outside each face by 5 mm: inside exactly one solid, 5 mm deep.
+        for p in [[-0.005, 0.2], [0.705, 0.2], [0.35, -0.005], [0.35, 0.405]] {
+            let depths: Vec<f64> =
+                formwork.walls.iter().map(|w| w.depth(&Point3::new(p[0], p[1], 0.3))).collect();
+            let inside: Vec<&f64> = depths.iter().filter(|&&d| d > 0.0).collect();
+            assert_eq!(inside.len(), 1, "{p:?}: {depths:?}");
+            assert!((inside[0] - 0.005).abs() < 1e-12);
+        }
+        // Off by default; on puts it into the physics ground; off takes it out again.
+        assert!(structure.ground.formwork.is_none());
+        structure.set_formwork(true).unwrap();
+        assert_eq!(structure.ground.formwork.as_ref(), Some(&formwork));
+        structure.set_formwork(false).unwrap();
+        assert!(structure.ground.formwork.is_none());
+    }
+
+    #[test]
+    fn an_arch_is_formed_front_back_outside_and_on_its_centering() {
+        for (profile, segments) in
+            [(ArchProfile::Round, 96), (ArchProfile::Triangle { base_angle_deg: 60.0 }, 96)]
+        {
+            let params = ArchParams { profile, arc_segments: segments, ..ArchParams::default() };
+            let structure = arch(&params, 0.01).unwrap();
+            let formwork = structure.formwork.expect("an arch has a formwork");
+            let half_outer = params.span / 2.0 + params.base_thickness;
+            // Clearances of a point 0.05 inside the −x outer face, 0.05 behind the front.
+            let c = clearances(&formwork, Point3::new(-half_outer + 0.05, 0.05, 0.1));
+            let expected = [0.05, 2.0 * half_outer - 0.05, 0.05, params.depth - 0.05];
+            for (got, want) in c.iter().zip(expected) {
+                assert!((got - want).abs() < 1e-12, "{c:?}");
+            }
+            assert_eq!(formwork.solids.len(), 1);
+            let centering = &formwork.solids[0];
+            // The opening's area: n isosceles triangles of the inscribed polygon, or the triangle.
+            let half = params.span / 2.0;
+            let area = match profile {
+                ArchProfile::Round => {
+                    let n = segments as f64;
+                    n * 0.5 * half * half * (std::f64::consts::PI / n).sin()
+                }
+                ArchProfile::Triangle { .. } => half * params.apex_height(),
+            };
+            let volume = area * params.depth;
+            assert!(
+                (centering.volume() - volume).abs() < 1e-12,
+                "{} vs {volume}",
+                centering.volume()
+            );
+            let bounds = centering.aabb();
+            assert!((bounds.min - Point3::new(-half, 0.0, 0.0)).norm() < 1e-12);
+            assert!(
+                (bounds.max - Point3::new(half, params.depth, params.apex_height())).norm() < 1e-9
+            );
+        }
+    }
+
+    #[test]
+    fn a_custom_structure_has_no_formwork() {
+        let region =
+            ClosedMesh::new(TriMesh::cuboid(Point3::origin(), Point3::new(0.2, 0.2, 0.2))).unwrap();
+        let params = CustomParams { region, ground: None, guide: None, layer_height: None };
+        let mut structure = custom(&params, 0.02).unwrap();
+        assert!(structure.formwork.is_none());
+        let err = structure.set_formwork(true).unwrap_err();
+        assert!(
+            matches!(err, PlanError::InvalidParameter { parameter: Parameter::Formwork, .. }),
+            "{err}"
+        );
+        structure.set_formwork(false).unwrap();
+    }
 }

@@ -353,6 +353,7 @@ pub fn parameter_key(parameter: Parameter) -> (&'static str, &'static str) {
         Parameter::DomeMaxRings => ("structure", "max_rings"),
         Parameter::DomeSegmentPatience => ("planner", "max_consecutive_failures"),
         Parameter::Stones => ("stock", "path"),
+        Parameter::Formwork => ("structure", "formwork"),
     }
 }
 

@@ -89,7 +89,7 @@ mod tests {
     fn a_settle_ground_reaches_around_the_stones() {
         let stone = crate::run_log::tests::stone(0);
         let pose = Isometry3::translation(2.0, 3.0, 0.03);
-        let ground = Ground { plane_z: Some(0.0), meshes: Vec::new() };
+        let ground = Ground::plane(0.0);
         let scene = ground_scene(&ground, &[(&stone, pose)]);
         assert_eq!(scene.ground.len(), 1);
         assert!(scene.boundary.is_empty() && scene.guide.is_empty());

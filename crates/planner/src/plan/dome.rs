@@ -532,6 +532,7 @@ impl Run<'_> {
             slice_area: region_count.iter().map(|&n| n as f64 * tau * tau).collect(),
             base_z,
             completion: Completion::Filled,
+            formwork: None,
         };
         let mut seg_config = self.config.clone();
         seg_config.draw = DrawMode::WithReplacement;

@@ -7,8 +7,9 @@ use nalgebra::{Point2, Point3, Vector3};
 
 use crate::design_space::DesignSpace;
 use crate::error::{Parameter, PlanError};
-use crate::settle::Ground;
-use crate::structure::{Completion, Structure, padded_design_grid, positive};
+use crate::mesh::{ClosedMesh, TriMesh};
+use crate::settle::{Formwork, Ground};
+use crate::structure::{Completion, Structure, box_sides, padded_design_grid, positive};
 
 /// The inner profile of an arch.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -90,6 +91,63 @@ impl ArchParams {
         }
         polygon.push(Point2::new(-half, below));
         polygon
+    }
+
+    /// The opening under the inner profile down to the ground z = 0, as a convex polygon in the
+    /// x-z plane (the centering's cross-section): the profile from (span/2, 0) over the apex to
+    /// (−span/2, 0).
+    fn opening_polygon(&self) -> Vec<Point2<f64>> {
+        let half = self.span / 2.0;
+        match self.profile {
+            ArchProfile::Round => {
+                let n = self.arc_segments.max(8);
+                (0..=n)
+                    .map(|idx| {
+                        let angle = PI * idx as f64 / n as f64;
+                        // Both ends exactly on the ground (sin π is not exactly 0).
+                        let z = if idx == 0 || idx == n { 0.0 } else { half * angle.sin() };
+                        Point2::new(half * angle.cos(), z)
+                    })
+                    .collect()
+            }
+            ArchProfile::Triangle { .. } => vec![
+                Point2::new(half, 0.0),
+                Point2::new(0.0, self.apex_height()),
+                Point2::new(-half, 0.0),
+            ],
+        }
+    }
+
+    /// The arch's centering: the opening under the inner profile from y = 0 to y = depth, a
+    /// convex prism standing on the ground.
+    ///
+    /// # Errors
+    /// [`PlanError::InvalidParameter`] if the prism is degenerate (cannot happen for parameters
+    /// that [`arch`] accepts).
+    pub fn centering(&self) -> Result<ClosedMesh, PlanError> {
+        let polygon = self.opening_polygon();
+        let n = polygon.len();
+        let vertices = [0.0, self.depth]
+            .iter()
+            .flat_map(|&y| polygon.iter().map(move |p| Point3::new(p.x, y, p.y)))
+            .collect();
+        let m = n as u32;
+        let mut triangles = Vec::with_capacity(4 * n);
+        for i in 1..m - 1 {
+            triangles.push([0, i, i + 1]);
+            triangles.push([m, m + i + 1, m + i]);
+        }
+        for i in 0..m {
+            let j = (i + 1) % m;
+            triangles.push([j, i, m + i]);
+            triangles.push([j, m + i, m + j]);
+        }
+        ClosedMesh::new(TriMesh { vertices, triangles }).map_err(|err| {
+            PlanError::InvalidParameter {
+                parameter: Parameter::ArchSpan,
+                reason: format!("the centering is degenerate: {err}"),
+            }
+        })
     }
 }
 
@@ -186,10 +244,15 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
         space: DesignSpace::new(ground, boundary, guide),
         // Physically the arch stands on a floor that runs under the opening too; only the design
         // tensor G leaves the opening out, so that no stone is planned to rest there.
-        ground: Ground { plane_z: Some(0.0), meshes: Vec::new() },
+        ground: Ground::plane(0.0),
         layers: Vec::new(),
         slice_area,
         base_z: 0.0,
         completion: Completion::ArchClosure { left, right },
+        // Built as arches are: between front, back and outer forms, on a centering.
+        formwork: Some(Formwork {
+            walls: box_sides(-half_outer, half_outer, 0.0, params.depth),
+            solids: vec![params.centering()?],
+        }),
     })
 }

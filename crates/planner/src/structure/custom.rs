@@ -106,8 +106,8 @@ pub fn custom(params: &CustomParams, voxel_size: f64) -> Result<Structure, PlanE
         })
         .collect();
     let physics_ground = match &params.ground {
-        Some(mesh) => Ground { plane_z: None, meshes: vec![mesh.clone()] },
-        None => Ground { plane_z: Some(lo.z), meshes: Vec::new() },
+        Some(mesh) => Ground { plane_z: None, meshes: vec![mesh.clone()], formwork: None },
+        None => Ground::plane(lo.z),
     };
     let layers = match params.layer_height {
         Some(step) => layer_heights(lo.z, hi.z, step),
@@ -121,5 +121,6 @@ pub fn custom(params: &CustomParams, voxel_size: f64) -> Result<Structure, PlanE
         slice_area,
         base_z: lo.z,
         completion: Completion::Filled,
+        formwork: None,
     })
 }

@@ -107,7 +107,7 @@ impl DomeParams {
     /// The dome's fixed ground for the physics checks: the ground plane z = 0 its sphere is
     /// centred on.
     pub fn ground(&self) -> Ground {
-        Ground { plane_z: Some(0.0), meshes: Vec::new() }
+        Ground::plane(0.0)
     }
 
     /// Checks every parameter (what [`crate::plan_dome`] checks first).
