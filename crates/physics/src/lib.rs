@@ -5,6 +5,8 @@
 //!   of docs/method.md (design loop step 3), one new stone released onto fixed supports.
 //! - [`settle_structure`] is the *global check*: a finished structure with every stone free,
 //!   reported per stone in a [`GlobalReport`] and streamed as [`SettleFrame`]s for animation.
+//!   A structure built in formwork ([`cairn_planner::Formwork`], part of the ground) is checked
+//!   twice: held by it, then with it struck ([`PhaseReport`]).
 //! - [`PhysicsConfig`] holds every simulation parameter and verdict limit (SI units, gravity
 //!   along −z); its `Default` is the paper's lunar setting.
 //!
@@ -51,5 +53,5 @@ pub use config::{
 };
 pub use settle_one::RapierSettler;
 pub use settle_structure::{
-    FrameStone, GlobalReport, SettleFrame, StoneSettlement, settle_structure,
+    FrameStone, GlobalReport, PhaseReport, SettleFrame, StoneSettlement, settle_structure,
 };

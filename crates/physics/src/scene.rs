@@ -4,15 +4,15 @@ use rapier3d::dynamics::{
     CoefficientCombineRule, FrictionModel as RapierFrictionModel, IntegrationParameters,
     RigidBodyBuilder, RigidBodyHandle,
 };
-use rapier3d::geometry::{ColliderBuilder, SharedShape, TriMeshFlags};
+use rapier3d::geometry::{ColliderBuilder, ColliderHandle, SharedShape, TriMeshFlags};
 use rapier3d::math::Vector;
 use rapier3d::pipeline::PhysicsWorld;
 
-use cairn_planner::{Aabb, Ground, PlacedStone, SettleError, Stone};
+use cairn_planner::{Aabb, Formwork, Ground, PlacedStone, SettleError, Stone};
 
 use crate::config::{ColliderMode, FrictionModel, PhysicsConfig};
 use crate::convert::{
-    aabb_from_rapier, mass_properties_to_rapier, point_to_rapier, pose_to_rapier,
+    aabb_from_rapier, mass_properties_to_rapier, point_to_rapier, pose_to_rapier, vector_to_rapier,
 };
 
 /// Rapier's `length_unit`: the typical size of the simulated objects, metres.
@@ -46,15 +46,17 @@ impl Scene {
         f64::from(self.world.integration_parameters.prediction_distance())
     }
 
-    /// Adds the ground plane and the fixed ground meshes.
+    /// Adds the ground plane, the fixed ground meshes and the formwork (if any); returns the
+    /// formwork's colliders, so that it can be struck ([`Scene::remove_colliders`]).
     ///
     /// # Errors
-    /// [`SettleError::Engine`] when a ground mesh cannot become a triangle-mesh collider.
+    /// [`SettleError::Engine`] when a ground mesh cannot become a triangle-mesh collider, or a
+    /// formwork wall or solid is degenerate.
     pub(crate) fn add_ground(
         &mut self,
         ground: &Ground,
         config: &PhysicsConfig,
-    ) -> Result<(), SettleError> {
+    ) -> Result<Vec<ColliderHandle>, SettleError> {
         if let Some(plane_z) = ground.plane_z {
             // A half-space is exact for an infinite floor: no box edge a stone could slide off,
             // no thin slab it could tunnel through.
@@ -74,7 +76,50 @@ impl Scene {
                 .map_err(|err| SettleError::Engine(format!("ground mesh {mesh_idx}: {err}")))?;
             self.world.colliders.insert(material(ColliderBuilder::new(shape), config));
         }
-        Ok(())
+        match &ground.formwork {
+            Some(formwork) => self.add_formwork(formwork, config),
+            None => Ok(Vec::new()),
+        }
+    }
+
+    /// Adds the formwork as fixed colliders: each wall a half-space (exact for an infinite flat
+    /// form), each solid the convex hull of its vertices.
+    fn add_formwork(
+        &mut self,
+        formwork: &Formwork,
+        config: &PhysicsConfig,
+    ) -> Result<Vec<ColliderHandle>, SettleError> {
+        let mut handles = Vec::with_capacity(formwork.walls.len() + formwork.solids.len());
+        for (wall_idx, wall) in formwork.walls.iter().enumerate() {
+            let normal = vector_to_rapier(&wall.normal);
+            if !(normal.is_finite() && wall.point.iter().all(|x| x.is_finite())) {
+                return Err(SettleError::Engine(format!(
+                    "formwork wall {wall_idx}: non-finite plane {wall:?}"
+                )));
+            }
+            let collider =
+                material(ColliderBuilder::new(SharedShape::halfspace(normal.normalize())), config)
+                    .translation(point_to_rapier(&wall.point));
+            handles.push(self.world.colliders.insert(collider));
+        }
+        for (solid_idx, solid) in formwork.solids.iter().enumerate() {
+            let vertices: Vec<Vector> = solid.vertices().iter().map(point_to_rapier).collect();
+            let shape = SharedShape::convex_hull(&vertices).ok_or_else(|| {
+                SettleError::Engine(format!(
+                    "formwork solid {solid_idx}: the convex hull of its vertices is degenerate"
+                ))
+            })?;
+            handles
+                .push(self.world.colliders.insert(material(ColliderBuilder::new(shape), config)));
+        }
+        Ok(handles)
+    }
+
+    /// Removes fixed colliders (strikes the formwork); the stones touching them wake up.
+    pub(crate) fn remove_colliders(&mut self, handles: &[ColliderHandle]) {
+        for handle in handles {
+            self.world.remove_collider(*handle);
+        }
     }
 
     /// Adds a stone held in place (a collider without a body, which rapier treats as fixed).

@@ -22,7 +22,9 @@ const MAX_RESTARTS: usize = 4;
 /// The rapier implementation of [`Settler`].
 ///
 /// [`Settler::settle_one`] builds a fresh world for every call (nothing is cached between calls):
-/// the ground plane as a fixed half-space, the ground meshes as fixed triangle meshes, the fixed
+/// the ground plane as a fixed half-space, the ground meshes as fixed triangle meshes, the
+/// formwork when the ground has one (walls as fixed half-spaces, solids as fixed convex hulls;
+/// like the ground it is always in the world, whatever the neighbourhood), the fixed
 /// stones near the new stone as fixed convex colliders, and the new stone as a dynamic body with
 /// `density × MassProperties` of its closed mesh. It then simulates `duration` seconds at `dt`
 /// and judges the stone stable iff its final speed is below `local_max_speed`, the angle

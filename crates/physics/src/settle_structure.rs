@@ -1,6 +1,6 @@
 //! The global check: a finished structure with every stone free (docs/method.md, "Global check").
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use rapier3d::dynamics::RigidBodyHandle;
 
 use cairn_planner::{Ground, PlacedStone, PlacementId, SettleError, StoneId};
@@ -11,6 +11,11 @@ use crate::scene::{Scene, stone_shape};
 use crate::settle_one::rotation_angle_deg;
 
 /// The outcome of the global check of a structure.
+///
+/// Without formwork the check has one phase. With formwork ([`Ground::formwork`]) it has two:
+/// the structure held by its formwork, then, continuing from that state, the same time with the
+/// formwork struck; `stands`, `stones` and `simulated_s` then describe the end of the second
+/// phase (what remains once the formwork is gone) and `with_formwork` the first.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GlobalReport {
     /// True iff every stone's final speed is below `global_max_speed` and its displacement below
@@ -18,7 +23,22 @@ pub struct GlobalReport {
     pub stands: bool,
     /// One entry per input stone, in input order.
     pub stones: Vec<StoneSettlement>,
-    /// Simulated time, seconds.
+    /// Simulated time, seconds (both phases with formwork).
+    pub simulated_s: f64,
+    /// The first phase when the structure had formwork: how it stood inside it, at the moment
+    /// the formwork was struck; `None` without formwork.
+    pub with_formwork: Option<PhaseReport>,
+}
+
+/// How a structure ended one phase of the global check (see [`GlobalReport`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PhaseReport {
+    /// As [`GlobalReport::stands`], at the end of the phase.
+    pub stands: bool,
+    /// One entry per input stone, in input order, at the end of the phase; displacements and
+    /// rotations are measured from the blueprint pose (the start of the simulation).
+    pub stones: Vec<StoneSettlement>,
+    /// Simulated time at the end of the phase, seconds from the start.
     pub simulated_s: f64,
 }
 
@@ -48,6 +68,9 @@ pub struct SettleFrame {
     pub time_s: f64,
     /// One entry per input stone, in input order.
     pub stones: Vec<FrameStone>,
+    /// Whether the formwork stands at this instant (false without formwork and after it is
+    /// struck; the frame at the end of the first phase still has it).
+    pub formwork: bool,
 }
 
 /// One stone in a [`SettleFrame`].
@@ -70,17 +93,22 @@ pub struct FrameStone {
 /// its closed mesh, colliding through the shape chosen by `config.collider`; the ground is built
 /// as in the local check. The world is simulated for `config.duration` seconds at `config.dt`.
 ///
+/// With formwork in `ground` (its walls fixed half-spaces, its solids fixed convex hulls) the
+/// formwork is then struck: its colliders are removed and the same world (poses, velocities,
+/// contacts) is simulated for another `config.duration` seconds. The report has both phases
+/// ([`GlobalReport`]); displacements are always measured from the blueprint poses given here.
+///
 /// `frames` is called with the state at time 0, then at the first step at or after each
-/// multiple of `1 / config.frame_rate_hz`, and once more at the end if the last step was not
-/// already a frame time.
+/// multiple of `1 / config.frame_rate_hz`, and once more at the end of each phase if its last
+/// step was not already a frame time. Times run on through the second phase.
 ///
 /// The result is bit-identical for any rayon thread count: rapier is built without its
 /// `parallel` feature and runs on the calling thread.
 ///
 /// # Errors
-/// [`SettleError::Engine`] for an invalid `config`, a ground mesh rapier rejects, or a state
-/// that became non-finite; [`SettleError::Collider`] for a stone whose collider or mass
-/// properties cannot be built.
+/// [`SettleError::Engine`] for an invalid `config`, a ground mesh rapier rejects, a degenerate
+/// formwork or a state that became non-finite; [`SettleError::Collider`] for a stone whose
+/// collider or mass properties cannot be built.
 pub fn settle_structure(
     ground: &Ground,
     stones: &[PlacedStone<'_>],
@@ -89,7 +117,7 @@ pub fn settle_structure(
 ) -> Result<GlobalReport, SettleError> {
     config.validate().map_err(|err| SettleError::Engine(err.to_string()))?;
     let mut scene = Scene::new(config);
-    scene.add_ground(ground, config)?;
+    let formwork = scene.add_ground(ground, config)?;
     let mut bodies: Vec<RigidBodyHandle> = Vec::with_capacity(stones.len());
     for placed in stones {
         let shape = stone_shape(placed.stone, config.collider)?;
@@ -103,9 +131,15 @@ pub fn settle_structure(
         })
         .collect();
 
-    let mut frame = SettleFrame { time_s: 0.0, stones: Vec::with_capacity(stones.len()) };
-    let mut record = |scene: &Scene, time_s: f64| {
+    let has_formwork = ground.formwork.is_some();
+    let mut frame = SettleFrame {
+        time_s: 0.0,
+        stones: Vec::with_capacity(stones.len()),
+        formwork: has_formwork,
+    };
+    let mut record = |scene: &Scene, time_s: f64, formwork: bool| {
         frame.time_s = time_s;
+        frame.formwork = formwork;
         frame.stones.clear();
         frame.stones.extend(stones.iter().zip(&bodies).enumerate().map(|(index, (placed, h))| {
             let rb = &scene.world.bodies[*h];
@@ -118,27 +152,61 @@ pub fn settle_structure(
         }));
         frames(&frame);
     };
-    record(&scene, 0.0);
+    record(&scene, 0.0, has_formwork);
     let n_steps = config.n_steps();
+    let n_phases = if has_formwork { 2 } else { 1 };
     let mut n_frames_done: u64 = 1;
-    for step_idx in 1..=n_steps {
-        scene.step()?;
-        let time_s = step_idx as f64 * config.dt;
-        // Frame k is due at k / rate; a small tolerance keeps `k / rate` that equals a step time
-        // up to rounding from slipping to the next step.
-        let due = n_frames_done as f64 / config.frame_rate_hz <= time_s + 1e-9 * config.dt;
-        if due || step_idx == n_steps {
-            record(&scene, time_s);
-            while n_frames_done as f64 / config.frame_rate_hz <= time_s + 1e-9 * config.dt {
-                n_frames_done += 1;
+    let mut phases = Vec::with_capacity(n_phases);
+    for phase_idx in 0..n_phases {
+        let formwork_stands = has_formwork && phase_idx == 0;
+        if phase_idx == 1 {
+            scene.remove_colliders(&formwork);
+        }
+        let first = phase_idx * n_steps;
+        for step_idx in first + 1..=first + n_steps {
+            scene.step()?;
+            let time_s = step_idx as f64 * config.dt;
+            // Frame k is due at k / rate; a small tolerance keeps `k / rate` that equals a step
+            // time up to rounding from slipping to the next step.
+            let due = n_frames_done as f64 / config.frame_rate_hz <= time_s + 1e-9 * config.dt;
+            if due || step_idx == first + n_steps {
+                record(&scene, time_s, formwork_stands);
+                while n_frames_done as f64 / config.frame_rate_hz <= time_s + 1e-9 * config.dt {
+                    n_frames_done += 1;
+                }
             }
         }
+        phases.push(phase_report(
+            &scene,
+            stones,
+            &bodies,
+            &initial,
+            config,
+            (first + n_steps) as f64 * config.dt,
+        ));
     }
+    let last = phases.pop().expect("at least one phase");
+    Ok(GlobalReport {
+        stands: last.stands,
+        stones: last.stones,
+        simulated_s: last.simulated_s,
+        with_formwork: phases.pop(),
+    })
+}
 
+/// The state of every stone now, against its initial rotation and centre of mass.
+fn phase_report(
+    scene: &Scene,
+    stones: &[PlacedStone<'_>],
+    bodies: &[RigidBodyHandle],
+    initial: &[(UnitQuaternion<f64>, Vector3<f64>)],
+    config: &PhysicsConfig,
+    simulated_s: f64,
+) -> PhaseReport {
     let settlements: Vec<StoneSettlement> = stones
         .iter()
-        .zip(&bodies)
-        .zip(&initial)
+        .zip(bodies)
+        .zip(initial)
         .enumerate()
         .map(|(index, ((placed, h), (rotation0, com0)))| {
             let rb = &scene.world.bodies[*h];
@@ -155,5 +223,5 @@ pub fn settle_structure(
     let stands = settlements.iter().all(|s| {
         s.final_speed < config.global_max_speed && s.displacement < config.global_max_displacement
     });
-    Ok(GlobalReport { stands, stones: settlements, simulated_s: n_steps as f64 * config.dt })
+    PhaseReport { stands, stones: settlements, simulated_s }
 }

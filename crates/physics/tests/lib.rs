@@ -12,3 +12,6 @@ mod global_check;
 
 /// Bit-identical results for repeated runs and for 1- and 2-thread rayon pools.
 mod determinism;
+
+/// Formwork: a box leaning on a formwork wall, a stone on a formwork solid, and striking.
+mod formwork;
