@@ -14,3 +14,6 @@ mod run_log;
 
 // The configs shipped in assets/ plan from the stone stocks shipped beside them.
 mod shipped_configs;
+
+// `formwork = true`: the global check in the formwork and after striking it.
+mod formwork;

@@ -5,8 +5,10 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use std::collections::BTreeMap;
 
-use cairn_physics::{GlobalReport, PhysicsConfig, settle_structure};
-use cairn_planner::{Ground, PlacedStone, PlacementId, Stone, StoneId, read_mesh};
+use cairn_physics::{GlobalReport, PhysicsConfig, StoneSettlement, settle_structure};
+use cairn_planner::{
+    Ground, LogLevel, PlacedStone, PlacementId, PlanObserver, Stone, StoneId, read_mesh,
+};
 use nalgebra::Isometry3;
 use serde::Serialize;
 
@@ -26,15 +28,33 @@ pub struct SettleArgs {
     pub out: Option<PathBuf>,
 }
 
-/// `settle.json`.
+/// `settle.json`. Its top level is the end of the check: with formwork, after it was struck;
+/// `with_formwork` is then the first phase, inside the formwork.
 #[derive(Clone, Debug, Serialize)]
 struct SettleFile {
     schema: &'static str,
     version: u32,
     cairn_version: &'static str,
     stands: bool,
+    /// Simulated time of the whole check, seconds (both phases with formwork).
     simulated_s: f64,
     limits: Limits,
+    max_speed: f64,
+    max_displacement: f64,
+    stones: Vec<SettledEntry>,
+    /// Whether the structure was checked in its formwork (then struck).
+    formwork: bool,
+    /// The phase inside the formwork, up to the moment it is struck.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    with_formwork: Option<PhaseFile>,
+}
+
+/// One phase of the check in `settle.json`: the same fields as its top level.
+#[derive(Clone, Debug, Serialize)]
+struct PhaseFile {
+    stands: bool,
+    /// Simulated time at the end of the phase, seconds from the start.
+    simulated_s: f64,
     max_speed: f64,
     max_displacement: f64,
     stones: Vec<SettledEntry>,
@@ -60,28 +80,15 @@ struct SettledEntry {
     settled: PoseEntry,
 }
 
-/// Runs the global check on placed stones, writes `settle.json` into `out_dir`, records the
-/// animation into `recorder` and prints the verdict.
-pub fn global_check(
-    ground: &Ground,
+/// A phase of the report as written to `settle.json`.
+fn phase_file(
+    stands: bool,
+    simulated_s: f64,
+    stones: &[StoneSettlement],
     placed: &[(&Stone, Isometry3<f64>)],
     physics: &PhysicsConfig,
-    out_dir: &Path,
-    mut recorder: Option<&mut RunRecorder>,
-) -> anyhow::Result<GlobalReport> {
-    let stones: Vec<PlacedStone<'_>> =
-        placed.iter().map(|(stone, pose)| PlacedStone { stone, pose: *pose }).collect();
-    let mut on_frame = |frame: &cairn_physics::SettleFrame| {
-        if let Some(recorder) = recorder.as_deref_mut() {
-            let poses: Vec<(PlacementId, StoneId, Isometry3<f64>, f64)> =
-                frame.stones.iter().map(|s| (s.placement, s.stone, s.pose, s.speed)).collect();
-            recorder.settle_frame(frame.time_s, &poses);
-        }
-    };
-    let report = settle_structure(ground, &stones, physics, &mut on_frame)
-        .context("running the global physical check")?;
-    let entries = report
-        .stones
+) -> PhaseFile {
+    let entries = stones
         .iter()
         .map(|s| {
             let stone = placed[s.placement.0].0;
@@ -97,37 +104,98 @@ pub fn global_check(
             }
         })
         .collect::<Vec<_>>();
-    let max_speed = entries.iter().map(|e| e.final_speed).fold(0.0, f64::max);
-    let max_displacement = entries.iter().map(|e| e.displacement).fold(0.0, f64::max);
+    PhaseFile {
+        stands,
+        simulated_s,
+        max_speed: entries.iter().map(|e| e.final_speed).fold(0.0, f64::max),
+        max_displacement: entries.iter().map(|e| e.displacement).fold(0.0, f64::max),
+        stones: entries,
+    }
+}
+
+/// One line of the verdict of a phase.
+fn verdict_line(what: &str, phase: &PhaseFile, seconds: f64, physics: &PhysicsConfig) -> String {
+    format!(
+        "{what}: the structure {} (max speed {:.4} m/s, max displacement {:.4} m after {} s; \
+         limits {} m/s, {} m)",
+        if phase.stands { "stands" } else { "collapses" },
+        phase.max_speed,
+        phase.max_displacement,
+        seconds,
+        physics.global_max_speed,
+        physics.global_max_displacement
+    )
+}
+
+/// Runs the global check on placed stones, writes `settle.json` into `out_dir`, records the
+/// animation into `recorder` and prints the verdict. With formwork in `ground` the check has two
+/// phases (in the formwork, then struck), each reported.
+pub fn global_check(
+    ground: &Ground,
+    placed: &[(&Stone, Isometry3<f64>)],
+    physics: &PhysicsConfig,
+    out_dir: &Path,
+    mut recorder: Option<&mut RunRecorder>,
+) -> anyhow::Result<GlobalReport> {
+    let stones: Vec<PlacedStone<'_>> =
+        placed.iter().map(|(stone, pose)| PlacedStone { stone, pose: *pose }).collect();
+    let mut on_frame = |frame: &cairn_physics::SettleFrame| {
+        if let Some(recorder) = recorder.as_deref_mut() {
+            let poses: Vec<(PlacementId, StoneId, Isometry3<f64>, f64)> =
+                frame.stones.iter().map(|s| (s.placement, s.stone, s.pose, s.speed)).collect();
+            recorder.settle_frame(frame.time_s, frame.formwork, &poses);
+        }
+    };
+    let report = settle_structure(ground, &stones, physics, &mut on_frame)
+        .context("running the global physical check")?;
+    let with_formwork = report
+        .with_formwork
+        .as_ref()
+        .map(|p| phase_file(p.stands, p.simulated_s, &p.stones, placed, physics));
+    let last = phase_file(report.stands, report.simulated_s, &report.stones, placed, physics);
+    let mut lines = Vec::new();
+    match &with_formwork {
+        Some(first) => {
+            lines.push(verdict_line(
+                "global check in the formwork",
+                first,
+                first.simulated_s,
+                physics,
+            ));
+            lines.push(verdict_line(
+                "global check after striking the formwork",
+                &last,
+                last.simulated_s - first.simulated_s,
+                physics,
+            ));
+        }
+        None => lines.push(verdict_line("global check", &last, last.simulated_s, physics)),
+    }
     let file = SettleFile {
         schema: "cairn.settle",
         version: 1,
         cairn_version: env!("CARGO_PKG_VERSION"),
-        stands: report.stands,
-        simulated_s: physics.duration,
+        stands: last.stands,
+        simulated_s: last.simulated_s,
         limits: Limits {
             max_speed: physics.global_max_speed,
             max_displacement: physics.global_max_displacement,
         },
-        max_speed,
-        max_displacement,
-        stones: entries,
+        max_speed: last.max_speed,
+        max_displacement: last.max_displacement,
+        stones: last.stones,
+        formwork: with_formwork.is_some(),
+        with_formwork,
     };
     let json = serde_json::to_vec_pretty(&file).context("encoding settle.json")?;
     write_atomic(&out_dir.join("settle.json"), &json)?;
-    {
+    for line in &lines {
+        if let Some(recorder) = recorder.as_deref_mut() {
+            recorder.on_message(LogLevel::Info, line);
+        }
         #[allow(clippy::print_stdout, reason = "the verdict is the command's output")]
         {
-            println!(
-                "global check: the structure {} (max speed {:.4} m/s, max displacement {:.4} m \
-                 after {} s; limits {} m/s, {} m)",
-                if report.stands { "stands" } else { "collapses" },
-                max_speed,
-                max_displacement,
-                physics.duration,
-                physics.global_max_speed,
-                physics.global_max_displacement
-            );
+            println!("{line}");
         }
     }
     Ok(report)

@@ -116,6 +116,8 @@ pub struct WallFile {
     pub height: Option<f64>,
     /// Layer height, metres; 0 plans the whole height at once.
     pub layer_height: Option<f64>,
+    /// Built inside a formwork on the four vertical faces: fixed walls in the physics checks.
+    pub formwork: Option<bool>,
 }
 
 /// `[structure]` of an arch.
@@ -137,6 +139,9 @@ pub struct ArchFile {
     pub crown_height: Option<f64>,
     /// Depth along y, metres.
     pub depth: Option<f64>,
+    /// Built on formwork (front, back and outer faces, and a centering under the opening): fixed
+    /// in the physics checks.
+    pub formwork: Option<bool>,
 }
 
 /// `[structure].profile` of an arch.
@@ -541,6 +546,17 @@ mod tests {
         let text = "[structure]\nkind = \"dome\"\nthickness = 0.3\nlayer_height = 0.1\n";
         let err = ConfigFile::from_toml(text).expect_err("domes have no layers");
         assert_eq!(line_of(text, err.span().expect("span").start), 4);
+        // Only walls and arches are built in formwork.
+        for kind in ["dome", "custom"] {
+            let text = format!("[structure]\nkind = \"{kind}\"\nformwork = true\n");
+            let err = ConfigFile::from_toml(&text).expect_err("no formwork");
+            assert!(err.message().contains("unknown field `formwork`"), "{}", err.message());
+            assert_eq!(line_of(&text, err.span().expect("span").start), 3);
+        }
+        for kind in ["wall", "arch"] {
+            let text = format!("[structure]\nkind = \"{kind}\"\nformwork = true\n");
+            ConfigFile::from_toml(&text).expect("a formwork");
+        }
     }
 
     #[test]

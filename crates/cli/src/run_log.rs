@@ -198,8 +198,9 @@ struct SettleStone {
     tf_frame: u64,
 }
 
-/// A settle frame as given to [`RunRecorder::settle_frame`].
-type Frame = (f64, Vec<SettlePose>);
+/// A settle frame as given to [`RunRecorder::settle_frame`]: simulated time, whether the
+/// formwork stands, the stones.
+type Frame = (f64, bool, Vec<SettlePose>);
 
 /// One stone of a settle frame: its placement, its stock stone (for the mesh), its pose (world
 /// from canonical) and its speed, m/s.
@@ -343,20 +344,26 @@ impl RunRecorder {
     }
 
     /// Records one frame of a settle simulation: each placement's stock stone, pose (world from
-    /// canonical) and speed (m/s) at `sim_time_s` seconds of simulated time. Frames closer than 1/30 s to the
+    /// canonical) and speed (m/s) at `sim_time_s` seconds of simulated time, and whether the
+    /// structure's formwork stands then (`/settle`'s `formwork`). Frames closer than 1/30 s to the
     /// previous recorded one are thinned out (a frame is recorded at the first call at or after each
     /// multiple of 1/30 s), except that the last one given is recorded by
     /// [`RunRecorder::finish`]. Stones without a registered mesh only get transforms. An error is
     /// kept for [`RunRecorder::finish`].
-    pub fn settle_frame(&mut self, sim_time_s: f64, stones: &[SettlePose]) {
+    pub fn settle_frame(&mut self, sim_time_s: f64, formwork: bool, stones: &[SettlePose]) {
         if self.error.is_none()
-            && let Err(e) = self.try_settle_frame(sim_time_s, stones)
+            && let Err(e) = self.try_settle_frame(sim_time_s, formwork, stones)
         {
             self.error = Some(e.context(format!("recording the settle frame at {sim_time_s} s")));
         }
     }
 
-    fn try_settle_frame(&mut self, sim_time_s: f64, stones: &[SettlePose]) -> anyhow::Result<()> {
+    fn try_settle_frame(
+        &mut self,
+        sim_time_s: f64,
+        formwork: bool,
+        stones: &[SettlePose],
+    ) -> anyhow::Result<()> {
         let now = self.now_ns;
         let state = self.settle.get_or_insert_with(|| SettleState {
             start_ns: now + secs_to_ns(SETTLE_PAUSE_S),
@@ -367,11 +374,11 @@ impl RunRecorder {
             stones: HashMap::new(),
         });
         if state.last.is_some() && sim_time_s < state.next_due_s - 1e-9 {
-            state.pending = Some((sim_time_s, stones.to_vec()));
+            state.pending = Some((sim_time_s, formwork, stones.to_vec()));
             return Ok(());
         }
         state.pending = None;
-        self.write_settle_frame(sim_time_s, stones)
+        self.write_settle_frame(sim_time_s, formwork, stones)
     }
 
     /// Adds an attachment (a file's bytes, e.g. the config file or `layout.json`) at the current
@@ -402,8 +409,10 @@ impl RunRecorder {
         if let Some(error) = self.error.take() {
             return Err(error.context("recording run.mcap failed"));
         }
-        if let Some((sim_time_s, stones)) = self.settle.as_mut().and_then(|s| s.pending.take()) {
-            self.write_settle_frame(sim_time_s, &stones)?;
+        if let Some((sim_time_s, formwork, stones)) =
+            self.settle.as_mut().and_then(|s| s.pending.take())
+        {
+            self.write_settle_frame(sim_time_s, formwork, &stones)?;
         }
         self.write_final_colours()?;
         self.writer.finish()?;
@@ -484,9 +493,14 @@ impl RunRecorder {
         self.flush()
     }
 
-    fn write_settle_frame(&mut self, sim_time_s: f64, stones: &[SettlePose]) -> anyhow::Result<()> {
+    fn write_settle_frame(
+        &mut self,
+        sim_time_s: f64,
+        formwork: bool,
+        stones: &[SettlePose],
+    ) -> anyhow::Result<()> {
         let mut state = self.settle.take().expect("settle state is set before a frame");
-        let result = self.write_settle_frame_with(&mut state, sim_time_s, stones);
+        let result = self.write_settle_frame_with(&mut state, sim_time_s, formwork, stones);
         self.settle = Some(state);
         result
     }
@@ -495,6 +509,7 @@ impl RunRecorder {
         &mut self,
         state: &mut SettleState,
         sim_time_s: f64,
+        formwork: bool,
         stones: &[SettlePose],
     ) -> anyhow::Result<()> {
         let t = (state.start_ns + secs_to_ns(sim_time_s)).max(self.now_ns);
@@ -556,7 +571,7 @@ impl RunRecorder {
         if !entities.is_empty() {
             self.write(Topic::Scene, t, &SceneUpdate { deletions: vec![], entities })?;
         }
-        let summary = metrics::SettleMetrics::new(sim_time_s, stones.iter().map(|s| s.3));
+        let summary = metrics::SettleMetrics::new(sim_time_s, formwork, stones.iter().map(|s| s.3));
         self.write_raw(Topic::Settle, t, &serde_json::to_vec(&summary)?)?;
         state.frames += 1;
         state.last = Some((sim_time_s, t));

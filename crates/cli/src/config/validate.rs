@@ -23,6 +23,7 @@
 //! | `planner.max_stones` | 0 – 10000000 (0: no budget) |
 //! | wall `length`, `width`, `height` | 0.01 – 100 m |
 //! | `layer_height` | 0 (no layers), or one voxel – 100 m |
+//! | wall and arch `formwork` | `true` or `false` (default) |
 //! | arch `span` | 0.01 – 100 m; `base_thickness`, `crown_height`, `depth` 0.01 – 100 m |
 //! | arch `base_angle_deg` | 1 – 89 degrees |
 //! | custom `mesh_scale`, `stock.scale`, `--scale` | 0.000001 – 1000 |
@@ -597,7 +598,8 @@ fn wall_target(check: &Checker<'_>, s: &mut WallFile, voxel_size: f64) -> anyhow
             voxel_size,
         )?,
     };
-    let structure = wall(&params, voxel_size).map_err(|err| check.planner(err))?;
+    let mut structure = wall(&params, voxel_size).map_err(|err| check.planner(err))?;
+    structure.set_formwork(*s.formwork.get_or_insert(false)).map_err(|err| check.planner(err))?;
     Ok(Target::Structure(Box::new(structure)))
 }
 
@@ -636,7 +638,8 @@ fn arch_target(check: &Checker<'_>, s: &mut ArchFile, voxel_size: f64) -> anyhow
         depth: check.real(key("depth"), &mut s.depth, d.depth, SIZE)?,
         arc_segments: d.arc_segments,
     };
-    let structure = arch(&params, voxel_size).map_err(|err| check.planner(err))?;
+    let mut structure = arch(&params, voxel_size).map_err(|err| check.planner(err))?;
+    structure.set_formwork(*s.formwork.get_or_insert(false)).map_err(|err| check.planner(err))?;
     Ok(Target::Structure(Box::new(structure)))
 }
 

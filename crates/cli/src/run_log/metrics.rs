@@ -63,9 +63,10 @@ pub(crate) const SETTLE_SCHEMA: &str = r#"{
     "n_stones": { "type": "integer", "minimum": 0 },
     "max_speed_mps": { "type": "number", "description": "Largest stone speed, m/s" },
     "mean_speed_mps": { "type": "number", "description": "Mean stone speed, m/s" },
-    "n_moving": { "type": "integer", "minimum": 0, "description": "Stones faster than 0.01 m/s" }
+    "n_moving": { "type": "integer", "minimum": 0, "description": "Stones faster than 0.01 m/s" },
+    "formwork": { "type": "boolean", "description": "Whether the formwork stands (false without formwork and once it is struck)" }
   },
-  "required": ["sim_time_s", "n_stones", "max_speed_mps", "mean_speed_mps", "n_moving"]
+  "required": ["sim_time_s", "n_stones", "max_speed_mps", "mean_speed_mps", "n_moving", "formwork"]
 }"#;
 
 /// Seconds per phase, as in [`cairn_planner::PhaseTimes`] plus their sum.
@@ -141,6 +142,8 @@ pub(crate) struct SettleMetrics {
     pub(crate) mean_speed_mps: f64,
     /// Stones faster than [`MOVING_SPEED`].
     pub(crate) n_moving: usize,
+    /// Whether the structure's formwork stands at this frame.
+    pub(crate) formwork: bool,
 }
 
 /// A stone faster than this (m/s) counts as moving in [`SettleMetrics::n_moving`].
@@ -148,7 +151,7 @@ pub(crate) const MOVING_SPEED: f64 = 0.01;
 
 impl SettleMetrics {
     /// Summary statistics of the speeds (m/s) of one frame; non-finite speeds count as moving.
-    pub(crate) fn new(sim_time_s: f64, speeds: impl Iterator<Item = f64>) -> Self {
+    pub(crate) fn new(sim_time_s: f64, formwork: bool, speeds: impl Iterator<Item = f64>) -> Self {
         let (mut n, mut max, mut sum, mut moving) = (0usize, 0.0f64, 0.0f64, 0usize);
         for s in speeds {
             n += 1;
@@ -166,6 +169,7 @@ impl SettleMetrics {
             max_speed_mps: max,
             mean_speed_mps: if n == 0 { 0.0 } else { sum / n as f64 },
             n_moving: moving,
+            formwork,
         }
     }
 }

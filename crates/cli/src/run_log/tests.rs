@@ -409,10 +409,10 @@ fn a_stock_stone_placed_twice_is_two_entities_and_two_frames() {
         .into_iter()
         .map(|(n, id)| (PlacementId(n), StoneId(id), pose_of(0.2 * n as f64, 0.0, 0.0, 0.0), 0.0))
         .collect();
-    rec.settle_frame(0.0, &frame);
+    rec.settle_frame(0.0, false, &frame);
     let mut moved = frame.clone();
     moved.iter_mut().for_each(|s| s.2 = pose_of(0.2 * s.0.0 as f64, 0.0, -0.1, 0.0));
-    rec.settle_frame(0.5, &moved);
+    rec.settle_frame(0.5, false, &moved);
     rec.finish().unwrap();
     let msgs = stream(&std::fs::read(&path).unwrap());
     let placed: std::collections::BTreeSet<String> = scene_updates(&msgs)
@@ -451,12 +451,12 @@ fn a_settle_is_thinned_to_30_hz_and_animates_the_moving_stones() {
             (PlacementId(0), StoneId(0), falling, 1.0 * t),
             (PlacementId(1), StoneId(1), pose_of(0.3, 0.0, 0.05, 0.0), 0.0),
         ];
-        rec.settle_frame(t, &last);
+        rec.settle_frame(t, false, &last);
     }
     // The last frame comes 0.5 ms after the one before: thinned, then recorded by finish.
     last[0].2 = pose_of(0.0, 0.6, 0.0, 3.0);
     last[0].3 = 1.5;
-    rec.settle_frame(1.0005, &last);
+    rec.settle_frame(1.0005, false, &last);
     rec.finish().unwrap();
 
     let bytes = std::fs::read(&path).unwrap();
@@ -600,7 +600,7 @@ fn a_150_stone_run_with_a_collapse_stays_a_few_megabytes() {
                 (PlacementId(i), StoneId(i as u32), shift * p, k * t * 1.1)
             })
             .collect();
-        rec.settle_frame(t, &frame);
+        rec.settle_frame(t, false, &frame);
     }
     rec.finish().unwrap();
     let size = std::fs::metadata(&path).unwrap().len();
