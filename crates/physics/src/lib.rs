@@ -5,6 +5,8 @@
 //!   of docs/method.md (design loop step 3), one new stone released onto fixed supports.
 //! - [`settle_structure`] is the *global check*: a finished structure with every stone free,
 //!   reported per stone in a [`GlobalReport`] and streamed as [`SettleFrame`]s for animation.
+//!   A structure built in formwork ([`cairn_planner::Formwork`], part of the ground) is checked
+//!   twice: held by it, then with it struck ([`PhaseReport`]).
 //! - [`PhysicsConfig`] holds every simulation parameter and verdict limit (SI units, gravity
 //!   along −z); its `Default` is the paper's lunar setting.
 //!
@@ -31,7 +33,7 @@
 //! let stone = Stone::from_mesh(StoneId(0), "box".into(), "box".into(), 1.0, TriMesh { vertices, triangles })?;
 //! // Put the box's file frame on the ground: the stone's pose for that file pose.
 //! let pose = stone.canonical_pose(&Isometry3::translation(0.0, 0.0, 0.0));
-//! let ground = Ground { plane_z: Some(0.0), meshes: Vec::new() };
+//! let ground = Ground::plane(0.0);
 //! let settler = RapierSettler { config: PhysicsConfig::default() };
 //! let verdict = settler.settle_one(&ground, &[], PlacedStone { stone: &stone, pose })?;
 //! assert!(verdict.stable && verdict.displacement < 1e-3);
@@ -51,5 +53,5 @@ pub use config::{
 };
 pub use settle_one::RapierSettler;
 pub use settle_structure::{
-    FrameStone, GlobalReport, SettleFrame, StoneSettlement, settle_structure,
+    FrameStone, GlobalReport, PhaseReport, SettleFrame, StoneSettlement, settle_structure,
 };

@@ -107,7 +107,7 @@ impl DomeParams {
     /// The dome's fixed ground for the physics checks: the ground plane z = 0 its sphere is
     /// centred on.
     pub fn ground(&self) -> Ground {
-        Ground { plane_z: Some(0.0), meshes: Vec::new() }
+        Ground::plane(0.0)
     }
 
     /// The dome's stacking region as exact geometry: the shell between the inner and the outer
