@@ -98,6 +98,8 @@ fn a_wall_in_formwork_is_held_by_it_then_checked_without_it() {
         // within 1 mm and the bound is a couple of millimetres outright.
         let start = breach(&layout, entry, entry).max(0.0);
         let out = breach(&layout, entry, &phase1["settled"]);
+        // Exact blueprints start inside the boundary (within 1 mm).
+        assert!(start <= 0.001, "stone {} starts {start} m beyond the formwork", entry["order"]);
         assert!(
             out < start + 0.002,
             "stone {} is {out} m beyond the formwork, {start} m at the start",

@@ -40,8 +40,10 @@ fn read_json(path: &Path) -> Value {
 }
 
 fn pose_of(entry: &Value) -> Isometry3<f64> {
-    let p = &entry["position"];
-    let o = &entry["orientation"];
+    pose_in(&entry["position"], &entry["orientation"])
+}
+
+fn pose_in(p: &Value, o: &Value) -> Isometry3<f64> {
     let f = |v: &Value| v.as_f64().expect("number");
     let rotation = UnitQuaternion::from_quaternion(Quaternion::new(
         f(&o["w"]),
@@ -86,7 +88,12 @@ fn planned_wall_has_no_overlap_stays_inside_and_every_stone_passes_st() {
     let params = StabilityParams { delta: 0.01, alpha: 0.005 };
     for entry in stones {
         let mesh = file_mesh(&layout, entry);
-        let pose = pose_of(entry);
+        // The voxel rules hold at the grid position the search chose; the placed pose is the
+        // push-out of it that clears the real mesh (checked by `cairn check` below).
+        let voxel_pose = &entry["voxel_pose"];
+        let pose = pose_in(&voxel_pose["position"], &voxel_pose["orientation"]);
+        let shift = pose_of(entry).translation.vector - pose.translation.vector;
+        assert!(shift.norm() <= 0.01 + 1e-9, "stone {}: {shift:?}", entry["order"]);
         let mut voxels = BitGrid::new(spec);
         rasterize_trimesh(&mut voxels, &mesh.vertices, &mesh.triangles, &pose).expect("rasterize");
         assert!(voxels.count_ones() > 0);
@@ -101,6 +108,15 @@ fn planned_wall_has_no_overlap_stays_inside_and_every_stone_passes_st() {
         let st = stability_of_voxels(&support, &voxels, &com, &params);
         assert!(st.stable, "stone {} fails ST at its recorded pose: {st:?}", entry["order"]);
         support.or_assign(&voxels);
+    }
+    // The blueprint on the real meshes: nothing interpenetrates or leaves the wall by 1 mm.
+    let check = dir.cairn(&["check", "wall/layout.json"]);
+    assert_success(&check);
+    assert!(String::from_utf8_lossy(&check.stdout).contains(": pass"));
+    let summary = &layout["summary"];
+    for key in ["max_overlap_m", "max_boundary_breach_m", "max_ground_penetration_m"] {
+        let value = summary[key].as_f64().expect(key);
+        assert!((0.0..=0.001).contains(&value), "{key} = {value}");
     }
     let ply = std::fs::read(dir.path().join("wall/structure.ply")).expect("structure.ply");
     assert!(ply.starts_with(b"ply\nformat binary_little_endian 1.0\n"));
@@ -218,13 +234,42 @@ fn custom_structure_from_the_users_meshes() {
         let pose = pose_of(entry);
         for v in &mesh.vertices {
             let w = pose * v;
-            // Inside the region, or out of it by at most one voxel (the rule is on voxel centres).
-            let tol = 0.01 + 1e-9;
+            // Inside the region (the placed pose clears the real meshes), within 1 mm.
+            let tol = 0.001;
             assert!(w.x > -tol && w.x < 0.30 + tol && w.y > -tol && w.y < 0.16 + tol, "{w:?}");
             assert!(
-                w.z > 0.04 && w.z < 0.18,
+                w.z > 0.05 - tol && w.z < 0.18,
                 "stone below the plinth top or above the region: {w:?}"
             );
         }
     }
+    assert_success(&dir.cairn(&["check", "custom/layout.json"]));
+}
+
+/// `cairn check` against a hand-made defect: stone 0 lowered until its lowest vertex is 4 mm
+/// below the ground reads 4 mm into the ground and fails; the untouched layout passes.
+#[test]
+fn check_measures_a_stone_pushed_into_the_ground() {
+    let dir = TestDir::new();
+    dir.small_stones(24, 11);
+    dir.write("wall.toml", WALL);
+    assert_success(&dir.cairn(&["plan", "wall.toml", "--quiet"]));
+    let path = dir.path().join("wall/layout.json");
+    assert_success(&dir.cairn(&["check", "wall/layout.json"]));
+    let mut layout = read_json(&path);
+    let entry = layout["stones"][0].clone();
+    let mesh = file_mesh(&layout, &entry);
+    let pose = pose_of(&entry);
+    let lowest = mesh.vertices.iter().map(|v| (pose * v).z).fold(f64::INFINITY, f64::min);
+    let z = entry["position"][2].as_f64().expect("z");
+    layout["stones"][0]["position"][2] = Value::from(z - lowest - 0.004);
+    std::fs::write(dir.path().join("wall/moved.json"), layout.to_string()).expect("write");
+    let out = dir.cairn(&["check", "wall/moved.json", "--tolerance", "0.001"]);
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("FAIL"), "{stdout}");
+    assert!(
+        stdout.contains("stones into the ground                 1 (deepest 4.000 mm)"),
+        "{stdout}"
+    );
 }

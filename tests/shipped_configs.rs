@@ -46,6 +46,8 @@ fn shipped_configs_plan_from_the_shipped_stocks() {
         let dir = TestDir::new();
         dir.write(name, edited);
         assert_success(&dir.cairn(&["plan", name, "--quiet", "--out", "out"]));
+        // The blueprint passes the exact validator at 1 mm.
+        assert_success(&dir.cairn(&["check", "out/layout.json", "--tolerance", "0.001"]));
         let layout = read_json(&dir.path().join("out/layout.json"));
         assert_eq!(layout["summary"]["placed"].as_u64(), Some(2), "{name}");
         for stone in layout["stones"].as_array().expect("stones") {

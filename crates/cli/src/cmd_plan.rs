@@ -202,6 +202,7 @@ fn layout_file(
                 position: final_pose.position,
                 orientation: final_pose.orientation,
                 planned: PoseEntry::from_isometry(&stone.file_pose(&placement.pose)),
+                voxel_pose: Some(PoseEntry::from_isometry(&stone.file_pose(&placement.voxel_pose))),
                 layer: record.layer,
                 step: record.step,
                 pose_index: placement.pose_index,

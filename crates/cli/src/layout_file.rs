@@ -78,8 +78,13 @@ pub struct StoneEntry {
     pub position: [f64; 3],
     /// The final orientation.
     pub orientation: QuaternionEntry,
-    /// The optimised, voxel-exact pose before settling.
+    /// The optimised pose before settling: the voxel pose moved by the push-out that clears the
+    /// real mesh of every obstacle.
     pub planned: PoseEntry,
+    /// The pose at the grid position, whose voxels the search saw (`planned` is within a voxel
+    /// of it); absent in files of earlier versions.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub voxel_pose: Option<PoseEntry>,
     /// The layer (0 without layers).
     pub layer: usize,
     /// The design-loop step at which it was placed.
