@@ -192,7 +192,7 @@ pub fn depth_in(
     let mut best = Best::default();
     for t in &a.triangles {
         let tri = t.map(|i| a_to_b * a.vertices[i as usize]);
-        let Some(tb) = Aabb::of_points(&tri) else { continue };
+        let Some(tb) = Aabb::of_points(tri) else { continue };
         if tb.intersects(&bounds) {
             maximise_on_triangle(tri, &field, resolution, &mut best);
         }

@@ -44,13 +44,13 @@ impl Region {
     }
 
     /// The region of a signed-distance solid.
-    pub fn from_shape(shape: impl Shape + Send + Sync + 'static) -> Region {
+    pub fn from_shape(shape: impl Shape + Send + 'static) -> Region {
         Region::new(RegionShape::Shape(Arc::new(shape)))
     }
 
     /// The region of a convex signed-distance solid whose distance outside is exact (a box):
     /// a stone's breach is then found at its vertices, exactly.
-    pub fn convex(shape: impl Shape + Send + Sync + 'static) -> Region {
+    pub fn convex(shape: impl Shape + Send + 'static) -> Region {
         Region { shape: RegionShape::Shape(Arc::new(shape)), convex: true }
     }
 
