@@ -632,6 +632,14 @@ mod tests {
         let volume: f64 = layout.placed.iter().map(|r| stock[r.stone.0 as usize].mass.volume).sum();
         assert!((s.density - volume / (0.24 * 0.12 * s.top_z)).abs() < 1e-9);
         assert!(s.density > 0.0 && s.density < 1.0);
+        // On the real meshes every placed pose is clear, within the push-out's reach of its
+        // grid pose.
+        assert_exactly_clear(&structure, &stock, &layout);
+        for r in &layout.placed {
+            let shift = r.pose.translation.vector - r.placement.voxel_pose.translation.vector;
+            assert!(shift.norm() <= 0.01 + 1e-9, "{shift:?}");
+            assert_eq!(r.pose.rotation, r.placement.voxel_pose.rotation);
+        }
     }
 
     #[test]
@@ -720,28 +728,6 @@ mod tests {
             crate::exact::CLEAR_DEPTH + crate::exact::DEPTH_RESOLUTION,
         );
         assert!(report.passes(), "{:?}", report.failing().collect::<Vec<_>>());
-    }
-
-    #[test]
-    fn wall_layout_is_exactly_clear() {
-        let structure = small_wall();
-        let stock = stones(12);
-        let layout = plan(
-            &structure,
-            &stock,
-            &config(3, DrawMode::WithoutReplacement),
-            None,
-            &mut NoObserver,
-        )
-        .expect("plan");
-        assert!(layout.placed.len() >= 3);
-        assert_exactly_clear(&structure, &stock, &layout);
-        // The placed poses differ from the voxel poses by at most the push-out's reach.
-        for r in &layout.placed {
-            let shift = r.pose.translation.vector - r.placement.voxel_pose.translation.vector;
-            assert!(shift.norm() <= 0.01 + 1e-9, "{shift:?}");
-            assert_eq!(r.pose.rotation, r.placement.voxel_pose.rotation);
-        }
     }
 
     #[test]
