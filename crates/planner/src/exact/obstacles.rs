@@ -115,7 +115,7 @@ impl Obstacles {
     /// Moves `solid` from `pose` by the smallest push-out that clears every obstacle to within
     /// [`CLEAR_DEPTH`]: each step adds up, obstacle by obstacle, the translation that takes its
     /// deepest point out (plus a hair), until nothing penetrates deeper. `None` when that takes
-    /// more than [`MAX_PUSHES`] steps or moves the stone more than `max_shift` metres: the stone
+    /// more than `MAX_PUSHES` (12) steps or moves the stone more than `max_shift` metres: the stone
     /// is blocked there (wedged between obstacles, or too far in).
     pub fn clear(
         &self,
