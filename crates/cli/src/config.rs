@@ -223,6 +223,8 @@ pub struct PlannerFile {
     /// How far a settled stone may reach into a neighbour or the ground, or out of the boundary,
     /// metres.
     pub tolerance: Option<f64>,
+    /// How many placements of one drawn stone the local physical check may judge.
+    pub placement_attempts: Option<usize>,
 }
 
 /// `[physics]`.

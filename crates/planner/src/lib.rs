@@ -25,7 +25,8 @@ pub use mesh::{Aabb, MeshError};
 pub use mesh::{ClosedMesh, TriMesh};
 pub use observer::{LogLevel, NoObserver, PhaseTimes, PlanObserver, RejectReason, StepEvent};
 pub use placement::{
-    ExactCheck, Placement, PlacementParams, PlacementSearch, find_placement, kernel_world_pose,
+    ExactCheck, Placement, PlacementParams, PlacementSearch, PlacementSearcher, find_placement,
+    kernel_world_pose,
 };
 pub use plan::{
     DEFAULT_TOLERANCE, DomeLayout, DrawMode, Layout, PlacedRecord, PlacementId, PlanConfig,

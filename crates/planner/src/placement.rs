@@ -95,94 +95,148 @@ pub struct ExactCheck<'a> {
 /// Poses are evaluated in parallel. Ties break on the lowest k, then j, then i, then pose index,
 /// so the result does not depend on the thread count. The exact check visits the ST-stable
 /// candidates of all poses in that order, best first, and takes the first one it can clear: the
-/// result is the optimum among the exactly feasible positions.
+/// result is the optimum among the exactly feasible positions. [`PlacementSearcher`] goes on to
+/// the best placements of the other poses.
 pub fn find_placement(
     space: &DesignSpace,
     stone: &Stone,
     params: &PlacementParams,
     exact: Option<ExactCheck<'_>>,
 ) -> PlacementSearch {
-    let tau = space.spec().voxel_size;
-    let started = Instant::now();
-    let kernels: Vec<Option<Kernel>> = params
-        .rotations
-        .par_iter()
-        .map(|rotation| {
-            let pose = Isometry3::from_parts(Translation3::identity(), *rotation);
-            // A stone with no voxel inside at this pose cannot be placed in it.
-            Kernel::from_trimesh(stone.mesh.vertices(), stone.mesh.triangles(), &pose, tau).ok()
-        })
-        .collect();
-    let kernels_s = started.elapsed().as_secs_f64();
+    let mut searcher = PlacementSearcher::new(space, stone, params, exact);
+    let best = searcher.next_placement();
+    searcher.report(best)
+}
 
-    let started = Instant::now();
-    // The pose-independent work (combined field, prefix sums, blocked columns) is done once.
-    let prepared = PreparedInputs::new(&space.metric_inputs(), &params.weights);
-    let candidates: Vec<Vec<Candidate>> = kernels
-        .par_iter()
-        .map(|kernel| match kernel {
-            Some(kernel) => prepared.feasible_candidates(kernel),
-            None => Vec::new(),
-        })
-        .collect();
-    let metrics_s = started.elapsed().as_secs_f64();
-    let n_feasible = candidates.iter().map(Vec::len).sum();
+/// A placement search that can go on after its optimum: [`PlacementSearcher::next_placement`]
+/// returns the best placement (as [`find_placement`] defines it) among the poses not returned
+/// yet, so a design loop whose physical check rejects the optimum can try the best of another
+/// pose without searching again.
+pub struct PlacementSearcher<'a> {
+    space: &'a DesignSpace,
+    params: &'a PlacementParams,
+    exact: Option<ExactCheck<'a>>,
+    kernels: Vec<Option<Kernel>>,
+    candidates: Vec<Vec<Candidate>>,
+    /// Per pose, the next ST-stable candidate not yet refused, with its ST; `None` when the pose
+    /// has none left (or was returned).
+    heads: Vec<Option<(usize, Stability)>>,
+    n_feasible: usize,
+    kernels_s: f64,
+    metrics_s: f64,
+    stability_s: f64,
+    n_exact_rejected: usize,
+    exact_s: f64,
+}
 
-    let started = Instant::now();
-    // The first candidate at or after `from` of a pose that passes ST (candidates come sorted
-    // best first).
-    let next_stable = |pose_index: usize, from: usize| -> Option<(usize, Stability)> {
-        let kernel = kernels[pose_index].as_ref()?;
-        candidates[pose_index].iter().enumerate().skip(from).find_map(|(idx, candidate)| {
-            let stability = stability_at(space, kernel, params, pose_index, candidate);
+impl<'a> PlacementSearcher<'a> {
+    /// Rasterizes the kernels, evaluates every metric and finds each pose's best ST-stable
+    /// candidate, all poses in parallel.
+    pub fn new(
+        space: &'a DesignSpace,
+        stone: &'a Stone,
+        params: &'a PlacementParams,
+        exact: Option<ExactCheck<'a>>,
+    ) -> PlacementSearcher<'a> {
+        let tau = space.spec().voxel_size;
+        let started = Instant::now();
+        let kernels: Vec<Option<Kernel>> = params
+            .rotations
+            .par_iter()
+            .map(|rotation| {
+                let pose = Isometry3::from_parts(Translation3::identity(), *rotation);
+                // A stone with no voxel inside at this pose cannot be placed in it.
+                Kernel::from_trimesh(stone.mesh.vertices(), stone.mesh.triangles(), &pose, tau).ok()
+            })
+            .collect();
+        let kernels_s = started.elapsed().as_secs_f64();
+
+        let started = Instant::now();
+        // The pose-independent work (combined field, prefix sums, blocked columns) is done once.
+        let prepared = PreparedInputs::new(&space.metric_inputs(), &params.weights);
+        let candidates: Vec<Vec<Candidate>> = kernels
+            .par_iter()
+            .map(|kernel| match kernel {
+                Some(kernel) => prepared.feasible_candidates(kernel),
+                None => Vec::new(),
+            })
+            .collect();
+        let metrics_s = started.elapsed().as_secs_f64();
+        let n_feasible = candidates.iter().map(Vec::len).sum();
+        let mut searcher = PlacementSearcher {
+            space,
+            params,
+            exact,
+            kernels,
+            candidates,
+            heads: Vec::new(),
+            n_feasible,
+            kernels_s,
+            metrics_s,
+            stability_s: 0.0,
+            n_exact_rejected: 0,
+            exact_s: 0.0,
+        };
+        let started = Instant::now();
+        let heads = (0..searcher.kernels.len())
+            .into_par_iter()
+            .map(|pose_index| searcher.next_stable(pose_index, 0))
+            .collect();
+        searcher.heads = heads;
+        searcher.stability_s = started.elapsed().as_secs_f64();
+        searcher
+    }
+
+    /// The first candidate at or after `from` of a pose that passes ST (candidates come sorted
+    /// best first).
+    fn next_stable(&self, pose_index: usize, from: usize) -> Option<(usize, Stability)> {
+        let kernel = self.kernels[pose_index].as_ref()?;
+        self.candidates[pose_index].iter().enumerate().skip(from).find_map(|(idx, candidate)| {
+            let stability = stability_at(self.space, kernel, self.params, pose_index, candidate);
             stability.stable.then_some((idx, stability))
         })
-    };
-    // Per pose, the best candidate that passes ST.
-    let mut heads: Vec<Option<(usize, Stability)>> =
-        (0..kernels.len()).into_par_iter().map(|pose_index| next_stable(pose_index, 0)).collect();
-    let mut stability_s = started.elapsed().as_secs_f64();
+    }
 
-    let mut exact_s = 0.0;
-    let mut n_exact_rejected = 0;
-    let best = loop {
-        let Some(pose_index) =
-            (0..heads.len()).filter(|&p| heads[p].is_some()).min_by(|&pa, &pb| {
-                let (a, b) = (heads[pa].map(|h| h.0), heads[pb].map(|h| h.0));
-                let (a, b) = (&candidates[pa][a.unwrap_or(0)], &candidates[pb][b.unwrap_or(0)]);
-                a.rank_cmp(b).then(pa.cmp(&pb))
-            })
-        else {
-            break None;
-        };
-        let Some((idx, stability)) = heads[pose_index] else { break None };
-        let Some(kernel) = kernels[pose_index].as_ref() else { break None };
-        let candidate = &candidates[pose_index][idx];
-        let voxel_pose =
-            kernel_world_pose(space, kernel, &params.rotations[pose_index], candidate.position);
-        let pose = match exact {
-            None => Some(voxel_pose),
-            Some(check) => {
-                let started = Instant::now();
-                let cleared =
-                    check.obstacles.clear(check.solid, &voxel_pose, space.spec().voxel_size);
-                exact_s += started.elapsed().as_secs_f64();
-                cleared
+    /// The best placement among the poses not returned yet; its pose is then used up.
+    pub fn next_placement(&mut self) -> Option<Placement> {
+        let (space, params) = (self.space, self.params);
+        let found = loop {
+            let pose_index = (0..self.heads.len())
+                .filter_map(|p| self.heads[p].map(|(idx, _)| (p, idx)))
+                .min_by(|&(pa, a), &(pb, b)| {
+                    self.candidates[pa][a].rank_cmp(&self.candidates[pb][b]).then(pa.cmp(&pb))
+                })
+                .map(|(p, _)| p)?;
+            let (idx, stability) = self.heads[pose_index]?;
+            let kernel = self.kernels[pose_index].as_ref()?;
+            let candidate = &self.candidates[pose_index][idx];
+            let voxel_pose =
+                kernel_world_pose(space, kernel, &params.rotations[pose_index], candidate.position);
+            let pose = match self.exact {
+                None => Some(voxel_pose),
+                Some(check) => {
+                    let started = Instant::now();
+                    let cleared =
+                        check.obstacles.clear(check.solid, &voxel_pose, space.spec().voxel_size);
+                    self.exact_s += started.elapsed().as_secs_f64();
+                    cleared
+                }
+            };
+            match pose {
+                Some(pose) => break (pose_index, idx, stability, voxel_pose, pose),
+                None => {
+                    self.n_exact_rejected += 1;
+                    let started = Instant::now();
+                    self.heads[pose_index] = self.next_stable(pose_index, idx + 1);
+                    self.stability_s += started.elapsed().as_secs_f64();
+                }
             }
         };
-        match pose {
-            Some(pose) => break Some((pose_index, candidate, stability, voxel_pose, pose)),
-            None => {
-                n_exact_rejected += 1;
-                let started = Instant::now();
-                heads[pose_index] = next_stable(pose_index, idx + 1);
-                stability_s += started.elapsed().as_secs_f64();
-            }
-        }
-    };
-    // The full metrics are computed for the winner only.
-    let best = best.and_then(|(pose_index, candidate, stability, voxel_pose, pose)| {
-        let kernel = kernels[pose_index].as_ref()?;
+        let (pose_index, idx, stability, voxel_pose, pose) = found;
+        self.heads[pose_index] = None;
+        let kernel = self.kernels[pose_index].as_ref()?;
+        let candidate = &self.candidates[pose_index][idx];
+        // The full metrics are computed for the returned placements only.
         Some(Placement {
             pose_index,
             position: candidate.position,
@@ -194,15 +248,24 @@ pub fn find_placement(
             metrics: metrics_at(&space.metric_inputs(), kernel, candidate.position)?,
             stability,
         })
-    });
-    PlacementSearch {
-        best,
-        n_feasible,
-        kernels_s,
-        metrics_s,
-        stability_s,
-        n_exact_rejected,
-        exact_s,
+    }
+
+    /// Candidates that passed ST but could not be cleared, so far.
+    pub fn n_exact_rejected(&self) -> usize {
+        self.n_exact_rejected
+    }
+
+    /// The counts and timings so far, with `best` as the result.
+    pub fn report(&self, best: Option<Placement>) -> PlacementSearch {
+        PlacementSearch {
+            best,
+            n_feasible: self.n_feasible,
+            kernels_s: self.kernels_s,
+            metrics_s: self.metrics_s,
+            stability_s: self.stability_s,
+            n_exact_rejected: self.n_exact_rejected,
+            exact_s: self.exact_s,
+        }
     }
 }
 

@@ -12,7 +12,7 @@ use crate::design_space::DesignSpace;
 use crate::error::PlanError;
 use crate::exact::{Obstacles, Solid};
 use crate::observer::{LogLevel, PhaseTimes, PlanObserver, RejectReason, StepEvent};
-use crate::placement::{ExactCheck, Placement, PlacementParams, find_placement};
+use crate::placement::{ExactCheck, Placement, PlacementParams, PlacementSearcher};
 use crate::settle::{LocalVerdict, PlacedStone, Settler};
 use crate::stone::{Stone, StoneId};
 use crate::structure::{Completion, Structure};
@@ -50,11 +50,16 @@ pub struct PlanConfig {
     /// How far a settled stone may reach into a neighbour or the ground, or out of the boundary,
     /// metres, before it is rejected ([`RejectReason::SettledOutOfPlace`]).
     pub tolerance: f64,
+    /// How many placements of one drawn stone the local physical check may judge: when it rejects
+    /// the optimum, the best placement of another pose is tried next (1: the paper's rule, the
+    /// stone goes back after one rejection). Only the physical checks use further attempts: a
+    /// stone with no exactly feasible, stable position is rejected at once.
+    pub placement_attempts: usize,
 }
 
 impl Default for PlanConfig {
     /// The default [`PlacementParams`], seed 1, without replacement, 30 consecutive failures,
-    /// a layer patience of 8, no stone budget and a tolerance of 1 mm.
+    /// a layer patience of 8, no stone budget, a tolerance of 1 mm and 6 placement attempts.
     fn default() -> Self {
         PlanConfig {
             placement: PlacementParams::default(),
@@ -64,6 +69,7 @@ impl Default for PlanConfig {
             layer_patience: 8,
             max_stones: None,
             tolerance: DEFAULT_TOLERANCE,
+            placement_attempts: 6,
         }
     }
 }
@@ -475,28 +481,19 @@ impl Ctx<'_> {
         let stone = &self.stones[stone_idx];
         let solid = &self.solids[stone_idx];
         let check = ExactCheck { solid, obstacles: &self.obstacles };
-        let search = find_placement(&self.space, stone, &self.config.placement, Some(check));
-        let mut times = PhaseTimes {
-            kernels_s: search.kernels_s,
-            metrics_s: search.metrics_s,
-            stability_s: search.stability_s,
-            exact_s: search.exact_s,
-            ..PhaseTimes::default()
-        };
-        let n_feasible = search.n_feasible;
-        let Some(placement) = search.best else {
-            let reason = if n_feasible == 0 {
-                RejectReason::NoFeasiblePosition
-            } else if search.n_exact_rejected > 0 {
-                RejectReason::NoExactPosition
-            } else {
-                RejectReason::NotStable
+        let mut searcher =
+            PlacementSearcher::new(&self.space, stone, &self.config.placement, Some(check));
+        let mut physics_s = 0.0;
+        let mut exact_s = 0.0;
+        // The last physical rejection, if the attempts ended on one.
+        let mut rejected: Option<(RejectReason, Placement)> = None;
+        let mut accepted = None;
+        for _ in 0..self.config.placement_attempts.max(1) {
+            let Some(placement) = searcher.next_placement() else { break };
+            let Some(settler) = self.settler else {
+                accepted = Some((placement, None));
+                break;
             };
-            return Ok(Outcome { result: Err((reason, None)), n_feasible, times });
-        };
-        let mut physics = None;
-        let mut pose = placement.pose;
-        if let Some(settler) = self.settler {
             let started = Instant::now();
             let fixed: Vec<PlacedStone<'_>> = self
                 .existing
@@ -512,29 +509,49 @@ impl Ctx<'_> {
                 &fixed,
                 PlacedStone { stone, pose: placement.pose },
             )?;
-            times.physics_s = started.elapsed().as_secs_f64();
+            physics_s += started.elapsed().as_secs_f64();
             if !verdict.stable {
-                return Ok(Outcome {
-                    result: Err((RejectReason::Physics, Some(placement))),
-                    n_feasible,
-                    times,
-                });
+                rejected = Some((RejectReason::Physics, placement));
+                continue;
             }
             let started = Instant::now();
             let violations = self.obstacles.violations(solid, &verdict.settled_pose, None);
-            times.exact_s += started.elapsed().as_secs_f64();
+            exact_s += started.elapsed().as_secs_f64();
             if violations.worst() > self.config.tolerance {
-                return Ok(Outcome {
-                    result: Err((RejectReason::SettledOutOfPlace, Some(placement))),
-                    n_feasible,
-                    times,
-                });
+                rejected = Some((RejectReason::SettledOutOfPlace, placement));
+                continue;
             }
-            pose = verdict.settled_pose;
-            physics = Some(verdict);
+            accepted = Some((placement, Some(verdict)));
+            break;
         }
-        let record = PlacedRecord { stone: stone.id, step: 0, layer: 0, placement, physics, pose };
-        Ok(Outcome { result: Ok(record), n_feasible, times })
+        let search = searcher.report(None);
+        let times = PhaseTimes {
+            kernels_s: search.kernels_s,
+            metrics_s: search.metrics_s,
+            stability_s: search.stability_s,
+            exact_s: search.exact_s + exact_s,
+            physics_s,
+            ..PhaseTimes::default()
+        };
+        let n_feasible = search.n_feasible;
+        let result = match (accepted, rejected) {
+            (Some((placement, physics)), _) => {
+                let pose = physics.map_or(placement.pose, |v| v.settled_pose);
+                Ok(PlacedRecord { stone: stone.id, step: 0, layer: 0, placement, physics, pose })
+            }
+            (None, Some((reason, placement))) => Err((reason, Some(placement))),
+            (None, None) => Err((
+                if n_feasible == 0 {
+                    RejectReason::NoFeasiblePosition
+                } else if search.n_exact_rejected > 0 {
+                    RejectReason::NoExactPosition
+                } else {
+                    RejectReason::NotStable
+                },
+                None,
+            )),
+        };
+        Ok(Outcome { result, n_feasible, times })
     }
 
     /// Adds a placed stone; returns whether this closed the structure (arches).

@@ -101,5 +101,6 @@ pub(crate) fn plan_config(
         layer_patience: 3,
         max_stones: None,
         tolerance: crate::plan::DEFAULT_TOLERANCE,
+        placement_attempts: 1,
     }
 }

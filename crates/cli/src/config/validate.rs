@@ -20,6 +20,7 @@
 //! | `planner.delta` | 0.0001 – 0.5 m |
 //! | `planner.alpha` | 0 – 0.5 m |
 //! | `planner.tolerance` | 0.00001 – 0.05 m |
+//! | `planner.placement_attempts` | 1 – 72 |
 //! | `planner.max_consecutive_failures`, `layer_patience` | 1 – 100000 |
 //! | `planner.max_stones` | 0 – 10000000 (0: no budget) |
 //! | wall `length`, `width`, `height` | 0.01 – 100 m |
@@ -190,6 +191,8 @@ pub const WEIGHT: Bounds = bounds(0.0, 1000.0, "");
 pub const DELTA: Bounds = bounds(0.0001, 0.5, " m");
 /// `planner.alpha`.
 pub const ALPHA: Bounds = bounds(0.0, 0.5, " m");
+/// `planner.placement_attempts`.
+pub const ATTEMPTS: (usize, usize) = (1, 72);
 /// `planner.tolerance`.
 pub const TOLERANCE: Bounds = bounds(0.00001, 0.05, " m");
 /// `planner.max_consecutive_failures` and `layer_patience`.
@@ -425,6 +428,12 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
     )?;
     let tolerance =
         check.real(key("tolerance"), &mut p.tolerance, plan_defaults.tolerance, TOLERANCE)?;
+    let placement_attempts = check.count(
+        key("placement_attempts"),
+        &mut p.placement_attempts,
+        plan_defaults.placement_attempts,
+        ATTEMPTS,
+    )?;
     let max_stones = check.count(
         key("max_stones"),
         &mut p.max_stones,
@@ -491,6 +500,7 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         layer_patience,
         max_stones: (max_stones > 0).then_some(max_stones),
         tolerance,
+        placement_attempts,
     };
     Ok(Settings {
         seed,

@@ -90,6 +90,7 @@ fn every_numeric_key_has_a_lower_and_an_upper_bound() {
         ("planner", "", "layer_patience", &["0", "1000000000"]),
         ("planner", "", "max_stones", &["100000000000"]),
         ("planner", "", "tolerance", &["0", "0.1", "nan"]),
+        ("planner", "", "placement_attempts", &["0", "100"]),
         ("structure", "kind = \"wall\"", "length", &["0", "-1", "1e308", "200"]),
         ("structure", "kind = \"wall\"", "width", &["0.001", "1e308"]),
         ("structure", "kind = \"wall\"", "height", &["-0.7", "1e20"]),
