@@ -775,3 +775,79 @@ mod tests {
         }
     }
 }
+
+#[cfg(test)]
+mod attempt_tests {
+    use std::sync::Mutex;
+
+    use super::*;
+    use crate::observer::NoObserver;
+    use crate::settle::{Ground, LocalVerdict, SettleError};
+    use crate::structure::{WallParams, wall};
+    use crate::testutil::{lumpy_stone, plan_config};
+
+    /// A stand-in engine that rejects the first `reject` stones it is asked about (at rest where
+    /// placed otherwise) and records every pose it judged.
+    struct Picky {
+        reject: usize,
+        judged: Mutex<Vec<Isometry3<f64>>>,
+    }
+
+    impl Settler for Picky {
+        fn settle_one(
+            &self,
+            _ground: &Ground,
+            _fixed: &[PlacedStone<'_>],
+            new: PlacedStone<'_>,
+        ) -> Result<LocalVerdict, SettleError> {
+            let mut judged = self.judged.lock().expect("lock");
+            judged.push(new.pose);
+            Ok(LocalVerdict {
+                stable: judged.len() > self.reject,
+                settled_pose: new.pose,
+                final_speed: 0.0,
+                rotation_deg: 0.0,
+                displacement: 0.0,
+                simulated_s: 1.0,
+            })
+        }
+    }
+
+    fn one_stone_plan(attempts: usize, reject: usize) -> (Layout, Vec<Isometry3<f64>>) {
+        let structure =
+            wall(&WallParams { length: 0.24, width: 0.12, height: 0.1, layer_height: None }, 0.01)
+                .expect("wall");
+        let stock = vec![lumpy_stone(0, [0.07, 0.05, 0.03])];
+        let mut config = plan_config(1, DrawMode::WithoutReplacement, 1);
+        config.placement_attempts = attempts;
+        let settler = Picky { reject, judged: Mutex::new(Vec::new()) };
+        let layout =
+            plan(&structure, &stock, &config, Some(&settler), &mut NoObserver).expect("plan");
+        (layout, settler.judged.into_inner().expect("lock"))
+    }
+
+    #[test]
+    fn a_rejected_optimum_gives_way_to_the_best_of_another_pose() {
+        // One attempt: the paper's rule, the draw fails.
+        let (layout, judged) = one_stone_plan(1, 1);
+        assert_eq!((layout.placed.len(), judged.len()), (0, 1));
+        assert_eq!(layout.summary.n_physics_rejected, 1);
+        // Three attempts, the first rejected: the second placement judged is the one placed, in
+        // another pose than the optimum, and no worse than it.
+        let (best, _) = one_stone_plan(1, 0);
+        let optimum = &best.placed[0].placement;
+        let (layout, judged) = one_stone_plan(3, 1);
+        assert_eq!((layout.placed.len(), judged.len()), (1, 2));
+        assert_eq!(judged[0], optimum.pose);
+        let placed = &layout.placed[0].placement;
+        assert_eq!(judged[1], placed.pose);
+        assert_ne!(placed.pose_index, optimum.pose_index);
+        assert!(placed.objective >= optimum.objective);
+        // Every attempt rejected: one physics failure for the draw, not three.
+        let (layout, judged) = one_stone_plan(3, 10);
+        assert_eq!(
+            (layout.placed.len(), judged.len(), layout.summary.n_physics_rejected),
+            (0, 3, 1)
+        );
+    }
+}
