@@ -342,10 +342,19 @@ mod tests {
         stone: &Stone,
         params: &PlacementParams,
     ) -> Option<(f64, [usize; 3], usize)> {
+        brute_force_all(space, stone, params).into_iter().next()
+    }
+
+    /// Every position of every pose that satisfies the constraints and ST, best first.
+    fn brute_force_all(
+        space: &DesignSpace,
+        stone: &Stone,
+        params: &PlacementParams,
+    ) -> Vec<(f64, [usize; 3], usize)> {
         let spec = *space.spec();
         let d_g = distance_field(space.ground());
         let d_b = distance_field(space.boundary());
-        let mut best: Option<(f64, [usize; 3], usize)> = None;
+        let mut all: Vec<(f64, [usize; 3], usize)> = Vec::new();
         for (pose_index, rotation) in params.rotations.iter().enumerate() {
             let pose = Isometry3::from_parts(Translation3::identity(), *rotation);
             let Ok(kernel) = Kernel::from_trimesh(
@@ -404,23 +413,19 @@ mod tests {
                         if !st.stable {
                             continue;
                         }
-                        let key = (objective, [i, j, k], pose_index);
-                        let better = match &best {
-                            None => true,
-                            Some((o, p, q)) => {
-                                (objective - o).abs() > 1e-9 * o.abs().max(1.0) && objective < *o
-                                    || (objective - o).abs() <= 1e-9 * o.abs().max(1.0)
-                                        && ([k, j, i], pose_index) < ([p[2], p[1], p[0]], *q)
-                            }
-                        };
-                        if better {
-                            best = Some(key);
-                        }
+                        all.push((objective, [i, j, k], pose_index));
                     }
                 }
             }
         }
-        best
+        all.sort_by(|(o, p, q), (oo, pp, qq)| {
+            if (o - oo).abs() > 1e-9 * o.abs().max(1.0) {
+                o.total_cmp(oo)
+            } else {
+                ([p[2], p[1], p[0]], q).cmp(&([pp[2], pp[1], pp[0]], qq))
+            }
+        });
+        all
     }
 
     #[test]
@@ -446,6 +451,64 @@ mod tests {
                 (got, want) => panic!("stone {id}: search {got:?}, brute force {want:?}"),
             }
         }
+    }
+
+    /// With the exact check: by definition, the first candidate in rank order (over every pose)
+    /// whose mesh can be cleared, against a placed stone and the region.
+    #[test]
+    fn exact_search_takes_the_best_clearable_candidate() {
+        let mut space = small_space();
+        let obstacle = lumpy_stone(7, [0.06, 0.05, 0.05]);
+        let obstacle_pose = Isometry3::translation(0.09, 0.07, 0.04);
+        space.add_stone(&obstacle.mesh, &obstacle_pose).expect("rasterize");
+        let region = crate::exact::Region::convex(cairn_voxel::BoxShape {
+            min: Point3::new(0.0, 0.0, -1.0),
+            max: Point3::new(0.2, 0.16, 0.14),
+        });
+        let ground = crate::settle::Ground { plane_z: None, meshes: Vec::new(), formwork: None };
+        let mut obstacles = Obstacles::new(region, &ground);
+        obstacles.add_stone(std::sync::Arc::new(Solid::new(&obstacle.mesh)), obstacle_pose);
+        let params = PlacementParams {
+            weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
+            stability: StabilityParams { delta: 0.02, alpha: 0.005 },
+            rotations: pose_rotations(4),
+        };
+        let (mut compared, mut total_refused) = (0, 0);
+        for (id, size) in [[0.07, 0.05, 0.03], [0.05, 0.04, 0.05]].iter().enumerate() {
+            let stone = lumpy_stone(id as u32, *size);
+            let solid = Solid::new(&stone.mesh);
+            let check = ExactCheck { solid: &solid, obstacles: &obstacles };
+            let search = find_placement(&space, &stone, &params, Some(check));
+            let tau = space.spec().voxel_size;
+            let mut refused = 0;
+            let expected = brute_force_all(&space, &stone, &params).into_iter().find(|c| {
+                let kernel = Kernel::from_trimesh(
+                    stone.mesh.vertices(),
+                    stone.mesh.triangles(),
+                    &Isometry3::from_parts(Translation3::identity(), params.rotations[c.2]),
+                    tau,
+                )
+                .expect("kernel");
+                let pose = kernel_world_pose(&space, &kernel, &params.rotations[c.2], c.1);
+                let cleared = obstacles.clear(&solid, &pose, tau).is_some();
+                refused += usize::from(!cleared);
+                cleared
+            });
+            match (&search.best, expected) {
+                (Some(best), Some((_, position, pose_index))) => {
+                    assert_eq!((best.position, best.pose_index), (position, pose_index));
+                    assert_eq!(search.n_exact_rejected, refused);
+                    total_refused += refused;
+                    let v = obstacles.violations(&solid, &best.pose, None);
+                    assert!(v.worst() <= crate::exact::CLEAR_DEPTH + 1e-4, "{v:?}");
+                    compared += 1;
+                }
+                (None, None) => {}
+                (got, want) => panic!("stone {id}: search {got:?}, brute force {want:?}"),
+            }
+        }
+        // The case is one where the voxel optimum's mesh cannot be cleared.
+        assert!(compared > 0 && total_refused > 0);
     }
 
     #[test]
