@@ -48,6 +48,9 @@ pub struct Solid {
     mesh: ParryMesh,
     vertices: Vec<Point3<f64>>,
     triangles: Vec<[u32; 3]>,
+    /// The three triangles across each triangle's edges (a closed mesh has exactly two
+    /// triangles on every edge).
+    adjacent: Vec<[u32; 3]>,
     aabb: Aabb,
 }
 
@@ -100,7 +103,24 @@ impl Solid {
         // the inside test of the point projection reliable.
         let parry = ParryMesh::with_flags(vertices, triangles.clone(), TriMeshFlags::ORIENTED)
             .unwrap_or_else(|_| unreachable!("a closed mesh has faces"));
-        Solid { mesh: parry, vertices: mesh.vertices().to_vec(), triangles, aabb: mesh.aabb() }
+        let adjacent = adjacency(&triangles);
+        Solid {
+            mesh: parry,
+            vertices: mesh.vertices().to_vec(),
+            triangles,
+            adjacent,
+            aabb: mesh.aabb(),
+        }
+    }
+
+    /// Whether the triangle (own frame) comes near the surface: some surface triangle's box meets
+    /// its box. A triangle that does not cannot cross the surface.
+    fn near_surface(&self, tri: &[Point3<f64>; 3]) -> bool {
+        // A hair of slack covers the `f32` rounding of the boxes.
+        let Some(bounds) = Aabb::of_points(tri).map(|b| b.loosened(1e-6)) else { return true };
+        let v = |p: &Point3<f64>| PVector::new(p.x as f32, p.y as f32, p.z as f32);
+        let query = parry3d::bounding_volume::Aabb::new(v(&bounds.min), v(&bounds.max));
+        self.mesh.bvh().intersect_aabb(&query).next().is_some()
     }
 
     /// The bounding box of the mesh in its own frame.
@@ -170,8 +190,22 @@ pub fn penetration(
     pose_b: &Isometry3<f64>,
     resolution: f64,
 ) -> Penetration {
-    let a_in_b = depth_in(a, pose_a, b, pose_b, resolution);
-    let b_in_a = depth_in(b, pose_b, a, pose_a, resolution);
+    penetration_beyond(a, pose_a, b, pose_b, resolution, 0.0)
+}
+
+/// [`penetration`] for a caller that only needs depths beyond `floor`: the search stops refining
+/// where it cannot find more than `floor` (plus the resolution), so a depth at or below `floor`
+/// may be reported lower than it is, and one beyond it is as exact as [`penetration`]'s.
+pub fn penetration_beyond(
+    a: &Solid,
+    pose_a: &Isometry3<f64>,
+    b: &Solid,
+    pose_b: &Isometry3<f64>,
+    resolution: f64,
+    floor: f64,
+) -> Penetration {
+    let a_in_b = depth_beyond(a, pose_a, b, pose_b, resolution, floor);
+    let b_in_a = depth_beyond(b, pose_b, a, pose_a, resolution, floor);
     // B's surface point inside A leaves A when A moves by the opposite of B's push.
     let b_in_a = Penetration { push: -b_in_a.push, ..b_in_a };
     a_in_b.deeper(b_in_a)
@@ -186,15 +220,87 @@ pub fn depth_in(
     pose_b: &Isometry3<f64>,
     resolution: f64,
 ) -> Penetration {
+    depth_beyond(a, pose_a, b, pose_b, resolution, 0.0)
+}
+
+/// [`depth_in`] refined only beyond `floor` (see [`penetration_beyond`]).
+fn depth_beyond(
+    a: &Solid,
+    pose_a: &Isometry3<f64>,
+    b: &Solid,
+    pose_b: &Isometry3<f64>,
+    resolution: f64,
+    floor: f64,
+) -> Penetration {
     let a_to_b = pose_b.inverse() * pose_a;
     let bounds = b.aabb;
     let field = MeshField { solid: b, outside: false };
+    let tris: Vec<[Point3<f64>; 3]> =
+        a.triangles.iter().map(|t| t.map(|i| a_to_b * a.vertices[i as usize])).collect();
+    // Which triangles can hold a point inside B: those that come near B's surface, and those of
+    // the stretches of A's surface between them that lie inside B. A stretch that meets no near
+    // triangle cannot cross B's surface, so it is wholly inside or wholly outside: one point of it
+    // decides (and one outside B's box decides at once).
+    #[derive(Clone, Copy, PartialEq)]
+    enum Side {
+        Unknown,
+        Near,
+        Outside,
+        Inside,
+    }
+    let in_box = |t: &[Point3<f64>; 3]| Aabb::of_points(t).is_some_and(|tb| tb.intersects(&bounds));
+    let mut side: Vec<Side> = tris
+        .iter()
+        .map(|t| {
+            if !in_box(t) {
+                Side::Outside
+            } else if b.near_surface(t) {
+                Side::Near
+            } else {
+                Side::Unknown
+            }
+        })
+        .collect();
+    let mut stack = Vec::new();
+    for start in 0..tris.len() {
+        if side[start] != Side::Unknown {
+            continue;
+        }
+        // The stretch of non-near triangles around `start`; it is outside if it reaches one known
+        // to be outside, else its first triangle's centre decides.
+        let mut stretch = vec![start];
+        let mut outside = false;
+        side[start] = Side::Inside;
+        stack.push(start);
+        while let Some(t) = stack.pop() {
+            for &n in &a.adjacent[t] {
+                let n = n as usize;
+                match side[n] {
+                    Side::Unknown => {
+                        side[n] = Side::Inside;
+                        stretch.push(n);
+                        stack.push(n);
+                    }
+                    Side::Outside => outside = true,
+                    Side::Near | Side::Inside => {}
+                }
+            }
+        }
+        if !outside {
+            let [p, q, r] = tris[start];
+            let centre = Point3::from((p.coords + q.coords + r.coords) / 3.0);
+            outside = !b.contains(&centre);
+        }
+        if outside {
+            for t in stretch {
+                side[t] = Side::Outside;
+            }
+        }
+    }
     let mut best = Best::default();
-    for t in &a.triangles {
-        let tri = t.map(|i| a_to_b * a.vertices[i as usize]);
-        let Some(tb) = Aabb::of_points(tri) else { continue };
-        if tb.intersects(&bounds) {
-            maximise_on_triangle(tri, &field, resolution, &mut best);
+    for (tri, side) in tris.iter().zip(&side) {
+        if matches!(side, Side::Near | Side::Inside) {
+            maximise_on_triangle(*tri, &field, resolution, floor, &mut best);
         }
     }
     match best.at {
@@ -251,7 +357,7 @@ pub fn breach(a: &Solid, pose: &Isometry3<f64>, region: &Region, resolution: f64
             let field = MeshField { solid, outside: true };
             for t in &a.triangles {
                 let tri = t.map(|i| pose * a.vertices[i as usize]);
-                maximise_on_triangle(tri, &field, resolution, &mut best);
+                maximise_on_triangle(tri, &field, resolution, 0.0, &mut best);
             }
         }
         RegionShape::Shape(shape) if region.is_convex() => {
@@ -271,7 +377,7 @@ pub fn breach(a: &Solid, pose: &Isometry3<f64>, region: &Region, resolution: f64
             // 0.1 mm here.
             for t in &a.triangles {
                 let tri = t.map(|i| pose * a.vertices[i as usize]);
-                maximise_on_triangle(tri, &field, resolution.max(1e-4), &mut best);
+                maximise_on_triangle(tri, &field, resolution.max(1e-4), 0.0, &mut best);
             }
         }
     }
@@ -347,6 +453,7 @@ fn maximise_on_triangle(
     tri: [Point3<f64>; 3],
     field: &dyn Field,
     resolution: f64,
+    floor: f64,
     best: &mut Best,
 ) {
     let mut stack = vec![tri];
@@ -357,8 +464,8 @@ fn maximise_on_triangle(
         if value > best.value {
             *best = Best { value, at: Some((centre, witness)) };
         }
-        let floor = best.value.max(0.0) + resolution;
-        if value + radius <= floor || field.bound(&[a, b, c], value, hint) <= floor {
+        let limit = best.value.max(floor).max(0.0) + resolution;
+        if value + radius <= limit || field.bound(&[a, b, c], value, hint) <= limit {
             continue;
         }
         // Corners too: the centres alone approach a sharp vertex only slowly.
@@ -375,6 +482,28 @@ fn maximise_on_triangle(
         );
         stack.extend([[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]);
     }
+}
+
+/// For each triangle, the triangles across its three edges.
+fn adjacency(triangles: &[[u32; 3]]) -> Vec<[u32; 3]> {
+    let mut by_edge: std::collections::HashMap<(u32, u32), u32> =
+        std::collections::HashMap::with_capacity(triangles.len() * 3);
+    for (idx, t) in triangles.iter().enumerate() {
+        for e in 0..3 {
+            by_edge.insert((t[e], t[(e + 1) % 3]), idx as u32);
+        }
+    }
+    triangles
+        .iter()
+        .enumerate()
+        .map(|(idx, t)| {
+            // The neighbour runs the shared edge the other way; a mesh that is not closed (never
+            // a `Solid`'s) would point at itself.
+            std::array::from_fn(|e| {
+                by_edge.get(&(t[(e + 1) % 3], t[e])).copied().unwrap_or(idx as u32)
+            })
+        })
+        .collect()
 }
 
 /// The point of triangle `abc` nearest to `p` (Ericson, Real-Time Collision Detection, 5.1.5).

@@ -7,6 +7,7 @@ use nalgebra::{Isometry3, Translation3, Vector3};
 
 use super::{
     DEPTH_RESOLUTION, Penetration, Region, Solid, below_plane, breach, intersects, penetration,
+    penetration_beyond,
 };
 use crate::mesh::Aabb;
 use crate::settle::Ground;
@@ -16,6 +17,9 @@ pub const CLEAR_DEPTH: f64 = 1e-4;
 /// Each push-out step moves the stone this much further than the deepest point needs, metres, so
 /// that it ends just clear of the surface instead of on it.
 const PUSH_MARGIN: f64 = 5e-5;
+/// A push-out step whose summed push is less than this fraction of the pushes' lengths counts
+/// as wedged (the obstacles push against each other).
+const WEDGED: f64 = 0.25;
 /// Push-out steps before a candidate counts as blocked.
 const MAX_PUSHES: usize = 12;
 
@@ -114,9 +118,12 @@ impl Obstacles {
 
     /// Moves `solid` from `pose` by the smallest push-out that clears every obstacle to within
     /// [`CLEAR_DEPTH`]: each step adds up, obstacle by obstacle, the translation that takes its
-    /// deepest point out (plus a hair), until nothing penetrates deeper. `None` when that takes
-    /// more than `MAX_PUSHES` (12) steps or moves the stone more than `max_shift` metres: the stone
-    /// is blocked there (wedged between obstacles, or too far in).
+    /// deepest point out (plus a hair), marches on along it to the first multiple that touches
+    /// nothing when it is not enough (curved surfaces), and repeats until nothing penetrates
+    /// deeper. `None` when that takes
+    /// more than `MAX_PUSHES` (12) steps, moves the stone more than `max_shift` metres, or when
+    /// the obstacles' pushes cancel (three quarters or more of their length): the stone is
+    /// blocked there (wedged between obstacles, or too far in).
     pub fn clear(
         &self,
         solid: &Solid,
@@ -132,6 +139,7 @@ impl Obstacles {
         for _ in 0..=MAX_PUSHES {
             let current = Translation3::from(shift) * pose;
             let mut push = Vector3::zeros();
+            let mut pushed = 0.0;
             let mut deepest: f64 = 0.0;
             let mut add = |p: Penetration| {
                 if p.depth > CLEAR_DEPTH {
@@ -139,6 +147,7 @@ impl Obstacles {
                     let norm = p.push.norm();
                     if norm > 0.0 {
                         push += p.push * ((norm + PUSH_MARGIN) / norm);
+                        pushed += norm + PUSH_MARGIN;
                     }
                 }
             };
@@ -149,29 +158,89 @@ impl Obstacles {
             for &idx in &near_ground {
                 let mesh = &self.ground[idx].0;
                 if intersects(solid, &current, mesh, &Isometry3::identity()) {
-                    add(penetration(
+                    add(penetration_beyond(
                         solid,
                         &current,
                         mesh,
                         &Isometry3::identity(),
                         DEPTH_RESOLUTION,
+                        CLEAR_DEPTH,
                     ));
                 }
             }
             for &idx in &near {
                 let (other, other_pose, _) = &self.stones[idx];
                 if intersects(solid, &current, other, other_pose) {
-                    add(penetration(solid, &current, other, other_pose, DEPTH_RESOLUTION));
+                    // Only depths beyond CLEAR_DEPTH push: the search need not refine below it.
+                    add(penetration_beyond(
+                        solid,
+                        &current,
+                        other,
+                        other_pose,
+                        DEPTH_RESOLUTION,
+                        CLEAR_DEPTH,
+                    ));
                 }
             }
             if deepest <= CLEAR_DEPTH {
                 return Some(current);
             }
-            shift += push;
+            // Obstacles pushing against each other (most of the pushes cancel): the stone is
+            // wedged, and pushing on would only go back and forth.
+            if push.norm() < WEDGED * pushed {
+                return None;
+            }
+            // The push resolves each deepest point, but on curved surfaces the next point is
+            // often nearly as deep: march on along the push, doubling, to the first multiple that
+            // touches nothing, then halve back towards contact.
+            let free = |s: f64| {
+                let moved = Translation3::from(shift + push * s) * pose;
+                self.touches_nothing(solid, &moved, &near, &near_ground)
+            };
+            let limit = |s: f64| (shift + push * s).norm() <= max_shift;
+            let mut step = 1.0;
+            if !free(1.0) {
+                let mut far = 2.0;
+                while limit(far) && !free(far) {
+                    far *= 2.0;
+                }
+                if limit(far) {
+                    let mut near_s = far / 2.0;
+                    for _ in 0..4 {
+                        let mid = 0.5 * (near_s + far);
+                        if free(mid) { far = mid } else { near_s = mid }
+                    }
+                    step = far;
+                }
+            }
+            shift += push * step;
             if shift.norm() > max_shift {
                 return None;
             }
         }
         None
+    }
+
+    /// Whether `solid` at `pose` touches no obstacle at all (no depth, not even below
+    /// [`CLEAR_DEPTH`]) among the given stones and ground meshes, the plane and the region.
+    fn touches_nothing(
+        &self,
+        solid: &Solid,
+        pose: &Isometry3<f64>,
+        near: &[usize],
+        near_ground: &[usize],
+    ) -> bool {
+        if self.plane_z.is_some_and(|z| below_plane(solid, pose, z).depth > 0.0) {
+            return false;
+        }
+        if breach(solid, pose, &self.region, DEPTH_RESOLUTION).depth > 0.0 {
+            return false;
+        }
+        let id = Isometry3::identity();
+        near_ground.iter().all(|&idx| !intersects(solid, pose, &self.ground[idx].0, &id))
+            && near.iter().all(|&idx| {
+                let (other, other_pose, _) = &self.stones[idx];
+                !intersects(solid, pose, other, other_pose)
+            })
     }
 }

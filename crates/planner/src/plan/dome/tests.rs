@@ -58,10 +58,9 @@ fn plans_a_small_quarter_dome_determinism_included() {
     assert_eq!(dome.layout.summary.n_placed, placed.len());
     assert_eq!(dome.segments.iter().map(|s| s.n_placed).sum::<usize>(), placed.len());
     assert_eq!(dome.segments.iter().map(|s| s.n_drawn).sum::<usize>(), dome.layout.summary.n_drawn);
-    // FIXME(issue 11): since placements must clear the real meshes (of the neighbours and of
-    // their mirror images), the converging segments of this small dome take no stone in their 6
-    // draws (27 of the run's draws find no exactly feasible position); they are still planned.
-    assert!(dome.segments.iter().any(|s| s.converging == Some(MirrorPlane::Phi0) && s.n_drawn > 0));
+    assert!(
+        dome.segments.iter().any(|s| s.converging == Some(MirrorPlane::Phi0) && s.n_placed > 0)
+    );
     assert!(dome.filling_ratio > 0.0 && dome.filling_ratio < 1.0, "{}", dome.filling_ratio);
     assert!((dome.layout.summary.density - dome.filling_ratio).abs() < 1e-15);
     assert!(
