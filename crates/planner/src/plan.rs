@@ -1,12 +1,11 @@
 //! The design loop of docs/method.md: draw, place, check, add, until done.
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
 use nalgebra::Isometry3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 
 use crate::design_space::DesignSpace;
 use crate::error::PlanError;
@@ -220,9 +219,9 @@ pub fn plan_among(
     if stones.is_empty() {
         return Err(PlanError::EmptyStock);
     }
-    // Every stone's solid, once: with replacement a stone is placed many times.
-    let solids: Vec<Arc<Solid>> =
-        stones.par_iter().map(|s| Arc::new(Solid::new(&s.mesh))).collect();
+    // Each stone's solid is built when it is first drawn (a dome plans many segments, each
+    // drawing a few stones of the stock), then kept: with replacement it is placed many times.
+    let solids: Vec<OnceLock<Arc<Solid>>> = (0..stones.len()).map(|_| OnceLock::new()).collect();
     let mut obstacles = Obstacles::new(structure.region.clone(), &structure.ground);
     for placed in existing {
         obstacles.add_stone(Arc::new(Solid::new(&placed.stone.mesh)), placed.pose);
@@ -377,7 +376,7 @@ struct Ctx<'a> {
     config: &'a PlanConfig,
     settler: Option<&'a dyn Settler>,
     existing: &'a [PlacedStone<'a>],
-    solids: Vec<Arc<Solid>>,
+    solids: Vec<OnceLock<Arc<Solid>>>,
     obstacles: Obstacles,
     space: DesignSpace,
     placed: Vec<PlacedRecord>,
@@ -479,7 +478,7 @@ struct Outcome {
 impl Ctx<'_> {
     fn try_stone(&self, stone_idx: usize) -> Result<Outcome, PlanError> {
         let stone = &self.stones[stone_idx];
-        let solid = &self.solids[stone_idx];
+        let solid = self.solid(stone_idx);
         let check = ExactCheck { solid, obstacles: &self.obstacles };
         let mut searcher =
             PlacementSearcher::new(&self.space, stone, &self.config.placement, Some(check));
@@ -562,7 +561,8 @@ impl Ctx<'_> {
         let in_grid =
             if record.physics.is_some() { &record.pose } else { &record.placement.voxel_pose };
         let voxels = self.space.add_stone(&stone.mesh, in_grid)?;
-        self.obstacles.add_stone(self.solids[record.stone.0 as usize].clone(), record.pose);
+        let solid = self.solid(record.stone.0 as usize).clone();
+        self.obstacles.add_stone(solid, record.pose);
         self.stone_volume += stone.mass.volume;
         let top = stone
             .mesh
@@ -579,6 +579,11 @@ impl Ctx<'_> {
             }
             None => false,
         })
+    }
+
+    /// The solid of stock stone `idx`, built on first use.
+    fn solid(&self, idx: usize) -> &Arc<Solid> {
+        self.solids[idx].get_or_init(|| Arc::new(Solid::new(&self.stones[idx].mesh)))
     }
 
     fn density(&self) -> f64 {
