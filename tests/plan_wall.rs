@@ -273,3 +273,29 @@ fn check_measures_a_stone_pushed_into_the_ground() {
         "{stdout}"
     );
 }
+
+/// An arch that does not close within its draw budget says so, keeps its partial plan and exits
+/// non-zero.
+#[test]
+fn an_arch_that_runs_out_of_draws_fails_and_keeps_its_plan() {
+    let dir = TestDir::new();
+    dir.small_stones(8, 5);
+    dir.write(
+        "arch.toml",
+        "seed = 2\n[stock]\npath = \"stones\"\ndraw = \"with_replacement\"\n[structure]\n\
+         kind = \"arch\"\nprofile = \"round\"\nspan = 0.4\nbase_thickness = 0.1\n\
+         crown_height = 0.1\ndepth = 0.1\n[planner]\nyaw_steps = 2\nmax_draws = 3\n\
+         [physics]\nlocal_check = false\nglobal_check = false\n[output]\nmcap = false\n",
+    );
+    let out = dir.cairn(&["plan", "arch.toml", "--quiet"]);
+    assert!(!out.status.success(), "{out:?}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("the draw budget of 3 draws (`planner.max_draws`) ran out"),
+        "{stderr}"
+    );
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    let layout = read_json(&dir.path().join("arch/layout.json"));
+    assert_eq!(layout["summary"]["drawn"].as_u64(), Some(3));
+    assert_eq!(layout["summary"]["stop_reason"], "draw_budget");
+}

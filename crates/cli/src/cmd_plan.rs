@@ -171,6 +171,20 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
         recorder.attach("layout.json", "application/json", &json);
         recorder.finish().context("finishing run.mcap")?;
     }
+    if layout.summary.stop == cairn_planner::StopReason::DrawBudget {
+        anyhow::bail!(
+            "{}: the draw budget of {} draws (`planner.max_draws`) ran out before the {} was \
+             complete{}; the partial plan is in {}",
+            config.path.display(),
+            layout.summary.n_drawn,
+            settings.target.kind(),
+            match layout.summary.closed {
+                Some(false) => " (the arch did not close)",
+                _ => "",
+            },
+            out_dir.display()
+        );
+    }
     Ok(())
 }
 

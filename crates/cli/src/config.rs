@@ -220,6 +220,8 @@ pub struct PlannerFile {
     pub layer_patience: Option<usize>,
     /// Stop after placing this many stones (0: no budget).
     pub max_stones: Option<usize>,
+    /// Stop after this many draws (0: no budget; arches: 2000 by default).
+    pub max_draws: Option<usize>,
     /// How far a settled stone may reach into a neighbour or the ground, or out of the boundary,
     /// metres.
     pub tolerance: Option<f64>,

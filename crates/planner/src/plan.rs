@@ -46,6 +46,9 @@ pub struct PlanConfig {
     pub layer_patience: usize,
     /// Stop after placing this many stones.
     pub max_stones: Option<usize>,
+    /// Stop after this many draws ([`StopReason::DrawBudget`]). An arch with a draw budget is
+    /// planned until it closes or the budget runs out: a run of failed draws does not stop it.
+    pub max_draws: Option<usize>,
     /// How far a settled stone may reach into a neighbour or the ground, or out of the boundary,
     /// metres, before it is rejected ([`RejectReason::SettledOutOfPlace`]).
     pub tolerance: f64,
@@ -67,6 +70,7 @@ impl Default for PlanConfig {
             max_consecutive_failures: 30,
             layer_patience: 8,
             max_stones: None,
+            max_draws: None,
             tolerance: DEFAULT_TOLERANCE,
             placement_attempts: 6,
         }
@@ -94,6 +98,8 @@ pub enum StopReason {
     ConsecutiveFailures,
     /// The configured stone budget was reached.
     StoneBudget,
+    /// The configured draw budget ran out before the structure was complete.
+    DrawBudget,
 }
 
 impl StopReason {
@@ -104,6 +110,7 @@ impl StopReason {
             StopReason::StockExhausted => "stock_exhausted",
             StopReason::ConsecutiveFailures => "consecutive_failures",
             StopReason::StoneBudget => "stone_budget",
+            StopReason::DrawBudget => "draw_budget",
         }
     }
 }
@@ -265,7 +272,12 @@ pub fn plan_among(
         if config.max_stones.is_some_and(|max| ctx.placed.len() >= max) {
             break StopReason::StoneBudget;
         }
-        if failures >= config.max_consecutive_failures {
+        if config.max_draws.is_some_and(|max| step_seconds.len() >= max) {
+            break StopReason::DrawBudget;
+        }
+        // An arch with a draw budget is planned until it closes: its piers may need many draws.
+        let arch_with_budget = ctx.contacts.is_some() && config.max_draws.is_some();
+        if failures >= config.max_consecutive_failures && !arch_with_budget {
             break if ctx.contacts.is_none() && layer + 1 >= structure.layers.len() {
                 StopReason::Complete
             } else {
@@ -750,6 +762,26 @@ mod tests {
             crate::exact::CLEAR_DEPTH + crate::exact::DEPTH_RESOLUTION,
         );
         assert!(report.passes(), "{:?}", report.failing().collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn an_arch_with_a_draw_budget_is_planned_until_the_budget_runs_out() {
+        // The small round arch does not close (see below): with a budget, a run of failed draws
+        // does not stop it, the budget does, after exactly that many draws.
+        let structure = small_arch_structure(ArchProfile::Round);
+        let stock = small_arch_stock();
+        let mut cfg = config(2, DrawMode::WithReplacement);
+        cfg.max_consecutive_failures = 1;
+        cfg.max_draws = Some(30);
+        let layout = plan(&structure, &stock, &cfg, None, &mut NoObserver).expect("plan");
+        assert_eq!(layout.summary.stop, StopReason::DrawBudget);
+        assert_eq!(layout.summary.n_drawn, 30);
+        assert_eq!(layout.summary.closed, Some(false));
+        // Without a budget the same arch stops at its first failed draw.
+        cfg.max_draws = None;
+        let layout = plan(&structure, &stock, &cfg, None, &mut NoObserver).expect("plan");
+        assert_eq!(layout.summary.stop, StopReason::ConsecutiveFailures);
+        assert!(layout.summary.n_drawn < 30);
     }
 
     #[test]

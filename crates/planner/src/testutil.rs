@@ -100,6 +100,7 @@ pub(crate) fn plan_config(
         max_consecutive_failures,
         layer_patience: 3,
         max_stones: None,
+        max_draws: None,
         tolerance: crate::plan::DEFAULT_TOLERANCE,
         placement_attempts: 1,
     }

@@ -23,6 +23,7 @@
 //! | `planner.placement_attempts` | 1 – 72 |
 //! | `planner.max_consecutive_failures`, `layer_patience` | 1 – 100000 |
 //! | `planner.max_stones` | 0 – 10000000 (0: no budget) |
+//! | `planner.max_draws` | 0 – 10000000 (0: no budget; arches default to 2000) |
 //! | wall `length`, `width`, `height` | 0.01 – 100 m |
 //! | `layer_height` | 0 (no layers), or one voxel – 100 m |
 //! | wall and arch `formwork` | `true` or `false` (default) |
@@ -191,6 +192,8 @@ pub const WEIGHT: Bounds = bounds(0.0, 1000.0, "");
 pub const DELTA: Bounds = bounds(0.0001, 0.5, " m");
 /// `planner.alpha`.
 pub const ALPHA: Bounds = bounds(0.0, 0.5, " m");
+/// The draw budget of an arch when the config sets none.
+pub const DEFAULT_ARCH_DRAWS: usize = 2000;
 /// `planner.placement_attempts`.
 pub const ATTEMPTS: (usize, usize) = (1, 72);
 /// `planner.tolerance`.
@@ -440,6 +443,15 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         plan_defaults.max_stones.unwrap_or(0),
         MAX_STONES,
     )?;
+    // Arches are planned until they close, within a draw budget; elsewhere there is none.
+    let is_arch = matches!(file.structure, StructureFile::Arch(_));
+    let p = &mut file.planner;
+    let max_draws = check.count(
+        key("max_draws"),
+        &mut p.max_draws,
+        if is_arch { DEFAULT_ARCH_DRAWS } else { 0 },
+        MAX_STONES,
+    )?;
 
     // [stock]
     let draw = file.stock.draw.get_or_insert(Draw::WithoutReplacement);
@@ -499,6 +511,7 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         max_consecutive_failures,
         layer_patience,
         max_stones: (max_stones > 0).then_some(max_stones),
+        max_draws: (max_draws > 0).then_some(max_draws),
         tolerance,
         placement_attempts,
     };

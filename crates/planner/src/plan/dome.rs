@@ -239,9 +239,13 @@ pub fn plan_dome(
                 stop = StopReason::StoneBudget;
                 break 'rings;
             }
+            if config.max_draws.is_some_and(|max| run.step_seconds.len() >= max) {
+                stop = StopReason::DrawBudget;
+                break 'rings;
+            }
             let segment_stop = run.plan_segment(plan, envelope_now, observer)?;
-            if segment_stop == StopReason::StoneBudget {
-                stop = StopReason::StoneBudget;
+            if matches!(segment_stop, StopReason::StoneBudget | StopReason::DrawBudget) {
+                stop = segment_stop;
                 break 'rings;
             }
         }
@@ -545,6 +549,8 @@ impl Run<'_> {
         seg_config.layer_patience = self.params.segment_patience;
         seg_config.max_stones =
             self.config.max_stones.map(|max| max.saturating_sub(self.placed.len()));
+        seg_config.max_draws =
+            self.config.max_draws.map(|max| max.saturating_sub(self.step_seconds.len()));
         let mut wrapped = SegmentObserver {
             inner: observer,
             stones: self.stones,
