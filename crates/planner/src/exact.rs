@@ -72,17 +72,11 @@ pub struct Penetration {
     /// The translation of the first solid (world frame) that takes the deepest point out: its
     /// length is `depth`. Zero when nothing penetrates.
     pub push: Vector3<f64>,
-    /// The deepest point, world frame (meaningful only when `depth > 0`).
-    pub point: Point3<f64>,
 }
 
 impl Penetration {
     /// Nothing penetrates.
-    pub const NONE: Penetration = Penetration {
-        depth: 0.0,
-        push: Vector3::new(0.0, 0.0, 0.0),
-        point: Point3::new(0.0, 0.0, 0.0),
-    };
+    pub const NONE: Penetration = Penetration { depth: 0.0, push: Vector3::new(0.0, 0.0, 0.0) };
 
     fn deeper(self, other: Penetration) -> Penetration {
         if other.depth > self.depth { other } else { self }
@@ -93,11 +87,7 @@ impl Solid {
     /// Prepares `mesh` (closed and wound counter-clockwise seen from outside, as every
     /// [`ClosedMesh`] is).
     pub fn new(mesh: &ClosedMesh) -> Solid {
-        let vertices: Vec<PVector> = mesh
-            .vertices()
-            .iter()
-            .map(|p| PVector::new(p.x as f32, p.y as f32, p.z as f32))
-            .collect();
+        let vertices: Vec<PVector> = mesh.vertices().iter().map(to_parry).collect();
         let triangles = mesh.triangles().to_vec();
         // A closed mesh has at least one face, so the builder cannot fail; pseudo-normals make
         // the inside test of the point projection reliable.
@@ -118,8 +108,8 @@ impl Solid {
     fn near_surface(&self, tri: &[Point3<f64>; 3]) -> bool {
         // A hair of slack covers the `f32` rounding of the boxes.
         let Some(bounds) = Aabb::of_points(tri).map(|b| b.loosened(1e-6)) else { return true };
-        let v = |p: &Point3<f64>| PVector::new(p.x as f32, p.y as f32, p.z as f32);
-        let query = parry3d::bounding_volume::Aabb::new(v(&bounds.min), v(&bounds.max));
+        let query =
+            parry3d::bounding_volume::Aabb::new(to_parry(&bounds.min), to_parry(&bounds.max));
         self.mesh.bvh().intersect_aabb(&query).next().is_some()
     }
 
@@ -148,8 +138,8 @@ impl Solid {
 
     /// [`Solid::signed_depth`] with the index of the triangle the nearest point lies on.
     fn signed_depth_with_triangle(&self, p: &Point3<f64>) -> (f64, Point3<f64>, usize) {
-        let q = PVector::new(p.x as f32, p.y as f32, p.z as f32);
-        let (proj, (triangle, _)) = self.mesh.project_local_point_and_get_location(q, false);
+        let (proj, (triangle, _)) =
+            self.mesh.project_local_point_and_get_location(to_parry(p), false);
         let nearest =
             Point3::new(f64::from(proj.point.x), f64::from(proj.point.y), f64::from(proj.point.z));
         let d = (nearest - p).norm();
@@ -164,8 +154,8 @@ impl Solid {
 
     /// Whether the triangle (own frame) crosses or touches the surface.
     fn crosses(&self, tri: &[Point3<f64>; 3]) -> bool {
-        let v = |p: &Point3<f64>| PVector::new(p.x as f32, p.y as f32, p.z as f32);
-        let triangle = parry3d::shape::Triangle::new(v(&tri[0]), v(&tri[1]), v(&tri[2]));
+        let triangle =
+            parry3d::shape::Triangle::new(to_parry(&tri[0]), to_parry(&tri[1]), to_parry(&tri[2]));
         parry3d::query::intersection_test(
             &parry3d::math::Pose::IDENTITY,
             &self.mesh,
@@ -305,7 +295,7 @@ fn depth_beyond(
     }
     match best.at {
         Some((p, q)) if best.value > 0.0 => {
-            Penetration { depth: best.value, push: pose_b * (q - p), point: pose_b * p }
+            Penetration { depth: best.value, push: pose_b * (q - p) }
         }
         _ => Penetration::NONE,
     }
@@ -316,11 +306,7 @@ pub fn intersects(a: &Solid, pose_a: &Isometry3<f64>, b: &Solid, pose_b: &Isomet
     let a_to_b = pose_b.inverse() * pose_a;
     let c = a_to_b.rotation.as_ref().coords;
     let pose = parry3d::math::Pose::from_parts(
-        PVector::new(
-            a_to_b.translation.x as f32,
-            a_to_b.translation.y as f32,
-            a_to_b.translation.z as f32,
-        ),
+        to_parry(&Point3::from(a_to_b.translation.vector)),
         parry3d::math::Rotation::from_xyzw(c.x as f32, c.y as f32, c.z as f32, c.w as f32)
             .normalize(),
     );
@@ -338,11 +324,9 @@ pub fn intersects(a: &Solid, pose_a: &Isometry3<f64>, b: &Solid, pose_b: &Isomet
 pub fn below_plane(a: &Solid, pose: &Isometry3<f64>, plane_z: f64) -> Penetration {
     let lowest = a.vertices.iter().map(|v| pose * v).min_by(|p, q| p.z.total_cmp(&q.z));
     match lowest {
-        Some(p) if p.z < plane_z => Penetration {
-            depth: plane_z - p.z,
-            push: Vector3::new(0.0, 0.0, plane_z - p.z),
-            point: p,
-        },
+        Some(p) if p.z < plane_z => {
+            Penetration { depth: plane_z - p.z, push: Vector3::new(0.0, 0.0, plane_z - p.z) }
+        }
         _ => Penetration::NONE,
     }
 }
@@ -352,7 +336,6 @@ pub fn below_plane(a: &Solid, pose: &Isometry3<f64>, plane_z: f64) -> Penetratio
 pub fn breach(a: &Solid, pose: &Isometry3<f64>, region: &Region, resolution: f64) -> Penetration {
     let mut best = Best::default();
     match region.shape() {
-        RegionShape::Everywhere => {}
         RegionShape::Mesh(solid) => {
             let field = MeshField { solid, outside: true };
             for t in &a.triangles {
@@ -384,7 +367,7 @@ pub fn breach(a: &Solid, pose: &Isometry3<f64>, region: &Region, resolution: f64
     match best.at {
         Some((p, _)) if best.value > 0.0 => {
             let normal = region.outward_normal(&p);
-            Penetration { depth: best.value, push: -normal * best.value, point: p }
+            Penetration { depth: best.value, push: -normal * best.value }
         }
         _ => Penetration::NONE,
     }
@@ -482,6 +465,11 @@ fn maximise_on_triangle(
         );
         stack.extend([[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]);
     }
+}
+
+/// A point in parry's `f32` vector type.
+fn to_parry(p: &Point3<f64>) -> PVector {
+    PVector::new(p.x as f32, p.y as f32, p.z as f32)
 }
 
 /// For each triangle, the triangles across its three edges.

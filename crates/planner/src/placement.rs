@@ -250,11 +250,6 @@ impl<'a> PlacementSearcher<'a> {
         })
     }
 
-    /// Candidates that passed ST but could not be cleared, so far.
-    pub fn n_exact_rejected(&self) -> usize {
-        self.n_exact_rejected
-    }
-
     /// The counts and timings so far, with `best` as the result.
     pub fn report(&self, best: Option<Placement>) -> PlacementSearch {
         PlacementSearch {
@@ -499,7 +494,7 @@ mod tests {
                     assert_eq!((best.position, best.pose_index), (position, pose_index));
                     assert_eq!(search.n_exact_rejected, refused);
                     total_refused += refused;
-                    let v = obstacles.violations(&solid, &best.pose, None);
+                    let v = obstacles.violations(&solid, &best.pose);
                     assert!(v.worst() <= crate::exact::CLEAR_DEPTH + 1e-4, "{v:?}");
                     compared += 1;
                 }

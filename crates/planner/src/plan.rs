@@ -498,6 +498,7 @@ impl Ctx<'_> {
         let mut exact_s = 0.0;
         // The last physical rejection, if the attempts ended on one.
         let mut rejected: Option<(RejectReason, Placement)> = None;
+        let mut fixed: Option<Vec<PlacedStone<'_>>> = None;
         let mut accepted = None;
         for _ in 0..self.config.placement_attempts.max(1) {
             let Some(placement) = searcher.next_placement() else { break };
@@ -506,18 +507,20 @@ impl Ctx<'_> {
                 break;
             };
             let started = Instant::now();
-            let fixed: Vec<PlacedStone<'_>> = self
-                .existing
-                .iter()
-                .copied()
-                .chain(self.placed.iter().map(|record| PlacedStone {
-                    stone: &self.stones[record.stone.0 as usize],
-                    pose: record.pose,
-                }))
-                .collect();
+            // The fixed stones are the same for every attempt of this draw.
+            let fixed = fixed.get_or_insert_with(|| {
+                self.existing
+                    .iter()
+                    .copied()
+                    .chain(self.placed.iter().map(|record| PlacedStone {
+                        stone: &self.stones[record.stone.0 as usize],
+                        pose: record.pose,
+                    }))
+                    .collect::<Vec<PlacedStone<'_>>>()
+            });
             let verdict = settler.settle_one(
                 &self.structure.ground,
-                &fixed,
+                fixed,
                 PlacedStone { stone, pose: placement.pose },
             )?;
             physics_s += started.elapsed().as_secs_f64();
@@ -526,7 +529,7 @@ impl Ctx<'_> {
                 continue;
             }
             let started = Instant::now();
-            let violations = self.obstacles.violations(solid, &verdict.settled_pose, None);
+            let violations = self.obstacles.violations(solid, &verdict.settled_pose);
             exact_s += started.elapsed().as_secs_f64();
             if violations.worst() > self.config.tolerance {
                 rejected = Some((RejectReason::SettledOutOfPlace, placement));

@@ -1,10 +1,9 @@
 //! The exact validator of a blueprint: every stone against every other, the ground and the region.
 
-use std::sync::Arc;
-
 use rayon::prelude::*;
 
-use super::{Obstacles, Region, Solid};
+use super::{DEPTH_RESOLUTION, Obstacles, Region, Solid, intersects, penetration};
+use crate::mesh::Aabb;
 use crate::plan::PlacementId;
 use crate::settle::{Ground, PlacedStone};
 
@@ -87,22 +86,47 @@ pub fn check_placements(
     stones: &[PlacedStone<'_>],
     tolerance: f64,
 ) -> CheckReport {
-    let solids: Vec<Arc<Solid>> =
-        stones.par_iter().map(|p| Arc::new(Solid::new(&p.stone.mesh))).collect();
-    let mut obstacles = Obstacles::new(region.clone(), ground);
-    for (solid, placed) in solids.iter().zip(stones) {
-        obstacles.add_stone(solid.clone(), placed.pose);
+    let solids: Vec<Solid> = stones.par_iter().map(|p| Solid::new(&p.stone.mesh)).collect();
+    let boxes: Vec<Aabb> = solids.iter().zip(stones).map(|(s, p)| s.world_aabb(&p.pose)).collect();
+    let obstacles = Obstacles::new(region.clone(), ground);
+    // Each pair once (the interpenetration is symmetric), the lower placement first.
+    let pairs: Vec<Vec<(usize, f64)>> = (0..stones.len())
+        .into_par_iter()
+        .map(|a| {
+            let (solid, pose) = (&solids[a], &stones[a].pose);
+            (a + 1..stones.len())
+                .filter(|&b| {
+                    boxes[a].intersects(&boxes[b])
+                        && intersects(solid, pose, &solids[b], &stones[b].pose)
+                })
+                .map(|b| {
+                    let p = penetration(solid, pose, &solids[b], &stones[b].pose, DEPTH_RESOLUTION);
+                    (b, p.depth)
+                })
+                .collect()
+        })
+        .collect();
+    let mut deepest: Vec<(f64, Option<usize>)> = vec![(0.0, None); stones.len()];
+    // Partners are visited in increasing order for every stone, so ties keep the lowest one.
+    for (a, partners) in pairs.iter().enumerate() {
+        for &(b, depth) in partners {
+            for (stone, other) in [(a, b), (b, a)] {
+                if depth > deepest[stone].0 {
+                    deepest[stone] = (depth, Some(other));
+                }
+            }
+        }
     }
     let checks = (0..stones.len())
         .into_par_iter()
         .map(|idx| {
-            let v = obstacles.violations(&solids[idx], &stones[idx].pose, Some(idx));
+            let (ground, boundary) = obstacles.ground_and_boundary(&solids[idx], &stones[idx].pose);
             StoneCheck {
                 placement: PlacementId(idx),
-                overlap: v.overlap.0,
-                overlap_with: v.overlap.1.map(PlacementId),
-                ground: v.ground,
-                boundary: v.boundary,
+                overlap: deepest[idx].0,
+                overlap_with: deepest[idx].1.map(PlacementId),
+                ground,
+                boundary,
             }
         })
         .collect();

@@ -66,37 +66,18 @@ impl Obstacles {
         Obstacles { region, plane_z: ground.plane_z, ground: ground_solids, stones: Vec::new() }
     }
 
-    /// The stacking region.
-    pub fn region(&self) -> &Region {
-        &self.region
-    }
-
     /// Adds a placed stone at its world pose (world from the solid's frame).
     pub fn add_stone(&mut self, solid: Arc<Solid>, pose: Isometry3<f64>) {
         let aabb = solid.world_aabb(&pose);
         self.stones.push((solid, pose, aabb));
     }
 
-    /// The stones added so far.
-    pub fn n_stones(&self) -> usize {
-        self.stones.len()
-    }
-
-    /// Every violation of `solid` at `pose`, each obstacle's deepest, with `skip` (a stone index
-    /// to leave out, e.g. the stone itself) excluded.
-    pub fn violations(
-        &self,
-        solid: &Solid,
-        pose: &Isometry3<f64>,
-        skip: Option<usize>,
-    ) -> Violations {
+    /// Every violation of `solid` at `pose`, each obstacle's deepest.
+    pub fn violations(&self, solid: &Solid, pose: &Isometry3<f64>) -> Violations {
         let own = solid.world_aabb(pose);
         let mut overlap = (0.0, None);
         for (idx, (other, other_pose, other_box)) in self.stones.iter().enumerate() {
-            if Some(idx) == skip
-                || !other_box.intersects(&own)
-                || !intersects(solid, pose, other, other_pose)
-            {
+            if !other_box.intersects(&own) || !intersects(solid, pose, other, other_pose) {
                 continue;
             }
             let depth = penetration(solid, pose, other, other_pose, DEPTH_RESOLUTION).depth;
@@ -104,6 +85,14 @@ impl Obstacles {
                 overlap = (depth, Some(idx));
             }
         }
+        let (ground, boundary) = self.ground_and_boundary(solid, pose);
+        Violations { overlap, ground, boundary }
+    }
+
+    /// How far `solid` at `pose` reaches into the ground (plane or meshes) and out of the region,
+    /// metres: [`Violations::ground`] and [`Violations::boundary`] without the stones.
+    pub fn ground_and_boundary(&self, solid: &Solid, pose: &Isometry3<f64>) -> (f64, f64) {
+        let own = solid.world_aabb(pose);
         let mut ground = self.plane_z.map_or(0.0, |z| below_plane(solid, pose, z).depth);
         for (mesh, mesh_box) in &self.ground {
             if mesh_box.intersects(&own) && intersects(solid, pose, mesh, &Isometry3::identity()) {
@@ -112,8 +101,7 @@ impl Obstacles {
                 ground = ground.max(depth);
             }
         }
-        let boundary = breach(solid, pose, &self.region, DEPTH_RESOLUTION).depth;
-        Violations { overlap, ground, boundary }
+        (ground, breach(solid, pose, &self.region, DEPTH_RESOLUTION).depth)
     }
 
     /// Moves `solid` from `pose` by the smallest push-out that clears every obstacle to within

@@ -23,8 +23,6 @@ pub enum RegionShape {
     Shape(Arc<dyn Shape + Send + Sync>),
     /// The inside of a closed mesh (world frame).
     Mesh(Arc<Solid>),
-    /// No boundary at all.
-    Everywhere,
 }
 
 impl std::fmt::Debug for Region {
@@ -32,7 +30,6 @@ impl std::fmt::Debug for Region {
         match &self.shape {
             RegionShape::Shape(shape) => write!(f, "Region::Shape({:?})", shape.aabb()),
             RegionShape::Mesh(solid) => write!(f, "Region::Mesh({solid:?})"),
-            RegionShape::Everywhere => write!(f, "Region::Everywhere"),
         }
     }
 }
@@ -70,7 +67,6 @@ impl Region {
         match &self.shape {
             RegionShape::Shape(shape) => shape.signed_distance(p),
             RegionShape::Mesh(solid) => -solid.signed_depth(p).0,
-            RegionShape::Everywhere => f64::NEG_INFINITY,
         }
     }
 
@@ -81,10 +77,12 @@ impl Region {
         if let RegionShape::Mesh(solid) = &self.shape {
             // Differences of an `f32` projection would be noise: the direction to the nearest
             // surface point is the normal.
+            // Outside the mesh (depth < 0) the normal points away from the nearest point, inside
+            // towards it.
             let (depth, nearest) = solid.signed_depth(p);
             let away = p - nearest;
             let norm = away.norm();
-            return if norm > 0.0 { away / norm * depth.signum() * -1.0 } else { Vector3::z() };
+            return if norm > 0.0 { away / norm * -depth.signum() } else { Vector3::z() };
         }
         let d =
             |dx: Vector3<f64>| self.signed_distance(&(p + dx)) - self.signed_distance(&(p - dx));
