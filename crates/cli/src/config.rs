@@ -139,6 +139,8 @@ pub struct ArchFile {
     pub crown_height: Option<f64>,
     /// Depth along y, metres.
     pub depth: Option<f64>,
+    /// Layer height, metres; 0 plans the whole arch at once.
+    pub layer_height: Option<f64>,
     /// Built on formwork (front, back and outer faces, and a centering under the opening): fixed
     /// in the physics checks.
     pub formwork: Option<bool>,
@@ -225,6 +227,9 @@ pub struct PlannerFile {
     /// How far a settled stone may reach into a neighbour or the ground, or out of the boundary,
     /// metres.
     pub tolerance: Option<f64>,
+    /// Two stones (or a stone and an arch's base) closer than this on the real meshes are in
+    /// contact, metres.
+    pub contact_tolerance: Option<f64>,
     /// How many placements of one drawn stone the local physical check may judge.
     pub placement_attempts: Option<usize>,
 }

@@ -304,19 +304,60 @@ fn depth_beyond(
 /// Whether two solids intersect at all (surfaces crossing or one inside the other).
 pub fn intersects(a: &Solid, pose_a: &Isometry3<f64>, b: &Solid, pose_b: &Isometry3<f64>) -> bool {
     let a_to_b = pose_b.inverse() * pose_a;
-    let c = a_to_b.rotation.as_ref().coords;
-    let pose = parry3d::math::Pose::from_parts(
-        to_parry(&Point3::from(a_to_b.translation.vector)),
-        parry3d::math::Rotation::from_xyzw(c.x as f32, c.y as f32, c.z as f32, c.w as f32)
-            .normalize(),
-    );
     // Shapes parry cannot test count as intersecting, so that the depth search runs.
-    let crossing =
-        parry3d::query::intersection_test(&parry3d::math::Pose::IDENTITY, &b.mesh, &pose, &a.mesh)
-            .map_or(true, |hit| hit.intersecting);
+    let crossing = parry3d::query::intersection_test(
+        &parry3d::math::Pose::IDENTITY,
+        &b.mesh,
+        &to_parry_pose(&a_to_b),
+        &a.mesh,
+    )
+    .map_or(true, |hit| hit.intersecting);
     crossing
         || a.vertices.first().is_some_and(|v| b.contains(&(a_to_b * v)))
         || b.vertices.first().is_some_and(|v| a.contains(&(a_to_b.inverse() * v)))
+}
+
+/// The gap between two solids, metres: 0 when they touch or interpenetrate, else the distance
+/// between their surfaces (parry's, in `f32`).
+pub fn gap(a: &Solid, pose_a: &Isometry3<f64>, b: &Solid, pose_b: &Isometry3<f64>) -> f64 {
+    if intersects(a, pose_a, b, pose_b) {
+        return 0.0;
+    }
+    let a_to_b = pose_b.inverse() * pose_a;
+    parry3d::query::distance(
+        &parry3d::math::Pose::IDENTITY,
+        &b.mesh,
+        &to_parry_pose(&a_to_b),
+        &a.mesh,
+    )
+    .map_or(f64::INFINITY, |d| f64::from(d.distance))
+}
+
+/// The gap between a solid and an axis-aligned box (solid), metres: 0 when they touch or
+/// overlap.
+pub fn gap_to_box(a: &Solid, pose: &Isometry3<f64>, aabb: &Aabb) -> f64 {
+    let half = (aabb.max - aabb.min) / 2.0;
+    let centre = Point3::from((aabb.min.coords + aabb.max.coords) / 2.0);
+    let cuboid = parry3d::shape::Cuboid::new(to_parry(&Point3::from(half)));
+    // The box's frame: centred, axis-aligned.
+    let a_to_box = nalgebra::Translation3::from(-centre.coords) * pose;
+    parry3d::query::distance(
+        &parry3d::math::Pose::IDENTITY,
+        &cuboid,
+        &to_parry_pose(&a_to_box),
+        &a.mesh,
+    )
+    .map_or(f64::INFINITY, |d| f64::from(d.distance))
+}
+
+/// A pose in parry's `f32` type.
+fn to_parry_pose(pose: &Isometry3<f64>) -> parry3d::math::Pose {
+    let c = pose.rotation.as_ref().coords;
+    parry3d::math::Pose::from_parts(
+        to_parry(&Point3::from(pose.translation.vector)),
+        parry3d::math::Rotation::from_xyzw(c.x as f32, c.y as f32, c.z as f32, c.w as f32)
+            .normalize(),
+    )
 }
 
 /// How far solid `a` at `pose` reaches below the plane `z = plane_z` (0 when it does not): exact,

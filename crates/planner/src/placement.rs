@@ -216,8 +216,12 @@ impl<'a> PlacementSearcher<'a> {
                 None => Some(voxel_pose),
                 Some(check) => {
                     let started = Instant::now();
+                    let tau = space.spec().voxel_size;
+                    // Cleared, then lowered onto its support: the stone is built resting there.
                     let cleared =
-                        check.obstacles.clear(check.solid, &voxel_pose, space.spec().voxel_size);
+                        check.obstacles.clear(check.solid, &voxel_pose, tau).map(|pose| {
+                            check.obstacles.lower(check.solid, &pose, tau + params.stability.delta)
+                        });
                     self.exact_s += started.elapsed().as_secs_f64();
                     cleared
                 }

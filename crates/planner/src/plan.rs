@@ -9,13 +9,13 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::design_space::DesignSpace;
 use crate::error::PlanError;
-use crate::exact::{Obstacles, Solid};
+use crate::exact::{self, Obstacles, Solid};
+use crate::mesh::Aabb;
 use crate::observer::{LogLevel, PhaseTimes, PlanObserver, RejectReason, StepEvent};
 use crate::placement::{ExactCheck, Placement, PlacementParams, PlacementSearcher};
 use crate::settle::{LocalVerdict, PlacedStone, Settler};
 use crate::stone::{Stone, StoneId};
 use crate::structure::{Completion, Structure};
-use cairn_voxel::BitGrid;
 
 mod dome;
 
@@ -57,6 +57,9 @@ pub struct PlanConfig {
     /// stone goes back after one rejection). Only the physical checks use further attempts: a
     /// stone with no exactly feasible, stable position is rejected at once.
     pub placement_attempts: usize,
+    /// Two stones (or a stone and an arch's base) are in contact when their real meshes come
+    /// within this distance, metres: the contact graph that closes an arch.
+    pub contact_tolerance: f64,
 }
 
 impl Default for PlanConfig {
@@ -73,12 +76,18 @@ impl Default for PlanConfig {
             max_draws: None,
             tolerance: DEFAULT_TOLERANCE,
             placement_attempts: 6,
+            contact_tolerance: DEFAULT_CONTACT_TOLERANCE,
         }
     }
 }
 
 /// The default [`PlanConfig::tolerance`]: 1 mm.
 pub const DEFAULT_TOLERANCE: f64 = 1e-3;
+
+/// The default [`PlanConfig::contact_tolerance`]: 2 mm. A settled stone rests on its
+/// neighbours' convex colliders, which bridge the real surfaces' small hollows by a millimetre
+/// or so.
+pub const DEFAULT_CONTACT_TOLERANCE: f64 = 2e-3;
 
 /// The identity of one placement: its index in [`Layout::placed`], the blueprint's order.
 ///
@@ -247,7 +256,9 @@ pub fn plan_among(
         top_z: structure.base_z,
         contacts: match &structure.completion {
             Completion::Filled => None,
-            Completion::ArchClosure { left, right } => Some(ContactGraph::new(left, right)),
+            Completion::ArchClosure { left, right } => {
+                Some(ContactGraph::new(*left, *right, config.contact_tolerance))
+            }
         },
     };
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
@@ -397,26 +408,20 @@ struct Ctx<'a> {
     contacts: Option<ContactGraph>,
 }
 
-/// Which stones touch which, and the two bases, as a union-find over voxel owners.
+/// Which stones touch which, and the two bases, as a union-find: two stones are in contact when
+/// their real meshes, at their final poses, come within the contact tolerance of each other; a
+/// stone touches a base when its mesh comes that near the base's box.
 struct ContactGraph {
-    /// Owner node of each voxel (`u32::MAX`: none). Node 0 is the left base, 1 the right base,
-    /// 2 + n the n-th placed stone.
-    owner: Vec<u32>,
+    bases: [Aabb; 2],
+    tolerance: f64,
+    /// Node 0 is the left base, 1 the right base, 2 + n the n-th placed stone.
     parent: Vec<u32>,
-    spec: cairn_voxel::GridSpec,
+    stones: Vec<(Arc<Solid>, Isometry3<f64>, Aabb)>,
 }
 
 impl ContactGraph {
-    fn new(left: &BitGrid, right: &BitGrid) -> ContactGraph {
-        let spec = *left.spec();
-        let mut owner = vec![u32::MAX; spec.n_voxels()];
-        for v in left.iter_ones() {
-            owner[spec.linear(v)] = 0;
-        }
-        for v in right.iter_ones() {
-            owner[spec.linear(v)] = 1;
-        }
-        ContactGraph { owner, parent: vec![0, 1], spec }
+    fn new(left: Aabb, right: Aabb, tolerance: f64) -> ContactGraph {
+        ContactGraph { bases: [left, right], tolerance, parent: vec![0, 1], stones: Vec::new() }
     }
 
     fn find(&mut self, node: u32) -> u32 {
@@ -442,38 +447,34 @@ impl ContactGraph {
         }
     }
 
-    /// Adds a stone's voxels; it touches every owner within one voxel (26-neighbourhood).
-    fn add(&mut self, stone: &BitGrid) {
+    /// Adds a placed stone at its final pose and joins it to everything it touches.
+    fn add(&mut self, solid: Arc<Solid>, pose: Isometry3<f64>) {
         let node = self.parent.len() as u32;
         self.parent.push(node);
-        let [nx, ny, nz] = self.spec.dims;
-        let voxels: Vec<[usize; 3]> = stone.iter_ones().collect();
-        for &[i, j, k] in &voxels {
-            for di in -1i64..=1 {
-                for dj in -1i64..=1 {
-                    for dk in -1i64..=1 {
-                        let (a, b, c) = (i as i64 + di, j as i64 + dj, k as i64 + dk);
-                        if a < 0
-                            || b < 0
-                            || c < 0
-                            || a >= nx as i64
-                            || b >= ny as i64
-                            || c >= nz as i64
-                        {
-                            continue;
-                        }
-                        let other =
-                            self.owner[self.spec.linear([a as usize, b as usize, c as usize])];
-                        if other != u32::MAX && other != node {
-                            self.union(node, other);
-                        }
-                    }
-                }
+        let aabb = solid.world_aabb(&pose);
+        let reach = aabb.loosened(self.tolerance);
+        for base in 0..2 {
+            let base_box = self.bases[base];
+            if reach.intersects(&base_box)
+                && exact::gap_to_box(&solid, &pose, &base_box) <= self.tolerance
+            {
+                self.union(node, base as u32);
             }
         }
-        for v in voxels {
-            self.owner[self.spec.linear(v)] = node;
+        let touching: Vec<u32> = self
+            .stones
+            .iter()
+            .enumerate()
+            .filter(|(_, (other, other_pose, other_box))| {
+                other_box.intersects(&reach)
+                    && exact::gap(&solid, &pose, other, other_pose) <= self.tolerance
+            })
+            .map(|(idx, _)| 2 + idx as u32)
+            .collect();
+        for other in touching {
+            self.union(node, other);
         }
+        self.stones.push((solid, pose, aabb));
     }
 
     fn closed(&mut self) -> bool {
@@ -571,13 +572,15 @@ impl Ctx<'_> {
     /// Adds a placed stone; returns whether this closed the structure (arches).
     fn add(&mut self, record: PlacedRecord) -> Result<bool, PlanError> {
         let stone = &self.stones[record.stone.0 as usize];
-        // Without physics the voxel pose goes into G: it is what the search saw (the placed pose is
-        // within a voxel of it, and the exact obstacles hold the placed pose).
+        // Without physics the voxel pose goes into G: it is what the search saw, on the lattice
+        // the kernels are rasterized on (the pose to build is within a voxel of it, lowered onto its
+        // support, and the exact obstacles hold that pose). Rasterized at the pose to build, G's
+        // tops would come out ragged under the next stones' lattice-aligned kernels, and ST fails.
         let in_grid =
             if record.physics.is_some() { &record.pose } else { &record.placement.voxel_pose };
-        let voxels = self.space.add_stone(&stone.mesh, in_grid)?;
+        self.space.add_stone(&stone.mesh, in_grid)?;
         let solid = self.solid(record.stone.0 as usize).clone();
-        self.obstacles.add_stone(solid, record.pose);
+        self.obstacles.add_stone(solid.clone(), record.pose);
         self.stone_volume += stone.mass.volume;
         let top = stone
             .mesh
@@ -586,10 +589,11 @@ impl Ctx<'_> {
             .map(|v| (record.pose * v).z)
             .fold(f64::NEG_INFINITY, f64::max);
         self.top_z = self.top_z.max(top);
+        let pose = record.pose;
         self.placed.push(record);
         Ok(match self.contacts.as_mut() {
             Some(graph) => {
-                graph.add(&voxels);
+                graph.add(solid, pose);
                 graph.closed()
             }
             None => false,
@@ -612,6 +616,8 @@ mod tests {
 
     use super::*;
     use crate::observer::NoObserver;
+    use nalgebra::Point3;
+
     use crate::structure::{ArchParams, ArchProfile, WallParams, arch, wall};
     use crate::testutil::{lumpy_stone, plan_config};
 
@@ -670,11 +676,24 @@ mod tests {
         assert!((s.density - volume / (0.24 * 0.12 * s.top_z)).abs() < 1e-9);
         assert!(s.density > 0.0 && s.density < 1.0);
         // On the real meshes every placed pose is clear, within the push-out's reach of its
-        // grid pose.
+        // grid pose (one voxel) and lowered by at most τ + δ.
         assert_exactly_clear(&structure, &stock, &layout);
         for r in &layout.placed {
             let shift = r.pose.translation.vector - r.placement.voxel_pose.translation.vector;
-            assert!(shift.norm() <= 0.01 + 1e-9, "{shift:?}");
+            assert!(shift.xy().norm() <= 0.01 + 1e-9, "{shift:?}");
+            assert!(shift.z <= 0.01 + 1e-9 && shift.z >= -0.04 - 1e-9, "{shift:?}");
+        }
+        // Each stone rests on something: the ground, or another stone within the depths the
+        // lowering stops at.
+        let solids: Vec<Solid> =
+            layout.placed.iter().map(|r| Solid::new(&stock[r.stone.0 as usize].mesh)).collect();
+        for (n, r) in layout.placed.iter().enumerate() {
+            let lowest =
+                solids[n].vertices().iter().map(|v| (r.pose * v).z).fold(f64::MAX, f64::min);
+            let on_stone = layout.placed.iter().enumerate().any(|(m, other)| {
+                m != n && exact::gap(&solids[n], &r.pose, &solids[m], &other.pose) < 1e-4
+            });
+            assert!(lowest < 2e-4 || on_stone, "stone {n} floats: lowest point at {lowest} m");
             assert_eq!(r.pose.rotation, r.placement.voxel_pose.rotation);
         }
     }
@@ -722,15 +741,16 @@ mod tests {
         assert!((mortar - 2.27).abs() < 0.005, "{mortar}");
     }
 
-    fn small_arch_structure(profile: ArchProfile) -> Structure {
+    fn small_arch_structure(profile: ArchProfile, crown_height: f64) -> Structure {
         arch(
             &ArchParams {
                 profile,
                 span: 0.12,
                 base_thickness: 0.08,
-                crown_height: 0.06,
+                crown_height,
                 depth: 0.06,
                 arc_segments: 32,
+                layer_height: None,
             },
             0.01,
         )
@@ -742,11 +762,11 @@ mod tests {
         (0..6).map(|idx| lumpy_stone(idx, [0.07 + 0.04 * f64::from(idx % 3), 0.04, 0.03])).collect()
     }
 
-    fn small_arch(profile: ArchProfile, seed: u64) -> Layout {
-        let structure = small_arch_structure(profile);
+    fn small_arch(profile: ArchProfile, crown_height: f64, seed: u64) -> Layout {
+        let structure = small_arch_structure(profile, crown_height);
         let stock = small_arch_stock();
         let mut cfg = config(seed, DrawMode::WithReplacement);
-        cfg.max_consecutive_failures = 12;
+        cfg.max_draws = Some(60);
         plan(&structure, &stock, &cfg, None, &mut NoObserver).expect("plan")
     }
 
@@ -768,10 +788,39 @@ mod tests {
     }
 
     #[test]
+    fn the_arch_closes_through_real_contacts_only() {
+        let cube = |size: f64| {
+            let mesh = crate::mesh::TriMesh::cuboid(Point3::origin(), Point3::new(size, 0.1, 0.1));
+            Arc::new(Solid::new(&crate::mesh::ClosedMesh::new(mesh).expect("cube")))
+        };
+        let at = |x: f64, z: f64| Isometry3::translation(x, 0.0, z);
+        let left = Aabb { min: Point3::new(-0.6, 0.0, -0.1), max: Point3::new(-0.4, 0.1, 0.0) };
+        let right = Aabb { min: Point3::new(0.4, 0.0, -0.1), max: Point3::new(0.6, 0.1, 0.0) };
+        let mut graph = ContactGraph::new(left, right, 0.002);
+        // A pier stone on each base, 1 mm above the left one (within the tolerance) and resting on
+        // the right one.
+        graph.add(cube(0.2), at(-0.6, 0.001));
+        graph.add(cube(0.2), at(0.4, 0.0));
+        assert!(!graph.closed());
+        // A stone on the right pier, and a lintel on the left pier whose end stops 3 mm short of
+        // it...
+        graph.add(cube(0.1), at(0.4, 0.1));
+        graph.add(cube(0.897), at(-0.5, 0.1));
+        assert!(!graph.closed(), "3 mm is not a contact");
+        // ...a stone on the lintel only...
+        graph.add(cube(0.1), at(0.2, 0.2));
+        assert!(!graph.closed());
+        // ...until a 2 mm stone fills the gap, 0.5 mm from each side.
+        graph.add(cube(0.002), at(0.3975, 0.1));
+        assert!(graph.closed());
+    }
+
+    #[test]
     fn an_arch_with_a_draw_budget_is_planned_until_the_budget_runs_out() {
-        // The small round arch does not close (see below): with a budget, a run of failed draws
+        // With a 6 cm crown the small round arch does not close (there is no room for a course
+        // over the piers' second one): with a budget, a run of failed draws
         // does not stop it, the budget does, after exactly that many draws.
-        let structure = small_arch_structure(ArchProfile::Round);
+        let structure = small_arch_structure(ArchProfile::Round, 0.06);
         let stock = small_arch_stock();
         let mut cfg = config(2, DrawMode::WithReplacement);
         cfg.max_consecutive_failures = 1;
@@ -787,31 +836,70 @@ mod tests {
         assert!(layout.summary.n_drawn < 30);
     }
 
+    /// Whether the placed stones join the two bases through contacts within `tolerance`, by
+    /// brute force over every pair (a breadth-first search, independent of the union-find).
+    fn joined_by_brute_force(structure: &Structure, stock: &[Stone], layout: &Layout) -> bool {
+        let Completion::ArchClosure { left, right } = &structure.completion else {
+            panic!("not an arch")
+        };
+        let tolerance = DEFAULT_CONTACT_TOLERANCE;
+        let solids: Vec<Solid> =
+            layout.placed.iter().map(|r| Solid::new(&stock[r.stone.0 as usize].mesh)).collect();
+        let poses: Vec<Isometry3<f64>> = layout.placed.iter().map(|r| r.pose).collect();
+        let touches =
+            |n: usize, base: &Aabb| exact::gap_to_box(&solids[n], &poses[n], base) <= tolerance;
+        let mut reached: Vec<bool> = (0..solids.len()).map(|n| touches(n, left)).collect();
+        let mut frontier: Vec<usize> = (0..solids.len()).filter(|&n| reached[n]).collect();
+        while let Some(n) = frontier.pop() {
+            for m in 0..solids.len() {
+                if !reached[m]
+                    && exact::gap(&solids[n], &poses[n], &solids[m], &poses[m]) <= tolerance
+                {
+                    reached[m] = true;
+                    frontier.push(m);
+                }
+            }
+        }
+        (0..solids.len()).any(|n| reached[n] && touches(n, right))
+    }
+
     #[test]
-    fn small_triangle_50_arch_closes() {
-        for seed in [2, 3, 4] {
-            let layout = small_arch(ArchProfile::Triangle { base_angle_deg: 50.0 }, seed);
+    fn small_round_arch_closes_through_real_contacts() {
+        // A 12 cm span under a 10 cm crown, with 7–15 cm stones on a 1 cm lattice.
+        let structure = small_arch_structure(ArchProfile::Round, 0.1);
+        let stock = small_arch_stock();
+        for seed in 1..=5 {
+            let layout = small_arch(ArchProfile::Round, 0.1, seed);
             assert_eq!(layout.summary.closed, Some(true), "seed {seed}: {:?}", layout.summary);
             assert_eq!(layout.summary.stop, StopReason::Complete);
+            assert_exactly_clear(&structure, &stock, &layout);
+            assert!(joined_by_brute_force(&structure, &stock, &layout), "seed {seed}");
+            // Closed at the last stone, not before.
+            let mut before = layout.clone();
+            before.placed.pop();
+            assert!(!joined_by_brute_force(&structure, &stock, &before), "seed {seed}");
         }
     }
 
     #[test]
-    fn small_arches_place_exactly_clear_stones() {
-        // FIXME(issue 11): at this toy scale (a 12 cm span, 7–15 cm stones on a 1 cm lattice) the
-        // round, 60° and 70° arches stop open with seed 2 since placements must clear the real
-        // meshes: the piers rise to 4–7 stones and the next stones find no exactly feasible,
-        // stable position. Issue 11 takes the arches on.
-        for profile in [
-            ArchProfile::Round,
-            ArchProfile::Triangle { base_angle_deg: 60.0 },
-            ArchProfile::Triangle { base_angle_deg: 70.0 },
-        ] {
-            let layout = small_arch(profile, 2);
-            assert!(layout.summary.n_placed >= 4, "{profile:?}: {:?}", layout.summary);
-            let structure = small_arch_structure(profile);
+    fn small_triangle_arches_place_exactly_clear_stones() {
+        // FIXME(issue 11): these toy triangular arches stop open: their 7–15 cm stones are only
+        // three voxels thick and carry a 1.2 cm ridge that the 1 cm lattice misses, so once the
+        // piers stand 3–4 stones high the next stones' grid positions reach more than a voxel
+        // into the ridges below (no exactly feasible position). Real stones (benches/RESULTS.md)
+        // close the triangular arches; the round one closes here.
+        for angle in [50.0, 60.0, 70.0] {
+            let profile = ArchProfile::Triangle { base_angle_deg: angle };
+            let layout = small_arch(profile, 0.1, 2);
+            assert!(layout.summary.n_placed >= 5, "{profile:?}: {:?}", layout.summary);
+            let structure = small_arch_structure(profile, 0.1);
             let stock = small_arch_stock();
             assert_exactly_clear(&structure, &stock, &layout);
+            assert_eq!(
+                layout.summary.closed,
+                Some(joined_by_brute_force(&structure, &stock, &layout)),
+                "{profile:?}"
+            );
         }
     }
 }

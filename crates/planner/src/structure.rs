@@ -10,6 +10,7 @@ use nalgebra::{Point3, Unit, Vector3};
 use crate::design_space::DesignSpace;
 use crate::error::{Parameter, PlanError};
 use crate::exact::Region;
+use crate::mesh::Aabb;
 use crate::settle::{Formwork, Ground, HalfSpace};
 
 pub use arch::{ArchParams, ArchProfile, arch};
@@ -21,13 +22,14 @@ pub use dome::{DomeParams, MirrorPlane, MirroredStone, mirror_stone};
 pub enum Completion {
     /// When the last layer (or the single region) takes no more stones.
     Filled,
-    /// When one connected contact graph of stones joins the two bases (the G voxels of `left`
-    /// and of `right`): the arch has closed.
+    /// When one connected graph of stones in contact joins the two bases: the arch has closed.
+    /// Contacts are measured on the real meshes at the stones' final poses
+    /// ([`crate::PlanConfig::contact_tolerance`]).
     ArchClosure {
-        /// Ground voxels of the left base.
-        left: BitGrid,
-        /// Ground voxels of the right base.
-        right: BitGrid,
+        /// The ground under the left pier, a box (world frame, metres).
+        left: Aabb,
+        /// The ground under the right pier.
+        right: Aabb,
     },
 }
 

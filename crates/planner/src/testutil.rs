@@ -103,5 +103,6 @@ pub(crate) fn plan_config(
         max_draws: None,
         tolerance: crate::plan::DEFAULT_TOLERANCE,
         placement_attempts: 1,
+        contact_tolerance: crate::plan::DEFAULT_CONTACT_TOLERANCE,
     }
 }

@@ -20,6 +20,7 @@
 //! | `planner.delta` | 0.0001 – 0.5 m |
 //! | `planner.alpha` | 0 – 0.5 m |
 //! | `planner.tolerance` | 0.00001 – 0.05 m |
+//! | `planner.contact_tolerance` | 0.00001 – 0.05 m |
 //! | `planner.placement_attempts` | 1 – 72 |
 //! | `planner.max_consecutive_failures`, `layer_patience` | 1 – 100000 |
 //! | `planner.max_stones` | 0 – 10000000 (0: no budget) |
@@ -196,7 +197,7 @@ pub const ALPHA: Bounds = bounds(0.0, 0.5, " m");
 pub const DEFAULT_ARCH_DRAWS: usize = 2000;
 /// `planner.placement_attempts`.
 pub const ATTEMPTS: (usize, usize) = (1, 72);
-/// `planner.tolerance`.
+/// `planner.tolerance` and `planner.contact_tolerance`.
 pub const TOLERANCE: Bounds = bounds(0.00001, 0.05, " m");
 /// `planner.max_consecutive_failures` and `layer_patience`.
 pub const PATIENCE: (usize, usize) = (1, 100_000);
@@ -431,6 +432,12 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
     )?;
     let tolerance =
         check.real(key("tolerance"), &mut p.tolerance, plan_defaults.tolerance, TOLERANCE)?;
+    let contact_tolerance = check.real(
+        key("contact_tolerance"),
+        &mut p.contact_tolerance,
+        plan_defaults.contact_tolerance,
+        TOLERANCE,
+    )?;
     let placement_attempts = check.count(
         key("placement_attempts"),
         &mut p.placement_attempts,
@@ -514,6 +521,7 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         max_draws: (max_draws > 0).then_some(max_draws),
         tolerance,
         placement_attempts,
+        contact_tolerance,
     };
     Ok(Settings {
         seed,
@@ -674,6 +682,11 @@ fn arch_target(check: &Checker<'_>, s: &mut ArchFile, voxel_size: f64) -> anyhow
         crown_height: check.real(key("crown_height"), &mut s.crown_height, d.crown_height, SIZE)?,
         depth: check.real(key("depth"), &mut s.depth, d.depth, SIZE)?,
         arc_segments: d.arc_segments,
+        layer_height: check.layer_height(
+            &mut s.layer_height,
+            d.layer_height.unwrap_or(0.0),
+            voxel_size,
+        )?,
     };
     let mut structure = arch(&params, voxel_size).map_err(|err| check.planner(err))?;
     structure.set_formwork(*s.formwork.get_or_insert(false)).map_err(|err| check.planner(err))?;

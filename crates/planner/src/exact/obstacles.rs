@@ -209,6 +209,69 @@ impl Obstacles {
         None
     }
 
+    /// Lowers `solid` from `pose` straight down onto what is under it: the largest drop, at most
+    /// `max_drop` metres, that keeps every obstacle's depth within [`CLEAR_DEPTH`] (found to
+    /// [`DEPTH_RESOLUTION`]). A pose cleared on the voxel grid can hang up to about a voxel above
+    /// its support; a stone is built resting on it. The pose comes back unchanged when nothing lies
+    /// within `max_drop` below (or the stone already rests).
+    pub fn lower(&self, solid: &Solid, pose: &Isometry3<f64>, max_drop: f64) -> Isometry3<f64> {
+        let reach = solid.world_aabb(pose).loosened(max_drop);
+        let near: Vec<usize> =
+            (0..self.stones.len()).filter(|&idx| self.stones[idx].2.intersects(&reach)).collect();
+        let near_ground: Vec<usize> =
+            (0..self.ground.len()).filter(|&idx| self.ground[idx].1.intersects(&reach)).collect();
+        let at = |drop: f64| Translation3::new(0.0, 0.0, -drop) * pose;
+        let clear = |drop: f64| self.clear_of(solid, &at(drop), &near, &near_ground);
+        // March down in quarters of the reach to the first blocked drop, then bisect.
+        let step = max_drop / 4.0;
+        let mut free = 0.0;
+        let mut blocked = None;
+        for n in 1..=4 {
+            let drop = step * f64::from(n);
+            if clear(drop) {
+                free = drop;
+            } else {
+                blocked = Some(drop);
+                break;
+            }
+        }
+        let Some(mut blocked) = blocked else { return *pose };
+        while blocked - free > DEPTH_RESOLUTION {
+            let mid = 0.5 * (free + blocked);
+            if clear(mid) { free = mid } else { blocked = mid }
+        }
+        at(free)
+    }
+
+    /// Whether `solid` at `pose` reaches no deeper than [`CLEAR_DEPTH`] into any obstacle among
+    /// the given stones and ground meshes, the plane and the region.
+    fn clear_of(
+        &self,
+        solid: &Solid,
+        pose: &Isometry3<f64>,
+        near: &[usize],
+        near_ground: &[usize],
+    ) -> bool {
+        if self.plane_z.is_some_and(|z| below_plane(solid, pose, z).depth > CLEAR_DEPTH) {
+            return false;
+        }
+        if breach(solid, pose, &self.region, DEPTH_RESOLUTION).depth > CLEAR_DEPTH {
+            return false;
+        }
+        let id = Isometry3::identity();
+        let within = |other: &Solid, other_pose: &Isometry3<f64>| {
+            !intersects(solid, pose, other, other_pose)
+                || penetration_beyond(solid, pose, other, other_pose, DEPTH_RESOLUTION, CLEAR_DEPTH)
+                    .depth
+                    <= CLEAR_DEPTH
+        };
+        near_ground.iter().all(|&idx| within(&self.ground[idx].0, &id))
+            && near.iter().all(|&idx| {
+                let (other, other_pose, _) = &self.stones[idx];
+                within(other, other_pose)
+            })
+    }
+
     /// Whether `solid` at `pose` touches no obstacle at all (no depth, not even below
     /// [`CLEAR_DEPTH`]) among the given stones and ground meshes, the plane and the region.
     fn touches_nothing(

@@ -1,3 +1,5 @@
+use std::sync::Arc;
+
 use cairn_voxel::BoxShape;
 use nalgebra::{Translation3, UnitQuaternion};
 
@@ -161,4 +163,51 @@ fn branch_and_bound_agrees_with_dense_sampling() {
         compared += usize::from(sampled > 0.0);
     }
     assert!(compared > 5, "only {compared} of the poses interpenetrate");
+}
+
+#[test]
+fn gaps_between_cubes_and_to_a_box_are_their_distances() {
+    let a = cube([0.0; 3], [0.1; 3]);
+    let id = at(0.0, 0.0, 0.0);
+    // 3 mm apart face to face, and 3 mm and 4 mm apart across an edge (5 mm by Pythagoras).
+    assert!((gap(&a, &id, &a, &at(0.103, 0.02, 0.0)) - 0.003).abs() < 1e-5);
+    assert!((gap(&a, &id, &a, &at(0.103, 0.104, 0.0)) - 0.005).abs() < 1e-5);
+    // Touching, interpenetrating, and one inside the other: no gap.
+    assert!(gap(&a, &id, &a, &at(0.1, 0.0, 0.0)) < 1e-6);
+    assert_eq!(gap(&a, &id, &a, &at(0.05, 0.0, 0.0)), 0.0);
+    let small = cube([0.04; 3], [0.06; 3]);
+    assert_eq!(gap(&small, &id, &a, &id), 0.0);
+    // A cube 2 mm above a ground block and 7 mm beside it.
+    let block = Aabb { min: Point3::new(-1.0, -1.0, -1.0), max: Point3::new(0.0, 1.0, 0.0) };
+    assert!((gap_to_box(&a, &at(-0.05, 0.0, 0.002), &block) - 0.002).abs() < 1e-5);
+    assert!((gap_to_box(&a, &at(0.007, 0.0, -0.05), &block) - 0.007).abs() < 1e-5);
+    assert_eq!(gap_to_box(&a, &at(-0.05, 0.0, -0.001), &block), 0.0);
+}
+
+#[test]
+fn a_stone_is_lowered_onto_what_is_under_it() {
+    let region = Region::convex(BoxShape {
+        min: Point3::new(-1.0, -1.0, -1.0),
+        max: Point3::new(1.0, 1.0, 1.0),
+    });
+    let mut obstacles = Obstacles::new(region, &crate::settle::Ground::plane(0.0));
+    let c = cube([0.0; 3], [0.1; 3]);
+    let rest_z = |pose: &Isometry3<f64>| {
+        c.vertices().iter().map(|v| (pose * v).z).fold(f64::INFINITY, f64::min)
+    };
+    // 7 mm above the ground plane: lowered onto it, to within the depth resolution.
+    let lowered = obstacles.lower(&c, &at(0.0, 0.0, 0.007), 0.02);
+    assert!(rest_z(&lowered).abs() <= CLEAR_DEPTH + DEPTH_RESOLUTION, "{lowered:?}");
+    assert_eq!((lowered.translation.x, lowered.translation.y), (0.0, 0.0));
+    // On a stone whose top is at 0.1 m, 9 mm above it, half overhanging it.
+    obstacles.add_stone(Arc::new(c.clone()), at(0.0, 0.0, 0.0));
+    let lowered = obstacles.lower(&c, &at(0.05, 0.0, 0.109), 0.02);
+    let gap_z = rest_z(&lowered) - 0.1;
+    assert!(gap_z.abs() <= CLEAR_DEPTH + DEPTH_RESOLUTION, "{gap_z}");
+    // Nothing within reach below (3 cm up, 2 cm of reach): unchanged. Already resting: it stays
+    // (within the depth it may reach).
+    let high = at(0.05, 0.0, 0.13);
+    assert_eq!(obstacles.lower(&c, &high, 0.02), high);
+    let again = obstacles.lower(&c, &lowered, 0.02);
+    assert!((lowered.translation.z - again.translation.z).abs() <= CLEAR_DEPTH + DEPTH_RESOLUTION);
 }

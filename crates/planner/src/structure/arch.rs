@@ -8,7 +8,7 @@ use nalgebra::{Point2, Point3, Vector3};
 use crate::design_space::DesignSpace;
 use crate::error::{Parameter, PlanError};
 use crate::exact::Region;
-use crate::mesh::{ClosedMesh, TriMesh};
+use crate::mesh::{Aabb, ClosedMesh, TriMesh};
 use crate::settle::{Formwork, Ground};
 use crate::structure::{
     Completion, REGION_DEPTH, Structure, box_sides, padded_design_grid, positive,
@@ -41,6 +41,9 @@ pub struct ArchParams {
     pub depth: f64,
     /// Number of line segments of a round profile (more is smoother) (default 96).
     pub arc_segments: usize,
+    /// Height of each layer: a top boundary closes each layer, and rises by this once no stone
+    /// fits below it, so both piers rise together. `None`: one region, no layers.
+    pub layer_height: Option<f64>,
 }
 
 impl ArchProfile {
@@ -58,6 +61,7 @@ impl Default for ArchParams {
             crown_height: 0.2,
             depth: 0.2,
             arc_segments: 96,
+            layer_height: None,
         }
     }
 }
@@ -195,8 +199,6 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
     )?;
 
     let mut ground = BitGrid::new(spec);
-    let mut left = BitGrid::new(spec);
-    let mut right = BitGrid::new(spec);
     let mut boundary = BitGrid::new(spec);
     let half = params.span / 2.0;
     let [nx, ny, nz] = spec.dims;
@@ -208,7 +210,6 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
                     c.x.abs() > half_outer || c.y < 0.0 || c.y > params.depth || c.z > top;
                 if c.z < 0.0 && c.x.abs() > half {
                     ground.set([i, j, k], true);
-                    if c.x < 0.0 { left.set([i, j, k], true) } else { right.set([i, j, k], true) }
                 } else if outside {
                     boundary.set([i, j, k], true);
                 }
@@ -256,10 +257,23 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
         // tensor G leaves the opening out, so that no stone is planned to rest there.
         ground: Ground::plane(0.0),
         region,
-        layers: Vec::new(),
+        layers: match params.layer_height {
+            Some(step) => crate::structure::layer_heights(0.0, top, step),
+            None => Vec::new(),
+        },
         slice_area,
         base_z: 0.0,
-        completion: Completion::ArchClosure { left, right },
+        // The ground under each pier, one base thickness wide, as deep as the grid goes.
+        completion: Completion::ArchClosure {
+            left: Aabb {
+                min: Point3::new(-half_outer, 0.0, spec.origin.z),
+                max: Point3::new(-half, params.depth, 0.0),
+            },
+            right: Aabb {
+                min: Point3::new(half, 0.0, spec.origin.z),
+                max: Point3::new(half_outer, params.depth, 0.0),
+            },
+        },
         // Built as arches are: between front, back and outer forms, on a centering.
         formwork: Some(Formwork {
             walls: box_sides(-half_outer, half_outer, 0.0, params.depth),

@@ -58,9 +58,12 @@ fn plans_a_small_quarter_dome_determinism_included() {
     assert_eq!(dome.layout.summary.n_placed, placed.len());
     assert_eq!(dome.segments.iter().map(|s| s.n_placed).sum::<usize>(), placed.len());
     assert_eq!(dome.segments.iter().map(|s| s.n_drawn).sum::<usize>(), dome.layout.summary.n_drawn);
-    assert!(
-        dome.segments.iter().any(|s| s.converging == Some(MirrorPlane::Phi0) && s.n_placed > 0)
-    );
+    // Every ring plans its two converging segments (whether a stone still fits there after the
+    // regular segments depends on the draws).
+    for plane in [MirrorPlane::Phi0, MirrorPlane::Phi90] {
+        let planned = dome.segments.iter().filter(|s| s.converging == Some(plane) && s.n_drawn > 0);
+        assert_eq!(planned.count(), dome.rings, "{plane:?}");
+    }
     assert!(dome.filling_ratio > 0.0 && dome.filling_ratio < 1.0, "{}", dome.filling_ratio);
     assert!((dome.layout.summary.density - dome.filling_ratio).abs() < 1e-15);
     assert!(
