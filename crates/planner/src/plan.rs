@@ -19,7 +19,10 @@ use cairn_voxel::BitGrid;
 
 mod dome;
 
-pub use dome::{DomeLayout, SegmentReport, plan_dome};
+pub use dome::{
+    DomeLayout, Quarter, QuarterImage, SegmentReport, WholeDome, mirror_image, plan_dome,
+    whole_dome,
+};
 
 /// How stones are drawn from the stock.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

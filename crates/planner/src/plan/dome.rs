@@ -45,13 +45,12 @@ use nalgebra::Point3;
 use super::{DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, StopReason, plan_among};
 use crate::design_space::DesignSpace;
 use crate::error::{Parameter, PlanError};
-use crate::exact::Region;
 use crate::mesh::Aabb;
 use crate::observer::{LogLevel, PlanObserver, StepEvent};
 use crate::settle::{PlacedStone, Settler};
 use crate::stone::{Stone, StoneId};
 use crate::structure::dome::{
-    DomeParams, Geometry, MirrorPlane, MirroredStone, ShellRegion, SphereCone, mirror_stone,
+    DomeParams, Geometry, MirrorPlane, MirroredStone, SphereCone, mirror_stone,
 };
 use crate::structure::{Completion, Structure};
 
@@ -535,7 +534,7 @@ impl Run<'_> {
             kind: "dome",
             space: DesignSpace::new(ground, boundary, guide),
             ground: self.params.ground(),
-            region: Region::from_shape(ShellRegion::new(&geo)),
+            region: self.params.quarter_region(),
             layers: Vec::new(),
             slice_area: region_count.iter().map(|&n| n as f64 * tau * tau).collect(),
             base_z,
@@ -622,6 +621,9 @@ impl PlanObserver for SegmentObserver<'_> {
         self.inner.on_message(level, text);
     }
 }
+
+mod full;
+pub use full::{Quarter, QuarterImage, WholeDome, mirror_image, whole_dome};
 
 #[cfg(test)]
 mod tests;

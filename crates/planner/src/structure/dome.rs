@@ -116,6 +116,16 @@ impl DomeParams {
         crate::exact::Region::from_shape(ShellRegion::new(&Geometry::new(self)))
     }
 
+    /// The planned quarter's stacking region as exact geometry: the shell on the quarter's side of
+    /// both mirror planes (`x ≥ 0`, `y ≥ 0`). Every segment is planned in it, so the pose in a
+    /// blueprint stays on its side of the planes (to the planner's clearance) and the mirror
+    /// images of the quarter ([`crate::whole_dome`]) do not overlap it.
+    pub fn quarter_region(&self) -> crate::exact::Region {
+        crate::exact::Region::from_shape(QuarterRegion {
+            shell: ShellRegion::new(&Geometry::new(self)),
+        })
+    }
+
     /// Checks every parameter (what [`crate::plan_dome`] checks first).
     ///
     /// # Errors
@@ -353,6 +363,24 @@ impl Shape for ShellRegion {
 
     fn aabb(&self) -> (Point3<f64>, Point3<f64>) {
         self.outer.aabb()
+    }
+}
+
+/// The shell on the planned quarter's side of both mirror planes: the intersection of the shell
+/// and the half-spaces `x ≥ 0` and `y ≥ 0` (the maximum of their signed distances, so a lower
+/// bound of the distance outside and exact inside).
+pub(crate) struct QuarterRegion {
+    pub(crate) shell: ShellRegion,
+}
+
+impl Shape for QuarterRegion {
+    fn signed_distance(&self, p: &Point3<f64>) -> f64 {
+        self.shell.signed_distance(p).max(-p.x).max(-p.y)
+    }
+
+    fn aabb(&self) -> (Point3<f64>, Point3<f64>) {
+        let (lo, hi) = self.shell.aabb();
+        (Point3::new(0.0, 0.0, lo.z), hi)
     }
 }
 
