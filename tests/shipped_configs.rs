@@ -5,13 +5,14 @@ use std::path::Path;
 use crate::util::{TestDir, assert_success};
 
 /// The shipped configs, the stock folder each names (under `assets/`) and its unit scale.
-const CONFIGS: [(&str, &str, f64); 6] = [
+const CONFIGS: [(&str, &str, f64); 7] = [
     ("wall.toml", "stones/limestone-132", 0.01),
     ("arch-round.toml", "stones/generated", 1.0),
     ("arch-tri50.toml", "stones/generated", 1.0),
     ("arch-tri60.toml", "stones/generated", 1.0),
     ("arch-tri70.toml", "stones/generated", 1.0),
     ("dome-quarter.toml", "stones/generated", 1.0),
+    ("dome.toml", "stones/generated", 1.0),
 ];
 
 fn read_json(path: &Path) -> serde_json::Value {
@@ -49,7 +50,9 @@ fn shipped_configs_plan_from_the_shipped_stocks() {
         // The blueprint passes the exact validator at 1 mm.
         assert_success(&dir.cairn(&["check", "out/layout.json", "--tolerance", "0.001"]));
         let layout = read_json(&dir.path().join("out/layout.json"));
-        assert_eq!(layout["summary"]["placed"].as_u64(), Some(2), "{name}");
+        // The whole dome is two planned stones and their three images each.
+        let placed = if name == "dome.toml" { 8 } else { 2 };
+        assert_eq!(layout["summary"]["placed"].as_u64(), Some(placed), "{name}");
         for stone in layout["stones"].as_array().expect("stones") {
             assert_eq!(stone["scale"].as_f64(), Some(scale), "{name}");
             let mesh = stone["mesh"].as_str().expect("mesh");

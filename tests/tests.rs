@@ -17,3 +17,6 @@ mod shipped_configs;
 
 // `formwork = true`: the global check in the formwork and after striking it.
 mod formwork;
+
+// `quarters = 4`: the whole dome, the planned quarter and its mirror images.
+mod whole_dome;

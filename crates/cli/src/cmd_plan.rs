@@ -5,13 +5,15 @@ use std::time::Instant;
 
 use anyhow::Context;
 use cairn_planner::{
-    DrawMode, Layout, LogLevel, PlanObserver, Stone, energy_per_cubic_metre, plan, plan_dome,
+    DrawMode, Layout, LogLevel, PlanObserver, Quarter, QuarterImage, Stone, energy_per_cubic_metre,
+    plan, plan_dome, whole_dome,
 };
 
+use crate::cmd_settle::StoneLabel;
 use crate::config::LoadedConfig;
 use crate::config::validate::{Flags, Settings, Target, validate};
 use crate::layout_file::{
-    LAYOUT_SCHEMA, LAYOUT_VERSION, LayoutFile, MetricsEntry, PhysicsEntry, PoseEntry,
+    ImageEntry, LAYOUT_SCHEMA, LAYOUT_VERSION, LayoutFile, MetricsEntry, PhysicsEntry, PoseEntry,
     RejectedEntry, StabilityEntry, StoneEntry, SummaryEntry,
 };
 use crate::output::{colored_ply, order_color, write_atomic};
@@ -52,7 +54,9 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     };
     let settings = validate(&config, &flags)?;
     let stock = &settings.stock;
-    let stones = load_stones(&stock.pattern, stock.scale, stock.strict, quiet)?;
+    let mut stones = load_stones(&stock.pattern, stock.scale, stock.strict, quiet)?;
+    // Stones `n_stock..` (a whole dome's mirror images) are the mirror images of stones `0..n_stock`.
+    let n_stock = stones.len();
     let out_dir = &settings.out_dir;
     std::fs::create_dir_all(out_dir)
         .with_context(|| format!("creating output folder {}", out_dir.display()))?;
@@ -68,7 +72,7 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
         let mut recorder = crate::run_log::RunRecorder::create(&out_dir.join("run.mcap"), &meta)?;
         let scene = match &settings.target {
             Target::Structure(structure) => crate::run_log::scene_of(structure),
-            Target::Dome(_) => crate::run_log::ground_scene(&settings.target.ground(), &[]),
+            Target::Dome { .. } => crate::run_log::ground_scene(&settings.target.ground(), &[]),
         };
         recorder.write_scene(&scene);
         recorder.add_stone_meshes(&stones);
@@ -85,6 +89,7 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
         _ => None,
     };
     let started = Instant::now();
+    let mut images: Option<Vec<QuarterImage>> = None;
     let layout = {
         let next = recorder.as_mut().map(|r| r as &mut dyn PlanObserver);
         let mut observer = CliObserver::new(expected, quiet, next);
@@ -110,24 +115,42 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             Target::Structure(structure) => {
                 plan(structure, &stones, &settings.plan, settler, &mut observer)
             }
-            Target::Dome(params) => {
-                plan_dome(params, &stones, &settings.plan, settler, &mut observer).map(|dome| {
-                    observer.on_message(
-                        LogLevel::Info,
-                        &format!(
-                            "dome: {} rings in {} segments, filling ratio {:.3} (stone volume \
+            Target::Dome { params, whole } => {
+                plan_dome(params, &stones, &settings.plan, settler, &mut observer).and_then(
+                    |dome| {
+                        observer.on_message(
+                            LogLevel::Info,
+                            &format!(
+                                "dome: {} rings in {} segments, filling ratio {:.3} (stone volume \
                              {:.4} m³ over the quarter shell's envelope {:.4} m³ up to the \
                              planned rings), largest segment grid {} voxels",
-                            dome.rings,
-                            dome.segments.len(),
-                            dome.filling_ratio,
-                            dome.layout.summary.stone_volume,
-                            dome.envelope_volume,
-                            dome.peak_grid_voxels
-                        ),
-                    );
-                    dome.layout
-                })
+                                dome.rings,
+                                dome.segments.len(),
+                                dome.filling_ratio,
+                                dome.layout.summary.stone_volume,
+                                dome.envelope_volume,
+                                dome.peak_grid_voxels
+                            ),
+                        );
+                        if !*whole {
+                            return Ok(dome.layout);
+                        }
+                        let whole = whole_dome(&dome.layout, &stones)?;
+                        observer.on_message(
+                            LogLevel::Info,
+                            &format!(
+                                "whole dome: {} stones, the quarter's {} and their images across \
+                             φ = 0° and φ = 90° (mirror-image stones) and across both (turned \
+                             180°)",
+                                whole.layout.placed.len(),
+                                dome.layout.placed.len()
+                            ),
+                        );
+                        stones = whole.stones;
+                        images = Some(whole.images);
+                        Ok(whole.layout)
+                    },
+                )
             }
         };
         observer.finish();
@@ -135,6 +158,11 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             .map_err(|err| Settings::planner_error(&config, err))
             .with_context(|| format!("planning {}", config.path.display()))?
     };
+    if let Some(recorder) = recorder.as_mut() {
+        recorder.add_stone_meshes(&stones[n_stock..]);
+    }
+    let labels: Vec<StoneLabel> =
+        layout.placed.iter().map(|r| StoneLabel::of(r.stone.0, n_stock)).collect();
     let placed: Vec<(&Stone, nalgebra::Isometry3<f64>)> = layout
         .placed
         .iter()
@@ -142,7 +170,14 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
         .collect();
     let exact = crate::cmd_check::check(&settings.target, &placed, settings.plan.tolerance);
     let total_s = started.elapsed().as_secs_f64();
-    let layout_file = layout_file(&config, &settings, &stones, &layout, &exact, total_s)?;
+    let layout_file = layout_file(
+        &config,
+        &settings,
+        &Shapes { stones: &stones, n_stock, images: images.as_deref() },
+        &layout,
+        &exact,
+        total_s,
+    )?;
     let json = serde_json::to_vec_pretty(&layout_file).context("encoding layout.json")?;
     write_atomic(&out_dir.join("layout.json"), &json)?;
     let ply = structure_ply(&stones, &layout).context("structure.ply")?;
@@ -161,6 +196,7 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
         crate::cmd_settle::global_check(
             &settings.target.ground(),
             &placed,
+            &labels,
             physics,
             out_dir,
             recorder.as_mut(),
@@ -188,10 +224,20 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The stones a layout's records name and where each placement comes from.
+struct Shapes<'a> {
+    /// The stock, then (a whole dome) the mirror images of its stones.
+    stones: &'a [Stone],
+    /// The stock's size.
+    n_stock: usize,
+    /// A whole dome: each placement's planned placement and quarter.
+    images: Option<&'a [QuarterImage]>,
+}
+
 fn layout_file(
     config: &LoadedConfig,
     settings: &Settings,
-    stones: &[Stone],
+    shapes: &Shapes<'_>,
     layout: &Layout,
     exact: &cairn_planner::exact::CheckReport,
     total_s: f64,
@@ -201,18 +247,31 @@ fn layout_file(
     let entries = layout
         .placements()
         .map(|(id, record)| {
-            let stone = &stones[record.stone.0 as usize];
+            // The shape placed (the stock stone or its mirror image) gives the poses; the stock
+            // stone its id, name, mesh and scale.
+            let stone = &shapes.stones[record.stone.0 as usize];
+            let label = StoneLabel::of(record.stone.0, shapes.n_stock);
+            let stock = &shapes.stones[label.stone_id as usize];
+            let image_of = shapes.images.and_then(|images| {
+                let image = images[id.0];
+                (image.quarter != Quarter::Planned).then(|| ImageEntry {
+                    order: image.source.0,
+                    planes: image.quarter.planes().iter().map(|p| plane_name(*p).into()).collect(),
+                })
+            });
             let placement = &record.placement;
             // The layout's poses map file points: world = pose·(scale·p).
             let final_pose = PoseEntry::from_isometry(&stone.file_pose(&record.pose));
-            let source = std::path::absolute(&stone.source).unwrap_or(stone.source.clone());
+            let source = std::path::absolute(&stock.source).unwrap_or(stock.source.clone());
             let mesh = source.strip_prefix(&mesh_root).unwrap_or(&source);
             StoneEntry {
                 order: id.0,
-                stone_id: stone.id.0,
-                name: stone.name.clone(),
+                stone_id: label.stone_id,
+                name: stock.name.clone(),
                 mesh: mesh.to_string_lossy().replace('\\', "/"),
-                scale: stone.scale,
+                scale: stock.scale,
+                mirrored: label.mirrored,
+                image_of,
                 position: final_pose.position,
                 orientation: final_pose.orientation,
                 planned: PoseEntry::from_isometry(&stone.file_pose(&placement.pose)),
@@ -307,6 +366,14 @@ fn structure_ply(stones: &[Stone], layout: &Layout) -> anyhow::Result<Vec<u8>> {
         })
         .collect();
     colored_ply(&meshes)
+}
+
+/// The name of a mirror plane in layout.json.
+fn plane_name(plane: cairn_planner::MirrorPlane) -> &'static str {
+    match plane {
+        cairn_planner::MirrorPlane::Phi0 => "phi0",
+        cairn_planner::MirrorPlane::Phi90 => "phi90",
+    }
 }
 
 /// The median of a list of seconds (0 for none).

@@ -7,7 +7,8 @@ use std::collections::BTreeMap;
 
 use cairn_physics::{GlobalReport, PhysicsConfig, StoneSettlement, settle_structure};
 use cairn_planner::{
-    Ground, LogLevel, PlacedStone, PlacementId, PlanObserver, Stone, StoneId, read_mesh,
+    Ground, LogLevel, PlacedStone, PlacementId, PlanObserver, Stone, StoneId, mirror_image,
+    read_mesh,
 };
 use nalgebra::Isometry3;
 use serde::Serialize;
@@ -72,6 +73,9 @@ struct SettledEntry {
     order: usize,
     /// The stock stone placed there (layout.json's `stone_id`).
     stone_id: u32,
+    /// Whether it is the stone's mirror image (layout.json's `mirrored`); written only when true.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    mirrored: bool,
     final_speed: f64,
     displacement: f64,
     rotation_deg: f64,
@@ -80,21 +84,44 @@ struct SettledEntry {
     settled: PoseEntry,
 }
 
+/// What layout.json says is placed at a placement: a stock stone, or its mirror image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StoneLabel {
+    /// The stock stone's id (layout.json's `stone_id`).
+    pub stone_id: u32,
+    /// Its mirror image is placed (layout.json's `mirrored`).
+    pub mirrored: bool,
+}
+
+impl StoneLabel {
+    /// The label of the stone with id `id` in a list of `n_stock` stock stones followed by their
+    /// mirror images (id `n_stock + k` is the mirror image of stock stone `k`).
+    pub fn of(id: u32, n_stock: usize) -> StoneLabel {
+        match (id as usize).checked_sub(n_stock) {
+            Some(k) => StoneLabel { stone_id: k as u32, mirrored: true },
+            None => StoneLabel { stone_id: id, mirrored: false },
+        }
+    }
+}
+
 /// A phase of the report as written to `settle.json`.
 fn phase_file(
     stands: bool,
     simulated_s: f64,
     stones: &[StoneSettlement],
     placed: &[(&Stone, Isometry3<f64>)],
+    labels: &[StoneLabel],
     physics: &PhysicsConfig,
 ) -> PhaseFile {
     let entries = stones
         .iter()
         .map(|s| {
             let stone = placed[s.placement.0].0;
+            let label = labels[s.placement.0];
             SettledEntry {
                 order: s.placement.0,
-                stone_id: s.stone.0,
+                stone_id: label.stone_id,
+                mirrored: label.mirrored,
                 final_speed: s.final_speed,
                 displacement: s.displacement,
                 rotation_deg: s.rotation_deg,
@@ -127,12 +154,14 @@ fn verdict_line(what: &str, phase: &PhaseFile, seconds: f64, physics: &PhysicsCo
     )
 }
 
-/// Runs the global check on placed stones, writes `settle.json` into `out_dir`, records the
-/// animation into `recorder` and prints the verdict. With formwork in `ground` the check has two
-/// phases (in the formwork, then struck), each reported.
+/// Runs the global check on placed stones (`labels`: what layout.json calls each), writes
+/// `settle.json` into `out_dir`, records the animation into `recorder` and prints the verdict.
+/// With formwork in `ground` the check has two phases (in the formwork, then struck), each
+/// reported.
 pub fn global_check(
     ground: &Ground,
     placed: &[(&Stone, Isometry3<f64>)],
+    labels: &[StoneLabel],
     physics: &PhysicsConfig,
     out_dir: &Path,
     mut recorder: Option<&mut RunRecorder>,
@@ -151,8 +180,9 @@ pub fn global_check(
     let with_formwork = report
         .with_formwork
         .as_ref()
-        .map(|p| phase_file(p.stands, p.simulated_s, &p.stones, placed, physics));
-    let last = phase_file(report.stands, report.simulated_s, &report.stones, placed, physics);
+        .map(|p| phase_file(p.stands, p.simulated_s, &p.stones, placed, labels, physics));
+    let last =
+        phase_file(report.stands, report.simulated_s, &report.stones, placed, labels, physics);
     let mut lines = Vec::new();
     match &with_formwork {
         Some(first) => {
@@ -209,18 +239,31 @@ pub struct LoadedLayout {
     pub settings: crate::config::validate::Settings,
     /// One stone per stock id.
     pub stones: BTreeMap<u32, Stone>,
+    /// The mirror image of each stock stone placed `mirrored` ([`cairn_planner::mirror_image`]),
+    /// by stock id; their own ids follow the largest stock id of the layout.
+    pub mirrors: BTreeMap<u32, Stone>,
 }
 
 impl LoadedLayout {
-    /// Every placement: its stone and its pose (world from canonical frame).
+    /// Every placement: its stone (or mirror image) and its pose (world from canonical frame).
     pub fn placed(&self) -> Vec<(&Stone, Isometry3<f64>)> {
         self.layout
             .stones
             .iter()
             .map(|entry| {
-                let stone = &self.stones[&entry.stone_id];
+                let stones = if entry.mirrored { &self.mirrors } else { &self.stones };
+                let stone = &stones[&entry.stone_id];
                 (stone, stone.canonical_pose(&entry.pose().to_isometry()))
             })
+            .collect()
+    }
+
+    /// What each placement is, as layout.json says.
+    pub fn labels(&self) -> Vec<StoneLabel> {
+        self.layout
+            .stones
+            .iter()
+            .map(|e| StoneLabel { stone_id: e.stone_id, mirrored: e.mirrored })
             .collect()
     }
 }
@@ -272,7 +315,21 @@ pub fn load_layout(path: &Path) -> anyhow::Result<LoadedLayout> {
         .with_context(|| format!("{}: invalid stone mesh", path.display()))?;
         stones.insert(entry.stone_id, stone);
     }
-    Ok(LoadedLayout { layout, settings, stones })
+    // Mirror images are made from the stone itself, as the planner makes them, so a mirrored
+    // placement is the same solid here as in the plan.
+    let first_mirror_id = stones.keys().next_back().map_or(0, |&id| id as usize + 1);
+    let mut mirrors: BTreeMap<u32, Stone> = BTreeMap::new();
+    for entry in layout.stones.iter().filter(|e| e.mirrored) {
+        if mirrors.contains_key(&entry.stone_id) {
+            continue;
+        }
+        let stone = &stones[&entry.stone_id];
+        let id = StoneId((first_mirror_id + mirrors.len()) as u32);
+        let mirror = mirror_image(stone, id)
+            .with_context(|| format!("{}: mirroring {}", path.display(), stone.source.display()))?;
+        mirrors.insert(entry.stone_id, mirror);
+    }
+    Ok(LoadedLayout { layout, settings, stones, mirrors })
 }
 
 /// Runs `cairn settle`.
@@ -294,12 +351,13 @@ pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
         expected_stones: placed.len(),
     };
     let mut recorder = RunRecorder::create(&out_dir.join("run.mcap"), &meta)?;
-    for stone in stones.values() {
+    for stone in stones.values().chain(loaded.mirrors.values()) {
         recorder.add_stone_mesh(stone.id, &stone.name, stone.mesh.mesh());
     }
     let ground = settings.target.ground();
     recorder.write_scene(&crate::run_log::ground_scene(&ground, &placed));
-    global_check(&ground, &placed, &settings.physics, &out_dir, Some(&mut recorder))?;
+    let labels = loaded.labels();
+    global_check(&ground, &placed, &labels, &settings.physics, &out_dir, Some(&mut recorder))?;
     let layout_bytes = std::fs::read(&args.layout)
         .with_context(|| format!("reading {}", args.layout.display()))?;
     recorder.attach("config.toml", "application/toml", meta.config_text.as_bytes());

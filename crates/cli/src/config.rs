@@ -194,6 +194,8 @@ pub struct DomeFile {
     pub extension: Option<f64>,
     /// Plan at most this many rings (0: up to the apex).
     pub max_rings: Option<usize>,
+    /// 1: the planned quarter alone; 4: the whole dome, the quarter and its three mirror images.
+    pub quarters: Option<usize>,
 }
 
 /// `[planner]`.

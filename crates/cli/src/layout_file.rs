@@ -9,8 +9,10 @@ use serde::{Deserialize, Serialize};
 
 /// Schema identifier written into every layout.
 pub const LAYOUT_SCHEMA: &str = "cairn.layout";
-/// Schema version; bumped on any incompatible change.
-pub const LAYOUT_VERSION: u32 = 1;
+/// Schema version; bumped on any incompatible change (2: mirror-image stones, `mirrored`).
+pub const LAYOUT_VERSION: u32 = 2;
+/// The oldest version this one reads (a version 1 file has no mirrored stones).
+pub const LAYOUT_OLDEST_READ: u32 = 1;
 
 /// The whole file.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -74,6 +76,15 @@ pub struct StoneEntry {
     pub mesh: String,
     /// Factor from the mesh file's units to metres.
     pub scale: f64,
+    /// The stone's mirror image is placed, not the stone: the mesh file's points p are reflected
+    /// to (−p_x, p_y, p_z) before the scale and the pose (world = R·(scale·(−p_x, p_y, p_z)) + t).
+    /// Written only when true; absent, false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub mirrored: bool,
+    /// In a whole dome: the planned placement this one is the image of, and across which mirror
+    /// planes; absent for a planned placement.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub image_of: Option<ImageEntry>,
     /// The final pose (settled, when the local physical check ran).
     pub position: [f64; 3],
     /// The final orientation.
@@ -101,6 +112,16 @@ pub struct StoneEntry {
     pub stability: StabilityEntry,
     /// The local physical check; null when it did not run.
     pub physics: Option<PhysicsEntry>,
+}
+
+/// Where an image placement of a whole dome comes from.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct ImageEntry {
+    /// The `order` of the planned placement (in the quarter 0° ≤ φ ≤ 90°).
+    pub order: usize,
+    /// The mirror planes it is reflected across, `"phi0"` (y → −y) and/or `"phi90"` (x → −x);
+    /// across both it is the planned stone turned 180° about the dome's axis, not mirrored.
+    pub planes: Vec<String>,
 }
 
 /// docs/method.md's metrics at one placement.
@@ -238,9 +259,12 @@ impl LayoutFile {
             .with_context(|| format!("reading layout {}", path.display()))?;
         let layout: LayoutFile = serde_json::from_str(&text)
             .with_context(|| format!("{}: not a cairn layout", path.display()))?;
-        if layout.schema != LAYOUT_SCHEMA || layout.version != LAYOUT_VERSION {
+        if layout.schema != LAYOUT_SCHEMA
+            || !(LAYOUT_OLDEST_READ..=LAYOUT_VERSION).contains(&layout.version)
+        {
             anyhow::bail!(
-                "{}: schema {} version {} is not {LAYOUT_SCHEMA} version {LAYOUT_VERSION}",
+                "{}: schema {} version {} is not {LAYOUT_SCHEMA} version {LAYOUT_OLDEST_READ} to \
+                 {LAYOUT_VERSION}",
                 path.display(),
                 layout.schema,
                 layout.version

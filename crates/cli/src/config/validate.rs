@@ -33,6 +33,7 @@
 //! | dome `inner_radius` | 0.05 – 100 m; `thickness`, `segment_width`, `segment_height` 0.01 – 100 m |
 //! | dome `transition_elevation_deg` | 1 – 90 degrees |
 //! | dome `extension` | 0 – 10 m; `max_rings` 0 – 10000 (0: up to the apex) |
+//! | dome `quarters` | 1 (the planned quarter) or 4 (the whole dome) |
 //! | `physics.gravity` | 0.01 – 100 m/s² |
 //! | `physics.friction` | 0 – 10 |
 //! | `physics.density` | 1 – 100000 kg/m³ |
@@ -80,8 +81,14 @@ pub struct Flags {
 pub enum Target {
     /// A wall, an arch or a custom structure, planned in one design space.
     Structure(Box<Structure>),
-    /// The quarter dome, planned in its own segment grids.
-    Dome(DomeParams),
+    /// The dome, its quarter planned in its own segment grids.
+    Dome {
+        /// The dome's parameters.
+        params: DomeParams,
+        /// `quarters = 4`: the whole dome, the planned quarter and its three mirror images
+        /// ([`cairn_planner::whole_dome`]); else the quarter alone.
+        whole: bool,
+    },
 }
 
 impl Target {
@@ -89,7 +96,7 @@ impl Target {
     pub fn kind(&self) -> &'static str {
         match self {
             Target::Structure(structure) => structure.kind,
-            Target::Dome(_) => "dome",
+            Target::Dome { .. } => "dome",
         }
     }
 
@@ -97,7 +104,9 @@ impl Target {
     pub fn region(&self) -> cairn_planner::exact::Region {
         match self {
             Target::Structure(structure) => structure.region.clone(),
-            Target::Dome(params) => params.region(),
+            // The whole shell for the whole dome, the quarter's side of the planes for a quarter.
+            Target::Dome { params, whole: true } => params.region(),
+            Target::Dome { params, whole: false } => params.quarter_region(),
         }
     }
 
@@ -105,7 +114,7 @@ impl Target {
     pub fn ground(&self) -> Ground {
         match self {
             Target::Structure(structure) => structure.ground.clone(),
-            Target::Dome(params) => params.ground(),
+            Target::Dome { params, .. } => params.ground(),
         }
     }
 }
@@ -746,6 +755,14 @@ fn dome_target(
         segment_patience,
     };
     params.validate().map_err(|err| check.planner(err))?;
+    let quarters = s.quarters.unwrap_or(1);
+    if quarters != 1 && quarters != 4 {
+        return Err(check.fail(
+            key("quarters"),
+            &format!("must be 1 (the planned quarter) or 4 (the whole dome), got {quarters}"),
+        ));
+    }
+    s.quarters = Some(quarters);
     // Every segment grid covers an extended segment: a patch of the shell at most
     // `segment_width + 2·extension` wide and `segment_height + 2·extension` high along the
     // mid-surface and `thickness` across, so its bounding box has no side longer than the sum.
@@ -767,7 +784,7 @@ fn dome_target(
             ),
         ));
     }
-    Ok(Target::Dome(params))
+    Ok(Target::Dome { params, whole: quarters == 4 })
 }
 
 /// Reads a closed mesh in file units times `scale`, naming the file in any error.

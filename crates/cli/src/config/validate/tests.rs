@@ -69,9 +69,29 @@ fn every_value_used_is_written_back() {
 #[test]
 fn the_dome_ground_is_the_planners() {
     let s = settings("[structure]\nkind = \"dome\"\n").expect("valid");
-    let Target::Dome(params) = &s.target else { panic!("dome") };
+    let Target::Dome { params, whole: false } = &s.target else { panic!("a quarter dome") };
     let (a, b) = (s.target.ground(), params.ground());
     assert_eq!((a.plane_z, a.meshes.len()), (b.plane_z, b.meshes.len()));
+}
+
+#[test]
+fn quarters_choose_the_quarter_or_the_whole_dome() {
+    let quarter = settings("[structure]\nkind = \"dome\"\n").expect("valid");
+    let StructureFile::Dome(d) = &quarter.effective.structure else { panic!("dome") };
+    assert_eq!(d.quarters, Some(1));
+    let whole = settings("[structure]\nkind = \"dome\"\nquarters = 4\n").expect("valid");
+    assert!(matches!(whole.target, Target::Dome { whole: true, .. }));
+    // A point on the far side of φ = 90° (x < 0) is inside the whole dome's shell, outside the
+    // quarter's.
+    let p = nalgebra::Point3::new(-0.5, 0.9, 0.3);
+    assert!(whole.target.region().signed_distance(&p) < 0.0);
+    assert!((quarter.target.region().signed_distance(&p) - 0.5).abs() < 1e-12);
+    let message = error("[structure]\nkind = \"dome\"\nquarters = 2\n");
+    assert_eq!(
+        message,
+        "t.toml:3: `structure.quarters`: must be 1 (the planned quarter) or 4 (the whole dome), got 2"
+    );
+    assert!(error("[structure]\nkind = \"dome\"\nquarters = \"all\"\n").contains("quarters"));
 }
 
 /// Each bad value is refused with `t.toml:LINE: `table.key``, LINE the value's line (always 3:
@@ -108,6 +128,7 @@ fn every_numeric_key_has_a_lower_and_an_upper_bound() {
         ("structure", "kind = \"dome\"", "segment_height", &["0", "1e9"]),
         ("structure", "kind = \"dome\"", "extension", &["-0.1", "1e9"]),
         ("structure", "kind = \"dome\"", "max_rings", &["1000000"]),
+        ("structure", "kind = \"dome\"", "quarters", &["0", "2", "3", "5"]),
         ("stock", "", "scale", &["0", "-1", "1e9"]),
         ("physics", "", "gravity", &["0", "1e6"]),
         ("physics", "", "friction", &["-0.1", "100"]),
