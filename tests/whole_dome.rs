@@ -3,6 +3,8 @@
 //! `cairn settle` on it.
 
 use cairn_planner::read_mesh;
+use foxglove::Decode;
+use foxglove::messages::{FrameTransform, SceneUpdate};
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
 use serde_json::Value;
 
@@ -92,8 +94,12 @@ fn a_small_whole_dome_is_the_quarter_and_its_exact_images() {
         let source = &stones[image["order"].as_u64().expect("order") as usize];
         assert_eq!(entry["stone_id"], source["stone_id"]);
         assert_eq!(entry["mesh"], source["mesh"]);
-        let planes: Vec<&str> =
-            image["planes"].as_array().expect("planes").iter().map(|p| p.as_str().unwrap()).collect();
+        let planes: Vec<&str> = image["planes"]
+            .as_array()
+            .expect("planes")
+            .iter()
+            .map(|p| p.as_str().unwrap())
+            .collect();
         // One reflection is the mirror-image stone; two are the stone itself, turned.
         let is_mirrored = entry["mirrored"].as_bool().unwrap_or(false);
         assert_eq!(is_mirrored, planes.len() == 1, "{planes:?}");
@@ -120,7 +126,8 @@ fn a_small_whole_dome_is_the_quarter_and_its_exact_images() {
             assert_success(&dir.cairn(&["settle", "out/layout.json", "--out", "again"]));
         }
         let settle: Value =
-            serde_json::from_slice(&std::fs::read(dir.path().join(file)).expect(file)).expect("json");
+            serde_json::from_slice(&std::fs::read(dir.path().join(file)).expect(file))
+                .expect("json");
         let entries = settle["stones"].as_array().expect("stones");
         assert_eq!(entries.len(), stones.len());
         for (e, s) in entries.iter().zip(stones) {
@@ -128,11 +135,35 @@ fn a_small_whole_dome_is_the_quarter_and_its_exact_images() {
             assert_eq!(e.get("mirrored"), s.get("mirrored"), "{file}");
         }
     }
-    // Both recordings animate every placement of the whole dome.
-    let last = format!("placement_{}", stones.len() - 1);
+    // Both recordings animate every placement of the whole dome, each with its own mesh (a
+    // placement whose mesh is not registered gets no entity).
+    let want: std::collections::BTreeSet<String> =
+        (0..stones.len()).map(|k| format!("placement_{k}")).collect();
     for mcap in ["out/run.mcap", "again/run.mcap"] {
         let bytes = std::fs::read(dir.path().join(mcap)).expect(mcap);
-        assert!(bytes.windows(last.len()).any(|w| w == last.as_bytes()), "{mcap}");
+        let stream = mcap::MessageStream::new(&bytes).expect("a finished recording");
+        let (mut entities, mut frames) =
+            (std::collections::BTreeSet::new(), std::collections::BTreeSet::new());
+        for message in stream.map(|m| m.expect("message")) {
+            match message.channel.topic.as_str() {
+                "/scene" => entities.extend(
+                    SceneUpdate::decode(&message.data[..])
+                        .expect("SceneUpdate")
+                        .entities
+                        .into_iter()
+                        .filter(|e| e.id.starts_with("placement_") && !e.triangles.is_empty())
+                        .map(|e| e.id),
+                ),
+                "/tf" => {
+                    let tf = FrameTransform::decode(&message.data[..]).expect("tf");
+                    if tf.child_frame_id.starts_with("placement_") {
+                        frames.insert(tf.child_frame_id);
+                    }
+                }
+                _ => {}
+            }
+        }
+        assert_eq!((&entities, &frames), (&want, &want), "{mcap}");
     }
 }
 

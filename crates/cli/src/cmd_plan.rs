@@ -255,7 +255,7 @@ fn layout_file(
             let image_of = shapes.images.and_then(|images| {
                 let image = images[id.0];
                 (image.quarter != Quarter::Planned).then(|| ImageEntry {
-                    order: image.source.0,
+                    order: image.planned.0,
                     planes: image.quarter.planes().iter().map(|p| plane_name(*p).into()).collect(),
                 })
             });

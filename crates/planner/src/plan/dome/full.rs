@@ -149,8 +149,11 @@ pub fn mirror_image(stone: &Stone, id: StoneId) -> Result<Stone, StoneError> {
 /// Where a placement of the whole dome comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct QuarterImage {
-    /// The placement of the planned quarter it is an image of (itself for [`Quarter::Planned`]).
+    /// The placement of the planned quarter it is an image of (its id in the quarter's layout).
     pub source: PlacementId,
+    /// The same planned placement's id in the whole dome's layout (this placement itself for
+    /// [`Quarter::Planned`]).
+    pub planned: PlacementId,
     /// The quarter it lies in.
     pub quarter: Quarter,
 }
@@ -215,7 +218,7 @@ pub fn whole_dome(quarter: &Layout, stones: &[Stone]) -> Result<WholeDome, PlanE
     for (source, record) in quarter.placements() {
         for q in Quarter::ALL {
             placed.push(image_record(record, q, n));
-            images.push(QuarterImage { source, quarter: q });
+            images.push(QuarterImage { source, planned: PlacementId(4 * source.0), quarter: q });
         }
     }
     let stone_volume: f64 = placed.iter().map(|r| all[r.stone.0 as usize].volume()).sum();

@@ -18,7 +18,7 @@ fn a_hand_computed_reflection() {
     // centred on the origin (the longest side along x, the shortest along z).
     let b = crate::mesh::TriMesh::cuboid(Point3::new(0.0, 0.0, 0.0), Point3::new(0.2, 0.1, 0.04));
     let stone = crate::testutil::stone(0, b);
-    assert!((stone.mass.center_of_mass.coords).norm() < 1e-12);
+    assert!(stone.mass.center_of_mass.coords.norm() < 1e-12);
     let corner = stone
         .mesh
         .vertices()
@@ -152,6 +152,8 @@ fn a_small_dome_mirrored_to_four_quarters_is_exact() {
     let mut crossing = f64::NEG_INFINITY;
     for (k, (image, record)) in whole.images.iter().zip(&whole.layout.placed).enumerate() {
         assert_eq!(image.source, PlacementId(k / 4));
+        assert_eq!(whole.images[image.planned.0].quarter, Quarter::Planned);
+        assert_eq!(whole.images[image.planned.0].source, image.source);
         assert_eq!(image.quarter, Quarter::ALL[k % 4]);
         let planned = &quarter.placed[k / 4];
         let stock = planned.stone.0 as usize;
