@@ -91,7 +91,8 @@ fn quarters_choose_the_quarter_or_the_whole_dome() {
         message,
         "t.toml:3: `structure.quarters`: must be 1 (the planned quarter) or 4 (the whole dome), got 2"
     );
-    assert!(error("[structure]\nkind = \"dome\"\nquarters = \"all\"\n").contains("quarters"));
+    // A value of the wrong type is refused when the file is parsed.
+    assert!(ConfigFile::from_toml("[structure]\nkind = \"dome\"\nquarters = \"all\"\n").is_err());
 }
 
 /// Each bad value is refused with `t.toml:LINE: `table.key``, LINE the value's line (always 3:
