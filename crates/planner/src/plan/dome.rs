@@ -544,6 +544,9 @@ impl Run<'_> {
         let mut seg_config = self.config.clone();
         seg_config.draw = DrawMode::WithReplacement;
         seg_config.seed = report.seed;
+        // A stone that settles across a mirror plane by b overlaps its image in the whole dome
+        // by 2b: half the tolerance keeps the mirrored layout within the whole tolerance.
+        seg_config.tolerance = self.config.tolerance / 2.0;
         seg_config.max_consecutive_failures = self.params.segment_patience;
         seg_config.layer_patience = self.params.segment_patience;
         seg_config.max_stones =

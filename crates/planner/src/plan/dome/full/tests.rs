@@ -129,7 +129,8 @@ fn small_stones() -> Vec<Stone> {
 fn a_small_dome_mirrored_to_four_quarters_is_exact() {
     let params = DomeParams { max_rings: Some(2), ..small_dome_params() };
     let stones = small_stones();
-    let config = plan_config(11, DrawMode::WithReplacement, 3);
+    // A seed whose converging segments take stones (4 of them), so images meet at the planes.
+    let config = plan_config(14, DrawMode::WithReplacement, 3);
     let dome = crate::plan_dome(&params, &stones, &config, None, &mut NoObserver).unwrap();
     let quarter = &dome.layout;
     let n = quarter.placed.len();
