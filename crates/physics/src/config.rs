@@ -8,7 +8,7 @@ pub enum ColliderMode {
     #[default]
     ConvexHull,
     /// A V-HACD decomposition into convex parts: follows concavities, but costs tens to hundreds
-    /// of milliseconds per stone and per call (nothing is cached between calls).
+    /// of milliseconds per stone when it is first built (shapes are kept for the process).
     ConvexDecomposition,
 }
 

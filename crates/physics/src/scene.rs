@@ -1,5 +1,8 @@
 //! Building a rapier world from cairn's ground and stones, with every engine setting chosen here.
 
+use std::collections::HashMap;
+use std::sync::{Mutex, OnceLock, PoisonError};
+
 use rapier3d::dynamics::{
     CoefficientCombineRule, FrictionModel as RapierFrictionModel, IntegrationParameters,
     RigidBodyBuilder, RigidBodyHandle,
@@ -194,23 +197,58 @@ impl Scene {
 
 /// The collider shape of a stone in its canonical frame.
 ///
+/// Shapes are kept for the life of the process, keyed by the mesh itself (the exact `f32`
+/// vertices rapier receives, with the triangles for a decomposition) and the mode: the design
+/// loop checks every new stone against its fixed neighbours, and building their hulls again in
+/// every call was most of the local check's time. A hull depends only on its key, so a kept
+/// shape is the shape that would be built again.
+///
 /// # Errors
 /// [`SettleError::Collider`] when the hull or decomposition cannot be built.
 pub(crate) fn stone_shape(stone: &Stone, mode: ColliderMode) -> Result<SharedShape, SettleError> {
     let vertices: Vec<Vector> = stone.mesh.vertices().iter().map(point_to_rapier).collect();
-    match mode {
+    let triangles: Vec<[u32; 3]> = match mode {
+        ColliderMode::ConvexHull => Vec::new(),
+        ColliderMode::ConvexDecomposition => stone.mesh.triangles().to_vec(),
+    };
+    let key = ShapeKey {
+        decomposition: mode == ColliderMode::ConvexDecomposition,
+        vertices: vertices
+            .iter()
+            .flat_map(|v| [v.x.to_bits(), v.y.to_bits(), v.z.to_bits()])
+            .collect(),
+        triangles: triangles.iter().flatten().copied().collect(),
+    };
+    let cache = SHAPES.get_or_init(|| Mutex::new(HashMap::new()));
+    if let Some(shape) = cache.lock().unwrap_or_else(PoisonError::into_inner).get(&key) {
+        return Ok(shape.clone());
+    }
+    let shape = match mode {
         ColliderMode::ConvexHull => {
             SharedShape::convex_hull(&vertices).ok_or_else(|| SettleError::Collider {
                 stone: stone.id,
                 reason: "the convex hull of the mesh vertices is degenerate".to_string(),
-            })
+            })?
         }
         ColliderMode::ConvexDecomposition => {
-            let triangles: Vec<[u32; 3]> = stone.mesh.triangles().to_vec();
-            Ok(SharedShape::convex_decomposition(&vertices, &triangles))
+            SharedShape::convex_decomposition(&vertices, &triangles)
         }
-    }
+    };
+    cache.lock().unwrap_or_else(PoisonError::into_inner).insert(key, shape.clone());
+    Ok(shape)
 }
+
+/// What a collider shape is built from: the bits of the `f32` vertices, and the triangles for a
+/// decomposition (empty for a hull).
+#[derive(PartialEq, Eq, Hash)]
+struct ShapeKey {
+    decomposition: bool,
+    vertices: Vec<u32>,
+    triangles: Vec<u32>,
+}
+
+/// The shapes built so far ([`stone_shape`]).
+static SHAPES: OnceLock<Mutex<HashMap<ShapeKey, SharedShape>>> = OnceLock::new();
 
 /// Rapier's integration parameters for cairn, from `config`.
 ///

@@ -21,7 +21,8 @@ const MAX_RESTARTS: usize = 4;
 
 /// The rapier implementation of [`Settler`].
 ///
-/// [`Settler::settle_one`] builds a fresh world for every call (nothing is cached between calls):
+/// [`Settler::settle_one`] builds a fresh world for every call (only the collider shapes of the
+/// stones' meshes are kept between calls):
 /// the ground plane as a fixed half-space, the ground meshes as fixed triangle meshes, the
 /// formwork when the ground has one (walls as fixed half-spaces, solids as fixed convex hulls;
 /// like the ground it is always in the world, whatever the neighbourhood), the fixed
