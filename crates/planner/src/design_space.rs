@@ -6,6 +6,7 @@ use cairn_voxel::{
     rasterize_trimesh,
 };
 use nalgebra::Isometry3;
+use rayon::prelude::*;
 
 use crate::mesh::ClosedMesh;
 
@@ -23,6 +24,8 @@ pub struct DesignSpace {
     dist_boundary: FieldGrid,
     guide: BitGrid,
     dist_guide: Option<FieldGrid>,
+    /// [`DesignSpace::free_clearance`], kept up to date with G and B.
+    free_clearance: f32,
 }
 
 impl DesignSpace {
@@ -38,6 +41,7 @@ impl DesignSpace {
         let dist_ground = distance_field(&ground);
         let dist_boundary = distance_field(&boundary);
         let dist_guide = if guide.is_empty() { None } else { Some(distance_field(&guide)) };
+        let free_clearance = clearance(&dist_ground, &dist_boundary);
         DesignSpace {
             ground,
             ground_dilated,
@@ -47,7 +51,17 @@ impl DesignSpace {
             dist_boundary,
             guide,
             dist_guide,
+            free_clearance,
         }
+    }
+
+    /// The largest distance, metres, from any voxel of the grid to the nearest voxel of G or B
+    /// (voxel centre to voxel centre): the radius of the largest ball of free voxels about one
+    /// voxel. A stone's kernel fits only where each of its voxels is at least as far from G and B
+    /// as it is from the nearest voxel outside the kernel (`Kernel`'s inscribed clearance), so a
+    /// kernel whose clearance exceeds this fits nowhere. `f32::INFINITY` when G and B are empty.
+    pub fn free_clearance(&self) -> f32 {
+        self.free_clearance
     }
 
     /// The grid all tensors live on.
@@ -108,6 +122,7 @@ impl DesignSpace {
         self.ground.or_assign(&stone);
         self.ground_dilated = dilate_vertical(&self.ground);
         self.dist_ground = distance_field(&self.ground);
+        self.free_clearance = clearance(&self.dist_ground, &self.dist_boundary);
         Ok(stone)
     }
 
@@ -121,5 +136,16 @@ impl DesignSpace {
         }
         self.dist_boundary = distance_field(&boundary);
         self.boundary = boundary;
+        self.free_clearance = clearance(&self.dist_ground, &self.dist_boundary);
     }
+}
+
+/// The largest of `min(d_G, d_B)` over the grid.
+fn clearance(dist_ground: &FieldGrid, dist_boundary: &FieldGrid) -> f32 {
+    dist_ground
+        .values()
+        .par_iter()
+        .zip(dist_boundary.values().par_iter())
+        .map(|(g, b)| g.min(*b))
+        .reduce(|| 0.0, f32::max)
 }

@@ -2,7 +2,10 @@
 
 use std::time::Instant;
 
-use cairn_voxel::{Candidate, Kernel, PointMetrics, PreparedInputs, Weights, metrics_at};
+use cairn_voxel::{
+    BitGrid, Candidate, GridSpec, Kernel, PointMetrics, PreparedInputs, Weights, distance_field,
+    metrics_at,
+};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 
@@ -33,6 +36,10 @@ impl Default for PlacementParams {
         }
     }
 }
+
+/// After the exact check refuses a candidate, [`PlacementSearcher::next_placement`] clears this
+/// many candidates per thread at once.
+const SPECULATION: usize = 1;
 
 /// The winning placement of a stone.
 #[derive(Clone, Debug, PartialEq)]
@@ -65,6 +72,9 @@ pub struct PlacementSearch {
     pub best: Option<Placement>,
     /// Positions, over all poses, that satisfied overlap, boundary and contact constraints.
     pub n_feasible: usize,
+    /// Poses skipped without a search because their kernel's inscribed clearance exceeds the
+    /// design space's [`DesignSpace::free_clearance`]: they fit nowhere.
+    pub n_poses_too_big: usize,
     /// Wall-clock seconds spent rasterizing kernels.
     pub kernels_s: f64,
     /// Wall-clock seconds spent evaluating the metrics.
@@ -118,6 +128,7 @@ pub struct PlacementSearcher<'a> {
     exact: Option<ExactCheck<'a>>,
     kernels: Vec<Option<Kernel>>,
     candidates: Vec<Vec<Candidate>>,
+    n_poses_too_big: usize,
     /// Per pose, the next ST-stable candidate not yet refused, with its ST; `None` when the pose
     /// has none left (or was returned).
     heads: Vec<Option<(usize, Stability)>>,
@@ -132,6 +143,11 @@ pub struct PlacementSearcher<'a> {
 impl<'a> PlacementSearcher<'a> {
     /// Rasterizes the kernels, evaluates every metric and finds each pose's best ST-stable
     /// candidate, all poses in parallel.
+    ///
+    /// A pose whose kernel is too big for the free space ([`kernel_clearance`] above
+    /// [`DesignSpace::free_clearance`]) is skipped before its metrics: it has no position free of
+    /// G and B, so the search would find none. When every pose is skipped, so is the
+    /// pose-independent preparation.
     pub fn new(
         space: &'a DesignSpace,
         stone: &'a Stone,
@@ -139,28 +155,42 @@ impl<'a> PlacementSearcher<'a> {
         exact: Option<ExactCheck<'a>>,
     ) -> PlacementSearcher<'a> {
         let tau = space.spec().voxel_size;
+        let free = space.free_clearance();
         let started = Instant::now();
-        let kernels: Vec<Option<Kernel>> = params
+        let kernels: Vec<(Option<Kernel>, bool)> = params
             .rotations
             .par_iter()
             .map(|rotation| {
                 let pose = Isometry3::from_parts(Translation3::identity(), *rotation);
                 // A stone with no voxel inside at this pose cannot be placed in it.
-                Kernel::from_trimesh(stone.mesh.vertices(), stone.mesh.triangles(), &pose, tau).ok()
+                let kernel =
+                    Kernel::from_trimesh(stone.mesh.vertices(), stone.mesh.triangles(), &pose, tau)
+                        .ok();
+                match kernel {
+                    Some(kernel) if !fits_clearance(&kernel, free) => (None, true),
+                    kernel => (kernel, false),
+                }
             })
             .collect();
+        let n_poses_too_big = kernels.iter().filter(|(_, too_big)| *too_big).count();
+        let kernels: Vec<Option<Kernel>> = kernels.into_iter().map(|(k, _)| k).collect();
         let kernels_s = started.elapsed().as_secs_f64();
 
         let started = Instant::now();
-        // The pose-independent work (combined field, prefix sums, blocked columns) is done once.
-        let prepared = PreparedInputs::new(&space.metric_inputs(), &params.weights);
-        let candidates: Vec<Vec<Candidate>> = kernels
-            .par_iter()
-            .map(|kernel| match kernel {
-                Some(kernel) => prepared.feasible_candidates(kernel),
-                None => Vec::new(),
-            })
-            .collect();
+        let candidates: Vec<Vec<Candidate>> = if kernels.iter().all(Option::is_none) {
+            vec![Vec::new(); kernels.len()]
+        } else {
+            // The pose-independent work (combined field, prefix sums, blocked columns) is done
+            // once.
+            let prepared = PreparedInputs::new(&space.metric_inputs(), &params.weights);
+            kernels
+                .par_iter()
+                .map(|kernel| match kernel {
+                    Some(kernel) => prepared.feasible_candidates(kernel),
+                    None => Vec::new(),
+                })
+                .collect()
+        };
         let metrics_s = started.elapsed().as_secs_f64();
         let n_feasible = candidates.iter().map(Vec::len).sum();
         let mut searcher = PlacementSearcher {
@@ -169,6 +199,7 @@ impl<'a> PlacementSearcher<'a> {
             exact,
             kernels,
             candidates,
+            n_poses_too_big,
             heads: Vec::new(),
             n_feasible,
             kernels_s,
@@ -198,39 +229,93 @@ impl<'a> PlacementSearcher<'a> {
     }
 
     /// The best placement among the poses not returned yet; its pose is then used up.
+    ///
+    /// With the exact check, the ST-stable candidates are cleared in rank order until one
+    /// clears. After a candidate is refused, the next few in rank order are cleared at once, in
+    /// parallel (one per thread), and the first in rank order that clears wins: the
+    /// result and the counts are those of clearing them one by one; only the wall time and the
+    /// speculative work past the winner differ.
     pub fn next_placement(&mut self) -> Option<Placement> {
         let (space, params) = (self.space, self.params);
+        let tau = space.spec().voxel_size;
+        let mut batch_size = 1;
         let found = loop {
-            let pose_index = (0..self.heads.len())
-                .filter_map(|p| self.heads[p].map(|(idx, _)| (p, idx)))
-                .min_by(|&(pa, a), &(pb, b)| {
-                    self.candidates[pa][a].rank_cmp(&self.candidates[pb][b]).then(pa.cmp(&pb))
-                })
-                .map(|(p, _)| p)?;
-            let (idx, stability) = self.heads[pose_index]?;
-            let kernel = self.kernels[pose_index].as_ref()?;
-            let candidate = &self.candidates[pose_index][idx];
-            let voxel_pose =
-                kernel_world_pose(space, kernel, &params.rotations[pose_index], candidate.position);
-            let pose = match self.exact {
-                None => Some(voxel_pose),
+            // The next `batch_size` candidates in rank order, each with the head its pose has
+            // once it is refused.
+            let mut heads = self.heads.clone();
+            let mut batch: Vec<(usize, usize, Stability, Option<(usize, Stability)>)> =
+                Vec::with_capacity(batch_size);
+            let started = Instant::now();
+            while batch.len() < batch_size {
+                let Some(pose_index) = (0..heads.len())
+                    .filter_map(|p| heads[p].map(|(idx, _)| (p, idx)))
+                    .min_by(|&(pa, a), &(pb, b)| {
+                        self.candidates[pa][a].rank_cmp(&self.candidates[pb][b]).then(pa.cmp(&pb))
+                    })
+                    .map(|(p, _)| p)
+                else {
+                    break;
+                };
+                let (idx, stability) = heads[pose_index]?;
+                // Without the exact check the first candidate is the answer: nothing to refuse.
+                let next = if self.exact.is_some() && batch_size > 1 {
+                    self.next_stable(pose_index, idx + 1)
+                } else {
+                    None
+                };
+                heads[pose_index] = next;
+                batch.push((pose_index, idx, stability, next));
+            }
+            self.stability_s += started.elapsed().as_secs_f64();
+            if batch.is_empty() {
+                return None;
+            }
+            let voxel_pose = |&(pose_index, idx, ..): &(usize, usize, Stability, _)| {
+                let kernel = self.kernels[pose_index].as_ref().expect("a pose with candidates");
+                let position = self.candidates[pose_index][idx].position;
+                kernel_world_pose(space, kernel, &params.rotations[pose_index], position)
+            };
+            let cleared: Vec<Option<Isometry3<f64>>> = match self.exact {
+                None => batch.iter().map(|entry| Some(voxel_pose(entry))).collect(),
                 Some(check) => {
                     let started = Instant::now();
-                    let cleared =
-                        check.obstacles.clear(check.solid, &voxel_pose, space.spec().voxel_size);
+                    let clear = |entry: &(usize, usize, Stability, Option<(usize, Stability)>)| {
+                        check.obstacles.clear(check.solid, &voxel_pose(entry), tau)
+                    };
+                    let cleared = if batch.len() == 1 {
+                        vec![clear(&batch[0])]
+                    } else {
+                        batch.par_iter().map(clear).collect()
+                    };
                     self.exact_s += started.elapsed().as_secs_f64();
                     cleared
                 }
             };
-            match pose {
-                Some(pose) => break (pose_index, idx, stability, voxel_pose, pose),
-                None => {
-                    self.n_exact_rejected += 1;
-                    let started = Instant::now();
-                    self.heads[pose_index] = self.next_stable(pose_index, idx + 1);
-                    self.stability_s += started.elapsed().as_secs_f64();
+            let mut winner = None;
+            for (entry, pose) in batch.iter().zip(cleared) {
+                let (pose_index, idx, stability, next) = *entry;
+                match pose {
+                    Some(pose) => {
+                        winner = Some((pose_index, idx, stability, voxel_pose(entry), pose));
+                        break;
+                    }
+                    None => {
+                        self.n_exact_rejected += 1;
+                        self.heads[pose_index] = if batch_size > 1 {
+                            next
+                        } else {
+                            let started = Instant::now();
+                            let next = self.next_stable(pose_index, idx + 1);
+                            self.stability_s += started.elapsed().as_secs_f64();
+                            next
+                        };
+                    }
                 }
             }
+            if let Some(winner) = winner {
+                break winner;
+            }
+            batch_size = SPECULATION * rayon::current_num_threads().max(1);
         };
         let (pose_index, idx, stability, voxel_pose, pose) = found;
         self.heads[pose_index] = None;
@@ -255,6 +340,7 @@ impl<'a> PlacementSearcher<'a> {
         PlacementSearch {
             best,
             n_feasible: self.n_feasible,
+            n_poses_too_big: self.n_poses_too_big,
             kernels_s: self.kernels_s,
             metrics_s: self.metrics_s,
             stability_s: self.stability_s,
@@ -278,6 +364,41 @@ pub fn kernel_world_pose(
             * spec.voxel_size;
     let translation = corner - kernel.origin().coords;
     Isometry3::from_parts(Translation3::from(translation), *rotation)
+}
+
+/// The inscribed clearance of a kernel, metres: the largest distance from one of its voxels to
+/// the nearest voxel outside it (voxel centre to voxel centre, the kernel's box counting as
+/// surrounded by empty voxels), computed like [`DesignSpace::free_clearance`].
+///
+/// Wherever the kernel lies free of G and B, each of its voxels is at least its own distance
+/// from G and B, so the kernel fits only where the free clearance is at least this.
+pub fn kernel_clearance(kernel: &Kernel) -> f32 {
+    let [kx, ky, kz] = kernel.dims();
+    let Ok(spec) = GridSpec::new(Point3::origin(), kernel.voxel_size(), [kx + 2, ky + 2, kz + 2])
+    else {
+        // Never too big: the bound only skips what it can prove.
+        return 0.0;
+    };
+    let mut outside = BitGrid::new(spec);
+    for i in 0..kx + 2 {
+        for j in 0..ky + 2 {
+            for k in 0..kz + 2 {
+                outside.set([i, j, k], true);
+            }
+        }
+    }
+    for [i, j, k] in kernel.iter_ones() {
+        outside.set([i + 1, j + 1, k + 1], false);
+    }
+    let field = distance_field(&outside);
+    kernel.iter_ones().map(|[i, j, k]| field.get([i + 1, j + 1, k + 1])).fold(0.0, f32::max)
+}
+
+/// Whether a kernel can fit in a space of free clearance `free` ([`kernel_clearance`]). Both are
+/// `τ·√n` for integers `n`, rounded to `f32` the same way; distinct `n` of kernel size differ by
+/// far more than the slack, which only guards against the rounding.
+fn fits_clearance(kernel: &Kernel, free: f32) -> bool {
+    kernel_clearance(kernel) <= free * (1.0 + 1e-6)
 }
 
 /// ST of one candidate.
@@ -504,6 +625,106 @@ mod tests {
         }
         // The case is one where the voxel optimum's mesh cannot be cleared.
         assert!(compared > 0 && total_refused > 0);
+    }
+
+    /// The clearance bound by its definition: the inscribed clearance by brute force over the
+    /// kernel's neighbourhood, and a skipped pose has no position free of G and B.
+    #[test]
+    fn clearance_bound_skips_only_poses_that_fit_nowhere() {
+        let spec = GridSpec::new(Point3::origin(), 0.02, [12, 11, 9]).expect("grid");
+        let mut ground = BitGrid::new(spec);
+        let mut boundary = BitGrid::new(spec);
+        // A floor, a pillar and walls: free pockets of a few voxels.
+        for i in 0..12 {
+            for j in 0..11 {
+                for k in 0..9 {
+                    let pillar = (5..7).contains(&i) && (3..8).contains(&j) && k < 6;
+                    if k < 1 + (i + j) % 2 || pillar {
+                        ground.set([i, j, k], true);
+                    } else if i == 0 || j == 0 || i == 11 || j == 10 || k == 8 {
+                        boundary.set([i, j, k], true);
+                    }
+                }
+            }
+        }
+        let space = DesignSpace::new(ground, boundary, BitGrid::new(spec));
+        let free = space.free_clearance();
+        // Brute force: the largest distance from a free voxel to the nearest blocked one.
+        let blocked = |v: [i64; 3]| {
+            let inside = v.iter().zip(spec.dims).all(|(&c, n)| c >= 0 && (c as usize) < n);
+            inside && {
+                let v = [v[0] as usize, v[1] as usize, v[2] as usize];
+                space.ground().get(v) || space.boundary().get(v)
+            }
+        };
+        let nearest = |c: [i64; 3], is_site: &dyn Fn([i64; 3]) -> bool| {
+            let mut best = f64::INFINITY;
+            for a in -12i64..=12 {
+                for b in -12i64..=12 {
+                    for d in -12i64..=12 {
+                        if is_site([c[0] + a, c[1] + b, c[2] + d]) {
+                            best = best.min(((a * a + b * b + d * d) as f64).sqrt());
+                        }
+                    }
+                }
+            }
+            best * 0.02
+        };
+        let mut expected_free: f64 = 0.0;
+        for v in (0..12).flat_map(|i| (0..11).flat_map(move |j| (0..9).map(move |k| [i, j, k]))) {
+            expected_free = expected_free.max(nearest(v, &blocked));
+        }
+        assert!((f64::from(free) - expected_free).abs() < 1e-6, "{free} {expected_free}");
+
+        let params = PlacementParams { rotations: pose_rotations(4), ..PlacementParams::default() };
+        let (mut skipped, mut kept) = (0, 0);
+        for (id, size) in
+            [[0.05, 0.05, 0.03], [0.09, 0.07, 0.05], [0.13, 0.11, 0.07]].iter().enumerate()
+        {
+            let stone = lumpy_stone(id as u32, *size);
+            for rotation in &params.rotations {
+                let pose = Isometry3::from_parts(Translation3::identity(), *rotation);
+                let kernel = Kernel::from_trimesh(
+                    stone.mesh.vertices(),
+                    stone.mesh.triangles(),
+                    &pose,
+                    0.02,
+                )
+                .expect("kernel");
+                let [kx, ky, kz] = kernel.dims();
+                let in_kernel = |u: [i64; 3]| {
+                    u.iter().zip([kx, ky, kz]).all(|(&c, n)| c >= 0 && (c as usize) < n)
+                        && kernel.get([u[0] as usize, u[1] as usize, u[2] as usize])
+                };
+                let expected = kernel
+                    .iter_ones()
+                    .map(|u| nearest([u[0] as i64, u[1] as i64, u[2] as i64], &|w| !in_kernel(w)))
+                    .fold(0.0, f64::max);
+                assert!((f64::from(kernel_clearance(&kernel)) - expected).abs() < 1e-6);
+                if fits_clearance(&kernel, free) {
+                    kept += 1;
+                    continue;
+                }
+                skipped += 1;
+                // No position at all keeps every kernel voxel off G and B.
+                let [nx, ny, nz] = spec.dims;
+                for i in 0..nx.saturating_sub(kx - 1) {
+                    for j in 0..ny.saturating_sub(ky - 1) {
+                        for k in 0..nz.saturating_sub(kz - 1) {
+                            let clash = kernel.iter_ones().any(|u| {
+                                blocked([(i + u[0]) as i64, (j + u[1]) as i64, (k + u[2]) as i64])
+                            });
+                            assert!(clash, "stone {id} fits at {:?}", [i, j, k]);
+                        }
+                    }
+                }
+            }
+            // The search skips exactly those poses and finds what the brute force finds.
+            let search = find_placement(&space, &stone, &params, None);
+            let best = brute_force(&space, &stone, &params);
+            assert_eq!(search.best.map(|b| (b.position, b.pose_index)), best.map(|b| (b.1, b.2)));
+        }
+        assert!(skipped > 0 && kept > 0, "skipped {skipped}, kept {kept}");
     }
 
     #[test]
