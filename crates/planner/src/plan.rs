@@ -6,6 +6,7 @@ use std::time::Instant;
 use nalgebra::Isometry3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 use crate::design_space::DesignSpace;
 use crate::error::PlanError;
@@ -500,15 +501,29 @@ impl Ctx<'_> {
         let mut rejected: Option<(RejectReason, Placement)> = None;
         let mut fixed: Option<Vec<PlacedStone<'_>>> = None;
         let mut accepted = None;
-        for _ in 0..self.config.placement_attempts.max(1) {
-            let Some(placement) = searcher.next_placement() else { break };
+        // After the physical check rejects a placement, the next ones (one per thread) are judged
+        // at once, in parallel, and the first in order that passes wins: the same placement, and
+        // the same rejection when none does, as judging them one by one.
+        let mut remaining = self.config.placement_attempts.max(1);
+        let mut batch_size = 1;
+        while remaining > 0 && accepted.is_none() {
+            let mut batch = Vec::with_capacity(batch_size);
+            while batch.len() < batch_size.min(remaining) {
+                match searcher.next_placement() {
+                    Some(placement) => batch.push(placement),
+                    None => break,
+                }
+            }
+            if batch.is_empty() {
+                break;
+            }
+            remaining -= batch.len();
             let Some(settler) = self.settler else {
-                accepted = Some((placement, None));
+                accepted = batch.into_iter().next().map(|placement| (placement, None));
                 break;
             };
-            let started = Instant::now();
             // The fixed stones are the same for every attempt of this draw.
-            let fixed = fixed.get_or_insert_with(|| {
+            let fixed = &*fixed.get_or_insert_with(|| {
                 self.existing
                     .iter()
                     .copied()
@@ -518,25 +533,47 @@ impl Ctx<'_> {
                     }))
                     .collect::<Vec<PlacedStone<'_>>>()
             });
-            let verdict = settler.settle_one(
-                &self.structure.ground,
-                fixed,
-                PlacedStone { stone, pose: placement.pose },
-            )?;
-            physics_s += started.elapsed().as_secs_f64();
-            if !verdict.stable {
-                rejected = Some((RejectReason::Physics, placement));
-                continue;
-            }
+            let judge = |placement: &Placement| {
+                let started = Instant::now();
+                let verdict = settler.settle_one(
+                    &self.structure.ground,
+                    fixed,
+                    PlacedStone { stone, pose: placement.pose },
+                )?;
+                let physics_s = started.elapsed().as_secs_f64();
+                let started = Instant::now();
+                let worst = if verdict.stable {
+                    self.obstacles.violations(solid, &verdict.settled_pose).worst()
+                } else {
+                    0.0
+                };
+                Ok::<_, PlanError>((verdict, worst, physics_s, started.elapsed().as_secs_f64()))
+            };
             let started = Instant::now();
-            let violations = self.obstacles.violations(solid, &verdict.settled_pose);
-            exact_s += started.elapsed().as_secs_f64();
-            if violations.worst() > self.config.tolerance {
-                rejected = Some((RejectReason::SettledOutOfPlace, placement));
-                continue;
+            let judged: Vec<Result<_, PlanError>> = if batch.len() == 1 {
+                vec![judge(&batch[0])]
+            } else {
+                batch.par_iter().map(judge).collect()
+            };
+            let wall_s = started.elapsed().as_secs_f64();
+            // Phase times of a parallel batch: its wall time, split in the phases' proportion.
+            let (batch_physics, batch_exact) =
+                judged.iter().flatten().fold((0.0, 0.0), |(p, e), (_, _, ps, es)| (p + ps, e + es));
+            let scale = wall_s / (batch_physics + batch_exact).max(f64::MIN_POSITIVE);
+            physics_s += batch_physics * scale.min(1.0);
+            exact_s += batch_exact * scale.min(1.0);
+            for (placement, judged) in batch.into_iter().zip(judged) {
+                let (verdict, worst, ..) = judged?;
+                if !verdict.stable {
+                    rejected = Some((RejectReason::Physics, placement));
+                } else if worst > self.config.tolerance {
+                    rejected = Some((RejectReason::SettledOutOfPlace, placement));
+                } else {
+                    accepted = Some((placement, Some(verdict)));
+                    break;
+                }
             }
-            accepted = Some((placement, Some(verdict)));
-            break;
+            batch_size = rayon::current_num_threads().max(1);
         }
         let search = searcher.report(None);
         let times = PhaseTimes {
@@ -826,10 +863,10 @@ mod attempt_tests {
     use crate::structure::{WallParams, wall};
     use crate::testutil::{lumpy_stone, plan_config};
 
-    /// A stand-in engine that rejects the first `reject` stones it is asked about (at rest where
-    /// placed otherwise) and records every pose it judged.
+    /// A stand-in engine that rejects the given poses (every pose with `None`), leaves every
+    /// other stone at rest where placed, and records every pose it judged.
     struct Picky {
-        reject: usize,
+        reject: Option<Vec<Isometry3<f64>>>,
         judged: Mutex<Vec<Isometry3<f64>>>,
     }
 
@@ -840,10 +877,9 @@ mod attempt_tests {
             _fixed: &[PlacedStone<'_>],
             new: PlacedStone<'_>,
         ) -> Result<LocalVerdict, SettleError> {
-            let mut judged = self.judged.lock().expect("lock");
-            judged.push(new.pose);
+            self.judged.lock().expect("lock").push(new.pose);
             Ok(LocalVerdict {
-                stable: judged.len() > self.reject,
+                stable: self.reject.as_ref().is_some_and(|poses| !poses.contains(&new.pose)),
                 settled_pose: new.pose,
                 final_speed: 0.0,
                 rotation_deg: 0.0,
@@ -853,7 +889,13 @@ mod attempt_tests {
         }
     }
 
-    fn one_stone_plan(attempts: usize, reject: usize) -> (Layout, Vec<Isometry3<f64>>) {
+    /// Plans one stone in a pool of `threads`; returns the layout and the poses judged, sorted
+    /// in the order they were first judged.
+    fn one_stone_plan(
+        attempts: usize,
+        reject: Option<Vec<Isometry3<f64>>>,
+        threads: usize,
+    ) -> (Layout, Vec<Isometry3<f64>>) {
         let structure =
             wall(&WallParams { length: 0.24, width: 0.12, height: 0.1, layer_height: None }, 0.01)
                 .expect("wall");
@@ -861,33 +903,50 @@ mod attempt_tests {
         let mut config = plan_config(1, DrawMode::WithoutReplacement, 1);
         config.placement_attempts = attempts;
         let settler = Picky { reject, judged: Mutex::new(Vec::new()) };
-        let layout =
-            plan(&structure, &stock, &config, Some(&settler), &mut NoObserver).expect("plan");
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+        let layout = pool.install(|| {
+            plan(&structure, &stock, &config, Some(&settler), &mut NoObserver).expect("plan")
+        });
         (layout, settler.judged.into_inner().expect("lock"))
     }
 
     #[test]
     fn a_rejected_optimum_gives_way_to_the_best_of_another_pose() {
-        // One attempt: the paper's rule, the draw fails.
-        let (layout, judged) = one_stone_plan(1, 1);
-        assert_eq!((layout.placed.len(), judged.len()), (0, 1));
-        assert_eq!(layout.summary.n_physics_rejected, 1);
-        // Three attempts, the first rejected: the second placement judged is the one placed, in
-        // another pose than the optimum, and no worse than it.
-        let (best, _) = one_stone_plan(1, 0);
-        let optimum = &best.placed[0].placement;
-        let (layout, judged) = one_stone_plan(3, 1);
-        assert_eq!((layout.placed.len(), judged.len()), (1, 2));
-        assert_eq!(judged[0], optimum.pose);
-        let placed = &layout.placed[0].placement;
-        assert_eq!(judged[1], placed.pose);
-        assert_ne!(placed.pose_index, optimum.pose_index);
-        assert!(placed.objective >= optimum.objective);
-        // Every attempt rejected: one physics failure for the draw, not three.
-        let (layout, judged) = one_stone_plan(3, 10);
+        // Every attempt rejected, one by one (one thread): the placements in rank order, one
+        // physics failure for the draw, not three.
+        let (layout, ranked) = one_stone_plan(3, None, 1);
         assert_eq!(
-            (layout.placed.len(), judged.len(), layout.summary.n_physics_rejected),
+            (layout.placed.len(), ranked.len(), layout.summary.n_physics_rejected),
             (0, 3, 1)
         );
+        // Judged in parallel, the same three (the speculative batch may judge them in any order).
+        let (layout, mut judged) = one_stone_plan(3, None, 4);
+        assert_eq!((layout.placed.len(), layout.summary.n_physics_rejected), (0, 1));
+        judged.sort_by_key(|pose| ranked.iter().position(|r| r == pose));
+        assert_eq!(judged, ranked);
+        // One attempt: the paper's rule, the draw fails after the optimum alone.
+        let optimum = ranked[0];
+        for threads in [1, 4] {
+            let (layout, judged) = one_stone_plan(1, Some(vec![optimum]), threads);
+            assert_eq!((layout.placed.len(), judged), (0, vec![optimum]));
+            assert_eq!(layout.summary.n_physics_rejected, 1);
+        }
+        // Three attempts, the optimum rejected: the second placement in rank order is placed,
+        // in another pose than the optimum and no worse than it, whatever the thread count.
+        let (best, _) = one_stone_plan(1, Some(Vec::new()), 1);
+        let best = &best.placed[0].placement;
+        assert_eq!(best.pose, optimum);
+        for threads in [1, 4] {
+            let (layout, judged) = one_stone_plan(3, Some(vec![optimum]), threads);
+            assert_eq!(layout.placed.len(), 1);
+            let placed = &layout.placed[0].placement;
+            assert_eq!((judged[0], placed.pose), (optimum, ranked[1]));
+            assert_ne!(placed.pose_index, best.pose_index);
+            assert!(placed.objective >= best.objective);
+            // One by one, nothing past the placed one is judged.
+            if threads == 1 {
+                assert_eq!(judged, ranked[..2].to_vec());
+            }
+        }
     }
 }
