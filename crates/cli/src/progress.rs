@@ -2,7 +2,7 @@
 
 use std::io::IsTerminal;
 
-use cairn_planner::{LogLevel, PlanObserver, StepEvent};
+use cairn_planner::{LogLevel, PhaseTimes, PlanObserver, StepEvent};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 /// Shows progress on stderr and forwards every event to an optional second observer (the MCAP
@@ -12,6 +12,8 @@ pub struct CliObserver<'a> {
     bar: ProgressBar,
     quiet: bool,
     next: Option<&'a mut dyn PlanObserver>,
+    /// The steps' phase times, summed.
+    phases: PhaseTimes,
 }
 
 impl<'a> CliObserver<'a> {
@@ -33,17 +35,31 @@ impl<'a> CliObserver<'a> {
         bar.set_style(
             ProgressStyle::with_template(template).unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
-        CliObserver { bar, quiet, next }
+        CliObserver { bar, quiet, next, phases: PhaseTimes::default() }
     }
 
-    /// Removes the bar from the terminal.
-    pub fn finish(&self) {
+    /// Removes the bar from the terminal and, unless quiet, logs where the steps' time went.
+    pub fn finish(&mut self) {
         self.bar.finish_and_clear();
+        let p = self.phases;
+        let text = format!(
+            "time by phase (wall-clock seconds summed over the steps): kernels {:.1}, metrics \
+             {:.1}, stability {:.1}, exact {:.1}, physics {:.1}, update {:.1}",
+            p.kernels_s, p.metrics_s, p.stability_s, p.exact_s, p.physics_s, p.update_s
+        );
+        self.on_message(LogLevel::Info, &text);
     }
 }
 
 impl PlanObserver for CliObserver<'_> {
     fn on_step(&mut self, event: &StepEvent) {
+        let (sum, t) = (&mut self.phases, &event.times);
+        sum.kernels_s += t.kernels_s;
+        sum.metrics_s += t.metrics_s;
+        sum.stability_s += t.stability_s;
+        sum.exact_s += t.exact_s;
+        sum.physics_s += t.physics_s;
+        sum.update_s += t.update_s;
         self.bar.set_position(event.n_placed as u64);
         self.bar.set_message(format!(
             "step {} · layer {} · density {:.3}",
