@@ -126,6 +126,7 @@ fn small_stones() -> Vec<Stone> {
 }
 
 #[test]
+#[allow(clippy::print_stderr)]
 fn a_small_dome_mirrored_to_four_quarters_is_exact() {
     let params = DomeParams { max_rings: Some(2), ..small_dome_params() };
     let stones = small_stones();
