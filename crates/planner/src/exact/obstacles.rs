@@ -119,10 +119,7 @@ impl Obstacles {
         max_shift: f64,
     ) -> Option<Isometry3<f64>> {
         let reach = solid.world_aabb(pose).loosened(max_shift);
-        let near: Vec<usize> =
-            (0..self.stones.len()).filter(|&idx| self.stones[idx].2.intersects(&reach)).collect();
-        let near_ground: Vec<usize> =
-            (0..self.ground.len()).filter(|&idx| self.ground[idx].1.intersects(&reach)).collect();
+        let (near, near_ground) = self.near(&reach);
         let mut shift = Vector3::zeros();
         for _ in 0..=MAX_PUSHES {
             let current = Translation3::from(shift) * pose;
@@ -216,10 +213,7 @@ impl Obstacles {
     /// within `max_drop` below (or the stone already rests).
     pub fn lower(&self, solid: &Solid, pose: &Isometry3<f64>, max_drop: f64) -> Isometry3<f64> {
         let reach = solid.world_aabb(pose).loosened(max_drop);
-        let near: Vec<usize> =
-            (0..self.stones.len()).filter(|&idx| self.stones[idx].2.intersects(&reach)).collect();
-        let near_ground: Vec<usize> =
-            (0..self.ground.len()).filter(|&idx| self.ground[idx].1.intersects(&reach)).collect();
+        let (near, near_ground) = self.near(&reach);
         let at = |drop: f64| Translation3::new(0.0, 0.0, -drop) * pose;
         let clear = |drop: f64| self.clear_of(solid, &at(drop), &near, &near_ground);
         // March down in quarters of the reach to the first blocked drop, then bisect.
@@ -241,6 +235,15 @@ impl Obstacles {
             if clear(mid) { free = mid } else { blocked = mid }
         }
         at(free)
+    }
+
+    /// The stones and ground meshes whose boxes meet `reach`, by index.
+    fn near(&self, reach: &Aabb) -> (Vec<usize>, Vec<usize>) {
+        let stones =
+            (0..self.stones.len()).filter(|&idx| self.stones[idx].2.intersects(reach)).collect();
+        let ground =
+            (0..self.ground.len()).filter(|&idx| self.ground[idx].1.intersects(reach)).collect();
+        (stones, ground)
     }
 
     /// Whether `solid` at `pose` reaches no deeper than [`CLEAR_DEPTH`] into any obstacle among
