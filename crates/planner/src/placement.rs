@@ -144,7 +144,7 @@ impl<'a> PlacementSearcher<'a> {
     /// Rasterizes the kernels, evaluates every metric and finds each pose's best ST-stable
     /// candidate, all poses in parallel.
     ///
-    /// A pose whose kernel is too big for the free space ([`kernel_clearance`] above
+    /// A pose whose kernel is too big for the free space (`kernel_clearance` above
     /// [`DesignSpace::free_clearance`]) is skipped before its metrics: it has no position free of
     /// G and B, so the search would find none. When every pose is skipped, so is the
     /// pose-independent preparation.
