@@ -211,3 +211,23 @@ fn a_stone_is_lowered_onto_what_is_under_it() {
     let again = obstacles.lower(&c, &lowered, 0.02);
     assert!((lowered.translation.z - again.translation.z).abs() <= CLEAR_DEPTH + DEPTH_RESOLUTION);
 }
+
+#[test]
+fn the_push_out_clears_within_its_reach_and_refuses_beyond_it() {
+    let region = Region::convex(BoxShape {
+        min: Point3::new(-1.0, -1.0, -1.0),
+        max: Point3::new(1.0, 1.0, 1.0),
+    });
+    let mut obstacles = Obstacles::new(region, &crate::settle::Ground::plane(-0.5));
+    let c = cube([0.0; 3], [0.1; 3]);
+    obstacles.add_stone(Arc::new(c.clone()), at(0.0, 0.0, 0.0));
+    // 9 mm into the cube below: one push of 9 mm (plus a hair) clears it within a 1 cm reach.
+    let cleared = obstacles.clear(&c, &at(0.0, 0.0, 0.091), 0.01).expect("within reach");
+    let lowest = c.vertices().iter().map(|v| (cleared * v).z).fold(f64::INFINITY, f64::min);
+    assert!((lowest - 0.1).abs() < 2.0 * CLEAR_DEPTH, "{lowest}");
+    // 25 mm in: no translation of at most 1 cm takes its corners out.
+    assert!(obstacles.clear(&c, &at(0.0, 0.0, 0.075), 0.01).is_none());
+    // 2 cm below the ground plane, and 2 cm out of the region: the same.
+    assert!(obstacles.clear(&c, &at(0.3, 0.3, -0.52), 0.01).is_none());
+    assert!(obstacles.clear(&c, &at(0.92, 0.3, 0.3), 0.01).is_none());
+}
