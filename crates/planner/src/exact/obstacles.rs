@@ -180,7 +180,7 @@ impl Obstacles {
             // touches nothing, then halve back towards contact.
             let free = |s: f64| {
                 let moved = Translation3::from(shift + push * s) * pose;
-                self.touches_nothing(solid, &moved, &near, &near_ground)
+                self.within_depth(solid, &moved, &near, &near_ground, 0.0)
             };
             let limit = |s: f64| (shift + push * s).norm() <= max_shift;
             let mut step = 1.0;
@@ -215,7 +215,8 @@ impl Obstacles {
         let reach = solid.world_aabb(pose).loosened(max_drop);
         let (near, near_ground) = self.near(&reach);
         let at = |drop: f64| Translation3::new(0.0, 0.0, -drop) * pose;
-        let clear = |drop: f64| self.clear_of(solid, &at(drop), &near, &near_ground);
+        let clear =
+            |drop: f64| self.within_depth(solid, &at(drop), &near, &near_ground, CLEAR_DEPTH);
         // March down in quarters of the reach to the first blocked drop, then bisect.
         let step = max_drop / 4.0;
         let mut free = 0.0;
@@ -246,55 +247,36 @@ impl Obstacles {
         (stones, ground)
     }
 
-    /// Whether `solid` at `pose` reaches no deeper than [`CLEAR_DEPTH`] into any obstacle among
-    /// the given stones and ground meshes, the plane and the region.
-    fn clear_of(
+    /// Whether `solid` at `pose` reaches no deeper than `limit` into any obstacle among the given
+    /// stones and ground meshes, the plane and the region; with a `limit` of 0, whether it
+    /// touches none at all.
+    fn within_depth(
         &self,
         solid: &Solid,
         pose: &Isometry3<f64>,
         near: &[usize],
         near_ground: &[usize],
+        limit: f64,
     ) -> bool {
-        if self.plane_z.is_some_and(|z| below_plane(solid, pose, z).depth > CLEAR_DEPTH) {
+        if self.plane_z.is_some_and(|z| below_plane(solid, pose, z).depth > limit) {
             return false;
         }
-        if breach(solid, pose, &self.region, DEPTH_RESOLUTION).depth > CLEAR_DEPTH {
+        if breach(solid, pose, &self.region, DEPTH_RESOLUTION).depth > limit {
             return false;
         }
         let id = Isometry3::identity();
+        // Only depths beyond the limit matter: the search need not refine below it.
         let within = |other: &Solid, other_pose: &Isometry3<f64>| {
             !intersects(solid, pose, other, other_pose)
-                || penetration_beyond(solid, pose, other, other_pose, DEPTH_RESOLUTION, CLEAR_DEPTH)
-                    .depth
-                    <= CLEAR_DEPTH
+                || (limit > 0.0
+                    && penetration_beyond(solid, pose, other, other_pose, DEPTH_RESOLUTION, limit)
+                        .depth
+                        <= limit)
         };
         near_ground.iter().all(|&idx| within(&self.ground[idx].0, &id))
             && near.iter().all(|&idx| {
                 let (other, other_pose, _) = &self.stones[idx];
                 within(other, other_pose)
-            })
-    }
-
-    /// Whether `solid` at `pose` touches no obstacle at all (no depth, not even below
-    /// [`CLEAR_DEPTH`]) among the given stones and ground meshes, the plane and the region.
-    fn touches_nothing(
-        &self,
-        solid: &Solid,
-        pose: &Isometry3<f64>,
-        near: &[usize],
-        near_ground: &[usize],
-    ) -> bool {
-        if self.plane_z.is_some_and(|z| below_plane(solid, pose, z).depth > 0.0) {
-            return false;
-        }
-        if breach(solid, pose, &self.region, DEPTH_RESOLUTION).depth > 0.0 {
-            return false;
-        }
-        let id = Isometry3::identity();
-        near_ground.iter().all(|&idx| !intersects(solid, pose, &self.ground[idx].0, &id))
-            && near.iter().all(|&idx| {
-                let (other, other_pose, _) = &self.stones[idx];
-                !intersects(solid, pose, other, other_pose)
             })
     }
 }
