@@ -129,6 +129,22 @@ impl Solid {
         &self.vertices
     }
 
+    /// The mesh's triangles (indices into [`Solid::vertices`]), counter-clockwise seen from
+    /// outside.
+    pub fn triangles(&self) -> &[[u32; 3]] {
+        &self.triangles
+    }
+
+    /// [`Solid::signed_depth`] with the outward unit normal of the triangle the nearest point lies
+    /// on (own frame).
+    pub fn signed_depth_and_normal(&self, p: &Point3<f64>) -> (f64, Point3<f64>, Vector3<f64>) {
+        let (depth, nearest, triangle) = self.signed_depth_with_triangle(p);
+        let [a, b, c] = self.triangles[triangle].map(|i| self.vertices[i as usize]);
+        let normal = (b - a).cross(&(c - a));
+        let normal = normal.try_normalize(0.0).unwrap_or_else(Vector3::z);
+        (depth, nearest, normal)
+    }
+
     /// Signed distance from `p` (own frame) to the surface, positive inside, with the nearest
     /// surface point.
     pub fn signed_depth(&self, p: &Point3<f64>) -> (f64, Point3<f64>) {

@@ -1,6 +1,7 @@
 //! Stone stock, placement optimisation, geometric stability and the design loop of cairn.
 #![warn(missing_docs)]
 
+pub mod assembly;
 mod design_space;
 mod error;
 pub mod exact;
