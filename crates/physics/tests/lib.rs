@@ -15,3 +15,6 @@ mod determinism;
 
 /// Formwork: a box leaning on a formwork wall, a stone on a formwork solid, and striking.
 mod formwork;
+
+/// The assembly test (rigid-block equilibrium) against the global check, case by case.
+mod assembly;
