@@ -2,7 +2,12 @@
 
 use std::path::PathBuf;
 
-use cairn_planner::exact::{CheckReport, check_placements};
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::time::Instant;
+
+use cairn_planner::assembly::{Assembly, Block, hull_solid};
+use cairn_planner::exact::{CheckReport, Solid, check_placements};
 use cairn_planner::{PlacedStone, Stone};
 use nalgebra::Isometry3;
 
@@ -20,6 +25,13 @@ pub struct CheckArgs {
     /// Rows of the table of worst stones.
     #[arg(long, default_value_t = 10)]
     pub rows: usize,
+    /// Also run the assembly test (rigid-block equilibrium, every stone free) on the layout.
+    #[arg(long)]
+    pub assembly: bool,
+    /// Judge every construction stage (the first n stones, for every n) with the assembly test
+    /// and with the rapier global check, and report where they agree.
+    #[arg(long)]
+    pub stages: bool,
 }
 
 /// The validator on placed stones of a target.
@@ -46,7 +58,118 @@ pub fn run(args: &CheckArgs) -> anyhow::Result<bool> {
     {
         print!("{}: {}", args.layout.display(), text);
     }
-    Ok(report.passes())
+    let mut passes = report.passes();
+    if args.assembly || args.stages {
+        passes &= assembly(&loaded, &placed, &names, args)?;
+    }
+    Ok(passes)
+}
+
+/// The assembly test of the layout, and with `--stages` of every construction stage beside the
+/// rapier global check.
+#[allow(clippy::print_stdout, reason = "the command's report")]
+fn assembly(
+    loaded: &crate::cmd_settle::LoadedLayout,
+    placed: &[(&Stone, Isometry3<f64>)],
+    names: &[&str],
+    args: &CheckArgs,
+) -> anyhow::Result<bool> {
+    let settings = &loaded.settings;
+    let params = settings.plan.assembly;
+    let ground = settings.target.ground();
+    let mut assembly = Assembly::new(&ground, params);
+    let mut hulls: BTreeMap<*const Stone, Arc<Solid>> = BTreeMap::new();
+    let mut stages: Vec<(bool, Option<bool>)> = Vec::new();
+    let started = Instant::now();
+    let mut assess_s = Vec::new();
+    for (n, (stone, pose)) in placed.iter().enumerate() {
+        let shape = hulls
+            .entry(std::ptr::from_ref(*stone))
+            .or_insert_with(|| {
+                Arc::new(if params.convex_hulls {
+                    hull_solid(&stone.mesh)
+                } else {
+                    Solid::new(&stone.mesh)
+                })
+            })
+            .clone();
+        assembly.push(Block::new(shape, *pose, &stone.mass, false));
+        if args.stages || n + 1 == placed.len() {
+            let t = Instant::now();
+            let stands = assembly.assess()?.stands;
+            assess_s.push(t.elapsed().as_secs_f64());
+            let physics = if args.stages {
+                let stones: Vec<PlacedStone<'_>> = placed[..=n]
+                    .iter()
+                    .map(|(stone, pose)| PlacedStone { stone, pose: *pose })
+                    .collect();
+                let report = cairn_physics::settle_structure(
+                    &ground,
+                    &stones,
+                    &settings.physics,
+                    &mut |_| {},
+                )?;
+                Some(report.stands)
+            } else {
+                None
+            };
+            stages.push((stands, physics));
+        }
+    }
+    let report = assembly.assess()?;
+    let failing = report.residual.iter().filter(|r| **r > params.residual_limit).count();
+    println!(
+        "  assembly test (every stone free, μ {}, contact gap {:.2} mm): {}, {} of {} stones need          help",
+        params.friction,
+        params.gap * 1e3,
+        if report.stands { "stands" } else { "does not stand" },
+        failing,
+        placed.len()
+    );
+    let mut worst: Vec<usize> = (0..placed.len()).collect();
+    worst.sort_by(|&a, &b| report.residual[b].total_cmp(&report.residual[a]).then(a.cmp(&b)));
+    let shown: Vec<usize> = worst
+        .into_iter()
+        .filter(|&i| report.residual[i] > params.residual_limit)
+        .take(args.rows)
+        .collect();
+    if !shown.is_empty() {
+        println!("  order  stone           residual  support margin mm");
+        for i in shown {
+            println!(
+                "  {:>5}  {:<14}  {:>8.4}  {:>17.2}",
+                i,
+                names.get(i).copied().unwrap_or("?"),
+                report.residual[i],
+                report.support_margin[i] * 1e3
+            );
+        }
+    }
+    if args.stages {
+        let count = |a: bool, p: bool| stages.iter().filter(|s| **s == (a, Some(p))).count();
+        let first = |f: &dyn Fn(&(bool, Option<bool>)) -> bool| {
+            stages.iter().position(f).map_or("none".to_string(), |n| (n + 1).to_string())
+        };
+        println!(
+            "  stages: {} judged; both stand {}, both fall {}, only the assembly test stands {},              only the global check stands {}",
+            stages.len(),
+            count(true, true),
+            count(false, false),
+            count(true, false),
+            count(false, true)
+        );
+        println!(
+            "  first stage that falls: assembly test {}, global check {}",
+            first(&|s| !s.0),
+            first(&|s| s.1 == Some(false))
+        );
+    }
+    println!(
+        "  assembly test: median {:.1} ms per stage, {:.1} s in all",
+        crate::cmd_plan::median(&assess_s) * 1e3,
+        started.elapsed().as_secs_f64()
+    );
+    Ok(report.stands)
 }
 
 /// The report as text: totals, then the worst stones.

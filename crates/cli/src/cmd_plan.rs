@@ -13,8 +13,8 @@ use crate::cmd_settle::StoneLabel;
 use crate::config::LoadedConfig;
 use crate::config::validate::{Flags, Settings, Target, validate};
 use crate::layout_file::{
-    ImageEntry, LAYOUT_SCHEMA, LAYOUT_VERSION, LayoutFile, MetricsEntry, PhysicsEntry, PoseEntry,
-    RejectedEntry, StabilityEntry, StoneEntry, SummaryEntry,
+    AssemblyEntry, ImageEntry, LAYOUT_SCHEMA, LAYOUT_VERSION, LayoutFile, MetricsEntry,
+    PhysicsEntry, PoseEntry, RejectedEntry, StabilityEntry, StoneEntry, SummaryEntry,
 };
 use crate::output::{colored_ply, order_color, write_atomic};
 use crate::progress::CliObserver;
@@ -304,6 +304,10 @@ fn layout_file(
                     rotation_deg: v.rotation_deg,
                     displacement: v.displacement,
                 }),
+                assembly: layout.summary.assembly.as_ref().map(|report| AssemblyEntry {
+                    residual: report.residual[id.0],
+                    support_margin: Some(report.support_margin[id.0]).filter(|m| m.is_finite()),
+                }),
             }
         })
         .collect();
@@ -330,6 +334,7 @@ fn layout_file(
                 physics: s.n_physics_rejected,
                 no_exact_position: s.n_no_exact,
                 settled_out_of_place: s.n_settled_out_of_place,
+                assembly: s.n_assembly_rejected,
             },
             physics_checked: s.physics_checked,
             stop_reason: s.stop.as_str().into(),
@@ -338,6 +343,7 @@ fn layout_file(
             structure_volume: s.structure_volume,
             packing_density: s.density,
             closed: s.closed,
+            assembly_stands: s.assembly.as_ref().map(|report| report.stands),
             energy_dry_gj_per_m3: dry,
             energy_mortar_gj_per_m3: mortar,
             median_step_s: median(&s.step_seconds),
@@ -394,17 +400,19 @@ fn print_summary(kind: &str, s: &SummaryEntry, out_dir: &Path) {
     println!("  stones placed     {}", s.placed);
     println!(
         "  rejected          {} (no feasible position {}, not stable {}, no exact position {}, \
-         physics {}, settled out of place {})",
+         physics {}, settled out of place {}, assembly {})",
         s.rejected.no_feasible_position
             + s.rejected.not_stable
             + s.rejected.no_exact_position
             + s.rejected.physics
-            + s.rejected.settled_out_of_place,
+            + s.rejected.settled_out_of_place
+            + s.rejected.assembly,
         s.rejected.no_feasible_position,
         s.rejected.not_stable,
         s.rejected.no_exact_position,
         s.rejected.physics,
-        s.rejected.settled_out_of_place
+        s.rejected.settled_out_of_place,
+        s.rejected.assembly
     );
     if !s.physics_checked {
         println!("  physics check     off (geometric stability test only)");
@@ -419,6 +427,12 @@ fn print_summary(kind: &str, s: &SummaryEntry, out_dir: &Path) {
     }
     if let Some(closed) = s.closed {
         println!("  arch closed       {}", if closed { "yes" } else { "no" });
+    }
+    if let Some(stands) = s.assembly_stands {
+        println!(
+            "  assembly test     {}",
+            if stands { "stands (every stone free)" } else { "does not stand" }
+        );
     }
     println!(
         "  exact check       deepest overlap {:.3} mm, farthest out of the boundary {:.3} mm, \

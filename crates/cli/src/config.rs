@@ -234,6 +234,20 @@ pub struct PlannerFile {
     pub contact_tolerance: Option<f64>,
     /// How many placements of one drawn stone the local physical check may judge.
     pub placement_attempts: Option<usize>,
+    /// How a placement's stability is judged: `"local"` (the paper's method) or `"assembly"`.
+    pub stability: Option<StabilityName>,
+    /// The assembly test's contact gap on the real meshes, metres.
+    pub assembly_gap: Option<f64>,
+}
+
+/// `[planner].stability`.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum StabilityName {
+    /// ST and the local physical check on fixed supports, as in the paper.
+    Local,
+    /// The local checks, then the whole assembly free (rigid-block equilibrium).
+    Assembly,
 }
 
 /// `[physics]`.

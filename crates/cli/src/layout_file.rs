@@ -112,6 +112,20 @@ pub struct StoneEntry {
     pub stability: StabilityEntry,
     /// The local physical check; null when it did not run.
     pub physics: Option<PhysicsEntry>,
+    /// The assembly test of the finished structure at this stone (null with
+    /// `planner.stability = "local"` and for domes).
+    #[serde(default)]
+    pub assembly: Option<AssemblyEntry>,
+}
+
+/// How much margin one stone has in the assembly test of the finished structure.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct AssemblyEntry {
+    /// The help it needs to stand, as a fraction of its weight (0: in equilibrium).
+    pub residual: f64,
+    /// How far its centre of mass lies inside the polygon of its upward-facing contacts, seen
+    /// from above, metres (negative: it leans on a neighbour; null: no upward contact).
+    pub support_margin: Option<f64>,
 }
 
 /// Where an image placement of a whole dome comes from.
@@ -188,6 +202,9 @@ pub struct SummaryEntry {
     pub packing_density: f64,
     /// Arches: whether one contact graph joins both bases; null for other structures.
     pub closed: Option<bool>,
+    /// Whether the finished structure passes the assembly test (null when it did not run).
+    #[serde(default)]
+    pub assembly_stands: Option<bool>,
     /// Energy per m³, dry joints, GJ/m³.
     pub energy_dry_gj_per_m3: f64,
     /// Energy per m³, mortar joints, GJ/m³.
@@ -223,6 +240,9 @@ pub struct RejectedEntry {
     /// The stone settled out of the boundary, into the ground or into a neighbour.
     #[serde(default)]
     pub settled_out_of_place: usize,
+    /// The stone stood on fixed supports, but the assembly with it did not stand.
+    #[serde(default)]
+    pub assembly: usize,
 }
 
 impl PoseEntry {

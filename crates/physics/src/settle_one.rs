@@ -1,7 +1,7 @@
 //! The local physical check: one new stone released onto fixed supports (docs/method.md, design
 //! loop step 3).
 
-use nalgebra::{Isometry3, UnitQuaternion};
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use rapier3d::geometry::SharedShape;
 
 use cairn_planner::{Aabb, Ground, LocalVerdict, PlacedStone, SettleError, Settler};
@@ -108,6 +108,75 @@ impl Settler for RapierSettler {
                 }
             }
         }
+    }
+
+    fn settle_with_supports(
+        &self,
+        ground: &Ground,
+        fixed: &[PlacedStone<'_>],
+        released: &[usize],
+        new: PlacedStone<'_>,
+    ) -> Result<bool, SettleError> {
+        self.release(ground, fixed, released, new)
+    }
+}
+
+impl RapierSettler {
+    /// [`Settler::settle_with_supports`]: the new stone and the released stones free, the fixed
+    /// stones within four neighbourhood margins of the new stone held (a released stone that got
+    /// farther than that has moved past every limit anyway), for the local check's duration.
+    /// Each free stone must end within the local check's speed, rotation and displacement limits.
+    fn release(
+        &self,
+        ground: &Ground,
+        fixed: &[PlacedStone<'_>],
+        released: &[usize],
+        new: PlacedStone<'_>,
+    ) -> Result<bool, SettleError> {
+        let config = &self.config;
+        config.validate().map_err(|err| SettleError::Engine(err.to_string()))?;
+        let region = new.stone.world_aabb(&new.pose).loosened(4.0 * config.neighbourhood_margin);
+        let mut scene = Scene::new(config);
+        scene.add_ground(ground, config)?;
+        let mut free = vec![scene.add_dynamic_stone(
+            &new,
+            stone_shape(new.stone, config.collider)?,
+            config,
+        )?];
+        for (idx, placed) in fixed.iter().enumerate() {
+            if released.contains(&idx) {
+                free.push(scene.add_dynamic_stone(
+                    placed,
+                    stone_shape(placed.stone, config.collider)?,
+                    config,
+                )?);
+            } else if placed
+                .stone
+                .world_aabb(&placed.pose)
+                .loosened(FIXED_AABB_SLACK)
+                .intersects(&region)
+            {
+                scene.add_fixed_stone(placed, stone_shape(placed.stone, config.collider)?, config);
+            }
+        }
+        let initial: Vec<(UnitQuaternion<f64>, Vector3<f64>)> = free
+            .iter()
+            .map(|&body| {
+                let rb = &scene.world.bodies[body];
+                (rotation_from_rapier(rb.rotation()), vector_from_rapier(rb.center_of_mass()))
+            })
+            .collect();
+        for _ in 0..config.n_steps() {
+            scene.step()?;
+        }
+        Ok(free.iter().zip(&initial).all(|(&body, (rotation, com))| {
+            let rb = &scene.world.bodies[body];
+            f64::from(rb.linvel().length()) < config.local_max_speed
+                && rotation_angle_deg(rotation, &rotation_from_rapier(rb.rotation()))
+                    < config.local_max_rotation_deg
+                && (vector_from_rapier(rb.center_of_mass()) - com).norm()
+                    < config.local_max_displacement
+        }))
     }
 }
 

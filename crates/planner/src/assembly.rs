@@ -40,7 +40,7 @@ use nalgebra::{Isometry3, Point3, Unit, Vector3};
 
 use crate::exact::Solid;
 use crate::mass::MassProperties;
-use crate::mesh::Aabb;
+use crate::mesh::{Aabb, ClosedMesh, TriMesh};
 use crate::settle::Ground;
 use crate::stability::{convex_hull, signed_distance_to_polygon};
 
@@ -71,11 +71,22 @@ pub struct AssemblyParams {
     /// The assembly stands when every block's residual is below this (default 10⁻³: a block
     /// whose weight acts 10⁻³ of its radius outside what its contacts can carry).
     pub residual_limit: f64,
+    /// Contacts on the stones' convex hulls ([`hull_solid`], default), the shapes of the physics
+    /// engine's colliders: a blueprint pose is where a stone came to rest on them, and there a
+    /// hull bridges the real surface's hollows by a millimetre or more. `false`: on the real
+    /// meshes.
+    pub convex_hulls: bool,
 }
 
 impl Default for AssemblyParams {
     fn default() -> Self {
-        AssemblyParams { friction: 0.6, gap: 1e-3, spacing: 4e-3, residual_limit: 1e-3 }
+        AssemblyParams {
+            friction: 0.6,
+            gap: 1e-3,
+            spacing: 4e-3,
+            residual_limit: 1e-3,
+            convex_hulls: true,
+        }
     }
 }
 
@@ -282,17 +293,48 @@ impl Assembly {
         solve(&self.blocks, &self.patches, &self.params)
     }
 
-    /// Judges the assembly with `candidate` added, without adding it.
+    /// Judges the assembly with `candidate` added, without adding it; also returns the free
+    /// blocks the candidate touches (its supports and side neighbours), in index order.
     ///
     /// # Errors
     /// As [`Assembly::assess`].
-    pub fn assess_with(&self, candidate: &Block) -> Result<AssemblyReport, AssemblyError> {
+    pub fn assess_with(
+        &self,
+        candidate: &Block,
+    ) -> Result<(AssemblyReport, Vec<usize>), AssemblyError> {
         let mut blocks = self.blocks.clone();
         let mut patches = self.patches.clone();
-        patches.extend(self.patches_of(candidate));
+        let own = self.patches_of(candidate);
+        let mut touched: Vec<usize> = own
+            .iter()
+            .flat_map(|p| {
+                [Some(p.body), if let Support::Block(b) = p.support { Some(b) } else { None }]
+            })
+            .flatten()
+            .filter(|&b| b < self.blocks.len() && !self.blocks[b].fixed)
+            .collect();
+        touched.sort_unstable();
+        touched.dedup();
+        patches.extend(own);
         blocks.push(candidate.clone());
-        solve(&blocks, &patches, &self.params)
+        Ok((solve(&blocks, &patches, &self.params)?, touched))
     }
+}
+
+/// The convex hull of a closed mesh as a solid (own frame), or the mesh itself when its hull
+/// cannot be built (a degenerate mesh).
+pub fn hull_solid(mesh: &ClosedMesh) -> Solid {
+    let points: Vec<parry3d::math::Vector> = mesh
+        .vertices()
+        .iter()
+        .map(|p| parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32))
+        .collect();
+    let hull = parry3d::transformation::try_convex_hull(&points).ok().and_then(|(v, t)| {
+        let vertices =
+            v.iter().map(|p| Point3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z))).collect();
+        ClosedMesh::new(TriMesh { vertices, triangles: t }).ok()
+    });
+    Solid::new(hull.as_ref().unwrap_or(mesh))
 }
 
 /// The contact patches between block `body` (index `index`) and `support` (which is `other`):
@@ -313,13 +355,33 @@ pub fn contact_patches(
     samples.extend(samples_near(body, other, params));
     // The other's surface near the body: the body's outward normal pushes the other, so the
     // force on the body is its opposite.
-    samples.extend(samples_near(other, body, params).into_iter().map(|(p, n)| (p, -n)));
-    patches_from_samples(index, support, samples)
+    samples.extend(samples_near(other, body, params).into_iter().map(|(p, n, d)| (p, -n, d)));
+    if params.convex_hulls {
+        // Two convex solids touch on one plane: the normal where they come closest. Grouping by
+        // the local normals instead would give a gap-wide fan of planes round a point contact,
+        // a wedge that rigid convex blocks cannot form.
+        let Some(&(_, normal, _)) = samples.iter().max_by(|a, b| a.2.total_cmp(&b.2)) else {
+            return Vec::new();
+        };
+        let Some(normal) = Unit::try_new(normal, 1e-12) else { return Vec::new() };
+        let points: Vec<Point3<f64>> = samples.iter().map(|s| s.0).collect();
+        return vec![ContactPatch {
+            body: index,
+            support,
+            normal,
+            points: polygon(&points, &normal),
+        }];
+    }
+    patches_from_samples(index, support, samples.into_iter().map(|(p, n, _)| (p, n)).collect())
 }
 
 /// Points of `a`'s surface within the gap of `b`'s (or inside it), with `b`'s outward normal there
-/// (world frame).
-fn samples_near(a: &Block, b: &Block, params: &AssemblyParams) -> Vec<(Point3<f64>, Vector3<f64>)> {
+/// (world frame) and the signed depth (positive inside `b`).
+fn samples_near(
+    a: &Block,
+    b: &Block,
+    params: &AssemblyParams,
+) -> Vec<(Point3<f64>, Vector3<f64>, f64)> {
     let reach = b.aabb.loosened(params.gap);
     let b_from_world = b.pose.inverse();
     let solid = &a.solid;
@@ -368,7 +430,7 @@ fn samples_near(a: &Block, b: &Block, params: &AssemblyParams) -> Vec<(Point3<f6
                 };
                 let outward = b.pose.rotation * outward;
                 if facing(&own_normal, &outward) {
-                    out.push((p, outward));
+                    out.push((p, outward, depth));
                 }
             }
         }

@@ -111,4 +111,7 @@ pub enum PlanError {
     /// The physics engine could not run a check.
     #[error(transparent)]
     Settle(#[from] SettleError),
+    /// The assembly test could not give a verdict.
+    #[error(transparent)]
+    Assembly(#[from] crate::assembly::AssemblyError),
 }

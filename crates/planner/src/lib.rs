@@ -31,7 +31,7 @@ pub use placement::{
 };
 pub use plan::{
     DEFAULT_TOLERANCE, DomeLayout, DrawMode, Layout, PlacedRecord, PlacementId, PlanConfig,
-    PlanSummary, Quarter, QuarterImage, SegmentReport, StopReason, WholeDome,
+    PlanSummary, Quarter, QuarterImage, SegmentReport, StabilityMode, StopReason, WholeDome,
     energy_per_cubic_metre, mirror_image, plan, plan_among, plan_dome, whole_dome,
 };
 pub use pose::pose_rotations;

@@ -35,6 +35,9 @@ pub enum RejectReason {
     /// The stone came to rest where it may not be: out of the boundary, into the ground or into a
     /// neighbour by more than the tolerance.
     SettledOutOfPlace,
+    /// The stone stood on fixed supports, but the assembly with it does not stand with every
+    /// stone free (`crate::assembly`).
+    Assembly,
 }
 
 impl RejectReason {
@@ -46,6 +49,7 @@ impl RejectReason {
             RejectReason::Physics => "physics",
             RejectReason::NoExactPosition => "no_exact_position",
             RejectReason::SettledOutOfPlace => "settled_out_of_place",
+            RejectReason::Assembly => "assembly",
         }
     }
 }

@@ -8,6 +8,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
+use crate::assembly::{Assembly, AssemblyParams, AssemblyReport, Block, hull_solid};
 use crate::design_space::DesignSpace;
 use crate::error::PlanError;
 use crate::exact::{self, Obstacles, Solid};
@@ -64,6 +65,27 @@ pub struct PlanConfig {
     /// Two stones (or a stone and an arch's base) are in contact when their real meshes come
     /// within this distance, metres: the contact graph that closes an arch.
     pub contact_tolerance: f64,
+    /// How a placement's stability is judged: on fixed supports only (the paper's method), or
+    /// with the whole assembly free.
+    pub stability: StabilityMode,
+    /// The settings of the assembly test ([`StabilityMode::Assembly`]).
+    pub assembly: AssemblyParams,
+}
+
+/// How the design loop judges whether a placement stands.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum StabilityMode {
+    /// The paper's method: ST, then the local physical check of the new stone with every earlier
+    /// stone fixed. The default until the assembly test makes structures stand (see
+    /// `benches/RESULTS.md`, "the assembly test").
+    #[default]
+    Local,
+    /// As `Local`, and then the assembly test (`crate::assembly`): the structure with the new
+    /// stone must stand with every stone free and only the ground fixed. A placement that fails
+    /// gives way to the next best one, as a physical rejection does. With physics, a placement
+    /// whose assembly stands is also released in rapier together with the earlier stones it
+    /// touches ([`Settler::settle_with_supports`]): its load must not topple them.
+    Assembly,
 }
 
 impl Default for PlanConfig {
@@ -81,6 +103,8 @@ impl Default for PlanConfig {
             tolerance: DEFAULT_TOLERANCE,
             placement_attempts: 6,
             contact_tolerance: DEFAULT_CONTACT_TOLERANCE,
+            stability: StabilityMode::default(),
+            assembly: AssemblyParams::default(),
         }
     }
 }
@@ -163,6 +187,8 @@ pub struct PlanSummary {
     pub n_no_exact: usize,
     /// Draws whose settled pose left the boundary or interpenetrated.
     pub n_settled_out_of_place: usize,
+    /// Draws whose placements all stood on fixed supports but not in the free assembly.
+    pub n_assembly_rejected: usize,
     /// Whether the local physical check ran.
     pub physics_checked: bool,
     /// Why the loop stopped.
@@ -179,6 +205,9 @@ pub struct PlanSummary {
     pub step_seconds: Vec<f64>,
     /// For arches: whether one contact graph joins both bases. `None` for other structures.
     pub closed: Option<bool>,
+    /// The assembly test of the finished structure ([`StabilityMode::Assembly`]): per placement
+    /// its residual and support margin. `None` in `Local` mode.
+    pub assembly: Option<AssemblyReport>,
 }
 
 /// The result of planning: placed stones in order and the summary.
@@ -242,9 +271,22 @@ pub fn plan_among(
     // Each stone's solid is built when it is first drawn (a dome plans many segments, each
     // drawing a few stones of the stock), then kept: with replacement it is placed many times.
     let solids: Vec<OnceLock<Arc<Solid>>> = (0..stones.len()).map(|_| OnceLock::new()).collect();
+    let hulls: Vec<OnceLock<Arc<Solid>>> = (0..stones.len()).map(|_| OnceLock::new()).collect();
     let mut obstacles = Obstacles::new(structure.region.clone(), &structure.ground);
+    let mut assembly = (config.stability == StabilityMode::Assembly)
+        .then(|| Assembly::new(&structure.ground, config.assembly));
     for placed in existing {
-        obstacles.add_stone(Arc::new(Solid::new(&placed.stone.mesh)), placed.pose);
+        let solid = Arc::new(Solid::new(&placed.stone.mesh));
+        // The stones of earlier segments hold the new ones as fixed supports.
+        if let Some(assembly) = assembly.as_mut() {
+            let shape = if config.assembly.convex_hulls {
+                Arc::new(hull_solid(&placed.stone.mesh))
+            } else {
+                solid.clone()
+            };
+            assembly.push(Block::new(shape, placed.pose, &placed.stone.mass, true));
+        }
+        obstacles.add_stone(solid, placed.pose);
     }
     let mut ctx = Ctx {
         structure,
@@ -253,7 +295,9 @@ pub fn plan_among(
         settler,
         existing,
         solids,
+        hulls,
         obstacles,
+        assembly,
         space: structure.space.clone(),
         placed: Vec::new(),
         stone_volume: 0.0,
@@ -273,7 +317,7 @@ pub fn plan_among(
         observer.on_message(LogLevel::Info, &format!("layer 1: top boundary at {top:.3} m"));
     }
     let mut step_seconds = Vec::new();
-    let mut counts = [0usize; 5];
+    let mut counts = [0usize; 6];
     let mut failures = 0usize;
     let mut layer_failures = 0usize;
     let mut finished = false;
@@ -385,6 +429,7 @@ pub fn plan_among(
         n_physics_rejected: counts[RejectReason::Physics as usize],
         n_no_exact: counts[RejectReason::NoExactPosition as usize],
         n_settled_out_of_place: counts[RejectReason::SettledOutOfPlace as usize],
+        n_assembly_rejected: counts[RejectReason::Assembly as usize],
         physics_checked: settler.is_some(),
         stop,
         top_z: ctx.top_z,
@@ -393,6 +438,10 @@ pub fn plan_among(
         density: ctx.density(),
         step_seconds,
         closed: ctx.contacts.as_mut().map(ContactGraph::closed),
+        assembly: match &ctx.assembly {
+            Some(assembly) => Some(assembly.assess()?),
+            None => None,
+        },
     };
     Ok(Layout { placed: ctx.placed, summary })
 }
@@ -404,7 +453,10 @@ struct Ctx<'a> {
     settler: Option<&'a dyn Settler>,
     existing: &'a [PlacedStone<'a>],
     solids: Vec<OnceLock<Arc<Solid>>>,
+    /// The stones' shapes in the assembly test (their convex hulls, or their solids).
+    hulls: Vec<OnceLock<Arc<Solid>>>,
     obstacles: Obstacles,
+    assembly: Option<Assembly>,
     space: DesignSpace,
     placed: Vec<PlacedRecord>,
     stone_volume: f64,
@@ -523,8 +575,18 @@ impl Ctx<'_> {
             }
             remaining -= batch.len();
             let Some(settler) = self.settler else {
-                accepted = batch.into_iter().next().map(|placement| (placement, None));
-                break;
+                // Without physics the assembly test judges the placements one by one.
+                for placement in batch {
+                    if self
+                        .assembly_supports(stone_idx, &placement.pose)?
+                        .is_none_or(|s| s.is_some())
+                    {
+                        accepted = Some((placement, None));
+                        break;
+                    }
+                    rejected = Some((RejectReason::Assembly, placement));
+                }
+                continue;
             };
             // The fixed stones are the same for every attempt of this draw.
             let fixed = &*fixed.get_or_insert_with(|| {
@@ -551,7 +613,24 @@ impl Ctx<'_> {
                 } else {
                     0.0
                 };
-                Ok::<_, PlanError>((verdict, worst, physics_s, started.elapsed().as_secs_f64()))
+                let stands = if verdict.stable && worst <= self.config.tolerance {
+                    match self.assembly_supports(stone_idx, &verdict.settled_pose)? {
+                        // The assembly stands in equilibrium; the new stone's load must not
+                        // topple the stones it touches either, once they are free.
+                        Some(Some(touched)) => settler.settle_with_supports(
+                            &self.structure.ground,
+                            fixed,
+                            &touched,
+                            PlacedStone { stone, pose: verdict.settled_pose },
+                        )?,
+                        Some(None) => false,
+                        None => true,
+                    }
+                } else {
+                    true
+                };
+                let exact_s = started.elapsed().as_secs_f64();
+                Ok::<_, PlanError>((verdict, worst, stands, physics_s, exact_s))
             };
             let started = Instant::now();
             let judged: Vec<Result<_, PlanError>> = if batch.len() == 1 {
@@ -562,16 +641,18 @@ impl Ctx<'_> {
             let wall_s = started.elapsed().as_secs_f64();
             // Phase times of a parallel batch: its wall time, split in the phases' proportion.
             let (batch_physics, batch_exact) =
-                judged.iter().flatten().fold((0.0, 0.0), |(p, e), (_, _, ps, es)| (p + ps, e + es));
+                judged.iter().flatten().fold((0.0, 0.0), |(p, e), (.., ps, es)| (p + ps, e + es));
             let scale = wall_s / (batch_physics + batch_exact).max(f64::MIN_POSITIVE);
             physics_s += batch_physics * scale.min(1.0);
             exact_s += batch_exact * scale.min(1.0);
             for (placement, judged) in batch.into_iter().zip(judged) {
-                let (verdict, worst, ..) = judged?;
+                let (verdict, worst, stands, ..) = judged?;
                 if !verdict.stable {
                     rejected = Some((RejectReason::Physics, placement));
                 } else if worst > self.config.tolerance {
                     rejected = Some((RejectReason::SettledOutOfPlace, placement));
+                } else if !stands {
+                    rejected = Some((RejectReason::Assembly, placement));
                 } else {
                     accepted = Some((placement, Some(verdict)));
                     break;
@@ -621,6 +702,12 @@ impl Ctx<'_> {
         self.space.add_stone(&stone.mesh, in_grid)?;
         let solid = self.solid(record.stone.0 as usize).clone();
         self.obstacles.add_stone(solid.clone(), record.pose);
+        if self.assembly.is_some() {
+            let shape = self.shape(record.stone.0 as usize).clone();
+            if let Some(assembly) = self.assembly.as_mut() {
+                assembly.push(Block::new(shape, record.pose, &stone.mass, false));
+            }
+        }
         self.stone_volume += stone.mass.volume;
         let top = stone
             .mesh
@@ -638,6 +725,31 @@ impl Ctx<'_> {
             }
             None => false,
         })
+    }
+
+    /// Whether the assembly stands with `stone` added at `pose` (true in `Local` mode).
+    /// The assembly test of stock stone `stone_idx` at `pose`: `None` in `Local` mode, else
+    /// `Some(None)` when the assembly does not stand and `Some(Some(touched))` when it does, with
+    /// the earlier free stones the new one touches (indices into the fixed stones of the local
+    /// check, which list the blocks in the same order).
+    fn assembly_supports(
+        &self,
+        stone_idx: usize,
+        pose: &Isometry3<f64>,
+    ) -> Result<Option<Option<Vec<usize>>>, PlanError> {
+        let Some(assembly) = &self.assembly else { return Ok(None) };
+        let candidate =
+            Block::new(self.shape(stone_idx).clone(), *pose, &self.stones[stone_idx].mass, false);
+        let (report, touched) = assembly.assess_with(&candidate)?;
+        Ok(Some(report.stands.then_some(touched)))
+    }
+
+    /// Stock stone `idx`'s shape in the assembly test, built on first use.
+    fn shape(&self, idx: usize) -> &Arc<Solid> {
+        if !self.config.assembly.convex_hulls {
+            return self.solid(idx);
+        }
+        self.hulls[idx].get_or_init(|| Arc::new(hull_solid(&self.stones[idx].mesh)))
     }
 
     /// The solid of stock stone `idx`, built on first use.

@@ -126,4 +126,24 @@ pub trait Settler: Sync {
         fixed: &[PlacedStone<'_>],
         new: PlacedStone<'_>,
     ) -> Result<LocalVerdict, SettleError>;
+
+    /// Releases `new` together with the earlier stones `released` (indices into `fixed`: the
+    /// stones it rests on), everything else held, and reports whether every released stone and
+    /// the new one stay put: whether the new stone's load topples its supports.
+    ///
+    /// The default implementation, for engines that cannot release stones, holds them fixed
+    /// ([`Settler::settle_one`]).
+    ///
+    /// # Errors
+    /// As [`Settler::settle_one`].
+    fn settle_with_supports(
+        &self,
+        ground: &Ground,
+        fixed: &[PlacedStone<'_>],
+        released: &[usize],
+        new: PlacedStone<'_>,
+    ) -> Result<bool, SettleError> {
+        let _ = released;
+        Ok(self.settle_one(ground, fixed, new)?.stable)
+    }
 }

@@ -21,6 +21,8 @@
 //! | `planner.alpha` | 0 – 0.5 m |
 //! | `planner.tolerance` | 0.00001 – 0.05 m |
 //! | `planner.contact_tolerance` | 0.00001 – 0.05 m |
+//! | `planner.stability` | `"local"` or `"assembly"` (default) |
+//! | `planner.assembly_gap` | 0.00001 – 0.05 m |
 //! | `planner.placement_attempts` | 1 – 72 |
 //! | `planner.max_consecutive_failures`, `layer_patience` | 1 – 100000 |
 //! | `planner.max_stones` | 0 – 10000000 (0: no budget) |
@@ -50,17 +52,18 @@ use std::path::{Path, PathBuf};
 
 use anyhow::anyhow;
 use cairn_physics::{ColliderMode, ConfigError, FrictionModel, PhysicsConfig, PhysicsField};
+use cairn_planner::assembly::AssemblyParams;
 use cairn_planner::{
     ArchParams, ArchProfile, ClosedMesh, CustomParams, DEFAULT_VOXEL_SIZE, DEFAULT_YAW_STEPS,
     DomeParams, DrawMode, Ground, MAX_DESIGN_VOXELS, Parameter, PlacementParams, PlanConfig,
-    PlanError, StabilityParams, Structure, WallParams, arch, custom, pose_rotations, read_mesh,
-    wall,
+    PlanError, StabilityMode, StabilityParams, Structure, WallParams, arch, custom, pose_rotations,
+    read_mesh, wall,
 };
 use cairn_voxel::Weights;
 
 use super::{
     ArchFile, Collider, ConfigFile, CustomFile, DomeFile, Draw, FrictionModelName, LoadedConfig,
-    Profile, StructureFile, WallFile,
+    Profile, StabilityName, StructureFile, WallFile,
 };
 
 /// The command-line flags that override the file.
@@ -447,6 +450,19 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         plan_defaults.contact_tolerance,
         TOLERANCE,
     )?;
+    let stability_mode = match p.stability.get_or_insert(match plan_defaults.stability {
+        StabilityMode::Local => StabilityName::Local,
+        StabilityMode::Assembly => StabilityName::Assembly,
+    }) {
+        StabilityName::Local => StabilityMode::Local,
+        StabilityName::Assembly => StabilityMode::Assembly,
+    };
+    let assembly_gap = check.real(
+        key("assembly_gap"),
+        &mut p.assembly_gap,
+        plan_defaults.assembly.gap,
+        TOLERANCE,
+    )?;
     let placement_attempts = check.count(
         key("placement_attempts"),
         &mut p.placement_attempts,
@@ -531,6 +547,13 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         tolerance,
         placement_attempts,
         contact_tolerance,
+        stability: stability_mode,
+        // The assembly test uses the physics checks' friction.
+        assembly: AssemblyParams {
+            gap: assembly_gap,
+            friction: physics.friction,
+            ..plan_defaults.assembly
+        },
     };
     Ok(Settings {
         seed,
