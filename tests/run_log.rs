@@ -84,7 +84,7 @@ fn recording_holds_one_entity_per_placed_stone_at_the_layout_pose() {
 
     // Stone entities, first appearance of each.
     let mut poses = std::collections::BTreeMap::new();
-    for message in messages(&bytes).iter().filter(|m| m.channel.topic == "/scene") {
+    for message in messages(&bytes).iter().filter(|m| m.channel.topic.starts_with("/scene")) {
         let update = SceneUpdate::decode(&message.data[..]).expect("SceneUpdate");
         for entity in update.entities {
             if let Some(n) = entity.id.strip_prefix("placement_") {
@@ -174,7 +174,7 @@ fn with_replacement_every_placement_has_its_own_entity_frame_and_stock_id() {
         let mut frames = std::collections::BTreeSet::new();
         for message in messages(bytes) {
             match message.channel.topic.as_str() {
-                "/scene" => {
+                topic if topic.starts_with("/scene") => {
                     let update = SceneUpdate::decode(&message.data[..]).expect("SceneUpdate");
                     entities.extend(
                         update

@@ -146,7 +146,7 @@ fn a_small_whole_dome_is_the_quarter_and_its_exact_images() {
             (std::collections::BTreeSet::new(), std::collections::BTreeSet::new());
         for message in stream.map(|m| m.expect("message")) {
             match message.channel.topic.as_str() {
-                "/scene" => entities.extend(
+                topic if topic.starts_with("/scene") => entities.extend(
                     SceneUpdate::decode(&message.data[..])
                         .expect("SceneUpdate")
                         .entities

@@ -3,18 +3,49 @@
 //!
 //! # Channels
 //!
-//! | topic      | schema                              | content                                     |
-//! |------------|-------------------------------------|---------------------------------------------|
-//! | `/scene`   | `foxglove.SceneUpdate` (protobuf)   | ground, boundary, guide; one entity a placement |
-//! | `/tf`      | `foxglove.FrameTransform` (protobuf)| `world` → `placement_<n>` (z up, metres)   |
-//! | `/metrics` | `cairn.StepMetrics` (jsonschema)    | one message a planning step                 |
-//! | `/settle`  | `cairn.SettleMetrics` (jsonschema)  | one message a recorded settle frame         |
-//! | `/log`     | `foxglove.Log` (protobuf)           | the run's messages                          |
+//! | topic                          | schema                              | content                                 |
+//! |--------------------------------|-------------------------------------|-----------------------------------------|
+//! | `/scene`                       | `foxglove.SceneUpdate` (protobuf)   | ground, boundary, guide, once at t = 0  |
+//! | `/scene/stones/<level>/<slot>` | `foxglove.SceneUpdate` (protobuf)   | the placed stones, in blocks (below)    |
+//! | `/scene/rejected`              | `foxglove.SceneUpdate` (protobuf)   | a rejected candidate, shown for 1 s     |
+//! | `/tf`                          | `foxglove.FrameTransform` (protobuf)| settles only: `world` → `placement_<n>` |
+//! | `/metrics`                     | `cairn.StepMetrics` (jsonschema)    | one message a planning step             |
+//! | `/settle`                      | `cairn.SettleMetrics` (jsonschema)  | one message a recorded settle frame     |
+//! | `/log`                         | `foxglove.Log` (protobuf)           | the run's messages                      |
 //!
 //! A placed stone's entity and frame are named after its placement (`placement_<n>`, n its
 //! [`cairn_planner::PlacementId`], the order in layout.json), not its stock id: with replacement a
 //! stock stone is placed many times, and each placement is its own entity. Metadata `stone_id`
-//! names the stock stone.
+//! names the stock stone. The JSON schemas give every property one type name (what Foxglove's and
+//! Lichtblick's readers take); a value that can be missing is left out of the message.
+//!
+//! # Seeking
+//!
+//! A viewer that seeks (or opens the file at its end) delivers only the latest message of each
+//! topic before the new time, then plays on; entities are replaced per topic. So every point of
+//! the timeline must be shown by the latest message of each topic alone, and each scene topic's
+//! every message is that topic's whole state: it starts with a deletion of all the topic's
+//! entities. The ground, boundary and guide are the only message on `/scene`, so a seek anywhere
+//! gets them. Rejected candidates have their own topic and a lifetime.
+//!
+//! The placed stones use a block scheme with base [`STONE_TOPIC_BASE`] = 16 over
+//! [`STONE_TOPIC_LEVELS`] = 4 levels, one topic per level and slot, 15 slots a level
+//! ([`STONE_TOPICS`] = 60 topics, listed in the layout): with `c` stones placed, write `c` in base
+//! 16; each nonzero digit `d` at level `l` stands for `d` blocks of 16^l consecutive placements,
+//! on the topics of slots `0..d` of level `l`. Placing stone `c + 1` changes the lowest nonzero
+//! digit's level `l` only: the block of the last 16^l placements (the new stone and those of the
+//! levels below) is sent whole on its topic, and each topic of a level below that holds stones gets
+//! a message that empties it. The latest messages of the 60 topics thus hold every stone placed,
+//! each once, and a stone's mesh is sent once per level it rises through: at most 3 times for
+//! up to 4095 stones, twice for up to 255 (see the size figures below; no viewer reuses a mesh
+//! across messages, so some repetition is the price of seeking). The scheme draws up to
+//! [`MAX_RECORDED_PLACEMENTS`] placements.
+//!
+//! During a settle the stone topics hold the settling stones in 60 fixed groups (the k-th stone of
+//! the first frame in group k mod 60), each frame-locked to its `placement_<n>` frame; a group is
+//! re-sent whole when one of its stones changes colour. The motion is on `/tf`, which the layout
+//! preloads (`enablePreloading`), so a seek finds every frame's pose. Plan-only runs write no `/tf`
+//! (the stones are drawn in `world`), so the 3D panel draws no frame lines.
 //!
 //! A metadata record `cairn` holds the version, seed, config name and text, expected stone count
 //! and the timeline; `foxglove-layout.json` (the layout of `assets/`) is always attached, and the
@@ -25,7 +56,7 @@
 //! Log times follow a synthetic clock that starts at 0 (1970-01-01T00:00:00Z in Foxglove), chosen
 //! for watchable playback; wall-clock durations are in `/metrics` `times`:
 //!
-//! - `t = 0`: the scene (ground, boundary, guide) and the `world` frame;
+//! - `t = 0`: the scene (ground, boundary, guide);
 //! - planning step `n` (zero-based) at `(n + 1) · 0.25 s` ([`STEP_PERIOD_S`]);
 //! - log messages at the time of the latest recorded event;
 //! - settle frames at `t_s + sim_time`, where `t_s` is 1 s ([`SETTLE_PAUSE_S`]) after the latest
@@ -44,11 +75,11 @@
 //!
 //! # Size and robustness
 //!
-//! A stone's mesh is sent once when it is placed (an indexed triangle list in its canonical frame,
-//! posed by the primitive pose; coordinates rounded to 2⁻¹⁶ m ≈ 15 µm so that zstd compresses them
-//! to about half; poses are exact). During a settle each stone's entity is re-sent once in its own
-//! frame `placement_<n>` and then only when its speed bin changes, at most every 0.2 s of simulated
-//! time ([`SETTLE_COLOUR_HOLD_S`]); the motion itself is one `FrameTransform` per stone and frame,
+//! A stone's mesh is an indexed triangle list in its canonical frame, posed by the primitive pose
+//! (coordinates rounded to 2⁻¹⁶ m ≈ 15 µm so that zstd compresses them to about half; poses are
+//! exact), sent with its block as above. During a settle each group is re-sent when the speed bin
+//! of one of its stones changes, at most every 0.2 s of simulated time a stone
+//! ([`SETTLE_COLOUR_HOLD_S`]); the motion itself is one `FrameTransform` per stone and frame,
 //! skipped for stones that did not move. Chunks are zstd-compressed and closed and flushed after
 //! every step and every settle frame, so a run that stops or crashes leaves a file that streaming
 //! readers (`mcap`'s `MessageStream`, Foxglove) read up to the last completed step; a run that ends
@@ -73,7 +104,8 @@ use cairn_planner::{LogLevel, PlacementId, PlanObserver, StepEvent, Stone, Stone
 use foxglove::Encode;
 use foxglove::messages::{
     Color, Duration, FrameTransform, KeyValuePair, Log, Point3, Pose, Quaternion, SceneEntity,
-    SceneUpdate, Timestamp, TriangleListPrimitive, Vector3, log,
+    SceneEntityDeletion, SceneUpdate, Timestamp, TriangleListPrimitive, Vector3, log,
+    scene_entity_deletion,
 };
 use mcap::records::{MessageHeader, Metadata};
 use nalgebra::Isometry3;
@@ -128,10 +160,25 @@ pub struct SceneGeometry {
     pub guide: Vec<TriMesh>,
 }
 
+/// Base of the block scheme of the stone topics (see the module documentation).
+pub const STONE_TOPIC_BASE: usize = 16;
+/// Levels of the block scheme: blocks of 1, 16, 256 and 4096 placements.
+pub const STONE_TOPIC_LEVELS: usize = 4;
+/// Number of stone topics: `STONE_TOPIC_BASE - 1` slots on each level.
+pub const STONE_TOPICS: usize = STONE_TOPIC_LEVELS * (STONE_TOPIC_BASE - 1);
+/// Most placements the planning part of a recording draws (a block of every level full).
+pub const MAX_RECORDED_PLACEMENTS: usize = STONE_TOPIC_BASE.pow(STONE_TOPIC_LEVELS as u32) - 1;
+
 /// The channels of a recording.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Topic {
+    /// The static scene (ground, boundary, guide), one message at the start.
     Scene,
+    /// Rejected candidates, one message each, with a lifetime.
+    Rejected,
+    /// Stone topic `k` (`0..STONE_TOPICS`): level `k / 15`, slot `k % 15` of the block scheme;
+    /// during a settle, the settling stones of group `k`.
+    Stones(usize),
     Tf,
     Metrics,
     Settle,
@@ -139,15 +186,36 @@ enum Topic {
 }
 
 impl Topic {
-    const ALL: [Topic; 5] = [Topic::Scene, Topic::Tf, Topic::Metrics, Topic::Settle, Topic::Log];
+    /// Every topic, in channel order.
+    fn all() -> impl Iterator<Item = Topic> {
+        [Topic::Scene, Topic::Rejected]
+            .into_iter()
+            .chain((0..STONE_TOPICS).map(Topic::Stones))
+            .chain([Topic::Tf, Topic::Metrics, Topic::Settle, Topic::Log])
+    }
 
-    fn name(self) -> &'static str {
+    /// The position of the topic in [`Topic::all`].
+    fn index(self) -> usize {
         match self {
-            Topic::Scene => "/scene",
-            Topic::Tf => "/tf",
-            Topic::Metrics => "/metrics",
-            Topic::Settle => "/settle",
-            Topic::Log => "/log",
+            Topic::Scene => 0,
+            Topic::Rejected => 1,
+            Topic::Stones(k) => 2 + k,
+            Topic::Tf => 2 + STONE_TOPICS,
+            Topic::Metrics => 3 + STONE_TOPICS,
+            Topic::Settle => 4 + STONE_TOPICS,
+            Topic::Log => 5 + STONE_TOPICS,
+        }
+    }
+
+    fn name(self) -> String {
+        match self {
+            Topic::Scene => "/scene".into(),
+            Topic::Rejected => "/scene/rejected".into(),
+            Topic::Stones(k) => stone_topic_name(k),
+            Topic::Tf => "/tf".into(),
+            Topic::Metrics => "/metrics".into(),
+            Topic::Settle => "/settle".into(),
+            Topic::Log => "/log".into(),
         }
     }
 
@@ -166,13 +234,44 @@ impl Topic {
             )
         };
         match self {
-            Topic::Scene => of::<SceneUpdate>(),
+            Topic::Scene | Topic::Rejected | Topic::Stones(_) => of::<SceneUpdate>(),
             Topic::Tf => of::<FrameTransform>(),
             Topic::Log => of::<Log>(),
             Topic::Metrics => json(metrics::STEP_SCHEMA_NAME, metrics::STEP_SCHEMA),
             Topic::Settle => json(metrics::SETTLE_SCHEMA_NAME, metrics::SETTLE_SCHEMA),
         }
     }
+}
+
+/// The name of stone topic `k`: `/scene/stones/<level>/<slot>`.
+pub fn stone_topic_name(k: usize) -> String {
+    let per_level = STONE_TOPIC_BASE - 1;
+    format!("/scene/stones/{}/{}", k / per_level, k % per_level)
+}
+
+/// Every topic of a recording that carries `foxglove.SceneUpdate` messages: what the 3D panel of
+/// the layout must show.
+#[cfg(test)]
+pub fn scene_topics() -> Vec<String> {
+    Topic::all().filter(|t| t.schema().0 == "foxglove.SceneUpdate").map(Topic::name).collect()
+}
+
+/// Where the `count`-th placement (1-based) goes in the block scheme: the stone topic of the
+/// block that ends with it and the range of placements (0-based, in arrival order) the block
+/// holds. Every stone topic of a lower level is empty from then on. `None` beyond
+/// [`MAX_RECORDED_PLACEMENTS`].
+fn block_of(count: usize) -> Option<(usize, std::ops::Range<usize>)> {
+    if count == 0 || count > MAX_RECORDED_PLACEMENTS {
+        return None;
+    }
+    let (mut level, mut size, mut rest) = (0, 1, count);
+    while rest % STONE_TOPIC_BASE == 0 {
+        rest /= STONE_TOPIC_BASE;
+        size *= STONE_TOPIC_BASE;
+        level += 1;
+    }
+    let digit = rest % STONE_TOPIC_BASE;
+    Some((level * (STONE_TOPIC_BASE - 1) + digit - 1, count - size..count))
 }
 
 /// A stone's mesh as sent: points and triangle indices of its canonical-frame mesh.
@@ -186,6 +285,8 @@ struct StoneMesh {
 struct SettleStone {
     /// The stock stone (for its mesh).
     stone: StoneId,
+    /// The stone topic of its group.
+    group: usize,
     /// The speed bin the stone is shown in.
     shown_bin: u8,
     /// The simulated time at which `shown_bin` was sent.
@@ -219,6 +320,8 @@ struct SettleState {
     /// The latest frame given but not recorded (thinned out), recorded by `finish`.
     pending: Option<Frame>,
     stones: HashMap<PlacementId, SettleStone>,
+    /// The placements of each stone topic's group, in order of arrival.
+    groups: Vec<Vec<PlacementId>>,
 }
 
 /// Writes `run.mcap` as the run goes. See the [module documentation](self) for what it records.
@@ -228,9 +331,14 @@ struct SettleState {
 /// recorded.
 pub struct RunRecorder {
     writer: mcap::Writer<BufWriter<File>>,
-    channel_ids: [u16; Topic::ALL.len()],
-    sequences: [u32; Topic::ALL.len()],
+    /// Channel id and latest sequence number of each topic, by [`Topic::index`].
+    channel_ids: Vec<u16>,
+    sequences: Vec<u32>,
     meshes: HashMap<StoneId, StoneMesh>,
+    /// The planning entity of every drawn placement, in arrival order.
+    placed: Vec<SceneEntity>,
+    /// Whether each stone topic's latest message holds entities.
+    stone_topic_full: Vec<bool>,
     expected_stones: usize,
     /// Log time of the latest recorded event, ns.
     now_ns: u64,
@@ -251,18 +359,29 @@ impl RunRecorder {
             .compression_threads(0)
             .library(format!("cairn {}", meta.version));
         let mut writer = options.create(BufWriter::new(file))?;
-        let mut channel_ids = [0; Topic::ALL.len()];
-        for (slot, topic) in channel_ids.iter_mut().zip(Topic::ALL) {
+        let mut channel_ids = Vec::new();
+        let mut schemas = HashMap::new();
+        for topic in Topic::all() {
             let (name, encoding, data, message_encoding) = topic.schema();
-            let schema = writer.add_schema(&name, &encoding, &data)?;
-            *slot =
-                writer.add_channel(schema, topic.name(), &message_encoding, &BTreeMap::new())?;
+            let schema = match schemas.get(&name) {
+                Some(&id) => id,
+                None => {
+                    let id = writer.add_schema(&name, &encoding, &data)?;
+                    schemas.insert(name, id);
+                    id
+                }
+            };
+            let channel =
+                writer.add_channel(schema, &topic.name(), &message_encoding, &BTreeMap::new())?;
+            channel_ids.push(channel);
         }
         let mut recorder = RunRecorder {
             writer,
+            sequences: vec![0; channel_ids.len()],
             channel_ids,
-            sequences: [0; Topic::ALL.len()],
             meshes: HashMap::new(),
+            placed: Vec::new(),
+            stone_topic_full: vec![false; STONE_TOPICS],
             expected_stones: meta.expected_stones,
             now_ns: 0,
             settle: None,
@@ -307,9 +426,9 @@ impl RunRecorder {
         self.meshes.insert(id, mesh);
     }
 
-    /// Writes the static scene at time 0 (or the current time if later): one entity each for the
-    /// ground, the boundary and the guide that are not empty, and the `world` root frame. An error
-    /// is kept for [`RunRecorder::finish`].
+    /// Writes the static scene on `/scene` at time 0 (or the current time if later): one entity
+    /// each for the ground, the boundary and the guide that are not empty. An error is kept for
+    /// [`RunRecorder::finish`].
     pub fn write_scene(&mut self, scene: &SceneGeometry) {
         if self.error.is_none()
             && let Err(e) = self.try_write_scene(scene)
@@ -337,9 +456,6 @@ impl RunRecorder {
         })
         .collect();
         self.write(Topic::Scene, t, &SceneUpdate { deletions: vec![], entities })?;
-        // Makes `world` the root of the transform tree from the first message on.
-        let root = frame_transform(t, "scene", &Isometry3::identity());
-        self.write(Topic::Tf, t, &root)?;
         self.flush()
     }
 
@@ -372,6 +488,7 @@ impl RunRecorder {
             next_due_s: 0.0,
             pending: None,
             stones: HashMap::new(),
+            groups: vec![Vec::new(); STONE_TOPICS],
         });
         if state.last.is_some() && sim_time_s < state.next_due_s - 1e-9 {
             state.pending = Some((sim_time_s, formwork, stones.to_vec()));
@@ -444,7 +561,7 @@ impl RunRecorder {
             if let Some(o) = event.objective {
                 metadata.push(kv("objective", &o.to_string()));
             }
-            let entity = match event.placement() {
+            match event.placement() {
                 Some(placement) => {
                     let order = placement.0;
                     let expected = match self.expected_stones {
@@ -453,7 +570,7 @@ impl RunRecorder {
                     };
                     metadata.push(kv("order", &order.to_string()));
                     metadata.push(kv("layer", &event.layer.to_string()));
-                    SceneEntity {
+                    let entity = SceneEntity {
                         timestamp: Some(timestamp(t)),
                         frame_id: WORLD_FRAME.to_owned(),
                         id: placement_frame(placement),
@@ -464,12 +581,13 @@ impl RunRecorder {
                             style::placement_colour(order, expected),
                         )],
                         ..Default::default()
-                    }
+                    };
+                    self.place(t, entity)?;
                 }
                 None => {
                     let reason = event.rejected.map_or("unknown", |r| r.as_str());
                     metadata.push(kv("rejected", reason));
-                    SceneEntity {
+                    let entity = SceneEntity {
                         timestamp: Some(timestamp(t)),
                         frame_id: WORLD_FRAME.to_owned(),
                         id: format!("rejected_{}", event.step),
@@ -477,20 +595,55 @@ impl RunRecorder {
                         metadata,
                         triangles: vec![stone_triangles(mesh, pose, style::REJECTED)],
                         ..Default::default()
-                    }
+                    };
+                    let update = SceneUpdate { deletions: vec![], entities: vec![entity] };
+                    self.write(Topic::Rejected, t, &update)?;
                 }
-            };
-            self.write(
-                Topic::Scene,
-                t,
-                &SceneUpdate { deletions: vec![], entities: vec![entity] },
-            )?;
-            if let Some(placement) = event.placement() {
-                let tf = frame_transform(t, &placement_frame(placement), pose);
-                self.write(Topic::Tf, t, &tf)?;
             }
         }
         self.flush()
+    }
+
+    /// Adds a placed stone's entity to the block scheme at time `t`: the block that ends with it
+    /// goes to its stone topic whole, and the lower levels' topics are emptied.
+    fn place(&mut self, t: u64, entity: SceneEntity) -> anyhow::Result<()> {
+        self.placed.push(entity);
+        let Some((topic, range)) = block_of(self.placed.len()) else {
+            self.placed.pop();
+            if self.placed.len() == MAX_RECORDED_PLACEMENTS {
+                let text = format!(
+                    "run.mcap: more than {MAX_RECORDED_PLACEMENTS} placements; the later ones \
+                     are not drawn"
+                );
+                self.write_log(LogLevel::Warning, &text)?;
+            }
+            return Ok(());
+        };
+        let level_start = topic - topic % (STONE_TOPIC_BASE - 1);
+        for k in 0..level_start {
+            if self.stone_topic_full[k] {
+                self.write_stone_topic(k, t, Vec::new())?;
+            }
+        }
+        let entities = self.placed[range].to_vec();
+        self.write_stone_topic(topic, t, entities)
+    }
+
+    /// Replaces everything on stone topic `k` by `entities` at time `t`: a deletion of all the
+    /// topic's entities, then the entities, so the message alone is the topic's whole state.
+    fn write_stone_topic(
+        &mut self,
+        k: usize,
+        t: u64,
+        entities: Vec<SceneEntity>,
+    ) -> anyhow::Result<()> {
+        self.stone_topic_full[k] = !entities.is_empty();
+        let deletions = vec![SceneEntityDeletion {
+            timestamp: Some(timestamp(t)),
+            r#type: scene_entity_deletion::Type::All as i32,
+            id: String::new(),
+        }];
+        self.write(Topic::Stones(k), t, &SceneUpdate { deletions, entities })
     }
 
     fn write_settle_frame(
@@ -527,15 +680,18 @@ impl RunRecorder {
                 }
             }
         }
-        let mut entities = Vec::new();
+        let mut dirty = std::collections::BTreeSet::new();
         for (id, stone, pose, speed) in stones {
             let bin = style::speed_bin(*speed);
             let (write_tf, recolour) = match state.stones.get_mut(id) {
                 None => {
+                    let group = state.stones.len() % STONE_TOPICS;
+                    state.groups[group].push(*id);
                     state.stones.insert(
                         *id,
                         SettleStone {
                             stone: *stone,
+                            group,
                             shown_bin: bin,
                             shown_since_s: sim_time_s,
                             latest_bin: bin,
@@ -564,13 +720,19 @@ impl RunRecorder {
             if write_tf {
                 self.write(Topic::Tf, t, &frame_transform(t, &placement_frame(*id), pose))?;
             }
-            if recolour && let Some(entity) = self.settle_entity(t, *id, *stone, bin) {
-                entities.push(entity);
+            if recolour {
+                dirty.insert(state.stones[id].group);
             }
         }
-        if !entities.is_empty() {
-            self.write(Topic::Scene, t, &SceneUpdate { deletions: vec![], entities })?;
+        if frame == 0 {
+            // The settle's groups replace the planning blocks.
+            for k in 0..STONE_TOPICS {
+                if self.stone_topic_full[k] && !dirty.contains(&k) {
+                    self.write_stone_topic(k, t, Vec::new())?;
+                }
+            }
         }
+        self.write_settle_groups(state, t, &dirty)?;
         let summary = metrics::SettleMetrics::new(sim_time_s, formwork, stones.iter().map(|s| s.3));
         self.write_raw(Topic::Settle, t, &serde_json::to_vec(&summary)?)?;
         state.frames += 1;
@@ -585,23 +747,35 @@ impl RunRecorder {
         let Some(state) = self.settle.as_mut() else {
             return Ok(());
         };
-        let mut changed: Vec<(PlacementId, StoneId, u8)> = state
-            .stones
-            .iter_mut()
-            .filter(|(_, s)| s.latest_bin != s.shown_bin)
-            .map(|(id, s)| {
+        let mut dirty = std::collections::BTreeSet::new();
+        for s in state.stones.values_mut() {
+            if s.latest_bin != s.shown_bin {
                 s.shown_bin = s.latest_bin;
-                (*id, s.stone, s.latest_bin)
-            })
-            .collect();
-        changed.sort();
-        let t = self.now_ns;
-        let entities: Vec<_> = changed
-            .into_iter()
-            .filter_map(|(id, stone, bin)| self.settle_entity(t, id, stone, bin))
-            .collect();
-        if !entities.is_empty() {
-            self.write(Topic::Scene, t, &SceneUpdate { deletions: vec![], entities })?;
+                dirty.insert(s.group);
+            }
+        }
+        let state = self.settle.take().expect("checked above");
+        let result = self.write_settle_groups(&state, self.now_ns, &dirty);
+        self.settle = Some(state);
+        result
+    }
+
+    /// Writes the stone topic of each group in `dirty`: all its stones in their shown colours.
+    fn write_settle_groups(
+        &mut self,
+        state: &SettleState,
+        t: u64,
+        dirty: &std::collections::BTreeSet<usize>,
+    ) -> anyhow::Result<()> {
+        for &g in dirty {
+            let entities = state.groups[g]
+                .iter()
+                .filter_map(|id| {
+                    let s = &state.stones[id];
+                    self.settle_entity(t, *id, s.stone, s.shown_bin)
+                })
+                .collect();
+            self.write_stone_topic(g, t, entities)?;
         }
         Ok(())
     }
@@ -659,7 +833,7 @@ impl RunRecorder {
     }
 
     fn write_raw(&mut self, topic: Topic, log_time: u64, data: &[u8]) -> anyhow::Result<()> {
-        let i = topic as usize;
+        let i = topic.index();
         self.sequences[i] += 1;
         let header = MessageHeader {
             channel_id: self.channel_ids[i],

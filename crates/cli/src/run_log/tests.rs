@@ -156,11 +156,16 @@ fn on<'a>(msgs: &'a [mcap::Message<'static>], topic: &str) -> Vec<&'a mcap::Mess
     msgs.iter().filter(|m| m.channel.topic == topic).collect()
 }
 
+/// Every `SceneUpdate` of every scene topic (`/scene` and `/scene/...`), in file order.
 fn scene_updates(msgs: &[mcap::Message<'static>]) -> Vec<(u64, SceneUpdate)> {
-    on(msgs, "/scene")
-        .into_iter()
+    msgs.iter()
+        .filter(|m| is_scene_topic(&m.channel.topic))
         .map(|m| (m.log_time, SceneUpdate::decode(&m.data[..]).unwrap()))
         .collect()
+}
+
+fn is_scene_topic(topic: &str) -> bool {
+    topic == "/scene" || topic.starts_with("/scene/")
 }
 
 fn meta_value<'a>(e: &'a SceneEntity, key: &str) -> Option<&'a str> {
@@ -260,18 +265,27 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
         })
         .collect();
     channels.sort();
-    let want = [
+    let stone_topics: Vec<String> = (0..4)
+        .flat_map(|level| (0..15).map(move |slot| format!("/scene/stones/{level}/{slot}")))
+        .collect();
+    let mut want: Vec<(&str, &str, &str, &str)> = vec![
         ("/log", "foxglove.Log", "protobuf", "protobuf"),
         ("/metrics", "cairn.StepMetrics", "jsonschema", "json"),
         ("/scene", "foxglove.SceneUpdate", "protobuf", "protobuf"),
+        ("/scene/rejected", "foxglove.SceneUpdate", "protobuf", "protobuf"),
         ("/settle", "cairn.SettleMetrics", "jsonschema", "json"),
         ("/tf", "foxglove.FrameTransform", "protobuf", "protobuf"),
     ];
-    let want: Vec<_> = want
+    want.extend(
+        stone_topics.iter().map(|t| (t.as_str(), "foxglove.SceneUpdate", "protobuf", "protobuf")),
+    );
+    let mut want: Vec<_> = want
         .iter()
         .map(|(a, b, c, d)| (a.to_string(), b.to_string(), c.to_string(), d.to_string()))
         .collect();
+    want.sort();
     assert_eq!(channels, want);
+    assert_eq!(summary.schemas.len(), 5, "one schema per message type");
     assert!(summary.chunk_indexes.len() > 3, "chunks are closed every step");
     assert!(summary.chunk_indexes.iter().all(|c| c.compression == "zstd"));
 
@@ -300,7 +314,19 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
     for (id, panel) in panels.iter().filter(|(id, _)| id.starts_with("Plot!")) {
         assert!(panel["foxglovePanelTitle"].is_string() && panel.get("title").is_none(), "{id}");
     }
-    assert_eq!(panels["3D!cairn3d"]["scene"]["transforms"]["enablePreloading"], true);
+    let view = &panels["3D!cairn3d"];
+    assert_eq!(view["scene"]["transforms"]["enablePreloading"], true);
+    assert_eq!(view["scene"]["transforms"]["showLabel"], false);
+    // The 3D panel subscribes only to the topics its layout shows: every scene topic is there.
+    let mut scene_channels: Vec<_> =
+        channels.iter().filter(|c| c.1 == "foxglove.SceneUpdate").map(|c| c.0.clone()).collect();
+    scene_channels.sort();
+    let mut listed = scene_topics();
+    listed.sort();
+    assert_eq!(scene_channels, listed);
+    for topic in &listed {
+        assert_eq!(view["topics"][topic]["visible"], true, "{topic} hidden in the layout");
+    }
 
     let msgs = stream(&bytes);
     assert_eq!(msgs.len() as u64, summary.stats.as_ref().unwrap().message_count);
@@ -353,14 +379,8 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
     assert_eq!(rejected[0].triangles[0].color, Some(style::REJECTED));
     assert_pose_eq(rejected[0].triangles[0].pose.as_ref().unwrap(), &steps[1].pose.unwrap());
 
-    // /tf: the root frame, then world → placement_<n> at each placement.
-    let tfs: Vec<_> = on(&msgs, "/tf")
-        .into_iter()
-        .map(|m| FrameTransform::decode(&m.data[..]).unwrap())
-        .collect();
-    let children: Vec<_> = tfs.iter().map(|t| t.child_frame_id.as_str()).collect();
-    assert_eq!(children, ["scene", "placement_0", "placement_1", "placement_2"]);
-    assert!(tfs.iter().all(|t| t.parent_frame_id == "world"));
+    // No /tf in a plan-only run: the stones are drawn in `world`.
+    assert!(on(&msgs, "/tf").is_empty());
 
     // /metrics: one message per step, valid against its schema.
     let schema: Value = serde_json::from_str(metrics::STEP_SCHEMA).unwrap();
@@ -431,7 +451,6 @@ fn a_stock_stone_placed_twice_is_two_entities_and_two_frames() {
     let frames: std::collections::BTreeSet<String> = on(&msgs, "/tf")
         .into_iter()
         .map(|m| FrameTransform::decode(&m.data[..]).unwrap().child_frame_id)
-        .filter(|c| c != "scene")
         .collect();
     assert_eq!(frames, ["placement_0", "placement_1", "placement_2"].map(String::from).into());
 }
@@ -626,6 +645,44 @@ fn a_150_stone_run_with_a_collapse_stays_a_few_megabytes() {
     );
 }
 
+/// The whole dome's size: 2400 placements of 1000-triangle stones (like the generated stock), then
+/// the first frame of its settle. Slow in a debug build: `cargo test --release -p cairn --bins --
+/// --ignored a_2400_stone --nocapture`.
+#[test]
+#[ignore = "writes 2400 stones: run it with --release"]
+#[allow(clippy::print_stderr)]
+fn a_2400_stone_dome_stays_well_under_100_megabytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    let n = 2400;
+    let mut rec = RunRecorder::create(&path, &meta(n)).unwrap();
+    for i in 0..150u32 {
+        rec.add_stone_mesh(StoneId(i), &format!("pebble_{i:03}"), &pebble(0.08, 21, 25, i.into()));
+    }
+    rec.write_scene(&scene());
+    let poses: Vec<_> = (0..n)
+        .map(|i| pose_of(0.15 * (i % 40) as f64, 0.15 * (i / 40 % 10) as f64, 0.1 * (i / 400) as f64, i as f64))
+        .collect();
+    for (i, p) in poses.iter().enumerate() {
+        rec.on_step(&step(i, (i % 150) as u32, Some(*p), None, i + 1));
+    }
+    let plan_size = std::fs::metadata(&path).unwrap().len();
+    let frame: Vec<_> = poses
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (PlacementId(i), StoneId((i % 150) as u32), *p, 0.0))
+        .collect();
+    rec.settle_frame(0.0, false, &frame);
+    rec.finish().unwrap();
+    let size = std::fs::metadata(&path).unwrap().len();
+    eprintln!(
+        "2400 stones × 1000 triangles: {:.1} MB after planning, {:.1} MB with a settle's first frame",
+        plan_size as f64 / 1e6,
+        size as f64 / 1e6
+    );
+    assert!(size < 60_000_000, "{size} bytes");
+}
+
 #[test]
 fn a_voxel_boundary_is_drawn_flat_from_its_surface() {
     let spec = cairn_voxel::GridSpec::new(P3::new(-0.1, -0.1, 0.0), 0.05, [4, 4, 4]).unwrap();
@@ -675,14 +732,16 @@ fn a_wall_scene_at_one_centimetre_stays_small() {
     assert_eq!(ids, ["ground", "boundary"]);
 }
 
-/// Every `type` in a schema, at any depth, is one type name (what Foxglove-style viewers read).
+/// Every `type` in a schema, at any depth, is one string naming a JSON-schema basic type (what
+/// Foxglove-style viewers read).
 fn single_types_only(schema: &Value, at: &str) -> Result<(), String> {
+    const BASIC: [&str; 7] = ["object", "array", "string", "integer", "number", "boolean", "null"];
     match schema {
         Value::Object(map) => {
             if let Some(ty) = map.get("type")
-                && !ty.is_string()
+                && !ty.as_str().is_some_and(|t| BASIC.contains(&t))
             {
-                return Err(format!("{at}: type {ty} is not one type name"));
+                return Err(format!("{at}: type {ty} is not one basic type name"));
             }
             map.iter().try_for_each(|(k, v)| single_types_only(v, &format!("{at}.{k}")))
         }
@@ -692,13 +751,202 @@ fn single_types_only(schema: &Value, at: &str) -> Result<(), String> {
 }
 
 #[test]
-fn every_json_schema_uses_single_type_names() {
-    for (name, text) in [("step", metrics::STEP_SCHEMA), ("settle", metrics::SETTLE_SCHEMA)] {
-        let schema: Value = serde_json::from_str(text).unwrap();
-        single_types_only(&schema, name).unwrap();
+fn every_json_schema_the_recorder_writes_uses_single_type_names() {
+    // A recording with every channel used: steps, a settle, a log line.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    let mut rec = recorder(&path, 5, 5);
+    for e in &plan_steps() {
+        rec.on_step(e);
     }
-    // The checker itself catches a list of types.
+    rec.on_message(LogLevel::Info, "done");
+    let frame = [(PlacementId(0), StoneId(0), pose_of(0.0, 0.0, 0.05, 0.0), 0.0)];
+    rec.settle_frame(0.0, false, &frame);
+    rec.finish().unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let mut names = Vec::new();
+    for schema in summary.schemas.values().filter(|s| s.encoding == "jsonschema") {
+        let value: Value = serde_json::from_slice(&schema.data).unwrap();
+        single_types_only(&value, &schema.name).unwrap();
+        names.push(schema.name.clone());
+    }
+    names.sort();
+    assert_eq!(names, ["cairn.SettleMetrics", "cairn.StepMetrics"]);
+    // The checker itself catches a list of types, and a name that is no type.
     let list = Value::Array(vec!["number".into(), "null".into()]);
     let bad: Value = serde_json::json!({ "properties": { "x": { "type": list } } });
     assert!(single_types_only(&bad, "bad").is_err());
+    let bad: Value = serde_json::json!({ "items": [{ "type": "float" }] });
+    assert!(single_types_only(&bad, "bad").is_err());
+    let good: Value = serde_json::json!({ "type": "object", "items": [{ "type": "number" }] });
+    assert!(single_types_only(&good, "good").is_ok());
+}
+
+/// The entities a viewer shows at `t` on each scene topic, keyed by topic and entity id, after
+/// `messages` (those up to `t`): each message replaces or deletes entities of its own topic, and
+/// an entity with a lifetime is gone once it has passed.
+fn shown(messages: &[&mcap::Message<'static>], t: u64) -> BTreeMap<(String, String), SceneEntity> {
+    let mut state: BTreeMap<(String, String), SceneEntity> = BTreeMap::new();
+    for m in messages {
+        let topic = &m.channel.topic;
+        let update = SceneUpdate::decode(&m.data[..]).unwrap();
+        for d in &update.deletions {
+            let all = d.r#type == scene_entity_deletion::Type::All as i32;
+            state.retain(|(tp, id), _| tp != topic || !(all || *id == d.id));
+        }
+        for e in update.entities {
+            state.insert((topic.clone(), e.id.clone()), e);
+        }
+    }
+    state.retain(|_, e| {
+        let ns = |s: u64, n: u32| s * NS_PER_S + u64::from(n);
+        match (e.lifetime, e.timestamp) {
+            (Some(l), Some(ts)) if l != Duration::default() => {
+                ns(ts.sec().into(), ts.nsec()) + ns(l.sec() as u64, l.nsec()) >= t
+            }
+            _ => true,
+        }
+    });
+    state
+}
+
+/// What a viewer shows at `t` after a seek: the latest message of each scene topic at or before
+/// `t`, alone.
+fn seek(msgs: &[mcap::Message<'static>], t: u64) -> BTreeMap<(String, String), SceneEntity> {
+    let mut latest: BTreeMap<&str, &mcap::Message<'static>> = BTreeMap::new();
+    for m in msgs.iter().filter(|m| is_scene_topic(&m.channel.topic) && m.log_time <= t) {
+        latest.insert(&m.channel.topic, m);
+    }
+    let mut messages: Vec<_> = latest.into_values().collect();
+    messages.sort_by_key(|m| m.log_time);
+    shown(&messages, t)
+}
+
+/// What a viewer shows at `t` after playing from 0.
+fn play(msgs: &[mcap::Message<'static>], t: u64) -> BTreeMap<(String, String), SceneEntity> {
+    let messages: Vec<_> =
+        msgs.iter().filter(|m| is_scene_topic(&m.channel.topic) && m.log_time <= t).collect();
+    shown(&messages, t)
+}
+
+#[test]
+fn the_block_scheme_holds_every_placement_once() {
+    // Brute force: the topics' latest ranges, placement after placement.
+    let mut topics: BTreeMap<usize, std::ops::Range<usize>> = BTreeMap::new();
+    for count in 1..=5000 {
+        let (topic, range) = block_of(count).unwrap();
+        assert!(topic < STONE_TOPICS);
+        let level = topic / (STONE_TOPIC_BASE - 1);
+        topics.retain(|&k, _| k / (STONE_TOPIC_BASE - 1) >= level);
+        assert_eq!(range.end, count);
+        topics.insert(topic, range);
+        let mut covered: Vec<usize> = topics.values().flat_map(|r| r.clone()).collect();
+        covered.sort_unstable();
+        assert_eq!(covered, (0..count).collect::<Vec<_>>(), "count {count}");
+    }
+    assert_eq!(block_of(MAX_RECORDED_PLACEMENTS).map(|b| b.1.len()), Some(1));
+    assert_eq!(block_of(4096), Some((45, 0..4096)));
+    assert_eq!(block_of(MAX_RECORDED_PLACEMENTS + 1), None);
+    assert_eq!(block_of(0), None);
+}
+
+#[test]
+fn a_seek_anywhere_shows_the_structure_as_built_up_to_then() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    let n = 300;
+    let mut rec = recorder(&path, n, n as u32);
+    // 300 placements (blocks of 1, 16 and 256), every fifth draw rejected.
+    let mut placed: Vec<(u64, Isometry3<f64>)> = Vec::new();
+    let mut step_no = 0;
+    while placed.len() < n {
+        let p = pose_of(0.1 * (placed.len() % 20) as f64, 0.0, 0.1 * (placed.len() / 20) as f64, 0.3);
+        let rejected = (step_no % 5 == 4).then_some(RejectReason::NotStable);
+        let n_placed = placed.len() + usize::from(rejected.is_none());
+        rec.on_step(&step(step_no, (step_no % n) as u32, Some(p), rejected, n_placed));
+        if rejected.is_none() {
+            placed.push((secs_to_ns((step_no + 1) as f64 * STEP_PERIOD_S), p));
+        }
+        step_no += 1;
+    }
+    // A settle: the stones sink at speeds that change bins now and then.
+    let frames: Vec<Vec<SettlePose>> = (0..=60)
+        .map(|f| {
+            let t = f as f64 / 30.0;
+            placed
+                .iter()
+                .enumerate()
+                .map(|(i, (_, p))| {
+                    let speed = 0.05 * t * (i % 7) as f64;
+                    let sink = Translation3::new(0.0, 0.0, -0.01 * t * (i % 7) as f64);
+                    (PlacementId(i), StoneId(i as u32), sink * p, speed)
+                })
+                .collect()
+        })
+        .collect();
+    for (f, frame) in frames.iter().enumerate() {
+        rec.settle_frame(f as f64 / 30.0, false, frame);
+    }
+    rec.finish().unwrap();
+    let msgs = stream(&std::fs::read(&path).unwrap());
+    let settle_start = on(&msgs, "/settle")[0].log_time;
+    let end = msgs.last().unwrap().log_time;
+
+    let mut times: Vec<u64> = placed.iter().map(|(t, _)| *t).collect();
+    times.extend(placed.iter().map(|(t, _)| t + 1).chain(placed.iter().map(|(t, _)| t - 1)));
+    times.extend([0, settle_start - 1, settle_start, settle_start + 5, end, end + 1]);
+    times.extend(on(&msgs, "/settle").iter().map(|m| m.log_time + 3));
+    times.sort_unstable();
+    times.dedup();
+    for (i, &t) in times.iter().enumerate() {
+        let seen = seek(&msgs, t);
+        // The static scene, always.
+        let statics: Vec<_> =
+            seen.keys().filter(|(topic, _)| topic == "/scene").map(|k| k.1.as_str()).collect();
+        assert_eq!(statics, ["boundary", "ground", "guide"], "t = {t}");
+        // Every stone placed by t, once, and nothing else.
+        let stones: Vec<(&str, &SceneEntity)> = seen
+            .iter()
+            .filter(|((topic, _), _)| topic.starts_with("/scene/stones/"))
+            .map(|((_, id), e)| (id.as_str(), e))
+            .collect();
+        let mut ids: Vec<&str> = stones.iter().map(|s| s.0).collect();
+        ids.sort_unstable();
+        let mut want: Vec<String> = placed
+            .iter()
+            .enumerate()
+            .filter(|(_, (at, _))| *at <= t)
+            .map(|(k, _)| format!("placement_{k}"))
+            .collect();
+        want.sort_unstable();
+        assert_eq!(ids, want, "t = {t}");
+        for (id, e) in &stones {
+            let k: usize = id.strip_prefix("placement_").unwrap().parse().unwrap();
+            if t < settle_start {
+                assert_eq!(e.frame_id, "world");
+                assert_pose_eq(e.triangles[0].pose.as_ref().unwrap(), &placed[k].1);
+            } else {
+                assert!(e.frame_locked && e.frame_id == *id, "t = {t}: {id} in {}", e.frame_id);
+            }
+        }
+        // A rejected candidate only within its second.
+        for ((topic, id), e) in &seen {
+            if topic == "/scene/rejected" {
+                let ts = e.timestamp.unwrap();
+                let at = u64::from(ts.sec()) * NS_PER_S + u64::from(ts.nsec());
+                assert!(at <= t && t <= at + secs_to_ns(REJECTED_LIFETIME_S), "{id} at {t}");
+            }
+        }
+        // After a seek as after playing (the full replay is checked at every tenth time).
+        if i % 10 == 0 || t >= settle_start {
+            assert_eq!(seen, play(&msgs, t), "t = {t}");
+        }
+    }
+    // At the end every stone shows the colour of its final speed.
+    for ((_, id), e) in seek(&msgs, end).iter().filter(|k| k.0.0.starts_with("/scene/stones/")) {
+        let k: usize = id.strip_prefix("placement_").unwrap().parse().unwrap();
+        let speed = frames.last().unwrap()[k].3;
+        assert_eq!(e.triangles[0].color, Some(style::speed_colour(style::speed_bin(speed))));
+    }
 }
