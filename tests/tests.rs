@@ -20,3 +20,6 @@ mod formwork;
 
 // `quarters = 4`: the whole dome, the planned quarter and its mirror images.
 mod whole_dome;
+
+// structure.glb and structure.png of real runs.
+mod blueprint;

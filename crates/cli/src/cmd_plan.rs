@@ -16,7 +16,9 @@ use crate::layout_file::{
     ImageEntry, LAYOUT_SCHEMA, LAYOUT_VERSION, LayoutFile, MetricsEntry, PhysicsEntry, PoseEntry,
     RejectedEntry, StabilityEntry, StoneEntry, SummaryEntry,
 };
-use crate::output::{colored_ply, order_color, write_atomic};
+use crate::glb::placed_glb;
+use crate::output::{colored_ply, order_color, order_rgb, write_atomic};
+use crate::render::placed_png;
 use crate::progress::CliObserver;
 use crate::stock::load_stones;
 
@@ -182,6 +184,10 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     write_atomic(&out_dir.join("layout.json"), &json)?;
     let ply = structure_ply(&stones, &layout).context("structure.ply")?;
     write_atomic(&out_dir.join("structure.ply"), &ply)?;
+    let colours: Vec<[f64; 3]> = (0..placed.len()).map(|k| order_rgb(k, placed.len())).collect();
+    let stone_ids: Vec<u32> = labels.iter().map(|l| l.stone_id).collect();
+    write_atomic(&out_dir.join("structure.glb"), &placed_glb(&placed, &stone_ids, &colours))?;
+    write_atomic(&out_dir.join("structure.png"), &placed_png(&placed, &colours)?)?;
     print_summary(&layout_file.structure, &layout_file.summary, out_dir);
 
     if !exact.passes() {

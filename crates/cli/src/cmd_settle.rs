@@ -357,7 +357,14 @@ pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
     let ground = settings.target.ground();
     recorder.write_scene(&crate::run_log::ground_scene(&ground, &placed));
     let labels = loaded.labels();
-    global_check(&ground, &placed, &labels, &settings.physics, &out_dir, Some(&mut recorder))?;
+    let report =
+        global_check(&ground, &placed, &labels, &settings.physics, &out_dir, Some(&mut recorder))?;
+    // structure.png: the settled structure, each stone coloured by its final speed.
+    let settled: Vec<(&Stone, Isometry3<f64>)> =
+        placed.iter().zip(&report.stones).map(|((stone, _), s)| (*stone, s.settled_pose)).collect();
+    let colours: Vec<[f64; 3]> =
+        report.stones.iter().map(|s| crate::output::speed_rgb(s.final_speed)).collect();
+    write_atomic(&out_dir.join("structure.png"), &crate::render::placed_png(&settled, &colours)?)?;
     let layout_bytes = std::fs::read(&args.layout)
         .with_context(|| format!("reading {}", args.layout.display()))?;
     recorder.attach("config.toml", "application/toml", meta.config_text.as_bytes());

@@ -8,9 +8,11 @@ mod cmd_plan;
 mod cmd_settle;
 mod cmd_stones;
 mod config;
+mod glb;
 mod layout_file;
 mod output;
 mod progress;
+mod render;
 mod run_log;
 mod stock;
 

@@ -19,6 +19,19 @@ pub fn order_color(order: usize, count: usize) -> [u8; 3] {
     [to_u8(c.r), to_u8(c.g), to_u8(c.b)]
 }
 
+/// [`order_color`] as linear RGB in \[0, 1\] (for `structure.glb` and `structure.png`).
+pub fn order_rgb(order: usize, count: usize) -> [f64; 3] {
+    let c = crate::run_log::style::placement_colour(order, count);
+    [c.r, c.g, c.b]
+}
+
+/// The colour of a stone's final speed (m/s): the recording's speed-bin colour, blue at rest to
+/// red from 1 m/s, as linear RGB in \[0, 1\].
+pub fn speed_rgb(speed: f64) -> [f64; 3] {
+    let c = crate::run_log::style::speed_colour(crate::run_log::style::speed_bin(speed));
+    [c.r, c.g, c.b]
+}
+
 /// Encodes world-space meshes, one colour each, as a binary little-endian PLY with `float`
 /// coordinates and per-vertex colours (readable by MeshLab and Blender), with
 /// [`cairn_planner::encode_ply_binary`].
