@@ -60,7 +60,9 @@ fn positions(doc: &Value, bin: &[u8], accessor: usize) -> Vec<Point3<f64>> {
     let start = view["byteOffset"].as_u64().unwrap_or(0) as usize;
     let count = a["count"].as_u64().expect("count") as usize;
     let f = |i: usize| {
-        f64::from(f32::from_le_bytes(bin[start + 4 * i..start + 4 * i + 4].try_into().expect("f32")))
+        f64::from(f32::from_le_bytes(
+            bin[start + 4 * i..start + 4 * i + 4].try_into().expect("f32"),
+        ))
     };
     (0..count).map(|k| Point3::new(f(3 * k), f(3 * k + 1), f(3 * k + 2))).collect()
 }
@@ -96,7 +98,11 @@ fn validate_gltf(file: &Path) {
     }
     let out = Command::new("node").arg(&script).arg(file).output().expect("running node");
     let report = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "glTF validator: {report}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "glTF validator: {report}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(report.contains(" 0 errors"), "{report}");
 }
 
@@ -132,8 +138,12 @@ fn structure_glb_gives_the_layout_poses_and_meshes_and_passes_the_validator() {
     let h = std::f64::consts::FRAC_1_SQRT_2;
     let r = numbers(&root["rotation"]);
     assert!((r[0] + h).abs() < 1e-12 && r[1] == 0.0 && r[2] == 0.0 && (r[3] - h).abs() < 1e-12);
-    let children: Vec<usize> =
-        root["children"].as_array().expect("children").iter().map(|c| c.as_u64().unwrap() as usize).collect();
+    let children: Vec<usize> = root["children"]
+        .as_array()
+        .expect("children")
+        .iter()
+        .map(|c| c.as_u64().unwrap() as usize)
+        .collect();
     assert_eq!(children.len(), entries.len());
 
     let mesh_root = Path::new(layout["mesh_root"].as_str().expect("root"));
@@ -147,13 +157,19 @@ fn structure_glb_gives_the_layout_poses_and_meshes_and_passes_the_validator() {
         let scale = entry["scale"].as_f64().expect("scale");
         let file_mesh =
             read_mesh(&mesh_root.join(entry["mesh"].as_str().expect("mesh"))).expect("mesh");
-        let stone = Stone::from_mesh(StoneId(id), String::new(), "x".into(), scale, file_mesh.clone())
-            .expect("stone");
+        let stone =
+            Stone::from_mesh(StoneId(id), String::new(), "x".into(), scale, file_mesh.clone())
+                .expect("stone");
         let (p, o) = (&entry["position"], &entry["orientation"]);
         let f = |v: &Value| v.as_f64().expect("number");
         let layout_pose = Isometry3::from_parts(
             Translation3::new(f(&p[0]), f(&p[1]), f(&p[2])),
-            UnitQuaternion::from_quaternion(Quaternion::new(f(&o["w"]), f(&o["x"]), f(&o["y"]), f(&o["z"]))),
+            UnitQuaternion::from_quaternion(Quaternion::new(
+                f(&o["w"]),
+                f(&o["x"]),
+                f(&o["y"]),
+                f(&o["z"]),
+            )),
         );
         let want = stone.canonical_pose(&layout_pose);
         let t = numbers(&node["translation"]);
@@ -174,11 +190,15 @@ fn structure_glb_gives_the_layout_poses_and_meshes_and_passes_the_validator() {
         let want = bounds(file_mesh.vertices.iter().map(|v| layout_pose * (v * scale)));
         for k in 0..2 {
             for axis in 0..3 {
-                assert!((got[k][axis] - want[k][axis]).abs() < 1e-5, "placement {order}: {got:?} vs {want:?}");
+                assert!(
+                    (got[k][axis] - want[k][axis]).abs() < 1e-5,
+                    "placement {order}: {got:?} vs {want:?}"
+                );
             }
         }
         // Its material is its placement-order colour: blue first, red last.
-        let material = &doc["materials"][primitive["material"].as_u64().expect("material") as usize];
+        let material =
+            &doc["materials"][primitive["material"].as_u64().expect("material") as usize];
         let colour = numbers(&material["pbrMetallicRoughness"]["baseColorFactor"]);
         if order == 0 {
             assert!(colour[2] > 0.8 && colour[0] < 0.3, "{colour:?}");
@@ -200,9 +220,8 @@ fn structure_glb_gives_the_layout_poses_and_meshes_and_passes_the_validator() {
         assert_eq!(at(x, y), [255, 255, 255], "({x}, {y})");
     }
     for view in 0..2 {
-        let drawn = (0..480 * 400)
-            .filter(|k| at(view * 480 + k % 480, k / 480) != [255, 255, 255])
-            .count();
+        let drawn =
+            (0..480 * 400).filter(|k| at(view * 480 + k % 480, k / 480) != [255, 255, 255]).count();
         assert!(drawn > 480 * 400 / 20, "view {view}: {drawn} pixels drawn");
     }
 

@@ -12,14 +12,14 @@ use cairn_planner::{
 use crate::cmd_settle::StoneLabel;
 use crate::config::LoadedConfig;
 use crate::config::validate::{Flags, Settings, Target, validate};
+use crate::glb::placed_glb;
 use crate::layout_file::{
     ImageEntry, LAYOUT_SCHEMA, LAYOUT_VERSION, LayoutFile, MetricsEntry, PhysicsEntry, PoseEntry,
     RejectedEntry, StabilityEntry, StoneEntry, SummaryEntry,
 };
-use crate::glb::placed_glb;
 use crate::output::{colored_ply, order_color, order_rgb, write_atomic};
-use crate::render::placed_png;
 use crate::progress::CliObserver;
+use crate::render::placed_png;
 use crate::stock::load_stones;
 
 /// Arguments of `cairn plan`.

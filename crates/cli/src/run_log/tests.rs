@@ -645,11 +645,9 @@ fn a_150_stone_run_with_a_collapse_stays_a_few_megabytes() {
     );
 }
 
-/// The whole dome's size: 2400 placements of 1000-triangle stones (like the generated stock), then
-/// the first frame of its settle. Slow in a debug build: `cargo test --release -p cairn --bins --
-/// --ignored a_2400_stone --nocapture`.
+/// The whole dome's size: 2400 placements of 1000-triangle stones (like the generated stock, 150
+/// shapes placed again and again), then the first frame of its settle (`--nocapture` prints it).
 #[test]
-#[ignore = "writes 2400 stones: run it with --release"]
 #[allow(clippy::print_stderr)]
 fn a_2400_stone_dome_stays_well_under_100_megabytes() {
     let dir = tempfile::tempdir().unwrap();
@@ -661,7 +659,14 @@ fn a_2400_stone_dome_stays_well_under_100_megabytes() {
     }
     rec.write_scene(&scene());
     let poses: Vec<_> = (0..n)
-        .map(|i| pose_of(0.15 * (i % 40) as f64, 0.15 * (i / 40 % 10) as f64, 0.1 * (i / 400) as f64, i as f64))
+        .map(|i| {
+            pose_of(
+                0.15 * (i % 40) as f64,
+                0.15 * (i / 40 % 10) as f64,
+                0.1 * (i / 400) as f64,
+                i as f64,
+            )
+        })
         .collect();
     for (i, p) in poses.iter().enumerate() {
         rec.on_step(&step(i, (i % 150) as u32, Some(*p), None, i + 1));
@@ -861,7 +866,8 @@ fn a_seek_anywhere_shows_the_structure_as_built_up_to_then() {
     let mut placed: Vec<(u64, Isometry3<f64>)> = Vec::new();
     let mut step_no = 0;
     while placed.len() < n {
-        let p = pose_of(0.1 * (placed.len() % 20) as f64, 0.0, 0.1 * (placed.len() / 20) as f64, 0.3);
+        let p =
+            pose_of(0.1 * (placed.len() % 20) as f64, 0.0, 0.1 * (placed.len() / 20) as f64, 0.3);
         let rejected = (step_no % 5 == 4).then_some(RejectReason::NotStable);
         let n_placed = placed.len() + usize::from(rejected.is_none());
         rec.on_step(&step(step_no, (step_no % n) as u32, Some(p), rejected, n_placed));
