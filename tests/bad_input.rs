@@ -179,3 +179,40 @@ fn bad_flags_are_blamed_on_the_flag() {
     refused_quickly("", &["--stones", "s", "--scale=-1"], &["--scale: must be between", "got -1"]);
     refused_quickly("", &["--threads", "0"], &["--threads: must be between 1 and 1024, got 0"]);
 }
+
+/// A planned layout with one stone's pose or scale broken is refused by `cairn settle` and
+/// `cairn check` with one line naming the layout, the stone and the field, before any physics.
+#[test]
+fn a_layout_with_a_broken_pose_names_the_stone_and_the_field() {
+    let dir = TestDir::new();
+    dir.small_stones(4, 5);
+    dir.write("w.toml", SMALL_WALL);
+    crate::util::assert_success(&dir.cairn(&["plan", "w.toml", "--quiet"]));
+    let layout: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("w/layout.json")).expect("layout"))
+            .expect("json");
+    assert!(layout["stones"].as_array().expect("stones").len() >= 2, "too few stones placed");
+    type Break = fn(&mut serde_json::Value);
+    let cases: [(Break, &[&str]); 5] = [
+        (
+            |s| s["orientation"] = serde_json::json!({"w": 0.0, "x": 0.0, "y": 0.0, "z": 0.0}),
+            &["`orientation`", "norm 0e0"],
+        ),
+        (|s| s["position"][0] = serde_json::json!(1e300), &["`position.x`", "1e9"]),
+        (|s| s["orientation"]["w"] = serde_json::json!(1e300), &["`orientation`", "norm inf"]),
+        (|s| s["planned"]["position"][2] = serde_json::json!(-2e9), &["`planned.position.z`"]),
+        (|s| s["scale"] = serde_json::json!(1e300), &["`scale`", "between 0.000001 and 1000"]),
+    ];
+    for (k, (breaks, needles)) in cases.iter().enumerate() {
+        let mut broken = layout.clone();
+        breaks(&mut broken["stones"][1]);
+        let name = format!("broken{k}.json");
+        dir.write(&name, serde_json::to_vec(&broken).expect("json"));
+        for command in ["settle", "check"] {
+            let out = dir.cairn(&[command, &name]);
+            let mut all = vec![name.as_str(), "stones[1] (order 1"];
+            all.extend_from_slice(needles);
+            assert_clean_error(&out, &all);
+        }
+    }
+}

@@ -270,6 +270,66 @@ impl LayoutFile {
                 layout.version
             );
         }
+        layout.check().map_err(|err| anyhow::anyhow!("{}: {err}", path.display()))?;
         Ok(layout)
+    }
+
+    /// Checks every number the physics and geometry will use: each stone's `scale` within the
+    /// config's unit-scale bounds, every pose's position finite and within
+    /// [`MAX_COORDINATE`] of the origin, every orientation a finite quaternion that can be
+    /// normalised. The error names the stone (its index, `order` and `stone_id`) and the field.
+    pub fn check(&self) -> Result<(), String> {
+        let scale = crate::config::validate::UNIT_SCALE;
+        for (index, entry) in self.stones.iter().enumerate() {
+            let stone = format!(
+                "stones[{index}] (order {}, stone_id {}, {})",
+                entry.order, entry.stone_id, entry.name
+            );
+            if !(entry.scale >= scale.min && entry.scale <= scale.max) {
+                return Err(format!(
+                    "{stone}: `scale` must be between {} and {}, got {}",
+                    scale.min, scale.max, entry.scale
+                ));
+            }
+            let mut poses = vec![("", entry.pose()), ("planned.", entry.planned)];
+            poses.extend(entry.voxel_pose.map(|p| ("voxel_pose.", p)));
+            for (prefix, pose) in poses {
+                pose.check().map_err(|field| format!("{stone}: `{prefix}{field}"))?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The largest magnitude of a position coordinate a layout may hold, metres (a million
+/// kilometres: far beyond any structure, and well within `f64`'s millimetre precision).
+pub const MAX_COORDINATE: f64 = 1e9;
+
+impl PoseEntry {
+    /// Checks that the position is finite and within [`MAX_COORDINATE`] and the orientation a
+    /// finite quaternion of norm between 10⁻⁶ and 10⁶ (it is renormalised when read). The error
+    /// is the field's name, a backtick and the problem.
+    fn check(&self) -> Result<(), String> {
+        for (axis, value) in ["x", "y", "z"].iter().zip(self.position) {
+            if !(value.abs() <= MAX_COORDINATE) {
+                return Err(format!(
+                    "position.{axis}` must be finite and within ±{MAX_COORDINATE:e} m, got {value}"
+                ));
+            }
+        }
+        let o = self.orientation;
+        for (name, value) in [("w", o.w), ("x", o.x), ("y", o.y), ("z", o.z)] {
+            if !value.is_finite() {
+                return Err(format!("orientation.{name}` must be finite, got {value}"));
+            }
+        }
+        let norm = (o.w * o.w + o.x * o.x + o.y * o.y + o.z * o.z).sqrt();
+        if !(1e-6..=1e6).contains(&norm) {
+            return Err(format!(
+                "orientation` must be a quaternion of norm about 1 (it is renormalised; between \
+                 1e-6 and 1e6 will do), got norm {norm:e}"
+            ));
+        }
+        Ok(())
     }
 }
