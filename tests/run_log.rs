@@ -261,3 +261,51 @@ fn a_killed_run_leaves_a_readable_recording_and_no_layout() {
     assert!(after >= steps, "the recording lost steps: {after} < {steps}");
     assert!(!dir.path().join("wall/layout.json").exists(), "a killed run left a layout");
 }
+
+/// `cairn settle`'s recording has the verdict and the stones that moved most on `/log`, as
+/// `settle.json` reports them.
+#[test]
+fn a_settle_recording_logs_the_verdict_and_the_worst_stones() {
+    let dir = TestDir::new();
+    dir.small_stones(8, 8);
+    dir.write(
+        "wall.toml",
+        WALL.replace("local_check = false", "local_check = false\nduration = 1"),
+    );
+    assert_success(&dir.cairn(&["plan", "wall.toml", "--quiet"]));
+    assert_success(&dir.cairn(&["settle", "wall/layout.json", "--out", "s"]));
+    let report: Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("s/settle.json")).expect("settle"))
+            .expect("json");
+    let bytes = std::fs::read(dir.path().join("s/run.mcap")).expect("run.mcap");
+    let logs: Vec<String> = messages(&bytes)
+        .iter()
+        .filter(|m| m.channel.topic == "/log")
+        .map(|m| foxglove::messages::Log::decode(&m.data[..]).expect("Log").message)
+        .collect();
+    let verdict = if report["stands"] == Value::Bool(true) { "stands" } else { "collapses" };
+    assert!(
+        logs.iter().any(|l| l.starts_with(&format!("global check: the structure {verdict}"))),
+        "no verdict in /log: {logs:?}"
+    );
+    // The expected worst stones, from settle.json: largest displacement first, at most five.
+    let mut stones: Vec<(f64, u64, u64)> = report["stones"]
+        .as_array()
+        .expect("stones")
+        .iter()
+        .map(|s| {
+            let f = |k: &str| s[k].as_f64().expect(k);
+            (f("displacement"), s["order"].as_u64().expect("order"), f("stone_id") as u64)
+        })
+        .collect();
+    assert!(stones.len() >= 2, "too few stones to rank");
+    stones.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    let line = logs.iter().find(|l| l.starts_with("worst stones: ")).expect("worst stones in /log");
+    let named: Vec<&str> = line["worst stones: ".len()..].split(", order ").collect();
+    assert_eq!(named.len(), stones.len().min(5), "{line}");
+    for (text, (displacement, order, id)) in named.iter().zip(&stones) {
+        let text = text.trim_start_matches("order ");
+        assert!(text.starts_with(&format!("{order} (stone_id {id})")), "{text} in {line}");
+        assert!(text.contains(&format!("moved {displacement:.4} m")), "{text} in {line}");
+    }
+}

@@ -154,6 +154,36 @@ fn verdict_line(what: &str, phase: &PhaseFile, seconds: f64, physics: &PhysicsCo
     )
 }
 
+/// How many stones [`worst_line`] names.
+const WORST_SHOWN: usize = 5;
+
+/// One line naming the stones that moved most in a phase, largest displacement first (ties in
+/// placement order): `worst stones: order 3 (stone_id 7) moved 0.0238 m at 0.0101 m/s, …`.
+fn worst_line(phase: &PhaseFile) -> String {
+    let mut worst: Vec<&SettledEntry> = phase.stones.iter().collect();
+    worst.sort_by(|a, b| b.displacement.total_cmp(&a.displacement).then(a.order.cmp(&b.order)));
+    let shown: Vec<String> = worst
+        .iter()
+        .take(WORST_SHOWN)
+        .map(|e| {
+            format!(
+                "order {} (stone_id {}{}) moved {:.4} m at {:.4} m/s{}",
+                e.order,
+                e.stone_id,
+                if e.mirrored { ", mirrored" } else { "" },
+                e.displacement,
+                e.final_speed,
+                if e.stands { "" } else { ", over the limits" }
+            )
+        })
+        .collect();
+    if shown.is_empty() {
+        "worst stones: none (no stones)".to_string()
+    } else {
+        format!("worst stones: {}", shown.join(", "))
+    }
+}
+
 /// Runs the global check on placed stones (`labels`: what layout.json calls each), writes
 /// `settle.json` into `out_dir`, records the animation into `recorder` and prints the verdict.
 /// With formwork in `ground` the check has two phases (in the formwork, then struck), each
@@ -201,6 +231,7 @@ pub fn global_check(
         }
         None => lines.push(verdict_line("global check", &last, last.simulated_s, physics)),
     }
+    lines.push(worst_line(&last));
     let file = SettleFile {
         schema: "cairn.settle",
         version: 1,
