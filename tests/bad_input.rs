@@ -216,3 +216,32 @@ fn a_layout_with_a_broken_pose_names_the_stone_and_the_field() {
         }
     }
 }
+
+/// `cairn settle` judges a layout with the config embedded in it: a duration of 10⁹ s there is
+/// refused at once with the key and its bound, not simulated.
+#[test]
+fn a_settle_of_a_billion_seconds_is_refused() {
+    let dir = TestDir::new();
+    dir.small_stones(3, 5);
+    dir.write("w.toml", SMALL_WALL);
+    crate::util::assert_success(&dir.cairn(&["plan", "w.toml", "--quiet"]));
+    let mut layout: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("w/layout.json")).expect("layout"))
+            .expect("json");
+    for (key, value, needles) in [
+        ("duration", 1e9, ["`physics.duration`", "between 0.001 and 10000 s", "got 1e9"]),
+        ("time_step", 1e-5, ["`physics.duration`", "500000 steps", "more than 100000"]),
+    ] {
+        layout["config"]["physics"][key] = serde_json::json!(value);
+        dir.write("long.json", serde_json::to_vec(&layout).expect("json"));
+        let started = std::time::Instant::now();
+        let out = dir.cairn(&["settle", "long.json"]);
+        let mut all = vec!["long.json"];
+        all.extend_from_slice(&needles);
+        assert_clean_error(&out, &all);
+        assert!(started.elapsed().as_secs_f64() < 10.0, "refusing took too long");
+        assert!(!dir.path().join("settle/run.mcap").exists(), "a recording was started");
+        layout["config"]["physics"][key] =
+            serde_json::json!(if key == "duration" { 5.0 } else { 0.01 });
+    }
+}

@@ -301,11 +301,44 @@ fn a_settle_recording_logs_the_verdict_and_the_worst_stones() {
     assert!(stones.len() >= 2, "too few stones to rank");
     stones.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
     let line = logs.iter().find(|l| l.starts_with("worst stones: ")).expect("worst stones in /log");
-    let named: Vec<&str> = line["worst stones: ".len()..].split(", order ").collect();
+    let named: Vec<&str> = line["worst stones: ".len()..].split("; ").collect();
     assert_eq!(named.len(), stones.len().min(5), "{line}");
     for (text, (displacement, order, id)) in named.iter().zip(&stones) {
         let text = text.trim_start_matches("order ");
         assert!(text.starts_with(&format!("{order} (stone_id {id})")), "{text} in {line}");
         assert!(text.contains(&format!("moved {displacement:.4} m")), "{text} in {line}");
+    }
+}
+
+/// A long settle (100 s at 0.05 s: 2000 steps, one frame each at the default 30 Hz) records at
+/// most 900 frames, spread over the whole simulation.
+#[test]
+fn a_long_settle_records_a_bounded_number_of_frames() {
+    let dir = TestDir::new();
+    dir.small_stones(4, 8);
+    dir.write("wall.toml", WALL);
+    assert_success(&dir.cairn(&["plan", "wall.toml", "--quiet"]));
+    let mut layout: Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("wall/layout.json")).expect("json"))
+            .expect("json");
+    layout["config"]["physics"]["duration"] = serde_json::json!(100.0);
+    layout["config"]["physics"]["time_step"] = serde_json::json!(0.05);
+    dir.write("long.json", serde_json::to_vec(&layout).expect("json"));
+    assert_success(&dir.cairn(&["settle", "long.json", "--out", "s"]));
+    let bytes = std::fs::read(dir.path().join("s/run.mcap")).expect("run.mcap");
+    let times: Vec<f64> = messages(&bytes)
+        .iter()
+        .filter(|m| m.channel.topic == "/settle")
+        .map(|m| {
+            let v: Value = serde_json::from_slice(&m.data).expect("json");
+            v["sim_time_s"].as_f64().expect("sim_time_s")
+        })
+        .collect();
+    assert!(times.len() <= 902, "{} frames recorded", times.len());
+    assert!(times.len() >= 800, "only {} frames recorded", times.len());
+    assert!((times.last().expect("frames") - 100.0).abs() < 1e-9, "last frame {:?}", times.last());
+    // Evenly spread: no gap longer than two frame periods at 9 Hz.
+    for pair in times.windows(2) {
+        assert!(pair[1] - pair[0] < 2.0 / 9.0 + 1e-9, "gap {pair:?}");
     }
 }

@@ -154,11 +154,25 @@ fn verdict_line(what: &str, phase: &PhaseFile, seconds: f64, physics: &PhysicsCo
     )
 }
 
+/// The most settle frames one global check hands the recording: its full rate (30 Hz) for up to
+/// 30 s of simulated time, a lower rate beyond, so that `run.mcap` stays bounded however long the
+/// simulation (`physics.duration` up to 10000 s, two phases with formwork).
+pub const MAX_RECORDED_FRAMES: f64 = 900.0;
+
+/// `physics` with its frame rate lowered so that the whole check (both phases with formwork)
+/// yields at most [`MAX_RECORDED_FRAMES`] frames after the one at time 0 (plus one at the end of
+/// each phase). The frame rate changes nothing but the frames.
+fn recorded_rate(ground: &Ground, physics: &PhysicsConfig) -> PhysicsConfig {
+    let phases = if ground.formwork.is_some() { 2.0 } else { 1.0 };
+    let most = MAX_RECORDED_FRAMES / (physics.duration * phases);
+    PhysicsConfig { frame_rate_hz: physics.frame_rate_hz.min(most), ..physics.clone() }
+}
+
 /// How many stones [`worst_line`] names.
 const WORST_SHOWN: usize = 5;
 
 /// One line naming the stones that moved most in a phase, largest displacement first (ties in
-/// placement order): `worst stones: order 3 (stone_id 7) moved 0.0238 m at 0.0101 m/s, …`.
+/// placement order): `worst stones: order 3 (stone_id 7) moved 0.0238 m at 0.0101 m/s; …`.
 fn worst_line(phase: &PhaseFile) -> String {
     let mut worst: Vec<&SettledEntry> = phase.stones.iter().collect();
     worst.sort_by(|a, b| b.displacement.total_cmp(&a.displacement).then(a.order.cmp(&b.order)));
@@ -180,7 +194,7 @@ fn worst_line(phase: &PhaseFile) -> String {
     if shown.is_empty() {
         "worst stones: none (no stones)".to_string()
     } else {
-        format!("worst stones: {}", shown.join(", "))
+        format!("worst stones: {}", shown.join("; "))
     }
 }
 
@@ -205,7 +219,7 @@ pub fn global_check(
             recorder.settle_frame(frame.time_s, frame.formwork, &poses);
         }
     };
-    let report = settle_structure(ground, &stones, physics, &mut on_frame)
+    let report = settle_structure(ground, &stones, &recorded_rate(ground, physics), &mut on_frame)
         .context("running the global physical check")?;
     let with_formwork = report
         .with_formwork
