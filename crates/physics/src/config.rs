@@ -122,6 +122,7 @@ impl Default for PhysicsConfig {
 
 /// The most time steps one check may take (`duration / dt`): 10⁵ steps, e.g. 1000 s at the
 /// default 0.01 s. A local check runs once per drawn stone, so more would stall a plan for days.
+/// The global check honours it per phase: with formwork it simulates two phases of `duration`.
 pub const MAX_STEPS: usize = 100_000;
 
 /// A field of [`PhysicsConfig`].

@@ -1,8 +1,10 @@
 //! The one place where cairn's nalgebra `f64` types meet rapier's glam `f32` types.
 //!
 //! Everything outside this module speaks nalgebra (the planner's types); everything passed to
-//! rapier goes through these functions. Rapier runs in `f32`: world coordinates of a structure
-//! are about a metre, so the round trip loses about 1e-7 m, far below every tolerance used here.
+//! rapier goes through these functions. Rapier runs in `f32`: coordinates handed to it are
+//! within a few metres of its origin (the global check shifts each world to its stones' centre,
+//! see `Scene::with_origin`), so the round trip loses about 1e-7 m, far below every tolerance
+//! used here.
 
 use nalgebra::{Isometry3, Matrix3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use parry3d::bounding_volume::Aabb as RapierAabb;

@@ -3,19 +3,21 @@
 use std::collections::HashMap;
 use std::sync::{Mutex, OnceLock, PoisonError};
 
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use rapier3d::dynamics::{
     CoefficientCombineRule, FrictionModel as RapierFrictionModel, IntegrationParameters,
     RigidBodyBuilder, RigidBodyHandle,
 };
 use rapier3d::geometry::{ColliderBuilder, ColliderHandle, SharedShape, TriMeshFlags};
-use rapier3d::math::Vector;
+use rapier3d::math::{Pose, Vector};
 use rapier3d::pipeline::PhysicsWorld;
 
 use cairn_planner::{Aabb, Formwork, Ground, PlacedStone, SettleError, Stone};
 
 use crate::config::{ColliderMode, FrictionModel, PhysicsConfig};
 use crate::convert::{
-    aabb_from_rapier, mass_properties_to_rapier, point_to_rapier, pose_to_rapier, vector_to_rapier,
+    aabb_from_rapier, mass_properties_to_rapier, point_to_rapier, pose_from_rapier, pose_to_rapier,
+    vector_to_rapier,
 };
 
 /// Rapier's `length_unit`: the typical size of the simulated objects, metres.
@@ -31,17 +33,44 @@ const NORMALIZED_ALLOWED_LINEAR_ERROR: f32 = 0.005;
 const NORMALIZED_PREDICTION_DISTANCE: f32 = 0.05;
 
 /// A rapier world with everything of one check in it.
+///
+/// Rapier works in `f32`, whose resolution is 6 cm a thousand kilometres from its origin, so the
+/// world is simulated relative to `origin` (cairn's world point that is rapier's zero): every
+/// pose and point goes in as `p − origin` and comes out as `origin + p`, both in `f64`.
 pub(crate) struct Scene {
     pub(crate) world: PhysicsWorld,
+    /// Cairn's world coordinates of rapier's origin, metres.
+    origin: Vector3<f64>,
 }
 
 impl Scene {
-    /// An empty world configured from `config`: gravity, step and solver settings.
+    /// An empty world configured from `config`: gravity, step and solver settings; its origin is
+    /// the world's.
     pub(crate) fn new(config: &PhysicsConfig) -> Scene {
+        Scene::with_origin(config, Vector3::zeros())
+    }
+
+    /// As [`Scene::new`], simulated relative to `origin` (world coordinates, metres).
+    pub(crate) fn with_origin(config: &PhysicsConfig, origin: Vector3<f64>) -> Scene {
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -(config.gravity as f32));
         world.integration_parameters = integration_parameters(config);
-        Scene { world }
+        Scene { world, origin }
+    }
+
+    /// A world pose (world from canonical frame) as rapier's pose, relative to the origin.
+    fn pose_in(&self, iso: &Isometry3<f64>) -> Pose {
+        pose_to_rapier(&(Translation3::from(-self.origin) * iso))
+    }
+
+    /// A world point as rapier's, relative to the origin.
+    fn point_in(&self, p: &Point3<f64>) -> Vector {
+        point_to_rapier(&(p - self.origin))
+    }
+
+    /// A rapier pose as a world pose (world from canonical frame).
+    pub(crate) fn pose_out(&self, pose: &Pose) -> Isometry3<f64> {
+        Translation3::from(self.origin) * pose_from_rapier(pose)
     }
 
     /// The distance within which rapier creates (speculative) contacts, metres.
@@ -65,11 +94,11 @@ impl Scene {
             // no thin slab it could tunnel through.
             let collider =
                 material(ColliderBuilder::new(SharedShape::halfspace(Vector::Z)), config)
-                    .translation(Vector::new(0.0, 0.0, plane_z as f32));
+                    .translation(Vector::new(0.0, 0.0, (plane_z - self.origin.z) as f32));
             self.world.colliders.insert(collider);
         }
         for (mesh_idx, mesh) in ground.meshes.iter().enumerate() {
-            let vertices: Vec<Vector> = mesh.vertices().iter().map(point_to_rapier).collect();
+            let vertices: Vec<Vector> = mesh.vertices().iter().map(|p| self.point_in(p)).collect();
             let triangles: Vec<[u32; 3]> = mesh.triangles().to_vec();
             // The ground meshes are closed and wound counter-clockwise seen from outside:
             // `ORIENTED` lets rapier push a penetrating stone out on the correct side, and
@@ -102,11 +131,11 @@ impl Scene {
             }
             let collider =
                 material(ColliderBuilder::new(SharedShape::halfspace(normal.normalize())), config)
-                    .translation(point_to_rapier(&wall.point));
+                    .translation(self.point_in(&wall.point));
             handles.push(self.world.colliders.insert(collider));
         }
         for (solid_idx, solid) in formwork.solids.iter().enumerate() {
-            let vertices: Vec<Vector> = solid.vertices().iter().map(point_to_rapier).collect();
+            let vertices: Vec<Vector> = solid.vertices().iter().map(|p| self.point_in(p)).collect();
             let shape = SharedShape::convex_hull(&vertices).ok_or_else(|| {
                 SettleError::Engine(format!(
                     "formwork solid {solid_idx}: the convex hull of its vertices is degenerate"
@@ -133,7 +162,7 @@ impl Scene {
         config: &PhysicsConfig,
     ) {
         let collider =
-            material(ColliderBuilder::new(shape), config).position(pose_to_rapier(&placed.pose));
+            material(ColliderBuilder::new(shape), config).position(self.pose_in(&placed.pose));
         self.world.colliders.insert(collider);
     }
 
@@ -160,7 +189,7 @@ impl Scene {
         })?;
         // Sleeping is off: a slowly toppling or creeping stone must never be frozen before the
         // verdict is taken. Damping stays at rapier's 0, so nothing but friction stops a stone.
-        let body = RigidBodyBuilder::dynamic().pose(pose_to_rapier(&placed.pose)).can_sleep(false);
+        let body = RigidBodyBuilder::dynamic().pose(self.pose_in(&placed.pose)).can_sleep(false);
         let handle = self.world.bodies.insert(body);
         let collider = material(ColliderBuilder::new(shape), config).mass_properties(mass);
         self.world.colliders.insert_with_parent(collider, handle, &mut self.world.bodies);
@@ -192,6 +221,7 @@ impl Scene {
             .iter()
             .map(|h| aabb_from_rapier(&self.world.colliders[*h].compute_aabb()))
             .reduce(|a, b| Aabb { min: a.min.inf(&b.min), max: a.max.sup(&b.max) })
+            .map(|a| Aabb { min: a.min + self.origin, max: a.max + self.origin })
     }
 }
 

@@ -1,12 +1,13 @@
 //! The global check: a finished structure with every stone free (docs/method.md, "Global check").
 
-use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use rapier3d::dynamics::RigidBodyHandle;
+use rapier3d::geometry::ColliderHandle;
 
 use cairn_planner::{Ground, PlacedStone, PlacementId, SettleError, StoneId};
 
 use crate::config::PhysicsConfig;
-use crate::convert::{pose_from_rapier, rotation_from_rapier, vector_from_rapier};
+use crate::convert::{rotation_from_rapier, vector_from_rapier};
 use crate::scene::{Scene, stone_shape};
 use crate::settle_one::rotation_angle_deg;
 
@@ -98,6 +99,14 @@ pub struct FrameStone {
 /// contacts) is simulated for another `config.duration` seconds. The report has both phases
 /// ([`GlobalReport`]); displacements are always measured from the blueprint poses given here.
 ///
+/// Rapier runs in `f32`, so the stones are simulated relative to their own centre (rounded to a
+/// whole metre): a structure a thousand kilometres from the origin settles as it does at the
+/// origin. Stones that cannot meet within the check (farther apart than twice the free-fall
+/// distance `g t²` of the whole check, plus a metre) are simulated in separate worlds, each about
+/// its own centre, so that a stone far from the rest falls as it should. Displacements and
+/// rotations are differences within a world, in `f64`; poses are reported in world coordinates.
+/// Inputs are validated first: a non-finite pose is an error naming its placement.
+///
 /// `frames` is called with the state at time 0, then at the first step at or after each
 /// multiple of `1 / config.frame_rate_hz`, and once more at the end of each phase if its last
 /// step was not already a frame time. Times run on through the second phase.
@@ -106,8 +115,9 @@ pub struct FrameStone {
 /// `parallel` feature and runs on the calling thread.
 ///
 /// # Errors
-/// [`SettleError::Engine`] for an invalid `config`, a ground mesh rapier rejects, a degenerate
-/// formwork or a state that became non-finite; [`SettleError::Collider`] for a stone whose
+/// [`SettleError::Engine`] for an invalid `config` (more than [`crate::MAX_STEPS`] steps a
+/// phase among others), a non-finite pose, a ground mesh rapier rejects, a degenerate formwork
+/// or a state that became non-finite (naming the placements rapier quarantined); [`SettleError::Collider`] for a stone whose
 /// collider or mass properties cannot be built.
 pub fn settle_structure(
     ground: &Ground,
@@ -116,70 +126,99 @@ pub fn settle_structure(
     frames: &mut dyn FnMut(&SettleFrame),
 ) -> Result<GlobalReport, SettleError> {
     config.validate().map_err(|err| SettleError::Engine(err.to_string()))?;
-    let mut scene = Scene::new(config);
-    let formwork = scene.add_ground(ground, config)?;
-    let mut bodies: Vec<RigidBodyHandle> = Vec::with_capacity(stones.len());
-    for placed in stones {
-        let shape = stone_shape(placed.stone, config.collider)?;
-        bodies.push(scene.add_dynamic_stone(placed, shape, config)?);
+    for (index, placed) in stones.iter().enumerate() {
+        let coords =
+            placed.pose.translation.vector.iter().chain(placed.pose.rotation.coords.iter());
+        if !coords.copied().all(f64::is_finite) {
+            return Err(SettleError::Engine(format!(
+                "placement {index} (stone {}): non-finite pose {:?}",
+                placed.stone.id.0, placed.pose
+            )));
+        }
     }
-    let initial: Vec<_> = bodies
+    let has_formwork = ground.formwork.is_some();
+    let n_phases = if has_formwork { 2 } else { 1 };
+    // One world per group of stones that can meet, each simulated relative to its own centre.
+    let mut worlds = Vec::new();
+    // Each stone's world and body.
+    let mut body_of: Vec<(usize, RigidBodyHandle)> =
+        vec![(0, RigidBodyHandle::invalid()); stones.len()];
+    for members in groups(stones, config.gravity, config.duration * n_phases as f64) {
+        let mut scene = Scene::with_origin(config, group_origin(stones, &members));
+        let formwork = scene.add_ground(ground, config)?;
+        let mut bodies = Vec::with_capacity(members.len());
+        for &index in &members {
+            let placed = &stones[index];
+            let shape = stone_shape(placed.stone, config.collider)?;
+            bodies.push(scene.add_dynamic_stone(placed, shape, config)?);
+            body_of[index] = (worlds.len(), bodies[bodies.len() - 1]);
+        }
+        worlds.push(World { scene, formwork, members, bodies });
+    }
+    // Rotations and centres of mass in each world's own frame: displacements are differences of
+    // small numbers there, taken in `f64`.
+    let initial: Vec<_> = body_of
         .iter()
-        .map(|h| {
-            let rb = &scene.world.bodies[*h];
+        .map(|&(w, h)| {
+            let rb = &worlds[w].scene.world.bodies[h];
             (rotation_from_rapier(rb.rotation()), vector_from_rapier(rb.center_of_mass()))
         })
         .collect();
 
-    let has_formwork = ground.formwork.is_some();
     let mut frame = SettleFrame {
         time_s: 0.0,
         stones: Vec::with_capacity(stones.len()),
         formwork: has_formwork,
     };
-    let mut record = |scene: &Scene, time_s: f64, formwork: bool| {
+    let mut record = |worlds: &[World], time_s: f64, formwork: bool| {
         frame.time_s = time_s;
         frame.formwork = formwork;
         frame.stones.clear();
-        frame.stones.extend(stones.iter().zip(&bodies).enumerate().map(|(index, (placed, h))| {
-            let rb = &scene.world.bodies[*h];
-            FrameStone {
-                placement: PlacementId(index),
-                stone: placed.stone.id,
-                pose: pose_from_rapier(rb.position()),
-                speed: f64::from(rb.linvel().length()),
-            }
-        }));
+        frame.stones.extend(stones.iter().zip(&body_of).enumerate().map(
+            |(index, (placed, &(w, h)))| {
+                let scene = &worlds[w].scene;
+                let rb = &scene.world.bodies[h];
+                FrameStone {
+                    placement: PlacementId(index),
+                    stone: placed.stone.id,
+                    pose: scene.pose_out(rb.position()),
+                    speed: f64::from(rb.linvel().length()),
+                }
+            },
+        ));
         frames(&frame);
     };
-    record(&scene, 0.0, has_formwork);
+    record(&worlds, 0.0, has_formwork);
     let n_steps = config.n_steps();
-    let n_phases = if has_formwork { 2 } else { 1 };
     let mut n_frames_done: u64 = 1;
     let mut phases = Vec::with_capacity(n_phases);
     for phase_idx in 0..n_phases {
         let formwork_stands = has_formwork && phase_idx == 0;
         if phase_idx == 1 {
-            scene.remove_colliders(&formwork);
+            for world in &mut worlds {
+                world.scene.remove_colliders(&world.formwork);
+            }
         }
         let first = phase_idx * n_steps;
         for step_idx in first + 1..=first + n_steps {
-            scene.step()?;
             let time_s = step_idx as f64 * config.dt;
+            for world in &mut worlds {
+                world.scene.step().map_err(|err| world.blame(err, stones, time_s))?;
+            }
             // Frame k is due at k / rate; a small tolerance keeps `k / rate` that equals a step
             // time up to rounding from slipping to the next step.
             let due = n_frames_done as f64 / config.frame_rate_hz <= time_s + 1e-9 * config.dt;
             if due || step_idx == first + n_steps {
-                record(&scene, time_s, formwork_stands);
+                record(&worlds, time_s, formwork_stands);
                 while n_frames_done as f64 / config.frame_rate_hz <= time_s + 1e-9 * config.dt {
                     n_frames_done += 1;
                 }
             }
         }
         phases.push(phase_report(
-            &scene,
+            &worlds,
             stones,
-            &bodies,
+            &body_of,
             &initial,
             config,
             (first + n_steps) as f64 * config.dt,
@@ -194,29 +233,129 @@ pub fn settle_structure(
     })
 }
 
-/// The state of every stone now, against its initial rotation and centre of mass.
+/// One rapier world of the global check: a group of stones that may meet, with the ground.
+struct World {
+    scene: Scene,
+    /// The formwork's colliders in this world.
+    formwork: Vec<ColliderHandle>,
+    /// The stones in it, as indices of the input slice.
+    members: Vec<usize>,
+    /// Their bodies, in the same order.
+    bodies: Vec<RigidBodyHandle>,
+}
+
+impl World {
+    /// Names the placements rapier quarantined in a failed step, if it says which.
+    fn blame(&self, err: SettleError, stones: &[PlacedStone<'_>], time_s: f64) -> SettleError {
+        let quarantined = self.scene.world.quarantine().bodies();
+        let named: Vec<String> = self
+            .members
+            .iter()
+            .zip(&self.bodies)
+            .filter(|(_, h)| quarantined.contains(h))
+            .map(|(&index, _)| format!("placement {index} (stone {})", stones[index].stone.id.0))
+            .collect();
+        match (err, named.is_empty()) {
+            (SettleError::Engine(message), false) => {
+                SettleError::Engine(format!("{message}: {} at {time_s} s", named.join(", ")))
+            }
+            (err, _) => err,
+        }
+    }
+}
+
+/// How far the global check lets a stone travel when it decides which stones may meet: twice
+/// the distance it falls freely in `seconds` (`g t²`), so stones up to twice as fast as a free
+/// fall are still simulated together.
+fn reach(gravity: f64, seconds: f64) -> f64 {
+    gravity * seconds * seconds
+}
+
+/// Extra separation, metres, beyond the reach of both stones before two groups are simulated
+/// apart: contacts are found a few millimetres before bodies touch.
+const GROUP_MARGIN: f64 = 1.0;
+
+/// The stones in groups that cannot meet within `seconds` of simulation: two stones whose
+/// bounding balls (about the centre of mass) come within twice the [`reach`] plus
+/// [`GROUP_MARGIN`] of each other are in one group. Groups are ordered by their first stone, and
+/// list their stones in input order, so the result depends only on the input.
+///
+/// A structure is one group; a stone placed far away (a kilometre above it, with the default
+/// 5 s) is its own, simulated in its own world near its own origin.
+fn groups(stones: &[PlacedStone<'_>], gravity: f64, seconds: f64) -> Vec<Vec<usize>> {
+    let balls: Vec<(Point3<f64>, f64)> = stones.iter().map(bounding_ball).collect();
+    let gap = 2.0 * reach(gravity, seconds) + GROUP_MARGIN;
+    let mut parent: Vec<usize> = (0..stones.len()).collect();
+    fn root(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    for i in 0..balls.len() {
+        for j in i + 1..balls.len() {
+            let ((ci, ri), (cj, rj)) = (balls[i], balls[j]);
+            if (ci - cj).norm() <= ri + rj + gap {
+                let (a, b) = (root(&mut parent, i), root(&mut parent, j));
+                parent[a.max(b)] = a.min(b);
+            }
+        }
+    }
+    let mut by_root: Vec<Vec<usize>> = vec![Vec::new(); stones.len()];
+    for i in 0..stones.len() {
+        let r = root(&mut parent, i);
+        by_root[r].push(i);
+    }
+    by_root.into_iter().filter(|g| !g.is_empty()).collect()
+}
+
+/// A stone's world centre of mass and the radius about it of its mesh, metres.
+fn bounding_ball(placed: &PlacedStone<'_>) -> (Point3<f64>, f64) {
+    let com = placed.stone.mass.center_of_mass;
+    let radius = placed.stone.mesh.vertices().iter().map(|v| (v - com).norm()).fold(0.0, f64::max);
+    (placed.pose * com, radius)
+}
+
+/// The origin a group is simulated about: the centre of its stones' bounding box, each
+/// coordinate rounded to a whole metre (so a structure moved by whole metres is simulated
+/// exactly as before, and one within half a metre of the world origin about the world origin).
+fn group_origin(stones: &[PlacedStone<'_>], members: &[usize]) -> Vector3<f64> {
+    let mut lo = Vector3::repeat(f64::INFINITY);
+    let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+    for &index in members {
+        let (centre, radius) = bounding_ball(&stones[index]);
+        lo = lo.inf(&(centre.coords - Vector3::repeat(radius)));
+        hi = hi.sup(&(centre.coords + Vector3::repeat(radius)));
+    }
+    ((lo + hi) / 2.0).map(f64::round)
+}
+
+/// The state of every stone now, against its initial rotation and centre of mass (both in its
+/// world's frame).
 fn phase_report(
-    scene: &Scene,
+    worlds: &[World],
     stones: &[PlacedStone<'_>],
-    bodies: &[RigidBodyHandle],
+    body_of: &[(usize, RigidBodyHandle)],
     initial: &[(UnitQuaternion<f64>, Vector3<f64>)],
     config: &PhysicsConfig,
     simulated_s: f64,
 ) -> PhaseReport {
     let settlements: Vec<StoneSettlement> = stones
         .iter()
-        .zip(bodies)
+        .zip(body_of)
         .zip(initial)
         .enumerate()
-        .map(|(index, ((placed, h), (rotation0, com0)))| {
-            let rb = &scene.world.bodies[*h];
+        .map(|(index, ((placed, &(w, h)), (rotation0, com0)))| {
+            let scene = &worlds[w].scene;
+            let rb = &scene.world.bodies[h];
             StoneSettlement {
                 placement: PlacementId(index),
                 stone: placed.stone.id,
                 final_speed: f64::from(rb.linvel().length()),
                 displacement: (vector_from_rapier(rb.center_of_mass()) - com0).norm(),
                 rotation_deg: rotation_angle_deg(rotation0, &rotation_from_rapier(rb.rotation())),
-                settled_pose: pose_from_rapier(rb.position()),
+                settled_pose: scene.pose_out(rb.position()),
             }
         })
         .collect();

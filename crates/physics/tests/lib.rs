@@ -15,3 +15,6 @@ mod determinism;
 
 /// Formwork: a box leaning on a formwork wall, a stone on a formwork solid, and striking.
 mod formwork;
+
+/// Far from the origin: a stone 1000 km up falls freely, a far structure settles as at home.
+mod far;
