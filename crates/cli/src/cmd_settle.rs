@@ -332,16 +332,16 @@ pub fn load_layout(path: &Path) -> anyhow::Result<LoadedLayout> {
     // One stone per stock id: with replacement a stock stone appears in many entries.
     let mut stones: BTreeMap<u32, Stone> = BTreeMap::new();
     for entry in &layout.stones {
-        let path = mesh_root.join(&entry.mesh);
+        let mesh_path = mesh_root.join(&entry.mesh);
         if let Some(stone) = stones.get(&entry.stone_id) {
-            if stone.source != path || stone.scale != entry.scale {
+            if stone.source != mesh_path || stone.scale != entry.scale {
                 anyhow::bail!(
                     "{}: stone {} (order {}) has mesh {} at scale {}, but an earlier entry with \
                      the same stone_id has {} at scale {}",
                     path.display(),
                     entry.stone_id,
                     entry.order,
-                    path.display(),
+                    mesh_path.display(),
                     entry.scale,
                     stone.source.display(),
                     stone.scale
@@ -349,15 +349,29 @@ pub fn load_layout(path: &Path) -> anyhow::Result<LoadedLayout> {
             }
             continue;
         }
-        let mesh = read_mesh(&path).map_err(|err| anyhow::anyhow!("{err}"))?;
+        let mesh = read_mesh(&mesh_path).map_err(|err| {
+            anyhow::anyhow!(
+                "{}: stone {} (order {}): {err}",
+                path.display(),
+                entry.stone_id,
+                entry.order
+            )
+        })?;
         let stone = Stone::from_mesh(
             StoneId(entry.stone_id),
             entry.name.clone(),
-            path.clone(),
+            mesh_path.clone(),
             entry.scale,
             mesh,
         )
-        .with_context(|| format!("{}: invalid stone mesh", path.display()))?;
+        .with_context(|| {
+            format!(
+                "{}: stone {}: invalid stone mesh {}",
+                path.display(),
+                entry.stone_id,
+                mesh_path.display()
+            )
+        })?;
         stones.insert(entry.stone_id, stone);
     }
     // Mirror images are made from the stone itself, as the planner makes them, so a mirrored

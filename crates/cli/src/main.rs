@@ -8,6 +8,8 @@ mod cmd_plan;
 mod cmd_settle;
 mod cmd_stones;
 mod config;
+#[cfg(test)]
+mod fuzz;
 mod layout_file;
 mod output;
 mod progress;

@@ -97,6 +97,7 @@ fn int_list(p: Property) -> Result<Vec<i64>, String> {
 
 fn parse_ply(bytes: &[u8]) -> Result<TriMesh, LoadProblem> {
     let bad = |m: String| LoadProblem::Ply(m);
+    check_ply_header(bytes).map_err(bad)?;
     let mut reader = bytes;
     let ply = Parser::<PlyElement>::new()
         .read_ply(&mut reader)
@@ -130,6 +131,35 @@ fn parse_ply(bytes: &[u8]) -> Result<TriMesh, LoadProblem> {
         }
     }
     Ok(TriMesh { vertices, triangles })
+}
+
+/// Checks what `ply_rs` would otherwise panic or over-allocate on: every number in the header
+/// must fit in 64 bits (its grammar unwraps the parse), and an element may not declare more
+/// entries than the file has bytes (each entry takes at least one byte, ASCII or binary).
+fn check_ply_header(bytes: &[u8]) -> Result<(), String> {
+    let end = bytes.windows(10).position(|w| w == b"end_header").unwrap_or(bytes.len());
+    let header = String::from_utf8_lossy(&bytes[..end]);
+    for line in header.lines() {
+        let words: Vec<&str> = line.split_ascii_whitespace().collect();
+        if matches!(words.first(), Some(&("comment" | "obj_info"))) {
+            continue;
+        }
+        for run in line.split(|c: char| !c.is_ascii_digit()).filter(|r| !r.is_empty()) {
+            if run.parse::<u64>().is_err() {
+                return Err(format!("header number {run} is too large, in {:?}", line.trim()));
+            }
+        }
+        if let ["element", name, count] = words[..]
+            && let Ok(count) = count.parse::<u64>()
+            && count > bytes.len() as u64
+        {
+            return Err(format!(
+                "element `{name}` declares {count} entries, more than the file's {} bytes",
+                bytes.len()
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Splits a polygon into a triangle fan; `Err(n)` for fewer than three corners.
@@ -599,5 +629,31 @@ vt 0 0\ns off\nf 1/1 3/1 2/1\nf 1//1 2//1 4//1\nf -4/1/1 -1/1/1 -2/1/1\nf 2 3 4\
         let err = read_mesh(&dir.path().join("missing.obj")).unwrap_err();
         assert!(matches!(err.problem, LoadProblem::Io(_)));
         assert!(err.to_string().contains("missing.obj: cannot read"));
+    }
+
+    /// Found by the fuzzer: `ply_rs` unwraps the parse of header numbers, so a count past
+    /// 2⁶⁴ − 1 panicked; a count larger than the file is refused before anything is allocated.
+    #[test]
+    fn header_counts_too_large_are_errors_not_panics() {
+        let dir = tmp();
+        let path = dir.path().join("huge.ply");
+        for (count, needle) in [
+            ("18446744073709551616", "header number 18446744073709551616 is too large"),
+            ("1000000000000", "declares 1000000000000 entries"),
+        ] {
+            fs::write(
+                &path,
+                ASCII_CUBE.replace("element vertex 8", &format!("element vertex {count}")),
+            )
+            .unwrap();
+            let err = read_mesh(&path).unwrap_err();
+            assert!(matches!(err.problem, LoadProblem::Ply(_)), "{err}");
+            let message = err.to_string();
+            assert!(message.contains("huge.ply") && message.contains(needle), "{message}");
+        }
+        // Numbers in comments are the file's business.
+        fs::write(&path, ASCII_CUBE.replace("a unit cube", "99999999999999999999999 cubes"))
+            .unwrap();
+        assert_eq!(read_mesh(&path).unwrap().vertices.len(), 8);
     }
 }
