@@ -198,6 +198,12 @@ type Target = fn(&Path) -> Result<(), String>;
 /// Runs `run` on every corpus file of `target`, then on mutations of them for `budget`; panics
 /// listing every input that broke the property (kept in `target/fuzz-failures/`).
 fn fuzz(target: &str, file_name: &str, run: Target, budget: Duration) {
+    let failures = failures(target, file_name, run, budget);
+    assert!(failures.is_empty(), "fuzz {target}:\n{}", failures.join("\n"));
+}
+
+/// The inputs of [`fuzz`] that broke the property (at most 20), each with the problem.
+fn failures(target: &str, file_name: &str, run: Target, budget: Duration) -> Vec<String> {
     let corpus = corpus(target);
     let bytes: Vec<Vec<u8>> = corpus.iter().map(|(_, b)| b.clone()).collect();
     let dir = tempfile::tempdir().expect("a temp dir");
@@ -246,12 +252,15 @@ fn fuzz(target: &str, file_name: &str, run: Target, budget: Duration) {
             }
         }
     }
-    eprintln!(
-        "fuzz {target}: {runs} inputs in {:.1} s, {loaded} loaded, {} failures",
-        started.elapsed().as_secs_f64(),
-        failures.len()
-    );
-    assert!(failures.is_empty(), "fuzz {target}:\n{}", failures.join("\n"));
+    #[allow(clippy::print_stderr, reason = "the fuzzer's one summary line")]
+    {
+        eprintln!(
+            "fuzz {target}: {runs} inputs in {:.1} s, {loaded} loaded, {} failures",
+            started.elapsed().as_secs_f64(),
+            failures.len()
+        );
+    }
+    failures
 }
 
 /// The property of an error: one line, naming the input file or a file in its folder.
@@ -316,6 +325,25 @@ fn layout(path: &Path) -> Result<(), String> {
         "a loaded layout has a non-finite pose"
     );
     Ok(())
+}
+
+/// The harness itself: a reader that panics on some inputs, and one whose errors name no file,
+/// are both caught.
+#[test]
+fn fuzz_harness_catches_panics_and_unnamed_errors() {
+    fn panics_on_faces(path: &Path) -> Result<(), String> {
+        let text = std::fs::read_to_string(path).unwrap_or_default();
+        assert!(!text.contains("\nf "), "a face");
+        Ok(())
+    }
+    fn names_nothing(_: &Path) -> Result<(), String> {
+        Err("something is wrong".to_string())
+    }
+    let found = failures("obj", "input.obj", panics_on_faces, Duration::ZERO);
+    assert!(!found.is_empty() && found.iter().all(|f| f.contains("panicked: a face")), "{found:?}");
+    let found = failures("obj", "input.obj", names_nothing, Duration::ZERO);
+    assert!(!found.is_empty() && found.iter().all(|f| f.contains("names no file")), "{found:?}");
+    assert!(check_message("a\nb input.obj", "input.obj", Path::new("/x")).is_some());
 }
 
 #[test]

@@ -311,7 +311,7 @@ impl PoseEntry {
     /// is the field's name, a backtick and the problem.
     fn check(&self) -> Result<(), String> {
         for (axis, value) in ["x", "y", "z"].iter().zip(self.position) {
-            if !(value.abs() <= MAX_COORDINATE) {
+            if !(value.is_finite() && value.abs() <= MAX_COORDINATE) {
                 return Err(format!(
                     "position.{axis}` must be finite and within ±{MAX_COORDINATE:e} m, got {value}"
                 ));
