@@ -154,6 +154,50 @@ fn verdict_line(what: &str, phase: &PhaseFile, seconds: f64, physics: &PhysicsCo
     )
 }
 
+/// The most settle frames one global check hands the recording: its full rate (30 Hz) for up to
+/// 30 s of simulated time, a lower rate beyond, so that `run.mcap` stays bounded however long the
+/// simulation (`physics.duration` up to 10000 s, two phases with formwork).
+pub const MAX_RECORDED_FRAMES: f64 = 900.0;
+
+/// `physics` with its frame rate lowered so that the whole check (both phases with formwork)
+/// yields at most [`MAX_RECORDED_FRAMES`] frames after the one at time 0 (plus one at the end of
+/// each phase). The frame rate changes nothing but the frames.
+fn recorded_rate(ground: &Ground, physics: &PhysicsConfig) -> PhysicsConfig {
+    let phases = if ground.formwork.is_some() { 2.0 } else { 1.0 };
+    let most = MAX_RECORDED_FRAMES / (physics.duration * phases);
+    PhysicsConfig { frame_rate_hz: physics.frame_rate_hz.min(most), ..physics.clone() }
+}
+
+/// How many stones [`worst_line`] names.
+const WORST_SHOWN: usize = 5;
+
+/// One line naming the stones that moved most in a phase, largest displacement first (ties in
+/// placement order): `worst stones: order 3 (stone_id 7) moved 0.0238 m at 0.0101 m/s; …`.
+fn worst_line(phase: &PhaseFile) -> String {
+    let mut worst: Vec<&SettledEntry> = phase.stones.iter().collect();
+    worst.sort_by(|a, b| b.displacement.total_cmp(&a.displacement).then(a.order.cmp(&b.order)));
+    let shown: Vec<String> = worst
+        .iter()
+        .take(WORST_SHOWN)
+        .map(|e| {
+            format!(
+                "order {} (stone_id {}{}) moved {:.4} m at {:.4} m/s{}",
+                e.order,
+                e.stone_id,
+                if e.mirrored { ", mirrored" } else { "" },
+                e.displacement,
+                e.final_speed,
+                if e.stands { "" } else { ", over the limits" }
+            )
+        })
+        .collect();
+    if shown.is_empty() {
+        "worst stones: none (no stones)".to_string()
+    } else {
+        format!("worst stones: {}", shown.join("; "))
+    }
+}
+
 /// Runs the global check on placed stones (`labels`: what layout.json calls each), writes
 /// `settle.json` into `out_dir`, records the animation into `recorder` and prints the verdict.
 /// With formwork in `ground` the check has two phases (in the formwork, then struck), each
@@ -175,7 +219,7 @@ pub fn global_check(
             recorder.settle_frame(frame.time_s, frame.formwork, &poses);
         }
     };
-    let report = settle_structure(ground, &stones, physics, &mut on_frame)
+    let report = settle_structure(ground, &stones, &recorded_rate(ground, physics), &mut on_frame)
         .context("running the global physical check")?;
     let with_formwork = report
         .with_formwork
@@ -201,6 +245,7 @@ pub fn global_check(
         }
         None => lines.push(verdict_line("global check", &last, last.simulated_s, physics)),
     }
+    lines.push(worst_line(&last));
     let file = SettleFile {
         schema: "cairn.settle",
         version: 1,
@@ -287,16 +332,16 @@ pub fn load_layout(path: &Path) -> anyhow::Result<LoadedLayout> {
     // One stone per stock id: with replacement a stock stone appears in many entries.
     let mut stones: BTreeMap<u32, Stone> = BTreeMap::new();
     for entry in &layout.stones {
-        let path = mesh_root.join(&entry.mesh);
+        let mesh_path = mesh_root.join(&entry.mesh);
         if let Some(stone) = stones.get(&entry.stone_id) {
-            if stone.source != path || stone.scale != entry.scale {
+            if stone.source != mesh_path || stone.scale != entry.scale {
                 anyhow::bail!(
                     "{}: stone {} (order {}) has mesh {} at scale {}, but an earlier entry with \
                      the same stone_id has {} at scale {}",
                     path.display(),
                     entry.stone_id,
                     entry.order,
-                    path.display(),
+                    mesh_path.display(),
                     entry.scale,
                     stone.source.display(),
                     stone.scale
@@ -304,15 +349,29 @@ pub fn load_layout(path: &Path) -> anyhow::Result<LoadedLayout> {
             }
             continue;
         }
-        let mesh = read_mesh(&path).map_err(|err| anyhow::anyhow!("{err}"))?;
+        let mesh = read_mesh(&mesh_path).map_err(|err| {
+            anyhow::anyhow!(
+                "{}: stone {} (order {}): {err}",
+                path.display(),
+                entry.stone_id,
+                entry.order
+            )
+        })?;
         let stone = Stone::from_mesh(
             StoneId(entry.stone_id),
             entry.name.clone(),
-            path.clone(),
+            mesh_path.clone(),
             entry.scale,
             mesh,
         )
-        .with_context(|| format!("{}: invalid stone mesh", path.display()))?;
+        .with_context(|| {
+            format!(
+                "{}: stone {}: invalid stone mesh {}",
+                path.display(),
+                entry.stone_id,
+                mesh_path.display()
+            )
+        })?;
         stones.insert(entry.stone_id, stone);
     }
     // Mirror images are made from the stone itself, as the planner makes them, so a mirrored

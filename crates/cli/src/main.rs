@@ -9,6 +9,8 @@ mod cmd_settle;
 mod cmd_stones;
 mod config;
 mod glb;
+#[cfg(test)]
+mod fuzz;
 mod layout_file;
 mod output;
 mod progress;

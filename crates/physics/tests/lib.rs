@@ -18,3 +18,6 @@ mod formwork;
 
 /// The assembly test (rigid-block equilibrium) against the global check, case by case.
 mod assembly;
+
+/// Far from the origin: a stone 1000 km up falls freely, a far structure settles as at home.
+mod far;
