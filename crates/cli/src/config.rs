@@ -238,6 +238,8 @@ pub struct PlannerFile {
     pub stability: Option<StabilityName>,
     /// The assembly test's contact gap on the real meshes, metres.
     pub assembly_gap: Option<f64>,
+    /// The assembly test's safety margin: gravity tilted this far, degrees.
+    pub assembly_tilt_deg: Option<f64>,
 }
 
 /// `[planner].stability`.

@@ -8,9 +8,9 @@ mod cmd_plan;
 mod cmd_settle;
 mod cmd_stones;
 mod config;
-mod glb;
 #[cfg(test)]
 mod fuzz;
+mod glb;
 mod layout_file;
 mod output;
 mod progress;

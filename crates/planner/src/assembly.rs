@@ -76,6 +76,10 @@ pub struct AssemblyParams {
     /// hull bridges the real surface's hollows by a millimetre or more. `false`: on the real
     /// meshes.
     pub convex_hulls: bool,
+    /// A safety margin, degrees: the assembly must also stand with gravity tilted this far
+    /// towards +x, −x, +y and −y (a horizontal acceleration of `tan(tilt)·g`; the tilting-table
+    /// test of masonry). 0: vertical gravity only.
+    pub tilt_deg: f64,
 }
 
 impl Default for AssemblyParams {
@@ -86,6 +90,7 @@ impl Default for AssemblyParams {
             spacing: 4e-3,
             residual_limit: 1e-3,
             convex_hulls: true,
+            tilt_deg: 0.0,
         }
     }
 }
@@ -641,10 +646,6 @@ fn solve(
             q[minus] = 1.0;
         }
     }
-    // Gravity: Σ F + r = (0, 0, W), scaled by W.
-    for block in 0..n_free {
-        b[6 * block + 2] = 1.0;
-    }
     let mut colptr = Vec::with_capacity(n_vars + 1);
     let mut rowval = Vec::new();
     let mut nzval = Vec::new();
@@ -671,24 +672,48 @@ fn solve(
     let mut cones = vec![SupportedConeT::ZeroConeT(n_eq)];
     cones.extend((0..n_points).map(|_| SupportedConeT::SecondOrderConeT(3)));
     cones.push(SupportedConeT::NonnegativeConeT(12 * n_free));
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .max_iter(200)
-        .build()
-        .map_err(|err| AssemblyError::Solver(format!("{err:?}")))?;
-    let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings)
-        .map_err(|err| AssemblyError::Solver(format!("{err:?}")))?;
-    solver.solve();
-    let status = solver.solution.status;
-    if !matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
-        return Err(AssemblyError::Solver(format!("{status:?}")));
+    // Gravity (downward unit vector g): Σ F + r = −W g, scaled by W. Vertical gravity, then the
+    // tilted cases; a block's residual is its largest over the cases.
+    let mut loads = vec![Vector3::new(0.0, 0.0, -1.0)];
+    if params.tilt_deg > 0.0 {
+        let (s, c) = params.tilt_deg.to_radians().sin_cos();
+        loads.extend([
+            Vector3::new(s, 0.0, -c),
+            Vector3::new(-s, 0.0, -c),
+            Vector3::new(0.0, s, -c),
+            Vector3::new(0.0, -s, -c),
+        ]);
     }
-    let x = &solver.solution.x;
-    let mut residual = vec![0.0; blocks.len()];
-    for (i, row) in row_of.iter().enumerate() {
-        if let Some(row) = row {
-            let block = row / 6;
-            residual[i] = (0..12).map(|c| x[n_force + 12 * block + c].max(0.0)).sum();
+    let mut residual = vec![0.0_f64; blocks.len()];
+    for gravity in loads {
+        for block in 0..n_free {
+            for c in 0..3 {
+                b[6 * block + c] = -gravity[c];
+            }
+        }
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .max_iter(200)
+            .build()
+            .map_err(|err| AssemblyError::Solver(format!("{err:?}")))?;
+        let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings)
+            .map_err(|err| AssemblyError::Solver(format!("{err:?}")))?;
+        solver.solve();
+        let status = solver.solution.status;
+        if !matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
+            return Err(AssemblyError::Solver(format!("{status:?}")));
+        }
+        let x = &solver.solution.x;
+        for (i, row) in row_of.iter().enumerate() {
+            if let Some(row) = row {
+                let block = row / 6;
+                let r: f64 = (0..12).map(|c| x[n_force + 12 * block + c].max(0.0)).sum();
+                residual[i] = residual[i].max(r);
+            }
+        }
+        // One failing case decides.
+        if residual.iter().any(|r| *r > params.residual_limit) {
+            break;
         }
     }
     let worst = residual

@@ -23,6 +23,7 @@
 //! | `planner.contact_tolerance` | 0.00001 – 0.05 m |
 //! | `planner.stability` | `"local"` or `"assembly"` (default) |
 //! | `planner.assembly_gap` | 0.00001 – 0.05 m |
+//! | `planner.assembly_tilt_deg` | 0 – 30 degrees |
 //! | `planner.placement_attempts` | 1 – 72 |
 //! | `planner.max_consecutive_failures`, `layer_patience` | 1 – 100000 |
 //! | `planner.max_stones` | 0 – 10000000 (0: no budget) |
@@ -211,6 +212,8 @@ pub const DEFAULT_ARCH_DRAWS: usize = 2000;
 pub const ATTEMPTS: (usize, usize) = (1, 72);
 /// `planner.tolerance` and `planner.contact_tolerance`.
 pub const TOLERANCE: Bounds = bounds(0.00001, 0.05, " m");
+/// `planner.assembly_tilt_deg`.
+pub const TILT: Bounds = bounds(0.0, 30.0, " degrees");
 /// `planner.max_consecutive_failures` and `layer_patience`.
 pub const PATIENCE: (usize, usize) = (1, 100_000);
 /// `planner.max_stones` (0: no budget).
@@ -463,6 +466,12 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         plan_defaults.assembly.gap,
         TOLERANCE,
     )?;
+    let assembly_tilt = check.real(
+        key("assembly_tilt_deg"),
+        &mut p.assembly_tilt_deg,
+        plan_defaults.assembly.tilt_deg,
+        TILT,
+    )?;
     let placement_attempts = check.count(
         key("placement_attempts"),
         &mut p.placement_attempts,
@@ -552,6 +561,7 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         assembly: AssemblyParams {
             gap: assembly_gap,
             friction: physics.friction,
+            tilt_deg: assembly_tilt,
             ..plan_defaults.assembly
         },
     };

@@ -113,6 +113,8 @@ fn every_numeric_key_has_a_lower_and_an_upper_bound() {
         ("planner", "", "tolerance", &["0", "0.1", "nan"]),
         ("planner", "", "contact_tolerance", &["0", "0.1", "-0.001", "inf"]),
         ("planner", "", "placement_attempts", &["0", "100"]),
+        ("planner", "", "assembly_gap", &["0", "0.1", "nan"]),
+        ("planner", "", "assembly_tilt_deg", &["-1", "45", "inf"]),
         ("structure", "kind = \"wall\"", "length", &["0", "-1", "1e308", "200"]),
         ("structure", "kind = \"wall\"", "width", &["0.001", "1e308"]),
         ("structure", "kind = \"wall\"", "height", &["-0.7", "1e20"]),
