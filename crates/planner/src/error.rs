@@ -111,4 +111,12 @@ pub enum PlanError {
     /// The physics engine could not run a check.
     #[error(transparent)]
     Settle(#[from] SettleError),
+    /// The progress given to [`crate::resume`] is not a run of these inputs.
+    #[error("the recorded run does not match this one at step {step}: {reason}")]
+    ResumeMismatch {
+        /// The first step that differs.
+        step: usize,
+        /// How it differs.
+        reason: String,
+    },
 }

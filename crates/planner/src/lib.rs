@@ -30,8 +30,9 @@ pub use placement::{
 };
 pub use plan::{
     DEFAULT_TOLERANCE, DomeLayout, DrawMode, Layout, PlacedRecord, PlacementId, PlanConfig,
-    PlanSummary, Quarter, QuarterImage, SegmentReport, StopReason, WholeDome,
-    energy_per_cubic_metre, mirror_image, plan, plan_among, plan_dome, whole_dome,
+    PlanSummary, Progress, Quarter, QuarterImage, RejectedStep, SegmentReport, StopReason,
+    WholeDome, energy_per_cubic_metre, mirror_image, plan, plan_among, plan_dome, resume,
+    whole_dome,
 };
 pub use pose::pose_rotations;
 pub use pose::{DEFAULT_YAW_STEPS, pose_rotation};

@@ -6,7 +6,7 @@
 
 use nalgebra::Isometry3;
 
-use crate::plan::PlacementId;
+use crate::plan::{PlacementId, PlanSummary, Progress};
 use crate::stone::StoneId;
 
 /// How serious a log message is.
@@ -115,6 +115,19 @@ pub trait PlanObserver {
     /// A human-readable message, the same one the CLI prints.
     fn on_message(&mut self, level: LogLevel, text: &str) {
         let _ = (level, text);
+    }
+    /// The run's state after a placement, and once more when the run is interrupted: what
+    /// [`crate::resume`] continues from. `summary` is the run's summary as if it stopped here
+    /// ([`crate::StopReason::Interrupted`]). Only [`crate::plan`] and [`crate::resume`] make
+    /// checkpoints; a dome's segments do not.
+    fn on_checkpoint(&mut self, progress: &Progress<'_>, summary: &PlanSummary) {
+        let _ = (progress, summary);
+    }
+    /// Polled before each draw: `true` ends the run before it draws again, with
+    /// [`crate::StopReason::Interrupted`] (a library never handles signals itself: a program
+    /// sets a flag this returns).
+    fn should_stop(&mut self) -> bool {
+        false
     }
 }
 

@@ -113,6 +113,9 @@ pub enum StopReason {
     StoneBudget,
     /// The configured draw budget ran out before the structure was complete.
     DrawBudget,
+    /// The observer asked the run to stop ([`PlanObserver::should_stop`]): the layout holds the
+    /// stones placed so far, and the last [`PlanObserver::on_checkpoint`] can [`resume`] it.
+    Interrupted,
 }
 
 impl StopReason {
@@ -124,6 +127,7 @@ impl StopReason {
             StopReason::ConsecutiveFailures => "consecutive_failures",
             StopReason::StoneBudget => "stone_budget",
             StopReason::DrawBudget => "draw_budget",
+            StopReason::Interrupted => "interrupted",
         }
     }
 }
@@ -236,6 +240,83 @@ pub fn plan_among(
     settler: Option<&dyn Settler>,
     observer: &mut dyn PlanObserver,
 ) -> Result<Layout, PlanError> {
+    design_loop(structure, stones, existing, config, settler, observer, None)
+}
+
+/// A rejected draw of a run: its step and why.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RejectedStep {
+    /// The step (draw) number.
+    pub step: usize,
+    /// The drawn stone.
+    pub stone: StoneId,
+    /// Why the drawn stone was not placed.
+    pub reason: RejectReason,
+}
+
+/// The state of a [`plan`] run after some steps: every step so far, placed or rejected, in order.
+/// The planner hands it to [`PlanObserver::on_checkpoint`] after each placement (and when the
+/// run is interrupted); [`resume`] continues the run from it to the result the uninterrupted run
+/// gives.
+///
+/// The run's other state (the draws' random numbers, the stock left, the layer, the failure
+/// counts, the design space, the exact obstacles, an arch's contact graph) is a function of these
+/// steps and the run's inputs, and [`resume`] rebuilds it by replaying them.
+#[derive(Clone, Copy, Debug)]
+pub struct Progress<'a> {
+    /// The placed stones in placement order, exactly as the run placed them.
+    pub placed: &'a [PlacedRecord],
+    /// The rejected draws in step order.
+    pub rejected: &'a [RejectedStep],
+    /// Wall-clock seconds of every step so far: its length is the number of draws, each of which
+    /// is in `placed` or in `rejected`.
+    pub step_seconds: &'a [f64],
+}
+
+/// Continues a [`plan`] run of `structure` from `progress` (a [`PlanObserver::on_checkpoint`] of
+/// a run with the same structure, stones and config): the steps of `progress` are replayed
+/// without a search (each placed stone is drawn again and added where it was placed), then the
+/// loop goes on. The layout equals the one the uninterrupted run gives, at any thread count.
+///
+/// The observer sees the replayed steps as [`StepEvent`]s (with their recorded seconds and no
+/// phase times) but no checkpoint until the first new placement.
+///
+/// # Errors
+/// [`PlanError::ResumeMismatch`] when `progress` is not a run of these inputs (a replayed draw
+/// names another stone, a step is missing, or the run would have stopped earlier); otherwise as
+/// [`plan`].
+pub fn resume(
+    structure: &Structure,
+    stones: &[Stone],
+    config: &PlanConfig,
+    settler: Option<&dyn Settler>,
+    observer: &mut dyn PlanObserver,
+    progress: &Progress<'_>,
+) -> Result<Layout, PlanError> {
+    let n_steps = progress.step_seconds.len();
+    if progress.placed.len() + progress.rejected.len() != n_steps {
+        return Err(PlanError::ResumeMismatch {
+            step: n_steps,
+            reason: format!(
+                "{} placed and {} rejected stones are not the {n_steps} steps recorded",
+                progress.placed.len(),
+                progress.rejected.len()
+            ),
+        });
+    }
+    design_loop(structure, stones, &[], config, settler, observer, Some(progress))
+}
+
+/// The design loop of [`plan_among`], continuing `replay` when given.
+fn design_loop(
+    structure: &Structure,
+    stones: &[Stone],
+    existing: &[PlacedStone<'_>],
+    config: &PlanConfig,
+    settler: Option<&dyn Settler>,
+    observer: &mut dyn PlanObserver,
+    replay: Option<&Progress<'_>>,
+) -> Result<Layout, PlanError> {
     if stones.is_empty() {
         return Err(PlanError::EmptyStock);
     }
@@ -273,10 +354,14 @@ pub fn plan_among(
         observer.on_message(LogLevel::Info, &format!("layer 1: top boundary at {top:.3} m"));
     }
     let mut step_seconds = Vec::new();
+    let mut rejected_steps: Vec<RejectedStep> = Vec::new();
     let mut counts = [0usize; 5];
     let mut failures = 0usize;
     let mut layer_failures = 0usize;
     let mut finished = false;
+    let n_replay = replay.map_or(0, |r| r.step_seconds.len());
+    // The next replayed placement and rejection.
+    let (mut next_placed, mut next_rejected) = (0usize, 0usize);
     let stop = loop {
         if finished {
             break StopReason::Complete;
@@ -299,6 +384,11 @@ pub fn plan_among(
                 StopReason::ConsecutiveFailures
             };
         }
+        let step = step_seconds.len();
+        let replaying = step < n_replay;
+        if !replaying && observer.should_stop() {
+            break StopReason::Interrupted;
+        }
         if layer + 1 < structure.layers.len()
             && layer_failures >= config.layer_patience.min(pool.len()).max(1)
         {
@@ -314,8 +404,40 @@ pub fn plan_among(
         let started = Instant::now();
         let pool_idx = rng.random_range(0..pool.len());
         let stone_idx = pool[pool_idx];
-        let step = step_seconds.len();
-        let outcome = ctx.try_stone(stone_idx)?;
+        let outcome = match replay {
+            Some(progress) if replaying => {
+                let mismatch = |reason: String| PlanError::ResumeMismatch { step, reason };
+                let result = match (
+                    progress.placed.get(next_placed),
+                    progress.rejected.get(next_rejected),
+                ) {
+                    (Some(record), _) if record.step == step => {
+                        next_placed += 1;
+                        if record.stone != stones[stone_idx].id || record.layer != layer {
+                            return Err(mismatch(format!(
+                                "placed stone {} in layer {} where this run draws stone {} in \
+                                 layer {}",
+                                record.stone.0, record.layer, stones[stone_idx].id.0, layer
+                            )));
+                        }
+                        Ok(record.clone())
+                    }
+                    (_, Some(rejection)) if rejection.step == step => {
+                        next_rejected += 1;
+                        if rejection.stone != stones[stone_idx].id {
+                            return Err(mismatch(format!(
+                                "rejected stone {} where this run draws stone {}",
+                                rejection.stone.0, stones[stone_idx].id.0
+                            )));
+                        }
+                        Err((rejection.reason, None))
+                    }
+                    _ => return Err(mismatch("no placed or rejected stone recorded".into())),
+                };
+                Outcome { result, n_feasible: 0, times: PhaseTimes::default() }
+            }
+            _ => ctx.try_stone(stone_idx)?,
+        };
         let (rejected, pose_index, pose, objective) = match &outcome.result {
             Ok(record) => (
                 None,
@@ -330,6 +452,7 @@ pub fn plan_among(
                 placement.as_ref().map(|p| p.objective),
             ),
         };
+        let placed_now = outcome.result.is_ok();
         match outcome.result {
             Ok(mut record) => {
                 record.step = step;
@@ -350,19 +473,26 @@ pub fn plan_among(
             }
             Err((reason, _)) => {
                 counts[reason as usize] += 1;
+                rejected_steps.push(RejectedStep { step, stone: stones[stone_idx].id, reason });
                 failures += 1;
                 layer_failures += 1;
             }
         }
-        let seconds = started.elapsed().as_secs_f64();
-        step_seconds.push(seconds);
         let mut times = outcome.times;
-        times.update_s = seconds
-            - times.kernels_s
-            - times.metrics_s
-            - times.stability_s
-            - times.exact_s
-            - times.physics_s;
+        let seconds = match replay {
+            Some(progress) if replaying => progress.step_seconds[step],
+            _ => {
+                let seconds = started.elapsed().as_secs_f64();
+                times.update_s = seconds
+                    - times.kernels_s
+                    - times.metrics_s
+                    - times.stability_s
+                    - times.exact_s
+                    - times.physics_s;
+                seconds
+            }
+        };
+        step_seconds.push(seconds);
         observer.on_step(&StepEvent {
             step,
             stone: stones[stone_idx].id,
@@ -376,24 +506,41 @@ pub fn plan_among(
             n_placed: ctx.placed.len(),
             times,
         });
+        if replaying && step + 1 == n_replay {
+            observer.on_message(
+                LogLevel::Info,
+                &format!(
+                    "resumed after step {}: {} stones placed so far",
+                    n_replay,
+                    ctx.placed.len()
+                ),
+            );
+        }
+        if placed_now && !replaying {
+            let summary = ctx.summary(StopReason::Interrupted, &counts, step_seconds.clone());
+            let progress = Progress {
+                placed: &ctx.placed,
+                rejected: &rejected_steps,
+                step_seconds: &step_seconds,
+            };
+            observer.on_checkpoint(&progress, &summary);
+        }
     };
-    let summary = PlanSummary {
-        n_drawn: step_seconds.len(),
-        n_placed: ctx.placed.len(),
-        n_no_feasible: counts[RejectReason::NoFeasiblePosition as usize],
-        n_not_stable: counts[RejectReason::NotStable as usize],
-        n_physics_rejected: counts[RejectReason::Physics as usize],
-        n_no_exact: counts[RejectReason::NoExactPosition as usize],
-        n_settled_out_of_place: counts[RejectReason::SettledOutOfPlace as usize],
-        physics_checked: settler.is_some(),
-        stop,
-        top_z: ctx.top_z,
-        stone_volume: ctx.stone_volume,
-        structure_volume: structure.volume_up_to(ctx.top_z),
-        density: ctx.density(),
-        step_seconds,
-        closed: ctx.contacts.as_mut().map(ContactGraph::closed),
-    };
+    if step_seconds.len() < n_replay {
+        return Err(PlanError::ResumeMismatch {
+            step: step_seconds.len(),
+            reason: format!("this run stops ({}) before the recorded steps end", stop.as_str()),
+        });
+    }
+    let summary = ctx.summary(stop, &counts, step_seconds);
+    if stop == StopReason::Interrupted {
+        let progress = Progress {
+            placed: &ctx.placed,
+            rejected: &rejected_steps,
+            step_seconds: &summary.step_seconds,
+        };
+        observer.on_checkpoint(&progress, &summary);
+    }
     Ok(Layout { placed: ctx.placed, summary })
 }
 
@@ -648,6 +795,33 @@ impl Ctx<'_> {
     fn density(&self) -> f64 {
         let volume = self.structure.volume_up_to(self.top_z);
         if volume > 0.0 { self.stone_volume / volume } else { 0.0 }
+    }
+
+    /// The run's summary with `stop`, the rejection counts (by [`RejectReason`] index) and the
+    /// steps' seconds.
+    fn summary(
+        &mut self,
+        stop: StopReason,
+        counts: &[usize; 5],
+        step_seconds: Vec<f64>,
+    ) -> PlanSummary {
+        PlanSummary {
+            n_drawn: step_seconds.len(),
+            n_placed: self.placed.len(),
+            n_no_feasible: counts[RejectReason::NoFeasiblePosition as usize],
+            n_not_stable: counts[RejectReason::NotStable as usize],
+            n_physics_rejected: counts[RejectReason::Physics as usize],
+            n_no_exact: counts[RejectReason::NoExactPosition as usize],
+            n_settled_out_of_place: counts[RejectReason::SettledOutOfPlace as usize],
+            physics_checked: self.settler.is_some(),
+            stop,
+            top_z: self.top_z,
+            stone_volume: self.stone_volume,
+            structure_volume: self.structure.volume_up_to(self.top_z),
+            density: self.density(),
+            step_seconds,
+            closed: self.contacts.as_mut().map(ContactGraph::closed),
+        }
     }
 }
 
@@ -941,6 +1115,222 @@ mod tests {
                 "{profile:?}"
             );
         }
+    }
+}
+
+#[cfg(test)]
+mod resume_determinism_tests {
+    use super::*;
+    use crate::observer::NoObserver;
+    use crate::structure::{ArchParams, ArchProfile, WallParams, arch, wall};
+    use crate::testutil::{lumpy_stone, plan_config};
+
+    /// An owned copy of one checkpoint.
+    #[derive(Clone, Debug)]
+    struct Saved {
+        placed: Vec<PlacedRecord>,
+        rejected: Vec<RejectedStep>,
+        step_seconds: Vec<f64>,
+        summary: PlanSummary,
+    }
+
+    impl Saved {
+        fn progress(&self) -> Progress<'_> {
+            Progress {
+                placed: &self.placed,
+                rejected: &self.rejected,
+                step_seconds: &self.step_seconds,
+            }
+        }
+    }
+
+    /// Keeps every checkpoint; asks to stop once `stop_after` checkpoints were made.
+    #[derive(Default)]
+    struct Recorder {
+        saved: Vec<Saved>,
+        stop_after: Option<usize>,
+        polls: usize,
+        steps: Vec<StepEvent>,
+    }
+
+    impl PlanObserver for Recorder {
+        fn on_step(&mut self, event: &StepEvent) {
+            self.steps.push(event.clone());
+        }
+        fn on_checkpoint(&mut self, progress: &Progress<'_>, summary: &PlanSummary) {
+            self.saved.push(Saved {
+                placed: progress.placed.to_vec(),
+                rejected: progress.rejected.to_vec(),
+                step_seconds: progress.step_seconds.to_vec(),
+                summary: summary.clone(),
+            });
+        }
+        fn should_stop(&mut self) -> bool {
+            self.polls += 1;
+            self.stop_after.is_some_and(|k| self.saved.len() >= k)
+        }
+    }
+
+    fn stones(n: usize) -> Vec<Stone> {
+        (0..n)
+            .map(|idx| {
+                let f = idx as f64;
+                lumpy_stone(
+                    idx as u32,
+                    [0.06 + 0.01 * (f % 4.0), 0.04 + 0.01 * (f % 3.0), 0.03 + 0.005 * (f % 2.0)],
+                )
+            })
+            .collect()
+    }
+
+    fn layered_wall() -> Structure {
+        wall(&WallParams { length: 0.24, width: 0.12, height: 0.1, layer_height: Some(0.05) }, 0.01)
+            .expect("wall")
+    }
+
+    /// The layout without the steps' wall-clock seconds (which vary run to run).
+    fn timeless(mut layout: Layout) -> Layout {
+        layout.summary.step_seconds.clear();
+        layout
+    }
+
+    #[test]
+    fn a_resumed_wall_ends_as_the_uninterrupted_one_from_every_checkpoint() {
+        let structure = layered_wall();
+        let stock = stones(12);
+        let config = plan_config(3, DrawMode::WithoutReplacement, 5);
+        let mut whole = Recorder::default();
+        let full = plan(&structure, &stock, &config, None, &mut whole).expect("plan");
+        // One checkpoint per placement, each holding exactly the steps so far.
+        assert!(full.placed.len() >= 4, "{:?}", full.summary);
+        assert_eq!(whole.saved.len(), full.placed.len());
+        for (n, saved) in whole.saved.iter().enumerate() {
+            assert_eq!(saved.placed, full.placed[..=n]);
+            let steps = full.placed[n].step + 1;
+            assert_eq!(saved.step_seconds.len(), steps);
+            assert_eq!(saved.placed.len() + saved.rejected.len(), steps);
+            assert_eq!(saved.summary.stop, StopReason::Interrupted);
+            assert_eq!(saved.summary.n_drawn, steps);
+        }
+        // Layers were raised: the replay must cross the layer boundary where the run did.
+        assert!(full.placed.iter().any(|r| r.layer > 0), "one layer only");
+        let want = timeless(full.clone());
+        for saved in &whole.saved {
+            let mut observer = Recorder::default();
+            let resumed =
+                resume(&structure, &stock, &config, None, &mut observer, &saved.progress())
+                    .expect("resume");
+            assert_eq!(timeless(resumed.clone()), want, "from step {}", saved.step_seconds.len());
+            // The replayed steps keep their recorded seconds; the observer saw every step once.
+            assert_eq!(
+                resumed.summary.step_seconds[..saved.step_seconds.len()],
+                saved.step_seconds
+            );
+            let seen: Vec<usize> = observer.steps.iter().map(|e| e.step).collect();
+            assert_eq!(seen, (0..full.summary.n_drawn).collect::<Vec<_>>());
+            // No checkpoint for the replayed placements, one for each new one.
+            assert_eq!(observer.saved.len(), full.placed.len() - saved.placed.len());
+        }
+    }
+
+    #[test]
+    fn an_interrupted_run_stops_at_once_and_resumes_to_the_same_layout_at_any_thread_count() {
+        let structure = layered_wall();
+        let stock = stones(12);
+        let config = plan_config(5, DrawMode::WithReplacement, 5);
+        let in_pool = |threads: usize, f: &(dyn Fn() -> Layout + Sync)| {
+            rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool").install(f)
+        };
+        let full =
+            in_pool(1, &|| plan(&structure, &stock, &config, None, &mut NoObserver).expect("plan"));
+        assert!(full.placed.len() >= 3);
+        for (stop_after, threads) in [(1, 2), (2, 1), (full.placed.len() - 1, 2)] {
+            let mut first = Recorder { stop_after: Some(stop_after), ..Recorder::default() };
+            let cut = plan(&structure, &stock, &config, None, &mut first).expect("plan");
+            assert_eq!(cut.summary.stop, StopReason::Interrupted);
+            assert_eq!(cut.placed, full.placed[..stop_after]);
+            // Stopped before the next draw: the last placement was the last step, and the
+            // final checkpoint repeats it with the same steps.
+            assert_eq!(cut.summary.n_drawn, full.placed[stop_after - 1].step + 1);
+            let last = first.saved.last().expect("checkpoint").clone();
+            assert_eq!(first.saved.len(), stop_after + 1);
+            assert_eq!(last.placed, cut.placed);
+            let resumed = in_pool(threads, &|| {
+                resume(&structure, &stock, &config, None, &mut NoObserver, &last.progress())
+                    .expect("resume")
+            });
+            assert_eq!(timeless(resumed), timeless(full.clone()), "stopped after {stop_after}");
+        }
+    }
+
+    #[test]
+    fn a_resumed_arch_closes_as_the_uninterrupted_one() {
+        let structure = arch(
+            &ArchParams {
+                profile: ArchProfile::Round,
+                span: 0.12,
+                base_thickness: 0.08,
+                crown_height: 0.1,
+                depth: 0.06,
+                arc_segments: 32,
+                layer_height: None,
+            },
+            0.01,
+        )
+        .expect("arch");
+        let stock: Vec<Stone> = (0..6)
+            .map(|idx| lumpy_stone(idx, [0.07 + 0.04 * f64::from(idx % 3), 0.04, 0.03]))
+            .collect();
+        let mut config = plan_config(1, DrawMode::WithReplacement, 5);
+        config.max_draws = Some(60);
+        let mut whole = Recorder::default();
+        let full = plan(&structure, &stock, &config, None, &mut whole).expect("plan");
+        assert_eq!(full.summary.closed, Some(true));
+        // From the checkpoint before the closing stone, and from the closing one itself.
+        for saved in &whole.saved[whole.saved.len() - 2..] {
+            let resumed =
+                resume(&structure, &stock, &config, None, &mut NoObserver, &saved.progress())
+                    .expect("resume");
+            assert_eq!(timeless(resumed), timeless(full.clone()));
+        }
+    }
+
+    #[test]
+    fn a_resume_with_other_inputs_is_refused() {
+        let structure = layered_wall();
+        let stock = stones(12);
+        let config = plan_config(3, DrawMode::WithoutReplacement, 5);
+        let mut whole = Recorder::default();
+        plan(&structure, &stock, &config, None, &mut whole).expect("plan");
+        let saved = whole.saved.last().expect("checkpoint").clone();
+        // Another seed draws other stones: the first replayed placement names the wrong one.
+        let other_seed =
+            (4..40).map(|seed| plan_config(seed, DrawMode::WithoutReplacement, 5)).find(|other| {
+                resume(&structure, &stock, other, None, &mut NoObserver, &saved.progress()).is_ok()
+            });
+        assert!(other_seed.is_none(), "a resume with another seed was accepted");
+        let err = resume(
+            &structure,
+            &stock,
+            &plan_config(4, DrawMode::WithoutReplacement, 5),
+            None,
+            &mut NoObserver,
+            &saved.progress(),
+        )
+        .expect_err("another seed");
+        assert!(matches!(err, PlanError::ResumeMismatch { .. }), "{err}");
+        // Steps that do not add up.
+        let mut broken = saved.clone();
+        broken.step_seconds.push(0.0);
+        let err = resume(&structure, &stock, &config, None, &mut NoObserver, &broken.progress())
+            .expect_err("a missing step");
+        assert!(err.to_string().contains("are not the"), "{err}");
+        // A stone budget that ends the run before the recorded steps do.
+        let mut budget = config.clone();
+        budget.max_stones = Some(1);
+        let err = resume(&structure, &stock, &budget, None, &mut NoObserver, &saved.progress())
+            .expect_err("a smaller budget");
+        assert!(err.to_string().contains("before the recorded steps end"), "{err}");
     }
 }
 

@@ -120,7 +120,10 @@ pub struct DomeLayout {
 /// With a `settler` every stone passes the local physical check with the ground plane z = 0 and
 /// the placed and fictitious stones around its segment held fixed.
 ///
-/// The result depends only on the inputs and the seed, not on the thread count.
+/// The result depends only on the inputs and the seed, not on the thread count. When the
+/// observer asks to stop ([`PlanObserver::should_stop`], polled before each draw), the run ends
+/// with [`StopReason::Interrupted`] and the stones placed so far; a dome makes no checkpoints and
+/// cannot be resumed.
 ///
 /// # Errors
 /// [`PlanError::EmptyStock`] for no stones, [`PlanError::InvalidParameter`] for impossible
@@ -243,7 +246,10 @@ pub fn plan_dome(
                 break 'rings;
             }
             let segment_stop = run.plan_segment(plan, envelope_now, observer)?;
-            if matches!(segment_stop, StopReason::StoneBudget | StopReason::DrawBudget) {
+            if matches!(
+                segment_stop,
+                StopReason::StoneBudget | StopReason::DrawBudget | StopReason::Interrupted
+            ) {
                 stop = segment_stop;
                 break 'rings;
             }
@@ -622,6 +628,10 @@ impl PlanObserver for SegmentObserver<'_> {
 
     fn on_message(&mut self, level: LogLevel, text: &str) {
         self.inner.on_message(level, text);
+    }
+
+    fn should_stop(&mut self) -> bool {
+        self.inner.should_stop()
     }
 }
 
