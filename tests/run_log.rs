@@ -1,5 +1,6 @@
 //! `run.mcap` of real runs, read back with the `mcap` crate: channels, one stone entity per placed
-//! stone at the layout's pose, and a killed run that still leaves a readable recording.
+//! stone at the layout's pose, and a killed run that still leaves a readable recording (and no
+//! complete layout).
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -221,7 +222,7 @@ fn with_replacement_every_placement_has_its_own_entity_frame_and_stock_id() {
 }
 
 #[test]
-fn a_killed_run_leaves_a_readable_recording_and_no_layout() {
+fn a_killed_run_leaves_a_readable_recording_and_no_complete_layout() {
     let dir = TestDir::new();
     dir.small_stones(40, 9);
     // A wall big enough that the run takes a while; killed once it has recorded some steps.
@@ -259,5 +260,9 @@ fn a_killed_run_leaves_a_readable_recording_and_no_layout() {
     let bytes = std::fs::read(&mcap_path).expect("run.mcap survives");
     let after = messages(&bytes).iter().filter(|m| m.channel.topic == "/metrics").count();
     assert!(after >= steps, "the recording lost steps: {after} < {steps}");
-    assert!(!dir.path().join("wall/layout.json").exists(), "a killed run left a layout");
+    // Only its partial blueprint, marked as such (tests/resume.rs resumes one).
+    if let Ok(text) = std::fs::read_to_string(dir.path().join("wall/layout.json")) {
+        let layout: Value = serde_json::from_str(&text).expect("a whole file");
+        assert_eq!(layout["complete"], Value::Bool(false), "a killed run left a complete layout");
+    }
 }

@@ -20,3 +20,6 @@ mod formwork;
 
 // `quarters = 4`: the whole dome, the planned quarter and its mirror images.
 mod whole_dome;
+
+// Partial blueprints, `cairn plan --resume`, Ctrl-C and the output folder's lock.
+mod resume;

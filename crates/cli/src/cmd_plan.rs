@@ -5,29 +5,42 @@ use std::time::Instant;
 
 use anyhow::Context;
 use cairn_planner::{
-    DrawMode, Layout, LogLevel, PlanObserver, Quarter, QuarterImage, Stone, energy_per_cubic_metre,
-    plan, plan_dome, whole_dome,
+    DrawMode, Layout, LogLevel, PlacedRecord, PlanObserver, PlanSummary, Progress, Quarter,
+    QuarterImage, RejectedStep, Stone, StopReason, energy_per_cubic_metre, plan, plan_dome, resume,
+    whole_dome,
 };
 
 use crate::cmd_settle::StoneLabel;
 use crate::config::LoadedConfig;
 use crate::config::validate::{Flags, Settings, Target, validate};
 use crate::layout_file::{
-    ImageEntry, LAYOUT_SCHEMA, LAYOUT_VERSION, LayoutFile, MetricsEntry, PhysicsEntry, PoseEntry,
-    RejectedEntry, StabilityEntry, StoneEntry, SummaryEntry,
+    ExactRecord, FlagsEntry, ImageEntry, LAYOUT_SCHEMA, LAYOUT_VERSION, LayoutFile, MetricsEntry,
+    PhysicsEntry, PoseEntry, RejectedEntry, RejectedStepEntry, ResumeEntry, StabilityEntry,
+    StoneEntry, SummaryEntry,
 };
 use crate::output::{colored_ply, order_color, write_atomic};
 use crate::progress::CliObserver;
+use crate::run_dir::{
+    PartialLayout, RunObserver, fingerprint, lock_folder, read_partial, remove_old_outputs,
+    stop_on_signals,
+};
 use crate::stock::load_stones;
 
 /// Arguments of `cairn plan`.
 #[derive(Clone, Debug, clap::Args)]
 pub struct PlanArgs {
-    /// The config file (TOML), e.g. assets/wall.toml.
-    pub config: PathBuf,
+    /// The config file (TOML), e.g. assets/wall.toml; with --resume, by default the one the
+    /// run was planned with.
+    #[arg(required_unless_present = "resume")]
+    pub config: Option<PathBuf>,
     /// Output folder; default: a folder named after the config, next to it.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "resume")]
     pub out: Option<PathBuf>,
+    /// Continue the interrupted or killed run whose partial layout.json is in this folder, to
+    /// the result the uninterrupted run gives. Without CONFIG, the run's config and flags are
+    /// used, from the folder the run was started in.
+    #[arg(long, value_name = "DIR")]
+    pub resume: Option<PathBuf>,
     /// Seed of the stone draws (overrides the config's).
     #[arg(long)]
     pub seed: Option<u64>,
@@ -42,24 +55,99 @@ pub struct PlanArgs {
     pub strict: bool,
 }
 
+/// A run stopped by SIGINT or SIGTERM: the partial blueprint is kept (exit code 130).
+#[derive(Debug)]
+pub struct Interrupted(pub String);
+
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Interrupted {}
+
+/// A partial run read back for `--resume`.
+struct Partial {
+    layout: LayoutFile,
+    state: ResumeEntry,
+}
+
 /// Runs `cairn plan`.
 pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
-    let config = LoadedConfig::read(&args.config)?;
-    let flags = Flags {
+    // A resumed run locks its folder before reading the partial blueprint in it.
+    let mut lock = None;
+    let mut partial = None;
+    let mut flags = Flags {
         seed: args.seed,
         stones: args.stones.clone(),
         scale: args.scale,
         strict: args.strict,
         out: args.out.clone(),
     };
+    let mut config_path = args.config.clone();
+    if let Some(dir) = &args.resume {
+        if !dir.join("layout.json").is_file() {
+            anyhow::bail!("{}: no layout.json to resume in this folder", dir.display());
+        }
+        let dir =
+            std::path::absolute(dir).with_context(|| format!("resolving {}", dir.display()))?;
+        lock = Some(lock_folder(&dir)?);
+        let (layout, state) = read_partial(&dir)?;
+        if config_path.is_none() {
+            // The run's own config and flags, from the folder it was started in.
+            std::env::set_current_dir(&state.working_dir).with_context(|| {
+                format!(
+                    "{}: entering the folder the run was started in, {}",
+                    dir.join("layout.json").display(),
+                    state.working_dir
+                )
+            })?;
+            config_path = Some(PathBuf::from(&layout.config_path));
+            flags = Flags {
+                seed: state.flags.seed,
+                stones: state.flags.stones.clone(),
+                scale: state.flags.scale,
+                strict: state.flags.strict,
+                out: None,
+            };
+        }
+        flags.out = Some(dir);
+        partial = Some(Partial { layout, state });
+    }
+    let config_path = config_path.context("no config file given")?;
+    let config = LoadedConfig::read(&config_path)?;
     let settings = validate(&config, &flags)?;
+    if partial.is_some() && matches!(settings.target, Target::Dome { .. }) {
+        anyhow::bail!(
+            "{}: a dome cannot be resumed (it is planned segment by segment); plan it again",
+            config.path.display()
+        );
+    }
     let stock = &settings.stock;
     let mut stones = load_stones(&stock.pattern, stock.scale, stock.strict, quiet)?;
     // Stones `n_stock..` (a whole dome's mirror images) are the mirror images of stones `0..n_stock`.
     let n_stock = stones.len();
     let out_dir = &settings.out_dir;
-    std::fs::create_dir_all(out_dir)
-        .with_context(|| format!("creating output folder {}", out_dir.display()))?;
+    let fingerprint = fingerprint(&settings.effective, settings.seed, &stones)?;
+    if let Some(partial) = &partial
+        && partial.state.fingerprint != fingerprint
+    {
+        anyhow::bail!(
+            "{}: the run was planned with another config, seed, stock or cairn version \
+             (fingerprint {}, now {fingerprint}); resume it with the same ones",
+            out_dir.join("layout.json").display(),
+            partial.state.fingerprint
+        );
+    }
+    let lock = match lock {
+        Some(lock) => lock,
+        None => lock_folder(out_dir)?,
+    };
+    // Nothing of an earlier run stays beside this one's outputs; a resumed run keeps its partial
+    // blueprint until the next placement replaces it.
+    remove_old_outputs(&lock, out_dir, partial.as_ref().map(|_| "layout.json"))?;
+    let stop = stop_on_signals()?;
 
     let mut recorder = if settings.mcap {
         let meta = crate::run_log::RunMeta {
@@ -89,10 +177,70 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
         _ => None,
     };
     let started = Instant::now();
-    let mut images: Option<Vec<QuarterImage>> = None;
+    // A resumed run's time goes on from the partial run's.
+    let time_before = partial.as_ref().map_or(0.0, |p| p.layout.summary.total_s);
+    // The blueprint names the config as the run was given it.
+    let config_label = partial
+        .as_ref()
+        .map_or_else(|| config.path.display().to_string(), |p| p.layout.config_path.clone());
+    let working_dir = std::env::current_dir().context("reading the working folder")?;
+    let resume_flags = partial.as_ref().map_or_else(
+        || FlagsEntry {
+            seed: flags.seed,
+            stones: flags.stones.clone(),
+            scale: flags.scale,
+            strict: flags.strict,
+        },
+        |p| p.state.flags.clone(),
+    );
+    let resume_dir = partial
+        .as_ref()
+        .map_or_else(|| working_dir.display().to_string(), |p| p.state.working_dir.clone());
+    let mut whole_parts: Option<(Vec<Stone>, Vec<QuarterImage>)> = None;
+    let last_partial: Option<Vec<u8>>;
     let layout = {
         let next = recorder.as_mut().map(|r| r as &mut dyn PlanObserver);
-        let mut observer = CliObserver::new(expected, quiet, next);
+        let mut bar = CliObserver::new(expected, quiet, next);
+        let partial_layout: Option<Box<PartialLayout<'_>>> = match &settings.target {
+            Target::Structure(_) => {
+                let (config, settings, stones) = (&config, &settings, &stones);
+                let (fingerprint, config_label) = (fingerprint.clone(), config_label.clone());
+                let (resume_flags, resume_dir) = (resume_flags.clone(), resume_dir.clone());
+                Some(Box::new(move |progress: &Progress<'_>, summary: &PlanSummary| {
+                    let mut file = layout_file(
+                        config,
+                        &config_label,
+                        settings,
+                        &Shapes { stones, n_stock, images: None },
+                        progress.placed,
+                        summary,
+                        None,
+                        time_before + started.elapsed().as_secs_f64(),
+                    )?;
+                    file.complete = false;
+                    file.resume = Some(ResumeEntry {
+                        fingerprint: fingerprint.clone(),
+                        working_dir: resume_dir.clone(),
+                        flags: resume_flags.clone(),
+                        step_seconds: progress.step_seconds.to_vec(),
+                        rejected: progress.rejected.iter().map(RejectedStepEntry::of).collect(),
+                        placed: progress.placed.iter().map(ExactRecord::of).collect(),
+                    });
+                    Ok(file)
+                }))
+            }
+            Target::Dome { .. } => None,
+        };
+        let mut observer = RunObserver {
+            inner: &mut bar,
+            stop: stop.clone(),
+            partial: partial_layout,
+            layout_path: out_dir.join("layout.json"),
+            last_json: None,
+            error: None,
+            last_write: None,
+            stopping: false,
+        };
         if settler.is_none() {
             observer.on_message(
                 LogLevel::Warning,
@@ -111,11 +259,36 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             ),
         );
         let settler = settler.as_ref().map(|s| s as &dyn cairn_planner::Settler);
-        let result = match &settings.target {
-            Target::Structure(structure) => {
+        let result = match (&settings.target, &partial) {
+            (Target::Structure(structure), None) => {
                 plan(structure, &stones, &settings.plan, settler, &mut observer)
             }
-            Target::Dome { params, whole } => {
+            (Target::Structure(structure), Some(partial)) => {
+                let placed: Vec<PlacedRecord> =
+                    partial.state.placed.iter().map(ExactRecord::record).collect();
+                let rejected = partial
+                    .state
+                    .rejected
+                    .iter()
+                    .map(|entry| {
+                        entry.step().with_context(|| {
+                            format!(
+                                "{}: step {}: unknown rejection `{}`",
+                                out_dir.join("layout.json").display(),
+                                entry.step,
+                                entry.reason
+                            )
+                        })
+                    })
+                    .collect::<anyhow::Result<Vec<RejectedStep>>>()?;
+                let progress = Progress {
+                    placed: &placed,
+                    rejected: &rejected,
+                    step_seconds: &partial.state.step_seconds,
+                };
+                resume(structure, &stones, &settings.plan, settler, &mut observer, &progress)
+            }
+            (Target::Dome { params, whole }, _) => {
                 plan_dome(params, &stones, &settings.plan, settler, &mut observer).and_then(
                     |dome| {
                         observer.on_message(
@@ -132,7 +305,8 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
                                 dome.peak_grid_voxels
                             ),
                         );
-                        if !*whole {
+                        // An interrupted dome keeps its planned quarter only.
+                        if !*whole || dome.layout.summary.stop == StopReason::Interrupted {
                             return Ok(dome.layout);
                         }
                         let whole = whole_dome(&dome.layout, &stones)?;
@@ -146,20 +320,71 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
                                 dome.layout.placed.len()
                             ),
                         );
-                        stones = whole.stones;
-                        images = Some(whole.images);
+                        whole_parts = Some((whole.stones, whole.images));
                         Ok(whole.layout)
                     },
                 )
             }
         };
-        observer.finish();
+        let write_error = observer.error.take();
+        last_partial = observer.last_json.take();
+        drop(observer);
+        bar.finish();
+        if let Some(err) = write_error {
+            return Err(err.context("writing the partial blueprint"));
+        }
         result
             .map_err(|err| Settings::planner_error(&config, err))
             .with_context(|| format!("planning {}", config.path.display()))?
     };
+    let images: Option<Vec<QuarterImage>> = whole_parts.map(|(whole_stones, images)| {
+        stones = whole_stones;
+        images
+    });
     if let Some(recorder) = recorder.as_mut() {
         recorder.add_stone_meshes(&stones[n_stock..]);
+    }
+    let layout_path = out_dir.join("layout.json");
+    if layout.summary.stop == StopReason::Interrupted {
+        // The partial blueprint is on disk (the planner's last checkpoint, made when it stopped);
+        // a dome, which makes none, writes its planned quarter now.
+        let json = match last_partial {
+            Some(json) => json,
+            None => {
+                let mut file = layout_file(
+                    &config,
+                    &config_label,
+                    &settings,
+                    &Shapes { stones: &stones, n_stock, images: None },
+                    &layout.placed,
+                    &layout.summary,
+                    None,
+                    time_before + started.elapsed().as_secs_f64(),
+                )?;
+                file.complete = false;
+                let json = serde_json::to_vec_pretty(&file).context("encoding layout.json")?;
+                write_atomic(&layout_path, &json)?;
+                json
+            }
+        };
+        if let Some(mut recorder) = recorder {
+            recorder.attach("config.toml", "application/toml", config.text.as_bytes());
+            recorder.attach("layout.json", "application/json", &json);
+            recorder.finish().context("finishing run.mcap")?;
+        }
+        let resumable = !matches!(settings.target, Target::Dome { .. });
+        return Err(Interrupted(format!(
+            "interrupted after {} draws, {} stones placed; the partial blueprint is {}{}",
+            layout.summary.n_drawn,
+            layout.summary.n_placed,
+            layout_path.display(),
+            if resumable {
+                format!(" (continue with `cairn plan --resume {}`)", out_dir.display())
+            } else {
+                " (a dome cannot be resumed)".into()
+            }
+        ))
+        .into());
     }
     let labels: Vec<StoneLabel> =
         layout.placed.iter().map(|r| StoneLabel::of(r.stone.0, n_stock)).collect();
@@ -169,17 +394,19 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
         .map(|record| (&stones[record.stone.0 as usize], record.pose))
         .collect();
     let exact = crate::cmd_check::check(&settings.target, &placed, settings.plan.tolerance);
-    let total_s = started.elapsed().as_secs_f64();
+    let total_s = time_before + started.elapsed().as_secs_f64();
     let layout_file = layout_file(
         &config,
+        &config_label,
         &settings,
         &Shapes { stones: &stones, n_stock, images: images.as_deref() },
-        &layout,
-        &exact,
+        &layout.placed,
+        &layout.summary,
+        Some(&exact),
         total_s,
     )?;
     let json = serde_json::to_vec_pretty(&layout_file).context("encoding layout.json")?;
-    write_atomic(&out_dir.join("layout.json"), &json)?;
+    write_atomic(&layout_path, &json)?;
     let ply = structure_ply(&stones, &layout).context("structure.ply")?;
     write_atomic(&out_dir.join("structure.ply"), &ply)?;
     print_summary(&layout_file.structure, &layout_file.summary, out_dir);
@@ -189,7 +416,7 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             "the exact check finds stones beyond the {:.3} mm tolerance (`cairn check {}` lists \
              them)",
             settings.plan.tolerance * 1e3,
-            out_dir.join("layout.json").display()
+            layout_path.display()
         ));
     }
     if let Some(physics) = settings.global_physics() {
@@ -207,6 +434,7 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
         recorder.attach("layout.json", "application/json", &json);
         recorder.finish().context("finishing run.mcap")?;
     }
+    drop(lock);
     if layout.summary.stop == cairn_planner::StopReason::DrawBudget {
         anyhow::bail!(
             "{}: the draw budget of {} draws (`planner.max_draws`) ran out before the {} was \
@@ -234,19 +462,26 @@ struct Shapes<'a> {
     images: Option<&'a [QuarterImage]>,
 }
 
+/// The blueprint of `placed` (a complete run's when `exact`, its validation, is given; the caller
+/// marks a partial one).
+#[allow(clippy::too_many_arguments, reason = "one call per kind of blueprint, all named")]
 fn layout_file(
     config: &LoadedConfig,
+    config_label: &str,
     settings: &Settings,
     shapes: &Shapes<'_>,
-    layout: &Layout,
-    exact: &cairn_planner::exact::CheckReport,
+    placed: &[PlacedRecord],
+    summary: &PlanSummary,
+    exact: Option<&cairn_planner::exact::CheckReport>,
     total_s: f64,
 ) -> anyhow::Result<LayoutFile> {
     let mesh_root = std::path::absolute(&config.base_dir)
         .with_context(|| format!("resolving {}", config.base_dir.display()))?;
-    let entries = layout
-        .placements()
+    let entries = placed
+        .iter()
+        .enumerate()
         .map(|(id, record)| {
+            let id = cairn_planner::PlacementId(id);
             // The shape placed (the stock stone or its mirror image) gives the poses; the stock
             // stone its id, name, mesh and scale.
             let stone = &shapes.stones[record.stone.0 as usize];
@@ -307,15 +542,16 @@ fn layout_file(
             }
         })
         .collect();
-    let s = &layout.summary;
+    let s = summary;
     let (dry, mortar) = energy_per_cubic_metre(s.density);
     let config_json = serde_json::to_value(&settings.effective).context("encoding the config")?;
     Ok(LayoutFile {
         schema: LAYOUT_SCHEMA.into(),
         version: LAYOUT_VERSION,
+        complete: true,
         cairn_version: env!("CARGO_PKG_VERSION").into(),
         seed: settings.seed,
-        config_path: config.path.display().to_string(),
+        config_path: config_label.to_string(),
         mesh_root: mesh_root.display().to_string(),
         structure: settings.target.kind().into(),
         voxel_size: settings.voxel_size,
@@ -342,10 +578,11 @@ fn layout_file(
             energy_mortar_gj_per_m3: mortar,
             median_step_s: median(&s.step_seconds),
             total_s,
-            max_overlap_m: exact.max_overlap(),
-            max_boundary_breach_m: exact.max_boundary_breach(),
-            max_ground_penetration_m: exact.max_ground(),
+            max_overlap_m: exact.map(|e| e.max_overlap()),
+            max_boundary_breach_m: exact.map(|e| e.max_boundary_breach()),
+            max_ground_penetration_m: exact.map(|e| e.max_ground()),
         },
+        resume: None,
     })
 }
 
@@ -423,9 +660,9 @@ fn print_summary(kind: &str, s: &SummaryEntry, out_dir: &Path) {
     println!(
         "  exact check       deepest overlap {:.3} mm, farthest out of the boundary {:.3} mm, \
          deepest into the ground {:.3} mm",
-        s.max_overlap_m * 1e3,
-        s.max_boundary_breach_m * 1e3,
-        s.max_ground_penetration_m * 1e3
+        s.max_overlap_m.unwrap_or(0.0) * 1e3,
+        s.max_boundary_breach_m.unwrap_or(0.0) * 1e3,
+        s.max_ground_penetration_m.unwrap_or(0.0) * 1e3
     );
     println!(
         "  energy            {:.4} GJ/m³ dry joints, {:.3} GJ/m³ mortar joints",

@@ -4,14 +4,20 @@
 use std::path::Path;
 
 use anyhow::Context;
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use cairn_planner::{
+    LocalVerdict, PlacedRecord, Placement, RejectReason, RejectedStep, Stability, StoneId,
+};
+use cairn_voxel::PointMetrics;
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// Schema identifier written into every layout.
 pub const LAYOUT_SCHEMA: &str = "cairn.layout";
-/// Schema version; bumped on any incompatible change (2: mirror-image stones, `mirrored`).
-pub const LAYOUT_VERSION: u32 = 2;
-/// The oldest version this one reads (a version 1 file has no mirrored stones).
+/// Schema version; bumped on any incompatible change (2: mirror-image stones, `mirrored`; 3:
+/// `complete` and the partial blueprint's `resume` state).
+pub const LAYOUT_VERSION: u32 = 3;
+/// The oldest version this one reads (a version 1 file has no mirrored stones; files before
+/// version 3 are complete).
 pub const LAYOUT_OLDEST_READ: u32 = 1;
 
 /// The whole file.
@@ -21,6 +27,11 @@ pub struct LayoutFile {
     pub schema: String,
     /// Always [`LAYOUT_VERSION`] for files this version writes.
     pub version: u32,
+    /// False while the run goes on, and for a run that was interrupted or killed: the stones so
+    /// far, with the state `cairn plan --resume` continues from in `resume`. Absent (files
+    /// before version 3): true.
+    #[serde(default = "complete_default")]
+    pub complete: bool,
     /// The cairn version that wrote the file.
     pub cairn_version: String,
     /// The seed of the run.
@@ -39,6 +50,14 @@ pub struct LayoutFile {
     pub stones: Vec<StoneEntry>,
     /// Run figures.
     pub summary: SummaryEntry,
+    /// A partial blueprint's state for `cairn plan --resume`; absent in a complete one (and in a
+    /// partial dome, which cannot be resumed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resume: Option<ResumeEntry>,
+}
+
+fn complete_default() -> bool {
+    true
 }
 
 /// A rigid transform: world = R·(scale·p) + t for a point p of the mesh file.
@@ -197,15 +216,16 @@ pub struct SummaryEntry {
     /// Total planning time, seconds (varies run to run).
     pub total_s: f64,
     /// The exact validator at the end of the run (`cairn check`): deepest interpenetration of two
-    /// stones' real meshes, metres.
-    #[serde(default)]
-    pub max_overlap_m: f64,
+    /// stones' real meshes, metres; absent in a partial blueprint (and in early version 1
+    /// files).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_overlap_m: Option<f64>,
     /// Farthest reach of a stone out of the structure's boundary, metres.
-    #[serde(default)]
-    pub max_boundary_breach_m: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_boundary_breach_m: Option<f64>,
     /// Deepest reach of a stone into the ground, metres.
-    #[serde(default)]
-    pub max_ground_penetration_m: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_ground_penetration_m: Option<f64>,
 }
 
 /// Rejections by reason.
@@ -223,6 +243,111 @@ pub struct RejectedEntry {
     /// The stone settled out of the boundary, into the ground or into a neighbour.
     #[serde(default)]
     pub settled_out_of_place: usize,
+}
+
+/// What `cairn plan --resume` needs to continue a partial blueprint: the run's identity, the
+/// command line's stock flags, and every step so far exactly (floats as their IEEE-754 bits, so
+/// the replayed placements are the very ones the run made).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ResumeEntry {
+    /// A hash (64-bit FNV-1a, hex) of the cairn version, the config as used, the seed and every
+    /// stone of the stock as loaded: a resume with anything else is refused.
+    pub fingerprint: String,
+    /// The folder the run was started in (`config_path` and a relative `--stones` are relative
+    /// to it), absolute.
+    pub working_dir: String,
+    /// `--seed`, `--stones`, `--scale` and `--strict` as the run was given them.
+    pub flags: FlagsEntry,
+    /// Wall-clock seconds of every step so far.
+    pub step_seconds: Vec<f64>,
+    /// The rejected draws in step order.
+    pub rejected: Vec<RejectedStepEntry>,
+    /// The placed stones in placement order, exactly.
+    pub placed: Vec<ExactRecord>,
+}
+
+/// The command-line flags of a run that change what is planned.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FlagsEntry {
+    /// `--seed`.
+    pub seed: Option<u64>,
+    /// `--stones`.
+    pub stones: Option<String>,
+    /// `--scale`.
+    pub scale: Option<f64>,
+    /// `--strict`.
+    pub strict: bool,
+}
+
+/// One rejected draw.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RejectedStepEntry {
+    /// The step.
+    pub step: usize,
+    /// The drawn stone's id in the stock.
+    pub stone: u32,
+    /// Why it was not placed (`RejectReason::as_str`).
+    pub reason: String,
+}
+
+/// An isometry's translation and unit quaternion (w, i, j, k), as f64 bits.
+pub type PoseBits = [u64; 7];
+
+/// One placed stone as the planner holds it (canonical frame, floats as bits).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ExactRecord {
+    /// The stone's id in the stock.
+    pub stone: u32,
+    /// The step it was placed at.
+    pub step: usize,
+    /// Its layer.
+    pub layer: usize,
+    /// The final pose (world from canonical).
+    pub pose: PoseBits,
+    /// The winning pose index.
+    pub pose_index: usize,
+    /// The kernel's minimum-corner voxel.
+    pub voxel: [usize; 3],
+    /// The objective.
+    pub objective: u64,
+    /// The pose to build, before settling.
+    pub planned: PoseBits,
+    /// The pose at the grid position.
+    pub voxel_pose: PoseBits,
+    /// The centre of mass at the placement.
+    pub center_of_mass: [u64; 3],
+    /// O_G, O_B.
+    pub overlap: [u32; 2],
+    /// P_G, P_B.
+    pub proximity: [u64; 2],
+    /// P_U.
+    pub proximity_guide: Option<u64>,
+    /// C_M of the four halves.
+    pub contact: [u32; 4],
+    /// ST's verdict.
+    pub stable: bool,
+    /// ST's margin.
+    pub margin: u64,
+    /// ST's contact columns.
+    pub contacts: usize,
+    /// The local physical check.
+    pub physics: Option<ExactVerdict>,
+}
+
+/// A local physical check, floats as bits.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ExactVerdict {
+    /// Verdict.
+    pub stable: bool,
+    /// The settled pose.
+    pub settled_pose: PoseBits,
+    /// Final speed (m/s), rotation (degrees), displacement (metres), simulated seconds.
+    pub figures: [u64; 4],
 }
 
 impl PoseEntry {
@@ -252,6 +377,125 @@ impl StoneEntry {
     }
 }
 
+/// The bits of a pose.
+pub fn pose_bits(iso: &Isometry3<f64>) -> PoseBits {
+    let t = iso.translation.vector;
+    let q = iso.rotation.into_inner();
+    [t.x, t.y, t.z, q.w, q.i, q.j, q.k].map(f64::to_bits)
+}
+
+/// The pose of its bits, exactly (the quaternion is not renormalised: it is the one written).
+pub fn pose_of_bits(bits: &PoseBits) -> Isometry3<f64> {
+    let [x, y, z, w, i, j, k] = bits.map(f64::from_bits);
+    Isometry3::from_parts(
+        Translation3::from(Vector3::new(x, y, z)),
+        UnitQuaternion::new_unchecked(Quaternion::new(w, i, j, k)),
+    )
+}
+
+impl ExactRecord {
+    /// The record of a placed stone.
+    pub fn of(record: &PlacedRecord) -> ExactRecord {
+        let p = &record.placement;
+        let c = p.center_of_mass;
+        ExactRecord {
+            stone: record.stone.0,
+            step: record.step,
+            layer: record.layer,
+            pose: pose_bits(&record.pose),
+            pose_index: p.pose_index,
+            voxel: p.position,
+            objective: p.objective.to_bits(),
+            planned: pose_bits(&p.pose),
+            voxel_pose: pose_bits(&p.voxel_pose),
+            center_of_mass: [c.x, c.y, c.z].map(f64::to_bits),
+            overlap: [p.metrics.o_g, p.metrics.o_b],
+            proximity: [p.metrics.p_g, p.metrics.p_b].map(f64::to_bits),
+            proximity_guide: p.metrics.p_u.map(f64::to_bits),
+            contact: p.metrics.contact,
+            stable: p.stability.stable,
+            margin: p.stability.margin.to_bits(),
+            contacts: p.stability.n_contacts,
+            physics: record.physics.map(|v| ExactVerdict {
+                stable: v.stable,
+                settled_pose: pose_bits(&v.settled_pose),
+                figures: [v.final_speed, v.rotation_deg, v.displacement, v.simulated_s]
+                    .map(f64::to_bits),
+            }),
+        }
+    }
+
+    /// The placed stone, bit for bit as [`ExactRecord::of`] read it.
+    pub fn record(&self) -> PlacedRecord {
+        let [cx, cy, cz] = self.center_of_mass.map(f64::from_bits);
+        let [p_g, p_b] = self.proximity.map(f64::from_bits);
+        PlacedRecord {
+            stone: StoneId(self.stone),
+            step: self.step,
+            layer: self.layer,
+            placement: Placement {
+                pose_index: self.pose_index,
+                position: self.voxel,
+                objective: f64::from_bits(self.objective),
+                pose: pose_of_bits(&self.planned),
+                voxel_pose: pose_of_bits(&self.voxel_pose),
+                center_of_mass: Point3::new(cx, cy, cz),
+                metrics: PointMetrics {
+                    o_g: self.overlap[0],
+                    o_b: self.overlap[1],
+                    p_g,
+                    p_b,
+                    p_u: self.proximity_guide.map(f64::from_bits),
+                    contact: self.contact,
+                },
+                stability: Stability {
+                    stable: self.stable,
+                    margin: f64::from_bits(self.margin),
+                    n_contacts: self.contacts,
+                },
+            },
+            physics: self.physics.as_ref().map(|v| {
+                let [final_speed, rotation_deg, displacement, simulated_s] =
+                    v.figures.map(f64::from_bits);
+                LocalVerdict {
+                    stable: v.stable,
+                    settled_pose: pose_of_bits(&v.settled_pose),
+                    final_speed,
+                    rotation_deg,
+                    displacement,
+                    simulated_s,
+                }
+            }),
+            pose: pose_of_bits(&self.pose),
+        }
+    }
+}
+
+impl RejectedStepEntry {
+    /// The entry of a rejected draw.
+    pub fn of(step: &RejectedStep) -> RejectedStepEntry {
+        RejectedStepEntry {
+            step: step.step,
+            stone: step.stone.0,
+            reason: step.reason.as_str().into(),
+        }
+    }
+
+    /// The rejected draw; `None` for an unknown reason.
+    pub fn step(&self) -> Option<RejectedStep> {
+        let reason = [
+            RejectReason::NoFeasiblePosition,
+            RejectReason::NotStable,
+            RejectReason::Physics,
+            RejectReason::NoExactPosition,
+            RejectReason::SettledOutOfPlace,
+        ]
+        .into_iter()
+        .find(|r| r.as_str() == self.reason)?;
+        Some(RejectedStep { step: self.step, stone: StoneId(self.stone), reason })
+    }
+}
+
 impl LayoutFile {
     /// Reads and checks a layout file.
     pub fn read(path: &Path) -> anyhow::Result<LayoutFile> {
@@ -271,5 +515,108 @@ impl LayoutFile {
             );
         }
         Ok(layout)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    fn pose(seed: f64) -> Isometry3<f64> {
+        // Not a normalised-then-rounded quaternion: the bits must come back as they went in.
+        Isometry3::from_parts(
+            Translation3::new(0.1 * seed, -1.0 / 3.0, 1e-17),
+            UnitQuaternion::from_scaled_axis(Vector3::new(0.3, -0.7 * seed, 0.11)),
+        )
+    }
+
+    fn record(physics: bool, guide: Option<f64>, margin: f64) -> PlacedRecord {
+        PlacedRecord {
+            stone: StoneId(7),
+            step: 12,
+            layer: 1,
+            placement: Placement {
+                pose_index: 5,
+                position: [3, 4, 5],
+                objective: std::f64::consts::PI,
+                pose: pose(1.0),
+                voxel_pose: pose(2.0),
+                center_of_mass: Point3::new(0.1, 0.2, 1.0 / 7.0),
+                metrics: PointMetrics {
+                    o_g: 0,
+                    o_b: 2,
+                    p_g: 0.123_456_789_012_345_67,
+                    p_b: -0.0,
+                    p_u: guide,
+                    contact: [1, 2, 3, 4],
+                },
+                stability: Stability { stable: true, margin, n_contacts: 9 },
+            },
+            physics: physics.then(|| LocalVerdict {
+                stable: true,
+                settled_pose: pose(3.0),
+                final_speed: 1e-9,
+                rotation_deg: 0.5,
+                displacement: 2e-4,
+                simulated_s: 0.75,
+            }),
+            pose: pose(4.0),
+        }
+    }
+
+    #[test]
+    fn exact_records_come_back_bit_for_bit_through_json() {
+        for (physics, guide, margin) in
+            [(false, None, f64::NEG_INFINITY), (true, Some(0.1 + 0.2), 0.003), (true, None, -0.0)]
+        {
+            let original = record(physics, guide, margin);
+            let json = serde_json::to_string_pretty(&ExactRecord::of(&original)).expect("json");
+            let back: ExactRecord = serde_json::from_str(&json).expect("parse");
+            let record = back.record();
+            // PartialEq on f64 would take -0.0 for 0.0: compare the bits of what was written.
+            assert_eq!(ExactRecord::of(&record), ExactRecord::of(&original));
+            assert_eq!(record.pose.rotation.coords, original.pose.rotation.coords);
+            assert_eq!(record.placement.stability.margin.to_bits(), margin.to_bits());
+            assert_eq!(record.physics.is_some(), physics);
+        }
+    }
+
+    #[test]
+    fn every_rejection_reason_comes_back() {
+        for reason in [
+            RejectReason::NoFeasiblePosition,
+            RejectReason::NotStable,
+            RejectReason::Physics,
+            RejectReason::NoExactPosition,
+            RejectReason::SettledOutOfPlace,
+        ] {
+            let step = RejectedStep { step: 3, stone: StoneId(2), reason };
+            assert_eq!(RejectedStepEntry::of(&step).step(), Some(step));
+        }
+        let unknown = RejectedStepEntry { step: 0, stone: 0, reason: "tired".into() };
+        assert_eq!(unknown.step(), None);
+    }
+
+    #[test]
+    fn files_before_version_3_are_complete() {
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("layout.json");
+        let v2 = r#"{"schema": "cairn.layout", "version": 2, "cairn_version": "0.1.0", "seed": 1,
+            "config_path": "a.toml", "mesh_root": "/", "structure": "wall", "voxel_size": 0.01,
+            "config": {}, "stones": [], "summary": {"drawn": 0, "placed": 0, "rejected":
+            {"no_feasible_position": 0, "not_stable": 0, "physics": 0}, "physics_checked": false,
+            "stop_reason": "complete", "height": 0.0, "stone_volume": 0.0,
+            "structure_volume": 0.0, "packing_density": 0.0, "closed": null,
+            "energy_dry_gj_per_m3": 0.0, "energy_mortar_gj_per_m3": 0.0, "median_step_s": 0.0,
+            "total_s": 0.0}}"#;
+        std::fs::write(&path, v2).expect("write");
+        let layout = LayoutFile::read(&path).expect("a version 2 file");
+        assert!(layout.complete);
+        assert!(layout.resume.is_none());
+        assert_eq!(layout.summary.max_overlap_m, None);
+        std::fs::write(&path, v2.replace("\"version\": 2", "\"version\": 4")).expect("write");
+        let err = LayoutFile::read(&path).expect_err("a future version");
+        assert!(err.to_string().contains("version 4"), "{err}");
     }
 }

@@ -11,6 +11,7 @@ mod config;
 mod layout_file;
 mod output;
 mod progress;
+mod run_dir;
 mod run_log;
 mod stock;
 
@@ -52,9 +53,19 @@ enum StonesCommand {
     Generate(cmd_stones::GenerateArgs),
 }
 
+/// The exit code of a run stopped by SIGINT or SIGTERM (128 + SIGINT, as shells report Ctrl-C).
+pub const INTERRUPTED_EXIT: i32 = 130;
+
 fn main() -> ExitCode {
     match run() {
         Ok(code) => code,
+        Err(err) if err.downcast_ref::<cmd_plan::Interrupted>().is_some() => {
+            #[allow(clippy::print_stderr, reason = "the one report of an interrupted run")]
+            {
+                eprintln!("cairn plan: {err}");
+            }
+            ExitCode::from(INTERRUPTED_EXIT as u8)
+        }
         Err(err) => {
             #[allow(clippy::print_stderr, reason = "the one error report of the CLI")]
             {
