@@ -76,7 +76,8 @@ fn a_small_whole_dome_is_the_quarter_and_its_exact_images() {
         &std::fs::read(dir.path().join("out/layout.json")).expect("layout.json"),
     )
     .expect("json");
-    assert_eq!(layout["version"], 2);
+    assert_eq!(layout["version"], 3);
+    assert_eq!(layout["complete"], true);
     assert_eq!(layout["config"]["structure"]["quarters"], 4);
     let stones = layout["stones"].as_array().expect("stones");
     let planned: Vec<&Value> = stones.iter().filter(|s| s.get("image_of").is_none()).collect();

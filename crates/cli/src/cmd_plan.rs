@@ -201,40 +201,39 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     let layout = {
         let next = recorder.as_mut().map(|r| r as &mut dyn PlanObserver);
         let mut bar = CliObserver::new(expected, quiet, next);
-        let partial_layout: Option<Box<PartialLayout<'_>>> = match &settings.target {
-            Target::Structure(_) => {
-                let (config, settings, stones) = (&config, &settings, &stones);
-                let (fingerprint, config_label) = (fingerprint.clone(), config_label.clone());
-                let (resume_flags, resume_dir) = (resume_flags.clone(), resume_dir.clone());
-                Some(Box::new(move |progress: &Progress<'_>, summary: &PlanSummary| {
-                    let mut file = layout_file(
-                        config,
-                        &config_label,
-                        settings,
-                        &Shapes { stones, n_stock, images: None },
-                        progress.placed,
-                        summary,
-                        None,
-                        time_before + started.elapsed().as_secs_f64(),
-                    )?;
-                    file.complete = false;
-                    file.resume = Some(ResumeEntry {
-                        fingerprint: fingerprint.clone(),
-                        working_dir: resume_dir.clone(),
-                        flags: resume_flags.clone(),
-                        step_seconds: progress.step_seconds.to_vec(),
-                        rejected: progress.rejected.iter().map(RejectedStepEntry::of).collect(),
-                        placed: progress.placed.iter().map(ExactRecord::of).collect(),
-                    });
-                    Ok(file)
-                }))
-            }
-            Target::Dome { .. } => None,
+        // A dome's partial blueprint is its planned quarter so far, which cannot be resumed.
+        let resumable = matches!(settings.target, Target::Structure(_));
+        let partial_layout: Box<PartialLayout<'_>> = {
+            let (config, settings, stones) = (&config, &settings, &stones);
+            let (fingerprint, config_label) = (fingerprint.clone(), config_label.clone());
+            let (resume_flags, resume_dir) = (resume_flags.clone(), resume_dir.clone());
+            Box::new(move |progress: &Progress<'_>, summary: &PlanSummary| {
+                let mut file = layout_file(
+                    config,
+                    &config_label,
+                    settings,
+                    &Shapes { stones, n_stock, images: None },
+                    progress.placed,
+                    summary,
+                    None,
+                    time_before + started.elapsed().as_secs_f64(),
+                )?;
+                file.complete = false;
+                file.resume = resumable.then(|| ResumeEntry {
+                    fingerprint: fingerprint.clone(),
+                    working_dir: resume_dir.clone(),
+                    flags: resume_flags.clone(),
+                    step_seconds: progress.step_seconds.to_vec(),
+                    rejected: progress.rejected.iter().map(RejectedStepEntry::of).collect(),
+                    placed: progress.placed.iter().map(ExactRecord::of).collect(),
+                });
+                Ok(file)
+            })
         };
         let mut observer = RunObserver {
             inner: &mut bar,
             stop: stop.clone(),
-            partial: partial_layout,
+            partial: Some(partial_layout),
             layout_path: out_dir.join("layout.json"),
             last_json: None,
             error: None,
@@ -346,33 +345,14 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     }
     let layout_path = out_dir.join("layout.json");
     if layout.summary.stop == StopReason::Interrupted {
-        // The partial blueprint is on disk (the planner's last checkpoint, made when it stopped);
-        // a dome, which makes none, writes its planned quarter now.
-        let json = match last_partial {
-            Some(json) => json,
-            None => {
-                let mut file = layout_file(
-                    &config,
-                    &config_label,
-                    &settings,
-                    &Shapes { stones: &stones, n_stock, images: None },
-                    &layout.placed,
-                    &layout.summary,
-                    None,
-                    time_before + started.elapsed().as_secs_f64(),
-                )?;
-                file.complete = false;
-                let json = serde_json::to_vec_pretty(&file).context("encoding layout.json")?;
-                write_atomic(&layout_path, &json)?;
-                json
-            }
-        };
+        // The partial blueprint is on disk: the planner's last checkpoint, made when it stopped.
+        let json = last_partial.context("the interrupted run made no checkpoint")?;
         if let Some(mut recorder) = recorder {
             recorder.attach("config.toml", "application/toml", config.text.as_bytes());
             recorder.attach("layout.json", "application/json", &json);
             recorder.finish().context("finishing run.mcap")?;
         }
-        let resumable = !matches!(settings.target, Target::Dome { .. });
+        let resumable = matches!(settings.target, Target::Structure(_));
         return Err(Interrupted(format!(
             "interrupted after {} draws, {} stones placed; the partial blueprint is {}{}",
             layout.summary.n_drawn,

@@ -201,7 +201,7 @@ pub struct RunObserver<'a> {
     pub inner: &'a mut dyn PlanObserver,
     /// The stop flag.
     pub stop: Arc<AtomicBool>,
-    /// Builds the partial blueprint; `None`: no checkpoints are written (a dome).
+    /// Builds the partial blueprint; `None`: no checkpoints are written.
     pub partial: Option<Box<PartialLayout<'a>>>,
     /// Where it goes.
     pub layout_path: PathBuf,

@@ -266,10 +266,11 @@ pub struct RejectedStep {
 pub struct Progress<'a> {
     /// The placed stones in placement order, exactly as the run placed them.
     pub placed: &'a [PlacedRecord],
-    /// The rejected draws in step order.
+    /// The rejected draws in step order (empty in a dome's checkpoints, which cannot be
+    /// resumed).
     pub rejected: &'a [RejectedStep],
     /// Wall-clock seconds of every step so far: its length is the number of draws, each of which
-    /// is in `placed` or in `rejected`.
+    /// is in `placed` or in `rejected` (a dome's: in `placed` or rejected).
     pub step_seconds: &'a [f64],
 }
 

@@ -42,7 +42,9 @@ use std::f64::consts::FRAC_PI_2;
 use cairn_voxel::{BitGrid, GridSpec, rasterize_surface, rasterize_trimesh};
 use nalgebra::Point3;
 
-use super::{DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, StopReason, plan_among};
+use super::{
+    DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, Progress, StopReason, plan_among,
+};
 use crate::design_space::DesignSpace;
 use crate::error::{Parameter, PlanError};
 use crate::mesh::Aabb;
@@ -122,8 +124,9 @@ pub struct DomeLayout {
 ///
 /// The result depends only on the inputs and the seed, not on the thread count. When the
 /// observer asks to stop ([`PlanObserver::should_stop`], polled before each draw), the run ends
-/// with [`StopReason::Interrupted`] and the stones placed so far; a dome makes no checkpoints and
-/// cannot be resumed.
+/// with [`StopReason::Interrupted`] and the stones placed so far. The observer gets a checkpoint
+/// ([`PlanObserver::on_checkpoint`]) of the quarter so far after each segment that placed stones
+/// and when the run is interrupted, without rejected steps: a dome cannot be resumed.
 ///
 /// # Errors
 /// [`PlanError::EmptyStock`] for no stones, [`PlanError::InvalidParameter`] for impossible
@@ -245,7 +248,13 @@ pub fn plan_dome(
                 stop = StopReason::DrawBudget;
                 break 'rings;
             }
+            let n_before = run.placed.len();
             let segment_stop = run.plan_segment(plan, envelope_now, observer)?;
+            if run.placed.len() > n_before && segment_stop != StopReason::Interrupted {
+                // The quarter so far, after each segment that placed stones; an interrupted run
+                // ends with the checkpoint below.
+                run.checkpoint(envelope_now, observer);
+            }
             if matches!(
                 segment_stop,
                 StopReason::StoneBudget | StopReason::DrawBudget | StopReason::Interrupted
@@ -266,6 +275,10 @@ pub fn plan_dome(
         );
     }
     let rings = run.segments.last().map_or(0, |s| s.ring + 1);
+    if stop == StopReason::Interrupted {
+        let top = run.segments.last().map_or(envelope_top, |s| s.meridian[1]);
+        run.checkpoint(geo.envelope(top), observer);
+    }
     let envelope_volume = geo.envelope(envelope_top);
     let filling_ratio =
         if envelope_volume > 0.0 { run.stone_volume / envelope_volume } else { 0.0 };
@@ -347,6 +360,32 @@ fn segment_seed(seed: u64, sequence: u64) -> u64 {
 }
 
 impl Run<'_> {
+    /// Hands the observer the quarter so far ([`PlanObserver::on_checkpoint`]), its summary
+    /// against the envelope `envelope` (up to the current ring). A dome keeps no rejected steps
+    /// (its progress cannot be resumed): `rejected` is empty.
+    fn checkpoint(&self, envelope: f64, observer: &mut dyn PlanObserver) {
+        let summary = PlanSummary {
+            n_drawn: self.step_seconds.len(),
+            n_placed: self.placed.len(),
+            n_no_feasible: self.counts[0],
+            n_not_stable: self.counts[1],
+            n_physics_rejected: self.counts[2],
+            n_no_exact: self.counts[3],
+            n_settled_out_of_place: self.counts[4],
+            physics_checked: self.settler.is_some(),
+            stop: StopReason::Interrupted,
+            top_z: self.top_z,
+            stone_volume: self.stone_volume,
+            structure_volume: envelope,
+            density: if envelope > 0.0 { self.stone_volume / envelope } else { 0.0 },
+            step_seconds: self.step_seconds.clone(),
+            closed: None,
+        };
+        let progress =
+            Progress { placed: &self.placed, rejected: &[], step_seconds: &self.step_seconds };
+        observer.on_checkpoint(&progress, &summary);
+    }
+
     /// Mirrors every real stone not mirrored yet across both planes.
     fn mirror_new_stones(&mut self) -> Result<(), PlanError> {
         while self.n_mirrored_sources < self.placed.len() {

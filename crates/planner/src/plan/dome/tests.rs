@@ -265,3 +265,61 @@ fn the_local_check_holds_neighbours_and_mirrors_fixed() {
     assert!(calls.iter().any(|c| c.2 > 0), "no fictitious neighbour was ever held fixed");
     assert!(dome.layout.placed.iter().all(|r| r.physics.is_some()));
 }
+
+/// Counts the draws and asks to stop after `stop_after`; keeps each checkpoint's placements and
+/// figures.
+struct Stopper {
+    stop_after: Option<usize>,
+    draws: usize,
+    checkpoints: Vec<(Vec<PlacedRecord>, usize, usize, StopReason)>,
+}
+
+impl PlanObserver for Stopper {
+    fn on_step(&mut self, _event: &StepEvent) {
+        self.draws += 1;
+    }
+    fn on_checkpoint(&mut self, progress: &Progress<'_>, summary: &PlanSummary) {
+        assert!(progress.rejected.is_empty(), "a dome lists no rejected steps");
+        assert_eq!(progress.step_seconds.len(), summary.n_drawn);
+        self.checkpoints.push((
+            progress.placed.to_vec(),
+            summary.n_placed,
+            summary.n_drawn,
+            summary.stop,
+        ));
+    }
+    fn should_stop(&mut self) -> bool {
+        self.stop_after.is_some_and(|n| self.draws >= n)
+    }
+}
+
+#[test]
+fn a_dome_checkpoints_after_each_segment_and_stops_when_asked() {
+    let params = small_dome_params();
+    let stones = small_stones();
+    let mut whole = Stopper { stop_after: None, draws: 0, checkpoints: Vec::new() };
+    let dome = plan_dome(&params, &stones, &config(11), None, &mut whole).unwrap();
+    let placed = &dome.layout.placed;
+    // One checkpoint per segment that placed stones, each the quarter so far.
+    let placing = dome.segments.iter().filter(|s| s.n_placed > 0).count();
+    assert_eq!(whole.checkpoints.len(), placing);
+    let mut so_far = 0;
+    for ((records, n_placed, n_drawn, stop), segment) in
+        whole.checkpoints.iter().zip(dome.segments.iter().filter(|s| s.n_placed > 0))
+    {
+        so_far += segment.n_placed;
+        assert_eq!((records.len(), *n_placed), (so_far, so_far));
+        assert_eq!(records[..], placed[..so_far]);
+        assert!(*n_drawn <= dome.layout.summary.n_drawn);
+        assert_eq!(*stop, StopReason::Interrupted);
+    }
+    // Asked to stop after 5 draws: the stones of those draws, and a last checkpoint of them.
+    let mut cut = Stopper { stop_after: Some(5), draws: 0, checkpoints: Vec::new() };
+    let stopped = plan_dome(&params, &stones, &config(11), None, &mut cut).unwrap();
+    assert_eq!(stopped.layout.summary.stop, StopReason::Interrupted);
+    assert_eq!(stopped.layout.summary.n_drawn, 5);
+    let n = stopped.layout.placed.len();
+    assert_eq!(stopped.layout.placed[..], placed[..n]);
+    let last = cut.checkpoints.last().expect("a last checkpoint");
+    assert_eq!((last.0.len(), last.2), (n, 5));
+}
