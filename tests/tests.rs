@@ -23,3 +23,5 @@ mod whole_dome;
 
 // structure.glb and structure.png of real runs.
 mod blueprint;
+// Partial blueprints, `cairn plan --resume`, Ctrl-C and the output folder's lock.
+mod resume;

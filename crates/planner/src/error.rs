@@ -114,4 +114,12 @@ pub enum PlanError {
     /// The assembly test could not give a verdict.
     #[error(transparent)]
     Assembly(#[from] crate::assembly::AssemblyError),
+    /// The progress given to [`crate::resume`] is not a run of these inputs.
+    #[error("the recorded run does not match this one at step {step}: {reason}")]
+    ResumeMismatch {
+        /// The first step that differs.
+        step: usize,
+        /// How it differs.
+        reason: String,
+    },
 }
