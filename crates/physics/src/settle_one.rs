@@ -125,7 +125,8 @@ impl RapierSettler {
     /// [`Settler::settle_with_supports`]: the new stone and the released stones free, the fixed
     /// stones within four neighbourhood margins of the new stone held (a released stone that got
     /// farther than that has moved past every limit anyway), for the local check's duration.
-    /// Each free stone must end within the local check's speed, rotation and displacement limits.
+    /// Each free stone must end within the global check's speed and displacement limits, as the
+    /// finished structure will be judged.
     fn release(
         &self,
         ground: &Ground,
@@ -159,23 +160,18 @@ impl RapierSettler {
                 scene.add_fixed_stone(placed, stone_shape(placed.stone, config.collider)?, config);
             }
         }
-        let initial: Vec<(UnitQuaternion<f64>, Vector3<f64>)> = free
+        let initial: Vec<Vector3<f64>> = free
             .iter()
-            .map(|&body| {
-                let rb = &scene.world.bodies[body];
-                (rotation_from_rapier(rb.rotation()), vector_from_rapier(rb.center_of_mass()))
-            })
+            .map(|&body| vector_from_rapier(scene.world.bodies[body].center_of_mass()))
             .collect();
         for _ in 0..config.n_steps() {
             scene.step()?;
         }
-        Ok(free.iter().zip(&initial).all(|(&body, (rotation, com))| {
+        Ok(free.iter().zip(&initial).all(|(&body, com)| {
             let rb = &scene.world.bodies[body];
-            f64::from(rb.linvel().length()) < config.local_max_speed
-                && rotation_angle_deg(rotation, &rotation_from_rapier(rb.rotation()))
-                    < config.local_max_rotation_deg
+            f64::from(rb.linvel().length()) < config.global_max_speed
                 && (vector_from_rapier(rb.center_of_mass()) - com).norm()
-                    < config.local_max_displacement
+                    < config.global_max_displacement
         }))
     }
 }

@@ -299,7 +299,8 @@ impl Assembly {
     }
 
     /// Judges the assembly with `candidate` added, without adding it; also returns the free
-    /// blocks the candidate touches (its supports and side neighbours), in index order.
+    /// blocks within two contacts of the candidate (its supports and side neighbours, and theirs),
+    /// in index order.
     ///
     /// # Errors
     /// As [`Assembly::assess`].
@@ -318,6 +319,19 @@ impl Assembly {
             .flatten()
             .filter(|&b| b < self.blocks.len() && !self.blocks[b].fixed)
             .collect();
+        // And the free blocks those touch: a load can topple a support by pushing it into its
+        // own neighbours.
+        let second: Vec<usize> = self
+            .patches
+            .iter()
+            .filter_map(|p| match p.support {
+                Support::Block(b) if touched.contains(&p.body) => Some(b),
+                Support::Block(b) if touched.contains(&b) => Some(p.body),
+                _ => None,
+            })
+            .filter(|&b| !self.blocks[b].fixed)
+            .collect();
+        touched.extend(second);
         touched.sort_unstable();
         touched.dedup();
         patches.extend(own);

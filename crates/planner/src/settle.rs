@@ -128,8 +128,9 @@ pub trait Settler: Sync {
     ) -> Result<LocalVerdict, SettleError>;
 
     /// Releases `new` together with the earlier stones `released` (indices into `fixed`: the
-    /// stones it rests on), everything else held, and reports whether every released stone and
-    /// the new one stay put: whether the new stone's load topples its supports.
+    /// stones near it), everything else held, and reports whether every released stone and the
+    /// new one stay put within the global check's limits: whether the new stone's load topples
+    /// the structure around it.
     ///
     /// The default implementation, for engines that cannot release stones, holds them fixed
     /// ([`Settler::settle_one`]).

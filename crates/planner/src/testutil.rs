@@ -104,5 +104,6 @@ pub(crate) fn plan_config(
         tolerance: crate::plan::DEFAULT_TOLERANCE,
         placement_attempts: 1,
         contact_tolerance: crate::plan::DEFAULT_CONTACT_TOLERANCE,
+        ..PlanConfig::default()
     }
 }
