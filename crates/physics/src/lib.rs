@@ -44,6 +44,7 @@
 
 mod config;
 mod convert;
+mod hull;
 mod scene;
 mod settle_one;
 mod settle_structure;

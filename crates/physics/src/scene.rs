@@ -107,11 +107,13 @@ impl Scene {
         }
         for (solid_idx, solid) in formwork.solids.iter().enumerate() {
             let vertices: Vec<Vector> = solid.vertices().iter().map(point_to_rapier).collect();
-            let shape = SharedShape::convex_hull(&vertices).ok_or_else(|| {
-                SettleError::Engine(format!(
-                    "formwork solid {solid_idx}: the convex hull of its vertices is degenerate"
-                ))
-            })?;
+            let shape = crate::hull::convex_hull(&vertices)
+                .map(|(hull, _)| SharedShape::new(hull))
+                .ok_or_else(|| {
+                    SettleError::Engine(format!(
+                        "formwork solid {solid_idx}: the convex hull of its vertices is degenerate"
+                    ))
+                })?;
             handles
                 .push(self.world.colliders.insert(material(ColliderBuilder::new(shape), config)));
         }
@@ -224,12 +226,14 @@ pub(crate) fn stone_shape(stone: &Stone, mode: ColliderMode) -> Result<SharedSha
         return Ok(shape.clone());
     }
     let shape = match mode {
-        ColliderMode::ConvexHull => {
-            SharedShape::convex_hull(&vertices).ok_or_else(|| SettleError::Collider {
+        // A hull parry can collide ([`crate::hull`]): parry's own where it is sound, else one
+        // from spaced-out vertices (smooth, densely meshed stones).
+        ColliderMode::ConvexHull => crate::hull::convex_hull(&vertices)
+            .map(|(hull, _)| SharedShape::new(hull))
+            .ok_or_else(|| SettleError::Collider {
                 stone: stone.id,
-                reason: "the convex hull of the mesh vertices is degenerate".to_string(),
-            })?
-        }
+                reason: "no sound convex hull of the mesh vertices (degenerate)".to_string(),
+            })?,
         ColliderMode::ConvexDecomposition => {
             SharedShape::convex_decomposition(&vertices, &triangles)
         }

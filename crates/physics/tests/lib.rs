@@ -15,3 +15,6 @@ mod determinism;
 
 /// Formwork: a box leaning on a formwork wall, a stone on a formwork solid, and striking.
 mod formwork;
+
+/// Densely meshed smooth stones: their hulls, and the check that never panics.
+mod dense_stones;
