@@ -38,9 +38,10 @@ pub use pose::{DEFAULT_YAW_STEPS, pose_rotation};
 pub use settle::{Formwork, Ground, HalfSpace, LocalVerdict, PlacedStone, SettleError, Settler};
 pub use stability::{Stability, StabilityParams, stability_of_kernel, stability_of_voxels};
 pub use stock::{
-    GeneratorError, GeneratorParams, LoadProblem, LoadedStock, PlyCoordinates, StockError,
-    StockSource, StoneLoadError, encode_ply_binary, generate_stones, load_stock, read_mesh,
-    write_atomic, write_ply_binary, write_ply_binary_f32,
+    GeneratorError, GeneratorParams, LoadProblem, LoadedStock, MIN_STONE_VOXELS, PlyCoordinates,
+    SIZE_OUTLIER_FACTOR, SizeLimits, SizeOutlier, SizeProblem, StockError, StockSource,
+    StoneLoadError, StoneRepair, WELD_TOLERANCE, encode_ply_binary, generate_stones, load_stock,
+    read_mesh, unit_name, write_atomic, write_ply_binary, write_ply_binary_f32,
 };
 pub use stone::StoneError;
 pub use stone::{Stone, StoneId};

@@ -42,6 +42,66 @@ impl TriMesh {
         self
     }
 
+    /// The mesh with coincident vertices merged: every vertex within `tolerance` (metres, or
+    /// file units) of an earlier kept vertex is replaced by it, in vertex order, and triangles
+    /// that lose a corner to the merge (two corners welded together) are dropped. Returns the
+    /// mesh and how many vertices were merged away (0: the mesh is returned unchanged).
+    ///
+    /// Scans exported with split seams repeat each seam vertex once per side; welding makes the
+    /// two sides share their edges again, so a mesh that is closed but for its seams becomes
+    /// closed. `tolerance = 0` merges identical positions only.
+    #[must_use]
+    pub fn welded(&self, tolerance: f64) -> (TriMesh, usize) {
+        let cell_size = if tolerance > 0.0 { tolerance } else { 1.0 };
+        let cell = |p: &Point3<f64>| -> [i64; 3] {
+            [p.x, p.y, p.z].map(|c| (c / cell_size).floor() as i64)
+        };
+        let mut cells: HashMap<[i64; 3], Vec<u32>> = HashMap::new();
+        let mut kept: Vec<Point3<f64>> = Vec::with_capacity(self.vertices.len());
+        let mut index = Vec::with_capacity(self.vertices.len());
+        for p in &self.vertices {
+            let [x, y, z] = cell(p);
+            let mut found = None;
+            'search: for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        if let Some(list) = cells.get(&[x + dx, y + dy, z + dz]) {
+                            if let Some(&k) = list
+                                .iter()
+                                .filter(|&&k| (kept[k as usize] - p).norm() <= tolerance)
+                                .min()
+                            {
+                                found = Some(k);
+                                break 'search;
+                            }
+                        }
+                    }
+                }
+            }
+            let k = found.unwrap_or_else(|| {
+                let k = kept.len() as u32;
+                kept.push(*p);
+                cells.entry([x, y, z]).or_default().push(k);
+                k
+            });
+            index.push(k);
+        }
+        let merged = self.vertices.len() - kept.len();
+        if merged == 0 {
+            return (self.clone(), 0);
+        }
+        let triangles = self
+            .triangles
+            .iter()
+            .filter_map(|t| {
+                let t = t.map(|i| index.get(i as usize).copied().unwrap_or(u32::MAX));
+                (t[0] != t[1] && t[1] != t[2] && t[0] != t[2] && !t.contains(&u32::MAX))
+                    .then_some(t)
+            })
+            .collect();
+        (TriMesh { vertices: kept, triangles }, merged)
+    }
+
     /// A hexahedron (a box, a wedge, a voussoir) from its eight corners, corner `n` standing for
     /// parameters (n & 1, (n >> 1) & 1, n >> 2) of a right-handed parametrisation; 12 triangles,
     /// counter-clockwise seen from outside when the corners are not inverted.

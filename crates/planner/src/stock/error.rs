@@ -41,6 +41,10 @@ pub enum LoadProblem {
     /// The mesh was read but is not a valid stone (not closed, zero volume, ...).
     #[error(transparent)]
     Stone(#[from] StoneError),
+    /// The stone is valid but of a size the structure cannot use (too large to fit in any
+    /// orientation, or a couple of voxels across): see [`crate::SizeLimits`].
+    #[error(transparent)]
+    Size(#[from] super::fit::SizeProblem),
 }
 
 /// Why a stock could not be loaded at all.

@@ -6,7 +6,8 @@ use rayon::prelude::*;
 
 use super::error::{LoadProblem, StockError, StoneLoadError};
 use super::io::read_mesh;
-use crate::stone::{Stone, StoneId};
+use crate::mesh::{Aabb, MeshError, TriMesh};
+use crate::stone::{Stone, StoneError, StoneId};
 
 /// Where a stock's meshes are and what unit they are in.
 #[derive(Clone, Debug, PartialEq)]
@@ -25,7 +26,31 @@ pub struct LoadedStock {
     pub stones: Vec<Stone>,
     /// Files that could not be made into stones, in file path order.
     pub rejected: Vec<StoneLoadError>,
+    /// Stones that loaded only after a repair (welded seams), in file path order.
+    pub repaired: Vec<StoneRepair>,
 }
+
+/// A stone file whose mesh was repaired to load: its coincident vertices were welded (see
+/// [`TriMesh::welded`](crate::TriMesh::welded)). `Display` is one line naming the file, e.g.
+/// `stones/s_012.ply: welded 204 seam vertices (the mesh was split along seams; closed once they
+/// are merged)`.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error(
+    "{}: welded {welded} seam vertices (the mesh was split along seams; closed once they are \
+     merged)",
+    .path.display()
+)]
+pub struct StoneRepair {
+    /// The file.
+    pub path: PathBuf,
+    /// How many vertices were merged into others.
+    pub welded: usize,
+}
+
+/// Vertices closer than this fraction of a mesh's bounding-box diagonal are one vertex when a
+/// split mesh is welded (0.3 µm on a 0.3 m stone: below any scanner's resolution, above the
+/// rounding of `f32` coordinates).
+pub const WELD_TOLERANCE: f64 = 1e-6;
 
 impl LoadedStock {
     /// The stones, or an error if any file was rejected (the CLI's `--strict`).
@@ -66,14 +91,18 @@ pub fn load_stock(source: &StockSource) -> Result<LoadedStock, StockError> {
         return Err(StockError::InvalidScale { scale: source.scale });
     }
     let files = stock_files(&source.pattern)?;
-    let results: Vec<Result<Stone, StoneLoadError>> =
+    let results: Vec<Result<(Stone, usize), StoneLoadError>> =
         files.par_iter().map(|path| load_one(path, source.scale)).collect();
     let total = results.len();
     let mut stones = Vec::with_capacity(total);
     let mut rejected = Vec::new();
+    let mut repaired = Vec::new();
     for r in results {
         match r {
-            Ok(mut stone) => {
+            Ok((mut stone, welded)) => {
+                if welded > 0 {
+                    repaired.push(StoneRepair { path: stone.source.clone(), welded });
+                }
                 stone.id = StoneId(stones.len() as u32);
                 stones.push(stone);
             }
@@ -86,16 +115,32 @@ pub fn load_stock(source: &StockSource) -> Result<LoadedStock, StockError> {
         if let Some(first) = rejected.next() {
             return Err(StockError::Rejected { count, total, first: Box::new(first) });
         }
-        return Ok(LoadedStock { stones, rejected: Vec::new() });
+        return Ok(LoadedStock { stones, rejected: Vec::new(), repaired });
     }
-    Ok(LoadedStock { stones, rejected })
+    Ok(LoadedStock { stones, rejected, repaired })
 }
 
-fn load_one(path: &Path, scale: f64) -> Result<Stone, StoneLoadError> {
+/// One stone and how many vertices were welded to load it. A mesh that is not closed is welded
+/// ([`WELD_TOLERANCE`]) and tried again; when that does not close it, the first error stands.
+fn load_one(path: &Path, scale: f64) -> Result<(Stone, usize), StoneLoadError> {
     let mesh = read_mesh(path)?;
     let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    Stone::from_mesh(StoneId(0), name, path.to_path_buf(), scale, mesh)
-        .map_err(|e| StoneLoadError { path: path.to_path_buf(), problem: LoadProblem::Stone(e) })
+    let fail = |e| StoneLoadError { path: path.to_path_buf(), problem: LoadProblem::Stone(e) };
+    let welded = |mesh: &TriMesh| {
+        let diagonal = Aabb::of_points(&mesh.vertices).map_or(0.0, |b| b.extents().norm());
+        mesh.welded(WELD_TOLERANCE * diagonal)
+    };
+    match Stone::from_mesh(StoneId(0), name.clone(), path.to_path_buf(), scale, mesh.clone()) {
+        Err(first @ StoneError::Mesh(MeshError::NotClosed { .. })) => match welded(&mesh) {
+            (repaired, count) if count > 0 => {
+                Stone::from_mesh(StoneId(0), name, path.to_path_buf(), scale, repaired)
+                    .map(|stone| (stone, count))
+                    .map_err(|_| fail(first))
+            }
+            _ => Err(fail(first)),
+        },
+        result => result.map(|stone| (stone, 0)).map_err(fail),
+    }
 }
 
 fn is_mesh_file(path: &Path) -> bool {
@@ -150,8 +195,10 @@ fn stock_files(pattern: &str) -> Result<Vec<PathBuf>, StockError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::mesh::ClosedMesh;
     use crate::mesh::fixtures::box_mesh;
     use crate::stock::io::write_ply_binary;
+    use nalgebra::Vector3;
 
     fn limestone_dir() -> PathBuf {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/stones/limestone-132");
@@ -229,6 +276,76 @@ mod tests {
         assert!(messages[1].ends_with("c.obj: malformed OBJ, line 2: face has only 2 corners"));
         let err = stock.into_strict().unwrap_err();
         assert!(err.to_string().starts_with("2 of 3 stone files failed"), "{err}");
+    }
+
+    /// A 0.3 × 0.2 × 0.1 box exported with split seams: each of its six faces has its own four
+    /// vertices (24 in all, where 8 are shared), so no edge is shared and every one is "open".
+    /// One face's copies are off by 1e-8 m (within the weld tolerance, 1e-6 of the 0.37 m
+    /// diagonal), the others exact.
+    fn split_box() -> TriMesh {
+        let cube = box_mesh([0.0; 3], [0.3, 0.2, 0.1]);
+        let mut vertices = Vec::new();
+        let mut triangles = Vec::new();
+        // The box's triangles come in pairs, one pair per face.
+        for (face, pair) in cube.triangles.chunks(2).enumerate() {
+            let mut corners: Vec<u32> = pair.iter().flatten().copied().collect();
+            corners.sort_unstable();
+            corners.dedup();
+            let base = vertices.len() as u32;
+            for &c in &corners {
+                let nudge = if face == 3 { 1e-8 } else { 0.0 };
+                vertices.push(cube.vertices[c as usize] + Vector3::repeat(nudge));
+            }
+            for t in pair {
+                let local = t.map(|c| base + corners.iter().position(|&k| k == c).unwrap() as u32);
+                triangles.push(local);
+            }
+        }
+        TriMesh { vertices, triangles }
+    }
+
+    #[test]
+    fn a_box_split_along_its_seams_is_welded_and_loads() {
+        let split = split_box();
+        assert_eq!(split.vertices.len(), 24);
+        // As it is, the mesh is open along every edge: 6 faces × 5 edges (4 sides, 1 diagonal
+        // shared inside the face) leave the 24 sides open.
+        assert_eq!(
+            ClosedMesh::new(split.clone()).unwrap_err(),
+            MeshError::NotClosed { open_edges: 24 }
+        );
+        // Identical positions alone merge 12 of the 16 copies; the nudged face needs the tolerance.
+        assert_eq!(split.welded(0.0).1, 12);
+        assert_eq!(split.welded(1e-6 * 0.374).1, 16);
+        let dir = tempfile::tempdir().unwrap();
+        write_ply_binary(&dir.path().join("split.ply"), &split).unwrap();
+        write_ply_binary(&dir.path().join("whole.ply"), &box_mesh([0.0; 3], [0.3, 0.2, 0.1]))
+            .unwrap();
+        let source = StockSource { pattern: dir.path().to_string_lossy().into_owned(), scale: 1.0 };
+        let stock = load_stock(&source).unwrap();
+        assert!(stock.rejected.is_empty(), "{:?}", stock.rejected);
+        assert_eq!(stock.stones.len(), 2);
+        // 24 vertices welded into the box's 8.
+        assert_eq!(
+            stock.repaired,
+            vec![StoneRepair { path: dir.path().join("split.ply"), welded: 16 }]
+        );
+        assert_eq!(
+            stock.repaired[0].to_string(),
+            format!(
+                "{}: welded 16 seam vertices (the mesh was split along seams; closed once they \
+                 are merged)",
+                dir.path().join("split.ply").display()
+            )
+        );
+        let (split, whole) = (&stock.stones[0], &stock.stones[1]);
+        assert_eq!(split.mesh.vertices().len(), 8);
+        assert!((split.volume() - 0.006).abs() < 1e-9, "{}", split.volume());
+        assert!((split.dimensions() - whole.dimensions()).norm() < 1e-7);
+        // A mesh that is really open is not welded shut.
+        let mut open = box_mesh([0.0; 3], [1.0; 3]);
+        open.triangles.pop();
+        assert_eq!(open.welded(1e-6).1, 0);
     }
 
     #[test]
