@@ -5,6 +5,7 @@ use std::fmt;
 use cairn_voxel::VoxelError;
 
 use crate::settle::SettleError;
+use crate::stone::StoneId;
 
 /// A parameter of the planner's typed inputs, named after its Rust field. The CLI maps each to the
 /// config key it came from; the planner itself knows nothing of config files.
@@ -111,4 +112,30 @@ pub enum PlanError {
     /// The physics engine could not run a check.
     #[error(transparent)]
     Settle(#[from] SettleError),
+    /// A stone's placement search would take more memory than
+    /// [`crate::MAX_PLACEMENT_BYTES`] ([`crate::placement_memory`]); refused before anything is
+    /// allocated. The design loop sets the stone aside with a warning.
+    #[error(
+        "its placement search would need about {:.1} GiB for its kernels, more than the bound of \
+         {:.0} GiB (is the stone far larger than the structure, or the voxel far too small?)",
+        *bytes as f64 / (1u64 << 30) as f64,
+        *limit as f64 / (1u64 << 30) as f64
+    )]
+    PlacementMemory {
+        /// The stone.
+        stone: StoneId,
+        /// The estimate, bytes.
+        bytes: u64,
+        /// The bound, bytes.
+        limit: u64,
+    },
+    /// Checking a stone panicked (a bug in the planner or an engine); the design loop sets the
+    /// stone aside with a warning and goes on.
+    #[error("its check panicked: {message}")]
+    CheckPanicked {
+        /// The stone.
+        stone: StoneId,
+        /// The panic's message.
+        message: String,
+    },
 }

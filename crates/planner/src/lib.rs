@@ -25,8 +25,8 @@ pub use mesh::{Aabb, MeshError};
 pub use mesh::{ClosedMesh, TriMesh};
 pub use observer::{LogLevel, NoObserver, PhaseTimes, PlanObserver, RejectReason, StepEvent};
 pub use placement::{
-    ExactCheck, Placement, PlacementParams, PlacementSearch, PlacementSearcher, find_placement,
-    kernel_world_pose,
+    ExactCheck, KERNEL_BYTES_PER_VOXEL, MAX_PLACEMENT_BYTES, Placement, PlacementParams,
+    PlacementSearch, PlacementSearcher, find_placement, kernel_world_pose, placement_memory,
 };
 pub use plan::{
     DEFAULT_TOLERANCE, DomeLayout, DrawMode, Layout, PlacedRecord, PlacementId, PlanConfig,

@@ -35,6 +35,10 @@ pub enum RejectReason {
     /// The stone came to rest where it may not be: out of the boundary, into the ground or into a
     /// neighbour by more than the tolerance.
     SettledOutOfPlace,
+    /// Checking the stone failed (the physics engine could not judge it, it panicked, or its
+    /// search would take too much memory): the stone is set aside for the rest of the run, with
+    /// a warning, and the run goes on.
+    CheckFailed,
 }
 
 impl RejectReason {
@@ -46,6 +50,7 @@ impl RejectReason {
             RejectReason::Physics => "physics",
             RejectReason::NoExactPosition => "no_exact_position",
             RejectReason::SettledOutOfPlace => "settled_out_of_place",
+            RejectReason::CheckFailed => "check_failed",
         }
     }
 }

@@ -72,8 +72,9 @@ pub struct PlacementSearch {
     pub best: Option<Placement>,
     /// Positions, over all poses, that satisfied overlap, boundary and contact constraints.
     pub n_feasible: usize,
-    /// Poses skipped without a search because their kernel's inscribed clearance exceeds the
-    /// design space's [`DesignSpace::free_clearance`]: they fit nowhere.
+    /// Poses skipped without a search because their kernel is larger than the design grid along
+    /// an axis or its inscribed clearance exceeds the design space's
+    /// [`DesignSpace::free_clearance`]: they fit nowhere.
     pub n_poses_too_big: usize,
     /// Wall-clock seconds spent rasterizing kernels.
     pub kernels_s: f64,
@@ -157,11 +158,17 @@ impl<'a> PlacementSearcher<'a> {
         let tau = space.spec().voxel_size;
         let free = space.free_clearance();
         let started = Instant::now();
+        let grid = space.spec().dims;
         let kernels: Vec<(Option<Kernel>, bool)> = params
             .rotations
             .par_iter()
             .map(|rotation| {
                 let pose = Isometry3::from_parts(Translation3::identity(), *rotation);
+                // A kernel larger than the grid along an axis has no position in it: skipped
+                // before it is rasterized (a mis-scaled stone's kernel can take gigabytes).
+                if !fits_grid(stone, &pose, tau, grid) {
+                    return (None, true);
+                }
                 // A stone with no voxel inside at this pose cannot be placed in it.
                 let kernel =
                     Kernel::from_trimesh(stone.mesh.vertices(), stone.mesh.triangles(), &pose, tau)
@@ -381,6 +388,50 @@ pub fn kernel_world_pose(
     Isometry3::from_parts(Translation3::from(translation), *rotation)
 }
 
+/// The most memory the kernels of one stone's placement search may take, bytes, as
+/// [`placement_memory`] estimates it (2 GiB); the design loop refuses a stone above it
+/// ([`crate::PlanError::PlacementMemory`]) before anything is allocated.
+pub const MAX_PLACEMENT_BYTES: u64 = 2 << 30;
+
+/// Bytes per voxel of the padded box of a kernel being built: its bits, and the exact distance
+/// transform that gives its inscribed clearance (an `i64` and an `f32` per voxel).
+pub const KERNEL_BYTES_PER_VOXEL: u64 = 13;
+
+/// An upper estimate of the memory the kernels of `stone`'s placement search in `space` take,
+/// bytes: for every pose whose kernel fits in the design grid, [`KERNEL_BYTES_PER_VOXEL`] per
+/// voxel of its box padded by one voxel on every side (as if every pose were built at once; the
+/// estimate does not depend on the thread count). A pose larger than the grid is skipped unbuilt
+/// and costs nothing. Computed from the posed vertices alone.
+#[must_use]
+pub fn placement_memory(space: &DesignSpace, stone: &Stone, params: &PlacementParams) -> u64 {
+    let tau = space.spec().voxel_size;
+    let grid = space.spec().dims;
+    let bytes: f64 = params
+        .rotations
+        .iter()
+        .filter_map(|rotation| {
+            let pose = Isometry3::from_parts(Translation3::identity(), *rotation);
+            let dims = Kernel::posed_dims(stone.mesh.vertices(), &pose, tau).ok()?;
+            (0..3).all(|a| dims[a] <= grid[a]).then(|| {
+                dims.iter().map(|&d| d as f64 + 2.0).product::<f64>()
+                    * KERNEL_BYTES_PER_VOXEL as f64
+            })
+        })
+        .sum();
+    // Saturating: the sum is finite (each kernel fits in a bounded grid), the cast exact enough.
+    bytes.min(u64::MAX as f64) as u64
+}
+
+/// Whether the kernel of `stone` at `pose` fits in a grid of `grid` dims along every axis (the
+/// kernel's dims computed as [`Kernel::from_trimesh`] computes them). A mesh whose dims cannot be
+/// computed counts as fitting: rasterizing it reports the problem.
+fn fits_grid(stone: &Stone, pose: &Isometry3<f64>, tau: f64, grid: [usize; 3]) -> bool {
+    match Kernel::posed_dims(stone.mesh.vertices(), pose, tau) {
+        Ok(dims) => (0..3).all(|a| dims[a] <= grid[a]),
+        Err(_) => true,
+    }
+}
+
 /// The inscribed clearance of a kernel, metres: the largest distance from one of its voxels to
 /// the nearest voxel outside it (voxel centre to voxel centre, the kernel's box counting as
 /// surrounded by empty voxels), computed like [`DesignSpace::free_clearance`].
@@ -557,6 +608,36 @@ mod tests {
             }
         });
         all
+    }
+
+    #[test]
+    fn placement_memory_counts_the_padded_kernels_that_fit_the_grid() {
+        let space = small_space();
+        let dims = space.spec().dims;
+        let box_stone = |size: [f64; 3]| {
+            crate::testutil::stone(0, crate::mesh::fixtures::box_mesh([0.0; 3], size))
+        };
+        let quarter =
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2);
+        let params = |rotations| PlacementParams { rotations, ..PlacementParams::default() };
+        // 0.19 × 0.09 × 0.05 m at 2 cm: 10 × 5 × 3 voxels, 12 × 7 × 5 padded, in either pose.
+        let small = box_stone([0.19, 0.09, 0.05]);
+        let tau = space.spec().voxel_size;
+        assert_eq!(tau, 0.02);
+        let one = placement_memory(&space, &small, &params(vec![UnitQuaternion::identity()]));
+        assert_eq!(one, 12 * 7 * 5 * KERNEL_BYTES_PER_VOXEL);
+        let two =
+            placement_memory(&space, &small, &params(vec![UnitQuaternion::identity(), quarter]));
+        assert_eq!(two, 2 * one);
+        // A stone longer than the grid along x (and, turned, along y): no pose fits, nothing is
+        // counted, and the search skips every pose unbuilt.
+        let long_x = (dims[0].max(dims[1]) + 1) as f64 * tau;
+        let long = box_stone([long_x, 0.09, 0.05]);
+        let both = params(vec![UnitQuaternion::identity(), quarter]);
+        assert_eq!(placement_memory(&space, &long, &both), 0);
+        let search = find_placement(&space, &long, &both, None);
+        assert_eq!(search.n_poses_too_big, 2);
+        assert_eq!(search.best, None);
     }
 
     #[test]

@@ -1,5 +1,6 @@
 //! The design loop of docs/method.md: draw, place, check, add, until done.
 
+use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
@@ -13,7 +14,10 @@ use crate::error::PlanError;
 use crate::exact::{self, Obstacles, Solid};
 use crate::mesh::Aabb;
 use crate::observer::{LogLevel, PhaseTimes, PlanObserver, RejectReason, StepEvent};
-use crate::placement::{ExactCheck, Placement, PlacementParams, PlacementSearcher};
+use crate::placement::{
+    ExactCheck, MAX_PLACEMENT_BYTES, Placement, PlacementParams, PlacementSearcher,
+    placement_memory,
+};
 use crate::settle::{LocalVerdict, PlacedStone, Settler};
 use crate::stone::{Stone, StoneId};
 use crate::structure::{Completion, Structure};
@@ -163,6 +167,8 @@ pub struct PlanSummary {
     pub n_no_exact: usize,
     /// Draws whose settled pose left the boundary or interpenetrated.
     pub n_settled_out_of_place: usize,
+    /// Draws whose check failed ([`RejectReason::CheckFailed`]): the stone was set aside.
+    pub n_check_failed: usize,
     /// Whether the local physical check ran.
     pub physics_checked: bool,
     /// Why the loop stopped.
@@ -210,8 +216,14 @@ pub fn energy_per_cubic_metre(density: f64) -> (f64, f64) {
 /// With a `settler`, each optimised placement goes through the local physical check and the stone
 /// is added at its settled pose; without one, stones are added at their optimised pose.
 ///
+/// A failure inside one stone's check (the settler's [`crate::SettleError`], a panic anywhere in
+/// its search or check, [`PlanError::PlacementMemory`]) does not end the run: the draw is
+/// rejected as [`RejectReason::CheckFailed`], the stone is set aside (drawn no more) and the
+/// observer gets a warning naming it and the failure.
+///
 /// # Errors
-/// [`PlanError::EmptyStock`] for no stones, [`PlanError::Settle`] when the physics engine fails.
+/// [`PlanError::EmptyStock`] for no stones; [`PlanError::Voxel`] when a placed stone cannot be
+/// rasterized into the design space.
 pub fn plan(
     structure: &Structure,
     stones: &[Stone],
@@ -273,7 +285,7 @@ pub fn plan_among(
         observer.on_message(LogLevel::Info, &format!("layer 1: top boundary at {top:.3} m"));
     }
     let mut step_seconds = Vec::new();
-    let mut counts = [0usize; 5];
+    let mut counts = [0usize; 6];
     let mut failures = 0usize;
     let mut layer_failures = 0usize;
     let mut finished = false;
@@ -315,7 +327,24 @@ pub fn plan_among(
         let pool_idx = rng.random_range(0..pool.len());
         let stone_idx = pool[pool_idx];
         let step = step_seconds.len();
-        let outcome = ctx.try_stone(stone_idx)?;
+        // A failure inside one stone's check (the physics engine refusing it, a panic, a search
+        // too large for memory) sets that stone aside and the run goes on.
+        let outcome = match catch_unwind(AssertUnwindSafe(|| ctx.try_stone(stone_idx))) {
+            Ok(Ok(outcome)) => outcome,
+            Ok(Err(err)) => {
+                set_aside(stones, stone_idx, &err, observer);
+                Outcome::failed()
+            }
+            Err(payload) => {
+                let err = PlanError::CheckPanicked {
+                    stone: stones[stone_idx].id,
+                    message: panic_message(payload.as_ref()),
+                };
+                set_aside(stones, stone_idx, &err, observer);
+                Outcome::failed()
+            }
+        };
+        let check_failed = matches!(outcome.result, Err((RejectReason::CheckFailed, _)));
         let (rejected, pose_index, pose, objective) = match &outcome.result {
             Ok(record) => (
                 None,
@@ -352,6 +381,9 @@ pub fn plan_among(
                 counts[reason as usize] += 1;
                 failures += 1;
                 layer_failures += 1;
+                if check_failed {
+                    pool.remove(pool_idx);
+                }
             }
         }
         let seconds = started.elapsed().as_secs_f64();
@@ -385,6 +417,7 @@ pub fn plan_among(
         n_physics_rejected: counts[RejectReason::Physics as usize],
         n_no_exact: counts[RejectReason::NoExactPosition as usize],
         n_settled_out_of_place: counts[RejectReason::SettledOutOfPlace as usize],
+        n_check_failed: counts[RejectReason::CheckFailed as usize],
         physics_checked: settler.is_some(),
         stop,
         top_z: ctx.top_z,
@@ -492,9 +525,46 @@ struct Outcome {
     times: PhaseTimes,
 }
 
+impl Outcome {
+    /// The outcome of a draw whose check failed.
+    fn failed() -> Outcome {
+        Outcome {
+            result: Err((RejectReason::CheckFailed, None)),
+            n_feasible: 0,
+            times: PhaseTimes::default(),
+        }
+    }
+}
+
+/// Warns that stock stone `idx` is set aside because its check failed with `err`.
+fn set_aside(stones: &[Stone], idx: usize, err: &PlanError, observer: &mut dyn PlanObserver) {
+    let stone = &stones[idx];
+    observer.on_message(
+        LogLevel::Warning,
+        &format!("stone {} ({}) is set aside: {err}", stone.name, stone.source.display()),
+    );
+}
+
+/// The message of a caught panic (a `&str` or `String` payload, as `panic!` gives).
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<&str>()
+        .map(|s| (*s).to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "a panic without a message".to_string())
+}
+
 impl Ctx<'_> {
     fn try_stone(&self, stone_idx: usize) -> Result<Outcome, PlanError> {
         let stone = &self.stones[stone_idx];
+        let bytes = placement_memory(&self.space, stone, &self.config.placement);
+        if bytes > MAX_PLACEMENT_BYTES {
+            return Err(PlanError::PlacementMemory {
+                stone: stone.id,
+                bytes,
+                limit: MAX_PLACEMENT_BYTES,
+            });
+        }
         let solid = self.solid(stone_idx);
         let check = ExactCheck { solid, obstacles: &self.obstacles };
         let mut searcher =
@@ -704,6 +774,7 @@ mod tests {
                 + s.n_physics_rejected
                 + s.n_no_exact
                 + s.n_settled_out_of_place
+                + s.n_check_failed
         );
         assert!(!s.physics_checked);
         // Without replacement no stone is placed twice.
@@ -1039,5 +1110,150 @@ mod attempt_tests {
                 assert_eq!(judged, ranked[..2].to_vec());
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod failure_tests {
+    use super::*;
+    use crate::settle::{Ground, LocalVerdict, SettleError};
+    use crate::structure::{WallParams, wall};
+    use crate::testutil::{lumpy_stone, plan_config};
+
+    /// How [`Faulty`] fails on its stone.
+    #[derive(Clone, Copy, PartialEq)]
+    enum Fault {
+        Panic,
+        Error,
+    }
+
+    /// A stand-in engine that fails on one stone (panics or returns an error) and leaves every
+    /// other stone at rest where placed.
+    struct Faulty {
+        stone: StoneId,
+        fault: Fault,
+    }
+
+    impl Settler for Faulty {
+        fn settle_one(
+            &self,
+            _ground: &Ground,
+            _fixed: &[PlacedStone<'_>],
+            new: PlacedStone<'_>,
+        ) -> Result<LocalVerdict, SettleError> {
+            if new.stone.id == self.stone {
+                match self.fault {
+                    Fault::Panic => panic!("index out of bounds: the len is 0 but the index is 0"),
+                    Fault::Error => {
+                        return Err(SettleError::Collider {
+                            stone: new.stone.id,
+                            reason: "no hull".into(),
+                        });
+                    }
+                }
+            }
+            Ok(LocalVerdict {
+                stable: true,
+                settled_pose: new.pose,
+                final_speed: 0.0,
+                rotation_deg: 0.0,
+                displacement: 0.0,
+                simulated_s: 1.0,
+            })
+        }
+    }
+
+    /// Collects the warnings and the steps' outcomes.
+    #[derive(Default)]
+    struct Log {
+        warnings: Vec<String>,
+        rejected: Vec<(StoneId, Option<RejectReason>)>,
+    }
+
+    impl PlanObserver for Log {
+        fn on_step(&mut self, event: &StepEvent) {
+            self.rejected.push((event.stone, event.rejected));
+        }
+        fn on_message(&mut self, level: LogLevel, text: &str) {
+            if level == LogLevel::Warning {
+                self.warnings.push(text.to_string());
+            }
+        }
+    }
+
+    fn small_wall() -> Structure {
+        wall(&WallParams { length: 0.24, width: 0.12, height: 0.1, layer_height: None }, 0.01)
+            .expect("wall")
+    }
+
+    fn stock() -> Vec<Stone> {
+        (0..8)
+            .map(|k| {
+                let f = f64::from(k);
+                lumpy_stone(k, [0.06 + 0.01 * (f % 3.0), 0.045, 0.03 + 0.005 * (f % 2.0)])
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_stone_whose_check_fails_is_set_aside_and_the_run_goes_on() {
+        let structure = small_wall();
+        let stock = stock();
+        let config = plan_config(4, DrawMode::WithReplacement, 6);
+        for fault in [Fault::Panic, Fault::Error] {
+            let settler = Faulty { stone: StoneId(2), fault };
+            let mut log = Log::default();
+            let layout =
+                plan(&structure, &stock, &config, Some(&settler), &mut log).expect("the run");
+            let s = &layout.summary;
+            assert!(s.n_placed >= 3, "{s:?}");
+            // With replacement every stone is drawn again and again, but the faulty one only
+            // once: it is set aside after its check fails.
+            let draws_of_2: Vec<_> =
+                log.rejected.iter().filter(|(stone, _)| *stone == StoneId(2)).collect();
+            assert_eq!(draws_of_2, [&(StoneId(2), Some(RejectReason::CheckFailed))]);
+            assert_eq!(s.n_check_failed, 1);
+            assert!(layout.placed.iter().all(|r| r.stone != StoneId(2)));
+            assert_eq!(log.warnings.len(), 1, "{:?}", log.warnings);
+            let expected = match fault {
+                Fault::Panic => "its check panicked: index out of bounds",
+                Fault::Error => "cannot build a collider: no hull",
+            };
+            assert!(
+                log.warnings[0].starts_with("stone test_2 (test) is set aside: "),
+                "{}",
+                log.warnings[0]
+            );
+            assert!(log.warnings[0].contains(expected), "{}", log.warnings[0]);
+        }
+    }
+
+    #[test]
+    fn a_stone_whose_search_would_not_fit_in_memory_is_set_aside() {
+        let structure = small_wall();
+        // A 0.195 × 0.095 × 0.075 m box's kernel at 1 cm is 20 × 10 × 8 voxels, 22 × 12 × 10
+        // padded, 34 320 bytes at 13 bytes a voxel: 70 000 poses of it come to 2.40 GB, over
+        // 2 GiB (2.15 GB).
+        let stone = crate::testutil::stone(
+            0,
+            crate::mesh::fixtures::box_mesh([0.0; 3], [0.195, 0.095, 0.075]),
+        );
+        let mut config = plan_config(1, DrawMode::WithoutReplacement, 3);
+        config.placement.rotations = vec![nalgebra::UnitQuaternion::identity(); 70_000];
+        let bytes = placement_memory(&structure.space, &stone, &config.placement);
+        assert_eq!(bytes, 70_000 * 22 * 12 * 10 * 13);
+        let mut log = Log::default();
+        let layout = plan(&structure, std::slice::from_ref(&stone), &config, None, &mut log)
+            .expect("the run");
+        assert_eq!(layout.summary.n_placed, 0);
+        assert_eq!(layout.summary.n_check_failed, 1);
+        assert_eq!(layout.summary.stop, StopReason::StockExhausted);
+        assert_eq!(log.warnings.len(), 1, "{:?}", log.warnings);
+        assert!(
+            log.warnings[0].contains("its placement search would need about 2.")
+                && log.warnings[0].contains("more than the bound of 2 GiB"),
+            "{}",
+            log.warnings[0]
+        );
     }
 }

@@ -178,7 +178,7 @@ pub fn plan_dome(
         n_mirrored_sources: 0,
         segments: Vec::new(),
         step_seconds: Vec::new(),
-        counts: [0; 5],
+        counts: [0; 6],
         stone_volume: 0.0,
         top_z: 0.0,
         peak_grid_voxels: 0,
@@ -271,6 +271,7 @@ pub fn plan_dome(
         n_physics_rejected: run.counts[2],
         n_no_exact: run.counts[3],
         n_settled_out_of_place: run.counts[4],
+        n_check_failed: run.counts[5],
         physics_checked: settler.is_some(),
         stop,
         top_z: run.top_z,
@@ -325,7 +326,7 @@ struct Run<'a> {
     n_mirrored_sources: usize,
     segments: Vec<SegmentReport>,
     step_seconds: Vec<f64>,
-    counts: [usize; 5],
+    counts: [usize; 6],
     stone_volume: f64,
     top_z: f64,
     peak_grid_voxels: usize,
@@ -579,6 +580,7 @@ impl Run<'_> {
         self.counts[2] += layout.summary.n_physics_rejected;
         self.counts[3] += layout.summary.n_no_exact;
         self.counts[4] += layout.summary.n_settled_out_of_place;
+        self.counts[5] += layout.summary.n_check_failed;
         self.step_seconds.extend(&layout.summary.step_seconds);
         for mut record in layout.placed {
             record.step += step_offset;

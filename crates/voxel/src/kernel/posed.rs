@@ -31,6 +31,35 @@ pub struct Kernel {
     n_voxels: usize,
 }
 
+/// The minimum corner of posed vertices and the kernel dims over them, `⌈extent/τ − 10⁻⁹⌉` (at
+/// least 1) per axis: the one place [`Kernel::from_trimesh`] and [`Kernel::posed_dims`] size a
+/// kernel.
+fn posed_box(
+    posed: &[Point3<f64>],
+    voxel_size: f64,
+) -> Result<(Point3<f64>, [usize; 3]), VoxelError> {
+    let mut lo = Point3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);
+    let mut hi = Point3::new(f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+    for (index, p) in posed.iter().enumerate() {
+        if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+            return Err(VoxelError::NonFiniteVertex { index });
+        }
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    let dim = |e: f64| -> usize {
+        // A layer starting within 1e-9 voxel of the far side would have no centre inside.
+        let n = (e / voxel_size - 1e-9).ceil();
+        if n >= 1.0 {
+            // Saturating: an absurd extent is caught by GridSpec::new.
+            n.min(usize::MAX as f64 / 4.0) as usize
+        } else {
+            1
+        }
+    };
+    Ok((lo, [dim(hi.x - lo.x), dim(hi.y - lo.y), dim(hi.z - lo.z)]))
+}
+
 impl Kernel {
     /// Rasterizes the closed mesh `(vertices, triangles)` (mesh frame, metres) posed by `pose`.
     ///
@@ -56,30 +85,33 @@ impl Kernel {
             return Err(VoxelError::InvalidVoxelSize { voxel_size });
         }
         let posed: Vec<Point3<f64>> = vertices.iter().map(|v| pose * v).collect();
-        let mut lo = Point3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);
-        let mut hi = Point3::new(f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
-        for (index, p) in posed.iter().enumerate() {
-            if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
-                return Err(VoxelError::NonFiniteVertex { index });
-            }
-            lo = lo.inf(p);
-            hi = hi.sup(p);
-        }
-        let dim = |e: f64| -> usize {
-            // A layer starting within 1e-9 voxel of the far side would have no centre inside.
-            let n = (e / voxel_size - 1e-9).ceil();
-            if n >= 1.0 {
-                // Saturating: an absurd extent is caught by GridSpec::new.
-                n.min(usize::MAX as f64 / 4.0) as usize
-            } else {
-                1
-            }
-        };
-        let dims = [dim(hi.x - lo.x), dim(hi.y - lo.y), dim(hi.z - lo.z)];
+        let (lo, dims) = posed_box(&posed, voxel_size)?;
         let spec = GridSpec::new(lo, voxel_size, dims)?;
         let mut bits = BitGrid::new(spec);
         rasterize_posed(&mut bits, &posed, triangles)?;
         Self::from_bit_grid(bits)
+    }
+
+    /// The dims [`Kernel::from_trimesh`] gives the mesh's kernel at `pose`, computed from the
+    /// posed vertices alone, without rasterizing or allocating the grid: what a kernel will cost
+    /// and whether it can fit in a grid are known before it is built.
+    ///
+    /// # Errors
+    /// [`VoxelError::EmptyMesh`] (no vertex), [`VoxelError::NonFiniteVertex`],
+    /// [`VoxelError::InvalidVoxelSize`].
+    pub fn posed_dims(
+        vertices: &[Point3<f64>],
+        pose: &Isometry3<f64>,
+        voxel_size: f64,
+    ) -> Result<[usize; 3], VoxelError> {
+        if vertices.is_empty() {
+            return Err(VoxelError::EmptyMesh);
+        }
+        if !(voxel_size.is_finite() && voxel_size > 0.0) {
+            return Err(VoxelError::InvalidVoxelSize { voxel_size });
+        }
+        let posed: Vec<Point3<f64>> = vertices.iter().map(|v| pose * v).collect();
+        Ok(posed_box(&posed, voxel_size)?.1)
     }
 
     /// A kernel from an explicit occupancy grid: its spec gives origin, voxel size and dims.
