@@ -83,11 +83,19 @@ fn bad_stone_is_skipped_with_a_warning_or_refused_with_strict() {
     dir.write("w.toml", SMALL_WALL);
     let out = dir.cairn(&["plan", "w.toml", "--strict"]);
     assert_clean_error(&out, &["broken.obj"]);
-    let out = dir.cairn(&["plan", "w.toml", "--quiet"]);
-    crate::util::assert_success(&out);
     let out = dir.cairn(&["plan", "w.toml"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("broken.obj"), "no warning naming the bad stone:\n{stderr}");
+    assert!(stderr.contains("planning a wall from 3 stones"), "{stderr}");
+    // `--quiet` hides the progress messages, not the warning.
+    let out = dir.cairn(&["plan", "w.toml", "--quiet"]);
+    crate::util::assert_success(&out);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.lines().any(|l| l.starts_with("warning: skipping ") && l.contains("broken.obj")),
+        "--quiet hid the warning naming the bad stone:\n{stderr}"
+    );
+    assert!(!stderr.contains("planning a wall"), "--quiet showed progress:\n{stderr}");
 }
 
 /// Runs `cairn ARGS` on a config and checks it fails quickly with one clean line holding every
@@ -178,4 +186,175 @@ fn a_key_of_another_structure_kind_is_refused_by_its_line() {
 fn bad_flags_are_blamed_on_the_flag() {
     refused_quickly("", &["--stones", "s", "--scale=-1"], &["--scale: must be between", "got -1"]);
     refused_quickly("", &["--threads", "0"], &["--threads: must be between 1 and 1024, got 0"]);
+}
+
+/// The shipped limestone scans (centimetres).
+fn limestones() -> String {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../assets/stones/limestone-132")
+        .to_string_lossy()
+        .into_owned()
+}
+
+/// A wall of 0.7 × 0.4 × 0.7 m (the paper's) from a stock, without physics or recording.
+fn paper_wall(stock: &str, scale: f64) -> String {
+    format!(
+        "seed = 1\n[stock]\npath = {stock:?}\nscale = {scale}\n[structure]\nkind = \"wall\"\n\
+         length = 0.7\nwidth = 0.4\nheight = 0.7\n[physics]\nlocal_check = false\n\
+         [output]\nmcap = false\n"
+    )
+}
+
+#[test]
+fn a_stock_in_centimetres_read_as_metres_fails_fast_with_the_scale_to_use() {
+    // The README's example without `--scale 0.01`: 17 m stones in a 0.7 m wall. Refused at load,
+    // in well under the 10 s the test allows (it took more than 4 GB within 22 s before).
+    refused_quickly(
+        &paper_wall("nowhere", 0.01),
+        &["--stones", &limestones(), "--scale", "1"],
+        &[
+            "limestone-132: no stone fits the wall",
+            "all 132 stones",
+            "17.344 m across",
+            "are the units centimetres (scale 0.01)? try --scale 0.01",
+        ],
+    );
+    // The same stock named by the config: the hint names the key.
+    refused_quickly(
+        &paper_wall(&limestones(), 1.0),
+        &[],
+        &["no stone fits the wall", "try `scale = 0.01` in [stock]"],
+    );
+    // And as millimetres (scale 0.0001: 1.7 cm stones, under two voxels of 1 cm).
+    refused_quickly(
+        &paper_wall(&limestones(), 0.0001),
+        &[],
+        &["under 2 voxels of 0.01 m", "centimetres (scale 0.01)? try `scale = 0.01` in [stock]"],
+    );
+}
+
+/// An OBJ box `size` metres, optionally with its six faces' vertices split (each face its own
+/// four, as exporters that split along seams write them).
+fn obj_box(size: [f64; 3], split: bool) -> String {
+    let corner = |n: usize| [0, 1, 2].map(|a| if (n >> a) & 1 == 1 { size[a] } else { 0.0 });
+    // Each face as four corners, counter-clockwise seen from outside.
+    let faces: [[usize; 4]; 6] =
+        [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
+    let mut text = String::new();
+    if split {
+        for (f, face) in faces.iter().enumerate() {
+            for &c in face {
+                let [x, y, z] = corner(c);
+                text += &format!("v {x} {y} {z}\n");
+            }
+            let b = 4 * f + 1;
+            text += &format!("f {} {} {}\nf {} {} {}\n", b, b + 1, b + 2, b, b + 2, b + 3);
+        }
+    } else {
+        for c in 0..8 {
+            let [x, y, z] = corner(c);
+            text += &format!("v {x} {y} {z}\n");
+        }
+        for face in faces {
+            let [a, b, c, d] = face.map(|c| c + 1);
+            text += &format!("f {a} {b} {c}\nf {a} {c} {d}\n");
+        }
+    }
+    text
+}
+
+#[test]
+fn stones_of_the_wrong_size_are_skipped_with_a_warning_that_names_them() {
+    let dir = TestDir::new();
+    dir.small_stones(3, 5);
+    // 12 m long: a stone in centimetres among stones in metres; 5 mm: under two voxels.
+    dir.write("stones/huge.obj", obj_box([12.0, 8.0, 6.0], false));
+    dir.write("stones/tiny.obj", obj_box([0.005, 0.004, 0.003], false));
+    dir.write("w.toml", SMALL_WALL);
+    let out = dir.cairn(&["plan", "w.toml", "--quiet"]);
+    crate::util::assert_success(&out);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let line = |name: &str| {
+        stderr
+            .lines()
+            .find(|l| l.contains(name))
+            .unwrap_or_else(|| panic!("no warning naming {name}:\n{stderr}"))
+            .to_string()
+    };
+    let huge = line("huge.obj");
+    assert!(huge.starts_with("warning: skipping "), "{huge}");
+    assert!(huge.contains("stone is 12.000 m across, too large for the wall"), "{huge}");
+    assert!(huge.ends_with("try `scale = 0.01` in [stock]"), "{huge}");
+    let tiny = line("tiny.obj");
+    assert!(tiny.contains("under 2 voxels of 0.01 m"), "{tiny}");
+    // With --strict the first of them fails the run.
+    let out = dir.cairn(&["plan", "w.toml", "--strict"]);
+    assert_clean_error(&out, &["(--strict)", "huge.obj", "try `scale = 0.01` in [stock]"]);
+}
+
+#[test]
+fn a_stone_in_other_units_than_the_rest_is_named() {
+    let dir = TestDir::new();
+    // Four stones of 0.25–0.3 m and one 1.2 cm across (22× smaller than the median, but above
+    // two voxels of 5 mm: it loads, and is named).
+    for (k, s) in [0.25, 0.3, 0.28, 0.27].iter().enumerate() {
+        dir.write(&format!("stones/s{k}.obj"), obj_box([*s, 0.6 * s, 0.5 * s], false));
+    }
+    dir.write("stones/odd.obj", obj_box([0.012, 0.008, 0.006], false));
+    dir.write(
+        "w.toml",
+        "seed = 1\n[stock]\npath = \"stones\"\n[structure]\nkind = \"wall\"\nlength = 0.6\n\
+         width = 0.3\nheight = 0.2\n[planner]\nvoxel_size = 0.005\nmax_stones = 1\n\
+         [physics]\nlocal_check = false\n[output]\nmcap = false\n",
+    );
+    let out = dir.cairn(&["plan", "w.toml", "--quiet"]);
+    crate::util::assert_success(&out);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let odd: Vec<&str> = stderr.lines().filter(|l| l.contains("odd.obj")).collect();
+    assert_eq!(odd.len(), 1, "{stderr}");
+    assert!(
+        odd[0].contains("0.0120 m across, 22× smaller than the stock's median stone (0.2700 m)"),
+        "{}",
+        odd[0]
+    );
+    assert!(!stderr.contains("s1.obj"), "{stderr}");
+}
+
+#[test]
+fn a_run_that_places_nothing_fails_and_says_why() {
+    let dir = TestDir::new();
+    // 0.25 m long: it passes the size check (the 0.22 × 0.12 × 0.12 m grid's diagonal is 0.28 m)
+    // but no pose of it fits the 0.2 m wall. Drawn until 30 draws in a row have failed.
+    dir.write("stones/rod.obj", obj_box([0.25, 0.03, 0.03], false));
+    dir.write("w.toml", SMALL_WALL);
+    let out = dir.cairn(&["plan", "w.toml", "--quiet"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error: ")).collect();
+    assert_eq!(errors.len(), 1, "{stderr}");
+    assert!(
+        errors[0].contains(
+            "w.toml: no stone was placed: 30 of 30 draws found no feasible position; the stones \
+             are 0.250–0.250 m across, the voxel is 0.01 m, the wall 0.220 × 0.120 × 0.120 m"
+        ),
+        "{}",
+        errors[0]
+    );
+}
+
+#[test]
+fn a_scan_split_along_its_seams_is_welded_with_a_warning() {
+    let dir = TestDir::new();
+    dir.small_stones(2, 3);
+    dir.write("stones/seams.obj", obj_box([0.08, 0.06, 0.04], true));
+    dir.write("w.toml", SMALL_WALL);
+    let out = dir.cairn(&["plan", "w.toml", "--quiet", "--strict"]);
+    crate::util::assert_success(&out);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.lines().any(|l| l.starts_with("warning: ")
+            && l.contains("seams.obj: welded 16 seam vertices")),
+        "{stderr}"
+    );
 }

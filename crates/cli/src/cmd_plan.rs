@@ -5,8 +5,8 @@ use std::time::Instant;
 
 use anyhow::Context;
 use cairn_planner::{
-    DrawMode, Layout, LogLevel, PlanObserver, Quarter, QuarterImage, Stone, energy_per_cubic_metre,
-    plan, plan_dome, whole_dome,
+    DrawMode, Layout, LogLevel, PlanObserver, PlanSummary, Quarter, QuarterImage, SizeLimits,
+    Stone, energy_per_cubic_metre, plan, plan_dome, whole_dome,
 };
 
 use crate::cmd_settle::StoneLabel;
@@ -18,7 +18,7 @@ use crate::layout_file::{
 };
 use crate::output::{colored_ply, order_color, write_atomic};
 use crate::progress::CliObserver;
-use crate::stock::load_stones;
+use crate::stock::{ScaleSource, load_stones};
 
 /// Arguments of `cairn plan`.
 #[derive(Clone, Debug, clap::Args)]
@@ -54,7 +54,15 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     };
     let settings = validate(&config, &flags)?;
     let stock = &settings.stock;
-    let mut stones = load_stones(&stock.pattern, stock.scale, stock.strict, quiet)?;
+    // Stones that cannot fit the structure, or are a couple of voxels across, are refused here
+    // (with a hint at the unit scale), before any kernel is built.
+    let limits = match &settings.target {
+        Target::Structure(structure) => SizeLimits::of_structure(structure),
+        Target::Dome { params, .. } => SizeLimits::of_dome(params),
+    };
+    let scale_source = if args.stones.is_some() { ScaleSource::Flag } else { ScaleSource::Config };
+    let mut stones =
+        load_stones(&stock.pattern, stock.scale, stock.strict, Some(&limits), scale_source)?;
     // Stones `n_stock..` (a whole dome's mirror images) are the mirror images of stones `0..n_stock`.
     let n_stock = stones.len();
     let out_dir = &settings.out_dir;
@@ -192,7 +200,9 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             out_dir.join("layout.json").display()
         ));
     }
-    if let Some(physics) = settings.global_physics() {
+    // A run that placed nothing is a failure (below); its empty blueprint is still written.
+    let nothing_placed = layout.placed.is_empty();
+    if let Some(physics) = settings.global_physics().filter(|_| !nothing_placed) {
         crate::cmd_settle::global_check(
             &settings.target.ground(),
             &placed,
@@ -206,6 +216,13 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
         recorder.attach("config.toml", "application/toml", config.text.as_bytes());
         recorder.attach("layout.json", "application/json", &json);
         recorder.finish().context("finishing run.mcap")?;
+    }
+    if nothing_placed {
+        anyhow::bail!(
+            "{}: {}",
+            config.path.display(),
+            nothing_placed_reason(&layout.summary, &stones[..n_stock], &limits)
+        );
     }
     if layout.summary.stop == cairn_planner::StopReason::DrawBudget {
         anyhow::bail!(
@@ -330,6 +347,7 @@ fn layout_file(
                 physics: s.n_physics_rejected,
                 no_exact_position: s.n_no_exact,
                 settled_out_of_place: s.n_settled_out_of_place,
+                check_failed: s.n_check_failed,
             },
             physics_checked: s.physics_checked,
             stop_reason: s.stop.as_str().into(),
@@ -394,17 +412,23 @@ fn print_summary(kind: &str, s: &SummaryEntry, out_dir: &Path) {
     println!("  stones placed     {}", s.placed);
     println!(
         "  rejected          {} (no feasible position {}, not stable {}, no exact position {}, \
-         physics {}, settled out of place {})",
+         physics {}, settled out of place {}{})",
         s.rejected.no_feasible_position
             + s.rejected.not_stable
             + s.rejected.no_exact_position
             + s.rejected.physics
-            + s.rejected.settled_out_of_place,
+            + s.rejected.settled_out_of_place
+            + s.rejected.check_failed,
         s.rejected.no_feasible_position,
         s.rejected.not_stable,
         s.rejected.no_exact_position,
         s.rejected.physics,
-        s.rejected.settled_out_of_place
+        s.rejected.settled_out_of_place,
+        if s.rejected.check_failed > 0 {
+            format!(", check failed {}", s.rejected.check_failed)
+        } else {
+            String::new()
+        }
     );
     if !s.physics_checked {
         println!("  physics check     off (geometric stability test only)");
@@ -436,6 +460,38 @@ fn print_summary(kind: &str, s: &SummaryEntry, out_dir: &Path) {
         s.median_step_s, s.total_s
     );
     println!("  written to        {}", out_dir.display());
+}
+
+/// Why a run placed no stone, in one line: what became of the draws, and the sizes that decide
+/// whether a stone can fit (the stones', the voxel's and the structure's).
+fn nothing_placed_reason(summary: &PlanSummary, stones: &[Stone], limits: &SizeLimits) -> String {
+    let reasons = [
+        (summary.n_no_feasible, "found no feasible position"),
+        (summary.n_not_stable, "were not stable by ST"),
+        (summary.n_no_exact, "could not be cleared exactly"),
+        (summary.n_physics_rejected, "failed the physical check"),
+        (summary.n_settled_out_of_place, "settled out of place"),
+        (summary.n_check_failed, "failed their check"),
+    ];
+    let what: Vec<String> = reasons
+        .iter()
+        .filter(|(n, _)| *n > 0)
+        .map(|(n, why)| format!("{n} of {} draws {why}", summary.n_drawn))
+        .collect();
+    let sizes = stones.iter().map(Stone::largest_dimension);
+    let (smallest, largest) =
+        sizes.fold((f64::INFINITY, 0.0f64), |(lo, hi), d| (lo.min(d), hi.max(d)));
+    let e = limits.extents;
+    format!(
+        "no stone was placed: {}; the stones are {smallest:.3}–{largest:.3} m across, the voxel is \
+         {} m, the {} {:.3} × {:.3} × {:.3} m",
+        if what.is_empty() { format!("{} draws", summary.n_drawn) } else { what.join(", ") },
+        limits.voxel_size,
+        limits.kind,
+        e.x,
+        e.y,
+        e.z
+    )
 }
 
 /// A warning on stderr (shown even with `--quiet`: it is about the result).

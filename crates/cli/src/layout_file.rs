@@ -223,6 +223,10 @@ pub struct RejectedEntry {
     /// The stone settled out of the boundary, into the ground or into a neighbour.
     #[serde(default)]
     pub settled_out_of_place: usize,
+    /// Checking the stone failed (engine error, panic, search over the memory bound): it was set
+    /// aside for the rest of the run.
+    #[serde(default)]
+    pub check_failed: usize,
 }
 
 impl PoseEntry {

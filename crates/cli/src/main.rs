@@ -24,7 +24,7 @@ use clap::{Parser, Subcommand};
 struct Args {
     #[command(subcommand)]
     command: Command,
-    /// No progress bar and no messages on stderr.
+    /// No progress bar and no progress messages; warnings still go to stderr.
     #[arg(long, short, global = true)]
     quiet: bool,
     /// Worker threads (default: all cores). Results do not depend on it.

@@ -6,8 +6,8 @@ use cairn_planner::{LogLevel, PhaseTimes, PlanObserver, StepEvent};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 /// Shows progress on stderr and forwards every event to an optional second observer (the MCAP
-/// recorder). The bar is hidden when stderr is not a terminal or with `--quiet`; messages are
-/// printed unless `--quiet`.
+/// recorder). The bar is hidden when stderr is not a terminal or with `--quiet`; informational
+/// messages are printed unless `--quiet`, warnings and errors always.
 pub struct CliObserver<'a> {
     bar: ProgressBar,
     quiet: bool,
@@ -73,7 +73,8 @@ impl PlanObserver for CliObserver<'_> {
     }
 
     fn on_message(&mut self, level: LogLevel, text: &str) {
-        if !self.quiet {
+        // `--quiet` hides progress: warnings and errors are about the result and always shown.
+        if !self.quiet || level != LogLevel::Info {
             let prefix = match level {
                 LogLevel::Info => "",
                 LogLevel::Warning => "warning: ",
