@@ -54,3 +54,39 @@ fn a_dense_ball_rests_on_dense_balls() {
             .expect("a report");
     assert_eq!(report.stones.len(), all.len());
 }
+
+/// A smooth pebble of 20 480 triangles: the subdivided icosahedron stretched to semi-axes `axes`.
+fn dense_pebble(id: u32, axes: [f64; 3]) -> cairn_planner::Stone {
+    let mut mesh = icosphere(1.0, 5);
+    for p in &mut mesh.vertices {
+        *p = Point3::new(p.x * axes[0], p.y * axes[1], p.z * axes[2]);
+    }
+    stone(id, mesh)
+}
+
+/// A small wall planned from dense pebbles with the real local check completes: every pebble's
+/// check runs (none fails, so none is set aside), and some are placed.
+#[test]
+fn a_wall_of_dense_pebbles_is_planned_to_the_end() {
+    use cairn_planner::{
+        DrawMode, NoObserver, PlacementParams, PlanConfig, WallParams, plan, pose_rotations, wall,
+    };
+    let structure =
+        wall(&WallParams { length: 0.3, width: 0.12, height: 0.06, layer_height: None }, 0.01)
+            .expect("a wall");
+    let stones: Vec<_> =
+        (0..4).map(|k| dense_pebble(k, [0.05 + 0.005 * f64::from(k), 0.04, 0.022])).collect();
+    let config = PlanConfig {
+        placement: PlacementParams { rotations: pose_rotations(4), ..PlacementParams::default() },
+        draw: DrawMode::WithoutReplacement,
+        max_consecutive_failures: 4,
+        placement_attempts: 2,
+        ..PlanConfig::default()
+    };
+    let layout = plan(&structure, &stones, &config, Some(&settler()), &mut NoObserver)
+        .expect("the run completes");
+    let s = &layout.summary;
+    assert!(s.physics_checked);
+    assert_eq!(s.n_check_failed, 0, "{s:?}");
+    assert!(s.n_placed >= 2, "{s:?}");
+}
