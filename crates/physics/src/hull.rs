@@ -126,7 +126,7 @@ pub(crate) fn check(
         let first = face.first_vertex_or_edge as usize;
         let count = face.num_vertices_or_edges as usize;
         let normal = face.normal;
-        if count < 3 || !((normal.length() - 1.0).abs() < 1e-3) {
+        if count < 3 || !normal.is_finite() || (normal.length() - 1.0).abs() >= 1e-3 {
             return Err(HullDefect::BadFace(index));
         }
         let corner: Vec<Vector> =

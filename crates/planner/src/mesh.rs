@@ -65,15 +65,14 @@ impl TriMesh {
             'search: for dx in -1..=1 {
                 for dy in -1..=1 {
                     for dz in -1..=1 {
-                        if let Some(list) = cells.get(&[x + dx, y + dy, z + dz]) {
-                            if let Some(&k) = list
+                        if let Some(list) = cells.get(&[x + dx, y + dy, z + dz])
+                            && let Some(&k) = list
                                 .iter()
                                 .filter(|&&k| (kept[k as usize] - p).norm() <= tolerance)
                                 .min()
-                            {
-                                found = Some(k);
-                                break 'search;
-                            }
+                        {
+                            found = Some(k);
+                            break 'search;
                         }
                     }
                 }
