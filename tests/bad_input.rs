@@ -346,10 +346,9 @@ fn a_run_that_places_nothing_fails_and_says_why() {
 #[test]
 fn a_scan_split_along_its_seams_is_welded_with_a_warning() {
     let dir = TestDir::new();
-    dir.small_stones(2, 3);
     dir.write("stones/seams.obj", obj_box([0.08, 0.06, 0.04], true));
     dir.write("w.toml", SMALL_WALL);
-    let out = dir.cairn(&["plan", "w.toml", "--quiet", "--strict"]);
+    let out = dir.cairn(&["plan", "w.toml", "--quiet", "--strict", "--out", "out"]);
     crate::util::assert_success(&out);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
@@ -357,4 +356,8 @@ fn a_scan_split_along_its_seams_is_welded_with_a_warning() {
             && l.contains("seams.obj: welded 16 seam vertices")),
         "{stderr}"
     );
+    // The blueprint's stone is reloaded the same way: the exact check reads it back and passes.
+    let layout = std::fs::read_to_string(dir.path().join("out/layout.json")).expect("layout");
+    assert!(layout.contains("seams.obj"), "the welded stone was not placed");
+    crate::util::assert_success(&dir.cairn(&["check", "out/layout.json"]));
 }

@@ -7,8 +7,8 @@ use std::collections::BTreeMap;
 
 use cairn_physics::{GlobalReport, PhysicsConfig, StoneSettlement, settle_structure};
 use cairn_planner::{
-    Ground, LogLevel, PlacedStone, PlacementId, PlanObserver, Stone, StoneId, mirror_image,
-    read_mesh,
+    Ground, LogLevel, PlacedStone, PlacementId, PlanObserver, Stone, StoneId, load_stone,
+    mirror_image,
 };
 use nalgebra::Isometry3;
 use serde::Serialize;
@@ -304,15 +304,10 @@ pub fn load_layout(path: &Path) -> anyhow::Result<LoadedLayout> {
             }
             continue;
         }
-        let mesh = read_mesh(&path).map_err(|err| anyhow::anyhow!("{err}"))?;
-        let stone = Stone::from_mesh(
-            StoneId(entry.stone_id),
-            entry.name.clone(),
-            path.clone(),
-            entry.scale,
-            mesh,
-        )
-        .with_context(|| format!("{}: invalid stone mesh", path.display()))?;
+        // Loaded as the stock loads it (welded seams included), so it is the stone planned.
+        let (stone, _) =
+            load_stone(StoneId(entry.stone_id), entry.name.clone(), &path, entry.scale)
+                .map_err(|err| anyhow::anyhow!("invalid stone mesh: {err}"))?;
         stones.insert(entry.stone_id, stone);
     }
     // Mirror images are made from the stone itself, as the planner makes them, so a mirrored

@@ -41,7 +41,7 @@ pub use stock::{
     GeneratorError, GeneratorParams, LoadProblem, LoadedStock, MIN_STONE_VOXELS, PlyCoordinates,
     SIZE_OUTLIER_FACTOR, SizeLimits, SizeOutlier, SizeProblem, StockError, StockSource,
     StoneLoadError, StoneRepair, WELD_TOLERANCE, encode_ply_binary, generate_stones, load_stock,
-    read_mesh, unit_name, write_atomic, write_ply_binary, write_ply_binary_f32,
+    load_stone, read_mesh, unit_name, write_atomic, write_ply_binary, write_ply_binary_f32,
 };
 pub use stone::StoneError;
 pub use stone::{Stone, StoneId};

@@ -27,4 +27,4 @@ pub use io::{
     PlyCoordinates, encode_ply_binary, read_mesh, write_atomic, write_ply_binary,
     write_ply_binary_f32,
 };
-pub use load::{LoadedStock, StockSource, StoneRepair, WELD_TOLERANCE, load_stock};
+pub use load::{LoadedStock, StockSource, StoneRepair, WELD_TOLERANCE, load_stock, load_stone};

@@ -120,20 +120,34 @@ pub fn load_stock(source: &StockSource) -> Result<LoadedStock, StockError> {
     Ok(LoadedStock { stones, rejected, repaired })
 }
 
-/// One stone and how many vertices were welded to load it. A mesh that is not closed is welded
-/// ([`WELD_TOLERANCE`]) and tried again; when that does not close it, the first error stands.
 fn load_one(path: &Path, scale: f64) -> Result<(Stone, usize), StoneLoadError> {
-    let mesh = read_mesh(path)?;
     let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    load_stone(StoneId(0), name, path, scale)
+}
+
+/// Loads one stone file as [`load_stock`] loads each of its files (so a blueprint's stones are
+/// rebuilt exactly as they were planned), returning the stone and how many vertices were welded
+/// to load it: a mesh that is not closed is welded ([`WELD_TOLERANCE`] of its bounding-box
+/// diagonal) and tried again; when that does not close it, the first error stands.
+///
+/// # Errors
+/// [`StoneLoadError`] naming the file: unreadable, malformed, or not a valid stone.
+pub fn load_stone(
+    id: StoneId,
+    name: String,
+    path: &Path,
+    scale: f64,
+) -> Result<(Stone, usize), StoneLoadError> {
+    let mesh = read_mesh(path)?;
     let fail = |e| StoneLoadError { path: path.to_path_buf(), problem: LoadProblem::Stone(e) };
     let welded = |mesh: &TriMesh| {
         let diagonal = Aabb::of_points(&mesh.vertices).map_or(0.0, |b| b.extents().norm());
         mesh.welded(WELD_TOLERANCE * diagonal)
     };
-    match Stone::from_mesh(StoneId(0), name.clone(), path.to_path_buf(), scale, mesh.clone()) {
+    match Stone::from_mesh(id, name.clone(), path.to_path_buf(), scale, mesh.clone()) {
         Err(first @ StoneError::Mesh(MeshError::NotClosed { .. })) => match welded(&mesh) {
             (repaired, count) if count > 0 => {
-                Stone::from_mesh(StoneId(0), name, path.to_path_buf(), scale, repaired)
+                Stone::from_mesh(id, name, path.to_path_buf(), scale, repaired)
                     .map(|stone| (stone, count))
                     .map_err(|_| fail(first))
             }
