@@ -294,7 +294,13 @@ fn an_arch_that_runs_out_of_draws_fails_and_keeps_its_plan() {
         stderr.contains("the draw budget of 3 draws (`planner.max_draws`) ran out"),
         "{stderr}"
     );
-    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    // One error line; `--quiet` keeps only warnings beside it (here: the local check is off).
+    let lines: Vec<&str> = stderr.trim().lines().collect();
+    assert_eq!(lines.iter().filter(|l| l.starts_with("error: ")).count(), 1, "{stderr}");
+    assert!(
+        lines.iter().all(|l| l.starts_with("error: ") || l.starts_with("warning: ")),
+        "{stderr}"
+    );
     let layout = read_json(&dir.path().join("arch/layout.json"));
     assert_eq!(layout["summary"]["drawn"].as_u64(), Some(3));
     assert_eq!(layout["summary"]["stop_reason"], "draw_budget");

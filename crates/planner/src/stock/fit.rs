@@ -331,6 +331,19 @@ mod tests {
     }
 
     #[test]
+    fn one_outlier_vertex_makes_a_stone_too_large() {
+        // A 0.2 × 0.1 × 0.08 m box scan with one corner thrown 10 m out (a stray scanner point
+        // still stitched into the surface): the mesh is closed and valid, but 10 m across.
+        let mut mesh = box_mesh([0.0; 3], [0.2, 0.1, 0.08]);
+        mesh.vertices[7] = nalgebra::Point3::new(10.0, 10.0, 10.0);
+        let stone = Stone::from_mesh(StoneId(0), "spike".into(), "spike.ply".into(), 1.0, mesh)
+            .expect("a valid, if odd, stone");
+        assert!(stone.largest_dimension() > 10.0, "{}", stone.largest_dimension());
+        let problem = wall_limits().problem(&stone);
+        assert!(matches!(problem, Some(SizeProblem::TooLarge { .. })), "{problem:?}");
+    }
+
+    #[test]
     fn the_hint_is_the_unit_that_makes_a_stone_sensible() {
         let limits = wall_limits();
         // A 17 cm stone read as metres: 17 m; the target is √(0.04 · 0.32) = 0.113 m.
