@@ -7,8 +7,8 @@ use std::collections::BTreeMap;
 
 use cairn_physics::{GlobalReport, PhysicsConfig, StoneSettlement, settle_structure};
 use cairn_planner::{
-    Ground, LogLevel, PlacedStone, PlacementId, PlanObserver, Stone, StoneId, mirror_image,
-    read_mesh,
+    Ground, LogLevel, PlacedStone, PlacementId, PlanObserver, Stone, StoneId, load_stone,
+    mirror_image,
 };
 use nalgebra::Isometry3;
 use serde::Serialize;
@@ -349,29 +349,17 @@ pub fn load_layout(path: &Path) -> anyhow::Result<LoadedLayout> {
             }
             continue;
         }
-        let mesh = read_mesh(&mesh_path).map_err(|err| {
-            anyhow::anyhow!(
-                "{}: stone {} (order {}): {err}",
-                path.display(),
-                entry.stone_id,
-                entry.order
-            )
-        })?;
-        let stone = Stone::from_mesh(
-            StoneId(entry.stone_id),
-            entry.name.clone(),
-            mesh_path.clone(),
-            entry.scale,
-            mesh,
-        )
-        .with_context(|| {
-            format!(
-                "{}: stone {}: invalid stone mesh {}",
-                path.display(),
-                entry.stone_id,
-                mesh_path.display()
-            )
-        })?;
+        // Loaded as the stock loads it (welded seams included), so it is the stone planned.
+        let (stone, _) =
+            load_stone(StoneId(entry.stone_id), entry.name.clone(), &mesh_path, entry.scale)
+                .map_err(|err| {
+                    anyhow::anyhow!(
+                        "{}: stone {} (order {}): invalid stone mesh: {err}",
+                        path.display(),
+                        entry.stone_id,
+                        entry.order
+                    )
+                })?;
         stones.insert(entry.stone_id, stone);
     }
     // Mirror images are made from the stone itself, as the planner makes them, so a mirrored

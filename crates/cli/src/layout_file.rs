@@ -263,6 +263,10 @@ pub struct RejectedEntry {
     /// The stone stood on fixed supports, but the assembly with it did not stand.
     #[serde(default)]
     pub assembly: usize,
+    /// Checking the stone failed (engine error, panic, search over the memory bound): it was set
+    /// aside for the rest of the run.
+    #[serde(default)]
+    pub check_failed: usize,
 }
 
 /// What `cairn plan --resume` needs to continue a partial blueprint: the run's identity, the

@@ -21,3 +21,6 @@ mod assembly;
 
 /// Far from the origin: a stone 1000 km up falls freely, a far structure settles as at home.
 mod far;
+
+/// Densely meshed smooth stones: their hulls, and the check that never panics.
+mod dense_stones;

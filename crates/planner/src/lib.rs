@@ -26,8 +26,8 @@ pub use mesh::{Aabb, MeshError};
 pub use mesh::{ClosedMesh, TriMesh};
 pub use observer::{LogLevel, NoObserver, PhaseTimes, PlanObserver, RejectReason, StepEvent};
 pub use placement::{
-    ExactCheck, Placement, PlacementParams, PlacementSearch, PlacementSearcher, find_placement,
-    kernel_world_pose,
+    ExactCheck, KERNEL_BYTES_PER_VOXEL, MAX_PLACEMENT_BYTES, Placement, PlacementParams,
+    PlacementSearch, PlacementSearcher, find_placement, kernel_world_pose, placement_memory,
 };
 pub use plan::{
     DEFAULT_TOLERANCE, DomeLayout, DrawMode, Layout, PlacedRecord, PlacementId, PlanConfig,
@@ -40,9 +40,10 @@ pub use pose::{DEFAULT_YAW_STEPS, pose_rotation};
 pub use settle::{Formwork, Ground, HalfSpace, LocalVerdict, PlacedStone, SettleError, Settler};
 pub use stability::{Stability, StabilityParams, stability_of_kernel, stability_of_voxels};
 pub use stock::{
-    GeneratorError, GeneratorParams, LoadProblem, LoadedStock, PlyCoordinates, StockError,
-    StockSource, StoneLoadError, encode_ply_binary, generate_stones, load_stock, read_mesh,
-    write_atomic, write_ply_binary, write_ply_binary_f32,
+    GeneratorError, GeneratorParams, LoadProblem, LoadedStock, MIN_STONE_VOXELS, PlyCoordinates,
+    SIZE_OUTLIER_FACTOR, SizeLimits, SizeOutlier, SizeProblem, StockError, StockSource,
+    StoneLoadError, StoneRepair, WELD_TOLERANCE, encode_ply_binary, generate_stones, load_stock,
+    load_stone, read_mesh, unit_name, write_atomic, write_ply_binary, write_ply_binary_f32,
 };
 pub use stone::StoneError;
 pub use stone::{Stone, StoneId};

@@ -38,6 +38,10 @@ pub enum RejectReason {
     /// The stone stood on fixed supports, but the assembly with it does not stand with every
     /// stone free (`crate::assembly`).
     Assembly,
+    /// Checking the stone failed (the physics engine could not judge it, it panicked, or its
+    /// search would take too much memory): the stone is set aside for the rest of the run, with
+    /// a warning, and the run goes on.
+    CheckFailed,
 }
 
 impl RejectReason {
@@ -50,6 +54,7 @@ impl RejectReason {
             RejectReason::NoExactPosition => "no_exact_position",
             RejectReason::SettledOutOfPlace => "settled_out_of_place",
             RejectReason::Assembly => "assembly",
+            RejectReason::CheckFailed => "check_failed",
         }
     }
 }
