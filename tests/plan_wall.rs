@@ -305,3 +305,36 @@ fn an_arch_that_runs_out_of_draws_fails_and_keeps_its_plan() {
     assert_eq!(layout["summary"]["drawn"].as_u64(), Some(3));
     assert_eq!(layout["summary"]["stop_reason"], "draw_budget");
 }
+
+/// `planner.stability = "assembly"`: every placement leaves an assembly that stands with every
+/// stone free. The layout reports each stone's residual, and `cairn check --assembly`, which
+/// rebuilds the contacts from the mesh files at the recorded poses, agrees; with
+/// `stability = "local"` there is no assembly report.
+#[test]
+fn a_wall_planned_with_the_assembly_test_passes_it_in_cairn_check() {
+    let dir = TestDir::new();
+    dir.small_stones(14, 3);
+    let config = WALL
+        .replace("[planner]\n", "[planner]\nstability = \"assembly\"\n")
+        .replace("local_check = false", "local_check = true");
+    dir.write("w.toml", &config);
+    assert_success(&dir.cairn(&["plan", "w.toml", "--quiet"]));
+    let layout = read_json(&dir.path().join("w/layout.json"));
+    assert_eq!(layout["summary"]["assembly_stands"], Value::Bool(true), "{}", layout["summary"]);
+    let stones = layout["stones"].as_array().expect("stones");
+    assert!(stones.len() >= 3, "only {} stones placed", stones.len());
+    for entry in stones {
+        let residual = entry["assembly"]["residual"].as_f64().expect("a residual");
+        assert!((0.0..=1e-3).contains(&residual), "{entry}");
+    }
+    let out = dir.cairn(&["check", "w/layout.json", "--assembly"]);
+    assert_success(&out);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("assembly test") && stdout.contains(": stands, 0 of"), "{stdout}");
+
+    dir.write("l.toml", WALL.replace("[planner]\n", "[planner]\nstability = \"local\"\n"));
+    assert_success(&dir.cairn(&["plan", "l.toml", "--quiet"]));
+    let layout = read_json(&dir.path().join("l/layout.json"));
+    assert!(layout["summary"]["assembly_stands"].is_null());
+    assert!(layout["stones"][0]["assembly"].is_null());
+}

@@ -119,9 +119,11 @@ fn assembly(
     let report = assembly.assess()?;
     let failing = report.residual.iter().filter(|r| **r > params.residual_limit).count();
     println!(
-        "  assembly test (every stone free, μ {}, contact gap {:.2} mm): {}, {} of {} stones need          help",
+        "  assembly test (every stone free, μ {}, contact gap {:.2} mm, tilt {}°): {}, {} of {} \
+         stones need help",
         params.friction,
         params.gap * 1e3,
+        params.tilt_deg,
         if report.stands { "stands" } else { "does not stand" },
         failing,
         placed.len()
@@ -151,7 +153,8 @@ fn assembly(
             stages.iter().position(f).map_or("none".to_string(), |n| (n + 1).to_string())
         };
         println!(
-            "  stages: {} judged; both stand {}, both fall {}, only the assembly test stands {},              only the global check stands {}",
+            "  stages: {} judged; both stand {}, both fall {}, only the assembly test stands {}, \
+             only the global check stands {}",
             stages.len(),
             count(true, true),
             count(false, false),

@@ -304,7 +304,9 @@ fn substitute(input: &[u8], dir: &Path) -> Vec<u8> {
 
 /// A stone file as `cairn plan` loads it: the stock of that one file.
 fn stone(path: &Path) -> Result<(), String> {
-    crate::stock::load_stones(path, 1.0, true, true).map(|_| ()).map_err(|e| format!("{e:#}"))
+    crate::stock::load_stones(path, 1.0, true, None, crate::stock::ScaleSource::Flag)
+        .map(|_| ())
+        .map_err(|e| format!("{e:#}"))
 }
 
 /// A config as `cairn plan` reads it: parsed, then validated into settings.
