@@ -331,6 +331,12 @@ fn a_wall_planned_with_the_assembly_test_passes_it_in_cairn_check() {
     assert_success(&out);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("assembly test") && stdout.contains(": stands, 0 of"), "{stdout}");
+    // Every stage was accepted only if it stood with every stone free, so the finished wall
+    // stands in the global check.
+    let out = dir.cairn(&["settle", "w/layout.json", "--quiet"]);
+    assert_success(&out);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("the structure stands"), "{stdout}");
 
     dir.write("l.toml", WALL.replace("[planner]\n", "[planner]\nstability = \"local\"\n"));
     assert_success(&dir.cairn(&["plan", "l.toml", "--quiet"]));

@@ -119,6 +119,14 @@ impl Settler for RapierSettler {
     ) -> Result<bool, SettleError> {
         self.release(ground, fixed, released, new)
     }
+
+    fn stands_free(
+        &self,
+        ground: &Ground,
+        stones: &[PlacedStone<'_>],
+    ) -> Result<bool, SettleError> {
+        Ok(crate::settle_structure(ground, stones, &self.config, &mut |_| {})?.stands)
+    }
 }
 
 impl RapierSettler {

@@ -833,13 +833,19 @@ impl Ctx<'_> {
                 let stands = if verdict.stable && worst <= self.config.tolerance {
                     match self.assembly_supports(stone_idx, &verdict.settled_pose)? {
                         // The assembly stands in equilibrium; the new stone's load must not
-                        // topple the stones it touches either, once they are free.
-                        Some(Some(touched)) => settler.settle_with_supports(
-                            &self.structure.ground,
-                            fixed,
-                            &touched,
-                            PlacedStone { stone, pose: verdict.settled_pose },
-                        )?,
+                        // topple the stones near it either, once they are free, and then the
+                        // whole structure must stand free (the global check, at every stage;
+                        // not for a dome's segments, which hold their neighbours fixed).
+                        Some(Some(touched)) => {
+                            let ground = &self.structure.ground;
+                            let new = PlacedStone { stone, pose: verdict.settled_pose };
+                            settler.settle_with_supports(ground, fixed, &touched, new)?
+                                && (!self.existing.is_empty() || {
+                                    let mut all = fixed.clone();
+                                    all.push(new);
+                                    settler.stands_free(ground, &all)?
+                                })
+                        }
                         Some(None) => false,
                         None => true,
                     }

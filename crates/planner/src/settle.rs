@@ -147,4 +147,18 @@ pub trait Settler: Sync {
         let _ = released;
         Ok(self.settle_one(ground, fixed, new)?.stable)
     }
+
+    /// Whether `stones` stand with every one free and only `ground` fixed: the global check's
+    /// verdict. The default, for engines that cannot judge a whole structure, is `true`.
+    ///
+    /// # Errors
+    /// As [`Settler::settle_one`].
+    fn stands_free(
+        &self,
+        ground: &Ground,
+        stones: &[PlacedStone<'_>],
+    ) -> Result<bool, SettleError> {
+        let _ = (ground, stones);
+        Ok(true)
+    }
 }
