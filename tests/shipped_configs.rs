@@ -5,8 +5,9 @@ use std::path::Path;
 use crate::util::{TestDir, assert_success};
 
 /// The shipped configs, the stock folder each names (under `assets/`) and its unit scale.
-const CONFIGS: [(&str, &str, f64); 7] = [
+const CONFIGS: [(&str, &str, f64); 8] = [
     ("wall.toml", "stones/limestone-132", 0.01),
+    ("wall-standing.toml", "stones/limestone-132", 0.01),
     ("arch-round.toml", "stones/generated", 1.0),
     ("arch-tri50.toml", "stones/generated", 1.0),
     ("arch-tri60.toml", "stones/generated", 1.0),
