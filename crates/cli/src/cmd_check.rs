@@ -65,6 +65,9 @@ pub fn run(args: &CheckArgs) -> anyhow::Result<bool> {
     Ok(passes)
 }
 
+/// One construction stage's verdicts: the assembly test's, and the global check's (with `--stages`).
+type Stage = (bool, Option<bool>);
+
 /// The assembly test of the layout, and with `--stages` of every construction stage beside the
 /// rapier global check.
 #[allow(clippy::print_stdout, reason = "the command's report")]
@@ -79,7 +82,7 @@ fn assembly(
     let ground = settings.target.ground();
     let mut assembly = Assembly::new(&ground, params);
     let mut hulls: BTreeMap<*const Stone, Arc<Solid>> = BTreeMap::new();
-    let mut stages: Vec<(bool, Option<bool>)> = Vec::new();
+    let mut stages: Vec<Stage> = Vec::new();
     let started = Instant::now();
     let mut assess_s = Vec::new();
     for (n, (stone, pose)) in placed.iter().enumerate() {
@@ -149,7 +152,7 @@ fn assembly(
     }
     if args.stages {
         let count = |a: bool, p: bool| stages.iter().filter(|s| **s == (a, Some(p))).count();
-        let first = |f: &dyn Fn(&(bool, Option<bool>)) -> bool| {
+        let first = |f: &dyn Fn(&Stage) -> bool| {
             stages.iter().position(f).map_or("none".to_string(), |n| (n + 1).to_string())
         };
         println!(

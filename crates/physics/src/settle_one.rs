@@ -110,32 +110,12 @@ impl Settler for RapierSettler {
         }
     }
 
+    /// The new stone and the released stones free, every other stone that comes within the local
+    /// check's neighbourhood margin of them held (one farther cannot meet a free stone before it
+    /// has moved past every limit), for the local check's duration. Each free stone must end
+    /// within the global check's speed and displacement limits, as the finished structure will be
+    /// judged.
     fn settle_with_supports(
-        &self,
-        ground: &Ground,
-        fixed: &[PlacedStone<'_>],
-        released: &[usize],
-        new: PlacedStone<'_>,
-    ) -> Result<bool, SettleError> {
-        self.release(ground, fixed, released, new)
-    }
-
-    fn stands_free(
-        &self,
-        ground: &Ground,
-        stones: &[PlacedStone<'_>],
-    ) -> Result<bool, SettleError> {
-        Ok(crate::settle_structure(ground, stones, &self.config, &mut |_| {})?.stands)
-    }
-}
-
-impl RapierSettler {
-    /// [`Settler::settle_with_supports`]: the new stone and the released stones free, the fixed
-    /// stones within four neighbourhood margins of the new stone held (a released stone that got
-    /// farther than that has moved past every limit anyway), for the local check's duration.
-    /// Each free stone must end within the global check's speed and displacement limits, as the
-    /// finished structure will be judged.
-    fn release(
         &self,
         ground: &Ground,
         fixed: &[PlacedStone<'_>],
@@ -144,7 +124,14 @@ impl RapierSettler {
     ) -> Result<bool, SettleError> {
         let config = &self.config;
         config.validate().map_err(|err| SettleError::Engine(err.to_string()))?;
-        let region = new.stone.world_aabb(&new.pose).loosened(4.0 * config.neighbourhood_margin);
+        // Every stone that can touch a free one within the margin is held: the box of the free
+        // stones, loosened by the local check's neighbourhood margin.
+        let mut region = new.stone.world_aabb(&new.pose);
+        for &idx in released {
+            let b = fixed[idx].stone.world_aabb(&fixed[idx].pose);
+            region = Aabb { min: region.min.inf(&b.min), max: region.max.sup(&b.max) };
+        }
+        let region = region.loosened(config.neighbourhood_margin);
         let mut scene = Scene::new(config);
         scene.add_ground(ground, config)?;
         let mut free = vec![scene.add_dynamic_stone(
@@ -181,6 +168,14 @@ impl RapierSettler {
                 && (vector_from_rapier(rb.center_of_mass()) - com).norm()
                     < config.global_max_displacement
         }))
+    }
+
+    fn stands_free(
+        &self,
+        ground: &Ground,
+        stones: &[PlacedStone<'_>],
+    ) -> Result<bool, SettleError> {
+        Ok(crate::settle_structure(ground, stones, &self.config, &mut |_| {})?.stands)
     }
 }
 

@@ -511,22 +511,29 @@ fn patches_from_samples(
     support: Support,
     samples: Vec<(Point3<f64>, Vector3<f64>)>,
 ) -> Vec<ContactPatch> {
+    /// Samples whose normals are near the first one's.
+    struct Group {
+        seed: Vector3<f64>,
+        sum: Vector3<f64>,
+        points: Vec<Point3<f64>>,
+    }
     let cos_limit = PATCH_ANGLE_DEG.to_radians().cos();
-    let mut groups: Vec<(Vector3<f64>, Vector3<f64>, Vec<Point3<f64>>)> = Vec::new();
+    let mut groups: Vec<Group> = Vec::new();
     for (p, n) in samples {
-        match groups.iter_mut().find(|(seed, _, _)| seed.dot(&n) >= cos_limit) {
-            Some((_, sum, points)) => {
-                *sum += n;
-                points.push(p);
+        match groups.iter_mut().find(|g| g.seed.dot(&n) >= cos_limit) {
+            Some(group) => {
+                group.sum += n;
+                group.points.push(p);
             }
-            None => groups.push((n, n, vec![p])),
+            None => groups.push(Group { seed: n, sum: n, points: vec![p] }),
         }
     }
     groups
         .into_iter()
-        .filter_map(|(_, sum, points)| {
-            let normal = Unit::try_new(sum, 1e-12)?;
-            Some(ContactPatch { body: index, support, normal, points: polygon(&points, &normal) })
+        .filter_map(|group| {
+            let normal = Unit::try_new(group.sum, 1e-12)?;
+            let points = polygon(&group.points, &normal);
+            Some(ContactPatch { body: index, support, normal, points })
         })
         .collect()
 }
