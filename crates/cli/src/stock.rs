@@ -18,7 +18,7 @@ pub enum ScaleSource {
 }
 
 impl ScaleSource {
-    /// "try --scale 0.01" or "try `scale = 0.01` in [stock]".
+    /// "try --scale 0.01" or "try `scale = 0.01` in \[stock\]".
     fn hint(self, scale: f64) -> String {
         match self {
             ScaleSource::Flag => format!("try --scale {scale}"),
