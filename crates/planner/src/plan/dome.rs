@@ -280,31 +280,13 @@ pub fn plan_dome(
         run.checkpoint(geo.envelope(top), observer);
     }
     let envelope_volume = geo.envelope(envelope_top);
-    let filling_ratio =
-        if envelope_volume > 0.0 { run.stone_volume / envelope_volume } else { 0.0 };
-    let summary = PlanSummary {
-        n_drawn: run.step_seconds.len(),
-        n_placed: run.placed.len(),
-        n_no_feasible: run.counts[0],
-        n_not_stable: run.counts[1],
-        n_physics_rejected: run.counts[2],
-        n_no_exact: run.counts[3],
-        n_settled_out_of_place: run.counts[4],
-        n_assembly_rejected: run.counts[5],
-        n_check_failed: run.counts[6],
-        physics_checked: settler.is_some(),
-        stop,
-        top_z: run.top_z,
-        stone_volume: run.stone_volume,
-        structure_volume: envelope_volume,
-        density: filling_ratio,
-        step_seconds: run.step_seconds,
-        closed: None,
-        // Each segment is judged free on its neighbours held fixed; no report of the whole.
-        assembly: None,
-    };
+    let summary = run.summary(stop, envelope_volume);
+    let filling_ratio = summary.density;
     Ok(DomeLayout {
-        layout: Layout { placed: run.placed, summary },
+        layout: Layout {
+            placed: run.placed,
+            summary: PlanSummary { step_seconds: run.step_seconds, ..summary },
+        },
         segments: run.segments,
         mirrored: run.mirrored,
         rings,
@@ -364,11 +346,11 @@ fn segment_seed(seed: u64, sequence: u64) -> u64 {
 }
 
 impl Run<'_> {
-    /// Hands the observer the quarter so far ([`PlanObserver::on_checkpoint`]), its summary
-    /// against the envelope `envelope` (up to the current ring). A dome keeps no rejected steps
-    /// (its progress cannot be resumed): `rejected` is empty.
-    fn checkpoint(&self, envelope: f64, observer: &mut dyn PlanObserver) {
-        let summary = PlanSummary {
+    /// The quarter's summary so far against the envelope volume `envelope`, the filling ratio as
+    /// its density (without the step times: the caller moves or copies them in). Each segment is
+    /// judged free on its neighbours held fixed, so there is no assembly report of the whole.
+    fn summary(&self, stop: StopReason, envelope: f64) -> PlanSummary {
+        PlanSummary {
             n_drawn: self.step_seconds.len(),
             n_placed: self.placed.len(),
             n_no_feasible: self.counts[0],
@@ -379,14 +361,24 @@ impl Run<'_> {
             n_assembly_rejected: self.counts[5],
             n_check_failed: self.counts[6],
             physics_checked: self.settler.is_some(),
-            stop: StopReason::Interrupted,
+            stop,
             top_z: self.top_z,
             stone_volume: self.stone_volume,
             structure_volume: envelope,
             density: if envelope > 0.0 { self.stone_volume / envelope } else { 0.0 },
-            step_seconds: self.step_seconds.clone(),
+            step_seconds: Vec::new(),
             closed: None,
             assembly: None,
+        }
+    }
+
+    /// Hands the observer the quarter so far ([`PlanObserver::on_checkpoint`]), its summary
+    /// against the envelope `envelope` (up to the current ring). A dome keeps no rejected steps
+    /// (its progress cannot be resumed): `rejected` is empty.
+    fn checkpoint(&self, envelope: f64, observer: &mut dyn PlanObserver) {
+        let summary = PlanSummary {
+            step_seconds: self.step_seconds.clone(),
+            ..self.summary(StopReason::Interrupted, envelope)
         };
         let progress =
             Progress { placed: &self.placed, rejected: &[], step_seconds: &self.step_seconds };
