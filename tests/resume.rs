@@ -179,6 +179,8 @@ fn a_second_run_into_a_busy_folder_fails_at_once_and_old_outputs_never_look_curr
     for name in ["layout.json", "structure.ply", "run.mcap"] {
         assert!(dir.path().join("out").join(name).exists(), "{name}");
     }
+    std::fs::copy(dir.path().join("out/layout.json"), dir.path().join("small-layout.json"))
+        .expect("a copy of the layout");
     // ...are gone as soon as the next run into the folder starts: killed early, it leaves its
     // own partial files only.
     let mut child = spawn(&dir, &["plan", "wall.toml", "--quiet", "--out", "out"]);
@@ -199,6 +201,9 @@ fn a_second_run_into_a_busy_folder_fails_at_once_and_old_outputs_never_look_curr
     assert_clean_error(&second, &["output folder", "out", "in use"]);
     let resume = dir.cairn(&["plan", "--resume", "out", "--quiet"]);
     assert_clean_error(&resume, &["output folder", "out", "in use"]);
+    // `cairn settle` takes the same lock.
+    let settle = dir.cairn(&["settle", "small-layout.json", "--quiet", "--out", "out"]);
+    assert_clean_error(&settle, &["output folder", "out", "in use"]);
     // SIGTERM stops it like Ctrl-C.
     signal(&child, "TERM");
     assert_eq!(wait(&mut child).code(), Some(130));

@@ -388,8 +388,10 @@ pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
     let out_dir = args.out.clone().unwrap_or_else(|| {
         args.layout.parent().map(Path::to_path_buf).unwrap_or_default().join("settle")
     });
-    std::fs::create_dir_all(&out_dir)
-        .with_context(|| format!("creating output folder {}", out_dir.display()))?;
+    // One run per folder; an earlier settle's outputs go first, so none is left looking like this
+    // one's (a plan's layout.json, structure.ply and structure.glb stay).
+    let lock = crate::run_dir::lock_folder(&out_dir)?;
+    crate::run_dir::remove_outputs(&lock, &out_dir, &["settle.json", "structure.png", "run.mcap"])?;
     let meta = RunMeta {
         version: env!("CARGO_PKG_VERSION").to_string(),
         seed: layout.seed,
@@ -417,5 +419,6 @@ pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
     recorder.attach("config.toml", "application/toml", meta.config_text.as_bytes());
     recorder.attach("layout.json", "application/json", &layout_bytes);
     recorder.finish().context("finishing run.mcap")?;
+    drop(lock);
     Ok(())
 }

@@ -18,7 +18,8 @@ use crate::layout_file::{LayoutFile, ResumeEntry};
 pub const LOCK_FILE: &str = ".cairn.lock";
 
 /// The files a `cairn plan` run writes into its folder.
-pub const OUTPUTS: [&str; 4] = ["layout.json", "structure.ply", "settle.json", "run.mcap"];
+pub const OUTPUTS: [&str; 6] =
+    ["layout.json", "structure.ply", "structure.glb", "structure.png", "settle.json", "run.mcap"];
 
 /// An output folder held by this run: no other `cairn plan` can write into it until this is
 /// dropped (the operating system releases the lock when the process ends, however it ends).
@@ -59,15 +60,17 @@ pub fn lock_folder(dir: &Path) -> anyhow::Result<FolderLock> {
 ///
 /// # Errors
 /// When a file exists and cannot be removed.
-pub fn remove_old_outputs(
-    _lock: &FolderLock,
-    dir: &Path,
-    keep: Option<&str>,
-) -> anyhow::Result<()> {
-    for name in OUTPUTS {
-        if Some(name) == keep {
-            continue;
-        }
+pub fn remove_old_outputs(lock: &FolderLock, dir: &Path, keep: Option<&str>) -> anyhow::Result<()> {
+    let names: Vec<&str> = OUTPUTS.into_iter().filter(|name| Some(*name) != keep).collect();
+    remove_outputs(lock, dir, &names)
+}
+
+/// Removes the files `names` of an earlier run from a locked folder (those that exist).
+///
+/// # Errors
+/// When one exists and cannot be removed.
+pub fn remove_outputs(_lock: &FolderLock, dir: &Path, names: &[&str]) -> anyhow::Result<()> {
+    for name in names {
         let path = dir.join(name);
         match std::fs::remove_file(&path) {
             Ok(()) => {}
