@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Instant;
 
-use cairn_planner::assembly::{Assembly, Block, hull_solid};
+use cairn_planner::assembly::{Assembly, Block, contact_shape};
 use cairn_planner::exact::{CheckReport, Solid, check_placements};
 use cairn_planner::{PlacedStone, Stone};
 use nalgebra::Isometry3;
@@ -81,20 +81,15 @@ fn assembly(
     let params = settings.plan.assembly;
     let ground = settings.target.ground();
     let mut assembly = Assembly::new(&ground, params);
-    let mut hulls: BTreeMap<*const Stone, Arc<Solid>> = BTreeMap::new();
+    // One shape per stone (a stone placed many times, or its mirror image, by its own id).
+    let mut shapes: BTreeMap<u32, Arc<Solid>> = BTreeMap::new();
     let mut stages: Vec<Stage> = Vec::new();
     let started = Instant::now();
     let mut assess_s = Vec::new();
     for (n, (stone, pose)) in placed.iter().enumerate() {
-        let shape = hulls
-            .entry(std::ptr::from_ref(*stone))
-            .or_insert_with(|| {
-                Arc::new(if params.convex_hulls {
-                    hull_solid(&stone.mesh)
-                } else {
-                    Solid::new(&stone.mesh)
-                })
-            })
+        let shape = shapes
+            .entry(stone.id.0)
+            .or_insert_with(|| Arc::new(contact_shape(&stone.mesh, &params)))
             .clone();
         assembly.push(Block::new(shape, *pose, &stone.mass, false));
         if args.stages || n + 1 == placed.len() {

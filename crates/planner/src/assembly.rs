@@ -260,22 +260,27 @@ impl Assembly {
         self.blocks.len() - 1
     }
 
-    /// The contact patches a new block (index `self.blocks().len()`) would have.
+    /// The contact patches a new block (index `self.blocks().len()`) would have. Only contacts
+    /// that press on a free block enter the equilibrium, so a fixed block gets none with the
+    /// ground or other fixed blocks.
     fn patches_of(&self, block: &Block) -> Vec<ContactPatch> {
         let index = self.blocks.len();
         let mut patches = Vec::new();
-        for plane in &self.planes {
-            patches.extend(plane_patches(index, block, plane, &self.params));
-        }
-        for fixed in &self.fixed_solids {
-            patches.extend(contact_patches(index, block, Support::Fixed, fixed, &self.params));
+        if !block.fixed {
+            for plane in &self.planes {
+                patches.extend(plane_patches(index, block, plane, &self.params));
+            }
+            for fixed in &self.fixed_solids {
+                patches.extend(contact_patches(index, block, Support::Fixed, fixed, &self.params));
+            }
         }
         for (other_index, other) in self.blocks.iter().enumerate() {
+            if block.fixed && other.fixed {
+                continue;
+            }
             let patches_here =
                 contact_patches(index, block, Support::Block(other_index), other, &self.params);
-            if other.fixed && !block.fixed {
-                patches.extend(patches_here);
-            } else if block.fixed && !other.fixed {
+            if block.fixed {
                 // The forces act on the free one: turn the patches round.
                 patches.extend(patches_here.into_iter().map(|p| ContactPatch {
                     body: other_index,
@@ -283,7 +288,7 @@ impl Assembly {
                     normal: -p.normal,
                     points: p.points,
                 }));
-            } else if !block.fixed {
+            } else {
                 patches.extend(patches_here);
             }
         }
@@ -338,6 +343,12 @@ impl Assembly {
         blocks.push(candidate.clone());
         Ok((solve(&blocks, &patches, &self.params)?, touched))
     }
+}
+
+/// A stone's shape in the assembly test ([`AssemblyParams::convex_hulls`]): its convex hull, or
+/// its mesh.
+pub fn contact_shape(mesh: &ClosedMesh, params: &AssemblyParams) -> Solid {
+    if params.convex_hulls { hull_solid(mesh) } else { Solid::new(mesh) }
 }
 
 /// The convex hull of a closed mesh as a solid (own frame), or the mesh itself when its hull

@@ -87,8 +87,9 @@ pub enum StabilityMode {
     /// As `Local`, and then the assembly test (`crate::assembly`): the structure with the new
     /// stone must stand with every stone free and only the ground fixed. A placement that fails
     /// gives way to the next best one, as a physical rejection does. With physics, a placement
-    /// whose assembly stands is also released in rapier together with the earlier stones it
-    /// touches ([`Settler::settle_with_supports`]): its load must not topple them.
+    /// whose assembly stands is then released in rapier together with the earlier stones within
+    /// two contacts of it ([`Settler::settle_with_supports`]), and last the whole structure with
+    /// it must pass the global check ([`Settler::stands_free`]; not in a dome's segments).
     Assembly,
 }
 
@@ -626,6 +627,18 @@ fn design_loop(
     Ok(Layout { placed: ctx.placed, summary })
 }
 
+/// The assembly test's verdict on one placement.
+#[derive(Debug, PartialEq, Eq)]
+enum AssemblyVerdict {
+    /// `StabilityMode::Local`: no assembly test.
+    Off,
+    /// The assembly with the new stone does not stand.
+    Falls,
+    /// It stands; `near` are the earlier free stones within two contacts of the new one, as
+    /// indices into the local check's fixed stones (which list the blocks in the same order).
+    Stands { near: Vec<usize> },
+}
+
 struct Ctx<'a> {
     structure: &'a Structure,
     stones: &'a [Stone],
@@ -794,9 +807,7 @@ impl Ctx<'_> {
             let Some(settler) = self.settler else {
                 // Without physics the assembly test judges the placements one by one.
                 for placement in batch {
-                    if self
-                        .assembly_supports(stone_idx, &placement.pose)?
-                        .is_none_or(|s| s.is_some())
+                    if self.assembly_verdict(stone_idx, &placement.pose)? != AssemblyVerdict::Falls
                     {
                         accepted = Some((placement, None));
                         break;
@@ -831,23 +842,23 @@ impl Ctx<'_> {
                     0.0
                 };
                 let stands = if verdict.stable && worst <= self.config.tolerance {
-                    match self.assembly_supports(stone_idx, &verdict.settled_pose)? {
+                    match self.assembly_verdict(stone_idx, &verdict.settled_pose)? {
                         // The assembly stands in equilibrium; the new stone's load must not
                         // topple the stones near it either, once they are free, and then the
                         // whole structure must stand free (the global check, at every stage;
                         // not for a dome's segments, which hold their neighbours fixed).
-                        Some(Some(touched)) => {
+                        AssemblyVerdict::Stands { near } => {
                             let ground = &self.structure.ground;
                             let new = PlacedStone { stone, pose: verdict.settled_pose };
-                            settler.settle_with_supports(ground, fixed, &touched, new)?
+                            settler.settle_with_supports(ground, fixed, &near, new)?
                                 && (!self.existing.is_empty() || {
                                     let mut all = fixed.clone();
                                     all.push(new);
                                     settler.stands_free(ground, &all)?
                                 })
                         }
-                        Some(None) => false,
-                        None => true,
+                        AssemblyVerdict::Falls => false,
+                        AssemblyVerdict::Off => true,
                     }
                 } else {
                     true
@@ -925,11 +936,9 @@ impl Ctx<'_> {
         self.space.add_stone(&stone.mesh, in_grid)?;
         let solid = self.solid(record.stone.0 as usize).clone();
         self.obstacles.add_stone(solid.clone(), record.pose);
-        if self.assembly.is_some() {
-            let shape = self.shape(record.stone.0 as usize).clone();
-            if let Some(assembly) = self.assembly.as_mut() {
-                assembly.push(Block::new(shape, record.pose, &stone.mass, false));
-            }
+        let shape = self.assembly.is_some().then(|| self.shape(record.stone.0 as usize).clone());
+        if let (Some(assembly), Some(shape)) = (self.assembly.as_mut(), shape) {
+            assembly.push(Block::new(shape, record.pose, &stone.mass, false));
         }
         self.stone_volume += stone.mass.volume;
         let top = stone
@@ -950,26 +959,23 @@ impl Ctx<'_> {
         })
     }
 
-    /// Whether the assembly stands with `stone` added at `pose` (true in `Local` mode).
-    /// The assembly test of stock stone `stone_idx` at `pose`: `None` in `Local` mode, else
-    /// `Some(None)` when the assembly does not stand and `Some(Some(touched))` when it does, with
-    /// the earlier free stones the new one touches (indices into the fixed stones of the local
-    /// check, which list the blocks in the same order).
-    fn assembly_supports(
+    /// The assembly test of stock stone `stone_idx` added at `pose`.
+    fn assembly_verdict(
         &self,
         stone_idx: usize,
         pose: &Isometry3<f64>,
-    ) -> Result<Option<Option<Vec<usize>>>, PlanError> {
-        let Some(assembly) = &self.assembly else { return Ok(None) };
+    ) -> Result<AssemblyVerdict, PlanError> {
+        let Some(assembly) = &self.assembly else { return Ok(AssemblyVerdict::Off) };
         let candidate =
             Block::new(self.shape(stone_idx).clone(), *pose, &self.stones[stone_idx].mass, false);
-        let (report, touched) = assembly.assess_with(&candidate)?;
-        Ok(Some(report.stands.then_some(touched)))
+        let (report, near) = assembly.assess_with(&candidate)?;
+        Ok(if report.stands { AssemblyVerdict::Stands { near } } else { AssemblyVerdict::Falls })
     }
 
     /// Stock stone `idx`'s shape in the assembly test, built on first use.
     fn shape(&self, idx: usize) -> &Arc<Solid> {
         if !self.config.assembly.convex_hulls {
+            // The solid the exact checks already built.
             return self.solid(idx);
         }
         self.hulls[idx].get_or_init(|| Arc::new(hull_solid(&self.stones[idx].mesh)))
