@@ -17,7 +17,7 @@ use crate::glb::placed_glb;
 use crate::layout_file::{
     AssemblyEntry, ExactRecord, FlagsEntry, ImageEntry, LAYOUT_SCHEMA, LAYOUT_VERSION, LayoutFile,
     MetricsEntry, PhysicsEntry, PoseEntry, RejectedEntry, RejectedStepEntry, ResumeEntry,
-    StabilityEntry, StoneEntry, SummaryEntry,
+    StabilityEntry, StageEntry, StoneEntry, SummaryEntry,
 };
 use crate::output::{colored_ply, order_color, order_rgb, write_atomic};
 use crate::progress::CliObserver;
@@ -413,6 +413,20 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             layout_path.display()
         ));
     }
+    // Where the finished structure is weakest, in its own 3D panel of the layout.
+    if let (Some(recorder), Some(report)) = (recorder.as_mut(), layout.summary.assembly.as_ref()) {
+        let margins: Vec<crate::run_log::MarginStone> = layout
+            .placements()
+            .map(|(id, record)| crate::run_log::MarginStone {
+                placement: id,
+                stone: record.stone,
+                pose: record.pose,
+                support_margin: Some(report.support_margin[id.0]).filter(|m| m.is_finite()),
+                residual: report.residual[id.0],
+            })
+            .collect();
+        recorder.write_margins(&margins);
+    }
     // A run that placed nothing is a failure (below); its empty blueprint is still written.
     let nothing_placed = layout.placed.is_empty();
     if let Some(physics) = settings.global_physics().filter(|_| !nothing_placed) {
@@ -584,6 +598,18 @@ fn layout_file(
             packing_density: s.density,
             closed: s.closed,
             assembly_stands: s.assembly.as_ref().map(|report| report.stands),
+            stages: s
+                .stages
+                .iter()
+                .map(|stage| StageEntry {
+                    layer: stage.layer + 1,
+                    placed: stage.n_placed,
+                    stands: stage.verdict.stands,
+                    max_displacement: stage.verdict.max_displacement,
+                    max_speed: stage.verdict.max_speed,
+                    worst: stage.verdict.worst,
+                })
+                .collect(),
             energy_dry_gj_per_m3: dry,
             energy_mortar_gj_per_m3: mortar,
             median_step_s: median(&s.step_seconds),
@@ -679,6 +705,18 @@ fn print_summary(kind: &str, s: &SummaryEntry, out_dir: &Path) {
         println!(
             "  assembly test     {}",
             if stands { "stands (every stone free)" } else { "does not stand" }
+        );
+    }
+    if !s.stages.is_empty() {
+        let standing = s.stages.iter().filter(|stage| stage.stands).count();
+        let first_fall = s.stages.iter().find(|stage| !stage.stands);
+        println!(
+            "  stages            {standing} of {} stand with every stone free{}",
+            s.stages.len(),
+            first_fall.map_or(String::new(), |stage| format!(
+                " (first to fall: {} stones, layer {})",
+                stage.placed, stage.layer
+            ))
         );
     }
     println!(

@@ -224,6 +224,10 @@ pub struct SummaryEntry {
     /// Whether the finished structure passes the assembly test (null when it did not run).
     #[serde(default)]
     pub assembly_stands: Option<bool>,
+    /// The global check at each construction stage (the end of each layer, an arch's closure),
+    /// in order; empty when the stages were not checked (`[physics] global_check` off).
+    #[serde(default)]
+    pub stages: Vec<StageEntry>,
     /// Energy per m³, dry joints, GJ/m³.
     pub energy_dry_gj_per_m3: f64,
     /// Energy per m³, mortar joints, GJ/m³.
@@ -243,6 +247,24 @@ pub struct SummaryEntry {
     /// Deepest reach of a stone into the ground, metres.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_ground_penetration_m: Option<f64>,
+}
+
+/// The global check of one construction stage: the first `placed` stones, every one free.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct StageEntry {
+    /// The layer that ended at this stage, from 1 (1 for a structure without layers).
+    pub layer: usize,
+    /// Stones in the structure at this stage: placements 0 to `placed − 1`.
+    pub placed: usize,
+    /// Whether every stone's speed and displacement stayed under the global limits.
+    pub stands: bool,
+    /// The largest displacement of a stone, metres.
+    pub max_displacement: f64,
+    /// The largest final speed of a stone, m/s.
+    pub max_speed: f64,
+    /// The `order` of the stone that moved farthest.
+    pub worst: Option<usize>,
 }
 
 /// Rejections by reason.

@@ -127,6 +127,8 @@ pub const SETTLE_RATE_HZ: f64 = 30.0;
 pub const REJECTED_LIFETIME_S: f64 = 1.0;
 /// Shortest time a settling stone keeps a speed colour before it changes, seconds simulated.
 pub const SETTLE_COLOUR_HOLD_S: f64 = 0.2;
+/// The topic of the assembly test's margins ([`RunRecorder::write_margins`]).
+pub const MARGINS_TOPIC: &str = "/scene/margins";
 /// The fixed frame of the recording: metres, z up.
 pub const WORLD_FRAME: &str = "world";
 
@@ -151,6 +153,22 @@ pub struct RunMeta {
     /// How many stones the run is expected to place (the stock size or a configured count); the
     /// placement colours ramp from blue to red over this many. 0: the number of registered meshes.
     pub expected_stones: usize,
+}
+
+/// One placed stone's margin in the assembly test, for [`RunRecorder::write_margins`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MarginStone {
+    /// The placement.
+    pub placement: PlacementId,
+    /// Its stock stone (whose mesh is registered).
+    pub stone: StoneId,
+    /// Its pose in the blueprint.
+    pub pose: Isometry3<f64>,
+    /// How far its centre of mass lies inside its upward contacts' polygon, metres; `None` with
+    /// no upward contact.
+    pub support_margin: Option<f64>,
+    /// The help it needs to stand, as a fraction of its weight.
+    pub residual: f64,
 }
 
 /// The static part of the scene, in world coordinates (metres, z up).
@@ -183,6 +201,9 @@ enum Topic {
     /// Stone topic `k` (`0..STONE_TOPICS`): level `k / 15`, slot `k % 15` of the block scheme;
     /// during a settle, the settling stones of group `k`.
     Stones(usize),
+    /// Every placed stone coloured by its margin in the assembly test, one message after
+    /// planning ([`RunRecorder::write_margins`]).
+    Margins,
     Tf,
     Metrics,
     Settle,
@@ -195,7 +216,7 @@ impl Topic {
         [Topic::Scene, Topic::Rejected]
             .into_iter()
             .chain((0..STONE_TOPICS).map(Topic::Stones))
-            .chain([Topic::Tf, Topic::Metrics, Topic::Settle, Topic::Log])
+            .chain([Topic::Margins, Topic::Tf, Topic::Metrics, Topic::Settle, Topic::Log])
     }
 
     /// The position of the topic in [`Topic::all`].
@@ -204,10 +225,11 @@ impl Topic {
             Topic::Scene => 0,
             Topic::Rejected => 1,
             Topic::Stones(k) => 2 + k,
-            Topic::Tf => 2 + STONE_TOPICS,
-            Topic::Metrics => 3 + STONE_TOPICS,
-            Topic::Settle => 4 + STONE_TOPICS,
-            Topic::Log => 5 + STONE_TOPICS,
+            Topic::Margins => 2 + STONE_TOPICS,
+            Topic::Tf => 3 + STONE_TOPICS,
+            Topic::Metrics => 4 + STONE_TOPICS,
+            Topic::Settle => 5 + STONE_TOPICS,
+            Topic::Log => 6 + STONE_TOPICS,
         }
     }
 
@@ -216,6 +238,7 @@ impl Topic {
             Topic::Scene => "/scene".into(),
             Topic::Rejected => "/scene/rejected".into(),
             Topic::Stones(k) => stone_topic_name(k),
+            Topic::Margins => MARGINS_TOPIC.into(),
             Topic::Tf => "/tf".into(),
             Topic::Metrics => "/metrics".into(),
             Topic::Settle => "/settle".into(),
@@ -238,7 +261,9 @@ impl Topic {
             )
         };
         match self {
-            Topic::Scene | Topic::Rejected | Topic::Stones(_) => of::<SceneUpdate>(),
+            Topic::Scene | Topic::Rejected | Topic::Stones(_) | Topic::Margins => {
+                of::<SceneUpdate>()
+            }
             Topic::Tf => of::<FrameTransform>(),
             Topic::Log => of::<Log>(),
             Topic::Metrics => json(metrics::STEP_SCHEMA_NAME, metrics::STEP_SCHEMA),
@@ -520,6 +545,52 @@ impl RunRecorder {
             media_type: media_type.to_owned(),
             data: Cow::Borrowed(data),
         })?;
+        self.flush()
+    }
+
+    /// Draws every placed stone on [`MARGINS_TOPIC`], coloured by its margin in the assembly test
+    /// of the finished structure (see [`style::margin_colour`]), with the margin and the residual
+    /// in its metadata, at the time of the latest recorded event. Errors are kept for
+    /// [`RunRecorder::finish`].
+    pub fn write_margins(&mut self, stones: &[MarginStone]) {
+        if self.error.is_none()
+            && let Err(e) = self.try_write_margins(stones)
+        {
+            self.error = Some(e.context("recording the margins"));
+        }
+    }
+
+    fn try_write_margins(&mut self, stones: &[MarginStone]) -> anyhow::Result<()> {
+        let t = self.now_ns;
+        let mut entities = Vec::with_capacity(stones.len());
+        for stone in stones {
+            let Some(mesh) = self.meshes.get(&stone.stone) else { continue };
+            let margin_mm =
+                stone.support_margin.map_or("none".to_owned(), |m| format!("{:.2}", m * 1e3));
+            entities.push(SceneEntity {
+                timestamp: Some(timestamp(t)),
+                frame_id: WORLD_FRAME.to_owned(),
+                id: format!("margin_{}", stone.placement.0),
+                metadata: vec![
+                    kv("order", &stone.placement.0.to_string()),
+                    kv("stone_id", &stone.stone.0.to_string()),
+                    kv("support_margin_mm", &margin_mm),
+                    kv("residual", &format!("{:.6}", stone.residual)),
+                ],
+                triangles: vec![stone_triangles(
+                    mesh,
+                    &stone.pose,
+                    style::margin_colour(stone.support_margin, stone.residual),
+                )],
+                ..Default::default()
+            });
+        }
+        let deletions = vec![SceneEntityDeletion {
+            timestamp: Some(timestamp(t)),
+            r#type: scene_entity_deletion::Type::All as i32,
+            id: String::new(),
+        }];
+        self.write(Topic::Margins, t, &SceneUpdate { deletions, entities })?;
         self.flush()
     }
 

@@ -4,7 +4,7 @@
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use rapier3d::geometry::SharedShape;
 
-use cairn_planner::{Aabb, Ground, LocalVerdict, PlacedStone, SettleError, Settler};
+use cairn_planner::{Aabb, FreeVerdict, Ground, LocalVerdict, PlacedStone, SettleError, Settler};
 
 use crate::config::PhysicsConfig;
 use crate::convert::{pose_from_rapier, rotation_from_rapier, vector_from_rapier};
@@ -174,8 +174,17 @@ impl Settler for RapierSettler {
         &self,
         ground: &Ground,
         stones: &[PlacedStone<'_>],
-    ) -> Result<bool, SettleError> {
-        Ok(crate::settle_structure(ground, stones, &self.config, &mut |_| {})?.stands)
+    ) -> Result<Option<FreeVerdict>, SettleError> {
+        let report = crate::settle_structure(ground, stones, &self.config, &mut |_| {})?;
+        let worst = (0..report.stones.len()).max_by(|&a, &b| {
+            report.stones[a].displacement.total_cmp(&report.stones[b].displacement)
+        });
+        Ok(Some(FreeVerdict {
+            stands: report.stands,
+            max_displacement: worst.map_or(0.0, |n| report.stones[n].displacement),
+            max_speed: report.stones.iter().map(|s| s.final_speed).fold(0.0, f64::max),
+            worst,
+        }))
     }
 }
 

@@ -32,12 +32,14 @@ pub use placement::{
 pub use plan::{
     DEFAULT_TOLERANCE, DomeLayout, DrawMode, Layout, PlacedRecord, PlacementId, PlanConfig,
     PlanSummary, Progress, Quarter, QuarterImage, RejectedStep, SegmentReport, StabilityMode,
-    StopReason, WholeDome, energy_per_cubic_metre, mirror_image, plan, plan_among, plan_dome,
-    resume, whole_dome,
+    StageReport, StopReason, WholeDome, energy_per_cubic_metre, mirror_image, plan, plan_among,
+    plan_dome, resume, whole_dome,
 };
 pub use pose::pose_rotations;
 pub use pose::{DEFAULT_YAW_STEPS, pose_rotation};
-pub use settle::{Formwork, Ground, HalfSpace, LocalVerdict, PlacedStone, SettleError, Settler};
+pub use settle::{
+    Formwork, FreeVerdict, Ground, HalfSpace, LocalVerdict, PlacedStone, SettleError, Settler,
+};
 pub use stability::{Stability, StabilityParams, stability_of_kernel, stability_of_voxels};
 pub use stock::{
     GeneratorError, GeneratorParams, LoadProblem, LoadedStock, MIN_STONE_VOXELS, PlyCoordinates,

@@ -19,7 +19,7 @@ use crate::placement::{
     ExactCheck, MAX_PLACEMENT_BYTES, Placement, PlacementParams, PlacementSearcher,
     placement_memory,
 };
-use crate::settle::{LocalVerdict, PlacedStone, Settler};
+use crate::settle::{FreeVerdict, LocalVerdict, PlacedStone, Settler};
 use crate::stone::{Stone, StoneId};
 use crate::structure::{Completion, Structure};
 
@@ -74,6 +74,10 @@ pub struct PlanConfig {
     pub stability: StabilityMode,
     /// The settings of the assembly test ([`StabilityMode::Assembly`]).
     pub assembly: AssemblyParams,
+    /// Construction-stage checks: with a settler, the global check ([`Settler::stands_free`]) of
+    /// the structure built so far at the end of each layer and at the end of the run (an arch's
+    /// closure), each verdict in [`PlanSummary::stages`]. Not in a dome's segments.
+    pub stage_checks: bool,
 }
 
 /// How the design loop judges whether a placement stands.
@@ -110,6 +114,7 @@ impl Default for PlanConfig {
             contact_tolerance: DEFAULT_CONTACT_TOLERANCE,
             stability: StabilityMode::default(),
             assembly: AssemblyParams::default(),
+            stage_checks: false,
         }
     }
 }
@@ -219,6 +224,19 @@ pub struct PlanSummary {
     /// The assembly test of the finished structure ([`StabilityMode::Assembly`]): per placement
     /// its residual and support margin. `None` in `Local` mode.
     pub assembly: Option<AssemblyReport>,
+    /// The construction stages' global checks ([`PlanConfig::stage_checks`]), in order.
+    pub stages: Vec<StageReport>,
+}
+
+/// The global check of the structure at one construction stage ([`PlanConfig::stage_checks`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StageReport {
+    /// The layer that ended at this stage (zero-based; 0 for a structure without layers).
+    pub layer: usize,
+    /// Placements in the structure at this stage: the first `n_placed` of [`Layout::placed`].
+    pub n_placed: usize,
+    /// The global check's verdict on them.
+    pub verdict: FreeVerdict,
 }
 
 /// The result of planning: placed stones in order and the summary.
@@ -397,6 +415,8 @@ fn design_loop(
         placed: Vec::new(),
         stone_volume: 0.0,
         top_z: structure.base_z,
+        stages: Vec::new(),
+        last_free: None,
         contacts: match &structure.completion {
             Completion::Filled => None,
             Completion::ArchClosure { left, right } => {
@@ -450,6 +470,7 @@ fn design_loop(
         if layer + 1 < structure.layers.len()
             && layer_failures >= config.layer_patience.min(pool.len()).max(1)
         {
+            ctx.stage_check(layer, observer)?;
             layer += 1;
             layer_failures = 0;
             let top = structure.layers[layer];
@@ -492,7 +513,7 @@ fn design_loop(
                     }
                     _ => return Err(mismatch("no placed or rejected stone recorded".into())),
                 };
-                Outcome { result, n_feasible: 0, times: PhaseTimes::default() }
+                Outcome { result, n_feasible: 0, times: PhaseTimes::default(), free: None }
             }
             // A failure inside one stone's check (the physics engine refusing it, a panic, a
             // search too large for memory) sets that stone aside and the run goes on.
@@ -532,6 +553,7 @@ fn design_loop(
             Ok(mut record) => {
                 record.step = step;
                 record.layer = layer;
+                ctx.last_free = outcome.free.map(|verdict| (ctx.placed.len() + 1, verdict));
                 let closed = ctx.add(record)?;
                 if config.draw == DrawMode::WithoutReplacement {
                     pool.remove(pool_idx);
@@ -610,6 +632,9 @@ fn design_loop(
             reason: format!("this run stops ({}) before the recorded steps end", stop.as_str()),
         });
     }
+    if stop != StopReason::Interrupted {
+        ctx.stage_check(layer, observer)?;
+    }
     let mut summary = ctx.summary(stop, &counts, step_seconds);
     // The assembly test of the whole structure, once, at the end (not at every checkpoint).
     summary.assembly = match &ctx.assembly {
@@ -655,6 +680,10 @@ struct Ctx<'a> {
     stone_volume: f64,
     top_z: f64,
     contacts: Option<ContactGraph>,
+    /// The construction stages judged so far ([`PlanConfig::stage_checks`]).
+    stages: Vec<StageReport>,
+    /// The global check of the last placement's structure, with its number of placements.
+    last_free: Option<(usize, FreeVerdict)>,
 }
 
 /// Which stones touch which, and the two bases, as a union-find: two stones are in contact when
@@ -735,6 +764,8 @@ struct Outcome {
     result: Result<PlacedRecord, (RejectReason, Option<Placement>)>,
     n_feasible: usize,
     times: PhaseTimes,
+    /// The global check of the structure with the placed stone, when it ran.
+    free: Option<FreeVerdict>,
 }
 
 impl Outcome {
@@ -744,6 +775,7 @@ impl Outcome {
             result: Err((RejectReason::CheckFailed, None)),
             n_feasible: 0,
             times: PhaseTimes::default(),
+            free: None,
         }
     }
 }
@@ -787,6 +819,7 @@ impl Ctx<'_> {
         let mut rejected: Option<(RejectReason, Placement)> = None;
         let mut fixed: Option<Vec<PlacedStone<'_>>> = None;
         let mut accepted = None;
+        let mut accepted_free = None;
         // After the physical check rejects a placement, the next ones (one per thread) are judged
         // at once, in parallel, and the first in order that passes wins: the same placement, and
         // the same rejection when none does, as judging them one by one.
@@ -841,6 +874,7 @@ impl Ctx<'_> {
                 } else {
                     0.0
                 };
+                let mut free = None;
                 let stands = if verdict.stable && worst <= self.config.tolerance {
                     match self.assembly_verdict(stone_idx, &verdict.settled_pose)? {
                         // The assembly stands in equilibrium; the new stone's load must not
@@ -854,7 +888,8 @@ impl Ctx<'_> {
                                 && (!self.existing.is_empty() || {
                                     let mut all = fixed.clone();
                                     all.push(new);
-                                    settler.stands_free(ground, &all)?
+                                    free = settler.stands_free(ground, &all)?;
+                                    free.is_none_or(|free| free.stands)
                                 })
                         }
                         AssemblyVerdict::Falls => false,
@@ -864,7 +899,7 @@ impl Ctx<'_> {
                     true
                 };
                 let exact_s = started.elapsed().as_secs_f64();
-                Ok::<_, PlanError>((verdict, worst, stands, physics_s, exact_s))
+                Ok::<_, PlanError>((verdict, worst, stands, free, physics_s, exact_s))
             };
             let started = Instant::now();
             let judged: Vec<Result<_, PlanError>> = if batch.len() == 1 {
@@ -880,7 +915,7 @@ impl Ctx<'_> {
             physics_s += batch_physics * scale.min(1.0);
             exact_s += batch_exact * scale.min(1.0);
             for (placement, judged) in batch.into_iter().zip(judged) {
-                let (verdict, worst, stands, ..) = judged?;
+                let (verdict, worst, stands, free, ..) = judged?;
                 if !verdict.stable {
                     rejected = Some((RejectReason::Physics, placement));
                 } else if worst > self.config.tolerance {
@@ -889,6 +924,7 @@ impl Ctx<'_> {
                     rejected = Some((RejectReason::Assembly, placement));
                 } else {
                     accepted = Some((placement, Some(verdict)));
+                    accepted_free = free;
                     break;
                 }
             }
@@ -921,7 +957,7 @@ impl Ctx<'_> {
                 None,
             )),
         };
-        Ok(Outcome { result, n_feasible, times })
+        Ok(Outcome { result, n_feasible, times, free: accepted_free })
     }
 
     /// Adds a placed stone; returns whether this closed the structure (arches).
@@ -1018,7 +1054,57 @@ impl Ctx<'_> {
             step_seconds,
             closed: self.contacts.as_mut().map(ContactGraph::closed),
             assembly: None,
+            stages: self.stages.clone(),
         }
+    }
+
+    /// The global check of the structure so far at the end of `layer` ([`PlanConfig::stage_checks`]),
+    /// told to the observer and kept for the summary. The verdict of the last placement's own
+    /// global check is reused when it judged this very structure.
+    fn stage_check(
+        &mut self,
+        layer: usize,
+        observer: &mut dyn PlanObserver,
+    ) -> Result<(), PlanError> {
+        let Some(settler) = self.settler.filter(|_| self.config.stage_checks) else {
+            return Ok(());
+        };
+        let n_placed = self.placed.len();
+        if !self.existing.is_empty()
+            || n_placed == 0
+            || self.stages.last().is_some_and(|stage| stage.n_placed == n_placed)
+        {
+            return Ok(());
+        }
+        let verdict = match self.last_free {
+            Some((n, verdict)) if n == n_placed => Some(verdict),
+            _ => {
+                let stones: Vec<PlacedStone<'_>> = self
+                    .placed
+                    .iter()
+                    .map(|r| PlacedStone { stone: &self.stones[r.stone.0 as usize], pose: r.pose })
+                    .collect();
+                settler.stands_free(&self.structure.ground, &stones)?
+            }
+        };
+        let Some(verdict) = verdict else { return Ok(()) };
+        let text = format!(
+            "stage {}: {} stones {}, with every stone free (max displacement {:.4} m, max speed \
+             {:.4} m/s{})",
+            self.stages.len() + 1,
+            n_placed,
+            if verdict.stands { "stand" } else { "do not stand" },
+            verdict.max_displacement,
+            verdict.max_speed,
+            match verdict.worst {
+                Some(n) if !verdict.stands => format!("; placement {n} moved most"),
+                _ => String::new(),
+            }
+        );
+        let level = if verdict.stands { LogLevel::Info } else { LogLevel::Warning };
+        observer.on_message(level, &text);
+        self.stages.push(StageReport { layer, n_placed, verdict });
+        Ok(())
     }
 }
 
@@ -1772,5 +1858,101 @@ mod failure_tests {
             "{}",
             log.warnings[0]
         );
+    }
+}
+
+#[cfg(test)]
+mod stage_tests {
+    use std::sync::Mutex;
+
+    use super::*;
+    use crate::observer::NoObserver;
+    use crate::settle::{Ground, LocalVerdict, SettleError};
+    use crate::structure::{WallParams, wall};
+    use crate::testutil::{lumpy_stone, plan_config};
+
+    /// A stand-in engine: every stone rests where placed; a whole structure "stands" iff it has
+    /// at most `standing` stones, its max displacement is its stone count in millimetres, and it
+    /// records the size of every structure it judged.
+    struct Counting {
+        standing: usize,
+        judged: Mutex<Vec<usize>>,
+    }
+
+    impl Settler for Counting {
+        fn settle_one(
+            &self,
+            _ground: &Ground,
+            _fixed: &[PlacedStone<'_>],
+            new: PlacedStone<'_>,
+        ) -> Result<LocalVerdict, SettleError> {
+            Ok(LocalVerdict {
+                stable: true,
+                settled_pose: new.pose,
+                final_speed: 0.0,
+                rotation_deg: 0.0,
+                displacement: 0.0,
+                simulated_s: 1.0,
+            })
+        }
+
+        fn stands_free(
+            &self,
+            _ground: &Ground,
+            stones: &[PlacedStone<'_>],
+        ) -> Result<Option<FreeVerdict>, SettleError> {
+            self.judged.lock().expect("lock").push(stones.len());
+            Ok(Some(FreeVerdict {
+                stands: stones.len() <= self.standing,
+                max_displacement: stones.len() as f64 * 1e-3,
+                max_speed: 0.0,
+                worst: stones.len().checked_sub(1),
+            }))
+        }
+    }
+
+    fn layered_plan(stage_checks: bool, standing: usize) -> (Layout, Vec<usize>) {
+        let structure = wall(
+            &WallParams { length: 0.24, width: 0.12, height: 0.12, layer_height: Some(0.04) },
+            0.01,
+        )
+        .expect("wall");
+        let stock: Vec<Stone> =
+            (0..14).map(|k| lumpy_stone(k, [0.07 + 0.002 * k as f64, 0.05, 0.03])).collect();
+        let mut config = plan_config(2, DrawMode::WithoutReplacement, 4);
+        config.layer_patience = 2;
+        config.stage_checks = stage_checks;
+        let settler = Counting { standing, judged: Mutex::new(Vec::new()) };
+        let layout =
+            plan(&structure, &stock, &config, Some(&settler), &mut NoObserver).expect("plan");
+        (layout, settler.judged.into_inner().expect("lock"))
+    }
+
+    #[test]
+    fn each_layers_end_is_judged_with_every_stone_so_far() {
+        let (layout, judged) = layered_plan(true, 3);
+        let stages = &layout.summary.stages;
+        // By hand from the placements' layers: a stage ends each layer that holds stones (the
+        // stones placed before the next layer's first), and the last one ends the run.
+        let mut expected = Vec::new();
+        for (n, record) in layout.placed.iter().enumerate() {
+            if layout.placed.get(n + 1).is_none_or(|next| next.layer != record.layer) {
+                expected.push(n + 1);
+            }
+        }
+        assert!(expected.len() >= 2, "a plan of one layer tests nothing: {:?}", layout.summary);
+        let got: Vec<usize> = stages.iter().map(|stage| stage.n_placed).collect();
+        assert_eq!(got, expected);
+        // Each stage judged once, on exactly its stones, with the engine's verdict.
+        assert_eq!(judged, expected);
+        for stage in stages {
+            assert_eq!(stage.verdict.stands, stage.n_placed <= 3);
+            assert_eq!(stage.verdict.max_displacement, stage.n_placed as f64 * 1e-3);
+            assert_eq!(stage.layer, layout.placed[stage.n_placed - 1].layer);
+        }
+        // Report only: the stages do not change the plan.
+        let (unchecked, judged) = layered_plan(false, 3);
+        assert!(judged.is_empty() && unchecked.summary.stages.is_empty());
+        assert_eq!(unchecked.placed, layout.placed);
     }
 }

@@ -148,8 +148,9 @@ pub trait Settler: Sync {
         Ok(self.settle_one(ground, fixed, new)?.stable)
     }
 
-    /// Whether `stones` stand with every one free and only `ground` fixed: the global check's
-    /// verdict. The default, for engines that cannot judge a whole structure, is `true`.
+    /// The global check of `stones` with every one free and only `ground` fixed: whether they
+    /// stand, and how far the worst of them moved. `None` for engines that cannot judge a whole
+    /// structure (the default): the design loop then takes the structure as standing.
     ///
     /// # Errors
     /// As [`Settler::settle_one`].
@@ -157,8 +158,21 @@ pub trait Settler: Sync {
         &self,
         ground: &Ground,
         stones: &[PlacedStone<'_>],
-    ) -> Result<bool, SettleError> {
+    ) -> Result<Option<FreeVerdict>, SettleError> {
         let _ = (ground, stones);
-        Ok(true)
+        Ok(None)
     }
+}
+
+/// The global check's verdict on a whole structure ([`Settler::stands_free`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FreeVerdict {
+    /// True iff every stone's final speed and displacement stay under the global limits.
+    pub stands: bool,
+    /// The largest displacement of a stone's centre of mass, metres.
+    pub max_displacement: f64,
+    /// The largest final speed of a stone, m/s.
+    pub max_speed: f64,
+    /// The index (into the judged stones) of the stone that moved farthest; `None` for none.
+    pub worst: Option<usize>,
 }

@@ -564,6 +564,9 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
             tilt_deg: assembly_tilt,
             ..plan_defaults.assembly
         },
+        // The global check also judges every construction stage (each layer's end, an arch's
+        // closure) when the local check gives the planner an engine.
+        stage_checks: global_check,
     };
     Ok(Settings {
         seed,

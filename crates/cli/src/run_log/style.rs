@@ -37,6 +37,25 @@ pub(crate) fn placement_colour(order: usize, expected: usize) -> Color {
     ramp(order as f64 / (expected - 1) as f64)
 }
 
+/// Support margins at and above this many metres are drawn fully green ([`margin_colour`]).
+pub(crate) const MARGIN_GREEN_M: f64 = 0.02;
+
+/// The colour of a stone's margin in the assembly test: red when it needs help to stand (a
+/// residual over 10⁻³ of its weight) or has no upward contact, orange when its centre of mass lies
+/// outside its upward contacts (it leans on a neighbour), then yellow at a margin of 0 to green
+/// at [`MARGIN_GREEN_M`] and more.
+pub(crate) fn margin_colour(support_margin: Option<f64>, residual: f64) -> Color {
+    match support_margin {
+        _ if residual > 1e-3 || !residual.is_finite() => rgba(0.85, 0.05, 0.05, 1.0),
+        None => rgba(0.85, 0.05, 0.05, 1.0),
+        Some(m) if !(m >= 0.0) => rgba(1.0, 0.45, 0.0, 1.0),
+        Some(m) => {
+            let t = (m / MARGIN_GREEN_M).min(1.0);
+            rgba(1.0 - 0.85 * t, 0.85, 0.1, 1.0)
+        }
+    }
+}
+
 /// The speed bin (0 slowest ..= 6 fastest) of a speed in m/s.
 pub(crate) fn speed_bin(speed: f64) -> u8 {
     if !speed.is_finite() {
@@ -61,6 +80,22 @@ mod tests {
         assert!(first.b > first.r && last.r > last.b);
         assert_eq!(placement_colour(500, 150), last);
         assert_eq!(placement_colour(0, 0), first);
+    }
+
+    #[test]
+    fn margins_go_from_red_through_orange_and_yellow_to_green() {
+        let red = margin_colour(Some(0.01), 0.5);
+        assert!(red.r > 0.8 && red.g < 0.1);
+        assert_eq!(margin_colour(None, 0.0), red);
+        let orange = margin_colour(Some(-0.001), 0.0);
+        assert!(orange.r == 1.0 && orange.g > 0.3 && orange.g < 0.6);
+        let yellow = margin_colour(Some(0.0), 0.0);
+        assert!(yellow.r == 1.0 && yellow.g == 0.85);
+        let green = margin_colour(Some(MARGIN_GREEN_M), 0.0);
+        assert!(green.g > 0.8 && green.r < 0.2);
+        assert_eq!(margin_colour(Some(1.0), 0.0), green);
+        let half = margin_colour(Some(MARGIN_GREEN_M / 2.0), 0.0);
+        assert!(half.r < yellow.r && half.r > green.r);
     }
 
     #[test]

@@ -272,6 +272,7 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
         ("/log", "foxglove.Log", "protobuf", "protobuf"),
         ("/metrics", "cairn.StepMetrics", "jsonschema", "json"),
         ("/scene", "foxglove.SceneUpdate", "protobuf", "protobuf"),
+        ("/scene/margins", "foxglove.SceneUpdate", "protobuf", "protobuf"),
         ("/scene/rejected", "foxglove.SceneUpdate", "protobuf", "protobuf"),
         ("/settle", "cairn.SettleMetrics", "jsonschema", "json"),
         ("/tf", "foxglove.FrameTransform", "protobuf", "protobuf"),
@@ -325,8 +326,14 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
     listed.sort();
     assert_eq!(scene_channels, listed);
     for topic in &listed {
-        assert_eq!(view["topics"][topic]["visible"], true, "{topic} hidden in the layout");
+        // The margins have their own panel, beside the planning view.
+        let shown = topic != MARGINS_TOPIC;
+        assert_eq!(view["topics"][topic]["visible"], shown, "{topic} in the layout");
     }
+    let margins = &panels["3D!cairnmargins"];
+    assert_eq!(margins["topics"][MARGINS_TOPIC]["visible"], true);
+    assert_eq!(margins["topics"]["/scene"]["visible"], true);
+    assert_eq!(margins["topics"].as_object().unwrap().len(), 2);
 
     let msgs = stream(&bytes);
     assert_eq!(msgs.len() as u64, summary.stats.as_ref().unwrap().message_count);
@@ -414,6 +421,57 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
 
     // Log times never go back.
     assert!(msgs.windows(2).all(|w| w[0].log_time <= w[1].log_time));
+}
+
+#[test]
+fn the_margins_are_one_message_of_every_placed_stone_in_its_margin_colour() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    let mut rec = recorder(&path, 3, 5);
+    let steps = plan_steps();
+    for e in &steps {
+        rec.on_step(e);
+    }
+    // The three placements of `plan_steps`: stones 0, 2 and 4.
+    let placed: Vec<(usize, &StepEvent)> =
+        steps.iter().filter(|e| e.rejected.is_none()).enumerate().collect();
+    let given = [(Some(0.03), 0.0), (Some(-0.002), 0.0), (None, 0.4)];
+    let margins: Vec<MarginStone> = placed
+        .iter()
+        .zip(given)
+        .map(|((n, e), (support_margin, residual))| MarginStone {
+            placement: PlacementId(*n),
+            stone: e.stone,
+            pose: e.pose.unwrap(),
+            support_margin,
+            residual,
+        })
+        .collect();
+    rec.write_margins(&margins);
+    rec.finish().unwrap();
+
+    let bytes = std::fs::read(&path).unwrap();
+    let msgs = stream(&bytes);
+    let on_topic = on(&msgs, MARGINS_TOPIC);
+    assert_eq!(on_topic.len(), 1);
+    // At the last step's time (step 4 at 5 × 0.25 s), replacing whatever the topic showed.
+    assert_eq!(on_topic[0].log_time, 1_250_000_000);
+    let update = SceneUpdate::decode(&on_topic[0].data[..]).unwrap();
+    assert_eq!(update.deletions.len(), 1);
+    assert_eq!(update.entities.len(), 3);
+    let expected_colours = [(0.15, 0.85), (1.0, 0.45), (0.85, 0.05)]; // green, orange, red
+    for (entity, (((n, e), (margin, _)), (r, g))) in
+        update.entities.iter().zip(placed.iter().zip(given).zip(expected_colours))
+    {
+        assert_eq!(meta_value(entity, "order"), Some(n.to_string().as_str()));
+        assert_eq!(meta_value(entity, "stone_id"), Some(e.stone.0.to_string().as_str()));
+        let margin_mm = margin.map_or("none".to_owned(), |m| format!("{:.2}", m * 1e3));
+        assert_eq!(meta_value(entity, "support_margin_mm"), Some(margin_mm.as_str()));
+        let tri = &entity.triangles[0];
+        assert_pose_eq(tri.pose.as_ref().unwrap(), &e.pose.unwrap());
+        let colour = tri.color.unwrap();
+        assert!((colour.r - r).abs() < 1e-9 && (colour.g - g).abs() < 1e-9, "{colour:?}");
+    }
 }
 
 #[test]

@@ -369,6 +369,7 @@ impl Run<'_> {
             step_seconds: Vec::new(),
             closed: None,
             assembly: None,
+            stages: Vec::new(),
         }
     }
 
