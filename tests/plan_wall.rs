@@ -317,6 +317,7 @@ fn a_wall_planned_with_the_assembly_test_passes_it_in_cairn_check() {
     let config = WALL
         .replace("[planner]\n", "[planner]\nstability = \"assembly\"\n")
         .replace("local_check = false", "local_check = true");
+    let config = config.replace("mcap = false", "mcap = true");
     dir.write("w.toml", &config);
     assert_success(&dir.cairn(&["plan", "w.toml", "--quiet"]));
     let layout = read_json(&dir.path().join("w/layout.json"));
@@ -326,6 +327,33 @@ fn a_wall_planned_with_the_assembly_test_passes_it_in_cairn_check() {
     for entry in stones {
         let residual = entry["assembly"]["residual"].as_f64().expect("a residual");
         assert!((0.0..=1e-3).contains(&residual), "{entry}");
+    }
+    // The recording draws every stone once more, by its margin, at its blueprint pose.
+    let bytes = std::fs::read(dir.path().join("w/run.mcap")).expect("run.mcap");
+    let options = mcap::read::Options::IgnoreEndMagic.into();
+    let margins: Vec<_> = mcap::MessageStream::new_with_options(&bytes, options)
+        .expect("a recording")
+        .map(|m| m.expect("a message"))
+        .filter(|m| m.channel.topic == "/scene/margins")
+        .collect();
+    assert_eq!(margins.len(), 1);
+    let update =
+        <foxglove::messages::SceneUpdate as foxglove::Decode>::decode(&margins[0].data[..])
+            .expect("a scene update");
+    assert_eq!(update.entities.len(), stones.len());
+    for (entity, entry) in update.entities.iter().zip(stones) {
+        let shown =
+            |key: &str| entity.metadata.iter().find(|kv| kv.key == key).map(|kv| kv.value.clone());
+        assert_eq!(shown("order"), Some(entry["order"].to_string()));
+        let margin = entry["assembly"]["support_margin"].as_f64();
+        assert_eq!(
+            shown("support_margin_mm"),
+            Some(margin.map_or("none".into(), |m| format!("{:.2}", m * 1e3)))
+        );
+        let p =
+            entity.triangles[0].pose.as_ref().and_then(|p| p.position.as_ref()).expect("a pose");
+        let want = pose_of(entry).translation.vector;
+        assert!((p.x - want.x).abs() + (p.y - want.y).abs() + (p.z - want.z).abs() < 1e-9);
     }
     let out = dir.cairn(&["check", "w/layout.json", "--assembly"]);
     assert_success(&out);
@@ -343,4 +371,55 @@ fn a_wall_planned_with_the_assembly_test_passes_it_in_cairn_check() {
     let layout = read_json(&dir.path().join("l/layout.json"));
     assert!(layout["summary"]["assembly_stands"].is_null());
     assert!(layout["stones"][0]["assembly"].is_null());
+}
+
+/// `[physics] global_check = true` judges every construction stage: the structure at the end of
+/// each layer and at the end, every stone free. The last stage is the finished wall, so its
+/// verdict and its worst displacement are exactly what `cairn settle` finds for the layout; the
+/// stages' stone counts follow the placements' layers.
+#[test]
+fn the_global_check_judges_each_layers_end_and_the_last_stage_is_the_settle() {
+    let dir = TestDir::new();
+    dir.small_stones(14, 3);
+    let config = WALL
+        .replace("local_check = false", "local_check = true\nglobal_check = true")
+        .replace("height = 0.14", "height = 0.21");
+    dir.write("w.toml", &config);
+    let out = dir.cairn(&["plan", "w.toml", "--quiet"]);
+    assert_success(&out);
+    let layout = read_json(&dir.path().join("w/layout.json"));
+    let stages = layout["summary"]["stages"].as_array().expect("stages");
+    let stones = layout["stones"].as_array().expect("stones");
+    let layers: Vec<u64> = stones.iter().map(|s| s["layer"].as_u64().expect("a layer")).collect();
+    let mut expected = Vec::new();
+    for n in 0..layers.len() {
+        if layers.get(n + 1) != Some(&layers[n]) {
+            expected.push((layers[n] + 1, n as u64 + 1));
+        }
+    }
+    assert!(expected.len() >= 2, "one layer tests nothing: {}", layout["summary"]);
+    let got: Vec<(u64, u64)> = stages
+        .iter()
+        .map(|s| (s["layer"].as_u64().unwrap(), s["placed"].as_u64().unwrap()))
+        .collect();
+    assert_eq!(got, expected);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let standing = stages.iter().filter(|s| s["stands"] == Value::Bool(true)).count();
+    assert!(
+        stdout.contains(&format!("stages            {standing} of {}", stages.len())),
+        "{stdout}"
+    );
+
+    let settle = dir.cairn(&["settle", "w/layout.json", "--quiet", "--out", "s"]);
+    assert_success(&settle);
+    let report = read_json(&dir.path().join("s/settle.json"));
+    let last = stages.last().expect("a stage");
+    assert_eq!(last["stands"], report["stands"], "{last} / {}", report["stands"]);
+    let worst = report["stones"]
+        .as_array()
+        .expect("stones")
+        .iter()
+        .map(|s| s["displacement"].as_f64().expect("a displacement"))
+        .fold(0.0, f64::max);
+    assert_eq!(last["max_displacement"].as_f64(), Some(worst));
 }

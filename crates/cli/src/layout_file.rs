@@ -529,15 +529,7 @@ impl RejectedStepEntry {
 
     /// The rejected draw; `None` for an unknown reason.
     pub fn step(&self) -> Option<RejectedStep> {
-        let reason = [
-            RejectReason::NoFeasiblePosition,
-            RejectReason::NotStable,
-            RejectReason::Physics,
-            RejectReason::NoExactPosition,
-            RejectReason::SettledOutOfPlace,
-        ]
-        .into_iter()
-        .find(|r| r.as_str() == self.reason)?;
+        let reason = RejectReason::from_name(&self.reason)?;
         Some(RejectedStep { step: self.step, stone: StoneId(self.stone), reason })
     }
 }

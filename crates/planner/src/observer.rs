@@ -45,6 +45,22 @@ pub enum RejectReason {
 }
 
 impl RejectReason {
+    /// Every reason, in the order of their discriminants (the counts' indices).
+    pub const ALL: [RejectReason; 7] = [
+        RejectReason::NoFeasiblePosition,
+        RejectReason::NotStable,
+        RejectReason::Physics,
+        RejectReason::NoExactPosition,
+        RejectReason::SettledOutOfPlace,
+        RejectReason::Assembly,
+        RejectReason::CheckFailed,
+    ];
+
+    /// The reason named `name` ([`RejectReason::as_str`]), if any.
+    pub fn from_name(name: &str) -> Option<RejectReason> {
+        RejectReason::ALL.into_iter().find(|r| r.as_str() == name)
+    }
+
     /// A short snake_case name, used in logs and reports.
     pub fn as_str(self) -> &'static str {
         match self {
@@ -146,3 +162,20 @@ pub trait PlanObserver {
 pub struct NoObserver;
 
 impl PlanObserver for NoObserver {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_reason_is_listed_once_in_discriminant_order_and_found_by_name() {
+        for (n, reason) in RejectReason::ALL.into_iter().enumerate() {
+            assert_eq!(reason as usize, n);
+            assert_eq!(RejectReason::from_name(reason.as_str()), Some(reason));
+        }
+        // A new variant must join ALL: its discriminant would be ALL.len() and it has no name.
+        assert_eq!(RejectReason::CheckFailed as usize + 1, RejectReason::ALL.len());
+        assert_eq!(RejectReason::from_name("assembly"), Some(RejectReason::Assembly));
+        assert_eq!(RejectReason::from_name("fell over"), None);
+    }
+}
