@@ -48,7 +48,7 @@ pub(crate) fn margin_colour(support_margin: Option<f64>, residual: f64) -> Color
     match support_margin {
         _ if residual > 1e-3 || !residual.is_finite() => rgba(0.85, 0.05, 0.05, 1.0),
         None => rgba(0.85, 0.05, 0.05, 1.0),
-        Some(m) if !(m >= 0.0) => rgba(1.0, 0.45, 0.0, 1.0),
+        Some(m) if m.is_nan() || m < 0.0 => rgba(1.0, 0.45, 0.0, 1.0),
         Some(m) => {
             let t = (m / MARGIN_GREEN_M).min(1.0);
             rgba(1.0 - 0.85 * t, 0.85, 0.1, 1.0)
