@@ -589,6 +589,8 @@ impl Run<'_> {
         let mut seg_config = self.config.clone();
         seg_config.draw = DrawMode::WithReplacement;
         seg_config.seed = report.seed;
+        // A segment is no construction stage of the dome (the first one has no neighbours yet).
+        seg_config.stage_checks = false;
         // A stone that settles across a mirror plane by b overlaps its image in the whole dome
         // by 2b: half the tolerance keeps the mirrored layout within the whole tolerance.
         seg_config.tolerance = self.config.tolerance / 2.0;
