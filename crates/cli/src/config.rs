@@ -214,6 +214,9 @@ pub struct PlannerFile {
     pub weight_boundary: Option<f64>,
     /// w3.
     pub weight_guide: Option<f64>,
+    /// The bonding term: a placement balanced on one stone ranks at its objective times
+    /// `1 + weight_bond`.
+    pub weight_bond: Option<f64>,
     /// δ of ST, metres.
     pub delta: Option<f64>,
     /// α of ST, metres.

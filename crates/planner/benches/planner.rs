@@ -23,6 +23,7 @@ fn placement_params() -> PlacementParams {
         weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
         stability: StabilityParams { delta: 0.01, alpha: 0.005 },
         rotations: pose_rotations(12),
+        bond: 0.0,
     }
 }
 

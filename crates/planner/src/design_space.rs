@@ -26,6 +26,12 @@ pub struct DesignSpace {
     dist_guide: Option<FieldGrid>,
     /// [`DesignSpace::free_clearance`], kept up to date with G and B.
     free_clearance: f32,
+    /// With [`DesignSpace::track_supports`]: per voxel of G, which stone added by
+    /// [`DesignSpace::add_stone`] holds it (1 for the first, 2 for the second, …; a later stone
+    /// overwrites the voxels it shares), 0 for the initial G (ground and fixed supports).
+    labels: Option<Vec<u32>>,
+    /// Stones added so far (the last label given).
+    n_added: u32,
 }
 
 impl DesignSpace {
@@ -52,7 +58,26 @@ impl DesignSpace {
             guide,
             dist_guide,
             free_clearance,
+            labels: None,
+            n_added: 0,
         }
+    }
+
+    /// From now on, remembers which added stone holds each voxel of G, so that
+    /// [`DesignSpace::support_label`] can tell one support from another (the bonding term,
+    /// [`crate::PlacementParams::bond`]). Stones added before are counted with the initial G.
+    pub fn track_supports(&mut self) {
+        if self.labels.is_none() {
+            self.labels = Some(vec![0; self.spec().n_voxels()]);
+        }
+    }
+
+    /// Which support holds voxel `idx` of G: 0 for the initial G (the ground, fixed supports,
+    /// stones added before [`DesignSpace::track_supports`]), `n` for the `n`-th stone added;
+    /// `None` when supports are not tracked.
+    pub fn support_label(&self, idx: [usize; 3]) -> Option<u32> {
+        let labels = self.labels.as_ref()?;
+        Some(labels[self.spec().linear(idx)])
     }
 
     /// The largest distance, metres, from any voxel of the grid to the nearest voxel of G or B
@@ -120,6 +145,13 @@ impl DesignSpace {
         let mut stone = BitGrid::new(*self.spec());
         rasterize_trimesh(&mut stone, mesh.vertices(), mesh.triangles(), pose)?;
         self.ground.or_assign(&stone);
+        self.n_added += 1;
+        if let Some(labels) = self.labels.as_mut() {
+            let spec = *stone.spec();
+            for idx in stone.iter_ones() {
+                labels[spec.linear(idx)] = self.n_added;
+            }
+        }
         self.ground_dilated = dilate_vertical(&self.ground);
         self.dist_ground = distance_field(&self.ground);
         self.free_clearance = clearance(&self.dist_ground, &self.dist_boundary);

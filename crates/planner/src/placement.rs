@@ -11,7 +11,7 @@ use rayon::prelude::*;
 
 use crate::design_space::DesignSpace;
 use crate::exact::{Obstacles, Solid};
-use crate::stability::{Stability, StabilityParams, stability_of_kernel};
+use crate::stability::{Stability, StabilityParams, stability_of_kernel, supports_of_kernel};
 use crate::stone::Stone;
 
 /// The constants of one placement search.
@@ -23,6 +23,13 @@ pub struct PlacementParams {
     pub stability: StabilityParams,
     /// The rotations of the canonical stone to try, in pose-index order.
     pub rotations: Vec<UnitQuaternion<f64>>,
+    /// The bonding term (cairn's addition; 0, the paper's objective, by default): a candidate
+    /// that rests on exactly one placed stone and nothing fixed (ST's contacts all on one stone)
+    /// ranks by its objective times `1 + bond`, so a placement that covers a joint (rests on two
+    /// or more stones, or on the ground) wins over one balanced on a single stone unless that one
+    /// is better by this factor. Needs [`DesignSpace::track_supports`] (the design loop turns it
+    /// on when `bond > 0`).
+    pub bond: f64,
 }
 
 impl Default for PlacementParams {
@@ -33,6 +40,7 @@ impl Default for PlacementParams {
             weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
             stability: StabilityParams::default(),
             rotations: crate::pose::pose_rotations(crate::pose::DEFAULT_YAW_STEPS),
+            bond: 0.0,
         }
     }
 }
@@ -130,9 +138,11 @@ pub struct PlacementSearcher<'a> {
     kernels: Vec<Option<Kernel>>,
     candidates: Vec<Vec<Candidate>>,
     n_poses_too_big: usize,
-    /// Per pose, the next ST-stable candidate not yet refused, with its ST; `None` when the pose
-    /// has none left (or was returned).
-    heads: Vec<Option<(usize, Stability)>>,
+    /// Per pose, its best ST-stable candidate not yet refused (by the bonding term's rank);
+    /// `None` when the pose has none left (or was returned).
+    heads: Vec<Option<Head>>,
+    /// Per pose, the candidates the exact check refused.
+    refused: Vec<Vec<usize>>,
     n_feasible: usize,
     kernels_s: f64,
     metrics_s: f64,
@@ -208,6 +218,7 @@ impl<'a> PlacementSearcher<'a> {
             candidates,
             n_poses_too_big,
             heads: Vec::new(),
+            refused: Vec::new(),
             n_feasible,
             kernels_s,
             metrics_s,
@@ -218,21 +229,57 @@ impl<'a> PlacementSearcher<'a> {
         let started = Instant::now();
         let heads = (0..searcher.kernels.len())
             .into_par_iter()
-            .map(|pose_index| searcher.next_stable(pose_index, 0))
+            .map(|pose_index| searcher.next_best(pose_index, 0, &[]))
             .collect();
         searcher.heads = heads;
+        searcher.refused = vec![Vec::new(); searcher.kernels.len()];
         searcher.stability_s = started.elapsed().as_secs_f64();
         searcher
     }
 
-    /// The first candidate at or after `from` of a pose that passes ST (candidates come sorted
-    /// best first).
-    fn next_stable(&self, pose_index: usize, from: usize) -> Option<(usize, Stability)> {
+    /// The best candidate of a pose that passes ST and is not in `refused`, among those at or
+    /// after `from` (every earlier one failed ST or was refused), by the bonding term's rank
+    /// ([`PlacementParams::bond`]; without it, the first that passes ST: candidates come sorted
+    /// best first). Since the term only raises a candidate's rank, the scan stops at the first
+    /// candidate whose objective alone is no better than the best rank found.
+    fn next_best(&self, pose_index: usize, from: usize, refused: &[usize]) -> Option<Head> {
         let kernel = self.kernels[pose_index].as_ref()?;
-        self.candidates[pose_index].iter().enumerate().skip(from).find_map(|(idx, candidate)| {
+        let candidates = &self.candidates[pose_index];
+        let mut best: Option<Head> = None;
+        let mut first_open = None;
+        for (idx, candidate) in candidates.iter().enumerate().skip(from) {
+            if best.is_some_and(|best| candidate.objective >= best.total) {
+                break;
+            }
+            if refused.contains(&idx) {
+                continue;
+            }
             let stability = stability_at(self.space, kernel, self.params, pose_index, candidate);
-            stability.stable.then_some((idx, stability))
-        })
+            if !stability.stable {
+                continue;
+            }
+            let lo = *first_open.get_or_insert(idx);
+            let total = self.ranked_objective(kernel, candidate);
+            if best.is_none_or(|best| total < best.total) {
+                best = Some(Head { idx, stability, total, lo });
+            }
+        }
+        best
+    }
+
+    /// A candidate's objective with the bonding term.
+    fn ranked_objective(&self, kernel: &Kernel, candidate: &Candidate) -> f64 {
+        let bond = self.params.bond;
+        if bond <= 0.0 {
+            return candidate.objective;
+        }
+        let delta = self.params.stability.delta;
+        match supports_of_kernel(self.space, kernel, candidate.position, delta) {
+            Some(supports) if supports.on_one_stone() => {
+                candidate.objective + bond * candidate.objective.abs()
+            }
+            _ => candidate.objective,
+        }
     }
 
     /// The best placement among the poses not returned yet; its pose is then used up.
@@ -250,22 +297,30 @@ impl<'a> PlacementSearcher<'a> {
             // The next `batch_size` candidates in rank order, each with the head its pose has
             // once it is refused.
             let mut heads = self.heads.clone();
+            let mut refused = self.refused.clone();
             let mut batch: Vec<BatchEntry> = Vec::with_capacity(batch_size);
             let started = Instant::now();
             while batch.len() < batch_size {
                 let Some(pose_index) = (0..heads.len())
-                    .filter_map(|p| heads[p].map(|(idx, _)| (p, idx)))
+                    .filter_map(|p| heads[p].map(|head| (p, head)))
                     .min_by(|&(pa, a), &(pb, b)| {
-                        self.candidates[pa][a].rank_cmp(&self.candidates[pb][b]).then(pa.cmp(&pb))
+                        a.total
+                            .total_cmp(&b.total)
+                            .then_with(|| {
+                                self.candidates[pa][a.idx].rank_cmp(&self.candidates[pb][b.idx])
+                            })
+                            .then(pa.cmp(&pb))
                     })
                     .map(|(p, _)| p)
                 else {
                     break;
                 };
-                let (idx, stability) = heads[pose_index]?;
+                let head = heads[pose_index]?;
+                let (idx, stability) = (head.idx, head.stability);
                 // Without the exact check the first candidate is the answer: nothing to refuse.
                 let next = if self.exact.is_some() && batch_size > 1 {
-                    self.next_stable(pose_index, idx + 1)
+                    refused[pose_index].push(idx);
+                    self.next_best(pose_index, head.lo, &refused[pose_index])
                 } else {
                     None
                 };
@@ -319,11 +374,13 @@ impl<'a> PlacementSearcher<'a> {
                     }
                     None => {
                         self.n_exact_rejected += 1;
+                        let lo = self.heads[pose_index].map_or(idx, |head| head.lo);
+                        self.refused[pose_index].push(idx);
                         self.heads[pose_index] = if batch_size > 1 {
                             next
                         } else {
                             let started = Instant::now();
-                            let next = self.next_stable(pose_index, idx + 1);
+                            let next = self.next_best(pose_index, lo, &self.refused[pose_index]);
                             self.stability_s += started.elapsed().as_secs_f64();
                             next
                         };
@@ -370,7 +427,20 @@ impl<'a> PlacementSearcher<'a> {
 
 /// One candidate of a speculative batch: pose index, candidate index, its ST, and the head its
 /// pose has once the candidate is refused.
-type BatchEntry = (usize, usize, Stability, Option<(usize, Stability)>);
+type BatchEntry = (usize, usize, Stability, Option<Head>);
+
+/// A pose's best candidate not yet refused ([`PlacementSearcher::next_best`]).
+#[derive(Clone, Copy, Debug)]
+struct Head {
+    /// Its index among the pose's candidates.
+    idx: usize,
+    /// Its ST.
+    stability: Stability,
+    /// Its objective with the bonding term, by which poses are ranked.
+    total: f64,
+    /// Every candidate of the pose before this index failed ST or was refused.
+    lo: usize,
+}
 
 /// The world pose (world from canonical frame) of a stone whose kernel at `rotation` sits with its
 /// minimum corner at grid voxel `position`.
@@ -647,6 +717,7 @@ mod tests {
             weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
             stability: StabilityParams { delta: 0.02, alpha: 0.005 },
             rotations: pose_rotations(4),
+            bond: 0.0,
         };
         for (id, size) in
             [[0.07, 0.05, 0.03], [0.09, 0.04, 0.05], [0.05, 0.05, 0.05]].iter().enumerate()
@@ -663,6 +734,125 @@ mod tests {
                 (got, want) => panic!("stone {id}: search {got:?}, brute force {want:?}"),
             }
         }
+    }
+
+    /// The supports under a candidate found from each placed stone's own voxels: for every
+    /// bottom voxel of the kernel with G within δ below, the first G voxel below it belongs to
+    /// the stone whose voxels hold it, or to the fixed G. Independent of the label grid.
+    fn brute_supports(
+        space: &DesignSpace,
+        stones: &[BitGrid],
+        kernel: &Kernel,
+        position: [usize; 3],
+        delta: f64,
+    ) -> (usize, bool) {
+        let reach = ((delta / space.spec().voxel_size - 1e-9).ceil() as usize).max(1);
+        let mut found: Vec<Option<usize>> = Vec::new();
+        for u in kernel.iter_ones() {
+            if u[2] > 0 && kernel.get([u[0], u[1], u[2] - 1]) {
+                continue;
+            }
+            let [i, j, k] = [position[0] + u[0], position[1] + u[1], position[2] + u[2]];
+            let Some(m) = (1..=reach.min(k)).find(|&m| space.ground().get([i, j, k - m])) else {
+                continue;
+            };
+            // The latest stone holding the voxel (a later one overwrites a shared voxel).
+            let holder = (0..stones.len()).rev().find(|&n| stones[n].get([i, j, k - m]));
+            if !found.contains(&holder) {
+                found.push(holder);
+            }
+        }
+        (found.len(), found.contains(&None))
+    }
+
+    /// The bonding term by its definition: over every ST-stable position of every pose, the
+    /// objective times `1 + bond` for a candidate on exactly one placed stone, best first.
+    #[test]
+    fn the_bonding_term_ranks_placements_as_the_brute_force_does() {
+        let mut space = small_space();
+        space.track_supports();
+        let params = PlacementParams {
+            weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
+            stability: StabilityParams { delta: 0.02, alpha: 0.005 },
+            rotations: pose_rotations(4),
+            bond: 0.0,
+        };
+        // Two stones placed the paper's way make supports to tell apart.
+        let mut stones = Vec::new();
+        for (id, size) in [[0.09, 0.05, 0.03], [0.07, 0.06, 0.04]].iter().enumerate() {
+            let stone = lumpy_stone(10 + id as u32, *size);
+            let best = find_placement(&space, &stone, &params, None).best.expect("placed");
+            stones.push(space.add_stone(&stone.mesh, &best.voxel_pose).expect("rasterize"));
+        }
+        let mut changed = 0;
+        for bond in [0.0, 0.3, 5.0] {
+            let params = PlacementParams { bond, ..params.clone() };
+            for (id, size) in
+                [[0.07, 0.05, 0.03], [0.09, 0.04, 0.05], [0.05, 0.05, 0.05], [0.11, 0.05, 0.03]]
+                    .iter()
+                    .enumerate()
+            {
+                let stone = lumpy_stone(id as u32, *size);
+                let mut all: Vec<(f64, f64, [usize; 3], usize)> =
+                    brute_force_all(&space, &stone, &params)
+                        .into_iter()
+                        .map(|(objective, position, pose_index)| {
+                            let pose = Isometry3::from_parts(
+                                Translation3::identity(),
+                                params.rotations[pose_index],
+                            );
+                            let kernel = Kernel::from_trimesh(
+                                stone.mesh.vertices(),
+                                stone.mesh.triangles(),
+                                &pose,
+                                space.spec().voxel_size,
+                            )
+                            .expect("kernel");
+                            let (n, fixed) = brute_supports(
+                                &space,
+                                &stones,
+                                &kernel,
+                                position,
+                                params.stability.delta,
+                            );
+                            let single = n == 1 && !fixed;
+                            let total = if single { objective * (1.0 + bond) } else { objective };
+                            (total, objective, position, pose_index)
+                        })
+                        .collect();
+                all.sort_by(|(t, _, p, q), (tt, _, pp, qq)| {
+                    if (t - tt).abs() > 1e-9 * t.abs().max(1.0) {
+                        t.total_cmp(tt)
+                    } else {
+                        ([p[2], p[1], p[0]], q).cmp(&([pp[2], pp[1], pp[0]], qq))
+                    }
+                });
+                let got = find_placement(&space, &stone, &params, None).best;
+                match (got, all.first()) {
+                    (Some(best), Some(&(_, objective, position, pose_index))) => {
+                        assert!((best.objective - objective).abs() <= 1e-6 * objective.max(1.0));
+                        assert_eq!(
+                            (best.position, best.pose_index),
+                            (position, pose_index),
+                            "stone {id}, bond {bond}"
+                        );
+                        let paper = find_placement(
+                            &space,
+                            &stone,
+                            &PlacementParams { bond: 0.0, ..params.clone() },
+                            None,
+                        )
+                        .best
+                        .expect("a placement");
+                        changed += usize::from(paper.position != best.position);
+                    }
+                    (None, None) => {}
+                    (got, want) => panic!("stone {id}: search {got:?}, brute force {want:?}"),
+                }
+            }
+        }
+        // The term must move some placement off a single stone, or this tests nothing.
+        assert!(changed > 0);
     }
 
     /// With the exact check: by definition, the first candidate in rank order (over every pose)
@@ -684,6 +874,7 @@ mod tests {
             weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
             stability: StabilityParams { delta: 0.02, alpha: 0.005 },
             rotations: pose_rotations(4),
+            bond: 0.0,
         };
         let (mut compared, mut total_refused) = (0, 0);
         for (id, size) in [[0.07, 0.05, 0.03], [0.05, 0.04, 0.05]].iter().enumerate() {
@@ -832,6 +1023,7 @@ mod tests {
             weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
             stability: StabilityParams { delta: 0.02, alpha: 0.005 },
             rotations: pose_rotations(4),
+            bond: 0.0,
         };
         let best = find_placement(&space, &stone, &params, None).best.expect("a placement");
         let mut placed = BitGrid::new(*space.spec());

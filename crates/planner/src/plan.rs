@@ -424,6 +424,10 @@ fn design_loop(
             }
         },
     };
+    if config.placement.bond > 0.0 {
+        // The bonding term tells the stones under a candidate apart.
+        ctx.space.track_supports();
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let mut pool: Vec<usize> = (0..stones.len()).collect();
     let mut layer = 0;

@@ -7,6 +7,8 @@
 //! exact; only the final distance is computed in metres.
 
 use cairn_voxel::{BitGrid, GridSpec, Kernel};
+
+use crate::design_space::DesignSpace;
 use nalgebra::Point3;
 
 /// The two constants of ST.
@@ -94,6 +96,59 @@ pub fn stability_of_voxels(
 
 /// How many voxels below a stone voxel can hold a support within δ: the gap between the faces of
 /// the stone voxel and a support voxel m below is (m − 1)·τ, which must be less than δ.
+/// The supports of a stone's kernel at a grid position ([`supports_of_kernel`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Supports {
+    /// How many distinct supports carry the stone: placed stones, and the fixed G (ground and
+    /// fixed supports) counted as one.
+    pub n_supports: usize,
+    /// Whether one of them is the fixed G.
+    pub fixed: bool,
+}
+
+impl Supports {
+    /// The stone rests on exactly one placed stone and nothing fixed: balanced on one, with no
+    /// joint to cover (the bonding term's case).
+    pub fn on_one_stone(&self) -> bool {
+        self.n_supports == 1 && !self.fixed
+    }
+}
+
+/// Which supports carry `kernel` at `position`: for each of ST's contact columns (a bottom voxel
+/// of the stone with G within δ below it), the support holding the first G voxel below it
+/// ([`DesignSpace::support_label`]). `None` when the space does not track supports.
+pub fn supports_of_kernel(
+    space: &DesignSpace,
+    kernel: &Kernel,
+    position: [usize; 3],
+    delta: f64,
+) -> Option<Supports> {
+    let ground = space.ground();
+    let [kx, ky, kz] = kernel.dims();
+    let reach = reach_voxels(delta, ground.spec().voxel_size);
+    let mut labels: Vec<u32> = Vec::new();
+    for a in 0..kx {
+        for b in 0..ky {
+            let (gi, gj) = (position[0] + a, position[1] + b);
+            let mut below = false;
+            for c in 0..kz {
+                let here = kernel.get([a, b, c]);
+                if here && !below {
+                    let k = position[2] + c;
+                    if let Some(m) = (1..=reach.min(k)).find(|&m| ground.get([gi, gj, k - m])) {
+                        let label = space.support_label([gi, gj, k - m])?;
+                        if !labels.contains(&label) {
+                            labels.push(label);
+                        }
+                    }
+                }
+                below = here;
+            }
+        }
+    }
+    Some(Supports { n_supports: labels.len(), fixed: labels.contains(&0) })
+}
+
 fn reach_voxels(delta: f64, voxel_size: f64) -> usize {
     let reach = (delta / voxel_size - 1e-9).ceil();
     if reach.is_finite() && reach >= 1.0 { reach as usize } else { 1 }

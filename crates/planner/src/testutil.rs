@@ -94,6 +94,7 @@ pub(crate) fn plan_config(
             weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
             stability: StabilityParams { delta: 0.01, alpha: 0.005 },
             rotations: pose_rotations(4),
+            bond: 0.0,
         },
         seed,
         draw,

@@ -429,6 +429,8 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         boundary: check.real(key("weight_boundary"), &mut p.weight_boundary, w.boundary, WEIGHT)?,
         guide: check.real(key("weight_guide"), &mut p.weight_guide, w.guide, WEIGHT)?,
     };
+    let bond =
+        check.real(key("weight_bond"), &mut p.weight_bond, placement_defaults.bond, WEIGHT)?;
     let stability = StabilityParams {
         delta: check.real(key("delta"), &mut p.delta, s.delta, DELTA)?,
         alpha: check.real(key("alpha"), &mut p.alpha, s.alpha, ALPHA)?,
@@ -546,7 +548,12 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
     };
 
     let plan = PlanConfig {
-        placement: PlacementParams { weights, stability, rotations: pose_rotations(yaw_steps) },
+        placement: PlacementParams {
+            weights,
+            stability,
+            rotations: pose_rotations(yaw_steps),
+            bond,
+        },
         seed,
         draw,
         max_consecutive_failures,
