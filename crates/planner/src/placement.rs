@@ -765,6 +765,43 @@ mod tests {
         (found.len(), found.contains(&None))
     }
 
+    /// [`brute_force_all`] ranked by the bonding term: (rank, objective, position, pose index),
+    /// best first.
+    fn ranked_with_bond(
+        space: &DesignSpace,
+        stones: &[BitGrid],
+        stone: &Stone,
+        params: &PlacementParams,
+    ) -> Vec<(f64, f64, [usize; 3], usize)> {
+        let mut all: Vec<(f64, f64, [usize; 3], usize)> = brute_force_all(space, stone, params)
+            .into_iter()
+            .map(|(objective, position, pose_index)| {
+                let pose =
+                    Isometry3::from_parts(Translation3::identity(), params.rotations[pose_index]);
+                let kernel = Kernel::from_trimesh(
+                    stone.mesh.vertices(),
+                    stone.mesh.triangles(),
+                    &pose,
+                    space.spec().voxel_size,
+                )
+                .expect("kernel");
+                let (n, fixed) =
+                    brute_supports(space, stones, &kernel, position, params.stability.delta);
+                let single = n == 1 && !fixed;
+                let total = if single { objective * (1.0 + params.bond) } else { objective };
+                (total, objective, position, pose_index)
+            })
+            .collect();
+        all.sort_by(|(t, _, p, q), (tt, _, pp, qq)| {
+            if (t - tt).abs() > 1e-9 * t.abs().max(1.0) {
+                t.total_cmp(tt)
+            } else {
+                ([p[2], p[1], p[0]], q).cmp(&([pp[2], pp[1], pp[0]], qq))
+            }
+        });
+        all
+    }
+
     /// The bonding term by its definition: over every ST-stable position of every pose, the
     /// objective times `1 + bond` for a candidate on exactly one placed stone, best first.
     #[test]
@@ -793,40 +830,7 @@ mod tests {
                     .enumerate()
             {
                 let stone = lumpy_stone(id as u32, *size);
-                let mut all: Vec<(f64, f64, [usize; 3], usize)> =
-                    brute_force_all(&space, &stone, &params)
-                        .into_iter()
-                        .map(|(objective, position, pose_index)| {
-                            let pose = Isometry3::from_parts(
-                                Translation3::identity(),
-                                params.rotations[pose_index],
-                            );
-                            let kernel = Kernel::from_trimesh(
-                                stone.mesh.vertices(),
-                                stone.mesh.triangles(),
-                                &pose,
-                                space.spec().voxel_size,
-                            )
-                            .expect("kernel");
-                            let (n, fixed) = brute_supports(
-                                &space,
-                                &stones,
-                                &kernel,
-                                position,
-                                params.stability.delta,
-                            );
-                            let single = n == 1 && !fixed;
-                            let total = if single { objective * (1.0 + bond) } else { objective };
-                            (total, objective, position, pose_index)
-                        })
-                        .collect();
-                all.sort_by(|(t, _, p, q), (tt, _, pp, qq)| {
-                    if (t - tt).abs() > 1e-9 * t.abs().max(1.0) {
-                        t.total_cmp(tt)
-                    } else {
-                        ([p[2], p[1], p[0]], q).cmp(&([pp[2], pp[1], pp[0]], qq))
-                    }
-                });
+                let all = ranked_with_bond(&space, &stones, &stone, &params);
                 let got = find_placement(&space, &stone, &params, None).best;
                 match (got, all.first()) {
                     (Some(best), Some(&(_, objective, position, pose_index))) => {
@@ -911,6 +915,83 @@ mod tests {
             }
         }
         // The case is one where the voxel optimum's mesh cannot be cleared.
+        assert!(compared > 0 && total_refused > 0);
+    }
+
+    /// With the exact check and the bonding term: the first candidate by the term's rank whose
+    /// mesh can be cleared; a refused candidate gives way to the next by rank, which may be one
+    /// passed over before (on one stone, worse by the term).
+    #[test]
+    fn exact_search_with_the_bonding_term_clears_in_the_terms_rank_order() {
+        let mut space = small_space();
+        space.track_supports();
+        let obstacle = lumpy_stone(7, [0.06, 0.05, 0.05]);
+        let obstacle_pose = Isometry3::translation(0.09, 0.07, 0.04);
+        let stones = vec![space.add_stone(&obstacle.mesh, &obstacle_pose).expect("rasterize")];
+        let region = crate::exact::Region::convex(cairn_voxel::BoxShape {
+            min: Point3::new(0.0, 0.0, -1.0),
+            max: Point3::new(0.2, 0.16, 0.14),
+        });
+        let ground = crate::settle::Ground { plane_z: None, meshes: Vec::new(), formwork: None };
+        let mut obstacles = Obstacles::new(region, &ground);
+        obstacles.add_stone(std::sync::Arc::new(Solid::new(&obstacle.mesh)), obstacle_pose);
+        let tau = space.spec().voxel_size;
+        let (mut compared, mut total_refused) = (0, 0);
+        for bond in [0.2, 1.0, 5.0] {
+            let params = PlacementParams {
+                weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
+                stability: StabilityParams { delta: 0.02, alpha: 0.005 },
+                rotations: pose_rotations(4),
+                bond,
+            };
+            for (id, size) in
+                [[0.07, 0.05, 0.03], [0.05, 0.04, 0.05], [0.04, 0.04, 0.03]].iter().enumerate()
+            {
+                let stone = lumpy_stone(id as u32, *size);
+                let solid = Solid::new(&stone.mesh);
+                for threads in [1, 3] {
+                    let pool =
+                        rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+                    let search = pool.install(|| {
+                        let check = ExactCheck { solid: &solid, obstacles: &obstacles };
+                        find_placement(&space, &stone, &params, Some(check))
+                    });
+                    let mut refused = 0;
+                    let expected =
+                        ranked_with_bond(&space, &stones, &stone, &params).into_iter().find(|c| {
+                            let kernel = Kernel::from_trimesh(
+                                stone.mesh.vertices(),
+                                stone.mesh.triangles(),
+                                &Isometry3::from_parts(
+                                    Translation3::identity(),
+                                    params.rotations[c.3],
+                                ),
+                                tau,
+                            )
+                            .expect("kernel");
+                            let pose =
+                                kernel_world_pose(&space, &kernel, &params.rotations[c.3], c.2);
+                            let cleared = obstacles.clear(&solid, &pose, tau).is_some();
+                            refused += usize::from(!cleared);
+                            cleared
+                        });
+                    match (&search.best, expected) {
+                        (Some(best), Some((_, _, position, pose_index))) => {
+                            assert_eq!(
+                                (best.position, best.pose_index),
+                                (position, pose_index),
+                                "stone {id}, bond {bond}, {threads} threads"
+                            );
+                            assert_eq!(search.n_exact_rejected, refused);
+                            total_refused += refused;
+                            compared += 1;
+                        }
+                        (None, None) => {}
+                        (got, want) => panic!("stone {id}: search {got:?}, brute force {want:?}"),
+                    }
+                }
+            }
+        }
         assert!(compared > 0 && total_refused > 0);
     }
 
