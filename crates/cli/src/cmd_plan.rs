@@ -6,8 +6,8 @@ use std::time::Instant;
 use anyhow::Context;
 use cairn_planner::{
     DrawMode, Layout, LogLevel, PlacedRecord, PlanObserver, PlanSummary, Progress, Quarter,
-    QuarterImage, RejectedStep, SizeLimits, Stone, StopReason, energy_per_cubic_metre, plan,
-    plan_dome, resume, whole_dome,
+    QuarterImage, RejectedStep, SizeLimits, StageReport, Stone, StopReason, energy_per_cubic_metre,
+    plan, plan_dome, resume, whole_dome,
 };
 
 use crate::cmd_settle::StoneLabel;
@@ -290,10 +290,26 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
                         })
                     })
                     .collect::<anyhow::Result<Vec<RejectedStep>>>()?;
+                // The stages judged so far, as the partial blueprint recorded them.
+                let stages: Vec<StageReport> = partial
+                    .layout
+                    .summary
+                    .stages
+                    .iter()
+                    .map(|stage| StageReport {
+                        layer: stage.layer.saturating_sub(1),
+                        n_placed: stage.placed,
+                        stands: stage.stands,
+                        max_displacement: stage.max_displacement,
+                        max_speed: stage.max_speed,
+                        worst: stage.worst,
+                    })
+                    .collect();
                 let progress = Progress {
                     placed: &placed,
                     rejected: &rejected,
                     step_seconds: &partial.state.step_seconds,
+                    stages: &stages,
                 };
                 resume(structure, &stones, &settings.plan, settler, &mut observer, &progress)
             }
@@ -604,10 +620,10 @@ fn layout_file(
                 .map(|stage| StageEntry {
                     layer: stage.layer + 1,
                     placed: stage.n_placed,
-                    stands: stage.verdict.stands,
-                    max_displacement: stage.verdict.max_displacement,
-                    max_speed: stage.verdict.max_speed,
-                    worst: stage.verdict.worst,
+                    stands: stage.stands,
+                    max_displacement: stage.max_displacement,
+                    max_speed: stage.max_speed,
+                    worst: stage.worst,
                 })
                 .collect(),
             energy_dry_gj_per_m3: dry,

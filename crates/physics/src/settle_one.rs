@@ -184,6 +184,7 @@ impl Settler for RapierSettler {
             max_displacement: worst.map_or(0.0, |n| report.stones[n].displacement),
             max_speed: report.stones.iter().map(|s| s.final_speed).fold(0.0, f64::max),
             worst,
+            settled: report.stones.iter().map(|s| s.settled_pose).collect(),
         }))
     }
 }

@@ -235,8 +235,14 @@ pub struct StageReport {
     pub layer: usize,
     /// Placements in the structure at this stage: the first `n_placed` of [`Layout::placed`].
     pub n_placed: usize,
-    /// The global check's verdict on them.
-    pub verdict: FreeVerdict,
+    /// Whether they stand ([`FreeVerdict::stands`]).
+    pub stands: bool,
+    /// The largest displacement of a stone, metres.
+    pub max_displacement: f64,
+    /// The largest final speed of a stone, m/s.
+    pub max_speed: f64,
+    /// The placement that moved farthest.
+    pub worst: Option<usize>,
 }
 
 /// The result of planning: placed stones in order and the summary.
@@ -332,6 +338,10 @@ pub struct Progress<'a> {
     /// Wall-clock seconds of every step so far: its length is the number of draws, each of which
     /// is in `placed` or in `rejected` (a dome's: in `placed` or rejected).
     pub step_seconds: &'a [f64],
+    /// The construction stages judged so far ([`PlanSummary::stages`]): a replay takes their
+    /// verdicts as recorded (with `stability = "assembly"` the poses they judged are gone, each
+    /// placement having settled the structure).
+    pub stages: &'a [StageReport],
 }
 
 /// Continues a [`plan`] run of `structure` from `progress` (a [`PlanObserver::on_checkpoint`] of
@@ -417,6 +427,8 @@ fn design_loop(
         top_z: structure.base_z,
         stages: Vec::new(),
         last_free: None,
+        replay_stages: replay.map_or_else(Vec::new, |r| r.stages.to_vec()),
+        layer_top: None,
         contacts: match &structure.completion {
             Completion::Filled => None,
             Completion::ArchClosure { left, right } => {
@@ -433,6 +445,7 @@ fn design_loop(
     let mut layer = 0;
     if let Some(&top) = structure.layers.first() {
         ctx.space.set_extra_boundary(Some(&structure.layer_top(top)));
+        ctx.layer_top = Some(top);
         observer.on_message(LogLevel::Info, &format!("layer 1: top boundary at {top:.3} m"));
     }
     let mut step_seconds = Vec::new();
@@ -474,11 +487,12 @@ fn design_loop(
         if layer + 1 < structure.layers.len()
             && layer_failures >= config.layer_patience.min(pool.len()).max(1)
         {
-            ctx.stage_check(layer, observer)?;
+            ctx.stage_check(layer, replaying, observer)?;
             layer += 1;
             layer_failures = 0;
             let top = structure.layers[layer];
             ctx.space.set_extra_boundary(Some(&structure.layer_top(top)));
+            ctx.layer_top = Some(top);
             observer.on_message(
                 LogLevel::Info,
                 &format!("layer {}: top boundary at {top:.3} m", layer + 1),
@@ -557,8 +571,15 @@ fn design_loop(
             Ok(mut record) => {
                 record.step = step;
                 record.layer = layer;
-                ctx.last_free = outcome.free.map(|verdict| (ctx.placed.len() + 1, verdict));
-                let closed = ctx.add(record)?;
+                let mut closed = ctx.add(record)?;
+                if let Some(free) = outcome.free {
+                    // With the assembly test the structure settles with every placement: the
+                    // blueprint holds every stone where the global check left it.
+                    if config.stability == StabilityMode::Assembly {
+                        closed = ctx.resettle(&free.settled)?;
+                    }
+                    ctx.last_free = Some((ctx.placed.len(), free));
+                }
                 if config.draw == DrawMode::WithoutReplacement {
                     pool.remove(pool_idx);
                 }
@@ -626,6 +647,7 @@ fn design_loop(
                 placed: &ctx.placed,
                 rejected: &rejected_steps,
                 step_seconds: &step_seconds,
+                stages: &ctx.stages,
             };
             observer.on_checkpoint(&progress, &summary);
         }
@@ -637,7 +659,7 @@ fn design_loop(
         });
     }
     if stop != StopReason::Interrupted {
-        ctx.stage_check(layer, observer)?;
+        ctx.stage_check(layer, false, observer)?;
     }
     let mut summary = ctx.summary(stop, &counts, step_seconds);
     // The assembly test of the whole structure, once, at the end (not at every checkpoint).
@@ -650,6 +672,7 @@ fn design_loop(
             placed: &ctx.placed,
             rejected: &rejected_steps,
             step_seconds: &summary.step_seconds,
+            stages: &summary.stages,
         };
         observer.on_checkpoint(&progress, &summary);
     }
@@ -688,6 +711,10 @@ struct Ctx<'a> {
     stages: Vec<StageReport>,
     /// The global check of the last placement's structure, with its number of placements.
     last_free: Option<(usize, FreeVerdict)>,
+    /// The stages a replayed run recorded ([`Progress::stages`]).
+    replay_stages: Vec<StageReport>,
+    /// The current layer's top, metres (layered structures).
+    layer_top: Option<f64>,
 }
 
 /// Which stones touch which, and the two bases, as a union-find: two stones are in contact when
@@ -893,7 +920,11 @@ impl Ctx<'_> {
                                     let mut all = fixed.clone();
                                     all.push(new);
                                     free = settler.stands_free(ground, &all)?;
-                                    free.is_none_or(|free| free.stands)
+                                    // The stones settle where the check left them: there they
+                                    // must be in place too.
+                                    free.as_ref().is_none_or(|free| {
+                                        free.stands && self.settled_in_place(&all, &free.settled)
+                                    })
                                 })
                         }
                         AssemblyVerdict::Falls => false,
@@ -999,6 +1030,57 @@ impl Ctx<'_> {
         })
     }
 
+    /// Moves every placed stone to `settled` (one pose per placement, in order: where the global
+    /// check left it) and rebuilds what depends on the poses (G, the exact obstacles, the
+    /// assembly, an arch's contact graph) by adding the stones again in order, as a replay does.
+    /// Returns whether the arch is closed. Only without earlier segments (`existing`).
+    fn resettle(&mut self, settled: &[Isometry3<f64>]) -> Result<bool, PlanError> {
+        debug_assert!(self.existing.is_empty() && settled.len() == self.placed.len());
+        let mut records = std::mem::take(&mut self.placed);
+        for (record, pose) in records.iter_mut().zip(settled) {
+            record.pose = *pose;
+        }
+        let structure = self.structure;
+        self.space = structure.space.clone();
+        if self.config.placement.bond > 0.0 {
+            self.space.track_supports();
+        }
+        if let Some(top) = self.layer_top {
+            self.space.set_extra_boundary(Some(&structure.layer_top(top)));
+        }
+        self.obstacles = Obstacles::new(structure.region.clone(), &structure.ground);
+        if self.assembly.is_some() {
+            self.assembly = Some(Assembly::new(&structure.ground, self.config.assembly));
+        }
+        if let Completion::ArchClosure { left, right } = &structure.completion {
+            self.contacts = Some(ContactGraph::new(*left, *right, self.config.contact_tolerance));
+        }
+        self.stone_volume = 0.0;
+        self.top_z = structure.base_z;
+        let mut closed = false;
+        for record in records {
+            closed = self.add(record)?;
+        }
+        Ok(closed)
+    }
+
+    /// Whether every stone of `stones` at its pose in `settled` stays within the tolerance of
+    /// the others, the ground and the boundary, on the real meshes.
+    fn settled_in_place(&self, stones: &[PlacedStone<'_>], settled: &[Isometry3<f64>]) -> bool {
+        let moved: Vec<PlacedStone<'_>> = stones
+            .iter()
+            .zip(settled)
+            .map(|(placed, pose)| PlacedStone { stone: placed.stone, pose: *pose })
+            .collect();
+        let report = exact::check_placements(
+            &self.structure.region,
+            &self.structure.ground,
+            &moved,
+            self.config.tolerance,
+        );
+        report.passes()
+    }
+
     /// The assembly test of stock stone `stone_idx` added at `pose`.
     fn assembly_verdict(
         &self,
@@ -1068,6 +1150,7 @@ impl Ctx<'_> {
     fn stage_check(
         &mut self,
         layer: usize,
+        replaying: bool,
         observer: &mut dyn PlanObserver,
     ) -> Result<(), PlanError> {
         let Some(settler) = self.settler.filter(|_| self.config.stage_checks) else {
@@ -1080,8 +1163,17 @@ impl Ctx<'_> {
         {
             return Ok(());
         }
-        let verdict = match self.last_free {
-            Some((n, verdict)) if n == n_placed => Some(verdict),
+        let recorded =
+            self.replay_stages.iter().find(|s| s.n_placed == n_placed && s.layer == layer);
+        let verdict = match (&self.last_free, recorded) {
+            (_, Some(stage)) if replaying => Some(FreeVerdict {
+                stands: stage.stands,
+                max_displacement: stage.max_displacement,
+                max_speed: stage.max_speed,
+                worst: stage.worst,
+                settled: Vec::new(),
+            }),
+            (Some((n, verdict)), _) if *n == n_placed => Some(verdict.clone()),
             _ => {
                 let stones: Vec<PlacedStone<'_>> = self
                     .placed
@@ -1107,7 +1199,14 @@ impl Ctx<'_> {
         );
         let level = if verdict.stands { LogLevel::Info } else { LogLevel::Warning };
         observer.on_message(level, &text);
-        self.stages.push(StageReport { layer, n_placed, verdict });
+        self.stages.push(StageReport {
+            layer,
+            n_placed,
+            stands: verdict.stands,
+            max_displacement: verdict.max_displacement,
+            max_speed: verdict.max_speed,
+            worst: verdict.worst,
+        });
         Ok(())
     }
 }
@@ -1428,6 +1527,7 @@ mod resume_determinism_tests {
                 placed: &self.placed,
                 rejected: &self.rejected,
                 step_seconds: &self.step_seconds,
+                stages: &self.summary.stages,
             }
         }
     }
@@ -1881,6 +1981,7 @@ mod stage_tests {
     struct Counting {
         standing: usize,
         judged: Mutex<Vec<usize>>,
+        drift: f64,
     }
 
     impl Settler for Counting {
@@ -1911,6 +2012,11 @@ mod stage_tests {
                 max_displacement: stones.len() as f64 * 1e-3,
                 max_speed: 0.0,
                 worst: stones.len().checked_sub(1),
+                // Every stone drifts 0.1 mm along x in each check.
+                settled: stones
+                    .iter()
+                    .map(|s| Isometry3::translation(self.drift, 0.0, 0.0) * s.pose)
+                    .collect(),
             }))
         }
     }
@@ -1926,7 +2032,7 @@ mod stage_tests {
         let mut config = plan_config(2, DrawMode::WithoutReplacement, 4);
         config.layer_patience = 2;
         config.stage_checks = stage_checks;
-        let settler = Counting { standing, judged: Mutex::new(Vec::new()) };
+        let settler = Counting { standing, judged: Mutex::new(Vec::new()), drift: 0.0 };
         let layout =
             plan(&structure, &stock, &config, Some(&settler), &mut NoObserver).expect("plan");
         (layout, settler.judged.into_inner().expect("lock"))
@@ -1950,13 +2056,88 @@ mod stage_tests {
         // Each stage judged once, on exactly its stones, with the engine's verdict.
         assert_eq!(judged, expected);
         for stage in stages {
-            assert_eq!(stage.verdict.stands, stage.n_placed <= 3);
-            assert_eq!(stage.verdict.max_displacement, stage.n_placed as f64 * 1e-3);
+            assert_eq!(stage.stands, stage.n_placed <= 3);
+            assert_eq!(stage.max_displacement, stage.n_placed as f64 * 1e-3);
             assert_eq!(stage.layer, layout.placed[stage.n_placed - 1].layer);
         }
         // Report only: the stages do not change the plan.
         let (unchecked, judged) = layered_plan(false, 3);
         assert!(judged.is_empty() && unchecked.summary.stages.is_empty());
         assert_eq!(unchecked.placed, layout.placed);
+    }
+
+    /// Keeps every checkpoint.
+    #[derive(Default)]
+    struct Checkpoints(Vec<(Vec<PlacedRecord>, Vec<RejectedStep>, Vec<f64>, Vec<StageReport>)>);
+
+    impl PlanObserver for Checkpoints {
+        fn on_checkpoint(&mut self, progress: &Progress<'_>, _summary: &PlanSummary) {
+            self.0.push((
+                progress.placed.to_vec(),
+                progress.rejected.to_vec(),
+                progress.step_seconds.to_vec(),
+                progress.stages.to_vec(),
+            ));
+        }
+    }
+
+    /// With the assembly test every placement's global check settles the structure: the
+    /// blueprint holds every stone where the last check left it. The stand-in engine moves every
+    /// stone 0.1 mm along x in each check, so placement `k` of `n` ends `0.1 mm · (n − k)` from
+    /// where its own local check left it; a resumed run gives the same blueprint and stages.
+    #[test]
+    fn with_the_assembly_test_the_blueprint_is_the_structure_as_it_settled() {
+        let structure = wall(
+            &WallParams { length: 0.24, width: 0.12, height: 0.08, layer_height: Some(0.04) },
+            0.01,
+        )
+        .expect("wall");
+        let stock: Vec<Stone> =
+            (0..10).map(|k| lumpy_stone(k, [0.07 + 0.002 * k as f64, 0.05, 0.03])).collect();
+        let mut config = plan_config(2, DrawMode::WithoutReplacement, 4);
+        config.layer_patience = 2;
+        config.stability = StabilityMode::Assembly;
+        config.stage_checks = true;
+        let settler =
+            Counting { standing: usize::MAX, judged: Mutex::new(Vec::new()), drift: 1e-4 };
+        let mut checkpoints = Checkpoints::default();
+        let layout =
+            plan(&structure, &stock, &config, Some(&settler), &mut checkpoints).expect("plan");
+        let n = layout.placed.len();
+        assert!(n >= 3, "{:?}", layout.summary);
+        for (k, record) in layout.placed.iter().enumerate() {
+            let local = record.physics.expect("a local check").settled_pose;
+            let moved = record.pose.translation.vector - local.translation.vector;
+            let expected = 1e-4 * (n - k) as f64;
+            assert!(
+                (moved.x - expected).abs() < 1e-12 && moved.yz().norm() < 1e-12,
+                "{k}: {moved}"
+            );
+        }
+        // Each stage is the global check of its last placement: no check of its own.
+        let judged = settler.judged.lock().expect("lock").clone();
+        assert_eq!(judged.iter().filter(|&&m| m == n).count(), 1, "{judged:?}");
+        assert!(!layout.summary.stages.is_empty());
+
+        // Resumed from a checkpoint in the middle, at another thread count: the same layout.
+        let (placed, rejected, seconds, stages) = checkpoints.0[n / 2].clone();
+        let progress = Progress {
+            placed: &placed,
+            rejected: &rejected,
+            step_seconds: &seconds,
+            stages: &stages,
+        };
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(3).build().expect("pool");
+        let resumed = pool
+            .install(|| {
+                resume(&structure, &stock, &config, Some(&settler), &mut NoObserver, &progress)
+            })
+            .expect("resume");
+        assert_eq!(resumed.placed, layout.placed);
+        let mut a = resumed.summary.clone();
+        let mut b = layout.summary.clone();
+        a.step_seconds.clear();
+        b.step_seconds.clear();
+        assert_eq!(a, b);
     }
 }

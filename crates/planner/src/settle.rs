@@ -165,7 +165,7 @@ pub trait Settler: Sync {
 }
 
 /// The global check's verdict on a whole structure ([`Settler::stands_free`]).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct FreeVerdict {
     /// True iff every stone's final speed and displacement stay under the global limits.
     pub stands: bool,
@@ -175,4 +175,6 @@ pub struct FreeVerdict {
     pub max_speed: f64,
     /// The index (into the judged stones) of the stone that moved farthest; `None` for none.
     pub worst: Option<usize>,
+    /// Each judged stone's pose at the end of the check, in input order (world from canonical).
+    pub settled: Vec<Isometry3<f64>>,
 }

@@ -381,8 +381,12 @@ impl Run<'_> {
             step_seconds: self.step_seconds.clone(),
             ..self.summary(StopReason::Interrupted, envelope)
         };
-        let progress =
-            Progress { placed: &self.placed, rejected: &[], step_seconds: &self.step_seconds };
+        let progress = Progress {
+            placed: &self.placed,
+            rejected: &[],
+            step_seconds: &self.step_seconds,
+            stages: &[],
+        };
         observer.on_checkpoint(&progress, &summary);
     }
 
