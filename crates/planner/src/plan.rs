@@ -2066,9 +2066,12 @@ mod stage_tests {
         assert_eq!(unchecked.placed, layout.placed);
     }
 
+    /// One checkpoint, owned: placements, rejections, step seconds, stages.
+    type Saved = (Vec<PlacedRecord>, Vec<RejectedStep>, Vec<f64>, Vec<StageReport>);
+
     /// Keeps every checkpoint.
     #[derive(Default)]
-    struct Checkpoints(Vec<(Vec<PlacedRecord>, Vec<RejectedStep>, Vec<f64>, Vec<StageReport>)>);
+    struct Checkpoints(Vec<Saved>);
 
     impl PlanObserver for Checkpoints {
         fn on_checkpoint(&mut self, progress: &Progress<'_>, _summary: &PlanSummary) {
