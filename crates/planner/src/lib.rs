@@ -33,7 +33,7 @@ pub use plan::{
     DEFAULT_TOLERANCE, DomeLayout, DrawMode, Layout, PlacedRecord, PlacementId, PlanConfig,
     PlanSummary, Progress, Quarter, QuarterImage, RejectedStep, SegmentReport, StabilityMode,
     StopReason, WholeDome, energy_per_cubic_metre, mirror_image, plan, plan_among, plan_dome,
-    resume, whole_dome,
+    resume, resume_dome, whole_dome,
 };
 pub use pose::pose_rotations;
 pub use pose::{DEFAULT_YAW_STEPS, pose_rotation};

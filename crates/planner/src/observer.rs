@@ -128,8 +128,9 @@ pub trait PlanObserver {
     /// The run's state after a placement, and once more when the run is interrupted: what
     /// [`crate::resume`] continues from. `summary` is the run's summary as if it stopped here
     /// ([`crate::StopReason::Interrupted`]). [`crate::plan`] and [`crate::resume`] make one
-    /// after each placement; [`crate::plan_dome`] one after each segment, of the quarter so far,
-    /// which cannot be resumed (it lists no rejected steps); a dome's segments make none.
+    /// after each placement; [`crate::plan_dome`] and [`crate::resume_dome`] one of the quarter
+    /// so far after each placement and at the end of each segment that drew, which
+    /// [`crate::resume_dome`] continues.
     fn on_checkpoint(&mut self, progress: &Progress<'_>, summary: &PlanSummary) {
         let _ = (progress, summary);
     }

@@ -27,7 +27,7 @@ mod dome;
 
 pub use dome::{
     DomeLayout, Quarter, QuarterImage, SegmentReport, WholeDome, mirror_image, plan_dome,
-    whole_dome,
+    resume_dome, whole_dome,
 };
 
 /// How stones are drawn from the stock.
@@ -303,17 +303,21 @@ pub struct RejectedStep {
 ///
 /// The run's other state (the draws' random numbers, the stock left, the layer, the failure
 /// counts, the design space, the exact obstacles, an arch's contact graph) is a function of these
-/// steps and the run's inputs, and [`resume`] rebuilds it by replaying them.
+/// steps and the run's inputs, and [`resume`] rebuilds it by replaying them. A dome's progress
+/// ([`plan_dome`]) also counts the steps of each segment, and [`resume_dome`] continues it.
 #[derive(Clone, Copy, Debug)]
 pub struct Progress<'a> {
     /// The placed stones in placement order, exactly as the run placed them.
     pub placed: &'a [PlacedRecord],
-    /// The rejected draws in step order (empty in a dome's checkpoints, which cannot be
-    /// resumed).
+    /// The rejected draws in step order.
     pub rejected: &'a [RejectedStep],
     /// Wall-clock seconds of every step so far: its length is the number of draws, each of which
-    /// is in `placed` or in `rejected` (a dome's: in `placed` or rejected).
+    /// is in `placed` or in `rejected`.
     pub step_seconds: &'a [f64],
+    /// A dome's ([`plan_dome`], [`resume_dome`]): the number of steps of each segment so far,
+    /// indexed by the segment's sequence number (its planning order), the last one possibly
+    /// unfinished; they add up to the steps. Empty for every other structure.
+    pub segment_steps: &'a [usize],
 }
 
 /// Continues a [`plan`] run of `structure` from `progress` (a [`PlanObserver::on_checkpoint`] of
@@ -326,8 +330,8 @@ pub struct Progress<'a> {
 ///
 /// # Errors
 /// [`PlanError::ResumeMismatch`] when `progress` is not a run of these inputs (a replayed draw
-/// names another stone, a step is missing, or the run would have stopped earlier); otherwise as
-/// [`plan`].
+/// names another stone, a step is missing, the run would have stopped earlier, or it is a
+/// dome's, which [`resume_dome`] continues); otherwise as [`plan`].
 pub fn resume(
     structure: &Structure,
     stones: &[Stone],
@@ -337,6 +341,12 @@ pub fn resume(
     progress: &Progress<'_>,
 ) -> Result<Layout, PlanError> {
     let n_steps = progress.step_seconds.len();
+    if !progress.segment_steps.is_empty() {
+        return Err(PlanError::ResumeMismatch {
+            step: 0,
+            reason: "the steps are a dome's segments (resume_dome continues them)".into(),
+        });
+    }
     if progress.placed.len() + progress.rejected.len() != n_steps {
         return Err(PlanError::ResumeMismatch {
             step: n_steps,
@@ -600,6 +610,7 @@ fn design_loop(
                 placed: &ctx.placed,
                 rejected: &rejected_steps,
                 step_seconds: &step_seconds,
+                segment_steps: &[],
             };
             observer.on_checkpoint(&progress, &summary);
         }
@@ -621,6 +632,7 @@ fn design_loop(
             placed: &ctx.placed,
             rejected: &rejected_steps,
             step_seconds: &summary.step_seconds,
+            segment_steps: &[],
         };
         observer.on_checkpoint(&progress, &summary);
     }
@@ -1338,6 +1350,7 @@ mod resume_determinism_tests {
                 placed: &self.placed,
                 rejected: &self.rejected,
                 step_seconds: &self.step_seconds,
+                segment_steps: &[],
             }
         }
     }

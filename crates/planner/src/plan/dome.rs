@@ -43,12 +43,13 @@ use cairn_voxel::{BitGrid, GridSpec, rasterize_surface, rasterize_trimesh};
 use nalgebra::Point3;
 
 use super::{
-    DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, Progress, StopReason, plan_among,
+    DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, Progress, RejectedStep, StopReason,
+    design_loop,
 };
 use crate::design_space::DesignSpace;
 use crate::error::{Parameter, PlanError};
 use crate::mesh::Aabb;
-use crate::observer::{LogLevel, PlanObserver, StepEvent};
+use crate::observer::{LogLevel, PlanObserver, RejectReason, StepEvent};
 use crate::settle::{PlacedStone, Settler};
 use crate::stone::{Stone, StoneId};
 use crate::structure::dome::{
@@ -125,8 +126,10 @@ pub struct DomeLayout {
 /// The result depends only on the inputs and the seed, not on the thread count. When the
 /// observer asks to stop ([`PlanObserver::should_stop`], polled before each draw), the run ends
 /// with [`StopReason::Interrupted`] and the stones placed so far. The observer gets a checkpoint
-/// ([`PlanObserver::on_checkpoint`]) of the quarter so far after each segment that placed stones
-/// and when the run is interrupted, without rejected steps: a dome cannot be resumed.
+/// ([`PlanObserver::on_checkpoint`]) of the quarter so far after each placement, at the end of
+/// each segment that drew stones since the last one, and when the run is interrupted: every
+/// step so far and the steps of each segment ([`Progress::segment_steps`]), which
+/// [`resume_dome`] continues.
 ///
 /// # Errors
 /// [`PlanError::EmptyStock`] for no stones, [`PlanError::InvalidParameter`] for impossible
@@ -138,6 +141,56 @@ pub fn plan_dome(
     config: &PlanConfig,
     settler: Option<&dyn Settler>,
     observer: &mut dyn PlanObserver,
+) -> Result<DomeLayout, PlanError> {
+    dome_loop(params, stones, config, settler, observer, None)
+}
+
+/// Continues a [`plan_dome`] run from `progress` (a [`PlanObserver::on_checkpoint`] of a run
+/// with the same parameters, stones and config) to the result the uninterrupted run gives, at
+/// any thread count. The segments are planned again in their order, each with its recorded
+/// steps replayed without a search (each placed stone drawn again and added where it was
+/// placed, each rejected draw drawn again and rejected); a finished segment ends where it ended,
+/// and the one the run was in goes on from its last recorded step.
+///
+/// The observer sees the replayed steps as [`StepEvent`]s (with their recorded seconds and no
+/// phase times) but no checkpoint until the first new placement.
+///
+/// # Errors
+/// [`PlanError::ResumeMismatch`] when `progress` is not a dome run of these inputs (its steps do
+/// not add up, a replayed draw names another stone, a segment would end elsewhere, or the run
+/// would stop before the recorded steps end); otherwise as [`plan_dome`].
+pub fn resume_dome(
+    params: &DomeParams,
+    stones: &[Stone],
+    config: &PlanConfig,
+    settler: Option<&dyn Settler>,
+    observer: &mut dyn PlanObserver,
+    progress: &Progress<'_>,
+) -> Result<DomeLayout, PlanError> {
+    let n_steps = progress.step_seconds.len();
+    let in_segments: usize = progress.segment_steps.iter().sum();
+    if progress.placed.len() + progress.rejected.len() != n_steps || in_segments != n_steps {
+        return Err(PlanError::ResumeMismatch {
+            step: n_steps,
+            reason: format!(
+                "{} placed and {} rejected stones in segments of {in_segments} steps are not the \
+                 {n_steps} steps recorded",
+                progress.placed.len(),
+                progress.rejected.len()
+            ),
+        });
+    }
+    dome_loop(params, stones, config, settler, observer, Some(progress))
+}
+
+/// The design loop of [`plan_dome`], continuing `replay` when given.
+fn dome_loop(
+    params: &DomeParams,
+    stones: &[Stone],
+    config: &PlanConfig,
+    settler: Option<&dyn Settler>,
+    observer: &mut dyn PlanObserver,
+    replay: Option<&Progress<'_>>,
 ) -> Result<DomeLayout, PlanError> {
     params.validate()?;
     if stones.is_empty() {
@@ -177,18 +230,16 @@ pub fn plan_dome(
         stones,
         config,
         settler,
-        placed: Vec::new(),
+        record: Record::default(),
         placed_boxes: Vec::new(),
         mirrored: Vec::new(),
         mirrored_boxes: Vec::new(),
         n_mirrored_sources: 0,
         segments: Vec::new(),
-        step_seconds: Vec::new(),
-        counts: [0; 7],
-        stone_volume: 0.0,
-        top_z: 0.0,
         peak_grid_voxels: 0,
         sequence: 0,
+        replay,
+        checkpointed_steps: replay.map_or(0, |r| r.step_seconds.len()),
     };
     let mut stop = StopReason::Complete;
     'rings: for ring in 0..n_rings {
@@ -240,19 +291,21 @@ pub fn plan_dome(
             if plan.converging.is_some() {
                 run.mirror_new_stones()?;
             }
-            if config.max_stones.is_some_and(|max| run.placed.len() >= max) {
+            if config.max_stones.is_some_and(|max| run.record.placed.len() >= max) {
                 stop = StopReason::StoneBudget;
                 break 'rings;
             }
-            if config.max_draws.is_some_and(|max| run.step_seconds.len() >= max) {
+            if config.max_draws.is_some_and(|max| run.record.step_seconds.len() >= max) {
                 stop = StopReason::DrawBudget;
                 break 'rings;
             }
-            let n_before = run.placed.len();
             let segment_stop = run.plan_segment(plan, envelope_now, observer)?;
-            if run.placed.len() > n_before && segment_stop != StopReason::Interrupted {
-                // The quarter so far, after each segment that placed stones; an interrupted run
-                // ends with the checkpoint below.
+            if run.record.step_seconds.len() > run.checkpointed_steps
+                && segment_stop != StopReason::Interrupted
+            {
+                // The quarter so far, after each segment that drew since the last checkpoint
+                // (its last draws may have placed nothing); an interrupted segment ended with
+                // its own.
                 run.checkpoint(envelope_now, observer);
             }
             if matches!(
@@ -269,24 +322,30 @@ pub fn plan_dome(
             &format!(
                 "dome ring {}: {} stones placed so far, filling ratio {:.3}",
                 ring + 1,
-                run.placed.len(),
-                run.stone_volume / envelope_now
+                run.record.placed.len(),
+                run.record.stone_volume / envelope_now
             ),
         );
     }
-    let rings = run.segments.last().map_or(0, |s| s.ring + 1);
-    if stop == StopReason::Interrupted {
-        let top = run.segments.last().map_or(envelope_top, |s| s.meridian[1]);
-        run.checkpoint(geo.envelope(top), observer);
+    if let Some(progress) = replay
+        && (run.sequence as usize) < progress.segment_steps.len()
+    {
+        return Err(PlanError::ResumeMismatch {
+            step: run.record.step_seconds.len(),
+            reason: format!(
+                "this run stops ({}) after {} segments, before the {} recorded ones end",
+                stop.as_str(),
+                run.sequence,
+                progress.segment_steps.len()
+            ),
+        });
     }
+    let rings = run.segments.last().map_or(0, |s| s.ring + 1);
     let envelope_volume = geo.envelope(envelope_top);
-    let summary = run.summary(stop, envelope_volume);
+    let summary = run.record.summary(stop, envelope_volume, settler.is_some());
     let filling_ratio = summary.density;
     Ok(DomeLayout {
-        layout: Layout {
-            placed: run.placed,
-            summary: PlanSummary { step_seconds: run.step_seconds, ..summary },
-        },
+        layout: Layout { placed: run.record.placed, summary },
         segments: run.segments,
         mirrored: run.mirrored,
         rings,
@@ -322,19 +381,121 @@ struct Run<'a> {
     stones: &'a [Stone],
     config: &'a PlanConfig,
     settler: Option<&'a dyn Settler>,
-    placed: Vec<PlacedRecord>,
+    /// Every step so far.
+    record: Record,
+    /// The world bounding box of each placed stone.
     placed_boxes: Vec<Aabb>,
     mirrored: Vec<MirroredStone>,
     mirrored_boxes: Vec<Aabb>,
     /// Real stones `0..n_mirrored_sources` have been mirrored.
     n_mirrored_sources: usize,
     segments: Vec<SegmentReport>,
+    peak_grid_voxels: usize,
+    /// The next segment's sequence number (the segments planned so far).
+    sequence: u64,
+    /// The progress being resumed.
+    replay: Option<&'a Progress<'a>>,
+    /// The steps the last checkpoint held (or the resumed progress).
+    checkpointed_steps: usize,
+}
+
+/// The quarter's steps so far, as a checkpoint hands them on and [`resume_dome`] replays them,
+/// with the placed stones' volume and top.
+#[derive(Clone, Debug, Default)]
+struct Record {
+    /// The placed stones; `step` counts the draws of the whole run, `layer` is the ring.
+    placed: Vec<PlacedRecord>,
+    /// The rejected draws, `step` counting the draws of the whole run.
+    rejected: Vec<RejectedStep>,
     step_seconds: Vec<f64>,
-    counts: [usize; 7],
+    /// The steps of each segment, by sequence number.
+    segment_steps: Vec<usize>,
     stone_volume: f64,
     top_z: f64,
-    peak_grid_voxels: usize,
-    sequence: u64,
+}
+
+impl Record {
+    /// Appends the steps of a segment of ring `ring` (its own `step` numbers, from 0, as
+    /// [`design_loop`] counts them) as the run's next ones.
+    fn add_segment(
+        &mut self,
+        stones: &[Stone],
+        ring: usize,
+        placed: &[PlacedRecord],
+        rejected: &[RejectedStep],
+        step_seconds: &[f64],
+    ) {
+        let offset = self.step_seconds.len();
+        for record in placed {
+            let stone = &stones[record.stone.0 as usize];
+            self.top_z = self.top_z.max(stone.world_aabb(&record.pose).max.z);
+            self.stone_volume += stone.volume();
+            self.placed.push(PlacedRecord {
+                step: record.step + offset,
+                layer: ring,
+                ..record.clone()
+            });
+        }
+        self.rejected.extend(rejected.iter().map(|r| RejectedStep { step: r.step + offset, ..*r }));
+        self.step_seconds.extend_from_slice(step_seconds);
+        self.segment_steps.push(step_seconds.len());
+    }
+
+    fn progress(&self) -> Progress<'_> {
+        Progress {
+            placed: &self.placed,
+            rejected: &self.rejected,
+            step_seconds: &self.step_seconds,
+            segment_steps: &self.segment_steps,
+        }
+    }
+
+    /// The quarter's summary so far against the envelope volume `envelope`, the filling ratio as
+    /// its density. Each segment is judged free on its neighbours held fixed, so there is no
+    /// assembly report of the whole.
+    fn summary(&self, stop: StopReason, envelope: f64, physics_checked: bool) -> PlanSummary {
+        let count =
+            |reason: RejectReason| self.rejected.iter().filter(|r| r.reason == reason).count();
+        PlanSummary {
+            n_drawn: self.step_seconds.len(),
+            n_placed: self.placed.len(),
+            n_no_feasible: count(RejectReason::NoFeasiblePosition),
+            n_not_stable: count(RejectReason::NotStable),
+            n_physics_rejected: count(RejectReason::Physics),
+            n_no_exact: count(RejectReason::NoExactPosition),
+            n_settled_out_of_place: count(RejectReason::SettledOutOfPlace),
+            n_assembly_rejected: count(RejectReason::Assembly),
+            n_check_failed: count(RejectReason::CheckFailed),
+            physics_checked,
+            stop,
+            top_z: self.top_z,
+            stone_volume: self.stone_volume,
+            structure_volume: envelope,
+            density: if envelope > 0.0 { self.stone_volume / envelope } else { 0.0 },
+            step_seconds: self.step_seconds.clone(),
+            closed: None,
+            assembly: None,
+        }
+    }
+}
+
+/// The recorded steps of one segment, numbered from 0 in the segment as [`design_loop`] replays
+/// them.
+struct SegmentReplay {
+    placed: Vec<PlacedRecord>,
+    rejected: Vec<RejectedStep>,
+    step_seconds: Vec<f64>,
+}
+
+impl SegmentReplay {
+    fn progress(&self) -> Progress<'_> {
+        Progress {
+            placed: &self.placed,
+            rejected: &self.rejected,
+            step_seconds: &self.step_seconds,
+            segment_steps: &[],
+        }
+    }
 }
 
 /// SplitMix64 of the run's seed and a segment's sequence number.
@@ -346,50 +507,77 @@ fn segment_seed(seed: u64, sequence: u64) -> u64 {
 }
 
 impl Run<'_> {
-    /// The quarter's summary so far against the envelope volume `envelope`, the filling ratio as
-    /// its density (without the step times: the caller moves or copies them in). Each segment is
-    /// judged free on its neighbours held fixed, so there is no assembly report of the whole.
-    fn summary(&self, stop: StopReason, envelope: f64) -> PlanSummary {
-        PlanSummary {
-            n_drawn: self.step_seconds.len(),
-            n_placed: self.placed.len(),
-            n_no_feasible: self.counts[0],
-            n_not_stable: self.counts[1],
-            n_physics_rejected: self.counts[2],
-            n_no_exact: self.counts[3],
-            n_settled_out_of_place: self.counts[4],
-            n_assembly_rejected: self.counts[5],
-            n_check_failed: self.counts[6],
-            physics_checked: self.settler.is_some(),
-            stop,
-            top_z: self.top_z,
-            stone_volume: self.stone_volume,
-            structure_volume: envelope,
-            density: if envelope > 0.0 { self.stone_volume / envelope } else { 0.0 },
-            step_seconds: Vec::new(),
-            closed: None,
-            assembly: None,
-        }
+    /// Hands the observer the quarter so far ([`PlanObserver::on_checkpoint`]), its summary
+    /// against the envelope `envelope` (up to the current ring).
+    fn checkpoint(&mut self, envelope: f64, observer: &mut dyn PlanObserver) {
+        let summary =
+            self.record.summary(StopReason::Interrupted, envelope, self.settler.is_some());
+        observer.on_checkpoint(&self.record.progress(), &summary);
+        self.checkpointed_steps = self.record.step_seconds.len();
     }
 
-    /// Hands the observer the quarter so far ([`PlanObserver::on_checkpoint`]), its summary
-    /// against the envelope `envelope` (up to the current ring). A dome keeps no rejected steps
-    /// (its progress cannot be resumed): `rejected` is empty.
-    fn checkpoint(&self, envelope: f64, observer: &mut dyn PlanObserver) {
-        let summary = PlanSummary {
-            step_seconds: self.step_seconds.clone(),
-            ..self.summary(StopReason::Interrupted, envelope)
-        };
-        let progress =
-            Progress { placed: &self.placed, rejected: &[], step_seconds: &self.step_seconds };
-        observer.on_checkpoint(&progress, &summary);
+    /// The recorded steps of the segment with sequence number `sequence` of ring `ring`, when
+    /// the run resumes one that planned it: the next `n` steps of the record, where `n` is the
+    /// segment's count.
+    fn segment_replay(
+        &self,
+        sequence: u64,
+        ring: usize,
+    ) -> Result<Option<SegmentReplay>, PlanError> {
+        let Some(progress) = self.replay else { return Ok(None) };
+        let Some(&n) = progress.segment_steps.get(sequence as usize) else { return Ok(None) };
+        let offset = self.record.step_seconds.len();
+        let end = offset + n;
+        let mismatch = |reason: String| PlanError::ResumeMismatch { step: offset, reason };
+        let placed: Vec<PlacedRecord> = progress
+            .placed
+            .get(self.record.placed.len()..)
+            .unwrap_or_default()
+            .iter()
+            .take_while(|r| r.step < end)
+            .map(|r| {
+                if r.step < offset || r.layer != ring {
+                    return Err(mismatch(format!(
+                        "segment {sequence} (ring {ring}, steps {offset}–{end}) holds a stone \
+                         placed at step {} in ring {}",
+                        r.step, r.layer
+                    )));
+                }
+                Ok(PlacedRecord { step: r.step - offset, layer: 0, ..r.clone() })
+            })
+            .collect::<Result<_, _>>()?;
+        let rejected: Vec<RejectedStep> = progress
+            .rejected
+            .get(self.record.rejected.len()..)
+            .unwrap_or_default()
+            .iter()
+            .take_while(|r| r.step < end)
+            .map(|r| {
+                if r.step < offset {
+                    return Err(mismatch(format!(
+                        "segment {sequence} (steps {offset}–{end}) holds a draw rejected at step {}",
+                        r.step
+                    )));
+                }
+                Ok(RejectedStep { step: r.step - offset, ..*r })
+            })
+            .collect::<Result<_, _>>()?;
+        if placed.len() + rejected.len() != n {
+            return Err(mismatch(format!(
+                "segment {sequence} records {n} steps but {} placed and {} rejected stones",
+                placed.len(),
+                rejected.len()
+            )));
+        }
+        let step_seconds = progress.step_seconds[offset..end].to_vec();
+        Ok(Some(SegmentReplay { placed, rejected, step_seconds }))
     }
 
     /// Mirrors every real stone not mirrored yet across both planes.
     fn mirror_new_stones(&mut self) -> Result<(), PlanError> {
-        while self.n_mirrored_sources < self.placed.len() {
+        while self.n_mirrored_sources < self.record.placed.len() {
             let source = self.n_mirrored_sources;
-            let record = &self.placed[source];
+            let record = &self.record.placed[source];
             let stone = &self.stones[record.stone.0 as usize];
             for plane in [MirrorPlane::Phi0, MirrorPlane::Phi90] {
                 let id = StoneId((self.stones.len() + self.mirrored.len()) as u32);
@@ -505,7 +693,7 @@ impl Run<'_> {
         let hi = spec.origin + nalgebra::Vector3::new(nx as f64, ny as f64, nz as f64) * tau;
         let reach = Aabb { min: lo, max: hi }.loosened(tau);
         let mut neighbours: Vec<PlacedStone<'_>> = Vec::new();
-        for (record, bounds) in self.placed.iter().zip(&self.placed_boxes) {
+        for (record, bounds) in self.record.placed.iter().zip(&self.placed_boxes) {
             if bounds.intersects(&reach) {
                 neighbours.push(PlacedStone {
                     stone: &self.stones[record.stone.0 as usize],
@@ -568,8 +756,23 @@ impl Run<'_> {
                 neighbours.len()
             ),
         );
+        let sequence = self.sequence;
         self.sequence += 1;
+        let replay = self.segment_replay(sequence, plan.ring)?;
+        // A segment is the last of the record when the record ends within it (or with it).
+        let last_recorded =
+            self.replay.is_some_and(|r| r.segment_steps.len() == sequence as usize + 1);
         if base_k == nz {
+            if let Some(replay) = replay.filter(|r| !r.step_seconds.is_empty()) {
+                return Err(PlanError::ResumeMismatch {
+                    step: self.record.step_seconds.len(),
+                    reason: format!(
+                        "segment {sequence} has no stacking region but records {} steps",
+                        replay.step_seconds.len()
+                    ),
+                });
+            }
+            self.record.segment_steps.push(0);
             self.segments.push(report);
             return Ok(StopReason::Complete);
         }
@@ -594,73 +797,95 @@ impl Run<'_> {
         seg_config.max_consecutive_failures = self.params.segment_patience;
         seg_config.layer_patience = self.params.segment_patience;
         seg_config.max_stones =
-            self.config.max_stones.map(|max| max.saturating_sub(self.placed.len()));
+            self.config.max_stones.map(|max| max.saturating_sub(self.record.placed.len()));
         seg_config.max_draws =
-            self.config.max_draws.map(|max| max.saturating_sub(self.step_seconds.len()));
+            self.config.max_draws.map(|max| max.saturating_sub(self.record.step_seconds.len()));
         let mut wrapped = SegmentObserver {
             inner: observer,
             stones: self.stones,
-            step_offset: self.step_seconds.len(),
-            placed_offset: self.placed.len(),
+            before: &self.record,
             ring: plan.ring,
-            stone_volume: self.stone_volume,
+            stone_volume: self.record.stone_volume,
             envelope: envelope_now,
+            physics_checked: self.settler.is_some(),
+            rejected: Vec::new(),
+            checkpointed: None,
         };
-        let layout = plan_among(
+        let replay_progress = replay.as_ref().map(SegmentReplay::progress);
+        let layout = design_loop(
             &structure,
             self.stones,
             &neighbours,
             &seg_config,
             self.settler,
             &mut wrapped,
+            replay_progress.as_ref(),
         )?;
+        let SegmentObserver { rejected, checkpointed, .. } = wrapped;
         drop(neighbours);
-        let step_offset = self.step_seconds.len();
+        let n_replayed = replay.as_ref().map_or(0, |r| r.step_seconds.len());
+        if replay.is_some() && !last_recorded && layout.summary.n_drawn != n_replayed {
+            // A finished segment goes on past its recorded end only when the record is not this
+            // run's (design_loop refuses one that would end before it).
+            return Err(PlanError::ResumeMismatch {
+                step: self.record.step_seconds.len() + n_replayed,
+                reason: format!(
+                    "segment {sequence} goes on past its {n_replayed} recorded steps, but the \
+                     record continues with the next segment"
+                ),
+            });
+        }
+        let n_before = self.record.placed.len();
+        let offset = self.record.step_seconds.len();
+        if let Some(steps) = checkpointed {
+            self.checkpointed_steps = offset + steps;
+        }
+        self.record.add_segment(
+            self.stones,
+            plan.ring,
+            &layout.placed,
+            &rejected,
+            &layout.summary.step_seconds,
+        );
+        for record in &self.record.placed[n_before..] {
+            self.placed_boxes.push(self.stones[record.stone.0 as usize].world_aabb(&record.pose));
+        }
         report.n_placed = layout.summary.n_placed;
         report.n_drawn = layout.summary.n_drawn;
-        self.counts[0] += layout.summary.n_no_feasible;
-        self.counts[1] += layout.summary.n_not_stable;
-        self.counts[2] += layout.summary.n_physics_rejected;
-        self.counts[3] += layout.summary.n_no_exact;
-        self.counts[4] += layout.summary.n_settled_out_of_place;
-        self.counts[5] += layout.summary.n_assembly_rejected;
-        self.counts[6] += layout.summary.n_check_failed;
-        self.step_seconds.extend(&layout.summary.step_seconds);
-        for mut record in layout.placed {
-            record.step += step_offset;
-            record.layer = plan.ring;
-            let stone = &self.stones[record.stone.0 as usize];
-            let bounds = stone.world_aabb(&record.pose);
-            self.top_z = self.top_z.max(bounds.max.z);
-            self.stone_volume += stone.volume();
-            self.placed_boxes.push(bounds);
-            self.placed.push(record);
-        }
         self.segments.push(report);
         Ok(layout.summary.stop)
     }
 }
 
 /// Forwards a segment's events with run-wide step and stone counts, the ring as layer and the
-/// running filling ratio (against the envelope up to the current ring's top) as density.
+/// running filling ratio (against the envelope up to the current ring's top) as density; turns
+/// the segment's checkpoints into the quarter's; keeps the segment's rejected draws.
 struct SegmentObserver<'a> {
     inner: &'a mut dyn PlanObserver,
     stones: &'a [Stone],
-    step_offset: usize,
-    placed_offset: usize,
+    /// The quarter before this segment.
+    before: &'a Record,
     ring: usize,
     stone_volume: f64,
     envelope: f64,
+    physics_checked: bool,
+    /// The segment's rejected draws, numbered in the segment.
+    rejected: Vec<RejectedStep>,
+    /// The segment's steps at its last checkpoint.
+    checkpointed: Option<usize>,
 }
 
 impl PlanObserver for SegmentObserver<'_> {
     fn on_step(&mut self, event: &StepEvent) {
-        if event.rejected.is_none() {
-            self.stone_volume += self.stones[event.stone.0 as usize].volume();
+        match event.rejected {
+            None => self.stone_volume += self.stones[event.stone.0 as usize].volume(),
+            Some(reason) => {
+                self.rejected.push(RejectedStep { step: event.step, stone: event.stone, reason });
+            }
         }
         let mut event = event.clone();
-        event.step += self.step_offset;
-        event.n_placed += self.placed_offset;
+        event.step += self.before.step_seconds.len();
+        event.n_placed += self.before.placed.len();
         event.layer = self.ring;
         event.density = if self.envelope > 0.0 { self.stone_volume / self.envelope } else { 0.0 };
         self.inner.on_step(&event);
@@ -668,6 +893,20 @@ impl PlanObserver for SegmentObserver<'_> {
 
     fn on_message(&mut self, level: LogLevel, text: &str) {
         self.inner.on_message(level, text);
+    }
+
+    fn on_checkpoint(&mut self, progress: &Progress<'_>, _summary: &PlanSummary) {
+        let mut quarter = self.before.clone();
+        quarter.add_segment(
+            self.stones,
+            self.ring,
+            progress.placed,
+            progress.rejected,
+            progress.step_seconds,
+        );
+        let summary = quarter.summary(StopReason::Interrupted, self.envelope, self.physics_checked);
+        self.inner.on_checkpoint(&quarter.progress(), &summary);
+        self.checkpointed = Some(progress.step_seconds.len());
     }
 
     fn should_stop(&mut self) -> bool {

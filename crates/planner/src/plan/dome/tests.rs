@@ -266,60 +266,239 @@ fn the_local_check_holds_neighbours_and_mirrors_fixed() {
     assert!(dome.layout.placed.iter().all(|r| r.physics.is_some()));
 }
 
-/// Counts the draws and asks to stop after `stop_after`; keeps each checkpoint's placements and
-/// figures.
+/// An owned copy of one checkpoint.
+#[derive(Clone, Debug)]
+struct Saved {
+    placed: Vec<PlacedRecord>,
+    rejected: Vec<RejectedStep>,
+    step_seconds: Vec<f64>,
+    segment_steps: Vec<usize>,
+    summary: PlanSummary,
+}
+
+impl Saved {
+    fn progress(&self) -> Progress<'_> {
+        Progress {
+            placed: &self.placed,
+            rejected: &self.rejected,
+            step_seconds: &self.step_seconds,
+            segment_steps: &self.segment_steps,
+        }
+    }
+}
+
+/// Counts the draws and asks to stop after `stop_after`; keeps every checkpoint and the steps
+/// seen.
+#[derive(Default)]
 struct Stopper {
     stop_after: Option<usize>,
-    draws: usize,
-    checkpoints: Vec<(Vec<PlacedRecord>, usize, usize, StopReason)>,
+    steps: Vec<usize>,
+    checkpoints: Vec<Saved>,
 }
 
 impl PlanObserver for Stopper {
-    fn on_step(&mut self, _event: &StepEvent) {
-        self.draws += 1;
+    fn on_step(&mut self, event: &StepEvent) {
+        self.steps.push(event.step);
     }
     fn on_checkpoint(&mut self, progress: &Progress<'_>, summary: &PlanSummary) {
-        assert!(progress.rejected.is_empty(), "a dome lists no rejected steps");
-        assert_eq!(progress.step_seconds.len(), summary.n_drawn);
-        self.checkpoints.push((
-            progress.placed.to_vec(),
-            summary.n_placed,
-            summary.n_drawn,
-            summary.stop,
-        ));
+        self.checkpoints.push(Saved {
+            placed: progress.placed.to_vec(),
+            rejected: progress.rejected.to_vec(),
+            step_seconds: progress.step_seconds.to_vec(),
+            segment_steps: progress.segment_steps.to_vec(),
+            summary: summary.clone(),
+        });
     }
     fn should_stop(&mut self) -> bool {
-        self.stop_after.is_some_and(|n| self.draws >= n)
+        self.stop_after.is_some_and(|n| self.steps.len() >= n)
     }
 }
 
+/// Everything of a dome run but the steps' wall-clock seconds (which vary run to run).
+fn timeless(dome: &DomeLayout) -> impl PartialEq + std::fmt::Debug + use<> {
+    let mut layout = dome.layout.clone();
+    layout.summary.step_seconds.clear();
+    let mirrored: Vec<_> =
+        dome.mirrored.iter().map(|m| (m.source, m.plane, m.stone.id, m.pose)).collect();
+    (
+        layout,
+        dome.segments.clone(),
+        mirrored,
+        (dome.rings, dome.envelope_top, dome.envelope_volume, dome.filling_ratio),
+        dome.peak_grid_voxels,
+    )
+}
+
+fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(f)
+}
+
 #[test]
-fn a_dome_checkpoints_after_each_segment_and_stops_when_asked() {
+fn a_dome_checkpoints_after_each_placement_and_segment_and_stops_when_asked() {
     let params = small_dome_params();
     let stones = small_stones();
-    let mut whole = Stopper { stop_after: None, draws: 0, checkpoints: Vec::new() };
+    let mut whole = Stopper::default();
     let dome = plan_dome(&params, &stones, &config(11), None, &mut whole).unwrap();
     let placed = &dome.layout.placed;
-    // One checkpoint per segment that placed stones, each the quarter so far.
-    let placing = dome.segments.iter().filter(|s| s.n_placed > 0).count();
-    assert_eq!(whole.checkpoints.len(), placing);
-    let mut so_far = 0;
-    for ((records, n_placed, n_drawn, stop), segment) in
-        whole.checkpoints.iter().zip(dome.segments.iter().filter(|s| s.n_placed > 0))
-    {
-        so_far += segment.n_placed;
-        assert_eq!((records.len(), *n_placed), (so_far, so_far));
-        assert_eq!(records[..], placed[..so_far]);
-        assert!(*n_drawn <= dome.layout.summary.n_drawn);
-        assert_eq!(*stop, StopReason::Interrupted);
+    let n_drawn = dome.layout.summary.n_drawn;
+    // The steps of each segment, from the segment reports; a checkpoint after each placement,
+    // and one at the end of each segment whose last draw placed nothing.
+    let mut expected = 0;
+    let mut offset = 0;
+    let mut ends = Vec::new();
+    for segment in &dome.segments {
+        let end = offset + segment.n_drawn;
+        let last_placed = placed.iter().any(|r| r.step + 1 == end);
+        expected += segment.n_placed + usize::from(segment.n_drawn > 0 && !last_placed);
+        ends.push(end);
+        offset = end;
     }
+    assert_eq!(offset, n_drawn);
+    assert_eq!(whole.checkpoints.len(), expected);
+    assert!(whole.checkpoints.len() > placed.len(), "no segment ended on a failed draw");
+    for saved in &whole.checkpoints {
+        let steps = saved.step_seconds.len();
+        // The quarter so far: the run's first stones and steps, every step once.
+        let n = saved.placed.len();
+        assert_eq!(saved.placed[..], placed[..n]);
+        assert!(placed.get(n).is_none_or(|next| next.step >= steps));
+        assert_eq!(saved.placed.len() + saved.rejected.len(), steps);
+        assert_eq!((saved.summary.n_drawn, saved.summary.n_placed), (steps, n));
+        assert_eq!(saved.summary.stop, StopReason::Interrupted);
+        let rejected =
+            saved.summary.n_no_feasible + saved.summary.n_not_stable + saved.summary.n_no_exact;
+        assert_eq!(rejected, saved.rejected.len());
+        // The segments so far: all but the last finished, as the reports count them.
+        let k = saved.segment_steps.len();
+        assert_eq!(saved.segment_steps.iter().sum::<usize>(), steps);
+        for (recorded, segment) in saved.segment_steps[..k - 1].iter().zip(&dome.segments) {
+            assert_eq!(*recorded, segment.n_drawn);
+        }
+        assert!(saved.segment_steps[k - 1] <= dome.segments[k - 1].n_drawn);
+        assert!(ends.contains(&steps) || placed.iter().any(|r| r.step + 1 == steps));
+    }
+    // The last checkpoint holds every step.
+    assert_eq!(whole.checkpoints.last().unwrap().step_seconds.len(), n_drawn);
     // Asked to stop after 5 draws: the stones of those draws, and a last checkpoint of them.
-    let mut cut = Stopper { stop_after: Some(5), draws: 0, checkpoints: Vec::new() };
+    let mut cut = Stopper { stop_after: Some(5), ..Stopper::default() };
     let stopped = plan_dome(&params, &stones, &config(11), None, &mut cut).unwrap();
     assert_eq!(stopped.layout.summary.stop, StopReason::Interrupted);
     assert_eq!(stopped.layout.summary.n_drawn, 5);
     let n = stopped.layout.placed.len();
     assert_eq!(stopped.layout.placed[..], placed[..n]);
     let last = cut.checkpoints.last().expect("a last checkpoint");
-    assert_eq!((last.0.len(), last.2), (n, 5));
+    assert_eq!((last.placed.len(), last.step_seconds.len()), (n, 5));
+}
+
+#[test]
+fn determinism_a_resumed_dome_ends_as_the_uninterrupted_one_at_any_thread_count() {
+    let params = small_dome_params();
+    let stones = small_stones();
+    let mut whole = Stopper::default();
+    let full = in_pool(1, || plan_dome(&params, &stones, &config(11), None, &mut whole).unwrap());
+    let want = timeless(&full);
+    let saved = &whole.checkpoints;
+    // From the first checkpoint, one within a segment, one at a segment's end, and the last.
+    let within = saved
+        .iter()
+        .position(|c| {
+            c.segment_steps.last() < Some(&full.segments[c.segment_steps.len() - 1].n_drawn)
+        })
+        .expect("a checkpoint within a segment");
+    let at_end = saved
+        .iter()
+        .position(|c| {
+            c.segment_steps.len() > 1
+                && c.segment_steps.last() == Some(&full.segments[c.segment_steps.len() - 1].n_drawn)
+        })
+        .expect("a checkpoint at a segment's end");
+    for (from, threads) in [(0, 2), (within, 3), (at_end, 1), (saved.len() - 1, 2)] {
+        let mut observer = Stopper::default();
+        let resumed = in_pool(threads, || {
+            resume_dome(&params, &stones, &config(11), None, &mut observer, &saved[from].progress())
+                .unwrap()
+        });
+        assert_eq!(timeless(&resumed), want, "from checkpoint {from}, {threads} threads");
+        // Every step seen once; the replayed ones keep their seconds; the checkpoints after the
+        // resumed one are the uninterrupted run's.
+        assert_eq!(observer.steps, (0..full.layout.summary.n_drawn).collect::<Vec<_>>());
+        let n = saved[from].step_seconds.len();
+        assert_eq!(resumed.layout.summary.step_seconds[..n], saved[from].step_seconds);
+        let steps_of = |c: &[Saved]| {
+            c.iter()
+                .map(|c| (c.placed.clone(), c.rejected.clone(), c.segment_steps.clone()))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(steps_of(&observer.checkpoints), steps_of(&saved[from + 1..]), "from {from}");
+    }
+    // Stopped at a few draws along the run (the first, the last, and some between), resumed at
+    // another thread count from the last checkpoint.
+    let n_drawn = full.layout.summary.n_drawn;
+    for (stop_after, threads) in [(1, 2), (n_drawn / 3, 1), (n_drawn / 2 + 1, 3), (n_drawn - 1, 2)]
+    {
+        let mut cut = Stopper { stop_after: Some(stop_after), ..Stopper::default() };
+        let stopped = in_pool(3 - threads % 2, || {
+            plan_dome(&params, &stones, &config(11), None, &mut cut).unwrap()
+        });
+        assert_eq!(stopped.layout.summary.n_drawn, stop_after);
+        let last = cut.checkpoints.last().expect("checkpoint");
+        assert_eq!(last.step_seconds.len(), stop_after);
+        let resumed = in_pool(threads, || {
+            resume_dome(&params, &stones, &config(11), None, &mut NoObserver, &last.progress())
+                .unwrap()
+        });
+        assert_eq!(timeless(&resumed), want, "stopped after {stop_after} draws");
+    }
+}
+
+#[test]
+fn a_dome_resume_with_other_inputs_is_refused() {
+    let params = small_dome_params();
+    let stones = small_stones();
+    let mut whole = Stopper::default();
+    plan_dome(&params, &stones, &config(11), None, &mut whole).unwrap();
+    let saved = whole.checkpoints.last().unwrap().clone();
+    let refused = |progress: &Progress<'_>, config: &PlanConfig| match resume_dome(
+        &params,
+        &stones,
+        config,
+        None,
+        &mut NoObserver,
+        progress,
+    ) {
+        Err(PlanError::ResumeMismatch { reason, .. }) => reason,
+        other => panic!("accepted: {:?}", other.map(|d| d.layout.summary)),
+    };
+    // Another seed draws other stones.
+    let reason = refused(&saved.progress(), &config(12));
+    assert!(reason.contains("where this run draws"), "{reason}");
+    // A wall's progress (no segments), and a dome's given to the wall's resume.
+    let mut no_segments = saved.clone();
+    no_segments.segment_steps.clear();
+    assert!(refused(&no_segments.progress(), &config(11)).contains("are not the"));
+    let wall = crate::structure::wall(
+        &crate::structure::WallParams {
+            length: 0.24,
+            width: 0.12,
+            height: 0.1,
+            layer_height: None,
+        },
+        0.02,
+    )
+    .unwrap();
+    let err = crate::resume(&wall, &stones, &config(11), None, &mut NoObserver, &saved.progress())
+        .expect_err("a dome's progress");
+    assert!(err.to_string().contains("dome's segments"), "{err}");
+    // A step moved from one segment to the next: the first ends elsewhere.
+    let k = saved.segment_steps.iter().position(|&n| n > 1).unwrap();
+    let mut moved = saved.clone();
+    moved.segment_steps[k] -= 1;
+    moved.segment_steps[k + 1] += 1;
+    let reason = refused(&moved.progress(), &config(11));
+    assert!(reason.contains("segment"), "{reason}");
+    // More segments than the run plans.
+    let mut longer = saved.clone();
+    longer.segment_steps.extend([0; 40]);
+    let reason = refused(&longer.progress(), &config(11));
+    assert!(reason.contains("before the"), "{reason}");
 }
