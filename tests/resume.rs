@@ -168,6 +168,99 @@ fn determinism_killed_and_interrupted_runs_resume_to_the_uninterrupted_blueprint
     assert_eq!(timeless(&partial), want, "the blueprint resumed after Ctrl-C differs");
 }
 
+/// A small whole dome (two rings of its quarter, mirrored into four) that takes several seconds.
+const DOME: &str = r#"
+seed = 3
+[stock]
+path = "stones"
+[structure]
+kind = "dome"
+inner_radius = 0.4
+thickness = 0.12
+segment_width = 0.15
+segment_height = 0.12
+extension = 0.06
+max_rings = 2
+quarters = 4
+[planner]
+voxel_size = 0.02
+yaw_steps = 4
+max_consecutive_failures = 4
+[physics]
+local_check = false
+"#;
+
+#[test]
+fn determinism_a_killed_or_interrupted_dome_resumes_to_the_uninterrupted_blueprint() {
+    let dir = TestDir::new();
+    dir.small_stones(10, 4);
+    dir.write("dome.toml", DOME);
+    let full = dir.cairn(&["plan", "dome.toml", "--quiet", "--threads", "1", "--out", "full"]);
+    assert_success(&full);
+    let want = timeless(&dir.path().join("full/layout.json"));
+    let full_layout = read_json(&dir.path().join("full/layout.json")).expect("layout");
+    let n_quarter = full_layout["stones"]
+        .as_array()
+        .expect("stones")
+        .iter()
+        .filter(|s| s.get("image_of").is_none())
+        .count();
+    assert!(n_quarter >= 30, "only {n_quarter} stones in the quarter");
+
+    // Killed once a number of the quarter's stones is placed that the clock picks.
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .expect("clock")
+        .subsec_nanos() as usize;
+    let at = 3 + nanos % (n_quarter - 10);
+    let mut child = spawn(&dir, &["plan", "dome.toml", "--quiet", "--out", "killed"]);
+    let partial = dir.path().join("killed/layout.json");
+    assert!(wait_for_partial(&mut child, &partial, at), "the run ended before it was killed");
+    signal(&child, "KILL");
+    wait(&mut child);
+    let kept = read_json(&partial).expect("the partial blueprint survives the kill");
+    assert_eq!(kept["complete"], Value::Bool(false));
+    let n_kept = kept["stones"].as_array().expect("stones").len();
+    assert!(
+        (at..n_quarter).contains(&n_kept),
+        "{n_kept} of {n_quarter} stones kept (killed at {at})"
+    );
+    // The partial quarter keeps every step and the steps of each segment.
+    let state = &kept["resume"];
+    let steps = state["step_seconds"].as_array().expect("steps").len();
+    let segments: Vec<u64> = state["segment_steps"]
+        .as_array()
+        .expect("a dome's segments")
+        .iter()
+        .map(|n| n.as_u64().expect("a count"))
+        .collect();
+    assert_eq!(segments.iter().sum::<u64>(), steps as u64);
+    let n_rejected = state["rejected"].as_array().expect("rejected").len();
+    assert_eq!(state["placed"].as_array().expect("placed").len() + n_rejected, steps);
+    // Resumed with the run's own config and flags, at another thread count: the whole dome of
+    // the uninterrupted run.
+    let resumed = dir.cairn(&["plan", "--resume", "killed", "--quiet", "--threads", "2"]);
+    assert_success(&resumed);
+    assert_eq!(timeless(&partial), want, "the resumed blueprint differs (killed at {at} stones)");
+
+    // Ctrl-C: exit code 130, a partial blueprint to continue.
+    let mut child = spawn(&dir, &["plan", "dome.toml", "--quiet", "--out", "stopped"]);
+    let partial = dir.path().join("stopped/layout.json");
+    assert!(wait_for_partial(&mut child, &partial, 5), "the run ended before Ctrl-C");
+    signal(&child, "INT");
+    let status = wait(&mut child);
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().expect("stderr"), &mut stderr)
+        .expect("stderr");
+    assert_eq!(status.code(), Some(130), "stderr: {stderr}");
+    assert!(stderr.contains("interrupted") && stderr.contains("--resume stopped"), "{stderr}");
+    let kept = read_json(&partial).expect("the partial blueprint");
+    assert_eq!(kept["summary"]["stop_reason"], "interrupted");
+    let resumed = dir.cairn(&["plan", "dome.toml", "--resume", "stopped", "--quiet"]);
+    assert_success(&resumed);
+    assert_eq!(timeless(&partial), want, "the dome resumed after Ctrl-C differs");
+}
+
 #[test]
 fn a_second_run_into_a_busy_folder_fails_at_once_and_old_outputs_never_look_current() {
     let dir = TestDir::new();
@@ -215,7 +308,7 @@ fn a_second_run_into_a_busy_folder_fails_at_once_and_old_outputs_never_look_curr
     let layout = read_json(&dir.path().join("out/layout.json")).expect("layout");
     assert_eq!(layout["complete"], Value::Bool(true));
 
-    // A partial blueprint without resume state (a dome's) is refused with one line.
+    // A partial blueprint without resume state is refused with one line.
     let mut no_state = layout.clone();
     no_state["complete"] = Value::Bool(false);
     dir.write("nostate/layout.json", serde_json::to_vec(&no_state).expect("json"));

@@ -7,7 +7,7 @@ use anyhow::Context;
 use cairn_planner::{
     DrawMode, Layout, LogLevel, PlacedRecord, PlanObserver, PlanSummary, Progress, Quarter,
     QuarterImage, RejectedStep, SizeLimits, Stone, StopReason, energy_per_cubic_metre, plan,
-    plan_dome, resume, whole_dome,
+    plan_dome, resume, resume_dome, whole_dome,
 };
 
 use crate::cmd_settle::StoneLabel;
@@ -120,12 +120,6 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     let config_path = config_path.context("no config file given")?;
     let config = LoadedConfig::read(&config_path)?;
     let settings = validate(&config, &flags)?;
-    if partial.is_some() && matches!(settings.target, Target::Dome { .. }) {
-        anyhow::bail!(
-            "{}: a dome cannot be resumed (it is planned segment by segment); plan it again",
-            config.path.display()
-        );
-    }
     let stock = &settings.stock;
     // Stones that cannot fit the structure, or are a couple of voxels across, are refused here
     // (with a hint at the unit scale), before any kernel is built.
@@ -211,8 +205,8 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     let layout = {
         let next = recorder.as_mut().map(|r| r as &mut dyn PlanObserver);
         let mut bar = CliObserver::new(expected, quiet, next);
-        // A dome's partial blueprint is its planned quarter so far, which cannot be resumed.
-        let resumable = matches!(settings.target, Target::Structure(_));
+        // A dome's partial blueprint is its planned quarter so far (a whole dome is made from
+        // the finished quarter).
         let partial_layout: Box<PartialLayout<'_>> = {
             let (config, settings, stones) = (&config, &settings, &stones);
             let (fingerprint, config_label) = (fingerprint.clone(), config_label.clone());
@@ -229,13 +223,14 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
                     time_before + started.elapsed().as_secs_f64(),
                 )?;
                 file.complete = false;
-                file.resume = resumable.then(|| ResumeEntry {
+                file.resume = Some(ResumeEntry {
                     fingerprint: fingerprint.clone(),
                     working_dir: resume_dir.clone(),
                     flags: resume_flags.clone(),
                     step_seconds: progress.step_seconds.to_vec(),
                     rejected: progress.rejected.iter().map(RejectedStepEntry::of).collect(),
                     placed: progress.placed.iter().map(ExactRecord::of).collect(),
+                    segment_steps: progress.segment_steps.to_vec(),
                 });
                 Ok(file)
             })
@@ -268,11 +263,9 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             ),
         );
         let settler = settler.as_ref().map(|s| s as &dyn cairn_planner::Settler);
-        let result = match (&settings.target, &partial) {
-            (Target::Structure(structure), None) => {
-                plan(structure, &stones, &settings.plan, settler, &mut observer)
-            }
-            (Target::Structure(structure), Some(partial)) => {
+        // The partial run's steps, exactly.
+        let recorded = match &partial {
+            Some(partial) => {
                 let placed: Vec<PlacedRecord> =
                     partial.state.placed.iter().map(ExactRecord::record).collect();
                 let rejected = partial
@@ -290,49 +283,69 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
                         })
                     })
                     .collect::<anyhow::Result<Vec<RejectedStep>>>()?;
-                let progress = Progress {
-                    placed: &placed,
-                    rejected: &rejected,
-                    step_seconds: &partial.state.step_seconds,
-                };
-                resume(structure, &stones, &settings.plan, settler, &mut observer, &progress)
+                Some((placed, rejected))
             }
-            (Target::Dome { params, whole }, _) => {
-                plan_dome(params, &stones, &settings.plan, settler, &mut observer).and_then(
-                    |dome| {
-                        observer.on_message(
-                            LogLevel::Info,
-                            &format!(
-                                "dome: {} rings in {} segments, filling ratio {:.3} (stone volume \
+            None => None,
+        };
+        let progress =
+            partial.as_ref().zip(recorded.as_ref()).map(|(partial, (placed, rejected))| Progress {
+                placed,
+                rejected,
+                step_seconds: &partial.state.step_seconds,
+                segment_steps: &partial.state.segment_steps,
+            });
+        let result = match (&settings.target, &progress) {
+            (Target::Structure(structure), None) => {
+                plan(structure, &stones, &settings.plan, settler, &mut observer)
+            }
+            (Target::Structure(structure), Some(progress)) => {
+                resume(structure, &stones, &settings.plan, settler, &mut observer, progress)
+            }
+            (Target::Dome { params, whole }, progress) => {
+                match progress {
+                    None => plan_dome(params, &stones, &settings.plan, settler, &mut observer),
+                    Some(progress) => resume_dome(
+                        params,
+                        &stones,
+                        &settings.plan,
+                        settler,
+                        &mut observer,
+                        progress,
+                    ),
+                }
+                .and_then(|dome| {
+                    observer.on_message(
+                        LogLevel::Info,
+                        &format!(
+                            "dome: {} rings in {} segments, filling ratio {:.3} (stone volume \
                              {:.4} m³ over the quarter shell's envelope {:.4} m³ up to the \
                              planned rings), largest segment grid {} voxels",
-                                dome.rings,
-                                dome.segments.len(),
-                                dome.filling_ratio,
-                                dome.layout.summary.stone_volume,
-                                dome.envelope_volume,
-                                dome.peak_grid_voxels
-                            ),
-                        );
-                        // An interrupted dome keeps its planned quarter only.
-                        if !*whole || dome.layout.summary.stop == StopReason::Interrupted {
-                            return Ok(dome.layout);
-                        }
-                        let whole = whole_dome(&dome.layout, &stones)?;
-                        observer.on_message(
-                            LogLevel::Info,
-                            &format!(
-                                "whole dome: {} stones, the quarter's {} and their images across \
+                            dome.rings,
+                            dome.segments.len(),
+                            dome.filling_ratio,
+                            dome.layout.summary.stone_volume,
+                            dome.envelope_volume,
+                            dome.peak_grid_voxels
+                        ),
+                    );
+                    // An interrupted dome keeps its planned quarter only.
+                    if !*whole || dome.layout.summary.stop == StopReason::Interrupted {
+                        return Ok(dome.layout);
+                    }
+                    let whole = whole_dome(&dome.layout, &stones)?;
+                    observer.on_message(
+                        LogLevel::Info,
+                        &format!(
+                            "whole dome: {} stones, the quarter's {} and their images across \
                              φ = 0° and φ = 90° (mirror-image stones) and across both (turned \
                              180°)",
-                                whole.layout.placed.len(),
-                                dome.layout.placed.len()
-                            ),
-                        );
-                        whole_parts = Some((whole.stones, whole.images));
-                        Ok(whole.layout)
-                    },
-                )
+                            whole.layout.placed.len(),
+                            dome.layout.placed.len()
+                        ),
+                    );
+                    whole_parts = Some((whole.stones, whole.images));
+                    Ok(whole.layout)
+                })
             }
         };
         let write_error = observer.error.take();
@@ -362,17 +375,13 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             recorder.attach("layout.json", "application/json", &json);
             recorder.finish().context("finishing run.mcap")?;
         }
-        let resumable = matches!(settings.target, Target::Structure(_));
         return Err(Interrupted(format!(
-            "interrupted after {} draws, {} stones placed; the partial blueprint is {}{}",
+            "interrupted after {} draws, {} stones placed; the partial blueprint is {} (continue \
+             with `cairn plan --resume {}`)",
             layout.summary.n_drawn,
             layout.summary.n_placed,
             layout_path.display(),
-            if resumable {
-                format!(" (continue with `cairn plan --resume {}`)", out_dir.display())
-            } else {
-                " (a dome cannot be resumed)".into()
-            }
+            out_dir.display()
         ))
         .into());
     }

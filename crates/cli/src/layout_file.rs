@@ -50,8 +50,7 @@ pub struct LayoutFile {
     pub stones: Vec<StoneEntry>,
     /// Run figures.
     pub summary: SummaryEntry,
-    /// A partial blueprint's state for `cairn plan --resume`; absent in a complete one (and in a
-    /// partial dome, which cannot be resumed).
+    /// A partial blueprint's state for `cairn plan --resume`; absent in a complete one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub resume: Option<ResumeEntry>,
 }
@@ -289,6 +288,11 @@ pub struct ResumeEntry {
     pub rejected: Vec<RejectedStepEntry>,
     /// The placed stones in placement order, exactly.
     pub placed: Vec<ExactRecord>,
+    /// A dome's: the number of steps of each segment so far, in planning order (entry `n` is
+    /// the segment with sequence number `n`, the last one possibly unfinished); they add up to
+    /// the steps. Absent for every other structure.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub segment_steps: Vec<usize>,
 }
 
 /// The command-line flags of a run that change what is planned.

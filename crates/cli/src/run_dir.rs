@@ -151,8 +151,8 @@ pub fn read_partial(dir: &Path) -> anyhow::Result<(LayoutFile, ResumeEntry)> {
     }
     let Some(resume) = layout.resume.take() else {
         anyhow::bail!(
-            "{}: this partial blueprint cannot be resumed (a dome is planned segment by \
-             segment and keeps no resume state); plan it again",
+            "{}: this partial blueprint cannot be resumed (it holds no resume state); plan it \
+             again",
             path.display()
         );
     };
