@@ -6,7 +6,7 @@ use cairn_planner::read_mesh;
 use nalgebra::{Point3, Quaternion, Translation3, UnitQuaternion};
 use serde_json::Value;
 
-use crate::util::{TestDir, assert_success};
+use crate::util::{TestDir, assert_clean_error, assert_success};
 
 /// Length (x) and width (y) of the wall, metres.
 const LENGTH: f64 = 0.3;
@@ -135,4 +135,19 @@ fn a_wall_without_formwork_reports_one_phase() {
     assert_eq!(settle["formwork"], Value::Bool(false));
     assert!(settle.get("with_formwork").is_none(), "{settle}");
     assert!((settle["simulated_s"].as_f64().unwrap() - 2.0).abs() < 1e-9, "{settle}");
+}
+
+#[test]
+fn the_step_cap_bounds_both_phases_of_the_check_in_formwork() {
+    let dir = TestDir::new();
+    // 600 s at 0.01 s: 60 000 steps a phase, within the cap of 100 000 for one phase; the check
+    // with formwork simulates two, 120 000 steps. Refused before anything is planned.
+    let long = |formwork: bool| config(formwork).replace("duration = 2.0", "duration = 600.0");
+    dir.write("long.toml", long(true));
+    let out = dir.cairn(&["plan", "long.toml", "--quiet"]);
+    assert_clean_error(&out, &["long.toml", "duration", "120000 steps", "100000", "formwork"]);
+    // One phase over the cap is refused as before.
+    dir.write("longer.toml", long(false).replace("duration = 600.0", "duration = 1001.0"));
+    let out = dir.cairn(&["plan", "longer.toml", "--quiet"]);
+    assert_clean_error(&out, &["longer.toml", "duration", "100100 steps"]);
 }

@@ -422,3 +422,61 @@ pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
     drop(lock);
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cairn_planner::{Formwork, HalfSpace, TriMesh};
+    use nalgebra::{Point3, Unit, Vector3};
+
+    /// The frames the global check of a box resting on the ground hands the recording, with and
+    /// without a formwork wall beside it, for `duration` seconds a phase at 50 steps a second.
+    fn frames(formwork: bool, duration: f64) -> Vec<(f64, bool)> {
+        let mesh = TriMesh::cuboid(Point3::origin(), Point3::new(0.1, 0.1, 0.1));
+        let stone =
+            Stone::from_mesh(StoneId(0), "box".into(), "box.obj".into(), 1.0, mesh).expect("box");
+        let placed =
+            [PlacedStone { stone: &stone, pose: stone.canonical_pose(&Isometry3::identity()) }];
+        let wall = Formwork {
+            walls: vec![HalfSpace {
+                point: Point3::new(-0.01, 0.0, 0.0),
+                normal: Unit::new_normalize(Vector3::x()),
+            }],
+            solids: Vec::new(),
+        };
+        let ground = Ground { formwork: formwork.then_some(wall), ..Ground::plane(0.0) };
+        let physics = PhysicsConfig { duration, dt: 0.02, ..PhysicsConfig::default() };
+        let mut seen = Vec::new();
+        settle_structure(&ground, &placed, &recorded_rate(&ground, &physics), &mut |f| {
+            seen.push((f.time_s, f.formwork));
+        })
+        .expect("the check");
+        seen
+    }
+
+    #[test]
+    fn the_recorded_frames_are_bounded_over_both_phases_together() {
+        // 20 s a phase at the full 30 Hz would be 600 frames a phase, 1200 with formwork: over
+        // the cap of 900 only once both phases count.
+        assert!(20.0 * PhysicsConfig::default().frame_rate_hz * 2.0 > MAX_RECORDED_FRAMES);
+        for formwork in [false, true] {
+            let seen = frames(formwork, 20.0);
+            let phases = if formwork { 2.0 } else { 1.0 };
+            // The frame at time 0, at most MAX_RECORDED_FRAMES at the rate's multiples, and one
+            // at the end of each phase.
+            assert!(seen.len() as f64 <= 1.0 + MAX_RECORDED_FRAMES + phases, "{}", seen.len());
+            // Spread over the whole check, to its end.
+            let end = seen.last().expect("frames").0;
+            assert!((end - 20.0 * phases).abs() < 1e-9, "{end}");
+            if formwork {
+                let held = seen.iter().filter(|(_, f)| *f).count();
+                assert!(held > 400 && seen.len() - held > 400, "{held} of {}", seen.len());
+            } else {
+                // One phase of 20 s is within the cap: its full 30 Hz.
+                assert_eq!(seen.len(), 1 + 600);
+            }
+        }
+        // A short check keeps its full rate, both phases: 31 frames a second each.
+        assert_eq!(frames(true, 1.0).len(), 1 + 30 + 30);
+    }
+}

@@ -120,9 +120,10 @@ impl Default for PhysicsConfig {
     }
 }
 
-/// The most time steps one check may take (`duration / dt`): 10⁵ steps, e.g. 1000 s at the
-/// default 0.01 s. A local check runs once per drawn stone, so more would stall a plan for days.
-/// The global check honours it per phase: with formwork it simulates two phases of `duration`.
+/// The most time steps one check may take: 10⁵ steps, e.g. 1000 s at the default 0.01 s. A
+/// local check runs once per drawn stone, so more would stall a plan for days. It bounds a whole
+/// check: the global check with formwork simulates two phases of `duration` (in the formwork,
+/// then struck), `2 × duration / dt` steps in all ([`PhysicsConfig::validate_phases`]).
 pub const MAX_STEPS: usize = 100_000;
 
 /// A field of [`PhysicsConfig`].
@@ -222,14 +223,26 @@ pub enum ConfigError {
         /// The duration, seconds.
         duration: f64,
     },
-    /// `duration / dt` is more than [`MAX_STEPS`].
-    #[error(
-        "physics config: `duration / dt` is {steps:.0} steps, more than the {MAX_STEPS} allowed"
-    )]
+    /// The check's steps, `phases × duration / dt`, are more than [`MAX_STEPS`].
+    #[error("physics config: {}", too_many_steps(*.steps, *.phases))]
     TooManySteps {
-        /// `duration / dt`.
+        /// The steps of the whole check, `phases × duration / dt`.
         steps: f64,
+        /// The phases of `duration` the check simulates (2: the global check with formwork).
+        phases: usize,
     },
+}
+
+/// The message of [`ConfigError::TooManySteps`].
+fn too_many_steps(steps: f64, phases: usize) -> String {
+    if phases == 1 {
+        format!("`duration / dt` is {steps:.0} steps, more than the {MAX_STEPS} allowed")
+    } else {
+        format!(
+            "{phases} phases of `duration` (the global check with formwork: in it, then struck) \
+             are {steps:.0} steps of `dt`, more than the {MAX_STEPS} allowed in all"
+        )
+    }
 }
 
 impl ConfigError {
@@ -296,9 +309,25 @@ impl PhysicsConfig {
                 duration: self.duration,
             });
         }
-        let steps = self.duration / self.dt;
-        if steps.round() > MAX_STEPS as f64 {
-            return Err(ConfigError::TooManySteps { steps });
+        self.validate_steps(1)
+    }
+
+    /// [`PhysicsConfig::validate`] for a check of `phases` phases of `duration` each (the global
+    /// check with formwork has two): at most [`MAX_STEPS`] steps in all phases together.
+    ///
+    /// # Errors
+    /// As [`PhysicsConfig::validate`]; [`ConfigError::TooManySteps`] when `phases` times the
+    /// steps of one phase are more than [`MAX_STEPS`].
+    pub fn validate_phases(&self, phases: usize) -> Result<(), ConfigError> {
+        self.validate()?;
+        self.validate_steps(phases)
+    }
+
+    /// Whether `phases` phases of `duration` take at most [`MAX_STEPS`] steps.
+    fn validate_steps(&self, phases: usize) -> Result<(), ConfigError> {
+        let steps = phases as f64 * (self.duration / self.dt).round();
+        if steps > MAX_STEPS as f64 {
+            return Err(ConfigError::TooManySteps { steps, phases });
         }
         Ok(())
     }
@@ -344,5 +373,24 @@ mod tests {
         let off =
             PhysicsConfig { local_max_displacement: f64::INFINITY, ..PhysicsConfig::default() };
         assert_eq!(off.validate(), Ok(()));
+    }
+
+    #[test]
+    fn the_step_cap_bounds_both_phases_together() {
+        // Half the cap a phase: two phases are exactly the cap; one step more a phase is over.
+        let half = PhysicsConfig { dt: 5.0 / (MAX_STEPS / 2) as f64, ..PhysicsConfig::default() };
+        assert_eq!(half.validate_phases(2), Ok(()));
+        let over =
+            PhysicsConfig { dt: 5.0 / (MAX_STEPS / 2 + 1) as f64, ..PhysicsConfig::default() };
+        assert_eq!(over.validate(), Ok(()));
+        assert_eq!(over.validate_phases(1), Ok(()));
+        let err = over.validate_phases(2).expect_err("two phases over the cap");
+        assert_eq!(err, ConfigError::TooManySteps { steps: (MAX_STEPS + 2) as f64, phases: 2 });
+        assert_eq!(err.field(), PhysicsField::Duration);
+        assert!(err.to_string().contains("100002 steps"), "{err}");
+        assert!(err.to_string().contains("formwork"), "{err}");
+        // The other fields are checked first.
+        let bad = PhysicsConfig { gravity: -1.0, ..over };
+        assert_eq!(bad.validate_phases(2).map_err(|e| e.field()), Err(PhysicsField::Gravity));
     }
 }

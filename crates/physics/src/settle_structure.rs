@@ -96,8 +96,9 @@ pub struct FrameStone {
 ///
 /// With formwork in `ground` (its walls fixed half-spaces, its solids fixed convex hulls) the
 /// formwork is then struck: its colliders are removed and the same world (poses, velocities,
-/// contacts) is simulated for another `config.duration` seconds. The report has both phases
-/// ([`GlobalReport`]); displacements are always measured from the blueprint poses given here.
+/// contacts) is simulated for another `config.duration` seconds (both phases together within
+/// [`crate::MAX_STEPS`] steps). The report has both phases ([`GlobalReport`]); displacements are
+/// always measured from the blueprint poses given here.
 ///
 /// Rapier runs in `f32`, so the stones are simulated relative to their own centre (rounded to a
 /// whole metre): a structure a thousand kilometres from the origin settles as it does at the
@@ -115,17 +116,21 @@ pub struct FrameStone {
 /// `parallel` feature and runs on the calling thread.
 ///
 /// # Errors
-/// [`SettleError::Engine`] for an invalid `config` (more than [`crate::MAX_STEPS`] steps a
-/// phase among others), a non-finite pose, a ground mesh rapier rejects, a degenerate formwork
-/// or a state that became non-finite (naming the placements rapier quarantined); [`SettleError::Collider`] for a stone whose
-/// collider or mass properties cannot be built.
+/// [`SettleError::Engine`] for an invalid `config` (more than [`crate::MAX_STEPS`] steps in
+/// all, both phases together with formwork, among others), a non-finite pose, a ground mesh
+/// rapier rejects, a degenerate formwork or a state that became non-finite (naming the
+/// placements rapier quarantined); [`SettleError::Collider`] for a stone whose collider or mass
+/// properties cannot be built.
 pub fn settle_structure(
     ground: &Ground,
     stones: &[PlacedStone<'_>],
     config: &PhysicsConfig,
     frames: &mut dyn FnMut(&SettleFrame),
 ) -> Result<GlobalReport, SettleError> {
-    config.validate().map_err(|err| SettleError::Engine(err.to_string()))?;
+    let has_formwork = ground.formwork.is_some();
+    let n_phases = if has_formwork { 2 } else { 1 };
+    // The step cap bounds the whole check, both phases together.
+    config.validate_phases(n_phases).map_err(|err| SettleError::Engine(err.to_string()))?;
     for (index, placed) in stones.iter().enumerate() {
         let coords =
             placed.pose.translation.vector.iter().chain(placed.pose.rotation.coords.iter());
@@ -136,8 +141,6 @@ pub fn settle_structure(
             )));
         }
     }
-    let has_formwork = ground.formwork.is_some();
-    let n_phases = if has_formwork { 2 } else { 1 };
     // One world per group of stones that can meet, each simulated relative to its own centre.
     let mut worlds = Vec::new();
     // Each stone's world and body.

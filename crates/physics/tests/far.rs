@@ -86,7 +86,7 @@ fn a_structure_far_from_the_origin_settles_as_at_the_origin() {
     }
 }
 
-/// The global check takes at most `MAX_STEPS` steps a phase, whoever calls it.
+/// The global check takes at most `MAX_STEPS` steps in all, whoever calls it.
 #[test]
 fn the_global_check_refuses_more_than_max_steps() {
     let boxes = boxes();

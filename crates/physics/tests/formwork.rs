@@ -1,6 +1,8 @@
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
-use cairn_physics::{GlobalReport, PhysicsConfig, RapierSettler, SettleFrame, settle_structure};
+use cairn_physics::{
+    GlobalReport, MAX_STEPS, PhysicsConfig, RapierSettler, SettleFrame, settle_structure,
+};
 use cairn_planner::{Formwork, Ground, HalfSpace, PlacedStone, Settler, Stone, WallParams, wall};
 
 use crate::util::{box_stone, place_box, pose, world_box};
@@ -190,4 +192,19 @@ fn frames_say_when_the_formwork_stands() {
         assert_eq!(*formwork, *t <= 1.0 + 1e-9, "{frames:?}");
     }
     assert!(frames.windows(2).all(|w| w[0].0 < w[1].0));
+}
+
+/// The step cap bounds the whole global check: with formwork, both phases together.
+#[test]
+fn the_step_cap_bounds_both_phases_with_formwork() {
+    let stone = leaning_box();
+    let placed = [leaning_pose(&stone)];
+    // One step over half the cap a phase: within the cap for one phase, over it for two.
+    let dt = 1.0 / (MAX_STEPS / 2 + 1) as f64;
+    let config = PhysicsConfig { duration: 1.0, dt, ..PhysicsConfig::default() };
+    assert!(config.validate().is_ok());
+    let err = settle_structure(&ground_with(Some(wall_at_x0())), &placed, &config, &mut |_| {})
+        .expect_err("2 × 50001 steps");
+    let message = err.to_string();
+    assert!(message.contains("100002 steps") && message.contains(&MAX_STEPS.to_string()), "{err}");
 }

@@ -531,6 +531,11 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         StructureFile::Custom(s) => custom_target(&check, s, voxel_size)?,
         StructureFile::Dome(s) => dome_target(&check, s, voxel_size, max_consecutive_failures)?,
     };
+    // The global check with formwork simulates two phases of `duration` (in it, then struck):
+    // the step cap bounds both together.
+    if global_check && target.ground().formwork.is_some() {
+        physics.validate_phases(2).map_err(|err| check.physics(&err))?;
+    }
 
     // [output]
     let out = &mut file.output;
