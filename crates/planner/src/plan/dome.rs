@@ -569,7 +569,11 @@ impl Run<'_> {
                 rejected.len()
             )));
         }
-        let step_seconds = progress.step_seconds[offset..end].to_vec();
+        let step_seconds = progress
+            .step_seconds
+            .get(offset..end)
+            .ok_or_else(|| mismatch(format!("segment {sequence} ends past the recorded steps")))?
+            .to_vec();
         Ok(Some(SegmentReplay { placed, rejected, step_seconds }))
     }
 
