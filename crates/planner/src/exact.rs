@@ -210,8 +210,8 @@ pub fn penetration_beyond(
     resolution: f64,
     floor: f64,
 ) -> Penetration {
-    let a_in_b = depth_beyond(a, pose_a, b, pose_b, resolution, floor);
-    let b_in_a = depth_beyond(b, pose_b, a, pose_a, resolution, floor);
+    let a_in_b = depth_beyond(a, pose_a, b, pose_b, resolution, floor, f64::INFINITY);
+    let b_in_a = depth_beyond(b, pose_b, a, pose_a, resolution, floor, f64::INFINITY);
     // B's surface point inside A leaves A when A moves by the opposite of B's push.
     let b_in_a = Penetration { push: -b_in_a.push, ..b_in_a };
     a_in_b.deeper(b_in_a)
@@ -226,10 +226,26 @@ pub fn depth_in(
     pose_b: &Isometry3<f64>,
     resolution: f64,
 ) -> Penetration {
-    depth_beyond(a, pose_a, b, pose_b, resolution, 0.0)
+    depth_beyond(a, pose_a, b, pose_b, resolution, 0.0, f64::INFINITY)
 }
 
-/// [`depth_in`] refined only beyond `floor` (see [`penetration_beyond`]).
+/// Whether [`penetration_beyond`] with floor `limit` would report a depth beyond `limit`: the same
+/// searches, each ended as soon as it finds a point deeper than `limit` (and the second skipped
+/// when the first does), so the answer is the full searches' and costs less when it is yes.
+pub fn penetrates_beyond(
+    a: &Solid,
+    pose_a: &Isometry3<f64>,
+    b: &Solid,
+    pose_b: &Isometry3<f64>,
+    resolution: f64,
+    limit: f64,
+) -> bool {
+    depth_beyond(a, pose_a, b, pose_b, resolution, limit, limit).depth > limit
+        || depth_beyond(b, pose_b, a, pose_a, resolution, limit, limit).depth > limit
+}
+
+/// [`depth_in`] refined only beyond `floor` (see [`penetration_beyond`]); the search ends as soon as
+/// it finds a depth beyond `stop` (see [`maximise_on_triangle`]).
 fn depth_beyond(
     a: &Solid,
     pose_a: &Isometry3<f64>,
@@ -237,6 +253,7 @@ fn depth_beyond(
     pose_b: &Isometry3<f64>,
     resolution: f64,
     floor: f64,
+    stop: f64,
 ) -> Penetration {
     let a_to_b = pose_b.inverse() * pose_a;
     let bounds = b.aabb;
@@ -306,7 +323,10 @@ fn depth_beyond(
     let mut best = Best::default();
     for (tri, side) in tris.iter().zip(&side) {
         if matches!(side, Side::Near | Side::Inside) {
-            maximise_on_triangle(*tri, &field, resolution, floor, &mut best);
+            maximise_on_triangle(*tri, &field, resolution, floor, stop, &mut best);
+            if best.value > stop {
+                break;
+            }
         }
     }
     match best.at {
@@ -391,13 +411,39 @@ pub fn below_plane(a: &Solid, pose: &Isometry3<f64>, plane_z: f64) -> Penetratio
 /// How far solid `a` at `pose` reaches out of `region` (0 when it stays inside), with the push
 /// back in along the region's inward normal at the deepest point.
 pub fn breach(a: &Solid, pose: &Isometry3<f64>, region: &Region, resolution: f64) -> Penetration {
+    breach_until(a, pose, region, resolution, f64::INFINITY)
+}
+
+/// Whether [`breach`] would report a depth beyond `limit`: the same search, ended as soon as it
+/// finds a point further out than `limit`, so the answer is the full search's.
+pub fn breaches_beyond(
+    a: &Solid,
+    pose: &Isometry3<f64>,
+    region: &Region,
+    resolution: f64,
+    limit: f64,
+) -> bool {
+    breach_until(a, pose, region, resolution, limit).depth > limit
+}
+
+/// [`breach`], ended as soon as the depth found exceeds `stop`.
+fn breach_until(
+    a: &Solid,
+    pose: &Isometry3<f64>,
+    region: &Region,
+    resolution: f64,
+    stop: f64,
+) -> Penetration {
     let mut best = Best::default();
     match region.shape() {
         RegionShape::Mesh(solid) => {
             let field = MeshField { solid, outside: true };
             for t in &a.triangles {
                 let tri = t.map(|i| pose * a.vertices[i as usize]);
-                maximise_on_triangle(tri, &field, resolution, 0.0, &mut best);
+                maximise_on_triangle(tri, &field, resolution, 0.0, stop, &mut best);
+                if best.value > stop {
+                    break;
+                }
             }
         }
         RegionShape::Shape(shape) if region.is_convex() => {
@@ -417,7 +463,10 @@ pub fn breach(a: &Solid, pose: &Isometry3<f64>, region: &Region, resolution: f64
             // 0.1 mm here.
             for t in &a.triangles {
                 let tri = t.map(|i| pose * a.vertices[i as usize]);
-                maximise_on_triangle(tri, &field, resolution.max(1e-4), 0.0, &mut best);
+                maximise_on_triangle(tri, &field, resolution.max(1e-4), 0.0, stop, &mut best);
+                if best.value > stop {
+                    break;
+                }
             }
         }
     }
@@ -489,30 +538,51 @@ impl Field for ShapeField<'_> {
 /// Branch and bound for the maximum of a 1-Lipschitz `field` over a triangle, raising `best` when
 /// a point beats it. A piece is dropped when its bound (the centre's value plus the piece's
 /// radius, or the field's own bound) cannot beat `best` (or 0) by more than `resolution`.
+///
+/// The search returns as soon as `best` exceeds `stop` (`f64::INFINITY`: never): up to then it is
+/// the full search, so a caller that only asks whether the maximum exceeds `stop` gets the full
+/// search's answer.
+///
+/// Corner values are computed once per point: the pieces of a split share their corners (the
+/// parent's and the edge midpoints), and each is evaluated when the first piece that needs it is
+/// split, exactly when the search without sharing would first evaluate it, so `best` sees the
+/// same values in the same order.
 fn maximise_on_triangle(
     tri: [Point3<f64>; 3],
     field: &dyn Field,
     resolution: f64,
     floor: f64,
+    stop: f64,
     best: &mut Best,
 ) {
-    let mut stack = vec![tri];
-    while let Some([a, b, c]) = stack.pop() {
+    // Corner values by slot (value and witness), filled when first needed.
+    let mut slots: Vec<Option<(f64, Point3<f64>)>> = vec![None; 3];
+    let mut stack = vec![(tri, [0usize, 1, 2])];
+    while let Some(([a, b, c], ids)) = stack.pop() {
         let centre = Point3::from((a.coords + b.coords + c.coords) / 3.0);
         let radius = [a, b, c].iter().map(|v| (v - centre).norm()).fold(0.0, f64::max);
         let (value, witness, hint) = field.value(&centre);
         if value > best.value {
             *best = Best { value, at: Some((centre, witness)) };
+            if best.value > stop {
+                return;
+            }
         }
         let limit = best.value.max(floor).max(0.0) + resolution;
         if value + radius <= limit || field.bound(&[a, b, c], value, hint) <= limit {
             continue;
         }
         // Corners too: the centres alone approach a sharp vertex only slowly.
-        for corner in [a, b, c] {
-            let (value, witness, _) = field.value(&corner);
+        for (corner, id) in [a, b, c].into_iter().zip(ids) {
+            let (value, witness) = *slots[id].get_or_insert_with(|| {
+                let (value, witness, _) = field.value(&corner);
+                (value, witness)
+            });
             if value > best.value {
                 *best = Best { value, at: Some((corner, witness)) };
+                if best.value > stop {
+                    return;
+                }
             }
         }
         let (ab, bc, ca) = (
@@ -520,7 +590,15 @@ fn maximise_on_triangle(
             Point3::from((b.coords + c.coords) / 2.0),
             Point3::from((c.coords + a.coords) / 2.0),
         );
-        stack.extend([[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]);
+        let [ia, ib, ic] = ids;
+        let (iab, ibc, ica) = (slots.len(), slots.len() + 1, slots.len() + 2);
+        slots.extend([None; 3]);
+        stack.extend([
+            ([a, ab, ca], [ia, iab, ica]),
+            ([ab, b, bc], [iab, ib, ibc]),
+            ([ca, bc, c], [ica, ibc, ic]),
+            ([ab, bc, ca], [iab, ibc, ica]),
+        ]);
     }
 }
 

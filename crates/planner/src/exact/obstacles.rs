@@ -6,8 +6,8 @@ use std::sync::Arc;
 use nalgebra::{Isometry3, Translation3, Vector3};
 
 use super::{
-    DEPTH_RESOLUTION, Penetration, Region, Solid, below_plane, breach, intersects, penetration,
-    penetration_beyond,
+    DEPTH_RESOLUTION, Penetration, Region, Solid, below_plane, breach, breaches_beyond, intersects,
+    penetrates_beyond, penetration, penetration_beyond,
 };
 use crate::mesh::Aabb;
 use crate::settle::Ground;
@@ -261,7 +261,7 @@ impl Obstacles {
         if self.plane_z.is_some_and(|z| below_plane(solid, pose, z).depth > limit) {
             return false;
         }
-        if breach(solid, pose, &self.region, DEPTH_RESOLUTION).depth > limit {
+        if breaches_beyond(solid, pose, &self.region, DEPTH_RESOLUTION, limit) {
             return false;
         }
         let id = Isometry3::identity();
@@ -269,9 +269,7 @@ impl Obstacles {
         let within = |other: &Solid, other_pose: &Isometry3<f64>| {
             !intersects(solid, pose, other, other_pose)
                 || (limit > 0.0
-                    && penetration_beyond(solid, pose, other, other_pose, DEPTH_RESOLUTION, limit)
-                        .depth
-                        <= limit)
+                    && !penetrates_beyond(solid, pose, other, other_pose, DEPTH_RESOLUTION, limit))
         };
         near_ground.iter().all(|&idx| within(&self.ground[idx].0, &id))
             && near.iter().all(|&idx| {

@@ -165,6 +165,49 @@ fn branch_and_bound_agrees_with_dense_sampling() {
     assert!(compared > 5, "only {compared} of the poses interpenetrate");
 }
 
+/// The early-ending tests answer as the full searches do, and as dense sampling does wherever
+/// the sampled depth is clear of the limit by more than the lattice can miss.
+#[test]
+fn the_early_ending_tests_agree_with_the_full_searches_and_sampling() {
+    let a = Solid::new(&lumpy_stone(2, [0.08, 0.05, 0.04]).mesh);
+    let b = Solid::new(&lumpy_stone(3, [0.06, 0.07, 0.05]).mesh);
+    let region = Region::from_shape(cairn_voxel::BoxShape {
+        min: Point3::new(-0.2, -0.2, -0.2),
+        max: Point3::new(0.2, 0.2, 0.035),
+    });
+    let edge = 0.1 / 24.0;
+    let (mut yes, mut no) = (0, 0);
+    for step in 0..30 {
+        let f = f64::from(step);
+        let pose_a = Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, 0.0),
+            UnitQuaternion::from_euler_angles(0.1 * f, 0.05 * f, -0.07 * f),
+        );
+        let pose_b = Isometry3::from_parts(
+            Translation3::new(0.055 + 0.003 * (f % 7.0), 0.01 * (f % 3.0), -0.01 + 0.001 * f),
+            UnitQuaternion::from_euler_angles(-0.04 * f, 0.11 * f, 0.02 * f),
+        );
+        let sampled =
+            sampled_depth(&a, &pose_a, &b, &pose_b).max(sampled_depth(&b, &pose_b, &a, &pose_a));
+        for limit in [0.0, 1e-4, 2e-3, 8e-3, 0.02] {
+            let full = penetration_beyond(&a, &pose_a, &b, &pose_b, RES, limit).depth > limit;
+            let early = penetrates_beyond(&a, &pose_a, &b, &pose_b, RES, limit);
+            assert_eq!(early, full, "step {step}, limit {limit}");
+            if sampled > limit + RES {
+                assert!(early, "step {step}, limit {limit}: sampled {sampled}");
+            }
+            if sampled + edge < limit {
+                assert!(!early, "step {step}, limit {limit}: sampled {sampled}");
+            }
+            yes += usize::from(early);
+            no += usize::from(!early);
+            let full = breach(&a, &pose_b, &region, RES).depth > limit;
+            assert_eq!(breaches_beyond(&a, &pose_b, &region, RES, limit), full);
+        }
+    }
+    assert!(yes > 10 && no > 10, "{yes} beyond, {no} within");
+}
+
 #[test]
 fn gaps_between_cubes_and_to_a_box_are_their_distances() {
     let a = cube([0.0; 3], [0.1; 3]);
