@@ -22,6 +22,11 @@ const PUSH_MARGIN: f64 = 5e-5;
 const WEDGED: f64 = 0.25;
 /// Push-out steps before a candidate counts as blocked.
 const MAX_PUSHES: usize = 12;
+/// Resolution of the depth searches that aim a push-out step, metres. A step needs the deepest
+/// point only roughly (the march along the push finds how far to go), and the branch and bound
+/// costs far less at this resolution than at [`DEPTH_RESOLUTION`]; whether a pose is clear is
+/// still decided at [`DEPTH_RESOLUTION`].
+const PUSH_RESOLUTION: f64 = 2.5e-4;
 
 /// The fixed obstacles of one planning region with the stones placed so far.
 #[derive(Clone, Debug)]
@@ -108,7 +113,9 @@ impl Obstacles {
     /// [`CLEAR_DEPTH`]: each step adds up, obstacle by obstacle, the translation that takes its
     /// deepest point out (plus a hair), marches on along it to the first multiple that touches
     /// nothing when it is not enough (curved surfaces), and repeats until nothing penetrates
-    /// deeper. `None` when that takes
+    /// deeper. The steps are aimed with depth searches at a coarse resolution (0.25 mm); a pose
+    /// they find clear is confirmed at [`DEPTH_RESOLUTION`] before it is returned (if the fine
+    /// check finds a deeper point, the steps go on at full resolution). `None` when that takes
     /// more than `MAX_PUSHES` (12) steps, moves the stone more than `max_shift` metres, or when
     /// the obstacles' pushes cancel (three quarters or more of their length): the stone is
     /// blocked there (wedged between obstacles, or too far in).
@@ -121,6 +128,9 @@ impl Obstacles {
         let reach = solid.world_aabb(pose).loosened(max_shift);
         let (near, near_ground) = self.near(&reach);
         let mut shift = Vector3::zeros();
+        // The depth searches aim at PUSH_RESOLUTION until they find the pose clear; if the check
+        // at DEPTH_RESOLUTION then disagrees, the steps go on at DEPTH_RESOLUTION.
+        let mut resolution = PUSH_RESOLUTION;
         for _ in 0..=MAX_PUSHES {
             let current = Translation3::from(shift) * pose;
             let mut push = Vector3::zeros();
@@ -148,7 +158,7 @@ impl Obstacles {
                         &current,
                         mesh,
                         &Isometry3::identity(),
-                        DEPTH_RESOLUTION,
+                        resolution,
                         CLEAR_DEPTH,
                     ));
                 }
@@ -162,13 +172,20 @@ impl Obstacles {
                         &current,
                         other,
                         other_pose,
-                        DEPTH_RESOLUTION,
+                        resolution,
                         CLEAR_DEPTH,
                     ));
                 }
             }
             if deepest <= CLEAR_DEPTH {
-                return Some(current);
+                if resolution == DEPTH_RESOLUTION
+                    || self.within_depth(solid, &current, &near, &near_ground, CLEAR_DEPTH)
+                {
+                    return Some(current);
+                }
+                // A depth the coarse searches missed: this step again, at full resolution.
+                resolution = DEPTH_RESOLUTION;
+                continue;
             }
             // Obstacles pushing against each other (most of the pushes cancel): the stone is
             // wedged, and pushing on would only go back and forth.
