@@ -19,7 +19,7 @@ use crate::placement::{
     ExactCheck, MAX_PLACEMENT_BYTES, Placement, PlacementParams, PlacementSearcher,
     placement_memory,
 };
-use crate::settle::{FreeVerdict, LocalVerdict, PlacedStone, Settler};
+use crate::settle::{FreeVerdict, LocalVerdict, PlacedStone, SettleError, Settler};
 use crate::stone::{Stone, StoneId};
 use crate::structure::{Completion, Structure};
 
@@ -585,7 +585,7 @@ fn design_loop(
                 if let Some(free) = outcome.free {
                     // With the assembly test the structure settles with every placement: the
                     // blueprint holds every stone where the global check left it.
-                    if config.stability == StabilityMode::Assembly {
+                    if config.stability == StabilityMode::Assembly && !free.settled.is_empty() {
                         closed = ctx.resettle(&free.settled)?;
                     }
                     ctx.last_free = Some((ctx.placed.len(), free));
@@ -932,11 +932,17 @@ impl Ctx<'_> {
                                     let mut all = fixed.clone();
                                     all.push(new);
                                     free = settler.stands_free(ground, &all)?;
-                                    // The stones settle where the check left them: there they
-                                    // must be in place too.
-                                    free.as_ref().is_none_or(|free| {
-                                        free.stands && self.settled_in_place(&all, &free.settled)
-                                    })
+                                    // Where the check left the stones, each must be in place
+                                    // for the blueprint to take those poses; else the blueprint
+                                    // keeps the poses it has.
+                                    if let Some(free) = free.as_mut() {
+                                        let in_place = free.stands
+                                            && self.settled_in_place(&all, &free.settled);
+                                        if !in_place {
+                                            free.settled.clear();
+                                        }
+                                    }
+                                    free.as_ref().is_none_or(|free| free.stands)
                                 })
                         }
                         AssemblyVerdict::Falls => false,
@@ -1047,7 +1053,14 @@ impl Ctx<'_> {
     /// assembly, an arch's contact graph) by adding the stones again in order, as a replay does.
     /// Returns whether the arch is closed. Only without earlier segments (`existing`).
     fn resettle(&mut self, settled: &[Isometry3<f64>]) -> Result<bool, PlanError> {
-        debug_assert!(self.existing.is_empty() && settled.len() == self.placed.len());
+        debug_assert!(self.existing.is_empty());
+        if settled.len() != self.placed.len() {
+            return Err(PlanError::Settle(SettleError::Engine(format!(
+                "the global check gave {} settled poses for {} stones",
+                settled.len(),
+                self.placed.len()
+            ))));
+        }
         let mut records = std::mem::take(&mut self.placed);
         for (record, pose) in records.iter_mut().zip(settled) {
             record.pose = *pose;
