@@ -18,6 +18,9 @@ mod shipped_configs;
 // `formwork = true`: the global check in the formwork and after striking it.
 mod formwork;
 
+// Small triangular arches close on their centering, checked on the real meshes.
+mod small_arches;
+
 // `quarters = 4`: the whole dome, the planned quarter and its mirror images.
 mod whole_dome;
 

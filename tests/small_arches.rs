@@ -1,0 +1,144 @@
+//! Small triangular arches planned with the local physical check on their centering
+//! (`formwork = true`, as the shipped arch configs are): they close, and the closure is checked
+//! independently on the real meshes. Without the centering the same arch does not close.
+
+use std::collections::VecDeque;
+use std::path::Path;
+
+use cairn_planner::exact::{Solid, gap, gap_to_box};
+use cairn_planner::{Aabb, ClosedMesh, read_mesh};
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
+use serde_json::Value;
+
+use crate::util::{TestDir, assert_success};
+
+/// Inner span, base thickness and depth of the small arches, metres.
+const SPAN: f64 = 0.24;
+const BASE: f64 = 0.1;
+const DEPTH: f64 = 0.08;
+/// docs/method.md's contact tolerance.
+const CONTACT_TOLERANCE: f64 = 0.002;
+
+fn config(base_angle_deg: f64, formwork: bool, seed: u64) -> String {
+    format!(
+        r#"
+seed = {seed}
+[stock]
+path = "stones"
+draw = "with_replacement"
+[structure]
+kind = "arch"
+profile = "triangle"
+base_angle_deg = {base_angle_deg}
+span = {SPAN}
+base_thickness = {BASE}
+crown_height = 0.08
+depth = {DEPTH}
+formwork = {formwork}
+[planner]
+voxel_size = 0.01
+yaw_steps = 6
+max_draws = 150
+[physics]
+local_check = true
+global_check = false
+[output]
+mcap = false
+"#
+    )
+}
+
+fn read_json(path: &Path) -> Value {
+    let text = std::fs::read_to_string(path).expect("reading json");
+    serde_json::from_str(&text).expect("valid json")
+}
+
+/// Each placed stone of a layout as a solid in its mesh file's frame (scaled) and its pose
+/// (world = R·(scale·p) + t).
+fn placed_solids(layout: &Value) -> Vec<(Solid, Isometry3<f64>)> {
+    let root = Path::new(layout["mesh_root"].as_str().expect("mesh_root"));
+    let f = |v: &Value| v.as_f64().expect("number");
+    layout["stones"]
+        .as_array()
+        .expect("stones")
+        .iter()
+        .map(|entry| {
+            let mut mesh = read_mesh(&root.join(entry["mesh"].as_str().expect("mesh"))).unwrap();
+            let scale = f(&entry["scale"]);
+            for v in &mut mesh.vertices {
+                *v = Point3::from(v.coords * scale);
+            }
+            let solid = Solid::new(&ClosedMesh::new(mesh).expect("a closed mesh"));
+            let (p, o) = (&entry["position"], &entry["orientation"]);
+            let rotation = UnitQuaternion::from_quaternion(Quaternion::new(
+                f(&o["w"]),
+                f(&o["x"]),
+                f(&o["y"]),
+                f(&o["z"]),
+            ));
+            (solid, Translation3::new(f(&p[0]), f(&p[1]), f(&p[2])) * rotation)
+        })
+        .collect()
+}
+
+/// Whether the stones join the ground under the left pier to the ground under the right one
+/// through contacts within the tolerance: a breadth-first search over every pair.
+fn joined(stones: &[(Solid, Isometry3<f64>)]) -> bool {
+    let (half, outer) = (SPAN / 2.0, SPAN / 2.0 + BASE);
+    let base = |x0: f64, x1: f64| Aabb {
+        min: Point3::new(x0, 0.0, -1.0),
+        max: Point3::new(x1, DEPTH, 0.0),
+    };
+    let (left, right) = (base(-outer, -half), base(half, outer));
+    let on = |n: usize, b: &Aabb| gap_to_box(&stones[n].0, &stones[n].1, b) <= CONTACT_TOLERANCE;
+    let mut reached: Vec<bool> = (0..stones.len()).map(|n| on(n, &left)).collect();
+    let mut queue: VecDeque<usize> = (0..stones.len()).filter(|&n| reached[n]).collect();
+    while let Some(n) = queue.pop_front() {
+        for m in 0..stones.len() {
+            if !reached[m]
+                && gap(&stones[n].0, &stones[n].1, &stones[m].0, &stones[m].1) <= CONTACT_TOLERANCE
+            {
+                reached[m] = true;
+                queue.push_back(m);
+            }
+        }
+    }
+    (0..stones.len()).any(|n| reached[n] && on(n, &right))
+}
+
+#[test]
+fn small_triangular_arches_close_on_their_centering() {
+    let dir = TestDir::new();
+    dir.small_stones(24, 3);
+    // The 60° and 70° arches close within 37–54 draws (measured); the 50° one does not within
+    // 150 draws (nor at seeds 2 and 3), as the paper found for base angles under 60°.
+    for (angle, seed) in [(60.0, 1), (70.0, 1)] {
+        let name = format!("arch{angle}.toml");
+        dir.write(&name, config(angle, true, seed));
+        let out_dir = format!("out{angle}");
+        assert_success(&dir.cairn(&["plan", &name, "--quiet", "--out", &out_dir]));
+        let layout = read_json(&dir.path().join(&out_dir).join("layout.json"));
+        let summary = &layout["summary"];
+        assert_eq!(summary["closed"], Value::Bool(true), "{angle}°: {summary}");
+        assert_eq!(summary["stop_reason"], "complete", "{angle}°: {summary}");
+        let stones = placed_solids(&layout);
+        assert!(joined(&stones), "{angle}°: no chain of real contacts joins the bases");
+        // Closed by the last stone, not before.
+        assert!(!joined(&stones[..stones.len() - 1]), "{angle}°: joined before the last stone");
+    }
+}
+
+#[test]
+fn without_its_centering_the_small_arch_does_not_close() {
+    // The same 60° arch with the stones free in their local check: those that lean out over the
+    // opening roll off their pier, and the budget runs out with the arch open.
+    let dir = TestDir::new();
+    dir.small_stones(24, 3);
+    dir.write("arch.toml", config(60.0, false, 1));
+    let out = dir.cairn(&["plan", "arch.toml", "--quiet", "--out", "out"]);
+    assert!(!out.status.success(), "the arch closed without its centering");
+    let layout = read_json(&dir.path().join("out/layout.json"));
+    assert_eq!(layout["summary"]["closed"], Value::Bool(false));
+    assert_eq!(layout["summary"]["drawn"], 150);
+    assert!(!joined(&placed_solids(&layout)));
+}
