@@ -1295,11 +1295,12 @@ mod tests {
 
     #[test]
     fn small_triangle_arches_place_exactly_clear_stones() {
-        // FIXME(issue 11): these toy triangular arches stop open: their 7–15 cm stones are only
-        // three voxels thick and carry a 1.2 cm ridge that the 1 cm lattice misses, so once the
-        // piers stand 3–4 stones high the next stones' grid positions reach more than a voxel
-        // into the ridges below (no exactly feasible position). Real stones (benches/RESULTS.md)
-        // close the triangular arches; the round one closes here.
+        // These toy triangular arches stop open, and are not asked to close here: planned without
+        // physics, nothing holds a stone that leans out over the slanted opening but ST, and the
+        // toy stones' tops are pyramids, so a stone laid across two pier tops rests on two points
+        // and ST refuses it (6–7 stones placed of 60 draws, 13–40 of them not stable). Small
+        // triangular arches close in `tests/small_arches.rs`, with the local physical check on
+        // their centering as the shipped arch configs plan; the round one closes here.
         for angle in [50.0, 60.0, 70.0] {
             let profile = ArchProfile::Triangle { base_angle_deg: angle };
             let layout = small_arch(profile, 0.1, 2);
