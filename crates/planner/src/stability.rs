@@ -49,22 +49,11 @@ pub fn stability_of_kernel(
     com: &Point3<f64>,
     params: &StabilityParams,
 ) -> Stability {
-    let [kx, ky, kz] = kernel.dims();
     let reach = reach_voxels(params.delta, ground.spec().voxel_size);
     let mut contacts = Vec::new();
-    for a in 0..kx {
-        for b in 0..ky {
-            let (gi, gj) = (position[0] + a, position[1] + b);
-            let mut below = false;
-            for c in 0..kz {
-                let here = kernel.get([a, b, c]);
-                if here && !below && touches(ground, [gi, gj, position[2] + c], reach) {
-                    contacts.push([gi as i64, gj as i64]);
-                }
-                below = here;
-            }
-        }
-    }
+    for_each_support(ground, kernel, position, reach, |[gi, gj, _]| {
+        contacts.push([gi as i64, gj as i64]);
+    });
     stability_from_contacts(ground.spec(), contacts, com, params)
 }
 
@@ -124,9 +113,31 @@ pub fn supports_of_kernel(
     delta: f64,
 ) -> Option<Supports> {
     let ground = space.ground();
-    let [kx, ky, kz] = kernel.dims();
     let reach = reach_voxels(delta, ground.spec().voxel_size);
     let mut labels: Vec<u32> = Vec::new();
+    let mut tracked = true;
+    for_each_support(ground, kernel, position, reach, |voxel| match space.support_label(voxel) {
+        Some(label) if !labels.contains(&label) => labels.push(label),
+        Some(_) => {}
+        None => tracked = false,
+    });
+    if !tracked {
+        return None;
+    }
+    Some(Supports { n_supports: labels.len(), fixed: labels.contains(&0) })
+}
+
+/// Calls `visit` with the G voxel under each of ST's contact columns of `kernel` at `position`:
+/// for every bottom voxel of the stone (a kernel voxel with none below it in its column), the
+/// first G voxel within `reach` voxels straight below it, if any.
+fn for_each_support(
+    ground: &BitGrid,
+    kernel: &Kernel,
+    position: [usize; 3],
+    reach: usize,
+    mut visit: impl FnMut([usize; 3]),
+) {
+    let [kx, ky, kz] = kernel.dims();
     for a in 0..kx {
         for b in 0..ky {
             let (gi, gj) = (position[0] + a, position[1] + b);
@@ -136,17 +147,13 @@ pub fn supports_of_kernel(
                 if here && !below {
                     let k = position[2] + c;
                     if let Some(m) = (1..=reach.min(k)).find(|&m| ground.get([gi, gj, k - m])) {
-                        let label = space.support_label([gi, gj, k - m])?;
-                        if !labels.contains(&label) {
-                            labels.push(label);
-                        }
+                        visit([gi, gj, k - m]);
                     }
                 }
                 below = here;
             }
         }
     }
-    Some(Supports { n_supports: labels.len(), fixed: labels.contains(&0) })
 }
 
 fn reach_voxels(delta: f64, voxel_size: f64) -> usize {
