@@ -34,7 +34,7 @@ use parry3d::shape::{TriMesh as ParryMesh, TriMeshFlags};
 
 use crate::mesh::{Aabb, ClosedMesh};
 
-pub use check::{CheckReport, StoneCheck, check_placements};
+pub use check::{CheckReport, StoneCheck, check_placements, check_solids};
 pub use obstacles::{CLEAR_DEPTH, Obstacles, Violations};
 pub use region::{Region, RegionShape};
 

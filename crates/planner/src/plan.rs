@@ -1090,14 +1090,14 @@ impl Ctx<'_> {
     }
 
     /// Whether every stone of `stones` at its pose in `settled` stays within the tolerance of
-    /// the others, the ground and the boundary, on the real meshes.
+    /// the others, the ground and the boundary, on the real meshes (the loop's own solids).
     fn settled_in_place(&self, stones: &[PlacedStone<'_>], settled: &[Isometry3<f64>]) -> bool {
-        let moved: Vec<PlacedStone<'_>> = stones
+        let moved: Vec<(&Solid, Isometry3<f64>)> = stones
             .iter()
             .zip(settled)
-            .map(|(placed, pose)| PlacedStone { stone: placed.stone, pose: *pose })
+            .map(|(placed, pose)| (&**self.solid(placed.stone.id.0 as usize), *pose))
             .collect();
-        let report = exact::check_placements(
+        let report = exact::check_solids(
             &self.structure.region,
             &self.structure.ground,
             &moved,

@@ -1,5 +1,6 @@
 //! The exact validator of a blueprint: every stone against every other, the ground and the region.
 
+use nalgebra::Isometry3;
 use rayon::prelude::*;
 
 use super::{DEPTH_RESOLUTION, Obstacles, Region, Solid, intersects, penetration};
@@ -87,20 +88,32 @@ pub fn check_placements(
     tolerance: f64,
 ) -> CheckReport {
     let solids: Vec<Solid> = stones.par_iter().map(|p| Solid::new(&p.stone.mesh)).collect();
-    let boxes: Vec<Aabb> = solids.iter().zip(stones).map(|(s, p)| s.world_aabb(&p.pose)).collect();
+    let placed: Vec<(&Solid, Isometry3<f64>)> =
+        solids.iter().zip(stones).map(|(solid, p)| (solid, p.pose)).collect();
+    check_solids(region, ground, &placed, tolerance)
+}
+
+/// [`check_placements`] of stones given as their solids (already built) at their poses.
+pub fn check_solids(
+    region: &Region,
+    ground: &Ground,
+    stones: &[(&Solid, Isometry3<f64>)],
+    tolerance: f64,
+) -> CheckReport {
+    let boxes: Vec<Aabb> = stones.iter().map(|(s, pose)| s.world_aabb(pose)).collect();
     let obstacles = Obstacles::new(region.clone(), ground);
     // Each pair once (the interpenetration is symmetric), the lower placement first.
     let pairs: Vec<Vec<(usize, f64)>> = (0..stones.len())
         .into_par_iter()
         .map(|a| {
-            let (solid, pose) = (&solids[a], &stones[a].pose);
+            let (solid, pose) = (stones[a].0, &stones[a].1);
             (a + 1..stones.len())
                 .filter(|&b| {
                     boxes[a].intersects(&boxes[b])
-                        && intersects(solid, pose, &solids[b], &stones[b].pose)
+                        && intersects(solid, pose, stones[b].0, &stones[b].1)
                 })
                 .map(|b| {
-                    let p = penetration(solid, pose, &solids[b], &stones[b].pose, DEPTH_RESOLUTION);
+                    let p = penetration(solid, pose, stones[b].0, &stones[b].1, DEPTH_RESOLUTION);
                     (b, p.depth)
                 })
                 .collect()
@@ -120,7 +133,7 @@ pub fn check_placements(
     let checks = (0..stones.len())
         .into_par_iter()
         .map(|idx| {
-            let (ground, boundary) = obstacles.ground_and_boundary(&solids[idx], &stones[idx].pose);
+            let (ground, boundary) = obstacles.ground_and_boundary(stones[idx].0, &stones[idx].1);
             StoneCheck {
                 placement: PlacementId(idx),
                 overlap: deepest[idx].0,
