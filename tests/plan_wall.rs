@@ -423,3 +423,70 @@ fn the_global_check_judges_each_layers_end_and_the_last_stage_is_the_settle() {
         .fold(0.0, f64::max);
     assert_eq!(last["max_displacement"].as_f64(), Some(worst));
 }
+
+/// `cairn plan --audit` judges every placement that stands on fixed supports by each assembly
+/// test and by the global check, and changes nothing: the blueprint is the one planned without
+/// it; the placed stones are exactly the audited placements that passed every test, one per
+/// placement at its step, each judged with the stones placed before it; and an audited verdict is
+/// the global check's: the first stone alone at an audited pose, settled by `cairn settle`, moves
+/// exactly as far as the audit says. With the paper's method there is nothing to audit.
+#[test]
+fn an_audit_records_every_tests_verdict_and_changes_nothing() {
+    let dir = TestDir::new();
+    dir.small_stones(14, 3);
+    let config = WALL
+        .replace("[planner]\n", "[planner]\nstability = \"assembly\"\n")
+        .replace("local_check = false", "local_check = true");
+    dir.write("w.toml", &config);
+    assert_success(&dir.cairn(&["plan", "w.toml", "--quiet", "--out", "plain"]));
+    let out = dir.cairn(&["plan", "w.toml", "--quiet", "--out", "audited", "--audit"]);
+    assert_success(&out);
+    let plain = read_json(&dir.path().join("plain/layout.json"));
+    let audited = read_json(&dir.path().join("audited/layout.json"));
+    assert_eq!(plain["stones"], audited["stones"]);
+    assert!(!dir.path().join("plain/audit.jsonl").exists());
+    let text = std::fs::read_to_string(dir.path().join("audited/audit.jsonl")).expect("audit");
+    let records: Vec<Value> =
+        text.lines().map(|line| serde_json::from_str(line).expect("a JSON line")).collect();
+    let stones = audited["stones"].as_array().expect("stones");
+    assert!(stones.len() >= 3, "only {} stones placed", stones.len());
+    let key = |v: &Value| (v["step"].as_u64().expect("step"), v["stone_id"].as_u64().expect("id"));
+    let accepted: Vec<_> =
+        records.iter().filter(|r| r["accepted"] == Value::Bool(true)).map(key).collect();
+    assert_eq!(accepted, stones.iter().map(key).collect::<Vec<_>>());
+    for r in &records {
+        let passes =
+            ["equilibrium", "release", "global"].iter().all(|t| r[*t] == Value::Bool(true));
+        assert_eq!(r["accepted"], Value::Bool(passes), "{r}");
+        let before = stones.iter().filter(|s| s["step"].as_u64() < r["step"].as_u64()).count();
+        assert_eq!(r["stones"].as_u64(), Some(before as u64 + 1), "{r}");
+    }
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains(&format!("{} placements judged by every test", records.len())),
+        "{stdout}"
+    );
+
+    // The first stone alone, at the first audited pose, in `cairn settle`.
+    let first = records.iter().find(|r| r["stones"] == 1).expect("a record of the first stone");
+    let mut alone = audited.clone();
+    let mut entry = stones[0].clone();
+    assert_eq!(entry["stone_id"], first["stone_id"]);
+    entry["position"] = first["pose"]["position"].clone();
+    entry["orientation"] = first["pose"]["orientation"].clone();
+    alone["stones"] = Value::Array(vec![entry]);
+    dir.write("alone.json", serde_json::to_string(&alone).expect("json"));
+    assert_success(&dir.cairn(&["settle", "alone.json", "--quiet", "--out", "alone"]));
+    let report = read_json(&dir.path().join("alone/settle.json"));
+    assert_eq!(report["stands"], first["global"]);
+    let moved = report["stones"][0]["displacement"].as_f64().expect("displacement");
+    assert_eq!(moved, first["max_displacement"].as_f64().expect("max_displacement"));
+
+    // The paper's method has no assembly test to audit: one line, and no run.
+    dir.write("l.toml", WALL.replace("local_check = false", "local_check = true"));
+    let out = dir.cairn(&["plan", "l.toml", "--quiet", "--audit"]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert!(stderr.contains("l.toml") && stderr.contains("--audit needs"), "{stderr}");
+}

@@ -5,9 +5,9 @@ use std::time::Instant;
 
 use anyhow::Context;
 use cairn_planner::{
-    DrawMode, Layout, LogLevel, PlacedRecord, PlanObserver, PlanSummary, Progress, Quarter,
-    QuarterImage, RejectedStep, SizeLimits, StageReport, Stone, StopReason, energy_per_cubic_metre,
-    plan, plan_dome, resume, resume_dome, whole_dome,
+    AuditRecord, DrawMode, Layout, LogLevel, PlacedRecord, PlanObserver, PlanSummary, Progress,
+    Quarter, QuarterImage, RejectedStep, SizeLimits, StabilityMode, StageReport, Stone, StopReason,
+    energy_per_cubic_metre, plan, plan_dome, resume, resume_dome, whole_dome,
 };
 
 use crate::cmd_settle::StoneLabel;
@@ -15,9 +15,9 @@ use crate::config::LoadedConfig;
 use crate::config::validate::{Flags, Settings, Target, validate};
 use crate::glb::placed_glb;
 use crate::layout_file::{
-    AssemblyEntry, ExactRecord, FlagsEntry, ImageEntry, LAYOUT_SCHEMA, LAYOUT_VERSION, LayoutFile,
-    MetricsEntry, PhysicsEntry, PoseEntry, RejectedEntry, RejectedStepEntry, ResumeEntry,
-    StabilityEntry, StageEntry, StoneEntry, SummaryEntry,
+    AssemblyEntry, AuditEntry, ExactRecord, FlagsEntry, ImageEntry, LAYOUT_SCHEMA, LAYOUT_VERSION,
+    LayoutFile, MetricsEntry, PhysicsEntry, PoseEntry, RejectedEntry, RejectedStepEntry,
+    ResumeEntry, StabilityEntry, StageEntry, StoneEntry, SummaryEntry,
 };
 use crate::output::{colored_ply, order_color, order_rgb, write_atomic};
 use crate::progress::CliObserver;
@@ -55,6 +55,12 @@ pub struct PlanArgs {
     /// Treat any bad stone as an error.
     #[arg(long)]
     pub strict: bool,
+    /// Judge every placement that stands on fixed supports by all three assembly tests
+    /// (equilibrium, release of its neighbours, the global check) and write each verdict to
+    /// audit.jsonl, with their agreement in the summary. Needs `stability = "assembly"`, the
+    /// local check, and a wall, arch or custom structure; the plan is the same as without it.
+    #[arg(long, conflicts_with = "resume")]
+    pub audit: bool,
 }
 
 /// A run stopped by SIGINT or SIGTERM: the partial blueprint is kept (exit code 130).
@@ -119,7 +125,20 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     }
     let config_path = config_path.context("no config file given")?;
     let config = LoadedConfig::read(&config_path)?;
-    let settings = validate(&config, &flags)?;
+    let mut settings = validate(&config, &flags)?;
+    if args.audit {
+        let dome = matches!(settings.target, Target::Dome { .. });
+        if settings.plan.stability != StabilityMode::Assembly || !settings.local_check || dome {
+            anyhow::bail!(
+                "{}: --audit needs [planner] stability = \"assembly\" and [physics] local_check \
+                 = true, on a wall, arch or custom structure (a dome's segments have no global \
+                 check)",
+                config.path.display()
+            );
+        }
+        settings.plan.audit = true;
+    }
+    let settings = settings;
     let stock = &settings.stock;
     // Stones that cannot fit the structure, or are a couple of voxels across, are refused here
     // (with a hint at the unit scale), before any kernel is built.
@@ -202,6 +221,7 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
         .map_or_else(|| working_dir.display().to_string(), |p| p.state.working_dir.clone());
     let mut whole_parts: Option<(Vec<Stone>, Vec<QuarterImage>)> = None;
     let last_partial: Option<Vec<u8>>;
+    let audit: Vec<AuditRecord>;
     let layout = {
         let next = recorder.as_mut().map(|r| r as &mut dyn PlanObserver);
         let mut bar = CliObserver::new(expected, quiet, next);
@@ -370,6 +390,7 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
         last_partial = observer.last_json.take();
         drop(observer);
         bar.finish();
+        audit = std::mem::take(&mut bar.audit);
         if let Some(err) = write_error {
             return Err(err.context("writing the partial blueprint"));
         }
@@ -431,6 +452,13 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     write_atomic(&out_dir.join("structure.glb"), &placed_glb(&placed, &stone_ids, &colours))?;
     write_atomic(&out_dir.join("structure.png"), &placed_png(&placed, &colours)?)?;
     print_summary(&layout_file.structure, &layout_file.summary, out_dir);
+    if settings.plan.audit {
+        write_atomic(&out_dir.join("audit.jsonl"), &audit_jsonl(&audit, &stones, n_stock)?)?;
+        #[allow(clippy::print_stdout, reason = "the CLI's report")]
+        {
+            println!("{}", audit_summary(&audit));
+        }
+    }
 
     if !exact.passes() {
         observer_warning(&format!(
@@ -674,6 +702,66 @@ fn plane_name(plane: cairn_planner::MirrorPlane) -> &'static str {
         cairn_planner::MirrorPlane::Phi0 => "phi0",
         cairn_planner::MirrorPlane::Phi90 => "phi90",
     }
+}
+
+/// audit.jsonl: one [`AuditEntry`] per line, in the order judged.
+fn audit_jsonl(
+    records: &[AuditRecord],
+    stones: &[Stone],
+    n_stock: usize,
+) -> anyhow::Result<Vec<u8>> {
+    let mut out = Vec::new();
+    for r in records {
+        let stone = &stones[r.stone.0 as usize];
+        let entry = AuditEntry {
+            step: r.step,
+            stone_id: StoneLabel::of(r.stone.0, n_stock).stone_id,
+            attempt: r.attempt,
+            pose: PoseEntry::from_isometry(&stone.file_pose(&r.pose)),
+            stones: r.n_stones,
+            equilibrium: r.equilibrium_stands,
+            residual: r.residual,
+            support_margin_mm: Some(r.support_margin * 1e3).filter(|m| m.is_finite()),
+            release: r.release_stands,
+            global: r.global_stands,
+            max_displacement: r.max_displacement,
+            max_speed: r.max_speed,
+            accepted: r.accepted,
+        };
+        serde_json::to_writer(&mut out, &entry).context("encoding audit.jsonl")?;
+        out.push(b'\n');
+    }
+    Ok(out)
+}
+
+/// How often each assembly test, and the two together (as the planner runs them), gives the
+/// global check's verdict on the audited placements: one line per test.
+fn audit_summary(records: &[AuditRecord]) -> String {
+    let accepted = records.iter().filter(|r| r.accepted).count();
+    let mut text = format!(
+        "  audit             {} placements judged by every test ({accepted} placed); against the \
+         global check (stand/stand, fall/fall, stands/falls, falls/stands):",
+        records.len()
+    );
+    type Test = fn(&AuditRecord) -> bool;
+    let tests: [(&str, Test); 3] = [
+        ("equilibrium", |r| r.equilibrium_stands),
+        ("release", |r| r.release_stands),
+        ("both", |r| r.equilibrium_stands && r.release_stands),
+    ];
+    for (name, test) in tests {
+        let count = |t: bool, g: bool| {
+            records.iter().filter(|r| test(r) == t && r.global_stands == g).count()
+        };
+        let (ss, ff, sf, fs) =
+            (count(true, true), count(false, false), count(true, false), count(false, true));
+        text.push_str(&format!(
+            "\n    {name:<15} agrees on {} of {}: {ss}, {ff}, {sf}, {fs}",
+            ss + ff,
+            records.len()
+        ));
+    }
+    text
 }
 
 /// The median of a list of seconds (0 for none).

@@ -81,6 +81,39 @@ pub struct QuaternionEntry {
     pub z: f64,
 }
 
+/// One line of audit.jsonl (`cairn plan --audit`): a placement that stood on fixed supports
+/// and settled in place, with the verdict of each assembly test and of the global check.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct AuditEntry {
+    /// The draw it belongs to, 0 first (layout.json's `step`).
+    pub step: usize,
+    /// The drawn stone's id in its stock.
+    pub stone_id: u32,
+    /// Which of the draw's placements it was, 0 (the optimum) first.
+    pub attempt: usize,
+    /// The pose judged (where the local check left it), as a pose of its mesh file.
+    pub pose: PoseEntry,
+    /// Stones in the structure with it.
+    pub stones: usize,
+    /// Rigid-block equilibrium: the structure with it stands.
+    pub equilibrium: bool,
+    /// The equilibrium's largest residual over the free stones (fraction of a stone's weight).
+    pub residual: f64,
+    /// The new stone's support margin in the equilibrium test, millimetres; `null` with no
+    /// upward-facing contact.
+    pub support_margin_mm: Option<f64>,
+    /// Released in rapier with the stones within two contacts of it: every one stays put.
+    pub release: bool,
+    /// The global check of the whole structure with it, every stone free: it stands.
+    pub global: bool,
+    /// The global check's largest displacement, metres.
+    pub max_displacement: f64,
+    /// The global check's largest final speed, m/s.
+    pub max_speed: f64,
+    /// The plan placed it.
+    pub accepted: bool,
+}
+
 /// One placed stone.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct StoneEntry {

@@ -2,7 +2,7 @@
 
 use std::io::IsTerminal;
 
-use cairn_planner::{LogLevel, PhaseTimes, PlanObserver, StepEvent};
+use cairn_planner::{AuditRecord, LogLevel, PhaseTimes, PlanObserver, StepEvent};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 /// Shows progress on stderr and forwards every event to an optional second observer (the MCAP
@@ -14,6 +14,8 @@ pub struct CliObserver<'a> {
     next: Option<&'a mut dyn PlanObserver>,
     /// The steps' phase times, summed.
     phases: PhaseTimes,
+    /// The audited placements (`cairn plan --audit`), in order.
+    pub audit: Vec<AuditRecord>,
 }
 
 impl<'a> CliObserver<'a> {
@@ -35,7 +37,7 @@ impl<'a> CliObserver<'a> {
         bar.set_style(
             ProgressStyle::with_template(template).unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
-        CliObserver { bar, quiet, next, phases: PhaseTimes::default() }
+        CliObserver { bar, quiet, next, phases: PhaseTimes::default(), audit: Vec::new() }
     }
 
     /// Removes the bar from the terminal and, unless quiet, logs where the steps' time went.
@@ -69,6 +71,13 @@ impl PlanObserver for CliObserver<'_> {
         ));
         if let Some(next) = self.next.as_deref_mut() {
             next.on_step(event);
+        }
+    }
+
+    fn on_audit(&mut self, record: &AuditRecord) {
+        self.audit.push(record.clone());
+        if let Some(next) = self.next.as_deref_mut() {
+            next.on_audit(record);
         }
     }
 

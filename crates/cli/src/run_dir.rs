@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use cairn_planner::{LogLevel, PlanObserver, PlanSummary, Progress, StepEvent, Stone};
+use cairn_planner::{AuditRecord, LogLevel, PlanObserver, PlanSummary, Progress, StepEvent, Stone};
 
 use crate::config::ConfigFile;
 use crate::layout_file::{LayoutFile, ResumeEntry};
@@ -18,8 +18,15 @@ use crate::layout_file::{LayoutFile, ResumeEntry};
 pub const LOCK_FILE: &str = ".cairn.lock";
 
 /// The files a `cairn plan` run writes into its folder.
-pub const OUTPUTS: [&str; 6] =
-    ["layout.json", "structure.ply", "structure.glb", "structure.png", "settle.json", "run.mcap"];
+pub const OUTPUTS: [&str; 7] = [
+    "layout.json",
+    "structure.ply",
+    "structure.glb",
+    "structure.png",
+    "settle.json",
+    "run.mcap",
+    "audit.jsonl",
+];
 
 /// An output folder held by this run: no other `cairn plan` can write into it until this is
 /// dropped (the operating system releases the lock when the process ends, however it ends).
@@ -241,6 +248,10 @@ impl RunObserver<'_> {
 impl PlanObserver for RunObserver<'_> {
     fn on_step(&mut self, event: &StepEvent) {
         self.inner.on_step(event);
+    }
+
+    fn on_audit(&mut self, record: &AuditRecord) {
+        self.inner.on_audit(record);
     }
 
     fn on_message(&mut self, level: LogLevel, text: &str) {

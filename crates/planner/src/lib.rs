@@ -24,7 +24,9 @@ pub use error::{Parameter, PlanError};
 pub use mass::MassProperties;
 pub use mesh::{Aabb, MeshError};
 pub use mesh::{ClosedMesh, TriMesh};
-pub use observer::{LogLevel, NoObserver, PhaseTimes, PlanObserver, RejectReason, StepEvent};
+pub use observer::{
+    AuditRecord, LogLevel, NoObserver, PhaseTimes, PlanObserver, RejectReason, StepEvent,
+};
 pub use placement::{
     ExactCheck, KERNEL_BYTES_PER_VOXEL, MAX_PLACEMENT_BYTES, Placement, PlacementParams,
     PlacementSearch, PlacementSearcher, find_placement, kernel_world_pose, placement_memory,

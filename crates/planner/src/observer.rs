@@ -131,11 +131,52 @@ impl StepEvent {
     }
 }
 
+/// One placement of an audit run ([`crate::PlanConfig::audit`]): a candidate that stood on fixed
+/// supports and settled in place, judged by each of the assembly tests and by the global check,
+/// whatever the others said.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AuditRecord {
+    /// The draw (step) it belongs to.
+    pub step: usize,
+    /// The drawn stone.
+    pub stone: StoneId,
+    /// Which of the draw's placements it was, from 0 (the optimum) in the order judged.
+    pub attempt: usize,
+    /// The pose judged (world from canonical): where the local check left the stone.
+    pub pose: Isometry3<f64>,
+    /// Stones in the structure with it.
+    pub n_stones: usize,
+    /// Rigid-block equilibrium (`crate::assembly`): the structure with it stands.
+    pub equilibrium_stands: bool,
+    /// The equilibrium's largest residual over the free stones (the help a stone needs, as a
+    /// fraction of its weight).
+    pub residual: f64,
+    /// The new stone's support margin in the equilibrium test, metres (negative: its centre of
+    /// mass is outside the polygon of its upward-facing contacts; `-inf`: no such contact).
+    pub support_margin: f64,
+    /// Released in rapier with the earlier stones within two contacts of it, everything else
+    /// held, every released stone stays within the global limits.
+    pub release_stands: bool,
+    /// The global check of the whole structure with it, every stone free: it stands.
+    pub global_stands: bool,
+    /// The global check's largest displacement, metres.
+    pub max_displacement: f64,
+    /// The global check's largest final speed, m/s.
+    pub max_speed: f64,
+    /// The plan placed it (every test passed, and it was the first of its draw to pass).
+    pub accepted: bool,
+}
+
 /// Receives the planner's progress. All methods default to doing nothing.
 pub trait PlanObserver {
     /// A step ended (stone placed or rejected).
     fn on_step(&mut self, event: &StepEvent) {
         let _ = event;
+    }
+    /// An audited placement ([`crate::PlanConfig::audit`]), before its step's
+    /// [`PlanObserver::on_step`].
+    fn on_audit(&mut self, record: &AuditRecord) {
+        let _ = record;
     }
     /// A human-readable message, the same one the CLI prints.
     fn on_message(&mut self, level: LogLevel, text: &str) {

@@ -14,7 +14,7 @@ use crate::design_space::DesignSpace;
 use crate::error::PlanError;
 use crate::exact::{self, Obstacles, Solid};
 use crate::mesh::Aabb;
-use crate::observer::{LogLevel, PhaseTimes, PlanObserver, RejectReason, StepEvent};
+use crate::observer::{AuditRecord, LogLevel, PhaseTimes, PlanObserver, RejectReason, StepEvent};
 use crate::placement::{
     ExactCheck, MAX_PLACEMENT_BYTES, Placement, PlacementParams, PlacementSearcher,
     placement_memory,
@@ -78,6 +78,13 @@ pub struct PlanConfig {
     /// the structure built so far at the end of each layer and at the end of the run (an arch's
     /// closure), each verdict in [`PlanSummary::stages`]. Not in a dome's segments.
     pub stage_checks: bool,
+    /// Audit the assembly tests ([`StabilityMode::Assembly`], with a settler, not in a dome's
+    /// segments): every placement that stands on fixed supports and settles in place is judged
+    /// by all three tests (rigid-block equilibrium, the release of the stones near it, the global
+    /// check of the whole structure with it) whatever the earlier ones say, and each verdict goes
+    /// to [`PlanObserver::on_audit`]. The plan is the same as without it (the tests still decide
+    /// in their order); only the extra checks cost time.
+    pub audit: bool,
 }
 
 /// How the design loop judges whether a placement stands.
@@ -115,6 +122,7 @@ impl Default for PlanConfig {
             stability: StabilityMode::default(),
             assembly: AssemblyParams::default(),
             stage_checks: false,
+            audit: false,
         }
     }
 }
@@ -541,7 +549,13 @@ fn design_loop(
                     }
                     _ => return Err(mismatch("no placed or rejected stone recorded".into())),
                 };
-                Outcome { result, n_feasible: 0, times: PhaseTimes::default(), free: None }
+                Outcome {
+                    result,
+                    n_feasible: 0,
+                    times: PhaseTimes::default(),
+                    free: None,
+                    audit: Vec::new(),
+                }
             }
             // A failure inside one stone's check (the physics engine refusing it, a panic, a
             // search too large for memory) sets that stone aside and the run goes on.
@@ -628,6 +642,10 @@ fn design_loop(
             }
         };
         step_seconds.push(seconds);
+        for mut record in outcome.audit {
+            record.step = step;
+            observer.on_audit(&record);
+        }
         observer.on_step(&StepEvent {
             step,
             stone: stones[stone_idx].id,
@@ -689,18 +707,6 @@ fn design_loop(
         observer.on_checkpoint(&progress, &summary);
     }
     Ok(Layout { placed: ctx.placed, summary })
-}
-
-/// The assembly test's verdict on one placement.
-#[derive(Debug, PartialEq, Eq)]
-enum AssemblyVerdict {
-    /// `StabilityMode::Local`: no assembly test.
-    Off,
-    /// The assembly with the new stone does not stand.
-    Falls,
-    /// It stands; `near` are the earlier free stones within two contacts of the new one, as
-    /// indices into the local check's fixed stones (which list the blocks in the same order).
-    Stands { near: Vec<usize> },
 }
 
 struct Ctx<'a> {
@@ -809,6 +815,8 @@ struct Outcome {
     times: PhaseTimes,
     /// The global check of the structure with the placed stone, when it ran.
     free: Option<FreeVerdict>,
+    /// The audited placements of this draw, in the order judged ([`PlanConfig::audit`]).
+    audit: Vec<AuditRecord>,
 }
 
 impl Outcome {
@@ -819,6 +827,7 @@ impl Outcome {
             n_feasible: 0,
             times: PhaseTimes::default(),
             free: None,
+            audit: Vec::new(),
         }
     }
 }
@@ -863,6 +872,9 @@ impl Ctx<'_> {
         let mut fixed: Option<Vec<PlacedStone<'_>>> = None;
         let mut accepted = None;
         let mut accepted_free = None;
+        let mut audit = Vec::new();
+        // Placements judged so far by the physical check.
+        let mut n_judged = 0;
         // After the physical check rejects a placement, the next ones (one per thread) are judged
         // at once, in parallel, and the first in order that passes wins: the same placement, and
         // the same rejection when none does, as judging them one by one.
@@ -883,8 +895,8 @@ impl Ctx<'_> {
             let Some(settler) = self.settler else {
                 // Without physics the assembly test judges the placements one by one.
                 for placement in batch {
-                    if self.assembly_verdict(stone_idx, &placement.pose)? != AssemblyVerdict::Falls
-                    {
+                    let test = self.assembly_test(stone_idx, &placement.pose)?;
+                    if test.is_none_or(|(report, _)| report.stands) {
                         accepted = Some((placement, None));
                         break;
                     }
@@ -918,41 +930,68 @@ impl Ctx<'_> {
                     0.0
                 };
                 let mut free = None;
+                let mut audit = None;
                 let stands = if verdict.stable && worst <= self.config.tolerance {
-                    match self.assembly_verdict(stone_idx, &verdict.settled_pose)? {
+                    match self.assembly_test(stone_idx, &verdict.settled_pose)? {
+                        None => true,
                         // The assembly stands in equilibrium; the new stone's load must not
                         // topple the stones near it either, once they are free, and then the
                         // whole structure must stand free (the global check, at every stage;
-                        // not for a dome's segments, which hold their neighbours fixed).
-                        AssemblyVerdict::Stands { near } => {
+                        // not for a dome's segments, which hold their neighbours fixed). An
+                        // audit runs all three whatever the earlier ones say.
+                        Some((report, near)) => {
+                            let whole = self.existing.is_empty();
+                            let audited = self.config.audit && whole;
                             let ground = &self.structure.ground;
                             let new = PlacedStone { stone, pose: verdict.settled_pose };
-                            settler.settle_with_supports(ground, fixed, &near, new)?
-                                && (!self.existing.is_empty() || {
-                                    let mut all = fixed.clone();
-                                    all.push(new);
-                                    free = settler.stands_free(ground, &all)?;
-                                    // Where the check left the stones, each must be in place
-                                    // for the blueprint to take those poses; else the blueprint
-                                    // keeps the poses it has.
-                                    if let Some(free) = free.as_mut() {
-                                        let in_place = free.stands
-                                            && self.settled_in_place(&all, &free.settled);
-                                        if !in_place {
-                                            free.settled.clear();
-                                        }
+                            let release = if report.stands || audited {
+                                settler.settle_with_supports(ground, fixed, &near, new)?
+                            } else {
+                                false
+                            };
+                            if whole && (report.stands && release || audited) {
+                                let mut all = fixed.clone();
+                                all.push(new);
+                                free = settler.stands_free(ground, &all)?;
+                                // Where the check left the stones, each must be in place for
+                                // the blueprint to take those poses; else the blueprint keeps
+                                // the poses it has.
+                                if let Some(free) = free.as_mut() {
+                                    let in_place =
+                                        free.stands && self.settled_in_place(&all, &free.settled);
+                                    if !in_place {
+                                        free.settled.clear();
                                     }
-                                    free.as_ref().is_none_or(|free| free.stands)
-                                })
+                                }
+                            }
+                            if let (true, Some(free)) = (audited, &free) {
+                                let n = report.residual.len() - 1;
+                                audit = Some(AuditRecord {
+                                    step: 0,
+                                    stone: stone.id,
+                                    attempt: 0,
+                                    pose: verdict.settled_pose,
+                                    n_stones: fixed.len() + 1,
+                                    equilibrium_stands: report.stands,
+                                    residual: report.residual.iter().copied().fold(0.0, f64::max),
+                                    support_margin: report.support_margin[n],
+                                    release_stands: release,
+                                    global_stands: free.stands,
+                                    max_displacement: free.max_displacement,
+                                    max_speed: free.max_speed,
+                                    accepted: false,
+                                });
+                            }
+                            report.stands
+                                && release
+                                && (!whole || free.as_ref().is_none_or(|free| free.stands))
                         }
-                        AssemblyVerdict::Falls => false,
-                        AssemblyVerdict::Off => true,
                     }
                 } else {
                     true
                 };
                 let exact_s = started.elapsed().as_secs_f64();
-                Ok::<_, PlanError>((verdict, worst, stands, free, physics_s, exact_s))
+                Ok::<_, PlanError>((verdict, worst, stands, free, audit, physics_s, exact_s))
             };
             let started = Instant::now();
             let judged: Vec<Result<_, PlanError>> = if batch.len() == 1 {
@@ -968,7 +1007,13 @@ impl Ctx<'_> {
             physics_s += batch_physics * scale.min(1.0);
             exact_s += batch_exact * scale.min(1.0);
             for (placement, judged) in batch.into_iter().zip(judged) {
-                let (verdict, worst, stands, free, ..) = judged?;
+                let (verdict, worst, stands, free, audited, ..) = judged?;
+                if let Some(mut record) = audited {
+                    record.attempt = n_judged;
+                    record.accepted = verdict.stable && worst <= self.config.tolerance && stands;
+                    audit.push(record);
+                }
+                n_judged += 1;
                 if !verdict.stable {
                     rejected = Some((RejectReason::Physics, placement));
                 } else if worst > self.config.tolerance {
@@ -1010,7 +1055,7 @@ impl Ctx<'_> {
                 None,
             )),
         };
-        Ok(Outcome { result, n_feasible, times, free: accepted_free })
+        Ok(Outcome { result, n_feasible, times, free: accepted_free, audit })
     }
 
     /// Adds a placed stone; returns whether this closed the structure (arches).
@@ -1106,17 +1151,18 @@ impl Ctx<'_> {
         report.passes()
     }
 
-    /// The assembly test of stock stone `stone_idx` added at `pose`.
-    fn assembly_verdict(
+    /// The assembly test's report on stock stone `stone_idx` added at `pose`, with the free
+    /// stones within two contacts of it (indices into the local check's fixed stones); `None`
+    /// without the test ([`StabilityMode::Local`]).
+    fn assembly_test(
         &self,
         stone_idx: usize,
         pose: &Isometry3<f64>,
-    ) -> Result<AssemblyVerdict, PlanError> {
-        let Some(assembly) = &self.assembly else { return Ok(AssemblyVerdict::Off) };
+    ) -> Result<Option<(AssemblyReport, Vec<usize>)>, PlanError> {
+        let Some(assembly) = &self.assembly else { return Ok(None) };
         let candidate =
             Block::new(self.shape(stone_idx).clone(), *pose, &self.stones[stone_idx].mass, false);
-        let (report, near) = assembly.assess_with(&candidate)?;
-        Ok(if report.stands { AssemblyVerdict::Stands { near } } else { AssemblyVerdict::Falls })
+        Ok(Some(assembly.assess_with(&candidate)?))
     }
 
     /// Stock stone `idx`'s shape in the assembly test, built on first use.
@@ -2091,6 +2137,85 @@ mod stage_tests {
         let (unchecked, judged) = layered_plan(false, 3);
         assert!(judged.is_empty() && unchecked.summary.stages.is_empty());
         assert_eq!(unchecked.placed, layout.placed);
+    }
+
+    /// Keeps every audited placement.
+    #[derive(Default)]
+    struct Audits(Vec<AuditRecord>);
+
+    impl PlanObserver for Audits {
+        fn on_audit(&mut self, record: &AuditRecord) {
+            self.0.push(record.clone());
+        }
+    }
+
+    /// An audit judges every placement that stands on fixed supports by every test and changes
+    /// nothing. The stand-in engine lets a structure of up to 4 stones stand, so every audited
+    /// verdict is known by hand: the global check's is `stones <= 4`, the release's is "stands"
+    /// (the engine's local check keeps every stone where it is).
+    #[test]
+    fn an_audit_judges_every_placement_by_every_test_and_changes_nothing() {
+        let structure = wall(
+            &WallParams { length: 0.24, width: 0.12, height: 0.12, layer_height: Some(0.04) },
+            0.01,
+        )
+        .expect("wall");
+        let stock: Vec<Stone> =
+            (0..14).map(|k| lumpy_stone(k, [0.07 + 0.002 * k as f64, 0.05, 0.03])).collect();
+        let mut config = plan_config(2, DrawMode::WithoutReplacement, 14);
+        config.layer_patience = 2;
+        config.stability = StabilityMode::Assembly;
+        let settler = Counting { standing: 4, judged: Mutex::new(Vec::new()), drift: 0.0 };
+        let plain =
+            plan(&structure, &stock, &config, Some(&settler), &mut NoObserver).expect("plan");
+        config.audit = true;
+        let mut audits = Audits::default();
+        let audited = plan(&structure, &stock, &config, Some(&settler), &mut audits).expect("plan");
+        assert_eq!(audited.placed, plain.placed);
+        let mut a = audited.summary.clone();
+        let mut b = plain.summary.clone();
+        a.step_seconds.clear();
+        b.step_seconds.clear();
+        assert_eq!(a, b);
+        // The engine's limit binds: no fifth stone can be placed.
+        assert_eq!(plain.placed.len(), 4, "{:?}", plain.summary);
+
+        let records = &audits.0;
+        for r in records {
+            let before = plain.placed.iter().filter(|p| p.step < r.step).count();
+            assert_eq!(r.n_stones, before + 1, "{r:?}");
+            assert_eq!(r.global_stands, r.n_stones <= 4, "{r:?}");
+            assert!(r.release_stands);
+            assert_eq!(r.max_displacement, r.n_stones as f64 * 1e-3);
+            let passes = r.equilibrium_stands && r.release_stands && r.global_stands;
+            assert_eq!(r.accepted, passes, "{r:?}");
+        }
+        // The placed stones are the accepted placements, at their steps and poses.
+        let accepted: Vec<_> =
+            records.iter().filter(|r| r.accepted).map(|r| (r.step, r.stone, r.pose)).collect();
+        let placed: Vec<_> = plain.placed.iter().map(|p| (p.step, p.stone, p.pose)).collect();
+        assert_eq!(accepted, placed);
+        // Each draw the assembly tests rejected has its audited placements, none accepted
+        // (the engine's local check passes every stone, so every rejection is theirs); among
+        // them placements the equilibrium refused and a fifth stone the global check refused.
+        let mut rejected_steps: Vec<usize> = records.iter().map(|r| r.step).collect();
+        rejected_steps.dedup();
+        rejected_steps.retain(|&step| records.iter().all(|r| r.step != step || !r.accepted));
+        assert_eq!(rejected_steps.len(), plain.summary.n_assembly_rejected);
+        assert!(plain.summary.n_assembly_rejected > 0);
+        assert!(records.iter().any(|r| !r.equilibrium_stands && r.global_stands));
+        assert!(records.iter().any(|r| r.n_stones == 5 && r.equilibrium_stands));
+        // Within a draw the attempts are judged in order, and at any thread count the same.
+        for pair in records.windows(2) {
+            if pair[0].step == pair[1].step {
+                assert!(pair[0].attempt < pair[1].attempt);
+            }
+        }
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(3).build().expect("pool");
+        let mut threaded = Audits::default();
+        pool.install(|| plan(&structure, &stock, &config, Some(&settler), &mut threaded))
+            .expect("plan");
+        assert_eq!(&threaded.0, records);
     }
 
     /// One checkpoint, owned: placements, rejections, step seconds, stages.

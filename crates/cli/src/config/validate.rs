@@ -579,6 +579,8 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         // The global check also judges every construction stage (each layer's end, an arch's
         // closure) when the local check gives the planner an engine.
         stage_checks: global_check,
+        // `cairn plan --audit` turns it on.
+        audit: false,
     };
     Ok(Settings {
         seed,
