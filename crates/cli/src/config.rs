@@ -243,6 +243,9 @@ pub struct PlannerFile {
     pub assembly_gap: Option<f64>,
     /// The assembly test's safety margin: gravity tilted this far, degrees.
     pub assembly_tilt_deg: Option<f64>,
+    /// With `stability = "assembly"`: a placement must pass rigid-block equilibrium before its
+    /// rapier checks (`true`); `false`: the rapier checks decide alone.
+    pub assembly_equilibrium: Option<bool>,
 }
 
 /// `[planner].stability`.

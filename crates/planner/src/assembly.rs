@@ -313,8 +313,23 @@ impl Assembly {
         &self,
         candidate: &Block,
     ) -> Result<(AssemblyReport, Vec<usize>), AssemblyError> {
+        let (own, touched) = self.contacts_with(candidate);
         let mut blocks = self.blocks.clone();
         let mut patches = self.patches.clone();
+        patches.extend(own);
+        blocks.push(candidate.clone());
+        Ok((solve(&blocks, &patches, &self.params)?, touched))
+    }
+
+    /// The free blocks within two contacts of `candidate`, as [`Assembly::assess_with`] names
+    /// them, without judging the assembly.
+    pub fn near(&self, candidate: &Block) -> Vec<usize> {
+        self.contacts_with(candidate).1
+    }
+
+    /// The contact patches of `candidate` with the blocks and the ground, and the free blocks
+    /// within two contacts of it, in index order.
+    fn contacts_with(&self, candidate: &Block) -> (Vec<ContactPatch>, Vec<usize>) {
         let own = self.patches_of(candidate);
         let mut touched: Vec<usize> = own
             .iter()
@@ -339,9 +354,7 @@ impl Assembly {
         touched.extend(second);
         touched.sort_unstable();
         touched.dedup();
-        patches.extend(own);
-        blocks.push(candidate.clone());
-        Ok((solve(&blocks, &patches, &self.params)?, touched))
+        (own, touched)
     }
 }
 

@@ -74,6 +74,11 @@ pub struct PlanConfig {
     pub stability: StabilityMode,
     /// The settings of the assembly test ([`StabilityMode::Assembly`]).
     pub assembly: AssemblyParams,
+    /// With [`StabilityMode::Assembly`] and physics: a placement must pass rigid-block
+    /// equilibrium before its release and global check (`true`, the default); `false` leaves the
+    /// decision to the two rapier checks, and the equilibrium only reports the finished
+    /// structure's margins. Without physics the equilibrium always decides.
+    pub equilibrium_gate: bool,
     /// Construction-stage checks: with a settler, the global check ([`Settler::stands_free`]) of
     /// the structure built so far at the end of each layer and at the end of the run (an arch's
     /// closure), each verdict in [`PlanSummary::stages`]. Not in a dome's segments.
@@ -121,6 +126,7 @@ impl Default for PlanConfig {
             contact_tolerance: DEFAULT_CONTACT_TOLERANCE,
             stability: StabilityMode::default(),
             assembly: AssemblyParams::default(),
+            equilibrium_gate: true,
             stage_checks: false,
             audit: false,
         }
@@ -709,6 +715,10 @@ fn design_loop(
     Ok(Layout { placed: ctx.placed, summary })
 }
 
+/// What [`Ctx::assembly_test`] finds: the equilibrium's report (when solved) and the free stones
+/// within two contacts of the candidate.
+type AssemblyTest = (Option<AssemblyReport>, Vec<usize>);
+
 struct Ctx<'a> {
     structure: &'a Structure,
     stones: &'a [Stone],
@@ -895,8 +905,8 @@ impl Ctx<'_> {
             let Some(settler) = self.settler else {
                 // Without physics the assembly test judges the placements one by one.
                 for placement in batch {
-                    let test = self.assembly_test(stone_idx, &placement.pose)?;
-                    if test.is_none_or(|(report, _)| report.stands) {
+                    let test = self.assembly_test(stone_idx, &placement.pose, true)?;
+                    if test.is_none_or(|(report, _)| report.is_none_or(|r| r.stands)) {
                         accepted = Some((placement, None));
                         break;
                     }
@@ -932,7 +942,10 @@ impl Ctx<'_> {
                 let mut free = None;
                 let mut audit = None;
                 let stands = if verdict.stable && worst <= self.config.tolerance {
-                    match self.assembly_test(stone_idx, &verdict.settled_pose)? {
+                    let whole = self.existing.is_empty();
+                    let audited = self.config.audit && whole;
+                    let gate = self.config.equilibrium_gate;
+                    match self.assembly_test(stone_idx, &verdict.settled_pose, gate || audited)? {
                         None => true,
                         // The assembly stands in equilibrium; the new stone's load must not
                         // topple the stones near it either, once they are free, and then the
@@ -940,16 +953,15 @@ impl Ctx<'_> {
                         // not for a dome's segments, which hold their neighbours fixed). An
                         // audit runs all three whatever the earlier ones say.
                         Some((report, near)) => {
-                            let whole = self.existing.is_empty();
-                            let audited = self.config.audit && whole;
+                            let equilibrium = !gate || report.as_ref().is_none_or(|r| r.stands);
                             let ground = &self.structure.ground;
                             let new = PlacedStone { stone, pose: verdict.settled_pose };
-                            let release = if report.stands || audited {
+                            let release = if equilibrium || audited {
                                 settler.settle_with_supports(ground, fixed, &near, new)?
                             } else {
                                 false
                             };
-                            if whole && (report.stands && release || audited) {
+                            if whole && (equilibrium && release || audited) {
                                 let mut all = fixed.clone();
                                 all.push(new);
                                 free = settler.stands_free(ground, &all)?;
@@ -964,7 +976,7 @@ impl Ctx<'_> {
                                     }
                                 }
                             }
-                            if let (true, Some(free)) = (audited, &free) {
+                            if let (true, Some(free), Some(report)) = (audited, &free, &report) {
                                 let n = report.residual.len() - 1;
                                 audit = Some(AuditRecord {
                                     step: 0,
@@ -982,7 +994,7 @@ impl Ctx<'_> {
                                     accepted: false,
                                 });
                             }
-                            report.stands
+                            equilibrium
                                 && release
                                 && (!whole || free.as_ref().is_none_or(|free| free.stands))
                         }
@@ -1151,18 +1163,24 @@ impl Ctx<'_> {
         report.passes()
     }
 
-    /// The assembly test's report on stock stone `stone_idx` added at `pose`, with the free
-    /// stones within two contacts of it (indices into the local check's fixed stones); `None`
-    /// without the test ([`StabilityMode::Local`]).
+    /// The assembly test's report on stock stone `stone_idx` added at `pose` (when `solve`,
+    /// else only its contacts), with the free stones within two contacts of it (indices into
+    /// the local check's fixed stones); `None` without the test ([`StabilityMode::Local`]).
     fn assembly_test(
         &self,
         stone_idx: usize,
         pose: &Isometry3<f64>,
-    ) -> Result<Option<(AssemblyReport, Vec<usize>)>, PlanError> {
+        solve: bool,
+    ) -> Result<Option<AssemblyTest>, PlanError> {
         let Some(assembly) = &self.assembly else { return Ok(None) };
         let candidate =
             Block::new(self.shape(stone_idx).clone(), *pose, &self.stones[stone_idx].mass, false);
-        Ok(Some(assembly.assess_with(&candidate)?))
+        Ok(Some(if solve {
+            let (report, near) = assembly.assess_with(&candidate)?;
+            (Some(report), near)
+        } else {
+            (None, assembly.near(&candidate))
+        }))
     }
 
     /// Stock stone `idx`'s shape in the assembly test, built on first use.
@@ -2216,6 +2234,37 @@ mod stage_tests {
         pool.install(|| plan(&structure, &stock, &config, Some(&settler), &mut threaded))
             .expect("plan");
         assert_eq!(&threaded.0, records);
+    }
+
+    /// Without the equilibrium as a gate the rapier checks decide alone. The stand-in engine
+    /// passes every stone in them (nothing falls, nothing moves), so the plan is exactly the
+    /// paper's method's, while with the gate the equilibrium refuses some of those placements.
+    #[test]
+    fn without_the_equilibrium_gate_the_rapier_checks_decide() {
+        let structure = wall(
+            &WallParams { length: 0.24, width: 0.12, height: 0.12, layer_height: Some(0.04) },
+            0.01,
+        )
+        .expect("wall");
+        let stock: Vec<Stone> =
+            (0..14).map(|k| lumpy_stone(k, [0.07 + 0.002 * k as f64, 0.05, 0.03])).collect();
+        let mut config = plan_config(2, DrawMode::WithoutReplacement, 14);
+        config.layer_patience = 2;
+        let settler = Counting { standing: usize::MAX, judged: Mutex::new(Vec::new()), drift: 0.0 };
+        let run = |config: &PlanConfig| {
+            plan(&structure, &stock, config, Some(&settler), &mut NoObserver).expect("plan")
+        };
+        let local = run(&config);
+        config.stability = StabilityMode::Assembly;
+        let gated = run(&config);
+        config.equilibrium_gate = false;
+        let ungated = run(&config);
+        assert_eq!(ungated.placed, local.placed);
+        assert_eq!(ungated.summary.n_assembly_rejected, 0);
+        assert!(gated.summary.n_assembly_rejected > 0, "{:?}", gated.summary);
+        assert_ne!(gated.placed, local.placed);
+        // The finished structure's equilibrium is still reported.
+        assert!(ungated.summary.assembly.is_some());
     }
 
     /// One checkpoint, owned: placements, rejections, step seconds, stages.

@@ -474,6 +474,7 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         plan_defaults.assembly.tilt_deg,
         TILT,
     )?;
+    let equilibrium_gate = *p.assembly_equilibrium.get_or_insert(plan_defaults.equilibrium_gate);
     let placement_attempts = check.count(
         key("placement_attempts"),
         &mut p.placement_attempts,
@@ -576,6 +577,7 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
             tilt_deg: assembly_tilt,
             ..plan_defaults.assembly
         },
+        equilibrium_gate,
         // The global check also judges every construction stage (each layer's end, an arch's
         // closure) when the local check gives the planner an engine.
         stage_checks: global_check,
