@@ -266,6 +266,8 @@ pub struct PhysicsFile {
     pub local_check: Option<bool>,
     /// Run the global check of the finished structure.
     pub global_check: Option<bool>,
+    /// The design loop's global checks judge each structure in both orders of the stones.
+    pub global_both_orders: Option<bool>,
     /// Gravity, m/s², pointing to −z.
     pub gravity: Option<f64>,
     /// Coulomb friction coefficient.

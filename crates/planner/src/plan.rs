@@ -83,6 +83,12 @@ pub struct PlanConfig {
     /// the structure built so far at the end of each layer and at the end of the run (an arch's
     /// closure), each verdict in [`PlanSummary::stages`]. Not in a dome's segments.
     pub stage_checks: bool,
+    /// The global check of the design loop and of the stages judges each structure twice, with
+    /// the stones given to the engine in their order and in reverse, and it stands only if it
+    /// stands both ways (its figures are the worse of the two): a marginal structure's verdict
+    /// depends on the solver's order, and one chosen among many tries for passing a single
+    /// order may pass by chance. `false`: once, in order (as before).
+    pub global_both_orders: bool,
     /// Audit the assembly tests ([`StabilityMode::Assembly`], with a settler, not in a dome's
     /// segments): every placement that stands on fixed supports and settles in place is judged
     /// by all three tests (rigid-block equilibrium, the release of the stones near it, the global
@@ -128,6 +134,7 @@ impl Default for PlanConfig {
             assembly: AssemblyParams::default(),
             equilibrium_gate: true,
             stage_checks: false,
+            global_both_orders: false,
             audit: false,
         }
     }
@@ -843,6 +850,31 @@ impl Outcome {
 }
 
 /// Warns that stock stone `idx` is set aside because its check failed with `err`.
+/// The global check of `stones` ([`Settler::stands_free`]); with `both_orders`, when it stands,
+/// once more with the stones given to the engine in reverse order ([`PlanConfig::
+/// global_both_orders`]): the verdict stands only if both do, the figures are the worse of the
+/// two, the settled poses the first check's.
+fn global_check(
+    settler: &dyn Settler,
+    ground: &crate::settle::Ground,
+    stones: &[PlacedStone<'_>],
+    both_orders: bool,
+) -> Result<Option<FreeVerdict>, PlanError> {
+    let Some(mut verdict) = settler.stands_free(ground, stones)? else { return Ok(None) };
+    if both_orders && verdict.stands {
+        let reversed: Vec<PlacedStone<'_>> = stones.iter().rev().copied().collect();
+        if let Some(other) = settler.stands_free(ground, &reversed)? {
+            verdict.stands = other.stands;
+            verdict.max_speed = verdict.max_speed.max(other.max_speed);
+            if other.max_displacement > verdict.max_displacement {
+                verdict.max_displacement = other.max_displacement;
+                verdict.worst = other.worst.map(|n| stones.len() - 1 - n);
+            }
+        }
+    }
+    Ok(Some(verdict))
+}
+
 fn set_aside(stones: &[Stone], idx: usize, err: &PlanError, observer: &mut dyn PlanObserver) {
     let stone = &stones[idx];
     observer.on_message(
@@ -964,7 +996,12 @@ impl Ctx<'_> {
                             if whole && (equilibrium && release || audited) {
                                 let mut all = fixed.clone();
                                 all.push(new);
-                                free = settler.stands_free(ground, &all)?;
+                                free = global_check(
+                                    settler,
+                                    ground,
+                                    &all,
+                                    self.config.global_both_orders,
+                                )?;
                                 // Where the check left the stones, each must be in place for
                                 // the blueprint to take those poses; else the blueprint keeps
                                 // the poses it has.
@@ -1269,7 +1306,12 @@ impl Ctx<'_> {
                     .iter()
                     .map(|r| PlacedStone { stone: &self.stones[r.stone.0 as usize], pose: r.pose })
                     .collect();
-                settler.stands_free(&self.structure.ground, &stones)?
+                global_check(
+                    settler,
+                    &self.structure.ground,
+                    &stones,
+                    self.config.global_both_orders,
+                )?
             }
         };
         let Some(verdict) = verdict else { return Ok(()) };
@@ -2265,6 +2307,74 @@ mod stage_tests {
         assert_ne!(gated.placed, local.placed);
         // The finished structure's equilibrium is still reported.
         assert!(ungated.summary.assembly.is_some());
+    }
+
+    /// A stand-in engine whose verdict depends on the order of the stones it is given: every
+    /// stone rests where placed, and a structure stands iff its first stone's id is at most its
+    /// last one's.
+    struct OrderSensitive;
+
+    impl Settler for OrderSensitive {
+        fn settle_one(
+            &self,
+            _ground: &Ground,
+            _fixed: &[PlacedStone<'_>],
+            new: PlacedStone<'_>,
+        ) -> Result<LocalVerdict, SettleError> {
+            Ok(LocalVerdict {
+                stable: true,
+                settled_pose: new.pose,
+                final_speed: 0.0,
+                rotation_deg: 0.0,
+                displacement: 0.0,
+                simulated_s: 1.0,
+            })
+        }
+
+        fn stands_free(
+            &self,
+            _ground: &Ground,
+            stones: &[PlacedStone<'_>],
+        ) -> Result<Option<FreeVerdict>, SettleError> {
+            let (first, last) = (stones[0].stone.id, stones[stones.len() - 1].stone.id);
+            Ok(Some(FreeVerdict {
+                stands: first <= last,
+                max_displacement: 0.0,
+                max_speed: 0.0,
+                worst: None,
+                settled: stones.iter().map(|s| s.pose).collect(),
+            }))
+        }
+    }
+
+    /// Judged in both orders, a structure of two or more stones never stands with the
+    /// order-sensitive engine (one of the two orders puts the larger id first), so only the first
+    /// stone is placed; judged in order, every placed stone's id is at least the first one's.
+    #[test]
+    fn judged_in_both_orders_a_structure_stands_only_if_it_stands_both_ways() {
+        let structure = wall(
+            &WallParams { length: 0.24, width: 0.12, height: 0.12, layer_height: Some(0.04) },
+            0.01,
+        )
+        .expect("wall");
+        let stock: Vec<Stone> =
+            (0..14).map(|k| lumpy_stone(k, [0.07 + 0.002 * k as f64, 0.05, 0.03])).collect();
+        let mut config = plan_config(2, DrawMode::WithoutReplacement, 14);
+        config.layer_patience = 2;
+        config.stability = StabilityMode::Assembly;
+        config.equilibrium_gate = false;
+        let run = |config: &PlanConfig| {
+            plan(&structure, &stock, config, Some(&OrderSensitive), &mut NoObserver).expect("plan")
+        };
+        let once = run(&config);
+        assert!(once.placed.len() > 1, "{:?}", once.summary);
+        let first = once.placed[0].stone;
+        assert!(once.placed.iter().all(|p| p.stone >= first));
+        assert!(once.summary.n_assembly_rejected > 0, "{:?}", once.summary);
+        config.global_both_orders = true;
+        let both = run(&config);
+        assert_eq!(both.placed.len(), 1, "{:?}", both.summary);
+        assert_eq!(both.placed[0], once.placed[0]);
     }
 
     /// One checkpoint, owned: placements, rejections, step seconds, stages.

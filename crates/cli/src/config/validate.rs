@@ -526,6 +526,7 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
 
     // [physics]
     let (physics, local_check, global_check) = physics(&check, &mut file.physics)?;
+    let global_both_orders = *file.physics.global_both_orders.get_or_insert(false);
 
     // [structure]
     let target = match &mut file.structure {
@@ -581,6 +582,7 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         // The global check also judges every construction stage (each layer's end, an arch's
         // closure) when the local check gives the planner an engine.
         stage_checks: global_check,
+        global_both_orders,
         // `cairn plan --audit` turns it on.
         audit: false,
     };
