@@ -490,3 +490,39 @@ fn an_audit_records_every_tests_verdict_and_changes_nothing() {
     assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
     assert!(stderr.contains("l.toml") && stderr.contains("--audit needs"), "{stderr}");
 }
+
+/// `cairn settle --reverse` gives the engine the stones in reverse order and reports them in the
+/// blueprint's: exactly what settling a copy of the layout with its stones listed backwards
+/// gives, stone for stone.
+#[test]
+fn a_reversed_settle_is_the_settle_of_the_layout_listed_backwards() {
+    let dir = TestDir::new();
+    dir.small_stones(14, 3);
+    dir.write("w.toml", WALL.replace("local_check = false", "local_check = true"));
+    assert_success(&dir.cairn(&["plan", "w.toml", "--quiet"]));
+    let layout = read_json(&dir.path().join("w/layout.json"));
+    let stones = layout["stones"].as_array().expect("stones");
+    assert!(stones.len() >= 3, "only {} stones placed", stones.len());
+    let mut backwards = layout.clone();
+    backwards["stones"] = Value::Array(stones.iter().rev().cloned().collect());
+    dir.write("backwards.json", serde_json::to_string(&backwards).expect("json"));
+    assert_success(&dir.cairn(&["settle", "w/layout.json", "--reverse", "--quiet", "--out", "r"]));
+    assert_success(&dir.cairn(&["settle", "backwards.json", "--quiet", "--out", "b"]));
+    let reversed = read_json(&dir.path().join("r/settle.json"));
+    let listed = read_json(&dir.path().join("b/settle.json"));
+    let (r, b) = (reversed["stones"].as_array().unwrap(), listed["stones"].as_array().unwrap());
+    assert_eq!(r.len(), stones.len());
+    for (k, entry) in r.iter().enumerate() {
+        let other = &b[stones.len() - 1 - k];
+        assert_eq!(entry["order"].as_u64(), Some(k as u64));
+        assert_eq!(entry["stone_id"], stones[k]["stone_id"]);
+        for key in ["stone_id", "displacement", "final_speed", "rotation_deg", "settled"] {
+            assert_eq!(entry[key], other[key], "placement {k}: {key}");
+        }
+    }
+    assert_eq!(reversed["stands"], listed["stands"]);
+    // And the order matters to the engine (else this tests nothing): in order it differs.
+    assert_success(&dir.cairn(&["settle", "w/layout.json", "--quiet", "--out", "f"]));
+    let forward = read_json(&dir.path().join("f/settle.json"));
+    assert_ne!(forward["stones"], reversed["stones"]);
+}

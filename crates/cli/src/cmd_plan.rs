@@ -491,6 +491,7 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             &labels,
             physics,
             out_dir,
+            false,
             recorder.as_mut(),
         )?;
     }

@@ -27,6 +27,10 @@ pub struct SettleArgs {
     /// Output folder for settle.json and run.mcap; default: `settle/` beside the layout.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Give the stones to the engine in reverse order (the report keeps the blueprint's order):
+    /// a structure that stands only in one order stands by chance.
+    #[arg(long)]
+    pub reverse: bool,
 }
 
 /// `settle.json`. Its top level is the end of the check: with formwork, after it was struck;
@@ -208,19 +212,39 @@ pub fn global_check(
     labels: &[StoneLabel],
     physics: &PhysicsConfig,
     out_dir: &Path,
+    reverse: bool,
     mut recorder: Option<&mut RunRecorder>,
 ) -> anyhow::Result<GlobalReport> {
-    let stones: Vec<PlacedStone<'_>> =
+    let mut stones: Vec<PlacedStone<'_>> =
         placed.iter().map(|(stone, pose)| PlacedStone { stone, pose: *pose }).collect();
+    // The engine's index of each placement, and back.
+    let n = stones.len();
+    let placement = |k: PlacementId| if reverse { PlacementId(n - 1 - k.0) } else { k };
+    if reverse {
+        stones.reverse();
+    }
     let mut on_frame = |frame: &cairn_physics::SettleFrame| {
         if let Some(recorder) = recorder.as_deref_mut() {
-            let poses: Vec<(PlacementId, StoneId, Isometry3<f64>, f64)> =
-                frame.stones.iter().map(|s| (s.placement, s.stone, s.pose, s.speed)).collect();
+            let mut poses: Vec<(PlacementId, StoneId, Isometry3<f64>, f64)> = frame
+                .stones
+                .iter()
+                .map(|s| (placement(s.placement), s.stone, s.pose, s.speed))
+                .collect();
+            poses.sort_by_key(|p| p.0);
             recorder.settle_frame(frame.time_s, frame.formwork, &poses);
         }
     };
-    let report = settle_structure(ground, &stones, &recorded_rate(ground, physics), &mut on_frame)
-        .context("running the global physical check")?;
+    let mut report =
+        settle_structure(ground, &stones, &recorded_rate(ground, physics), &mut on_frame)
+            .context("running the global physical check")?;
+    for phase in std::iter::once(&mut report.stones)
+        .chain(report.with_formwork.as_mut().map(|p| &mut p.stones))
+    {
+        for s in phase.iter_mut() {
+            s.placement = placement(s.placement);
+        }
+        phase.sort_by_key(|s| s.placement);
+    }
     let with_formwork = report
         .with_formwork
         .as_ref()
@@ -406,8 +430,15 @@ pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
     let ground = settings.target.ground();
     recorder.write_scene(&crate::run_log::ground_scene(&ground, &placed));
     let labels = loaded.labels();
-    let report =
-        global_check(&ground, &placed, &labels, &settings.physics, &out_dir, Some(&mut recorder))?;
+    let report = global_check(
+        &ground,
+        &placed,
+        &labels,
+        &settings.physics,
+        &out_dir,
+        args.reverse,
+        Some(&mut recorder),
+    )?;
     // structure.png: the settled structure, each stone coloured by its final speed.
     let settled: Vec<(&Stone, Isometry3<f64>)> =
         placed.iter().zip(&report.stones).map(|((stone, _), s)| (*stone, s.settled_pose)).collect();
