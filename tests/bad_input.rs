@@ -183,6 +183,28 @@ fn a_key_of_another_structure_kind_is_refused_by_its_line() {
 }
 
 #[test]
+fn resting_on_a_centering_that_is_not_there_is_refused() {
+    // `rest_on_centering` puts the centering into G; without the formwork in the physics checks
+    // nothing would hold the stones laid on it.
+    refused_quickly(
+        "[structure]\nkind = \"arch\"\nrest_on_centering = true\n",
+        &[],
+        &["w.toml:3", "`structure.rest_on_centering`", "needs `formwork = true`"],
+    );
+    refused_quickly(
+        "[structure]\nkind = \"arch\"\nformwork = false\nrest_on_centering = true\n",
+        &[],
+        &["w.toml:4", "`structure.rest_on_centering`", "needs `formwork = true`"],
+    );
+    // Only arches have a centering.
+    refused_quickly(
+        "[structure]\nkind = \"wall\"\nformwork = true\nrest_on_centering = true\n",
+        &[],
+        &["w.toml:4", "unknown field `rest_on_centering`"],
+    );
+}
+
+#[test]
 fn bad_flags_are_blamed_on_the_flag() {
     refused_quickly("", &["--stones", "s", "--scale=-1"], &["--scale: must be between", "got -1"]);
     refused_quickly("", &["--threads", "0"], &["--threads: must be between 1 and 1024, got 0"]);

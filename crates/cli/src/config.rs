@@ -144,6 +144,9 @@ pub struct ArchFile {
     /// Built on formwork (front, back and outer faces, and a centering under the opening): fixed
     /// in the physics checks.
     pub formwork: Option<bool>,
+    /// Stones may rest on the centering: the opening is support in the design tensors (G) instead
+    /// of boundary (B); needs `formwork`.
+    pub rest_on_centering: Option<bool>,
 }
 
 /// `[structure].profile` of an arch.

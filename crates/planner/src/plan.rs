@@ -1377,6 +1377,7 @@ mod tests {
                 depth: 0.06,
                 arc_segments: 32,
                 layer_height: None,
+                rest_on_centering: false,
             },
             0.01,
         )
@@ -1689,6 +1690,7 @@ mod resume_determinism_tests {
                 depth: 0.06,
                 arc_segments: 32,
                 layer_height: None,
+                rest_on_centering: false,
             },
             0.01,
         )

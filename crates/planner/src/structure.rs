@@ -402,6 +402,54 @@ mod formwork_tests {
     }
 
     #[test]
+    fn resting_on_the_centering_moves_the_opening_from_b_to_g() {
+        for profile in [ArchProfile::Round, ArchProfile::Triangle { base_angle_deg: 50.0 }] {
+            let paper = ArchParams { profile, ..ArchParams::default() };
+            let half = paper.span / 2.0;
+            let apex = paper.apex_height();
+            let resting = ArchParams { rest_on_centering: true, ..paper };
+            let (a, b) = (arch(&paper, 0.01).unwrap(), arch(&resting, 0.01).unwrap());
+            let spec = *a.space.spec();
+            let [nx, ny, nz] = spec.dims;
+            let (mut moved, mut opening) = (0, 0);
+            for i in 0..nx {
+                for j in 0..ny {
+                    for k in 0..nz {
+                        let v = [i, j, k];
+                        let c = spec.center(v);
+                        // Well inside the opening and within the arch's depth, or well clear of
+                        // it (half a voxel's diagonal and more from the profile).
+                        let (x, z) = (c.x.abs(), c.z);
+                        let inner = match profile {
+                            ArchProfile::Round => (x * x + z * z).sqrt() - half,
+                            ArchProfile::Triangle { .. } => {
+                                (z - apex * (1.0 - x / half)) * (half / apex).atan().cos()
+                            }
+                        };
+                        let in_depth = c.y > 0.0 && c.y < paper.depth;
+                        let in_opening = inner < -0.009 && x < half - 0.009 && z > 0.0;
+                        let (ga, gb) = (a.space.ground().get(v), b.space.ground().get(v));
+                        let (ba, bb) = (a.space.boundary().get(v), b.space.boundary().get(v));
+                        if in_opening && in_depth {
+                            opening += 1;
+                            // The paper's tensors: boundary; resting on the centering: ground.
+                            assert!(ba && !ga && gb && !bb, "{profile:?} {c:?}");
+                        } else if ga != gb || ba != bb {
+                            moved += 1;
+                            // Nothing else changes but the opening's rim within the depth.
+                            assert!(in_depth && inner < 0.009 && ba && gb, "{profile:?} {c:?}");
+                        }
+                    }
+                }
+            }
+            assert!(opening > 1000, "{opening}");
+            assert!(moved < opening, "{moved} {opening}");
+            // The guide and the exact region are the paper's.
+            assert_eq!(a.space.guide(), b.space.guide());
+        }
+    }
+
+    #[test]
     fn a_custom_structure_has_no_formwork() {
         let region =
             ClosedMesh::new(TriMesh::cuboid(Point3::origin(), Point3::new(0.2, 0.2, 0.2))).unwrap();

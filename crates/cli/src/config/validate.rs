@@ -31,6 +31,7 @@
 //! | wall `length`, `width`, `height` | 0.01 – 100 m |
 //! | `layer_height` | 0 (no layers), or one voxel – 100 m |
 //! | wall and arch `formwork` | `true` or `false` (default) |
+//! | arch `rest_on_centering` | `true` (needs `formwork = true`) or `false` (default) |
 //! | arch `span` | 0.01 – 100 m; `base_thickness`, `crown_height`, `depth` 0.01 – 100 m |
 //! | arch `base_angle_deg` | 1 – 89 degrees |
 //! | custom `mesh_scale`, `stock.scale`, `--scale` | 0.000001 – 1000 |
@@ -744,9 +745,18 @@ fn arch_target(check: &Checker<'_>, s: &mut ArchFile, voxel_size: f64) -> anyhow
             d.layer_height.unwrap_or(0.0),
             voxel_size,
         )?,
+        rest_on_centering: *s.rest_on_centering.get_or_insert(false),
     };
+    let formwork = *s.formwork.get_or_insert(false);
+    if params.rest_on_centering && !formwork {
+        return Err(check.fail(
+            key("rest_on_centering"),
+            "needs `formwork = true`: without the centering in the physics checks nothing holds \
+             a stone that rests on it",
+        ));
+    }
     let mut structure = arch(&params, voxel_size).map_err(|err| check.planner(err))?;
-    structure.set_formwork(*s.formwork.get_or_insert(false)).map_err(|err| check.planner(err))?;
+    structure.set_formwork(formwork).map_err(|err| check.planner(err))?;
     Ok(Target::Structure(Box::new(structure)))
 }
 

@@ -44,6 +44,12 @@ pub struct ArchParams {
     /// Height of each layer: a top boundary closes each layer, and rises by this once no stone
     /// fits below it, so both piers rise together. `None`: one region, no layers.
     pub layer_height: Option<f64>,
+    /// Whether the centering is support in the design tensors: the opening under the inner
+    /// profile is part of G (a stone may rest on it and touch it, as voussoirs are laid on a
+    /// centering) instead of B. Meant with the formwork in the physics checks
+    /// ([`crate::Structure::set_formwork`]), which hold what rests on the centering. `false`
+    /// (default): the opening is boundary, the paper's tensors.
+    pub rest_on_centering: bool,
 }
 
 impl ArchProfile {
@@ -62,6 +68,7 @@ impl Default for ArchParams {
             depth: 0.2,
             arc_segments: 96,
             layer_height: None,
+            rest_on_centering: false,
         }
     }
 }
@@ -217,17 +224,29 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
         }
     }
     // The extrusion runs past both y faces so its end caps are outside the grid.
-    let inner = ExtrudedProfile {
-        polygon: params.inner_polygon(-2.0 * tau),
-        y_min: -1.0 - params.depth,
-        y_max: 1.0 + 2.0 * params.depth,
-    };
-    rasterize_solid(&mut boundary, &inner);
+    let inner = ExtrudedProfile::new(
+        params.inner_polygon(-2.0 * tau),
+        -1.0 - params.depth,
+        1.0 + 2.0 * params.depth,
+    );
+    let mut opening = BitGrid::new(spec);
+    rasterize_solid(&mut opening, &inner);
+    if params.rest_on_centering {
+        // The centering within the arch's depth; in front of and behind it the opening stays
+        // outside the boundary, as it was.
+        let inside: Vec<[usize; 3]> = opening.iter_ones().filter(|&v| !boundary.get(v)).collect();
+        for v in inside {
+            ground.set(v, true);
+        }
+    } else {
+        boundary.or_assign(&opening);
+    }
     let region = Region::from_shape(ArchRegion {
         outer: BoxShape {
             min: Point3::new(-half_outer, 0.0, -REGION_DEPTH),
             max: Point3::new(half_outer, params.depth, top),
         },
+        opening_box: inner.aabb(),
         opening: inner.clone(),
     });
     let mut guide = BitGrid::new(spec);
@@ -287,11 +306,28 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
 struct ArchRegion {
     outer: BoxShape,
     opening: ExtrudedProfile,
+    /// The opening's box (min, max corners).
+    opening_box: (Point3<f64>, Point3<f64>),
 }
 
 impl Shape for ArchRegion {
     fn signed_distance(&self, p: &Point3<f64>) -> f64 {
-        self.outer.signed_distance(p).max(-self.opening.signed_distance(p))
+        let outer = self.outer.signed_distance(p);
+        // Outside the opening's box by g, the opening's distance is at least g, so its term
+        // (−distance) is at most −g: when that is no more than the outer box's term, the maximum
+        // is the outer one, exactly as if the opening had been measured (a pier's stones, and
+        // every point near a front, back or outer face, skip the profile's hundred edges).
+        let (lo, hi) = self.opening_box;
+        let gap = Vector3::new(
+            (lo.x - p.x).max(p.x - hi.x).max(0.0),
+            (lo.y - p.y).max(p.y - hi.y).max(0.0),
+            (lo.z - p.z).max(p.z - hi.z).max(0.0),
+        )
+        .norm();
+        if gap > 0.0 && -gap <= outer {
+            return outer;
+        }
+        outer.max(-self.opening.signed_distance(p))
     }
 
     fn aabb(&self) -> (Point3<f64>, Point3<f64>) {

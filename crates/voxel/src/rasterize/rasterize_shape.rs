@@ -179,7 +179,7 @@ mod tests {
             Point2::new(0.6, 0.4),
             Point2::new(0.0, 0.4),
         ];
-        let ex = ExtrudedProfile { polygon: sq.clone(), y_min: 0.0, y_max: 0.5 };
+        let ex = ExtrudedProfile::new(sq.clone(), 0.0, 0.5);
         let bx = BoxShape { min: Point3::new(0.0, 0.0, 0.0), max: Point3::new(0.6, 0.5, 0.4) };
         for p in
             [Point3::new(0.3, 0.2, 0.1), Point3::new(1.0, 0.7, -0.3), Point3::new(0.7, 0.25, 0.2)]
