@@ -1,6 +1,8 @@
-//! Small triangular arches planned with the local physical check on their centering
-//! (`formwork = true`, as the shipped arch configs are): they close, and the closure is checked
-//! independently on the real meshes. Without the centering the same arch does not close.
+//! Small arches planned with the local physical check on their centering (`formwork = true`, as the
+//! shipped arch configs are): the triangular ones and the round one (which also rests its stones
+//! on the centering, `rest_on_centering = true`, as `assets/arch-round.toml` does) close, and the
+//! closure is checked independently on the real meshes. Without the centering the 60° arch does
+//! not close, nor does the round one without resting on it.
 
 use std::collections::VecDeque;
 use std::path::Path;
@@ -19,7 +21,17 @@ const DEPTH: f64 = 0.08;
 /// docs/method.md's contact tolerance.
 const CONTACT_TOLERANCE: f64 = 0.002;
 
-fn config(base_angle_deg: f64, formwork: bool, seed: u64) -> String {
+/// The inner profile of a small arch: `None` for the round one, or a triangle's base angle.
+fn config(
+    base_angle_deg: Option<f64>,
+    formwork: bool,
+    rest_on_centering: bool,
+    seed: u64,
+) -> String {
+    let profile = match base_angle_deg {
+        None => "profile = \"round\"".to_string(),
+        Some(angle) => format!("profile = \"triangle\"\nbase_angle_deg = {angle}"),
+    };
     format!(
         r#"
 seed = {seed}
@@ -28,13 +40,13 @@ path = "stones"
 draw = "with_replacement"
 [structure]
 kind = "arch"
-profile = "triangle"
-base_angle_deg = {base_angle_deg}
+{profile}
 span = {SPAN}
 base_thickness = {BASE}
 crown_height = 0.08
 depth = {DEPTH}
 formwork = {formwork}
+rest_on_centering = {rest_on_centering}
 [planner]
 voxel_size = 0.01
 yaw_steps = 6
@@ -106,28 +118,65 @@ fn joined(stones: &[(Solid, Isometry3<f64>)]) -> bool {
     (0..stones.len()).any(|n| reached[n] && on(n, &right))
 }
 
+/// Plans a small arch and asserts that it closed, that a chain of real contacts joins its bases,
+/// and that the last stone closed it.
+fn assert_closes(dir: &TestDir, name: &str, config: String) {
+    dir.write(&format!("{name}.toml"), config);
+    let out_dir = format!("out-{name}");
+    assert_success(&dir.cairn(&["plan", &format!("{name}.toml"), "--quiet", "--out", &out_dir]));
+    let layout = read_json(&dir.path().join(&out_dir).join("layout.json"));
+    let summary = &layout["summary"];
+    assert_eq!(summary["closed"], Value::Bool(true), "{name}: {summary}");
+    assert_eq!(summary["stop_reason"], "complete", "{name}: {summary}");
+    let stones = placed_solids(&layout);
+    assert!(joined(&stones), "{name}: no chain of real contacts joins the bases");
+    // Closed by the last stone, not before.
+    assert!(!joined(&stones[..stones.len() - 1]), "{name}: joined before the last stone");
+}
+
+/// Plans a small arch and asserts that it did not close within its 150 draws.
+fn assert_stays_open(dir: &TestDir, name: &str, config: String) {
+    dir.write(&format!("{name}.toml"), config);
+    let out_dir = format!("out-{name}");
+    let out = dir.cairn(&["plan", &format!("{name}.toml"), "--quiet", "--out", &out_dir]);
+    assert!(!out.status.success(), "{name} closed");
+    let layout = read_json(&dir.path().join(&out_dir).join("layout.json"));
+    assert_eq!(layout["summary"]["closed"], Value::Bool(false), "{name}");
+    assert_eq!(layout["summary"]["drawn"], 150, "{name}");
+    assert!(!joined(&placed_solids(&layout)), "{name}");
+}
+
 #[test]
 fn small_triangular_arches_close_on_their_centering() {
     let dir = TestDir::new();
     dir.small_stones(24, 3);
     // Measured after the exact push-out's 0.25 mm steps changed the layouts: the 60° arch closes
     // at seeds 3 and 4 (49 and 18 draws) and not at seeds 1 and 2 within 150 draws; the 70° one
-    // at seed 1 (40 draws); the 50° one did not at seeds 1–3, as the paper found for base angles
-    // under 60°.
-    for (angle, seed) in [(60.0, 3), (70.0, 1)] {
-        let name = format!("arch{angle}.toml");
-        dir.write(&name, config(angle, true, seed));
-        let out_dir = format!("out{angle}");
-        assert_success(&dir.cairn(&["plan", &name, "--quiet", "--out", &out_dir]));
-        let layout = read_json(&dir.path().join(&out_dir).join("layout.json"));
-        let summary = &layout["summary"];
-        assert_eq!(summary["closed"], Value::Bool(true), "{angle}°: {summary}");
-        assert_eq!(summary["stop_reason"], "complete", "{angle}°: {summary}");
-        let stones = placed_solids(&layout);
-        assert!(joined(&stones), "{angle}°: no chain of real contacts joins the bases");
-        // Closed by the last stone, not before.
-        assert!(!joined(&stones[..stones.len() - 1]), "{angle}°: joined before the last stone");
+    // at seed 1 (40 draws); the 50° one at seed 4 (13 draws) and not at seeds 1, 2, 3 and 5
+    // (12–24 stones placed of 150 draws, 70–94 with no feasible position: the piers' inner faces
+    // go vertical under the crown, as in the full-size ArchTri50's runs that stay open).
+    for (angle, seed) in [(50.0, 4), (60.0, 3), (70.0, 1)] {
+        assert_closes(&dir, &format!("arch{angle}"), config(Some(angle), true, false, seed));
     }
+}
+
+#[test]
+fn the_small_round_arch_closes_resting_on_its_centering() {
+    // With the centering in G a stone may be laid on it as a voussoir, and the ring closes along
+    // the intrados (seed 2: 12 stones of 16 draws; seeds 1 and 3 close too, in 47 and 19).
+    let dir = TestDir::new();
+    dir.small_stones(24, 3);
+    assert_closes(&dir, "round", config(None, true, true, 2));
+}
+
+#[test]
+fn without_resting_on_its_centering_the_small_round_arch_does_not_close() {
+    // The same round arch with the centering only in the physics checks: nothing in G lies under
+    // the crown, so both piers rise to the top with vertical inner faces and no stone can be laid
+    // into the slot between them (seeds 1–3: 15–16 stones placed of 150 draws, open).
+    let dir = TestDir::new();
+    dir.small_stones(24, 3);
+    assert_stays_open(&dir, "round", config(None, true, false, 2));
 }
 
 #[test]
@@ -137,11 +186,5 @@ fn without_its_centering_the_small_arch_does_not_close() {
     let dir = TestDir::new();
     dir.small_stones(24, 3);
     // The seed at which it closes on its centering (above).
-    dir.write("arch.toml", config(60.0, false, 3));
-    let out = dir.cairn(&["plan", "arch.toml", "--quiet", "--out", "out"]);
-    assert!(!out.status.success(), "the arch closed without its centering");
-    let layout = read_json(&dir.path().join("out/layout.json"));
-    assert_eq!(layout["summary"]["closed"], Value::Bool(false));
-    assert_eq!(layout["summary"]["drawn"], 150);
-    assert!(!joined(&placed_solids(&layout)));
+    assert_stays_open(&dir, "arch60", config(Some(60.0), false, false, 3));
 }
