@@ -1,8 +1,9 @@
 //! Small arches planned with the local physical check on their centering (`formwork = true`, as the
-//! shipped arch configs are): the triangular ones and the round one (which also rests its stones
-//! on the centering, `rest_on_centering = true`, as `assets/arch-round.toml` does) close, and the
-//! closure is checked independently on the real meshes. Without the centering the 60° arch does
-//! not close, nor does the round one without resting on it.
+//! shipped arch configs are) close, and the closure is checked independently on the real meshes:
+//! the triangular ones of 50°, 60° and 70°, and the round and 50° ones whose stones also rest on
+//! the centering (`rest_on_centering = true`, as `assets/arch-round.toml` and `arch-tri50.toml`
+//! plan). Without the centering the 60° arch does not close, nor does the round one without
+//! resting on it.
 
 use std::collections::VecDeque;
 use std::path::Path;
@@ -161,12 +162,14 @@ fn small_triangular_arches_close_on_their_centering() {
 }
 
 #[test]
-fn the_small_round_arch_closes_resting_on_its_centering() {
+fn small_arches_close_resting_on_their_centering() {
     // With the centering in G a stone may be laid on it as a voussoir, and the ring closes along
-    // the intrados (seed 2: 12 stones of 16 draws; seeds 1 and 3 close too, in 47 and 19).
+    // the intrados: the round arch at seed 2 (12 stones of 16 draws; seeds 1 and 3 close too, in
+    // 47 and 19), the 50° one at seed 1 (10 of 13; seeds 2 and 3 in 15 and 16).
     let dir = TestDir::new();
     dir.small_stones(24, 3);
     assert_closes(&dir, "round", config(None, true, true, 2));
+    assert_closes(&dir, "arch50", config(Some(50.0), true, true, 1));
 }
 
 #[test]
