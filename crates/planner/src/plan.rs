@@ -1483,6 +1483,7 @@ mod tests {
                 depth: 0.06,
                 arc_segments: 32,
                 layer_height: None,
+                rest_on_centering: false,
             },
             0.01,
         )
@@ -1795,6 +1796,7 @@ mod resume_determinism_tests {
                 depth: 0.06,
                 arc_segments: 32,
                 layer_height: None,
+                rest_on_centering: false,
             },
             0.01,
         )
