@@ -449,3 +449,12 @@ fn a_settle_of_a_billion_seconds_is_refused() {
             serde_json::json!(if key == "duration" { 5.0 } else { 0.01 });
     }
 }
+
+#[test]
+fn a_boundary_margin_on_a_dome_is_refused() {
+    refused_quickly(
+        "[structure]\nkind = \"dome\"\n[planner]\nboundary_margin = 0.002\n",
+        &[],
+        &["w.toml:4", "`planner.boundary_margin`", "only a wall's or an arch's boundary"],
+    );
+}

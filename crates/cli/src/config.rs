@@ -249,6 +249,8 @@ pub struct PlannerFile {
     /// With `stability = "assembly"`: a placement must pass rigid-block equilibrium before its
     /// rapier checks (`true`); `false`: the rapier checks decide alone.
     pub assembly_equilibrium: Option<bool>,
+    /// Stones are planned at least this far inside the boundary, metres.
+    pub boundary_margin: Option<f64>,
 }
 
 /// `[planner].stability`.

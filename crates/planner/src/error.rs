@@ -34,6 +34,8 @@ pub enum Parameter {
     ArchBaseAngle,
     /// [`crate::CustomParams::region`].
     CustomRegion,
+    /// [`crate::PlanConfig::boundary_margin`].
+    BoundaryMargin,
     /// [`crate::DomeParams::inner_radius`].
     DomeInnerRadius,
     /// [`crate::DomeParams::transition_elevation_deg`].
@@ -71,6 +73,7 @@ impl Parameter {
             Parameter::ArchDepth => "ArchParams::depth",
             Parameter::ArchBaseAngle => "ArchProfile::Triangle::base_angle_deg",
             Parameter::CustomRegion => "CustomParams::region",
+            Parameter::BoundaryMargin => "PlanConfig::boundary_margin",
             Parameter::DomeInnerRadius => "DomeParams::inner_radius",
             Parameter::DomeTransitionElevation => "DomeParams::transition_elevation_deg",
             Parameter::DomeThickness => "DomeParams::thickness",

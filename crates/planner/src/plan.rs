@@ -12,7 +12,7 @@ use rayon::prelude::*;
 use crate::assembly::{Assembly, AssemblyParams, AssemblyReport, Block, hull_solid};
 use crate::design_space::DesignSpace;
 use crate::error::PlanError;
-use crate::exact::{self, Obstacles, Solid};
+use crate::exact::{self, Obstacles, Region, Solid};
 use crate::mesh::Aabb;
 use crate::observer::{AuditRecord, LogLevel, PhaseTimes, PlanObserver, RejectReason, StepEvent};
 use crate::placement::{
@@ -89,6 +89,11 @@ pub struct PlanConfig {
     /// depends on the solver's order, and one chosen among many tries for passing a single
     /// order may pass by chance. `false`: once, in order (as before).
     pub global_both_orders: bool,
+    /// Stones are planned at least this far inside the boundary, metres (the exact push-out and
+    /// the local check's out-of-place test use the region shrunk by it), while a settled stone is
+    /// in place up to [`PlanConfig::tolerance`] beyond the boundary itself: room for a structure
+    /// to settle outwards (walls and arches; 0: the boundary itself, as the paper).
+    pub boundary_margin: f64,
     /// Audit the assembly tests ([`StabilityMode::Assembly`], with a settler, not in a dome's
     /// segments): every placement that stands on fixed supports and settles in place is judged
     /// by all three tests (rigid-block equilibrium, the release of the stones near it, the global
@@ -135,6 +140,7 @@ impl Default for PlanConfig {
             equilibrium_gate: true,
             stage_checks: false,
             global_both_orders: false,
+            boundary_margin: 0.0,
             audit: false,
         }
     }
@@ -426,7 +432,7 @@ fn design_loop(
     // drawing a few stones of the stock), then kept: with replacement it is placed many times.
     let solids: Vec<OnceLock<Arc<Solid>>> = (0..stones.len()).map(|_| OnceLock::new()).collect();
     let hulls: Vec<OnceLock<Arc<Solid>>> = (0..stones.len()).map(|_| OnceLock::new()).collect();
-    let mut obstacles = Obstacles::new(structure.region.clone(), &structure.ground);
+    let mut obstacles = Obstacles::new(planning_region(structure, config)?, &structure.ground);
     let mut assembly = (config.stability == StabilityMode::Assembly)
         .then(|| Assembly::new(&structure.ground, config.assembly));
     for placed in existing {
@@ -850,6 +856,19 @@ impl Outcome {
 }
 
 /// Warns that stock stone `idx` is set aside because its check failed with `err`.
+/// The region the design loop plans in: the structure's, shrunk by
+/// [`PlanConfig::boundary_margin`].
+fn planning_region(structure: &Structure, config: &PlanConfig) -> Result<Region, PlanError> {
+    if config.boundary_margin == 0.0 {
+        return Ok(structure.region.clone());
+    }
+    structure.region.inset(config.boundary_margin).ok_or_else(|| PlanError::InvalidParameter {
+        parameter: crate::error::Parameter::BoundaryMargin,
+        reason: "a structure bounded by a mesh cannot be planned inside its boundary by a margin"
+            .into(),
+    })
+}
+
 /// The global check of `stones` ([`Settler::stands_free`]); with `both_orders`, when it stands,
 /// once more with the stones given to the engine in reverse order ([`PlanConfig::
 /// global_both_orders`]): the verdict stands only if both do, the figures are the worse of the
@@ -1167,7 +1186,8 @@ impl Ctx<'_> {
         if let Some(top) = self.layer_top {
             self.space.set_extra_boundary(Some(&structure.layer_top(top)));
         }
-        self.obstacles = Obstacles::new(structure.region.clone(), &structure.ground);
+        self.obstacles =
+            Obstacles::new(planning_region(structure, self.config)?, &structure.ground);
         if self.assembly.is_some() {
             self.assembly = Some(Assembly::new(&structure.ground, self.config.assembly));
         }
@@ -1371,6 +1391,33 @@ mod tests {
     fn small_wall() -> Structure {
         wall(&WallParams { length: 0.24, width: 0.12, height: 0.1, layer_height: Some(0.05) }, 0.01)
             .expect("wall")
+    }
+
+    /// With a boundary margin every stone's mesh stays that far inside the wall's box, by its
+    /// vertices (up to the exact push-out's 0.1 mm); without it some stone comes closer.
+    #[test]
+    fn a_boundary_margin_keeps_every_stone_that_far_inside_the_box() {
+        let structure = small_wall();
+        let stock = stones(12);
+        // The closest any vertex of any placed stone comes to the box's sides and top.
+        let closest = |layout: &Layout| {
+            layout
+                .placed
+                .iter()
+                .flat_map(|r| {
+                    let mesh = &stock[r.stone.0 as usize].mesh;
+                    mesh.vertices().iter().map(|v| r.pose * v).collect::<Vec<_>>()
+                })
+                .map(|p| p.x.min(0.24 - p.x).min(p.y).min(0.12 - p.y).min(0.1 - p.z))
+                .fold(f64::INFINITY, f64::min)
+        };
+        let mut config = config(3, DrawMode::WithoutReplacement);
+        let plain = plan(&structure, &stock, &config, None, &mut NoObserver).expect("plan");
+        config.boundary_margin = 0.004;
+        let inset = plan(&structure, &stock, &config, None, &mut NoObserver).expect("plan");
+        assert!(inset.placed.len() >= 3, "{:?}", inset.summary);
+        assert!(closest(&inset) >= 0.004 - 1e-4, "{}", closest(&inset));
+        assert!(closest(&plain) < 0.004 - 1e-4, "{}", closest(&plain));
     }
 
     #[test]

@@ -21,7 +21,8 @@
 //! | `planner.alpha` | 0 – 0.5 m |
 //! | `planner.tolerance` | 0.00001 – 0.05 m |
 //! | `planner.contact_tolerance` | 0.00001 – 0.05 m |
-//! | `planner.stability` | `"local"` or `"assembly"` (default) |
+//! | `planner.stability` | `"local"` (default) or `"assembly"` |
+//! | `planner.boundary_margin` | 0 – 0.05 m (walls and arches) |
 //! | `planner.assembly_gap` | 0.00001 – 0.05 m |
 //! | `planner.assembly_tilt_deg` | 0 – 30 degrees |
 //! | `planner.placement_attempts` | 1 – 72 |
@@ -207,6 +208,8 @@ pub const WEIGHT: Bounds = bounds(0.0, 1000.0, "");
 pub const DELTA: Bounds = bounds(0.0001, 0.5, " m");
 /// `planner.alpha`.
 pub const ALPHA: Bounds = bounds(0.0, 0.5, " m");
+/// `planner.boundary_margin`.
+pub const BOUNDARY_MARGIN: Bounds = bounds(0.0, 0.05, " m");
 /// The draw budget of an arch when the config sets none.
 pub const DEFAULT_ARCH_DRAWS: usize = 2000;
 /// `planner.placement_attempts`.
@@ -379,6 +382,7 @@ pub fn parameter_key(parameter: Parameter) -> (&'static str, &'static str) {
         Parameter::ArchDepth => ("structure", "depth"),
         Parameter::ArchBaseAngle => ("structure", "base_angle_deg"),
         Parameter::CustomRegion => ("structure", "region"),
+        Parameter::BoundaryMargin => ("planner", "boundary_margin"),
         Parameter::DomeInnerRadius => ("structure", "inner_radius"),
         Parameter::DomeTransitionElevation => ("structure", "transition_elevation_deg"),
         Parameter::DomeThickness => ("structure", "thickness"),
@@ -476,6 +480,12 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         TILT,
     )?;
     let equilibrium_gate = *p.assembly_equilibrium.get_or_insert(plan_defaults.equilibrium_gate);
+    let boundary_margin = check.real(
+        key("boundary_margin"),
+        &mut p.boundary_margin,
+        plan_defaults.boundary_margin,
+        BOUNDARY_MARGIN,
+    )?;
     let placement_attempts = check.count(
         key("placement_attempts"),
         &mut p.placement_attempts,
@@ -536,6 +546,22 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         StructureFile::Custom(s) => custom_target(&check, s, voxel_size)?,
         StructureFile::Dome(s) => dome_target(&check, s, voxel_size, max_consecutive_failures)?,
     };
+    // A margin inside the boundary needs a boundary given as a distance (walls and arches).
+    if boundary_margin > 0.0 {
+        let shaped = match &target {
+            Target::Structure(structure) => structure.region.inset(boundary_margin).is_some(),
+            Target::Dome { .. } => false,
+        };
+        if !shaped {
+            return Err(check.fail(
+                Source::Key("planner", "boundary_margin"),
+                &format!(
+                    "{boundary_margin} m: only a wall's or an arch's boundary can be kept a margin \
+                     away (this structure's is a mesh or a dome's segments); use 0"
+                ),
+            ));
+        }
+    }
     // The global check with formwork simulates two phases of `duration` (in it, then struck):
     // the step cap bounds both together.
     if global_check && target.ground().formwork.is_some() {
@@ -584,6 +610,7 @@ pub fn validate(config: &LoadedConfig, flags: &Flags) -> anyhow::Result<Settings
         // closure) when the local check gives the planner an engine.
         stage_checks: global_check,
         global_both_orders,
+        boundary_margin,
         // `cairn plan --audit` turns it on.
         audit: false,
     };

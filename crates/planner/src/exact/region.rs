@@ -25,6 +25,22 @@ pub enum RegionShape {
     Mesh(Arc<Solid>),
 }
 
+/// A signed-distance solid shrunk by a margin ([`Region::inset`]).
+struct Inset {
+    inner: Arc<dyn Shape + Send + Sync>,
+    margin: f64,
+}
+
+impl Shape for Inset {
+    fn signed_distance(&self, p: &Point3<f64>) -> f64 {
+        self.inner.signed_distance(p) + self.margin
+    }
+
+    fn aabb(&self) -> (Point3<f64>, Point3<f64>) {
+        self.inner.aabb()
+    }
+}
+
 impl std::fmt::Debug for Region {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match &self.shape {
@@ -49,6 +65,19 @@ impl Region {
     /// a stone's breach is then found at its vertices, exactly.
     pub fn convex(shape: impl Shape + Send + 'static) -> Region {
         Region { shape: RegionShape::Shape(Arc::new(shape)), convex: true }
+    }
+
+    /// The region shrunk by `margin` metres (its points at least `margin` inside this one), for
+    /// a signed-distance region; `None` for a mesh region. Its signed distance is this one's plus
+    /// `margin`: exact inside, conservative outside, and convex where this one is.
+    pub fn inset(&self, margin: f64) -> Option<Region> {
+        match &self.shape {
+            RegionShape::Shape(shape) => Some(Region {
+                shape: RegionShape::Shape(Arc::new(Inset { inner: shape.clone(), margin })),
+                convex: self.convex,
+            }),
+            RegionShape::Mesh(_) => None,
+        }
     }
 
     /// What the region is made of.
