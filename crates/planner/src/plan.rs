@@ -2157,6 +2157,31 @@ mod stage_tests {
     use crate::structure::{WallParams, wall};
     use crate::testutil::{lumpy_stone, plan_config};
 
+    /// A stand-in engine's local check: the stone rests where placed.
+    fn rests_where_placed(new: &PlacedStone<'_>) -> LocalVerdict {
+        LocalVerdict {
+            stable: true,
+            settled_pose: new.pose,
+            final_speed: 0.0,
+            rotation_deg: 0.0,
+            displacement: 0.0,
+            simulated_s: 1.0,
+        }
+    }
+
+    /// The layered wall of these tests (0.24 × 0.12 × 0.12 m, layers of 4 cm) and its 14
+    /// lumpy stones.
+    fn layered_wall_and_stock() -> (Structure, Vec<Stone>) {
+        let structure = wall(
+            &WallParams { length: 0.24, width: 0.12, height: 0.12, layer_height: Some(0.04) },
+            0.01,
+        )
+        .expect("wall");
+        let stock =
+            (0..14).map(|k| lumpy_stone(k, [0.07 + 0.002 * k as f64, 0.05, 0.03])).collect();
+        (structure, stock)
+    }
+
     /// A stand-in engine: every stone rests where placed; a whole structure "stands" iff it has
     /// at most `standing` stones, its max displacement is its stone count in millimetres, and it
     /// records the size of every structure it judged.
@@ -2173,14 +2198,7 @@ mod stage_tests {
             _fixed: &[PlacedStone<'_>],
             new: PlacedStone<'_>,
         ) -> Result<LocalVerdict, SettleError> {
-            Ok(LocalVerdict {
-                stable: true,
-                settled_pose: new.pose,
-                final_speed: 0.0,
-                rotation_deg: 0.0,
-                displacement: 0.0,
-                simulated_s: 1.0,
-            })
+            Ok(rests_where_placed(&new))
         }
 
         fn stands_free(
@@ -2204,13 +2222,7 @@ mod stage_tests {
     }
 
     fn layered_plan(stage_checks: bool, standing: usize) -> (Layout, Vec<usize>) {
-        let structure = wall(
-            &WallParams { length: 0.24, width: 0.12, height: 0.12, layer_height: Some(0.04) },
-            0.01,
-        )
-        .expect("wall");
-        let stock: Vec<Stone> =
-            (0..14).map(|k| lumpy_stone(k, [0.07 + 0.002 * k as f64, 0.05, 0.03])).collect();
+        let (structure, stock) = layered_wall_and_stock();
         let mut config = plan_config(2, DrawMode::WithoutReplacement, 4);
         config.layer_patience = 2;
         config.stage_checks = stage_checks;
@@ -2264,13 +2276,7 @@ mod stage_tests {
     /// (the engine's local check keeps every stone where it is).
     #[test]
     fn an_audit_judges_every_placement_by_every_test_and_changes_nothing() {
-        let structure = wall(
-            &WallParams { length: 0.24, width: 0.12, height: 0.12, layer_height: Some(0.04) },
-            0.01,
-        )
-        .expect("wall");
-        let stock: Vec<Stone> =
-            (0..14).map(|k| lumpy_stone(k, [0.07 + 0.002 * k as f64, 0.05, 0.03])).collect();
+        let (structure, stock) = layered_wall_and_stock();
         let mut config = plan_config(2, DrawMode::WithoutReplacement, 14);
         config.layer_patience = 2;
         config.stability = StabilityMode::Assembly;
@@ -2332,13 +2338,7 @@ mod stage_tests {
     /// paper's method's, while with the gate the equilibrium refuses some of those placements.
     #[test]
     fn without_the_equilibrium_gate_the_rapier_checks_decide() {
-        let structure = wall(
-            &WallParams { length: 0.24, width: 0.12, height: 0.12, layer_height: Some(0.04) },
-            0.01,
-        )
-        .expect("wall");
-        let stock: Vec<Stone> =
-            (0..14).map(|k| lumpy_stone(k, [0.07 + 0.002 * k as f64, 0.05, 0.03])).collect();
+        let (structure, stock) = layered_wall_and_stock();
         let mut config = plan_config(2, DrawMode::WithoutReplacement, 14);
         config.layer_patience = 2;
         let settler = Counting { standing: usize::MAX, judged: Mutex::new(Vec::new()), drift: 0.0 };
@@ -2370,14 +2370,7 @@ mod stage_tests {
             _fixed: &[PlacedStone<'_>],
             new: PlacedStone<'_>,
         ) -> Result<LocalVerdict, SettleError> {
-            Ok(LocalVerdict {
-                stable: true,
-                settled_pose: new.pose,
-                final_speed: 0.0,
-                rotation_deg: 0.0,
-                displacement: 0.0,
-                simulated_s: 1.0,
-            })
+            Ok(rests_where_placed(&new))
         }
 
         fn stands_free(
@@ -2401,13 +2394,7 @@ mod stage_tests {
     /// stone is placed; judged in order, every placed stone's id is at least the first one's.
     #[test]
     fn judged_in_both_orders_a_structure_stands_only_if_it_stands_both_ways() {
-        let structure = wall(
-            &WallParams { length: 0.24, width: 0.12, height: 0.12, layer_height: Some(0.04) },
-            0.01,
-        )
-        .expect("wall");
-        let stock: Vec<Stone> =
-            (0..14).map(|k| lumpy_stone(k, [0.07 + 0.002 * k as f64, 0.05, 0.03])).collect();
+        let (structure, stock) = layered_wall_and_stock();
         let mut config = plan_config(2, DrawMode::WithoutReplacement, 14);
         config.layer_patience = 2;
         config.stability = StabilityMode::Assembly;

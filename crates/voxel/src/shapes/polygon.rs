@@ -13,22 +13,29 @@ pub(crate) fn polygon_sdf(poly: &[Point2<f64>], p: Point2<f64>) -> f64 {
     let mut inside = false;
     let mut j = n - 1;
     for i in 0..n {
-        let (a, b) = (poly[j], poly[i]);
-        let e = b - a;
-        let w = p - a;
-        let len2 = e.norm_squared();
-        let t = if len2 > 0.0 { (w.dot(&e) / len2).clamp(0.0, 1.0) } else { 0.0 };
-        d2 = d2.min((w - e * t).norm_squared());
-        if (a.y > p.y) != (b.y > p.y) {
-            let x = a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x);
-            if p.x < x {
-                inside = !inside;
-            }
-        }
+        visit_edge(poly[j], poly[i], p, &mut d2, &mut inside);
         j = i;
     }
     let d = d2.sqrt();
     if inside && n >= 3 { -d } else { d }
+}
+
+/// One edge `a`–`b` of a polygon seen from `p`: the squared distance to it lowers `d2`, and its
+/// crossing of the ray from `p` towards +x flips `inside` (the even-odd rule). [`polygon_sdf`]
+/// and [`PolygonIndex`] share it, so their distances agree bit for bit.
+#[inline]
+fn visit_edge(a: Point2<f64>, b: Point2<f64>, p: Point2<f64>, d2: &mut f64, inside: &mut bool) {
+    let e = b - a;
+    let w = p - a;
+    let len2 = e.norm_squared();
+    let t = if len2 > 0.0 { (w.dot(&e) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    *d2 = d2.min((w - e * t).norm_squared());
+    if (a.y > p.y) != (b.y > p.y) {
+        let x = a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x);
+        if p.x < x {
+            *inside = !*inside;
+        }
+    }
 }
 
 /// A closed simple polygon with a bounding-box tree over its edges: the same signed distance as
@@ -169,17 +176,7 @@ impl PolygonIndex {
                 None => {
                     for &i in &self.edges[node.first..node.end] {
                         let (a, b) = self.edge(i);
-                        let e = b - a;
-                        let w = p - a;
-                        let len2 = e.norm_squared();
-                        let t = if len2 > 0.0 { (w.dot(&e) / len2).clamp(0.0, 1.0) } else { 0.0 };
-                        d2 = d2.min((w - e * t).norm_squared());
-                        if (a.y > p.y) != (b.y > p.y) {
-                            let x = a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x);
-                            if p.x < x {
-                                inside = !inside;
-                            }
-                        }
+                        visit_edge(a, b, p, &mut d2, &mut inside);
                     }
                 }
             }
