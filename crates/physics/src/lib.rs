@@ -52,7 +52,8 @@ mod settle_structure;
 pub use config::{
     ColliderMode, ConfigError, FrictionModel, MAX_STEPS, PhysicsConfig, PhysicsField,
 };
-pub use settle_one::RapierSettler;
+pub use settle_one::{GIVE_UP_FACTOR, RapierSettler};
 pub use settle_structure::{
     FrameStone, GlobalReport, PhaseReport, SettleFrame, StoneSettlement, settle_structure,
+    settle_structure_until,
 };

@@ -19,6 +19,10 @@ const MARGIN_GROWTH: f64 = 4.0;
 /// After this many restarts the local check takes every fixed stone (5 cm · 4⁴ = 12.8 m).
 const MAX_RESTARTS: usize = 4;
 
+/// How far, in displacement limits, a stone may get in [`Settler::stands_free`] before the
+/// check gives the structure up as fallen ([`crate::settle_structure_until`]).
+pub const GIVE_UP_FACTOR: f64 = 10.0;
+
 /// The rapier implementation of [`Settler`].
 ///
 /// [`Settler::settle_one`] builds a fresh world for every call (only the collider shapes of the
@@ -175,7 +179,11 @@ impl Settler for RapierSettler {
         ground: &Ground,
         stones: &[PlacedStone<'_>],
     ) -> Result<Option<FreeVerdict>, SettleError> {
-        let report = crate::settle_structure(ground, stones, &self.config, &mut |_| {})?;
+        // A stone ten times the displacement limit from its start (20 cm at the defaults) does
+        // not come back within it: the check gives up there, most of a collapse's steps early.
+        let give_up = GIVE_UP_FACTOR * self.config.global_max_displacement;
+        let report =
+            crate::settle_structure_until(ground, stones, &self.config, &mut |_| {}, give_up)?;
         let worst = (0..report.stones.len()).max_by(|&a, &b| {
             report.stones[a].displacement.total_cmp(&report.stones[b].displacement)
         });

@@ -127,6 +127,36 @@ pub fn settle_structure(
     config: &PhysicsConfig,
     frames: &mut dyn FnMut(&SettleFrame),
 ) -> Result<GlobalReport, SettleError> {
+    settle(ground, stones, config, frames, None)
+}
+
+/// [`settle_structure`] that gives up on a structure as soon as a stone's centre of mass is
+/// farther than `give_up_beyond` from its start (at least the displacement limit): the report
+/// is then of that moment, `stands` false, `simulated_s` the time it stopped, and no last frame
+/// is recorded. A structure no stone of which gets that far is simulated to the end and gets
+/// exactly [`settle_structure`]'s report. Without formwork only (with it, the whole check runs).
+///
+/// # Errors
+/// As [`settle_structure`].
+pub fn settle_structure_until(
+    ground: &Ground,
+    stones: &[PlacedStone<'_>],
+    config: &PhysicsConfig,
+    frames: &mut dyn FnMut(&SettleFrame),
+    give_up_beyond: f64,
+) -> Result<GlobalReport, SettleError> {
+    let bound = give_up_beyond.max(config.global_max_displacement);
+    settle(ground, stones, config, frames, ground.formwork.is_none().then_some(bound))
+}
+
+/// The global check, given up when a stone gets farther than `give_up` from its start.
+fn settle(
+    ground: &Ground,
+    stones: &[PlacedStone<'_>],
+    config: &PhysicsConfig,
+    frames: &mut dyn FnMut(&SettleFrame),
+    give_up: Option<f64>,
+) -> Result<GlobalReport, SettleError> {
     let has_formwork = ground.formwork.is_some();
     let n_phases = if has_formwork { 2 } else { 1 };
     // The step cap bounds the whole check, both phases together.
@@ -207,6 +237,21 @@ pub fn settle_structure(
             let time_s = step_idx as f64 * config.dt;
             for world in &mut worlds {
                 world.scene.step().map_err(|err| world.blame(err, stones, time_s))?;
+            }
+            if let Some(bound) = give_up {
+                let far = body_of.iter().zip(&initial).any(|(&(w, h), (_, com0))| {
+                    let rb = &worlds[w].scene.world.bodies[h];
+                    (vector_from_rapier(rb.center_of_mass()) - com0).norm() > bound
+                });
+                if far {
+                    let report = phase_report(&worlds, stones, &body_of, &initial, config, time_s);
+                    return Ok(GlobalReport {
+                        stands: false,
+                        stones: report.stones,
+                        simulated_s: time_s,
+                        with_formwork: None,
+                    });
+                }
             }
             // Frame k is due at k / rate; a small tolerance keeps `k / rate` that equals a step
             // time up to rounding from slipping to the next step.

@@ -1,6 +1,8 @@
 use nalgebra::{Isometry3, Point3, Vector3};
 
-use cairn_physics::{GlobalReport, PhysicsConfig, SettleFrame, settle_structure};
+use cairn_physics::{
+    GlobalReport, PhysicsConfig, SettleFrame, settle_structure, settle_structure_until,
+};
 use cairn_planner::{Ground, PlacedStone, Stone};
 
 use crate::util::{arch_voussoirs, box_stone, place_box, pose, stone};
@@ -120,4 +122,37 @@ fn running_bond_brick_wall_stands() {
     assert!(report.stands, "worst displacement {worst} m");
     // Measured: 2.0 mm with the default 8 substeps × 2 iterations.
     assert!(worst < 0.005, "bricks crept {worst} m");
+}
+
+/// Given up at 5 cm, the check of the falling corbel stops early, its top box that far out, with
+/// the whole check's verdict; the standing corbel gets exactly the whole check's report.
+#[test]
+fn a_check_given_up_early_stops_a_fall_and_leaves_a_standing_structure_alone() {
+    let boxes: Vec<Stone> = (0..3).map(|i| box_stone(i, Vector3::new(0.3, 0.15, 0.1))).collect();
+    let corbel = |fraction: f64| -> Vec<PlacedStone<'_>> {
+        boxes
+            .iter()
+            .enumerate()
+            .map(|(i, b)| place_box(b, Point3::new(0.3 * fraction * i as f64, 0.0, 0.1 * i as f64)))
+            .collect()
+    };
+    let config = PhysicsConfig::default();
+    let (full, early) = {
+        let falling = corbel(0.6);
+        (
+            settle_structure(&ground_plane(), &falling, &config, &mut |_| {}).expect("a report"),
+            settle_structure_until(&ground_plane(), &falling, &config, &mut |_| {}, 0.05)
+                .expect("a report"),
+        )
+    };
+    assert!(!full.stands && !early.stands);
+    assert!(early.simulated_s < 0.5 * full.simulated_s, "{} s", early.simulated_s);
+    assert!(early.stones[2].displacement > 0.05, "{early:#?}");
+    assert!(early.stones.iter().all(|s| s.displacement < 0.05 + 0.01), "{early:#?}");
+    let standing = corbel(0.2);
+    let full = settle_structure(&ground_plane(), &standing, &config, &mut |_| {}).expect("report");
+    let early = settle_structure_until(&ground_plane(), &standing, &config, &mut |_| {}, 0.05)
+        .expect("a report");
+    assert!(full.stands);
+    assert_eq!(early, full);
 }
