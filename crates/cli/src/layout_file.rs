@@ -106,7 +106,8 @@ pub struct AuditEntry {
     pub release: bool,
     /// The global check of the whole structure with it, every stone free: it stands.
     pub global: bool,
-    /// The global check's largest displacement, metres.
+    /// The global check's largest displacement, metres (for a structure the check gave up on as
+    /// fallen, 20 cm out at the defaults, the displacement then).
     pub max_displacement: f64,
     /// The global check's largest final speed, m/s.
     pub max_speed: f64,

@@ -159,7 +159,8 @@ pub struct AuditRecord {
     pub release_stands: bool,
     /// The global check of the whole structure with it, every stone free: it stands.
     pub global_stands: bool,
-    /// The global check's largest displacement, metres.
+    /// The global check's largest displacement, metres (where the engine gave up on a falling
+    /// structure, the displacement then).
     pub max_displacement: f64,
     /// The global check's largest final speed, m/s.
     pub max_speed: f64,
