@@ -493,13 +493,23 @@ fn an_audit_records_every_tests_verdict_and_changes_nothing() {
 
 /// `cairn settle --reverse` gives the engine the stones in reverse order and reports them in the
 /// blueprint's: exactly what settling a copy of the layout with its stones listed backwards
-/// gives, stone for stone.
+/// gives, stone for stone, and what `cairn plan` reports with `global_both_orders`.
 #[test]
 fn a_reversed_settle_is_the_settle_of_the_layout_listed_backwards() {
     let dir = TestDir::new();
     dir.small_stones(14, 3);
-    dir.write("w.toml", WALL.replace("local_check = false", "local_check = true"));
-    assert_success(&dir.cairn(&["plan", "w.toml", "--quiet"]));
+    // Planned with `global_both_orders`, the finished wall's global check is also run reversed
+    // (settle-reversed.json), as `cairn settle --reverse` runs it.
+    let config = WALL.replace(
+        "local_check = false",
+        "local_check = true\nglobal_check = true\nglobal_both_orders = true",
+    );
+    dir.write("w.toml", config);
+    let plan = dir.cairn(&["plan", "w.toml", "--quiet"]);
+    assert_success(&plan);
+    let stdout = String::from_utf8_lossy(&plan.stdout);
+    assert!(stdout.contains("\nglobal check: the structure"), "{stdout}");
+    assert!(stdout.contains("global check (stones in reverse order): the structure"), "{stdout}");
     let layout = read_json(&dir.path().join("w/layout.json"));
     let stones = layout["stones"].as_array().expect("stones");
     assert!(stones.len() >= 3, "only {} stones placed", stones.len());
@@ -521,6 +531,8 @@ fn a_reversed_settle_is_the_settle_of_the_layout_listed_backwards() {
         }
     }
     assert_eq!(reversed["stands"], listed["stands"]);
+    let planned = read_json(&dir.path().join("w/settle-reversed.json"));
+    assert_eq!(planned["stones"], reversed["stones"]);
     // And the order matters to the engine (else this tests nothing): in order it differs.
     assert_success(&dir.cairn(&["settle", "w/layout.json", "--quiet", "--out", "f"]));
     let forward = read_json(&dir.path().join("f/settle.json"));

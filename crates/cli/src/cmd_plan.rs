@@ -485,15 +485,25 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     // A run that placed nothing is a failure (below); its empty blueprint is still written.
     let nothing_placed = layout.placed.is_empty();
     if let Some(physics) = settings.global_physics().filter(|_| !nothing_placed) {
+        let ground = settings.target.ground();
+        let settle = out_dir.join("settle.json");
         crate::cmd_settle::global_check(
-            &settings.target.ground(),
+            &ground,
             &placed,
             &labels,
             physics,
-            out_dir,
+            &settle,
             false,
             recorder.as_mut(),
         )?;
+        // The planner judged every stage in both orders: so is the finished structure (its
+        // report beside the first, not recorded).
+        if settings.plan.global_both_orders {
+            let reversed = out_dir.join("settle-reversed.json");
+            crate::cmd_settle::global_check(
+                &ground, &placed, &labels, physics, &reversed, true, None,
+            )?;
+        }
     }
     if let Some(mut recorder) = recorder {
         recorder.attach("config.toml", "application/toml", config.text.as_bytes());

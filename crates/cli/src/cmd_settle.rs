@@ -202,16 +202,17 @@ fn worst_line(phase: &PhaseFile) -> String {
     }
 }
 
-/// Runs the global check on placed stones (`labels`: what layout.json calls each), writes
-/// `settle.json` into `out_dir`, records the animation into `recorder` and prints the verdict.
-/// With formwork in `ground` the check has two phases (in the formwork, then struck), each
-/// reported.
+/// Runs the global check on placed stones (`labels`: what layout.json calls each), writes its
+/// report to `out_file` (`settle.json`), records the animation into `recorder` and prints the
+/// verdict. With formwork in `ground` the check has two phases (in the formwork, then struck),
+/// each reported. With `reverse` the engine gets the stones in reverse order (the report keeps
+/// theirs) and the verdict says so.
 pub fn global_check(
     ground: &Ground,
     placed: &[(&Stone, Isometry3<f64>)],
     labels: &[StoneLabel],
     physics: &PhysicsConfig,
-    out_dir: &Path,
+    out_file: &Path,
     reverse: bool,
     mut recorder: Option<&mut RunRecorder>,
 ) -> anyhow::Result<GlobalReport> {
@@ -252,22 +253,23 @@ pub fn global_check(
     let last =
         phase_file(report.stands, report.simulated_s, &report.stones, placed, labels, physics);
     let mut lines = Vec::new();
+    let check = if reverse { "global check (stones in reverse order)" } else { "global check" };
     match &with_formwork {
         Some(first) => {
             lines.push(verdict_line(
-                "global check in the formwork",
+                &format!("{check} in the formwork"),
                 first,
                 first.simulated_s,
                 physics,
             ));
             lines.push(verdict_line(
-                "global check after striking the formwork",
+                &format!("{check} after striking the formwork"),
                 &last,
                 last.simulated_s - first.simulated_s,
                 physics,
             ));
         }
-        None => lines.push(verdict_line("global check", &last, last.simulated_s, physics)),
+        None => lines.push(verdict_line(check, &last, last.simulated_s, physics)),
     }
     lines.push(worst_line(&last));
     let file = SettleFile {
@@ -287,7 +289,7 @@ pub fn global_check(
         with_formwork,
     };
     let json = serde_json::to_vec_pretty(&file).context("encoding settle.json")?;
-    write_atomic(&out_dir.join("settle.json"), &json)?;
+    write_atomic(out_file, &json)?;
     for line in &lines {
         if let Some(recorder) = recorder.as_deref_mut() {
             recorder.on_message(LogLevel::Info, line);
@@ -435,7 +437,7 @@ pub fn run(args: &SettleArgs) -> anyhow::Result<()> {
         &placed,
         &labels,
         &settings.physics,
-        &out_dir,
+        &out_dir.join("settle.json"),
         args.reverse,
         Some(&mut recorder),
     )?;

@@ -18,12 +18,13 @@ use crate::layout_file::{LayoutFile, ResumeEntry};
 pub const LOCK_FILE: &str = ".cairn.lock";
 
 /// The files a `cairn plan` run writes into its folder.
-pub const OUTPUTS: [&str; 7] = [
+pub const OUTPUTS: [&str; 8] = [
     "layout.json",
     "structure.ply",
     "structure.glb",
     "structure.png",
     "settle.json",
+    "settle-reversed.json",
     "run.mcap",
     "audit.jsonl",
 ];
