@@ -144,15 +144,8 @@ fn determinism_killed_and_interrupted_runs_resume_to_the_uninterrupted_blueprint
 
     // Ctrl-C: the run stops cleanly, exit code 130, with its partial blueprint and a finished
     // recording (summary and index).
-    let mut child = spawn(&dir, &["plan", "wall.toml", "--quiet", "--out", "stopped"]);
     let partial = dir.path().join("stopped/layout.json");
-    assert!(wait_for_partial(&mut child, &partial, 2), "the run ended before Ctrl-C");
-    signal(&child, "INT");
-    let status = wait(&mut child);
-    let mut stderr = String::new();
-    std::io::Read::read_to_string(&mut child.stderr.take().expect("stderr"), &mut stderr)
-        .expect("stderr");
-    assert_eq!(status.code(), Some(130), "stderr: {stderr}");
+    let stderr = interrupt(&dir, "wall.toml", &partial, 2);
     assert!(stderr.contains("interrupted") && stderr.contains("--resume"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
     let kept = read_json(&partial).expect("the partial blueprint");
@@ -244,15 +237,8 @@ fn determinism_a_killed_or_interrupted_dome_resumes_to_the_uninterrupted_bluepri
     assert_eq!(timeless(&partial), want, "the resumed blueprint differs (killed at {at} stones)");
 
     // Ctrl-C: exit code 130, a partial blueprint to continue.
-    let mut child = spawn(&dir, &["plan", "dome.toml", "--quiet", "--out", "stopped"]);
     let partial = dir.path().join("stopped/layout.json");
-    assert!(wait_for_partial(&mut child, &partial, 5), "the run ended before Ctrl-C");
-    signal(&child, "INT");
-    let status = wait(&mut child);
-    let mut stderr = String::new();
-    std::io::Read::read_to_string(&mut child.stderr.take().expect("stderr"), &mut stderr)
-        .expect("stderr");
-    assert_eq!(status.code(), Some(130), "stderr: {stderr}");
+    let stderr = interrupt(&dir, "dome.toml", &partial, 5);
     assert!(stderr.contains("interrupted") && stderr.contains("--resume stopped"), "{stderr}");
     let kept = read_json(&partial).expect("the partial blueprint");
     assert_eq!(kept["summary"]["stop_reason"], "interrupted");
@@ -316,4 +302,18 @@ fn a_second_run_into_a_busy_folder_fails_at_once_and_old_outputs_never_look_curr
     assert_clean_error(&out, &["nostate/layout.json", "cannot be resumed"]);
     let out = dir.cairn(&["plan", "--resume", "nowhere", "--quiet"]);
     assert_clean_error(&out, &["nowhere", "no layout.json"]);
+}
+
+/// Plans `config` into `stopped/`, sends Ctrl-C (SIGINT) once `partial` holds at least
+/// `placed` stones, and checks the run exits with code 130; returns its stderr.
+fn interrupt(dir: &TestDir, config: &str, partial: &Path, placed: usize) -> String {
+    let mut child = spawn(dir, &["plan", config, "--quiet", "--out", "stopped"]);
+    assert!(wait_for_partial(&mut child, partial, placed), "the run ended before Ctrl-C");
+    signal(&child, "INT");
+    let status = wait(&mut child);
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().expect("stderr"), &mut stderr)
+        .expect("stderr");
+    assert_eq!(status.code(), Some(130), "stderr: {stderr}");
+    stderr
 }

@@ -670,14 +670,19 @@ mod tests {
                 }
             }
         }
-        all.sort_by(|(o, p, q), (oo, pp, qq)| {
-            if (o - oo).abs() > 1e-9 * o.abs().max(1.0) {
-                o.total_cmp(oo)
-            } else {
-                ([p[2], p[1], p[0]], q).cmp(&([pp[2], pp[1], pp[0]], qq))
-            }
-        });
+        all.sort_by(|(o, p, q), (oo, pp, qq)| rank_order((*o, *p, *q), (*oo, *pp, *qq)));
         all
+    }
+
+    /// The planner's rank order, restated for the brute forces: by objective (values within
+    /// 10⁻⁹ relative are equal), then by position, z first, then by pose.
+    fn rank_order(a: (f64, [usize; 3], usize), b: (f64, [usize; 3], usize)) -> std::cmp::Ordering {
+        let ((o, p, q), (oo, pp, qq)) = (a, b);
+        if (o - oo).abs() > 1e-9 * o.abs().max(1.0) {
+            o.total_cmp(&oo)
+        } else {
+            ([p[2], p[1], p[0]], q).cmp(&([pp[2], pp[1], pp[0]], qq))
+        }
     }
 
     #[test]
@@ -792,13 +797,7 @@ mod tests {
                 (total, objective, position, pose_index)
             })
             .collect();
-        all.sort_by(|(t, _, p, q), (tt, _, pp, qq)| {
-            if (t - tt).abs() > 1e-9 * t.abs().max(1.0) {
-                t.total_cmp(tt)
-            } else {
-                ([p[2], p[1], p[0]], q).cmp(&([pp[2], pp[1], pp[0]], qq))
-            }
-        });
+        all.sort_by(|(t, _, p, q), (tt, _, pp, qq)| rank_order((*t, *p, *q), (*tt, *pp, *qq)));
         all
     }
 
