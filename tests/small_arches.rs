@@ -3,7 +3,8 @@
 //! the triangular ones of 50°, 60° and 70°, and the round and 50° ones whose stones also rest on
 //! the centering (`rest_on_centering = true`, as `assets/arch-round.toml` and `arch-tri50.toml`
 //! plan). Without the centering the 60° arch does not close, nor does the round one without
-//! resting on it.
+//! resting on it. In the assembly mode (`stability = "assembly"`) the round one closes standing
+//! on its centering with every stone free, as rapier judges the blueprint (`cairn settle`).
 
 use std::collections::VecDeque;
 use std::path::Path;
@@ -170,6 +171,50 @@ fn small_arches_close_resting_on_their_centering() {
     dir.small_stones(24, 3);
     assert_closes(&dir, "round", config(None, true, true, 2));
     assert_closes(&dir, "arch50", config(Some(50.0), true, true, 1));
+}
+
+/// A small round arch resting on its centering, with the global check, in `stability`.
+fn checked_round_arch(seed: u64, stability: &str) -> String {
+    config(None, true, true, seed)
+        .replace("global_check = false", "global_check = true")
+        .replace("max_draws = 150", &format!("max_draws = 150\nstability = \"{stability}\""))
+}
+
+/// `cairn settle` on a planned layout (in its formwork for 5 s, then struck): its report.
+fn settled(dir: &TestDir, out_dir: &str) -> Value {
+    assert_success(&dir.cairn(&["settle", &format!("{out_dir}/layout.json"), "--quiet"]));
+    read_json(&dir.path().join(out_dir).join("settle/settle.json"))
+}
+
+#[test]
+fn in_the_assembly_mode_the_small_round_arch_stands_on_its_centering() {
+    // Every placement must leave the arch standing with every stone free and the centering held
+    // (it stays until the arch closes), so the closed arch stands on its centering; the stage
+    // at closure strikes it. Judged independently by rapier on the blueprint as written
+    // (`cairn settle`). Measured: seeds 1, 2, 3 close in 13, 12, 14 stones (36, 17, 39 draws),
+    // each within 0.2 mm, 14 mm and 0.2 mm in its formwork, each collapsing once struck
+    // (0.17–0.22 m); planned the paper's way (`stability = "local"`), seed 1 closes in 16 stones
+    // that do not stand even on the centering (0.11 m).
+    let dir = TestDir::new();
+    dir.small_stones(24, 3);
+    for seed in [1, 3] {
+        let name = format!("round{seed}");
+        assert_closes(&dir, &name, checked_round_arch(seed, "assembly"));
+        let out_dir = format!("out-{name}");
+        let settle = settled(&dir, &out_dir);
+        let in_formwork = &settle["with_formwork"];
+        assert_eq!(in_formwork["stands"], Value::Bool(true), "{name}: {in_formwork}");
+        // The one stage, at closure, is the struck check: `cairn settle`'s verdict exactly.
+        let layout = read_json(&dir.path().join(&out_dir).join("layout.json"));
+        let stages = layout["summary"]["stages"].as_array().expect("stages");
+        assert_eq!(stages.len(), 1, "{name}: {stages:?}");
+        assert_eq!(stages[0]["stands"], settle["stands"], "{name}");
+        assert_eq!(stages[0]["max_displacement"], settle["max_displacement"], "{name}");
+    }
+    dir.write("local1.toml", checked_round_arch(1, "local"));
+    assert_success(&dir.cairn(&["plan", "local1.toml", "--quiet", "--out", "out-local1"]));
+    let settle = settled(&dir, "out-local1");
+    assert_eq!(settle["with_formwork"]["stands"], Value::Bool(false), "{settle}");
 }
 
 #[test]

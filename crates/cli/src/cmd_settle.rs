@@ -476,6 +476,7 @@ mod tests {
                 normal: Unit::new_normalize(Vector3::x()),
             }],
             solids: Vec::new(),
+            held: false,
         };
         let ground = Ground { formwork: formwork.then_some(wall), ..Ground::plane(0.0) };
         let physics = PhysicsConfig { duration, dt: 0.02, ..PhysicsConfig::default() };

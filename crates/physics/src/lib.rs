@@ -6,7 +6,8 @@
 //! - [`settle_structure`] is the *global check*: a finished structure with every stone free,
 //!   reported per stone in a [`GlobalReport`] and streamed as [`SettleFrame`]s for animation.
 //!   A structure built in formwork ([`cairn_planner::Formwork`], part of the ground) is checked
-//!   twice: held by it, then with it struck ([`PhaseReport`]).
+//!   twice: held by it, then with it struck ([`PhaseReport`]); a formwork that is
+//!   [`cairn_planner::Formwork::held`] (an arch still being built on its centering) stays.
 //! - [`PhysicsConfig`] holds every simulation parameter and verdict limit (SI units, gravity
 //!   along −z); its `Default` is the paper's lunar setting.
 //!

@@ -16,7 +16,9 @@ use crate::settle_one::rotation_angle_deg;
 /// Without formwork the check has one phase. With formwork ([`Ground::formwork`]) it has two:
 /// the structure held by its formwork, then, continuing from that state, the same time with the
 /// formwork struck; `stands`, `stones` and `simulated_s` then describe the end of the second
-/// phase (what remains once the formwork is gone) and `with_formwork` the first.
+/// phase (what remains once the formwork is gone) and `with_formwork` the first. A formwork that
+/// is [`cairn_planner::Formwork::held`] is never struck: one phase, in it, and no
+/// `with_formwork`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GlobalReport {
     /// True iff every stone's final speed is below `global_max_speed` and its displacement below
@@ -27,7 +29,7 @@ pub struct GlobalReport {
     /// Simulated time, seconds (both phases with formwork).
     pub simulated_s: f64,
     /// The first phase when the structure had formwork: how it stood inside it, at the moment
-    /// the formwork was struck; `None` without formwork.
+    /// the formwork was struck; `None` without formwork or with a held one.
     pub with_formwork: Option<PhaseReport>,
 }
 
@@ -98,7 +100,8 @@ pub struct FrameStone {
 /// formwork is then struck: its colliders are removed and the same world (poses, velocities,
 /// contacts) is simulated for another `config.duration` seconds (both phases together within
 /// [`crate::MAX_STEPS`] steps). The report has both phases ([`GlobalReport`]); displacements are
-/// always measured from the blueprint poses given here.
+/// always measured from the blueprint poses given here. A held formwork
+/// ([`cairn_planner::Formwork::held`]) stays for the one phase of `config.duration`.
 ///
 /// Rapier runs in `f32`, so the stones are simulated relative to their own centre (rounded to a
 /// whole metre): a structure a thousand kilometres from the origin settles as it does at the
@@ -134,7 +137,8 @@ pub fn settle_structure(
 /// farther than `give_up_beyond` from its start (at least the displacement limit): the report
 /// is then of that moment, `stands` false, `simulated_s` the time it stopped, and no last frame
 /// is recorded. A structure no stone of which gets that far is simulated to the end and gets
-/// exactly [`settle_structure`]'s report. Without formwork only (with it, the whole check runs).
+/// exactly [`settle_structure`]'s report. Without formwork or with a held one only (with a
+/// formwork to strike, the whole check runs).
 ///
 /// # Errors
 /// As [`settle_structure`].
@@ -146,7 +150,8 @@ pub fn settle_structure_until(
     give_up_beyond: f64,
 ) -> Result<GlobalReport, SettleError> {
     let bound = give_up_beyond.max(config.global_max_displacement);
-    settle(ground, stones, config, frames, ground.formwork.is_none().then_some(bound))
+    let one_phase = ground.formwork.as_ref().is_none_or(|formwork| formwork.held);
+    settle(ground, stones, config, frames, one_phase.then_some(bound))
 }
 
 /// The global check, given up when a stone gets farther than `give_up` from its start.
@@ -158,7 +163,9 @@ fn settle(
     give_up: Option<f64>,
 ) -> Result<GlobalReport, SettleError> {
     let has_formwork = ground.formwork.is_some();
-    let n_phases = if has_formwork { 2 } else { 1 };
+    // A held formwork stays for the whole check: one phase, in it.
+    let strike = ground.formwork.as_ref().is_some_and(|formwork| !formwork.held);
+    let n_phases = if strike { 2 } else { 1 };
     // The step cap bounds the whole check, both phases together.
     config.validate_phases(n_phases).map_err(|err| SettleError::Engine(err.to_string()))?;
     for (index, placed) in stones.iter().enumerate() {

@@ -20,6 +20,7 @@ fn wall_at_x0() -> Formwork {
             normal: Unit::new_normalize(Vector3::x()),
         }],
         solids: Vec::new(),
+        held: false,
     }
 }
 
@@ -94,6 +95,32 @@ fn a_box_leaning_on_the_formwork_stands_in_it_and_falls_when_it_is_struck() {
 }
 
 #[test]
+fn a_held_formwork_is_never_struck() {
+    // The same box and wall, the wall held: one phase, in it, exactly the first phase of the
+    // check that strikes it (the same world until the strike), and the box stands.
+    let stone = leaning_box();
+    let placed = [leaning_pose(&stone)];
+    let struck = global(&ground_with(Some(wall_at_x0())), &placed);
+    let ground = ground_with(Some(wall_at_x0())).with_formwork_held();
+    assert!(ground.formwork.as_ref().is_some_and(|f| f.held));
+    let held = global(&ground, &placed);
+    assert!(held.with_formwork.is_none(), "{held:#?}");
+    assert!(held.stands, "{held:#?}");
+    assert!((held.simulated_s - PhysicsConfig::default().duration).abs() < 1e-9);
+    let first = struck.with_formwork.expect("two phases");
+    assert_eq!(held.stones, first.stones);
+    // The planner's check (given up early on a fall) keeps a held formwork for its one phase.
+    let settler = RapierSettler { config: PhysicsConfig::default() };
+    let verdict = settler.stands_free(&ground, &placed).expect("a verdict").expect("a check");
+    assert!(verdict.stands && verdict.max_displacement < 2e-3, "{verdict:?}");
+    let verdict = settler
+        .stands_free(&ground_with(Some(wall_at_x0())), &placed)
+        .expect("a verdict")
+        .expect("a check");
+    assert!(!verdict.stands && verdict.max_displacement > 0.05, "{verdict:?}");
+}
+
+#[test]
 fn without_formwork_the_leaning_box_falls_in_one_phase() {
     let stone = leaning_box();
     let report = global(&ground_with(None), &[leaning_pose(&stone)]);
@@ -163,7 +190,7 @@ fn a_stone_on_a_formwork_solid_drops_to_the_ground_when_it_is_struck() {
         Point3::new(0.0, 0.0, 0.05),
         UnitQuaternion::identity(),
     );
-    let formwork = Formwork { walls: Vec::new(), solids: vec![block] };
+    let formwork = Formwork { walls: Vec::new(), solids: vec![block], held: false };
     let stone = box_stone(0, Vector3::new(0.2, 0.1, 0.05));
     let placed = [place_box(&stone, Point3::new(-0.1, -0.05, 0.1))];
     let report = global(&ground_with(Some(formwork)), &placed);

@@ -19,7 +19,7 @@ use crate::placement::{
     ExactCheck, MAX_PLACEMENT_BYTES, Placement, PlacementParams, PlacementSearcher,
     placement_memory,
 };
-use crate::settle::{FreeVerdict, LocalVerdict, PlacedStone, SettleError, Settler};
+use crate::settle::{FreeVerdict, Ground, LocalVerdict, PlacedStone, SettleError, Settler};
 use crate::stone::{Stone, StoneId};
 use crate::structure::{Completion, Structure};
 
@@ -466,6 +466,10 @@ fn design_loop(
         last_free: None,
         replay_stages: replay.map_or_else(Vec::new, |r| r.stages.to_vec()),
         layer_top: None,
+        building_ground: match &structure.completion {
+            Completion::ArchClosure { .. } => structure.ground.with_formwork_held(),
+            Completion::Filled => structure.ground.clone(),
+        },
         contacts: match &structure.completion {
             Completion::Filled => None,
             Completion::ArchClosure { left, right } => {
@@ -756,6 +760,10 @@ struct Ctx<'a> {
     replay_stages: Vec<StageReport>,
     /// The current layer's top, metres (layered structures).
     layer_top: Option<f64>,
+    /// The ground of the design loop's global checks and of the stages of a structure still
+    /// being built: the structure's own, with an arch's formwork [`crate::Formwork::held`] until the
+    /// arch closes (it stands on its centering until then; the check at closure strikes it).
+    building_ground: Ground,
 }
 
 /// Which stones touch which, and the two bases, as a union-find: two stones are in contact when
@@ -1017,7 +1025,7 @@ impl Ctx<'_> {
                                 all.push(new);
                                 free = global_check(
                                     settler,
-                                    ground,
+                                    &self.building_ground,
                                     &all,
                                     self.config.global_both_orders,
                                 )?;
@@ -1311,7 +1319,16 @@ impl Ctx<'_> {
         }
         let recorded =
             self.replay_stages.iter().find(|s| s.n_placed == n_placed && s.layer == layer);
-        let verdict = match (&self.last_free, recorded) {
+        // A closed arch is judged with its formwork struck; before, on the ground the design
+        // loop's checks used (the last one of which may stand for this stage).
+        let closed = self.contacts.as_mut().is_some_and(ContactGraph::closed);
+        let (ground, reuse) = if closed && self.building_ground.formwork.is_some() {
+            (&self.structure.ground, false)
+        } else {
+            (&self.building_ground, true)
+        };
+        let last_free = self.last_free.as_ref().filter(|_| reuse);
+        let verdict = match (last_free, recorded) {
             (_, Some(stage)) if replaying => Some(FreeVerdict {
                 stands: stage.stands,
                 max_displacement: stage.max_displacement,
@@ -1326,12 +1343,7 @@ impl Ctx<'_> {
                     .iter()
                     .map(|r| PlacedStone { stone: &self.stones[r.stone.0 as usize], pose: r.pose })
                     .collect();
-                global_check(
-                    settler,
-                    &self.structure.ground,
-                    &stones,
-                    self.config.global_both_orders,
-                )?
+                global_check(settler, ground, &stones, self.config.global_both_orders)?
             }
         };
         let Some(verdict) = verdict else { return Ok(()) };
@@ -2230,6 +2242,92 @@ mod stage_tests {
         let layout =
             plan(&structure, &stock, &config, Some(&settler), &mut NoObserver).expect("plan");
         (layout, settler.judged.into_inner().expect("lock"))
+    }
+
+    /// A stand-in engine: every stone rests where placed and every structure stands; it records
+    /// the size of each structure it judged whole and whether the ground it was given had its
+    /// formwork held (`None`: no formwork).
+    #[derive(Default)]
+    struct FormworkSeen {
+        judged: Mutex<Vec<(usize, Option<bool>)>>,
+    }
+
+    impl Settler for FormworkSeen {
+        fn settle_one(
+            &self,
+            _ground: &Ground,
+            _fixed: &[PlacedStone<'_>],
+            new: PlacedStone<'_>,
+        ) -> Result<LocalVerdict, SettleError> {
+            Ok(rests_where_placed(&new))
+        }
+
+        fn stands_free(
+            &self,
+            ground: &Ground,
+            stones: &[PlacedStone<'_>],
+        ) -> Result<Option<FreeVerdict>, SettleError> {
+            let held = ground.formwork.as_ref().map(|formwork| formwork.held);
+            self.judged.lock().expect("lock").push((stones.len(), held));
+            Ok(Some(FreeVerdict {
+                stands: true,
+                max_displacement: 0.0,
+                max_speed: 0.0,
+                worst: None,
+                settled: stones.iter().map(|s| s.pose).collect(),
+            }))
+        }
+    }
+
+    #[test]
+    fn an_open_arch_is_judged_on_its_centering_and_a_wall_without_its_formwork() {
+        // The small round arch resting on its formwork, in the assembly mode, with a stand-in
+        // engine: it does not close (the stand-in's stones rest at their exact poses, so ST
+        // fails after a few), and every global check, of each placement and of the stage that
+        // ends the run, keeps the centering (its closure is struck: tests/small_arches.rs, with
+        // rapier).
+        let mut structure = crate::structure::arch(
+            &crate::structure::ArchParams {
+                profile: crate::structure::ArchProfile::Round,
+                span: 0.12,
+                base_thickness: 0.08,
+                crown_height: 0.1,
+                depth: 0.06,
+                arc_segments: 32,
+                layer_height: None,
+                rest_on_centering: true,
+            },
+            0.01,
+        )
+        .expect("arch");
+        structure.set_formwork(true).expect("an arch has a formwork");
+        let stock: Vec<Stone> = (0..6)
+            .map(|idx| lumpy_stone(idx, [0.07 + 0.04 * f64::from(idx % 3), 0.04, 0.03]))
+            .collect();
+        let mut config = plan_config(1, DrawMode::WithReplacement, 20);
+        config.max_draws = Some(40);
+        config.stability = StabilityMode::Assembly;
+        config.equilibrium_gate = false;
+        config.stage_checks = true;
+        let settler = FormworkSeen::default();
+        let layout =
+            plan(&structure, &stock, &config, Some(&settler), &mut NoObserver).expect("plan");
+        assert_eq!(layout.summary.closed, Some(false));
+        let n = layout.placed.len();
+        assert!(n > 1, "{n}");
+        let judged = settler.judged.into_inner().expect("lock");
+        // One check per placement (each stands), the stage's reusing the last.
+        let expected: Vec<(usize, Option<bool>)> = (1..=n).map(|k| (k, Some(true))).collect();
+        assert_eq!(judged, expected);
+        assert_eq!(layout.summary.stages.len(), 1);
+        // A wall's formwork is struck in every check, held only while an arch is open.
+        let (mut wall, wall_stock) = layered_wall_and_stock();
+        wall.set_formwork(true).expect("a wall has a formwork");
+        let settler = FormworkSeen::default();
+        plan(&wall, &wall_stock, &config, Some(&settler), &mut NoObserver).expect("plan");
+        let judged = settler.judged.into_inner().expect("lock");
+        assert!(!judged.is_empty());
+        assert!(judged.iter().all(|&(_, held)| held == Some(false)), "{judged:?}");
     }
 
     #[test]

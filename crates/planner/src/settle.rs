@@ -25,7 +25,8 @@ pub struct Ground {
     /// Further fixed closed meshes in world coordinates (scanned ground, abutments).
     pub meshes: Vec<ClosedMesh>,
     /// The formwork the structure is built in, when it is (fixed like the rest of the ground in
-    /// the local checks; the global check strikes it half-way, see `cairn_physics`).
+    /// the local checks; the global check strikes it half-way unless it is
+    /// [`Formwork::held`], see `cairn_physics`).
     pub formwork: Option<Formwork>,
 }
 
@@ -38,6 +39,16 @@ impl Ground {
     /// The same ground without its formwork (the formwork struck).
     pub fn without_formwork(&self) -> Ground {
         Ground { formwork: None, ..self.clone() }
+    }
+
+    /// The same ground with its formwork (if any) [`Formwork::held`]: a global check on it keeps
+    /// the formwork for the whole time, as while a structure is still being built on it.
+    pub fn with_formwork_held(&self) -> Ground {
+        let mut ground = self.clone();
+        if let Some(formwork) = ground.formwork.as_mut() {
+            formwork.held = true;
+        }
+        ground
     }
 }
 
@@ -70,6 +81,10 @@ pub struct Formwork {
     /// Convex closed solids in world coordinates (an arch's centering); the physics engine uses
     /// their convex hull.
     pub solids: Vec<ClosedMesh>,
+    /// Still in place for the whole global check (one phase, in the formwork) instead of struck
+    /// half-way (two phases): the construction stages of an arch, which stands on its centering
+    /// until it closes. `false` for a finished structure.
+    pub held: bool,
 }
 
 impl Formwork {

@@ -208,6 +208,7 @@ pub fn wall(params: &WallParams, voxel_size: f64) -> Result<Structure, PlanError
         formwork: Some(Formwork {
             walls: box_sides(0.0, params.length, 0.0, params.width),
             solids: Vec::new(),
+            held: false,
         }),
     })
 }

@@ -297,6 +297,7 @@ pub fn arch(params: &ArchParams, voxel_size: f64) -> Result<Structure, PlanError
         formwork: Some(Formwork {
             walls: box_sides(-half_outer, half_outer, 0.0, params.depth),
             solids: vec![params.centering()?],
+            held: false,
         }),
     })
 }
