@@ -38,6 +38,8 @@
 //! run's seed and the segment's sequence number; the placed and fictitious stones whose bounding
 //! boxes reach the grid are the fixed neighbours of the local physical check.
 use std::f64::consts::FRAC_PI_2;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Mutex, mpsc};
 
 use cairn_voxel::{BitGrid, GridSpec, rasterize_surface, rasterize_trimesh};
 use nalgebra::Point3;
@@ -62,9 +64,11 @@ use crate::structure::{Completion, Structure};
 pub struct SegmentReport {
     /// Ring, 0 at the ground.
     pub ring: usize,
-    /// Position in the ring's planning order (regular segments clockwise, then the converging
-    /// segments on φ = 0° and φ = 90°).
+    /// Position in the ring's planning order (the schedule's, module documentation).
     pub index: usize,
+    /// The wave of the schedule the segment was planned in, 0 first: segments of one wave do
+    /// not interact and are planned at the same time.
+    pub wave: usize,
     /// `Some(plane)` for a converging segment centred on that plane.
     pub converging: Option<MirrorPlane>,
     /// Azimuth range of the segment itself (without the extension; the quarter's half for a
@@ -206,15 +210,7 @@ fn dome_loop(
     let tau = params.voxel_size;
     let n_rings_total = geo.ring_count(params.segment_height, tau);
     let n_rings = params.max_rings.map_or(n_rings_total, |m| m.min(n_rings_total));
-    let ring_s = |ring: usize| {
-        let s0 = ring as f64 * params.segment_height;
-        let s1 = if ring + 1 == n_rings_total {
-            geo.s_max
-        } else {
-            ((ring + 1) as f64 * params.segment_height).min(geo.s_max)
-        };
-        [s0, s1]
-    };
+    let ring_s = |ring: usize| ring_range(&geo, params, ring);
     let envelope_top = ring_s(n_rings - 1)[1];
     observer.on_message(
         LogLevel::Info,
@@ -223,6 +219,15 @@ fn dome_loop(
             geo.s_max
         ),
     );
+
+    let margin = SCHEDULE_MARGIN_VOXELS * tau + config.tolerance;
+    let schedule = schedule(&geo, params, n_rings, &ring_s, margin);
+    let n_waves = schedule.last().map_or(0, |p| p.wave + 1);
+    observer.on_message(
+        LogLevel::Info,
+        &format!("dome: {} segments in {n_waves} waves", schedule.len()),
+    );
+    let threads = rayon::current_num_threads();
 
     let mut run = Run {
         geo: &geo,
@@ -242,90 +247,15 @@ fn dome_loop(
         checkpointed_steps: replay.map_or(0, |r| r.step_seconds.len()),
     };
     let mut stop = StopReason::Complete;
-    'rings: for ring in 0..n_rings {
-        let [s0, s1] = ring_s(ring);
-        let s_hi = if ring + 1 == n_rings { s1 } else { (s1 + params.extension).min(geo.s_max) };
-        let ext_s = [s0 - params.extension, s_hi];
-        let r_mid = geo.mid_radius((s0 + s1) / 2.0);
-        let n_parts = ((r_mid * FRAC_PI_2 / params.segment_width).round() as usize).max(1);
-        let delta = FRAC_PI_2 / n_parts as f64;
-        let phi_ext =
-            if r_mid > 1e-9 { (params.extension / r_mid).min(FRAC_PI_2) } else { FRAC_PI_2 };
-        let envelope_now = geo.envelope(s1);
-        let mut plans = Vec::new();
-        for m in (0..n_parts - 1).rev() {
-            let phi = [delta / 2.0 + m as f64 * delta, delta / 2.0 + (m + 1) as f64 * delta];
-            plans.push(SegmentPlan {
-                ring,
-                index: plans.len(),
-                converging: None,
-                s: [s0, s1],
-                ext_s,
-                phi,
-                allowed_phi: [(phi[0] - phi_ext).max(0.0), (phi[1] + phi_ext).min(FRAC_PI_2)],
-                grid_phi: [(phi[0] - phi_ext).max(0.0), (phi[1] + phi_ext).min(FRAC_PI_2)],
-            });
-        }
-        for plane in [MirrorPlane::Phi0, MirrorPlane::Phi90] {
-            let c = match plane {
-                MirrorPlane::Phi0 => 0.0,
-                MirrorPlane::Phi90 => FRAC_PI_2,
-            };
-            let half = delta / 2.0 + phi_ext;
-            let phi = match plane {
-                MirrorPlane::Phi0 => [0.0, delta / 2.0],
-                MirrorPlane::Phi90 => [FRAC_PI_2 - delta / 2.0, FRAC_PI_2],
-            };
-            plans.push(SegmentPlan {
-                ring,
-                index: plans.len(),
-                converging: Some(plane),
-                s: [s0, s1],
-                ext_s,
-                phi,
-                allowed_phi: [(c - half).max(0.0), (c + half).min(FRAC_PI_2)],
-                grid_phi: [c - half, c + half],
-            });
-        }
-        for plan in &plans {
-            if plan.converging.is_some() {
-                run.mirror_new_stones()?;
-            }
-            if config.max_stones.is_some_and(|max| run.record.placed.len() >= max) {
-                stop = StopReason::StoneBudget;
-                break 'rings;
-            }
-            if config.max_draws.is_some_and(|max| run.record.step_seconds.len() >= max) {
-                stop = StopReason::DrawBudget;
-                break 'rings;
-            }
-            let segment_stop = run.plan_segment(plan, envelope_now, observer)?;
-            if run.record.step_seconds.len() > run.checkpointed_steps
-                && segment_stop != StopReason::Interrupted
-            {
-                // The quarter so far, after each segment that drew since the last checkpoint
-                // (its last draws may have placed nothing); an interrupted segment ended with
-                // its own.
-                run.checkpoint(envelope_now, observer);
-            }
-            if matches!(
-                segment_stop,
-                StopReason::StoneBudget | StopReason::DrawBudget | StopReason::Interrupted
-            ) {
-                stop = segment_stop;
-                break 'rings;
-            }
-        }
+    for wave in schedule.chunk_by(|a, b| a.wave == b.wave) {
         run.mirror_new_stones()?;
-        observer.on_message(
-            LogLevel::Info,
-            &format!(
-                "dome ring {}: {} stones placed so far, filling ratio {:.3}",
-                ring + 1,
-                run.record.placed.len(),
-                run.record.stone_volume / envelope_now
-            ),
-        );
+        if let Some(wave_stop) = run.plan_wave(wave, threads, observer)? {
+            stop = wave_stop;
+            break;
+        }
+    }
+    if stop == StopReason::Complete {
+        run.mirror_new_stones()?;
     }
     if let Some(progress) = replay
         && (run.sequence as usize) < progress.segment_steps.len()
@@ -356,10 +286,12 @@ fn dome_loop(
     })
 }
 
-/// One segment to plan: its own range and its extended stacking region.
+/// One segment to plan: its own range, its extended stacking region and its place in the
+/// schedule.
 #[derive(Clone, Debug)]
 struct SegmentPlan {
     ring: usize,
+    /// Position in the ring's schedule order.
     index: usize,
     converging: Option<MirrorPlane>,
     /// The ring's `s` range.
@@ -372,6 +304,194 @@ struct SegmentPlan {
     allowed_phi: [f64; 2],
     /// The azimuth range the grid covers, radians.
     grid_phi: [f64; 2],
+    /// Volume of the quarter shell up to the ring's top, cubic metres.
+    envelope: f64,
+    /// Position in the run's schedule: the segment's sequence number.
+    sequence: u64,
+    /// The wave the segment is planned in.
+    wave: usize,
+    /// The ring's last segment in the schedule.
+    last_of_ring: bool,
+}
+
+/// Two segments whose extended regions lie further apart than this many voxels plus the
+/// placement tolerance (the real stones and their mirror images across both planes) may be
+/// planned in the same wave. A stone stays within its region's voxels, up to √3/2 voxel and the
+/// tolerance beyond their centres ([`check_in_region`] holds it to 2 voxels), so wave-mates keep
+/// a voxel between them: neither could have touched or supported the other's stones.
+const SCHEDULE_MARGIN_VOXELS: f64 = 3.0;
+
+/// The meridian range `[s0, s1]` of ring `ring` (the last ring ends at the outer apex).
+fn ring_range(geo: &Geometry, params: &DomeParams, ring: usize) -> [f64; 2] {
+    let n_rings_total = geo.ring_count(params.segment_height, params.voxel_size);
+    let s0 = ring as f64 * params.segment_height;
+    let s1 = if ring + 1 == n_rings_total {
+        geo.s_max
+    } else {
+        ((ring + 1) as f64 * params.segment_height).min(geo.s_max)
+    };
+    [s0, s1]
+}
+
+/// The segments of the first `n_rings` rings in the paper's order (rings from the ground up;
+/// in each ring the regular segments clockwise, then the converging ones on φ = 0° and φ = 90°)
+/// before scheduling: `index`, `sequence`, `wave` and `last_of_ring` are not set yet.
+fn paper_order(
+    geo: &Geometry,
+    params: &DomeParams,
+    n_rings: usize,
+    ring_s: &dyn Fn(usize) -> [f64; 2],
+) -> Vec<Vec<SegmentPlan>> {
+    (0..n_rings)
+        .map(|ring| {
+            let [s0, s1] = ring_s(ring);
+            let s_hi =
+                if ring + 1 == n_rings { s1 } else { (s1 + params.extension).min(geo.s_max) };
+            let ext_s = [s0 - params.extension, s_hi];
+            let r_mid = geo.mid_radius((s0 + s1) / 2.0);
+            let n_parts = ((r_mid * FRAC_PI_2 / params.segment_width).round() as usize).max(1);
+            let delta = FRAC_PI_2 / n_parts as f64;
+            let phi_ext =
+                if r_mid > 1e-9 { (params.extension / r_mid).min(FRAC_PI_2) } else { FRAC_PI_2 };
+            let envelope = geo.envelope(s1);
+            let base = SegmentPlan {
+                ring,
+                index: 0,
+                converging: None,
+                s: [s0, s1],
+                ext_s,
+                phi: [0.0; 2],
+                allowed_phi: [0.0; 2],
+                grid_phi: [0.0; 2],
+                envelope,
+                sequence: 0,
+                wave: 0,
+                last_of_ring: false,
+            };
+            let mut plans = Vec::new();
+            for m in (0..n_parts - 1).rev() {
+                let phi = [delta / 2.0 + m as f64 * delta, delta / 2.0 + (m + 1) as f64 * delta];
+                let allowed = [(phi[0] - phi_ext).max(0.0), (phi[1] + phi_ext).min(FRAC_PI_2)];
+                plans.push(SegmentPlan {
+                    phi,
+                    allowed_phi: allowed,
+                    grid_phi: allowed,
+                    ..base.clone()
+                });
+            }
+            for plane in [MirrorPlane::Phi0, MirrorPlane::Phi90] {
+                let c = match plane {
+                    MirrorPlane::Phi0 => 0.0,
+                    MirrorPlane::Phi90 => FRAC_PI_2,
+                };
+                let half = delta / 2.0 + phi_ext;
+                let phi = match plane {
+                    MirrorPlane::Phi0 => [0.0, delta / 2.0],
+                    MirrorPlane::Phi90 => [FRAC_PI_2 - delta / 2.0, FRAC_PI_2],
+                };
+                plans.push(SegmentPlan {
+                    converging: Some(plane),
+                    phi,
+                    allowed_phi: [(c - half).max(0.0), (c + half).min(FRAC_PI_2)],
+                    grid_phi: [c - half, c + half],
+                    ..base.clone()
+                });
+            }
+            plans
+        })
+        .collect()
+}
+
+/// Whether segments `a` and `b` may interact: the extended region of one (its real stones'
+/// azimuths, and their mirror images across φ = 0° and φ = 90°), grown by `margin` metres,
+/// meets the other's grid. Their `s` ranges are compared grown by `2 margin` (a step in `s` is
+/// at least `ρ_in/ρ_mid ≥ 1/2` of its length in space); their azimuths at the smallest radius
+/// either region reaches (the inner surface at the higher top), where an angle spans the
+/// least.
+fn interacts(geo: &Geometry, margin: f64, a: &SegmentPlan, b: &SegmentPlan) -> bool {
+    use std::f64::consts::{PI, TAU};
+    let sm = 2.0 * margin;
+    if a.ext_s[1] + sm < b.ext_s[0] || b.ext_s[1] + sm < a.ext_s[0] {
+        return false;
+    }
+    let s_top = a.ext_s[1].max(b.ext_s[1]).clamp(0.0, geo.s_max);
+    let r_min = geo.meridian_point(s_top, -geo.half_t).0;
+    if r_min <= margin {
+        return true;
+    }
+    let grow = (margin / r_min).asin();
+    let reaches = |x: &SegmentPlan, y: &SegmentPlan| {
+        let [lo, hi] = x.allowed_phi;
+        [[lo, hi], [-hi, -lo], [PI - hi, PI - lo]].iter().any(|&[l, h]| {
+            [-TAU, 0.0, TAU]
+                .iter()
+                .any(|&k| l + k - grow <= y.grid_phi[1] && y.grid_phi[0] <= h + k + grow)
+        })
+    };
+    reaches(a, b) || reaches(b, a)
+}
+
+/// The run's schedule: every segment with its sequence number and wave, in sequence order.
+///
+/// In each ring the regular segments are taken in classes of a stride `k`, the smallest `k ≥ 2`
+/// for which segments `k` apart do not interact ([`interacts`]; `k` = their number when none
+/// does, which keeps the paper's clockwise order): first the segments `0, k, 2k, …` of the
+/// clockwise order, then `1, k + 1, …`, and so on; then the converging segments on φ = 0° and
+/// φ = 90°. Over that order, rings from the ground up, each segment's wave is one more than the
+/// latest wave of an earlier segment it interacts with (0 when none does), and the schedule
+/// runs wave by wave, each wave in that order. Segments of one wave never interact, so they can
+/// be planned at the same time; each sees every stone of the earlier waves.
+fn schedule(
+    geo: &Geometry,
+    params: &DomeParams,
+    n_rings: usize,
+    ring_s: &dyn Fn(usize) -> [f64; 2],
+    margin: f64,
+) -> Vec<SegmentPlan> {
+    let mut order: Vec<SegmentPlan> = Vec::new();
+    for plans in paper_order(geo, params, n_rings, ring_s) {
+        let (regular, converging): (Vec<_>, Vec<_>) =
+            plans.into_iter().partition(|p| p.converging.is_none());
+        let n = regular.len();
+        let stride = (2..n)
+            .find(|&k| (0..n - k).all(|i| !interacts(geo, margin, &regular[i], &regular[i + k])))
+            .unwrap_or(n.max(1));
+        for class in 0..stride {
+            order.extend(regular.iter().skip(class).step_by(stride).cloned());
+        }
+        order.extend(converging);
+    }
+    let mut wave = vec![0usize; order.len()];
+    for j in 0..order.len() {
+        wave[j] = (0..j)
+            .filter(|&i| interacts(geo, margin, &order[i], &order[j]))
+            .map(|i| wave[i] + 1)
+            .max()
+            .unwrap_or(0);
+    }
+    let mut by_wave: Vec<usize> = (0..order.len()).collect();
+    by_wave.sort_by_key(|&i| (wave[i], i));
+    let mut in_ring = vec![0usize; n_rings];
+    let mut schedule: Vec<SegmentPlan> = by_wave
+        .iter()
+        .enumerate()
+        .map(|(sequence, &i)| {
+            let ring = order[i].ring;
+            in_ring[ring] += 1;
+            SegmentPlan {
+                index: in_ring[ring] - 1,
+                sequence: sequence as u64,
+                wave: wave[i],
+                ..order[i].clone()
+            }
+        })
+        .collect();
+    for ring in 0..n_rings {
+        if let Some(last) = schedule.iter_mut().rev().find(|p| p.ring == ring) {
+            last.last_of_ring = true;
+        }
+    }
+    schedule
 }
 
 /// The state of a run.
@@ -509,7 +629,7 @@ fn segment_seed(seed: u64, sequence: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-impl Run<'_> {
+impl<'a> Run<'a> {
     /// Hands the observer the quarter so far ([`PlanObserver::on_checkpoint`]), its summary
     /// against the envelope `envelope` (up to the current ring).
     fn checkpoint(&mut self, envelope: f64, observer: &mut dyn PlanObserver) {
@@ -520,21 +640,22 @@ impl Run<'_> {
     }
 
     /// The recorded steps of the segment with sequence number `sequence` of ring `ring`, when
-    /// the run resumes one that planned it: the next `n` steps of the record, where `n` is the
-    /// segment's count.
+    /// the run resumes one that planned it: the next `n` steps of the record after `cursor`
+    /// (which it then moves past them), where `n` is the segment's count.
     fn segment_replay(
         &self,
         sequence: u64,
         ring: usize,
+        cursor: &mut Cursor,
     ) -> Result<Option<SegmentReplay>, PlanError> {
         let Some(progress) = self.replay else { return Ok(None) };
         let Some(&n) = progress.segment_steps.get(sequence as usize) else { return Ok(None) };
-        let offset = self.record.step_seconds.len();
+        let offset = cursor.steps;
         let end = offset + n;
         let mismatch = |reason: String| PlanError::ResumeMismatch { step: offset, reason };
         let placed: Vec<PlacedRecord> = progress
             .placed
-            .get(self.record.placed.len()..)
+            .get(cursor.placed..)
             .unwrap_or_default()
             .iter()
             .take_while(|r| r.step < end)
@@ -551,7 +672,7 @@ impl Run<'_> {
             .collect::<Result<_, _>>()?;
         let rejected: Vec<RejectedStep> = progress
             .rejected
-            .get(self.record.rejected.len()..)
+            .get(cursor.rejected..)
             .unwrap_or_default()
             .iter()
             .take_while(|r| r.step < end)
@@ -577,6 +698,8 @@ impl Run<'_> {
             .get(offset..end)
             .ok_or_else(|| mismatch(format!("segment {sequence} ends past the recorded steps")))?
             .to_vec();
+        *cursor =
+            Cursor { steps: end, placed: cursor.placed + placed.len(), rejected: cursor.rejected + rejected.len() };
         Ok(Some(SegmentReplay { placed, rejected, step_seconds }))
     }
 
@@ -637,17 +760,23 @@ impl Run<'_> {
         Ok(GridSpec::new(origin, tau, dims)?)
     }
 
-    fn plan_segment(
-        &mut self,
+    /// Everything a segment's planning needs, from the stones of the earlier waves (the real
+    /// ones in `self.record`, the fictitious ones in `mirrored`) and, when resuming, its
+    /// recorded steps after `cursor`.
+    fn prepare<'m>(
+        &self,
         plan: &SegmentPlan,
-        envelope_now: f64,
-        observer: &mut dyn PlanObserver,
-    ) -> Result<StopReason, PlanError> {
+        mirrored: &'m [MirroredStone],
+        cursor: &mut Cursor,
+    ) -> Result<Prepared<'m>, PlanError>
+    where
+        'a: 'm,
+    {
+        let stones: &'a [Stone] = self.stones;
         let geo = *self.geo;
         let tau = self.params.voxel_size;
         let spec = self.segment_grid(plan)?;
         let [nx, ny, nz] = spec.dims;
-        self.peak_grid_voxels = self.peak_grid_voxels.max(spec.n_voxels());
 
         // G (ground), B and the stacking region's slice areas.
         let mut ground = BitGrid::new(spec);
@@ -699,16 +828,14 @@ impl Run<'_> {
         let lo = spec.origin;
         let hi = spec.origin + nalgebra::Vector3::new(nx as f64, ny as f64, nz as f64) * tau;
         let reach = Aabb { min: lo, max: hi }.loosened(tau);
-        let mut neighbours: Vec<PlacedStone<'_>> = Vec::new();
+        let mut neighbours: Vec<PlacedStone<'m>> = Vec::new();
         for (record, bounds) in self.record.placed.iter().zip(&self.placed_boxes) {
             if bounds.intersects(&reach) {
-                neighbours.push(PlacedStone {
-                    stone: &self.stones[record.stone.0 as usize],
-                    pose: record.pose,
-                });
+                neighbours
+                    .push(PlacedStone { stone: &stones[record.stone.0 as usize], pose: record.pose });
             }
         }
-        for (mirror, bounds) in self.mirrored.iter().zip(&self.mirrored_boxes) {
+        for (mirror, bounds) in mirrored.iter().zip(&self.mirrored_boxes) {
             if bounds.intersects(&reach) {
                 neighbours.push(PlacedStone { stone: &mirror.stone, pose: mirror.pose });
             }
@@ -733,107 +860,275 @@ impl Run<'_> {
             }
             [z[0].max(0.0), z[1]]
         };
-        let mut report = SegmentReport {
+        let report = SegmentReport {
             ring: plan.ring,
             index: plan.index,
+            wave: plan.wave,
             converging: plan.converging,
             azimuth_deg: plan.phi.map(f64::to_degrees),
             meridian: plan.s,
             z_range,
             grid_dims: spec.dims,
-            seed: segment_seed(self.config.seed, self.sequence),
+            seed: segment_seed(self.config.seed, plan.sequence),
             n_placed: 0,
             n_drawn: 0,
         };
-        observer.on_message(
-            LogLevel::Info,
-            &format!(
-                "dome ring {} segment {}{}: φ {:.1}°–{:.1}°, s {:.3}–{:.3} m, grid {nx}×{ny}×{nz}, {} neighbours",
-                plan.ring + 1,
-                plan.index + 1,
-                match plan.converging {
-                    Some(MirrorPlane::Phi0) => " (converging on φ = 0°)",
-                    Some(MirrorPlane::Phi90) => " (converging on φ = 90°)",
-                    None => "",
-                },
-                report.azimuth_deg[0],
-                report.azimuth_deg[1],
-                plan.s[0],
-                plan.s[1],
-                neighbours.len()
-            ),
+        let header = format!(
+            "dome ring {} segment {}{} (wave {}): φ {:.1}°–{:.1}°, s {:.3}–{:.3} m, grid {nx}×{ny}×{nz}, {} neighbours",
+            plan.ring + 1,
+            plan.index + 1,
+            match plan.converging {
+                Some(MirrorPlane::Phi0) => " (converging on φ = 0°)",
+                Some(MirrorPlane::Phi90) => " (converging on φ = 90°)",
+                None => "",
+            },
+            plan.wave + 1,
+            report.azimuth_deg[0],
+            report.azimuth_deg[1],
+            plan.s[0],
+            plan.s[1],
+            neighbours.len()
         );
-        let sequence = self.sequence;
-        self.sequence += 1;
-        let replay = self.segment_replay(sequence, plan.ring)?;
+        let replay = self.segment_replay(plan.sequence, plan.ring, cursor)?;
         // A segment is the last of the record when the record ends within it (or with it).
         let last_recorded =
-            self.replay.is_some_and(|r| r.segment_steps.len() == sequence as usize + 1);
-        if base_k == nz {
-            if let Some(replay) = replay.filter(|r| !r.step_seconds.is_empty()) {
-                return Err(PlanError::ResumeMismatch {
-                    step: self.record.step_seconds.len(),
-                    reason: format!(
-                        "segment {sequence} has no stacking region but records {} steps",
-                        replay.step_seconds.len()
-                    ),
+            self.replay.is_some_and(|r| r.segment_steps.len() == plan.sequence as usize + 1);
+        let body = if base_k == nz {
+            None
+        } else {
+            let base_z = spec.origin.z + base_k as f64 * tau;
+            let structure = Structure {
+                kind: "dome",
+                space: DesignSpace::new(ground, boundary, guide),
+                ground: self.params.ground(),
+                region: self.params.quarter_region(),
+                layers: Vec::new(),
+                slice_area: region_count.iter().map(|&n| n as f64 * tau * tau).collect(),
+                base_z,
+                completion: Completion::Filled,
+                formwork: None,
+            };
+            let mut config = self.config.clone();
+            config.draw = DrawMode::WithReplacement;
+            config.seed = report.seed;
+            // A segment is no construction stage of the dome (the first one has no neighbours
+            // yet).
+            config.stage_checks = false;
+            // A stone that settles across a mirror plane by b overlaps its image in the whole
+            // dome by 2b: half the tolerance keeps the mirrored layout within the whole
+            // tolerance.
+            config.tolerance = self.config.tolerance / 2.0;
+            config.max_consecutive_failures = self.params.segment_patience;
+            config.layer_patience = self.params.segment_patience;
+            // The run's budgets are set when the segment starts (run_in_order).
+            config.max_stones = None;
+            config.max_draws = None;
+            Some(Body { structure, neighbours, config })
+        };
+        Ok(Prepared { plan: plan.clone(), report, header, body, replay, last_recorded })
+    }
+
+    /// Plans one wave of the schedule (segments that do not interact, [`interacts`]), each
+    /// from the stones of the earlier waves: at the same time on up to `threads` threads when
+    /// the run has no stone or draw budget, otherwise one after the other; the same layout and
+    /// the same events either way. Returns the run's stop reason when it ends in this wave.
+    fn plan_wave(
+        &mut self,
+        wave: &[SegmentPlan],
+        threads: usize,
+        observer: &mut dyn PlanObserver,
+    ) -> Result<Option<StopReason>, PlanError> {
+        let mirrored = std::mem::take(&mut self.mirrored);
+        let result = (|| {
+            let mut cursor = Cursor {
+                steps: self.record.step_seconds.len(),
+                placed: self.record.placed.len(),
+                rejected: self.record.rejected.len(),
+            };
+            let mut prepared = Vec::with_capacity(wave.len());
+            for plan in wave {
+                let p = self.prepare(plan, &mirrored, &mut cursor)?;
+                let [nx, ny, nz] = p.report.grid_dims;
+                self.peak_grid_voxels = self.peak_grid_voxels.max(nx * ny * nz);
+                prepared.push(p);
+            }
+            let budgets = self.config.max_stones.is_some() || self.config.max_draws.is_some();
+            let n_planned = prepared.iter().filter(|p| p.body.is_some()).count();
+            if threads > 1 && n_planned > 1 && !budgets {
+                self.run_parallel(&prepared, threads, observer)
+            } else {
+                self.run_in_order(&prepared, observer)
+            }
+        })();
+        self.mirrored = mirrored;
+        result
+    }
+
+    /// Plans the prepared segments of a wave one after the other.
+    fn run_in_order(
+        &mut self,
+        prepared: &[Prepared<'_>],
+        observer: &mut dyn PlanObserver,
+    ) -> Result<Option<StopReason>, PlanError> {
+        for p in prepared {
+            if self.config.max_stones.is_some_and(|max| self.record.placed.len() >= max) {
+                return Ok(Some(StopReason::StoneBudget));
+            }
+            if self.config.max_draws.is_some_and(|max| self.record.step_seconds.len() >= max) {
+                return Ok(Some(StopReason::DrawBudget));
+            }
+            observer.on_message(LogLevel::Info, &p.header);
+            let Some(body) = &p.body else {
+                self.finish_empty(p, observer)?;
+                continue;
+            };
+            let mut config = body.config.clone();
+            config.max_stones =
+                self.config.max_stones.map(|max| max.saturating_sub(self.record.placed.len()));
+            config.max_draws = self
+                .config
+                .max_draws
+                .map(|max| max.saturating_sub(self.record.step_seconds.len()));
+            let mut wrapped = SegmentObserver::new(observer, self, &p.plan);
+            let layout = body.plan(&config, self.stones, self.settler, p.replay.as_ref(), &mut wrapped)?;
+            let SegmentObserver { rejected, checkpointed, .. } = wrapped;
+            if let Some(stop) = self.finish(p, layout, rejected, checkpointed, observer)? {
+                return Ok(Some(stop));
+            }
+        }
+        Ok(None)
+    }
+
+    /// Plans the prepared segments of a wave at the same time, on up to `threads` threads (the
+    /// segments taken in order), while this thread hands the observer each segment's events in
+    /// the wave's order, as [`Run::run_in_order`] would: the events of a segment wait until
+    /// the segments before it have ended. The observer is polled ([`PlanObserver::should_stop`])
+    /// where a segment polls it, in that order; a stop makes every segment end before its next
+    /// draw: the run ends after the segment being handed on, and the later segments' work is
+    /// dropped (a resume plans them again from the same stones).
+    fn run_parallel(
+        &mut self,
+        prepared: &[Prepared<'_>],
+        threads: usize,
+        observer: &mut dyn PlanObserver,
+    ) -> Result<Option<StopReason>, PlanError> {
+        let stop = AtomicBool::new(false);
+        let next = AtomicUsize::new(0);
+        let (senders, receivers): (Vec<_>, Vec<_>) =
+            prepared.iter().map(|_| mpsc::channel::<Event>()).unzip();
+        let senders = Mutex::new(senders.into_iter().map(Some).collect::<Vec<_>>());
+        let (stones, settler) = (self.stones, self.settler);
+        std::thread::scope(|scope| {
+            for _ in 0..threads.min(prepared.len()) {
+                scope.spawn(|| {
+                    loop {
+                        let k = next.fetch_add(1, Ordering::SeqCst);
+                        let Some(p) = prepared.get(k) else { break };
+                        let Some(tx) = senders.lock().ok().and_then(|mut s| s[k].take()) else {
+                            break;
+                        };
+                        let Some(body) = &p.body else { continue };
+                        if stop.load(Ordering::SeqCst) {
+                            continue;
+                        }
+                        let mut relay = Relay { tx, stop: &stop };
+                        let result =
+                            body.plan(&body.config, stones, settler, p.replay.as_ref(), &mut relay);
+                        // The receiver is gone only when the run has ended.
+                        let _ = relay.tx.send(Event::Done(Box::new(result)));
+                    }
                 });
             }
-            self.record.segment_steps.push(0);
-            self.segments.push(report);
-            return Ok(StopReason::Complete);
+            let outcome = self.hand_on(prepared, &receivers, &stop, observer);
+            // Whatever ended the run, the segments still running end at their next draw.
+            stop.store(true, Ordering::SeqCst);
+            outcome
+        })
+    }
+
+    /// The observer's side of [`Run::run_parallel`].
+    fn hand_on(
+        &mut self,
+        prepared: &[Prepared<'_>],
+        receivers: &[mpsc::Receiver<Event>],
+        stop: &AtomicBool,
+        observer: &mut dyn PlanObserver,
+    ) -> Result<Option<StopReason>, PlanError> {
+        let mut stopping = false;
+        for (p, rx) in prepared.iter().zip(receivers) {
+            observer.on_message(LogLevel::Info, &p.header);
+            if p.body.is_none() {
+                self.finish_empty(p, observer)?;
+                continue;
+            }
+            let mut wrapped = SegmentObserver::new(observer, self, &p.plan);
+            let result = loop {
+                // A closed channel: the segment's thread panicked (the scope passes it on).
+                let Ok(event) = rx.recv() else { return Ok(Some(StopReason::Interrupted)) };
+                match event {
+                    Event::Step(event) => wrapped.on_step(&event),
+                    Event::Message(level, text) => wrapped.on_message(level, &text),
+                    Event::Checkpoint(c) => wrapped.on_checkpoint(&c.progress(), &c.summary),
+                    Event::Poll => {
+                        if !stopping && wrapped.should_stop() {
+                            stopping = true;
+                            stop.store(true, Ordering::SeqCst);
+                        }
+                    }
+                    Event::Done(result) => break *result,
+                }
+            };
+            let SegmentObserver { rejected, checkpointed, .. } = wrapped;
+            let layout = result?;
+            if let Some(end) = self.finish(p, layout, rejected, checkpointed, observer)? {
+                return Ok(Some(end));
+            }
+            if stopping {
+                return Ok(Some(StopReason::Interrupted));
+            }
         }
-        let base_z = spec.origin.z + base_k as f64 * tau;
-        let structure = Structure {
-            kind: "dome",
-            space: DesignSpace::new(ground, boundary, guide),
-            ground: self.params.ground(),
-            region: self.params.quarter_region(),
-            layers: Vec::new(),
-            slice_area: region_count.iter().map(|&n| n as f64 * tau * tau).collect(),
-            base_z,
-            completion: Completion::Filled,
-            formwork: None,
-        };
-        let mut seg_config = self.config.clone();
-        seg_config.draw = DrawMode::WithReplacement;
-        seg_config.seed = report.seed;
-        // A segment is no construction stage of the dome (the first one has no neighbours yet).
-        seg_config.stage_checks = false;
-        // A stone that settles across a mirror plane by b overlaps its image in the whole dome
-        // by 2b: half the tolerance keeps the mirrored layout within the whole tolerance.
-        seg_config.tolerance = self.config.tolerance / 2.0;
-        seg_config.max_consecutive_failures = self.params.segment_patience;
-        seg_config.layer_patience = self.params.segment_patience;
-        seg_config.max_stones =
-            self.config.max_stones.map(|max| max.saturating_sub(self.record.placed.len()));
-        seg_config.max_draws =
-            self.config.max_draws.map(|max| max.saturating_sub(self.record.step_seconds.len()));
-        let mut wrapped = SegmentObserver {
-            inner: observer,
-            stones: self.stones,
-            before: &self.record,
-            ring: plan.ring,
-            stone_volume: self.record.stone_volume,
-            envelope: envelope_now,
-            physics_checked: self.settler.is_some(),
-            rejected: Vec::new(),
-            checkpointed: None,
-        };
-        let replay_progress = replay.as_ref().map(SegmentReplay::progress);
-        let layout = design_loop(
-            &structure,
-            self.stones,
-            &neighbours,
-            &seg_config,
-            self.settler,
-            &mut wrapped,
-            replay_progress.as_ref(),
-        )?;
-        let SegmentObserver { rejected, checkpointed, .. } = wrapped;
-        drop(neighbours);
-        let n_replayed = replay.as_ref().map_or(0, |r| r.step_seconds.len());
-        if replay.is_some() && !last_recorded && layout.summary.n_drawn != n_replayed {
+        Ok(None)
+    }
+
+    /// Ends a segment without a stacking region.
+    fn finish_empty(
+        &mut self,
+        p: &Prepared<'_>,
+        observer: &mut dyn PlanObserver,
+    ) -> Result<(), PlanError> {
+        if let Some(replay) = p.replay.as_ref().filter(|r| !r.step_seconds.is_empty()) {
+            return Err(PlanError::ResumeMismatch {
+                step: self.record.step_seconds.len(),
+                reason: format!(
+                    "segment {} has no stacking region but records {} steps",
+                    p.plan.sequence,
+                    replay.step_seconds.len()
+                ),
+            });
+        }
+        self.record.segment_steps.push(0);
+        self.segments.push(p.report.clone());
+        self.sequence += 1;
+        if p.plan.last_of_ring {
+            self.ring_done(p.plan.ring, p.plan.envelope, observer);
+        }
+        Ok(())
+    }
+
+    /// Adds a planned segment to the run (`rejected` and `checkpointed` from its
+    /// [`SegmentObserver`]), makes the quarter's checkpoint at its end, and returns the run's
+    /// stop reason when it ends here.
+    fn finish(
+        &mut self,
+        p: &Prepared<'_>,
+        layout: Layout,
+        rejected: Vec<RejectedStep>,
+        checkpointed: Option<usize>,
+        observer: &mut dyn PlanObserver,
+    ) -> Result<Option<StopReason>, PlanError> {
+        let sequence = p.plan.sequence;
+        let n_replayed = p.replay.as_ref().map_or(0, |r| r.step_seconds.len());
+        if p.replay.is_some() && !p.last_recorded && layout.summary.n_drawn != n_replayed {
             // A finished segment goes on past its recorded end only when the record is not this
             // run's (design_loop refuses one that would end before it).
             return Err(PlanError::ResumeMismatch {
@@ -851,18 +1146,198 @@ impl Run<'_> {
         }
         self.record.add_segment(
             self.stones,
-            plan.ring,
+            p.plan.ring,
             &layout.placed,
             &rejected,
             &layout.summary.step_seconds,
         );
         for record in &self.record.placed[n_before..] {
-            self.placed_boxes.push(self.stones[record.stone.0 as usize].world_aabb(&record.pose));
+            let stone = &self.stones[record.stone.0 as usize];
+            check_in_region(stone, &record.pose, &p.plan, self.params.voxel_size, self.config.tolerance);
+            self.placed_boxes.push(stone.world_aabb(&record.pose));
         }
+        let mut report = p.report.clone();
         report.n_placed = layout.summary.n_placed;
         report.n_drawn = layout.summary.n_drawn;
         self.segments.push(report);
-        Ok(layout.summary.stop)
+        self.sequence += 1;
+        let stop = layout.summary.stop;
+        if self.record.step_seconds.len() > self.checkpointed_steps
+            && stop != StopReason::Interrupted
+        {
+            // The quarter so far, after each segment that drew since the last checkpoint (its
+            // last draws may have placed nothing); an interrupted segment ended with its own.
+            self.checkpoint(p.plan.envelope, observer);
+        }
+        if matches!(stop, StopReason::StoneBudget | StopReason::DrawBudget | StopReason::Interrupted)
+        {
+            return Ok(Some(stop));
+        }
+        if p.plan.last_of_ring {
+            self.ring_done(p.plan.ring, p.plan.envelope, observer);
+        }
+        Ok(None)
+    }
+
+    /// Reports a ring whose segments have all been planned.
+    fn ring_done(&self, ring: usize, envelope: f64, observer: &mut dyn PlanObserver) {
+        let (n, volume) = self
+            .record
+            .placed
+            .iter()
+            .filter(|r| r.layer <= ring)
+            .fold((0, 0.0), |(n, v), r| (n + 1, v + self.stones[r.stone.0 as usize].volume()));
+        observer.on_message(
+            LogLevel::Info,
+            &format!(
+                "dome ring {}: {n} stones in rings 1–{}, filling ratio {:.3}",
+                ring + 1,
+                ring + 1,
+                volume / envelope
+            ),
+        );
+    }
+}
+
+/// Holds the schedule's premise: every vertex of a stone placed in segment `plan` lies within
+/// the segment's extended azimuth range, grown by two voxels and the tolerance (the schedule
+/// keeps wave-mates [`SCHEDULE_MARGIN_VOXELS`] voxels and the tolerance apart, so no stone of a
+/// wave reaches a wave-mate's grid). The stacking region holds the stone's voxels and the exact
+/// check keeps it out of B within the tolerance: a stone beyond is a bug, not an input.
+fn check_in_region(stone: &Stone, pose: &nalgebra::Isometry3<f64>, plan: &SegmentPlan, tau: f64, tolerance: f64) {
+    for v in stone.mesh.vertices() {
+        let p = pose * v;
+        let r = p.x.hypot(p.y);
+        let slack = (2.0 * tau + tolerance) / r;
+        if slack >= 1.0 {
+            continue;
+        }
+        let phi = p.y.atan2(p.x);
+        let grow = slack.asin();
+        assert!(
+            phi >= plan.allowed_phi[0] - grow && phi <= plan.allowed_phi[1] + grow,
+            "a stone of dome segment {} lies at azimuth {:.3}° outside its region {:.3}°–{:.3}°",
+            plan.sequence,
+            phi.to_degrees(),
+            plan.allowed_phi[0].to_degrees(),
+            plan.allowed_phi[1].to_degrees()
+        );
+    }
+}
+
+/// Where [`Run::segment_replay`] reads the record being resumed: the steps, placed stones and
+/// rejected draws before the next segment's.
+#[derive(Clone, Copy, Debug)]
+struct Cursor {
+    steps: usize,
+    placed: usize,
+    rejected: usize,
+}
+
+/// A segment ready to plan.
+struct Prepared<'m> {
+    plan: SegmentPlan,
+    /// Its report before planning (no stones placed or drawn).
+    report: SegmentReport,
+    /// The message that opens the segment.
+    header: String,
+    /// `None` for a segment without a stacking region.
+    body: Option<Body<'m>>,
+    /// Its recorded steps, when the run resumes one that planned it.
+    replay: Option<SegmentReplay>,
+    /// The record being resumed ends within (or with) this segment.
+    last_recorded: bool,
+}
+
+/// The design loop's inputs of a segment.
+struct Body<'m> {
+    structure: Structure,
+    /// The placed and fictitious stones whose boxes reach the grid.
+    neighbours: Vec<PlacedStone<'m>>,
+    /// The segment's config, without the run's budgets.
+    config: PlanConfig,
+}
+
+impl Body<'_> {
+    fn plan(
+        &self,
+        config: &PlanConfig,
+        stones: &[Stone],
+        settler: Option<&dyn Settler>,
+        replay: Option<&SegmentReplay>,
+        observer: &mut dyn PlanObserver,
+    ) -> Result<Layout, PlanError> {
+        let progress = replay.map(SegmentReplay::progress);
+        design_loop(
+            &self.structure,
+            stones,
+            &self.neighbours,
+            config,
+            settler,
+            observer,
+            progress.as_ref(),
+        )
+    }
+}
+
+/// What a segment planned on another thread tells [`Run::hand_on`], in its order.
+enum Event {
+    Step(StepEvent),
+    Message(LogLevel, String),
+    Checkpoint(Box<SavedCheckpoint>),
+    /// The segment polled [`PlanObserver::should_stop`] (before a draw).
+    Poll,
+    Done(Box<Result<Layout, PlanError>>),
+}
+
+/// An owned copy of a segment's checkpoint.
+struct SavedCheckpoint {
+    placed: Vec<PlacedRecord>,
+    rejected: Vec<RejectedStep>,
+    step_seconds: Vec<f64>,
+    summary: PlanSummary,
+}
+
+impl SavedCheckpoint {
+    fn progress(&self) -> Progress<'_> {
+        Progress {
+            placed: &self.placed,
+            rejected: &self.rejected,
+            step_seconds: &self.step_seconds,
+            segment_steps: &[],
+            stages: &[],
+        }
+    }
+}
+
+/// The observer of a segment planned on another thread: sends its events on; stops when the
+/// run has been asked to.
+struct Relay<'s> {
+    tx: mpsc::Sender<Event>,
+    stop: &'s AtomicBool,
+}
+
+impl PlanObserver for Relay<'_> {
+    fn on_step(&mut self, event: &StepEvent) {
+        let _ = self.tx.send(Event::Step(event.clone()));
+    }
+
+    fn on_message(&mut self, level: LogLevel, text: &str) {
+        let _ = self.tx.send(Event::Message(level, text.to_owned()));
+    }
+
+    fn on_checkpoint(&mut self, progress: &Progress<'_>, summary: &PlanSummary) {
+        let _ = self.tx.send(Event::Checkpoint(Box::new(SavedCheckpoint {
+            placed: progress.placed.to_vec(),
+            rejected: progress.rejected.to_vec(),
+            step_seconds: progress.step_seconds.to_vec(),
+            summary: summary.clone(),
+        })));
+    }
+
+    fn should_stop(&mut self) -> bool {
+        let _ = self.tx.send(Event::Poll);
+        self.stop.load(Ordering::SeqCst)
     }
 }
 
@@ -882,6 +1357,22 @@ struct SegmentObserver<'a> {
     rejected: Vec<RejectedStep>,
     /// The segment's steps at its last checkpoint.
     checkpointed: Option<usize>,
+}
+
+impl<'a> SegmentObserver<'a> {
+    fn new(inner: &'a mut dyn PlanObserver, run: &'a Run<'_>, plan: &SegmentPlan) -> Self {
+        SegmentObserver {
+            inner,
+            stones: run.stones,
+            before: &run.record,
+            ring: plan.ring,
+            stone_volume: run.record.stone_volume,
+            envelope: plan.envelope,
+            physics_checked: run.settler.is_some(),
+            rejected: Vec::new(),
+            checkpointed: None,
+        }
+    }
 }
 
 impl PlanObserver for SegmentObserver<'_> {

@@ -70,16 +70,48 @@ fn plans_a_small_quarter_dome_determinism_included() {
         (dome.envelope_volume - params.envelope_volume(2.0 * params.segment_height)).abs() < 1e-12
     );
     assert!(dome.peak_grid_voxels > 0);
-    // Rings ordered from the ground up; regular segments clockwise (decreasing azimuth).
+    // The schedule: waves in order, rings from the ground up within the ring's waves, and
+    // somewhere two segments of one ring planned in one wave.
     for pair in dome.segments.windows(2) {
-        assert!(pair[0].ring <= pair[1].ring);
-        if pair[0].ring == pair[1].ring
-            && pair[0].converging.is_none()
-            && pair[1].converging.is_none()
-        {
-            assert!(pair[1].azimuth_deg[1] <= pair[0].azimuth_deg[0] + 1e-9);
+        assert!(pair[0].wave <= pair[1].wave);
+    }
+    assert!(
+        dome.segments.windows(2).any(|p| p[0].wave == p[1].wave && p[0].ring == p[1].ring),
+        "no wave of two segments"
+    );
+    // Wave-mates are apart: every stone of one (and its mirror images) at least a voxel from
+    // every stone of the other (vertices, exact poses).
+    let mut offset = 0;
+    let mut by_segment: Vec<Vec<&PlacedRecord>> = Vec::new();
+    for segment in &dome.segments {
+        let end = offset + segment.n_drawn;
+        by_segment.push(placed.iter().filter(|r| r.step >= offset && r.step < end).collect());
+        offset = end;
+    }
+    let world = |r: &PlacedRecord| -> Vec<Point3<f64>> {
+        stones[r.stone.0 as usize].mesh.vertices().iter().map(|v| r.pose * v).collect()
+    };
+    let mut n_pairs = 0;
+    for (a, sa) in dome.segments.iter().enumerate() {
+        for (b, sb) in dome.segments.iter().enumerate() {
+            if a == b || sa.wave != sb.wave {
+                continue;
+            }
+            for ra in &by_segment[a] {
+                for rb in &by_segment[b] {
+                    n_pairs += 1;
+                    let wb = world(rb);
+                    for p in world(ra) {
+                        for image in [p, Point3::new(p.x, -p.y, p.z), Point3::new(-p.x, p.y, p.z)] {
+                            let d = wb.iter().map(|q| (q - image).norm()).fold(f64::INFINITY, f64::min);
+                            assert!(d >= params.voxel_size, "wave-mates {a} and {b}: stones {d} m apart");
+                        }
+                    }
+                }
+            }
         }
     }
+    assert!(n_pairs > 0, "no wave-mates both placed stones");
 
     // Every real stone lies in the quarter shell (one voxel of tolerance), and no two overlap.
     let g = Geometry::new(&params);
@@ -135,10 +167,12 @@ fn plans_a_small_quarter_dome_determinism_included() {
     let again = run(11);
     assert_eq!(again.layout.placed, dome.layout.placed.to_vec());
     assert_eq!(again.segments, dome.segments);
-    for threads in [1, 3] {
+    // The same layout, segments and mirrors on one thread (each wave in order) as on two and
+    // three (a wave's segments at once).
+    for threads in [1, 2, 3] {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         let in_pool = pool.install(|| run(11));
-        assert_eq!(in_pool.layout.placed, dome.layout.placed, "{threads} threads");
+        assert_eq!(timeless(&in_pool), timeless(&dome), "{threads} threads");
     }
     let other = run(12);
     assert_ne!(other.layout.placed, dome.layout.placed);
@@ -380,15 +414,26 @@ fn a_dome_checkpoints_after_each_placement_and_segment_and_stops_when_asked() {
     }
     // The last checkpoint holds every step.
     assert_eq!(whole.checkpoints.last().unwrap().step_seconds.len(), n_drawn);
-    // Asked to stop after 5 draws: the stones of those draws, and a last checkpoint of them.
-    let mut cut = Stopper { stop_after: Some(5), ..Stopper::default() };
-    let stopped = plan_dome(&params, &stones, &config(11), None, &mut cut).unwrap();
-    assert_eq!(stopped.layout.summary.stop, StopReason::Interrupted);
-    assert_eq!(stopped.layout.summary.n_drawn, 5);
-    let n = stopped.layout.placed.len();
-    assert_eq!(stopped.layout.placed[..], placed[..n]);
-    let last = cut.checkpoints.last().expect("a last checkpoint");
-    assert_eq!((last.placed.len(), last.step_seconds.len()), (n, 5));
+    // Asked to stop after 5 draws: on one thread the stones of those draws, and a last
+    // checkpoint of them; on two, where the first wave's segments run at once, the stop comes
+    // at the segment's next draw: as many draws or a few more, the first ones of the run.
+    for threads in [1, 2] {
+        let mut cut = Stopper { stop_after: Some(5), ..Stopper::default() };
+        let stopped =
+            in_pool(threads, || plan_dome(&params, &stones, &config(11), None, &mut cut).unwrap());
+        assert_eq!(stopped.layout.summary.stop, StopReason::Interrupted);
+        let n_drawn = stopped.layout.summary.n_drawn;
+        if threads == 1 {
+            assert_eq!(n_drawn, 5);
+        } else {
+            assert!((5..=dome.segments[0].n_drawn.max(5)).contains(&n_drawn), "{n_drawn} draws");
+        }
+        assert_eq!(cut.steps, (0..n_drawn).collect::<Vec<_>>());
+        let n = stopped.layout.placed.len();
+        assert_eq!(stopped.layout.placed[..], placed[..n]);
+        let last = cut.checkpoints.last().expect("a last checkpoint");
+        assert_eq!((last.placed.len(), last.step_seconds.len()), (n, n_drawn));
+    }
 }
 
 #[test]
@@ -437,13 +482,22 @@ fn determinism_a_resumed_dome_ends_as_the_uninterrupted_one_at_any_thread_count(
     let n_drawn = full.layout.summary.n_drawn;
     for (stop_after, threads) in [(1, 2), (n_drawn / 3, 1), (n_drawn / 2 + 1, 3), (n_drawn - 1, 2)]
     {
+        // Stopped on one thread exactly there; on two or three (waves at once) there or at
+        // the segment's next draw.
         let mut cut = Stopper { stop_after: Some(stop_after), ..Stopper::default() };
-        let stopped = in_pool(3 - threads % 2, || {
+        let stop_threads = 3 - threads % 2 - usize::from(stop_after == n_drawn / 3) * 2;
+        let stopped = in_pool(stop_threads, || {
             plan_dome(&params, &stones, &config(11), None, &mut cut).unwrap()
         });
-        assert_eq!(stopped.layout.summary.n_drawn, stop_after);
+        let n_stopped = stopped.layout.summary.n_drawn;
+        assert_eq!(stopped.layout.summary.stop, StopReason::Interrupted);
+        if stop_threads == 1 {
+            assert_eq!(n_stopped, stop_after);
+        } else {
+            assert!(n_stopped >= stop_after && n_stopped < n_drawn, "{n_stopped} draws");
+        }
         let last = cut.checkpoints.last().expect("checkpoint");
-        assert_eq!(last.step_seconds.len(), stop_after);
+        assert_eq!(last.step_seconds.len(), n_stopped);
         let resumed = in_pool(threads, || {
             resume_dome(&params, &stones, &config(11), None, &mut NoObserver, &last.progress())
                 .unwrap()
@@ -502,4 +556,103 @@ fn a_dome_resume_with_other_inputs_is_refused() {
     longer.segment_steps.extend([0; 40]);
     let reason = refused(&longer.progress(), &config(11));
     assert!(reason.contains("before the"), "{reason}");
+}
+
+/// Points of a segment's extended region (the shell above the ground within its `s` range and
+/// the azimuth range `phi`), on a lattice of about `h` in each shell coordinate.
+fn region_points(geo: &Geometry, plan: &SegmentPlan, phi: [f64; 2], h: f64) -> Vec<Point3<f64>> {
+    let s_lo = plan.ext_s[0].max(0.0);
+    let s_hi = plan.ext_s[1].min(geo.s_max);
+    let ns = ((s_hi - s_lo) / h).ceil() as usize + 1;
+    let nw = (2.0 * geo.half_t / h).ceil() as usize + 1;
+    let mut points = Vec::new();
+    for a in 0..ns {
+        let s = s_lo + (s_hi - s_lo) * a as f64 / (ns - 1).max(1) as f64;
+        for b in 0..nw {
+            let w = -geo.half_t + 2.0 * geo.half_t * b as f64 / (nw - 1) as f64;
+            let (r, z) = geo.meridian_point(s, w);
+            let nphi = ((phi[1] - phi[0]) * r / h).ceil() as usize + 1;
+            for c in 0..nphi {
+                let f = phi[0] + (phi[1] - phi[0]) * c as f64 / (nphi - 1).max(1) as f64;
+                points.push(Point3::new(r * f.cos(), r * f.sin(), z));
+            }
+        }
+    }
+    points
+}
+
+/// The schedule against a brute force: for every two segments of a wave, the points of one's
+/// extended region and their mirror images across both planes lie at least the schedule's
+/// margin (less the sampling's slack) from every point of the other's grid range; on the small
+/// test dome and on the paper's (at τ = 0.02 m), where some waves plan several segments.
+#[test]
+#[allow(clippy::print_stderr)]
+fn wave_mates_lie_apart_brute_force() {
+    let paper = DomeParams { voxel_size: 0.02, ..DomeParams::default() };
+    for params in [small_dome_params(), paper] {
+        let geo = Geometry::new(&params);
+        let tau = params.voxel_size;
+        let tolerance = crate::DEFAULT_TOLERANCE;
+        let margin = SCHEDULE_MARGIN_VOXELS * tau + tolerance;
+        let n_rings = params.max_rings.unwrap_or(usize::MAX).min(params.ring_count());
+        let schedule = schedule(&geo, &params, n_rings, &|r| ring_range(&geo, &params, r), margin);
+        let n_waves = schedule.last().unwrap().wave + 1;
+        eprintln!("{} rings: {} segments in {n_waves} waves", n_rings, schedule.len());
+        assert!(n_waves < schedule.len());
+        assert_eq!(
+            schedule.iter().map(|p| p.sequence).collect::<Vec<_>>(),
+            (0..schedule.len() as u64).collect::<Vec<_>>()
+        );
+        let h = tau / 2.0;
+        let slack = 3f64.sqrt() * h;
+        for w in schedule.windows(2) {
+            assert!(w[0].wave <= w[1].wave);
+        }
+        for p in &schedule {
+            eprintln!(
+                "  wave {:2}: ring {} segment {} {:?} φ {:.1}°–{:.1}°",
+                p.wave,
+                p.ring,
+                p.index,
+                p.converging,
+                p.phi[0].to_degrees(),
+                p.phi[1].to_degrees()
+            );
+        }
+        for a in &schedule {
+            for b in &schedule {
+                if a.sequence == b.sequence || a.wave != b.wave {
+                    continue;
+                }
+                // b's grid points in cells of the margin.
+                let mut cells: std::collections::HashMap<[i64; 3], Vec<Point3<f64>>> =
+                    std::collections::HashMap::new();
+                let cell = |p: &Point3<f64>| [p.x, p.y, p.z].map(|x| (x / margin).floor() as i64);
+                for q in region_points(&geo, b, b.grid_phi, h) {
+                    cells.entry(cell(&q)).or_default().push(q);
+                }
+                let mut nearest = f64::INFINITY;
+                for p in region_points(&geo, a, a.allowed_phi, h) {
+                    for image in [p, Point3::new(p.x, -p.y, p.z), Point3::new(-p.x, p.y, p.z)] {
+                        let c = cell(&image);
+                        for d in 0..27 {
+                            let k = [c[0] + d % 3 - 1, c[1] + d / 3 % 3 - 1, c[2] + d / 9 - 1];
+                            for q in cells.get(&k).into_iter().flatten() {
+                                nearest = nearest.min((q - image).norm());
+                            }
+                        }
+                    }
+                }
+                assert!(
+                    nearest >= margin - 2.0 * slack,
+                    "ring {} segment {} and ring {} segment {} of wave {}: {nearest} m apart",
+                    a.ring,
+                    a.index,
+                    b.ring,
+                    b.index,
+                    a.wave
+                );
+            }
+        }
+    }
 }
