@@ -12,17 +12,44 @@
 //! segments `[Δ/2 + mΔ, Δ/2 + (m+1)Δ]`; the two half segments at the ends belong to the
 //! **converging segments** centred on the mirror planes φ = 0° and φ = 90°.
 //!
-//! Rings are planned from the ground up. In each ring the regular segments are planned
-//! **clockwise seen from above** (from φ = 90° towards φ = 0°, decreasing φ); then every real
-//! stone placed so far is mirrored across the planes φ = 0° (the x-z plane, `y → −y`) and
-//! φ = 90° (the y-z plane, `x → −x`) into fictitious neighbours, and the converging segment on
-//! φ = 0° is planned, then the one on φ = 90°. A converging segment's grid straddles its plane
+//! The paper plans the rings from the ground up, in each ring the regular segments **clockwise
+//! seen from above** (from φ = 90° towards φ = 0°, decreasing φ), then the converging segment on
+//! φ = 0°, then the one on φ = 90°, each seeing every stone placed before it, real or
+//! fictitious: the real stones mirrored across the planes φ = 0° (the x-z plane, `y → −y`) and
+//! φ = 90° (the y-z plane, `x → −x`). A converging segment's grid straddles its plane
 //! (`[−Δ/2 − ext, Δ/2 + ext]` about it) so the mirrored stones beyond it are part of G and held
 //! fixed in the physical check, but its stacking region keeps only the half on the quarter's side
 //! (the plane is boundary): real stones never cross the planes, so the quarter stays a quarter
 //! and a stone never meets its own mirror image. In a full dome the converging segment is the
 //! ring's last, closed between stones on both sides; by symmetry its stones on the far side are
 //! the mirror images of those on the near side, which the plane-as-boundary stands in for.
+//!
+//! # Waves (a deviation from the paper's order)
+//!
+//! cairn plans segments that cannot interact at the same time. Two segments **interact**
+//! (`interacts`) when the azimuth range one's real stones can occupy (its extended region) or
+//! its mirror image across either plane comes within a margin of the other's grid range
+//! (`3 τ` plus the placement tolerance, at the smallest radius either region reaches), and their
+//! `s` ranges within twice the margin. The **schedule** (`schedule`) takes each ring's regular
+//! segments in classes of the smallest stride `k ≥ 2` at which segments `k` apart do not
+//! interact (the clockwise order's 1st, `(k+1)`-th, …, then its 2nd, `(k+2)`-th, …; with no such
+//! `k`, the clockwise order), then the converging segments (φ = 0° first); over that order, rings
+//! from the ground up, a segment's wave is one past the latest wave of an earlier segment it
+//! interacts with. Geometric disjointness is computed from the regions' azimuth and `s` ranges,
+//! not from the grids' bounding boxes: the boxes of two arcs of a 0.4 m thick shell overlap even
+//! when the arcs lie 10° apart, so boxes would leave nothing to plan at once.
+//!
+//! The run plans wave by wave. At the start of each wave every real stone not mirrored yet is
+//! mirrored across both planes; each segment of the wave sees the real and fictitious stones of
+//! the earlier waves, never those of its wave-mates (they stay out of its reach: each placed
+//! stone is checked to lie within its own region, `check_in_region`). A segment's sequence
+//! number (and so its seed) is its position in the schedule, and the run's record, events and
+//! checkpoints follow the schedule: the wave's segments are planned at the same time on up to
+//! [`rayon::current_num_threads`] threads while the caller's thread hands each segment's events on
+//! in order, or one after the other on one thread or when the run has a stone or draw budget,
+//! with the same result. In a wave planned at once a stop request ([`PlanObserver::should_stop`])
+//! takes effect at each segment's next draw, so the observer may see a few more draws of the
+//! segment it was polled in; the later segments' work is dropped and a resume plans them again.
 //!
 //! # One segment
 //!
@@ -127,9 +154,12 @@ pub struct DomeLayout {
 /// With a `settler` every stone passes the local physical check with the ground plane z = 0 and
 /// the placed and fictitious stones around its segment held fixed.
 ///
-/// The result depends only on the inputs and the seed, not on the thread count. When the
+/// The segments are planned in waves (module documentation), a wave's segments at the same time
+/// when the run has more than one thread and no stone or draw budget. The result and the
+/// observer's events depend only on the inputs and the seed, not on the thread count. When the
 /// observer asks to stop ([`PlanObserver::should_stop`], polled before each draw), the run ends
-/// with [`StopReason::Interrupted`] and the stones placed so far. The observer gets a checkpoint
+/// with [`StopReason::Interrupted`] and the stones placed so far (in a wave planned at once, at
+/// the polling segment's next draw). The observer gets a checkpoint
 /// ([`PlanObserver::on_checkpoint`]) of the quarter so far after each placement, at the end of
 /// each segment that drew stones since the last one, and when the run is interrupted: every
 /// step so far and the steps of each segment ([`Progress::segment_steps`]), which
@@ -698,8 +728,11 @@ impl<'a> Run<'a> {
             .get(offset..end)
             .ok_or_else(|| mismatch(format!("segment {sequence} ends past the recorded steps")))?
             .to_vec();
-        *cursor =
-            Cursor { steps: end, placed: cursor.placed + placed.len(), rejected: cursor.rejected + rejected.len() };
+        *cursor = Cursor {
+            steps: end,
+            placed: cursor.placed + placed.len(),
+            rejected: cursor.rejected + rejected.len(),
+        };
         Ok(Some(SegmentReplay { placed, rejected, step_seconds }))
     }
 
@@ -831,8 +864,10 @@ impl<'a> Run<'a> {
         let mut neighbours: Vec<PlacedStone<'m>> = Vec::new();
         for (record, bounds) in self.record.placed.iter().zip(&self.placed_boxes) {
             if bounds.intersects(&reach) {
-                neighbours
-                    .push(PlacedStone { stone: &stones[record.stone.0 as usize], pose: record.pose });
+                neighbours.push(PlacedStone {
+                    stone: &stones[record.stone.0 as usize],
+                    pose: record.pose,
+                });
             }
         }
         for (mirror, bounds) in mirrored.iter().zip(&self.mirrored_boxes) {
@@ -874,15 +909,15 @@ impl<'a> Run<'a> {
             n_drawn: 0,
         };
         let header = format!(
-            "dome ring {} segment {}{} (wave {}): φ {:.1}°–{:.1}°, s {:.3}–{:.3} m, grid {nx}×{ny}×{nz}, {} neighbours",
+            "dome ring {} segment {}, wave {}{}: φ {:.1}°–{:.1}°, s {:.3}–{:.3} m, grid {nx}×{ny}×{nz}, {} neighbours",
             plan.ring + 1,
             plan.index + 1,
+            plan.wave + 1,
             match plan.converging {
                 Some(MirrorPlane::Phi0) => " (converging on φ = 0°)",
                 Some(MirrorPlane::Phi90) => " (converging on φ = 90°)",
                 None => "",
             },
-            plan.wave + 1,
             report.azimuth_deg[0],
             report.azimuth_deg[1],
             plan.s[0],
@@ -985,12 +1020,11 @@ impl<'a> Run<'a> {
             let mut config = body.config.clone();
             config.max_stones =
                 self.config.max_stones.map(|max| max.saturating_sub(self.record.placed.len()));
-            config.max_draws = self
-                .config
-                .max_draws
-                .map(|max| max.saturating_sub(self.record.step_seconds.len()));
+            config.max_draws =
+                self.config.max_draws.map(|max| max.saturating_sub(self.record.step_seconds.len()));
             let mut wrapped = SegmentObserver::new(observer, self, &p.plan);
-            let layout = body.plan(&config, self.stones, self.settler, p.replay.as_ref(), &mut wrapped)?;
+            let layout =
+                body.plan(&config, self.stones, self.settler, p.replay.as_ref(), &mut wrapped)?;
             let SegmentObserver { rejected, checkpointed, .. } = wrapped;
             if let Some(stop) = self.finish(p, layout, rejected, checkpointed, observer)? {
                 return Ok(Some(stop));
@@ -1153,7 +1187,13 @@ impl<'a> Run<'a> {
         );
         for record in &self.record.placed[n_before..] {
             let stone = &self.stones[record.stone.0 as usize];
-            check_in_region(stone, &record.pose, &p.plan, self.params.voxel_size, self.config.tolerance);
+            check_in_region(
+                stone,
+                &record.pose,
+                &p.plan,
+                self.params.voxel_size,
+                self.config.tolerance,
+            );
             self.placed_boxes.push(stone.world_aabb(&record.pose));
         }
         let mut report = p.report.clone();
@@ -1169,8 +1209,10 @@ impl<'a> Run<'a> {
             // last draws may have placed nothing); an interrupted segment ended with its own.
             self.checkpoint(p.plan.envelope, observer);
         }
-        if matches!(stop, StopReason::StoneBudget | StopReason::DrawBudget | StopReason::Interrupted)
-        {
+        if matches!(
+            stop,
+            StopReason::StoneBudget | StopReason::DrawBudget | StopReason::Interrupted
+        ) {
             return Ok(Some(stop));
         }
         if p.plan.last_of_ring {
@@ -1204,7 +1246,13 @@ impl<'a> Run<'a> {
 /// keeps wave-mates [`SCHEDULE_MARGIN_VOXELS`] voxels and the tolerance apart, so no stone of a
 /// wave reaches a wave-mate's grid). The stacking region holds the stone's voxels and the exact
 /// check keeps it out of B within the tolerance: a stone beyond is a bug, not an input.
-fn check_in_region(stone: &Stone, pose: &nalgebra::Isometry3<f64>, plan: &SegmentPlan, tau: f64, tolerance: f64) {
+fn check_in_region(
+    stone: &Stone,
+    pose: &nalgebra::Isometry3<f64>,
+    plan: &SegmentPlan,
+    tau: f64,
+    tolerance: f64,
+) {
     for v in stone.mesh.vertices() {
         let p = pose * v;
         let r = p.x.hypot(p.y);

@@ -103,8 +103,12 @@ fn plans_a_small_quarter_dome_determinism_included() {
                     let wb = world(rb);
                     for p in world(ra) {
                         for image in [p, Point3::new(p.x, -p.y, p.z), Point3::new(-p.x, p.y, p.z)] {
-                            let d = wb.iter().map(|q| (q - image).norm()).fold(f64::INFINITY, f64::min);
-                            assert!(d >= params.voxel_size, "wave-mates {a} and {b}: stones {d} m apart");
+                            let d =
+                                wb.iter().map(|q| (q - image).norm()).fold(f64::INFINITY, f64::min);
+                            assert!(
+                                d >= params.voxel_size,
+                                "wave-mates {a} and {b}: stones {d} m apart"
+                            );
                         }
                     }
                 }
