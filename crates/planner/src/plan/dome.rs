@@ -29,7 +29,7 @@
 //! cairn plans segments that cannot interact at the same time. Two segments **interact**
 //! (`interacts`) when the azimuth range one's real stones can occupy (its extended region) or
 //! its mirror image across either plane comes within a margin of the other's grid range
-//! (`3 τ` plus the placement tolerance, at the smallest radius either region reaches), and their
+//! (`5 τ` plus the placement tolerance, at the smallest radius either region reaches), and their
 //! `s` ranges within twice the margin. The **schedule** (`schedule`) takes each ring's regular
 //! segments in classes of the smallest stride `k ≥ 2` at which segments `k` apart do not
 //! interact (the clockwise order's 1st, `(k+1)`-th, …, then its 2nd, `(k+2)`-th, …; with no such
@@ -41,8 +41,10 @@
 //!
 //! The run plans wave by wave. At the start of each wave every real stone not mirrored yet is
 //! mirrored across both planes; each segment of the wave sees the real and fictitious stones of
-//! the earlier waves, never those of its wave-mates (they stay out of its reach: each placed
-//! stone is checked to lie within its own region, `check_in_region`). A segment's sequence
+//! the earlier waves, never those of its wave-mates (they stay out of its reach: a segment's
+//! exact region is the quarter shell within its extended azimuth range grown by `2 τ`, so a
+//! stone that settles further out of its segment is rejected as settled out of place, and each
+//! placed stone is checked to lie within it, `check_in_region`). A segment's sequence
 //! number (and so its seed) is its position in the schedule, and the run's record, events and
 //! checkpoints follow the schedule: the wave's segments are planned at the same time on up to
 //! [`rayon::current_num_threads`] threads while the caller's thread hands each segment's events on
@@ -82,7 +84,8 @@ use crate::observer::{LogLevel, PlanObserver, RejectReason, StepEvent};
 use crate::settle::{PlacedStone, Settler};
 use crate::stone::{Stone, StoneId};
 use crate::structure::dome::{
-    DomeParams, Geometry, MirrorPlane, MirroredStone, SphereCone, mirror_stone,
+    DomeParams, Geometry, MirrorPlane, MirroredStone, QuarterRegion, ShellRegion, SphereCone,
+    mirror_stone,
 };
 use crate::structure::{Completion, Structure};
 
@@ -346,10 +349,52 @@ struct SegmentPlan {
 
 /// Two segments whose extended regions lie further apart than this many voxels plus the
 /// placement tolerance (the real stones and their mirror images across both planes) may be
-/// planned in the same wave. A stone stays within its region's voxels, up to √3/2 voxel and the
-/// tolerance beyond their centres ([`check_in_region`] holds it to 2 voxels), so wave-mates keep
-/// a voxel between them: neither could have touched or supported the other's stones.
-const SCHEDULE_MARGIN_VOXELS: f64 = 3.0;
+/// planned in the same wave. A segment's stones stay within its extended azimuth range grown by
+/// [`SEGMENT_REGION_SLACK_VOXELS`] and half the tolerance (its exact region, which a settled
+/// stone may not leave by more than the segment's tolerance, `check_in_region`), so wave-mates'
+/// stones keep a voxel between them: neither could have touched or supported the other's.
+const SCHEDULE_MARGIN_VOXELS: f64 = 5.0;
+
+/// A segment's exact region is the quarter shell within its extended azimuth range grown by
+/// this many voxels: room for the voxel placement's stone (whose mesh reaches less than a voxel
+/// beyond its voxels' centres) and for settling, but a stone that settles further out of its
+/// segment, towards ground a wave-mate may be planning at the same time, is rejected (settled
+/// out of place).
+const SEGMENT_REGION_SLACK_VOXELS: f64 = 2.0;
+
+/// The exact region of a segment: the quarter shell within the segment's extended azimuth range
+/// grown by `slack` metres (the distance to the two half-planes through the axis that bound it).
+fn segment_region(geo: &Geometry, plan: &SegmentPlan, slack: f64) -> crate::exact::Region {
+    crate::exact::Region::from_shape(SegmentRegion {
+        quarter: QuarterRegion { shell: ShellRegion::new(geo) },
+        lo: plan.allowed_phi[0].sin_cos(),
+        hi: plan.allowed_phi[1].sin_cos(),
+        slack,
+    })
+}
+
+/// [`segment_region`]'s solid. The azimuth range is less than 180° wide, so the larger of the
+/// two half-planes' signed distances is the wedge's, exact inside and conservative outside.
+struct SegmentRegion {
+    quarter: QuarterRegion,
+    /// `(sin, cos)` of the range's lower bound.
+    lo: (f64, f64),
+    /// `(sin, cos)` of its upper bound.
+    hi: (f64, f64),
+    slack: f64,
+}
+
+impl cairn_voxel::Shape for SegmentRegion {
+    fn signed_distance(&self, p: &Point3<f64>) -> f64 {
+        let below = p.x * self.lo.0 - p.y * self.lo.1;
+        let above = p.y * self.hi.1 - p.x * self.hi.0;
+        self.quarter.signed_distance(p).max(below.max(above) - self.slack)
+    }
+
+    fn aabb(&self) -> (Point3<f64>, Point3<f64>) {
+        self.quarter.aabb()
+    }
+}
 
 /// The meridian range `[s0, s1]` of ring `ring` (the last ring ends at the outer apex).
 fn ring_range(geo: &Geometry, params: &DomeParams, ring: usize) -> [f64; 2] {
@@ -936,7 +981,7 @@ impl<'a> Run<'a> {
                 kind: "dome",
                 space: DesignSpace::new(ground, boundary, guide),
                 ground: self.params.ground(),
-                region: self.params.quarter_region(),
+                region: segment_region(&geo, plan, SEGMENT_REGION_SLACK_VOXELS * tau),
                 layers: Vec::new(),
                 slice_area: region_count.iter().map(|&n| n as f64 * tau * tau).collect(),
                 base_z,
@@ -1242,10 +1287,11 @@ impl<'a> Run<'a> {
 }
 
 /// Holds the schedule's premise: every vertex of a stone placed in segment `plan` lies within
-/// the segment's extended azimuth range, grown by two voxels and the tolerance (the schedule
-/// keeps wave-mates [`SCHEDULE_MARGIN_VOXELS`] voxels and the tolerance apart, so no stone of a
-/// wave reaches a wave-mate's grid). The stacking region holds the stone's voxels and the exact
-/// check keeps it out of B within the tolerance: a stone beyond is a bug, not an input.
+/// the segment's extended azimuth range, grown by [`SEGMENT_REGION_SLACK_VOXELS`] and the
+/// tolerance (the schedule keeps wave-mates [`SCHEDULE_MARGIN_VOXELS`] voxels and the tolerance
+/// apart, so no stone of a wave reaches a wave-mate's). The segment's exact region
+/// ([`segment_region`]) holds its settled stones within that up to half the tolerance: a stone
+/// beyond is a bug, not an input.
 fn check_in_region(
     stone: &Stone,
     pose: &nalgebra::Isometry3<f64>,
@@ -1256,7 +1302,7 @@ fn check_in_region(
     for v in stone.mesh.vertices() {
         let p = pose * v;
         let r = p.x.hypot(p.y);
-        let slack = (2.0 * tau + tolerance) / r;
+        let slack = (SEGMENT_REGION_SLACK_VOXELS * tau + tolerance) / r;
         if slack >= 1.0 {
             continue;
         }
