@@ -621,11 +621,15 @@ fn design_loop(
                 let mut closed = ctx.add(record)?;
                 if let Some(free) = outcome.free {
                     // With the assembly test the structure settles with every placement: the
-                    // blueprint holds every stone where the global check left it.
+                    // blueprint holds every stone where the global check left it. The check's
+                    // verdict stands for the blueprint (a stage's) only if no pose moved.
+                    let mut same_poses = true;
                     if config.stability == StabilityMode::Assembly && !free.settled.is_empty() {
+                        same_poses =
+                            ctx.placed.iter().zip(&free.settled).all(|(r, pose)| r.pose == *pose);
                         closed = ctx.resettle(&free.settled)?;
                     }
-                    ctx.last_free = Some((ctx.placed.len(), free));
+                    ctx.last_free = same_poses.then_some((ctx.placed.len(), free));
                 }
                 if config.draw == DrawMode::WithoutReplacement {
                     pool.remove(pool_idx);
@@ -754,7 +758,8 @@ struct Ctx<'a> {
     contacts: Option<ContactGraph>,
     /// The construction stages judged so far ([`PlanConfig::stage_checks`]).
     stages: Vec<StageReport>,
-    /// The global check of the last placement's structure, with its number of placements.
+    /// The global check of the last placement's structure, with its number of placements, while
+    /// the blueprint still has the poses it judged (not once it took the poses it settled to).
     last_free: Option<(usize, FreeVerdict)>,
     /// The stages a replayed run recorded ([`Progress::stages`]).
     replay_stages: Vec<StageReport>,
@@ -2562,10 +2567,17 @@ mod stage_tests {
                 "{k}: {moved}"
             );
         }
-        // Each stage is the global check of its last placement: no check of its own.
+        // The last placement's check moved every stone (0.1 mm), so its verdict is not the
+        // blueprint's: each stage gets a check of its own, on the poses it took, which moves
+        // them no further (the blueprint keeps the poses its last placement's check gave).
         let judged = settler.judged.lock().expect("lock").clone();
-        assert_eq!(judged.iter().filter(|&&m| m == n).count(), 1, "{judged:?}");
-        assert!(!layout.summary.stages.is_empty());
+        assert_eq!(judged.iter().filter(|&&m| m == n).count(), 2, "{judged:?}");
+        let stages = &layout.summary.stages;
+        assert!(!stages.is_empty());
+        for stage in stages {
+            let m = stage.n_placed;
+            assert!(judged.iter().filter(|&&j| j == m).count() >= 2, "{m}: {judged:?}");
+        }
 
         // Resumed from a checkpoint in the middle, at another thread count: the same layout.
         let (placed, rejected, seconds, stages) = checkpoints.0[n / 2].clone();
