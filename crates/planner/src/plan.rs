@@ -577,6 +577,7 @@ fn design_loop(
                     n_feasible: 0,
                     times: PhaseTimes::default(),
                     free: None,
+                    settled_check: None,
                     audit: Vec::new(),
                 }
             }
@@ -621,15 +622,18 @@ fn design_loop(
                 let mut closed = ctx.add(record)?;
                 if let Some(free) = outcome.free {
                     // With the assembly test the structure settles with every placement: the
-                    // blueprint holds every stone where the global check left it. The check's
-                    // verdict stands for the blueprint (a stage's) only if no pose moved.
-                    let mut same_poses = true;
-                    if config.stability == StabilityMode::Assembly && !free.settled.is_empty() {
-                        same_poses =
-                            ctx.placed.iter().zip(&free.settled).all(|(r, pose)| r.pose == *pose);
-                        closed = ctx.resettle(&free.settled)?;
+                    // blueprint holds every stone where the global check left it, once the
+                    // structure stood again from there; that second check is then the
+                    // blueprint's verdict (a stage's).
+                    let mut verdict = Some(free);
+                    if let (StabilityMode::Assembly, Some(settled)) =
+                        (config.stability, verdict.as_ref().map(|f| f.settled.clone()))
+                        && !settled.is_empty()
+                    {
+                        closed = ctx.resettle(&settled)?;
+                        verdict = outcome.settled_check;
                     }
-                    ctx.last_free = same_poses.then_some((ctx.placed.len(), free));
+                    ctx.last_free = verdict.map(|v| (ctx.placed.len(), v));
                 }
                 if config.draw == DrawMode::WithoutReplacement {
                     pool.remove(pool_idx);
@@ -851,6 +855,9 @@ struct Outcome {
     times: PhaseTimes,
     /// The global check of the structure with the placed stone, when it ran.
     free: Option<FreeVerdict>,
+    /// The global check of that structure again, at the poses `free` left it in, when the
+    /// blueprint takes them (`free.settled` is then not empty): it stood again from there.
+    settled_check: Option<FreeVerdict>,
     /// The audited placements of this draw, in the order judged ([`PlanConfig::audit`]).
     audit: Vec<AuditRecord>,
 }
@@ -863,6 +870,7 @@ impl Outcome {
             n_feasible: 0,
             times: PhaseTimes::default(),
             free: None,
+            settled_check: None,
             audit: Vec::new(),
         }
     }
@@ -946,6 +954,7 @@ impl Ctx<'_> {
         let mut fixed: Option<Vec<PlacedStone<'_>>> = None;
         let mut accepted = None;
         let mut accepted_free = None;
+        let mut accepted_settled = None;
         let mut audit = Vec::new();
         // Placements judged so far by the physical check.
         let mut n_judged = 0;
@@ -1004,6 +1013,9 @@ impl Ctx<'_> {
                     0.0
                 };
                 let mut free = None;
+                // The global check of the structure at the poses `free` settled to, when the
+                // blueprint may take them.
+                let mut settled_check = None;
                 let mut audit = None;
                 let stands = if verdict.stable && worst <= self.config.tolerance {
                     let whole = self.existing.is_empty();
@@ -1035,12 +1047,41 @@ impl Ctx<'_> {
                                     self.config.global_both_orders,
                                 )?;
                                 // Where the check left the stones, each must be in place for
-                                // the blueprint to take those poses; else the blueprint keeps
-                                // the poses it has.
+                                // the blueprint to take those poses, and the structure must
+                                // stand again from them, at rest (a settled state restarted
+                                // need not: a marginal structure can move on); else the
+                                // blueprint keeps the poses it has.
                                 if let Some(free) = free.as_mut() {
                                     let in_place =
                                         free.stands && self.settled_in_place(&all, &free.settled);
-                                    if !in_place {
+                                    settled_check = if !in_place {
+                                        None
+                                    } else if all
+                                        .iter()
+                                        .zip(&free.settled)
+                                        .all(|(s, p)| s.pose == *p)
+                                    {
+                                        // The same poses: the same check (the engine is
+                                        // deterministic).
+                                        Some(free.clone())
+                                    } else {
+                                        let again: Vec<PlacedStone<'_>> = all
+                                            .iter()
+                                            .zip(&free.settled)
+                                            .map(|(s, pose)| PlacedStone {
+                                                stone: s.stone,
+                                                pose: *pose,
+                                            })
+                                            .collect();
+                                        global_check(
+                                            settler,
+                                            &self.building_ground,
+                                            &again,
+                                            self.config.global_both_orders,
+                                        )?
+                                        .filter(|check| check.stands)
+                                    };
+                                    if settled_check.is_none() {
                                         free.settled.clear();
                                     }
                                 }
@@ -1072,7 +1113,15 @@ impl Ctx<'_> {
                     true
                 };
                 let exact_s = started.elapsed().as_secs_f64();
-                Ok::<_, PlanError>((verdict, worst, stands, free, audit, physics_s, exact_s))
+                Ok::<_, PlanError>((
+                    verdict,
+                    worst,
+                    stands,
+                    (free, settled_check),
+                    audit,
+                    physics_s,
+                    exact_s,
+                ))
             };
             let started = Instant::now();
             let judged: Vec<Result<_, PlanError>> = if batch.len() == 1 {
@@ -1088,7 +1137,7 @@ impl Ctx<'_> {
             physics_s += batch_physics * scale.min(1.0);
             exact_s += batch_exact * scale.min(1.0);
             for (placement, judged) in batch.into_iter().zip(judged) {
-                let (verdict, worst, stands, free, audited, ..) = judged?;
+                let (verdict, worst, stands, (free, settled_check), audited, ..) = judged?;
                 if let Some(mut record) = audited {
                     record.attempt = n_judged;
                     record.accepted = verdict.stable && worst <= self.config.tolerance && stands;
@@ -1104,6 +1153,7 @@ impl Ctx<'_> {
                 } else {
                     accepted = Some((placement, Some(verdict)));
                     accepted_free = free;
+                    accepted_settled = settled_check;
                     break;
                 }
             }
@@ -1136,7 +1186,14 @@ impl Ctx<'_> {
                 None,
             )),
         };
-        Ok(Outcome { result, n_feasible, times, free: accepted_free, audit })
+        Ok(Outcome {
+            result,
+            n_feasible,
+            times,
+            free: accepted_free,
+            settled_check: accepted_settled,
+            audit,
+        })
     }
 
     /// Adds a placed stone; returns whether this closed the structure (arches).
@@ -2516,6 +2573,77 @@ mod stage_tests {
         assert_eq!(both.placed[0], once.placed[0]);
     }
 
+    /// A stand-in engine: every stone rests where placed; in a global check every stone drifts
+    /// 0.1 mm along x, and a structure stands unless a stone starts where an earlier check left
+    /// one: each placement stands, and falls when judged again from where it settled.
+    #[derive(Default)]
+    struct Restless {
+        calls: Mutex<usize>,
+        settled: Mutex<Vec<Isometry3<f64>>>,
+    }
+
+    impl Settler for Restless {
+        fn settle_one(
+            &self,
+            _ground: &Ground,
+            _fixed: &[PlacedStone<'_>],
+            new: PlacedStone<'_>,
+        ) -> Result<LocalVerdict, SettleError> {
+            Ok(rests_where_placed(&new))
+        }
+
+        fn stands_free(
+            &self,
+            _ground: &Ground,
+            stones: &[PlacedStone<'_>],
+        ) -> Result<Option<FreeVerdict>, SettleError> {
+            *self.calls.lock().expect("lock") += 1;
+            let mut seen = self.settled.lock().expect("lock");
+            let stands = stones.iter().all(|s| !seen.contains(&s.pose));
+            let settled: Vec<Isometry3<f64>> =
+                stones.iter().map(|s| Isometry3::translation(1e-4, 0.0, 0.0) * s.pose).collect();
+            seen.extend(settled.iter().copied());
+            Ok(Some(FreeVerdict {
+                stands,
+                max_displacement: 1e-4,
+                max_speed: 0.0,
+                worst: Some(0),
+                settled,
+            }))
+        }
+    }
+
+    #[test]
+    fn the_blueprint_takes_the_settled_poses_only_where_the_structure_stands_again_from_them() {
+        let structure = wall(
+            &WallParams { length: 0.24, width: 0.12, height: 0.08, layer_height: Some(0.04) },
+            0.01,
+        )
+        .expect("wall");
+        let stock: Vec<Stone> =
+            (0..10).map(|k| lumpy_stone(k, [0.07 + 0.002 * k as f64, 0.05, 0.03])).collect();
+        let mut config = plan_config(2, DrawMode::WithoutReplacement, 4);
+        config.layer_patience = 2;
+        config.stability = StabilityMode::Assembly;
+        config.stage_checks = true;
+        let settler = Restless::default();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
+        let layout = pool
+            .install(|| plan(&structure, &stock, &config, Some(&settler), &mut NoObserver))
+            .expect("plan");
+        let n = layout.placed.len();
+        assert!(n >= 3, "{:?}", layout.summary);
+        // Every re-check fell, so every stone kept the pose of its own local check.
+        for record in &layout.placed {
+            assert_eq!(record.pose, record.physics.expect("a local check").settled_pose);
+        }
+        // Two checks per placement (it stands, then falls from its settled poses); the first
+        // is the blueprint's verdict, so each stage takes it and has no check of its own.
+        assert!(!layout.summary.stages.is_empty());
+        assert!(layout.summary.stages.iter().all(|stage| stage.stands));
+        assert_eq!(*settler.calls.lock().expect("lock"), 2 * n);
+    }
+
     /// One checkpoint, owned: placements, rejections, step seconds, stages.
     type Saved = (Vec<PlacedRecord>, Vec<RejectedStep>, Vec<f64>, Vec<StageReport>);
 
@@ -2567,17 +2695,14 @@ mod stage_tests {
                 "{k}: {moved}"
             );
         }
-        // The last placement's check moved every stone (0.1 mm), so its verdict is not the
-        // blueprint's: each stage gets a check of its own, on the poses it took, which moves
-        // them no further (the blueprint keeps the poses its last placement's check gave).
+        // Each placement's check moved every stone (0.1 mm), so before the blueprint took those
+        // poses the structure was judged again from them (it stands: the stand-in says so for
+        // any size); that second check is the blueprint's, and each stage takes it: no check of
+        // its own.
         let judged = settler.judged.lock().expect("lock").clone();
-        assert_eq!(judged.iter().filter(|&&m| m == n).count(), 2, "{judged:?}");
-        let stages = &layout.summary.stages;
-        assert!(!stages.is_empty());
-        for stage in stages {
-            let m = stage.n_placed;
-            assert!(judged.iter().filter(|&&j| j == m).count() >= 2, "{m}: {judged:?}");
-        }
+        let expected: Vec<usize> = (1..=n).flat_map(|m| [m, m]).collect();
+        assert_eq!(judged, expected);
+        assert!(!layout.summary.stages.is_empty());
 
         // Resumed from a checkpoint in the middle, at another thread count: the same layout.
         let (placed, rejected, seconds, stages) = checkpoints.0[n / 2].clone();
