@@ -1147,7 +1147,7 @@ impl<'a> Run<'a> {
                 match event {
                     Event::Step(event) => wrapped.on_step(&event),
                     Event::Message(level, text) => wrapped.on_message(level, &text),
-                    Event::Checkpoint(c) => wrapped.on_checkpoint(&c.progress(), &c.summary),
+                    Event::Checkpoint(c) => wrapped.on_checkpoint(&c.steps.progress(), &c.summary),
                     Event::Poll => {
                         if !stopping && wrapped.should_stop() {
                             stopping = true;
@@ -1384,24 +1384,10 @@ enum Event {
     Done(Box<Result<Layout, PlanError>>),
 }
 
-/// An owned copy of a segment's checkpoint.
+/// An owned copy of a segment's checkpoint: its steps so far and its summary.
 struct SavedCheckpoint {
-    placed: Vec<PlacedRecord>,
-    rejected: Vec<RejectedStep>,
-    step_seconds: Vec<f64>,
+    steps: SegmentReplay,
     summary: PlanSummary,
-}
-
-impl SavedCheckpoint {
-    fn progress(&self) -> Progress<'_> {
-        Progress {
-            placed: &self.placed,
-            rejected: &self.rejected,
-            step_seconds: &self.step_seconds,
-            segment_steps: &[],
-            stages: &[],
-        }
-    }
 }
 
 /// The observer of a segment planned on another thread: sends its events on; stops when the
@@ -1422,9 +1408,11 @@ impl PlanObserver for Relay<'_> {
 
     fn on_checkpoint(&mut self, progress: &Progress<'_>, summary: &PlanSummary) {
         let _ = self.tx.send(Event::Checkpoint(Box::new(SavedCheckpoint {
-            placed: progress.placed.to_vec(),
-            rejected: progress.rejected.to_vec(),
-            step_seconds: progress.step_seconds.to_vec(),
+            steps: SegmentReplay {
+                placed: progress.placed.to_vec(),
+                rejected: progress.rejected.to_vec(),
+                step_seconds: progress.step_seconds.to_vec(),
+            },
             summary: summary.clone(),
         })));
     }
