@@ -2306,15 +2306,11 @@ mod stage_tests {
         (layout, settler.judged.into_inner().expect("lock"))
     }
 
-    /// A stand-in engine: every stone rests where placed and every structure stands; it records
-    /// the size of each structure it judged whole and whether the ground it was given had its
-    /// formwork held (`None`: no formwork).
-    #[derive(Default)]
-    struct FormworkSeen {
-        judged: Mutex<Vec<(usize, Option<bool>)>>,
-    }
+    /// A stand-in engine: every stone rests where placed, and the function gives every global
+    /// check's verdict.
+    struct StandIn<F>(F);
 
-    impl Settler for FormworkSeen {
+    impl<F: Fn(&Ground, &[PlacedStone<'_>]) -> FreeVerdict + Sync> Settler for StandIn<F> {
         fn settle_one(
             &self,
             _ground: &Ground,
@@ -2329,16 +2325,27 @@ mod stage_tests {
             ground: &Ground,
             stones: &[PlacedStone<'_>],
         ) -> Result<Option<FreeVerdict>, SettleError> {
+            Ok(Some((self.0)(ground, stones)))
+        }
+    }
+
+    /// A stand-in engine under which every structure stands where placed, recording the size of
+    /// each structure it judged whole and whether its ground had the formwork held (`None`: no
+    /// formwork) in `judged`.
+    fn formwork_seen(
+        judged: &Mutex<Vec<(usize, Option<bool>)>>,
+    ) -> StandIn<impl Fn(&Ground, &[PlacedStone<'_>]) -> FreeVerdict + Sync + '_> {
+        StandIn(move |ground: &Ground, stones: &[PlacedStone<'_>]| {
             let held = ground.formwork.as_ref().map(|formwork| formwork.held);
-            self.judged.lock().expect("lock").push((stones.len(), held));
-            Ok(Some(FreeVerdict {
+            judged.lock().expect("lock").push((stones.len(), held));
+            FreeVerdict {
                 stands: true,
                 max_displacement: 0.0,
                 max_speed: 0.0,
                 worst: None,
                 settled: stones.iter().map(|s| s.pose).collect(),
-            }))
-        }
+            }
+        })
     }
 
     #[test]
@@ -2371,13 +2378,14 @@ mod stage_tests {
         config.stability = StabilityMode::Assembly;
         config.equilibrium_gate = false;
         config.stage_checks = true;
-        let settler = FormworkSeen::default();
+        let judged = Mutex::new(Vec::new());
         let layout =
-            plan(&structure, &stock, &config, Some(&settler), &mut NoObserver).expect("plan");
+            plan(&structure, &stock, &config, Some(&formwork_seen(&judged)), &mut NoObserver)
+                .expect("plan");
         assert_eq!(layout.summary.closed, Some(false));
         let n = layout.placed.len();
         assert!(n > 1, "{n}");
-        let judged = settler.judged.into_inner().expect("lock");
+        let judged = judged.into_inner().expect("lock");
         // One check per placement (each stands), the stage's reusing the last.
         let expected: Vec<(usize, Option<bool>)> = (1..=n).map(|k| (k, Some(true))).collect();
         assert_eq!(judged, expected);
@@ -2385,9 +2393,10 @@ mod stage_tests {
         // A wall's formwork is struck in every check, held only while an arch is open.
         let (mut wall, wall_stock) = layered_wall_and_stock();
         wall.set_formwork(true).expect("a wall has a formwork");
-        let settler = FormworkSeen::default();
-        plan(&wall, &wall_stock, &config, Some(&settler), &mut NoObserver).expect("plan");
-        let judged = settler.judged.into_inner().expect("lock");
+        let judged = Mutex::new(Vec::new());
+        plan(&wall, &wall_stock, &config, Some(&formwork_seen(&judged)), &mut NoObserver)
+            .expect("plan");
+        let judged = judged.into_inner().expect("lock");
         assert!(!judged.is_empty());
         assert!(judged.iter().all(|&(_, held)| held == Some(false)), "{judged:?}");
     }
@@ -2573,46 +2582,6 @@ mod stage_tests {
         assert_eq!(both.placed[0], once.placed[0]);
     }
 
-    /// A stand-in engine: every stone rests where placed; in a global check every stone drifts
-    /// 0.1 mm along x, and a structure stands unless a stone starts where an earlier check left
-    /// one: each placement stands, and falls when judged again from where it settled.
-    #[derive(Default)]
-    struct Restless {
-        calls: Mutex<usize>,
-        settled: Mutex<Vec<Isometry3<f64>>>,
-    }
-
-    impl Settler for Restless {
-        fn settle_one(
-            &self,
-            _ground: &Ground,
-            _fixed: &[PlacedStone<'_>],
-            new: PlacedStone<'_>,
-        ) -> Result<LocalVerdict, SettleError> {
-            Ok(rests_where_placed(&new))
-        }
-
-        fn stands_free(
-            &self,
-            _ground: &Ground,
-            stones: &[PlacedStone<'_>],
-        ) -> Result<Option<FreeVerdict>, SettleError> {
-            *self.calls.lock().expect("lock") += 1;
-            let mut seen = self.settled.lock().expect("lock");
-            let stands = stones.iter().all(|s| !seen.contains(&s.pose));
-            let settled: Vec<Isometry3<f64>> =
-                stones.iter().map(|s| Isometry3::translation(1e-4, 0.0, 0.0) * s.pose).collect();
-            seen.extend(settled.iter().copied());
-            Ok(Some(FreeVerdict {
-                stands,
-                max_displacement: 1e-4,
-                max_speed: 0.0,
-                worst: Some(0),
-                settled,
-            }))
-        }
-    }
-
     #[test]
     fn the_blueprint_takes_the_settled_poses_only_where_the_structure_stands_again_from_them() {
         let structure = wall(
@@ -2626,7 +2595,20 @@ mod stage_tests {
         config.layer_patience = 2;
         config.stability = StabilityMode::Assembly;
         config.stage_checks = true;
-        let settler = Restless::default();
+        // In a global check every stone drifts 0.1 mm along x, and a structure stands unless a
+        // stone starts where an earlier check left one: each placement stands, and falls when
+        // judged again from where it settled.
+        let calls = Mutex::new(0);
+        let seen: Mutex<Vec<Isometry3<f64>>> = Mutex::new(Vec::new());
+        let settler = StandIn(|_: &Ground, stones: &[PlacedStone<'_>]| {
+            *calls.lock().expect("lock") += 1;
+            let mut seen = seen.lock().expect("lock");
+            let stands = stones.iter().all(|s| !seen.contains(&s.pose));
+            let settled: Vec<Isometry3<f64>> =
+                stones.iter().map(|s| Isometry3::translation(1e-4, 0.0, 0.0) * s.pose).collect();
+            seen.extend(settled.iter().copied());
+            FreeVerdict { stands, max_displacement: 1e-4, max_speed: 0.0, worst: Some(0), settled }
+        });
         let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
         let layout = pool
             .install(|| plan(&structure, &stock, &config, Some(&settler), &mut NoObserver))
@@ -2641,7 +2623,7 @@ mod stage_tests {
         // is the blueprint's verdict, so each stage takes it and has no check of its own.
         assert!(!layout.summary.stages.is_empty());
         assert!(layout.summary.stages.iter().all(|stage| stage.stands));
-        assert_eq!(*settler.calls.lock().expect("lock"), 2 * n);
+        assert_eq!(*calls.lock().expect("lock"), 2 * n);
     }
 
     /// One checkpoint, owned: placements, rejections, step seconds, stages.
