@@ -625,14 +625,14 @@ fn design_loop(
                     // blueprint holds every stone where the global check left it, once the
                     // structure stood again from there; that second check is then the
                     // blueprint's verdict (a stage's).
-                    let mut verdict = Some(free);
-                    if let (StabilityMode::Assembly, Some(settled)) =
-                        (config.stability, verdict.as_ref().map(|f| f.settled.clone()))
-                        && !settled.is_empty()
+                    let verdict = if config.stability == StabilityMode::Assembly
+                        && !free.settled.is_empty()
                     {
-                        closed = ctx.resettle(&settled)?;
-                        verdict = outcome.settled_check;
-                    }
+                        closed = ctx.resettle(&free.settled)?;
+                        outcome.settled_check
+                    } else {
+                        Some(free)
+                    };
                     ctx.last_free = verdict.map(|v| (ctx.placed.len(), v));
                 }
                 if config.draw == DrawMode::WithoutReplacement {
@@ -762,8 +762,9 @@ struct Ctx<'a> {
     contacts: Option<ContactGraph>,
     /// The construction stages judged so far ([`PlanConfig::stage_checks`]).
     stages: Vec<StageReport>,
-    /// The global check of the last placement's structure, with its number of placements, while
-    /// the blueprint still has the poses it judged (not once it took the poses it settled to).
+    /// The global check of the blueprint after the last placement, with its number of
+    /// placements: the placement's own check, or, when the blueprint took the poses that check
+    /// settled to, the check again from them ([`Outcome::settled_check`]).
     last_free: Option<(usize, FreeVerdict)>,
     /// The stages a replayed run recorded ([`Progress::stages`]).
     replay_stages: Vec<StageReport>,
@@ -954,7 +955,6 @@ impl Ctx<'_> {
         let mut fixed: Option<Vec<PlacedStone<'_>>> = None;
         let mut accepted = None;
         let mut accepted_free = None;
-        let mut accepted_settled = None;
         let mut audit = Vec::new();
         // Placements judged so far by the physical check.
         let mut n_judged = 0;
@@ -1013,9 +1013,6 @@ impl Ctx<'_> {
                     0.0
                 };
                 let mut free = None;
-                // The global check of the structure at the poses `free` settled to, when the
-                // blueprint may take them.
-                let mut settled_check = None;
                 let mut audit = None;
                 let stands = if verdict.stable && worst <= self.config.tolerance {
                     let whole = self.existing.is_empty();
@@ -1047,41 +1044,13 @@ impl Ctx<'_> {
                                     self.config.global_both_orders,
                                 )?;
                                 // Where the check left the stones, each must be in place for
-                                // the blueprint to take those poses, and the structure must
-                                // stand again from them, at rest (a settled state restarted
-                                // need not: a marginal structure can move on); else the
+                                // the blueprint to take those poses (and the structure must
+                                // stand again from them: `Ctx::settled_check`); else the
                                 // blueprint keeps the poses it has.
                                 if let Some(free) = free.as_mut() {
                                     let in_place =
                                         free.stands && self.settled_in_place(&all, &free.settled);
-                                    settled_check = if !in_place {
-                                        None
-                                    } else if all
-                                        .iter()
-                                        .zip(&free.settled)
-                                        .all(|(s, p)| s.pose == *p)
-                                    {
-                                        // The same poses: the same check (the engine is
-                                        // deterministic).
-                                        Some(free.clone())
-                                    } else {
-                                        let again: Vec<PlacedStone<'_>> = all
-                                            .iter()
-                                            .zip(&free.settled)
-                                            .map(|(s, pose)| PlacedStone {
-                                                stone: s.stone,
-                                                pose: *pose,
-                                            })
-                                            .collect();
-                                        global_check(
-                                            settler,
-                                            &self.building_ground,
-                                            &again,
-                                            self.config.global_both_orders,
-                                        )?
-                                        .filter(|check| check.stands)
-                                    };
-                                    if settled_check.is_none() {
+                                    if !in_place {
                                         free.settled.clear();
                                     }
                                 }
@@ -1113,15 +1082,7 @@ impl Ctx<'_> {
                     true
                 };
                 let exact_s = started.elapsed().as_secs_f64();
-                Ok::<_, PlanError>((
-                    verdict,
-                    worst,
-                    stands,
-                    (free, settled_check),
-                    audit,
-                    physics_s,
-                    exact_s,
-                ))
+                Ok::<_, PlanError>((verdict, worst, stands, free, audit, physics_s, exact_s))
             };
             let started = Instant::now();
             let judged: Vec<Result<_, PlanError>> = if batch.len() == 1 {
@@ -1137,7 +1098,7 @@ impl Ctx<'_> {
             physics_s += batch_physics * scale.min(1.0);
             exact_s += batch_exact * scale.min(1.0);
             for (placement, judged) in batch.into_iter().zip(judged) {
-                let (verdict, worst, stands, (free, settled_check), audited, ..) = judged?;
+                let (verdict, worst, stands, free, audited, ..) = judged?;
                 if let Some(mut record) = audited {
                     record.attempt = n_judged;
                     record.accepted = verdict.stable && worst <= self.config.tolerance && stands;
@@ -1153,11 +1114,26 @@ impl Ctx<'_> {
                 } else {
                     accepted = Some((placement, Some(verdict)));
                     accepted_free = free;
-                    accepted_settled = settled_check;
                     break;
                 }
             }
             batch_size = rayon::current_num_threads().max(1);
+        }
+        // The blueprint takes the accepted placement's settled poses only if the structure stands
+        // again from them.
+        let mut settled_check = None;
+        if let (Some(free), Some((_, Some(local))), Some(settler), Some(fixed)) =
+            (accepted_free.as_mut(), &accepted, self.settler, &fixed)
+            && !free.settled.is_empty()
+        {
+            let started = Instant::now();
+            let mut all = fixed.clone();
+            all.push(PlacedStone { stone, pose: local.settled_pose });
+            settled_check = self.settled_check(settler, &all, free)?;
+            if settled_check.is_none() {
+                free.settled.clear();
+            }
+            exact_s += started.elapsed().as_secs_f64();
         }
         let search = searcher.report(None);
         let times = PhaseTimes {
@@ -1186,14 +1162,7 @@ impl Ctx<'_> {
                 None,
             )),
         };
-        Ok(Outcome {
-            result,
-            n_feasible,
-            times,
-            free: accepted_free,
-            settled_check: accepted_settled,
-            audit,
-        })
+        Ok(Outcome { result, n_feasible, times, free: accepted_free, settled_check, audit })
     }
 
     /// Adds a placed stone; returns whether this closed the structure (arches).
@@ -1271,6 +1240,29 @@ impl Ctx<'_> {
             closed = self.add(record)?;
         }
         Ok(closed)
+    }
+
+    /// The global check of `stones` (a placement's structure, which `free` judged) again from
+    /// the poses `free` left them in, at rest, when it stands there: `None` when it does not (a
+    /// settled state restarted need not stand again: a marginal structure can move on). The
+    /// same poses give the same check (the engine is deterministic), so `free` itself then.
+    fn settled_check(
+        &self,
+        settler: &dyn Settler,
+        stones: &[PlacedStone<'_>],
+        free: &FreeVerdict,
+    ) -> Result<Option<FreeVerdict>, PlanError> {
+        if stones.iter().zip(&free.settled).all(|(s, pose)| s.pose == *pose) {
+            return Ok(Some(free.clone()));
+        }
+        let again: Vec<PlacedStone<'_>> = stones
+            .iter()
+            .zip(&free.settled)
+            .map(|(s, pose)| PlacedStone { stone: s.stone, pose: *pose })
+            .collect();
+        let check =
+            global_check(settler, &self.building_ground, &again, self.config.global_both_orders)?;
+        Ok(check.filter(|check| check.stands))
     }
 
     /// Whether every stone of `stones` at its pose in `settled` stays within the tolerance of
