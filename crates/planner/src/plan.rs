@@ -2249,42 +2249,27 @@ mod stage_tests {
     }
 
     /// A stand-in engine: every stone rests where placed; a whole structure "stands" iff it has
-    /// at most `standing` stones, its max displacement is its stone count in millimetres, and it
-    /// records the size of every structure it judged.
-    struct Counting {
+    /// at most `standing` stones, its max displacement is its stone count in millimetres, every
+    /// stone drifts `drift` along x in each check, and the size of every structure it judged
+    /// goes to `judged`.
+    fn counting(
         standing: usize,
-        judged: Mutex<Vec<usize>>,
         drift: f64,
-    }
-
-    impl Settler for Counting {
-        fn settle_one(
-            &self,
-            _ground: &Ground,
-            _fixed: &[PlacedStone<'_>],
-            new: PlacedStone<'_>,
-        ) -> Result<LocalVerdict, SettleError> {
-            Ok(rests_where_placed(&new))
-        }
-
-        fn stands_free(
-            &self,
-            _ground: &Ground,
-            stones: &[PlacedStone<'_>],
-        ) -> Result<Option<FreeVerdict>, SettleError> {
-            self.judged.lock().expect("lock").push(stones.len());
-            Ok(Some(FreeVerdict {
-                stands: stones.len() <= self.standing,
+        judged: &Mutex<Vec<usize>>,
+    ) -> StandIn<impl Fn(&Ground, &[PlacedStone<'_>]) -> FreeVerdict + Sync + '_> {
+        StandIn(move |_: &Ground, stones: &[PlacedStone<'_>]| {
+            judged.lock().expect("lock").push(stones.len());
+            FreeVerdict {
+                stands: stones.len() <= standing,
                 max_displacement: stones.len() as f64 * 1e-3,
                 max_speed: 0.0,
                 worst: stones.len().checked_sub(1),
-                // Every stone drifts 0.1 mm along x in each check.
                 settled: stones
                     .iter()
-                    .map(|s| Isometry3::translation(self.drift, 0.0, 0.0) * s.pose)
+                    .map(|s| Isometry3::translation(drift, 0.0, 0.0) * s.pose)
                     .collect(),
-            }))
-        }
+            }
+        })
     }
 
     fn layered_plan(stage_checks: bool, standing: usize) -> (Layout, Vec<usize>) {
@@ -2292,10 +2277,16 @@ mod stage_tests {
         let mut config = plan_config(2, DrawMode::WithoutReplacement, 4);
         config.layer_patience = 2;
         config.stage_checks = stage_checks;
-        let settler = Counting { standing, judged: Mutex::new(Vec::new()), drift: 0.0 };
-        let layout =
-            plan(&structure, &stock, &config, Some(&settler), &mut NoObserver).expect("plan");
-        (layout, settler.judged.into_inner().expect("lock"))
+        let judged = Mutex::new(Vec::new());
+        let layout = plan(
+            &structure,
+            &stock,
+            &config,
+            Some(&counting(standing, 0.0, &judged)),
+            &mut NoObserver,
+        )
+        .expect("plan");
+        (layout, judged.into_inner().expect("lock"))
     }
 
     /// A stand-in engine: every stone rests where placed, and the function gives every global
@@ -2441,7 +2432,8 @@ mod stage_tests {
         let mut config = plan_config(2, DrawMode::WithoutReplacement, 14);
         config.layer_patience = 2;
         config.stability = StabilityMode::Assembly;
-        let settler = Counting { standing: 4, judged: Mutex::new(Vec::new()), drift: 0.0 };
+        let judged = Mutex::new(Vec::new());
+        let settler = counting(4, 0.0, &judged);
         let plain =
             plan(&structure, &stock, &config, Some(&settler), &mut NoObserver).expect("plan");
         config.audit = true;
@@ -2502,7 +2494,8 @@ mod stage_tests {
         let (structure, stock) = layered_wall_and_stock();
         let mut config = plan_config(2, DrawMode::WithoutReplacement, 14);
         config.layer_patience = 2;
-        let settler = Counting { standing: usize::MAX, judged: Mutex::new(Vec::new()), drift: 0.0 };
+        let judged = Mutex::new(Vec::new());
+        let settler = counting(usize::MAX, 0.0, &judged);
         let run = |config: &PlanConfig| {
             plan(&structure, &stock, config, Some(&settler), &mut NoObserver).expect("plan")
         };
@@ -2653,8 +2646,8 @@ mod stage_tests {
         config.layer_patience = 2;
         config.stability = StabilityMode::Assembly;
         config.stage_checks = true;
-        let settler =
-            Counting { standing: usize::MAX, judged: Mutex::new(Vec::new()), drift: 1e-4 };
+        let judged = Mutex::new(Vec::new());
+        let settler = counting(usize::MAX, 1e-4, &judged);
         let mut checkpoints = Checkpoints::default();
         let layout =
             plan(&structure, &stock, &config, Some(&settler), &mut checkpoints).expect("plan");
@@ -2673,7 +2666,7 @@ mod stage_tests {
         // poses the structure was judged again from them (it stands: the stand-in says so for
         // any size); that second check is the blueprint's, and each stage takes it: no check of
         // its own.
-        let judged = settler.judged.lock().expect("lock").clone();
+        let judged = judged.lock().expect("lock").clone();
         let expected: Vec<usize> = (1..=n).flat_map(|m| [m, m]).collect();
         assert_eq!(judged, expected);
         assert!(!layout.summary.stages.is_empty());
