@@ -2567,8 +2567,9 @@ mod stage_tests {
         assert_eq!(both.placed[0], once.placed[0]);
     }
 
-    #[test]
-    fn the_blueprint_takes_the_settled_poses_only_where_the_structure_stands_again_from_them() {
+    /// The low layered wall of the settling tests, its 10 lumpy stones, and a plan in the
+    /// assembly mode with stage checks.
+    fn settling_wall() -> (Structure, Vec<Stone>, PlanConfig) {
         let structure = wall(
             &WallParams { length: 0.24, width: 0.12, height: 0.08, layer_height: Some(0.04) },
             0.01,
@@ -2580,6 +2581,12 @@ mod stage_tests {
         config.layer_patience = 2;
         config.stability = StabilityMode::Assembly;
         config.stage_checks = true;
+        (structure, stock, config)
+    }
+
+    #[test]
+    fn the_blueprint_takes_the_settled_poses_only_where_the_structure_stands_again_from_them() {
+        let (structure, stock, config) = settling_wall();
         // In a global check every stone drifts 0.1 mm along x, and a structure stands unless a
         // stone starts where an earlier check left one: each placement stands, and falls when
         // judged again from where it settled.
@@ -2635,17 +2642,7 @@ mod stage_tests {
     /// where its own local check left it; a resumed run gives the same blueprint and stages.
     #[test]
     fn with_the_assembly_test_the_blueprint_is_the_structure_as_it_settled() {
-        let structure = wall(
-            &WallParams { length: 0.24, width: 0.12, height: 0.08, layer_height: Some(0.04) },
-            0.01,
-        )
-        .expect("wall");
-        let stock: Vec<Stone> =
-            (0..10).map(|k| lumpy_stone(k, [0.07 + 0.002 * k as f64, 0.05, 0.03])).collect();
-        let mut config = plan_config(2, DrawMode::WithoutReplacement, 4);
-        config.layer_patience = 2;
-        config.stability = StabilityMode::Assembly;
-        config.stage_checks = true;
+        let (structure, stock, config) = settling_wall();
         let judged = Mutex::new(Vec::new());
         let settler = counting(usize::MAX, 1e-4, &judged);
         let mut checkpoints = Checkpoints::default();
