@@ -2107,14 +2107,7 @@ mod failure_tests {
                     }
                 }
             }
-            Ok(LocalVerdict {
-                stable: true,
-                settled_pose: new.pose,
-                final_speed: 0.0,
-                rotation_deg: 0.0,
-                displacement: 0.0,
-                simulated_s: 1.0,
-            })
+            Ok(crate::testutil::rests_where_placed(&new))
         }
     }
 
@@ -2221,19 +2214,7 @@ mod stage_tests {
     use crate::observer::NoObserver;
     use crate::settle::{Ground, LocalVerdict, SettleError};
     use crate::structure::{WallParams, wall};
-    use crate::testutil::{lumpy_stone, plan_config};
-
-    /// A stand-in engine's local check: the stone rests where placed.
-    fn rests_where_placed(new: &PlacedStone<'_>) -> LocalVerdict {
-        LocalVerdict {
-            stable: true,
-            settled_pose: new.pose,
-            final_speed: 0.0,
-            rotation_deg: 0.0,
-            displacement: 0.0,
-            simulated_s: 1.0,
-        }
-    }
+    use crate::testutil::{lumpy_stone, plan_config, rests_where_placed};
 
     /// The layered wall of these tests (0.24 × 0.12 × 0.12 m, layers of 4 cm) and its 14
     /// lumpy stones.
@@ -2515,32 +2496,17 @@ mod stage_tests {
     /// A stand-in engine whose verdict depends on the order of the stones it is given: every
     /// stone rests where placed, and a structure stands iff its first stone's id is at most its
     /// last one's.
-    struct OrderSensitive;
-
-    impl Settler for OrderSensitive {
-        fn settle_one(
-            &self,
-            _ground: &Ground,
-            _fixed: &[PlacedStone<'_>],
-            new: PlacedStone<'_>,
-        ) -> Result<LocalVerdict, SettleError> {
-            Ok(rests_where_placed(&new))
-        }
-
-        fn stands_free(
-            &self,
-            _ground: &Ground,
-            stones: &[PlacedStone<'_>],
-        ) -> Result<Option<FreeVerdict>, SettleError> {
+    fn order_sensitive() -> StandIn<impl Fn(&Ground, &[PlacedStone<'_>]) -> FreeVerdict + Sync> {
+        StandIn(|_: &Ground, stones: &[PlacedStone<'_>]| {
             let (first, last) = (stones[0].stone.id, stones[stones.len() - 1].stone.id);
-            Ok(Some(FreeVerdict {
+            FreeVerdict {
                 stands: first <= last,
                 max_displacement: 0.0,
                 max_speed: 0.0,
                 worst: None,
                 settled: stones.iter().map(|s| s.pose).collect(),
-            }))
-        }
+            }
+        })
     }
 
     /// Judged in both orders, a structure of two or more stones never stands with the
@@ -2553,8 +2519,9 @@ mod stage_tests {
         config.layer_patience = 2;
         config.stability = StabilityMode::Assembly;
         config.equilibrium_gate = false;
+        let settler = order_sensitive();
         let run = |config: &PlanConfig| {
-            plan(&structure, &stock, config, Some(&OrderSensitive), &mut NoObserver).expect("plan")
+            plan(&structure, &stock, config, Some(&settler), &mut NoObserver).expect("plan")
         };
         let once = run(&config);
         assert!(once.placed.len() > 1, "{:?}", once.summary);

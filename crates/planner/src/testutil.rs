@@ -9,6 +9,7 @@ use crate::mesh::TriMesh;
 use crate::placement::PlacementParams;
 use crate::plan::{DrawMode, PlanConfig};
 use crate::pose::pose_rotations;
+use crate::settle::{LocalVerdict, PlacedStone};
 use crate::stability::StabilityParams;
 use crate::stone::{Stone, StoneId};
 use crate::structure::DomeParams;
@@ -106,5 +107,17 @@ pub(crate) fn plan_config(
         placement_attempts: 1,
         contact_tolerance: crate::plan::DEFAULT_CONTACT_TOLERANCE,
         ..PlanConfig::default()
+    }
+}
+
+/// A stand-in engine's local check: the stone rests where placed.
+pub(crate) fn rests_where_placed(new: &PlacedStone<'_>) -> LocalVerdict {
+    LocalVerdict {
+        stable: true,
+        settled_pose: new.pose,
+        final_speed: 0.0,
+        rotation_deg: 0.0,
+        displacement: 0.0,
+        simulated_s: 1.0,
     }
 }
