@@ -210,6 +210,17 @@ fn in_the_assembly_mode_the_small_round_arch_stands_on_its_centering() {
         assert_eq!(stages.len(), 1, "{name}: {stages:?}");
         assert_eq!(stages[0]["stands"], settle["stands"], "{name}");
         assert_eq!(stages[0]["max_displacement"], settle["max_displacement"], "{name}");
+        // `cairn check --stages` judges every prefix as the planner did: each stone was accepted
+        // standing on the held centering, so every open prefix stands; struck at closure, the
+        // closed arch is the first stage to fall (it collapses, as `cairn settle` found).
+        let check = dir.cairn(&["check", &format!("{out_dir}/layout.json"), "--stages"]);
+        let report = String::from_utf8_lossy(&check.stdout);
+        let placed = layout["summary"]["placed"].as_u64().expect("placed");
+        assert_eq!(settle["stands"], Value::Bool(false), "{name}");
+        assert!(
+            report.contains(&format!(", global check {placed}\n")),
+            "{name}: the first stage to fall should be the closure, {placed}:\n{report}"
+        );
     }
     dir.write("local1.toml", checked_round_arch(1, "local"));
     assert_success(&dir.cairn(&["plan", "local1.toml", "--quiet", "--out", "out-local1"]));

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use cairn_planner::assembly::{Assembly, Block, contact_shape};
 use cairn_planner::exact::{CheckReport, Solid, check_placements};
-use cairn_planner::{PlacedStone, Stone};
+use cairn_planner::{PlacedStone, Stone, closure_stage, stage_ground};
 use nalgebra::Isometry3;
 
 use crate::cmd_settle::load_layout;
@@ -29,7 +29,8 @@ pub struct CheckArgs {
     #[arg(long)]
     pub assembly: bool,
     /// Judge every construction stage (the first n stones, for every n) with the assembly test
-    /// and with the rapier global check, and report where they agree.
+    /// and with the rapier global check, and report where they agree. The global check judges the
+    /// stages as the planner does: an arch stands on its held formwork until it closes.
     #[arg(long)]
     pub stages: bool,
 }
@@ -84,6 +85,14 @@ fn assembly(
     // One shape per stone (a stone placed many times, or its mirror image, by its own id).
     let mut shapes: BTreeMap<u32, Arc<Solid>> = BTreeMap::new();
     let mut stages: Vec<Stage> = Vec::new();
+    // The planner's stages: an arch stands on its held formwork until it closes, struck after.
+    let all: Vec<PlacedStone<'_>> =
+        placed.iter().map(|(stone, pose)| PlacedStone { stone, pose: *pose }).collect();
+    let structure = match &settings.target {
+        Target::Structure(structure) => Some(structure.as_ref()),
+        Target::Dome { .. } => None,
+    };
+    let closes_at = structure.and_then(|s| closure_stage(s, settings.plan.contact_tolerance, &all));
     let started = Instant::now();
     let mut assess_s = Vec::new();
     for (n, (stone, pose)) in placed.iter().enumerate() {
@@ -97,13 +106,13 @@ fn assembly(
             let stands = assembly.assess()?.stands;
             assess_s.push(t.elapsed().as_secs_f64());
             let physics = if args.stages {
-                let stones: Vec<PlacedStone<'_>> = placed[..=n]
-                    .iter()
-                    .map(|(stone, pose)| PlacedStone { stone, pose: *pose })
-                    .collect();
+                let stage_ground = structure.map_or_else(
+                    || ground.clone(),
+                    |s| stage_ground(s, closes_at.is_some_and(|c| n + 1 >= c)),
+                );
                 let report = cairn_physics::settle_structure(
-                    &ground,
-                    &stones,
+                    &stage_ground,
+                    &all[..=n],
                     &settings.physics,
                     &mut |_| {},
                 )?;

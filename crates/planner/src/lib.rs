@@ -34,8 +34,8 @@ pub use placement::{
 pub use plan::{
     DEFAULT_TOLERANCE, DomeLayout, DrawMode, Layout, PlacedRecord, PlacementId, PlanConfig,
     PlanSummary, Progress, Quarter, QuarterImage, RejectedStep, SegmentReport, StabilityMode,
-    StageReport, StopReason, WholeDome, energy_per_cubic_metre, mirror_image, plan, plan_among,
-    plan_dome, resume, resume_dome, whole_dome,
+    StageReport, StopReason, WholeDome, closure_stage, energy_per_cubic_metre, mirror_image, plan,
+    plan_among, plan_dome, resume, resume_dome, stage_ground, whole_dome,
 };
 pub use pose::pose_rotations;
 pub use pose::{DEFAULT_YAW_STEPS, pose_rotation};

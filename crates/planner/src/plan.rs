@@ -466,10 +466,7 @@ fn design_loop(
         last_free: None,
         replay_stages: replay.map_or_else(Vec::new, |r| r.stages.to_vec()),
         layer_top: None,
-        building_ground: match &structure.completion {
-            Completion::ArchClosure { .. } => structure.ground.with_formwork_held(),
-            Completion::Filled => structure.ground.clone(),
-        },
+        building_ground: stage_ground(structure, false),
         contacts: match &structure.completion {
             Completion::Filled => None,
             Completion::ArchClosure { left, right } => {
@@ -774,6 +771,39 @@ struct Ctx<'a> {
     /// being built: the structure's own, with an arch's formwork [`crate::Formwork::held`] until the
     /// arch closes (it stands on its centering until then; the check at closure strikes it).
     building_ground: Ground,
+}
+
+/// The ground on which [`plan`]'s global checks judge a stage of `structure`: an arch's formwork
+/// is [`crate::Formwork::held`] until the arch has `closed` (it stands on its centering until
+/// then) and struck from its closure on; every other structure's formwork is struck.
+pub fn stage_ground(structure: &Structure, closed: bool) -> Ground {
+    match structure.completion {
+        Completion::ArchClosure { .. } if !closed => structure.ground.with_formwork_held(),
+        _ => structure.ground.clone(),
+    }
+}
+
+/// How many of `stones` (in placement order, at their poses) an arch has when it first closes:
+/// when one contact graph of real contacts (meshes within `contact_tolerance`) first joins both
+/// bases, as [`plan`] judges it. `None` when it never closes, or `structure` is not an arch.
+pub fn closure_stage(
+    structure: &Structure,
+    contact_tolerance: f64,
+    stones: &[PlacedStone<'_>],
+) -> Option<usize> {
+    let Completion::ArchClosure { left, right } = &structure.completion else {
+        return None;
+    };
+    let mut graph = ContactGraph::new(*left, *right, contact_tolerance);
+    let mut solids: std::collections::BTreeMap<StoneId, Arc<Solid>> = Default::default();
+    stones.iter().enumerate().find_map(|(n, placed)| {
+        let solid = solids
+            .entry(placed.stone.id)
+            .or_insert_with(|| Arc::new(Solid::new(&placed.stone.mesh)))
+            .clone();
+        graph.add(solid, placed.pose);
+        graph.closed().then_some(n + 1)
+    })
 }
 
 /// Which stones touch which, and the two bases, as a union-find: two stones are in contact when
