@@ -27,7 +27,8 @@ pub(crate) const STEP_SCHEMA: &str = r#"{
     "n_feasible": { "type": "integer", "minimum": 0, "description": "Feasible positions over all poses" },
     "verdict": {
       "type": "string",
-      "enum": ["placed", "no_feasible_position", "not_stable", "physics"],
+      "enum": ["placed", "no_feasible_position", "not_stable", "physics", "no_exact_position",
+               "settled_out_of_place", "assembly", "check_failed"],
       "description": "placed, or why the stone was rejected"
     },
     "placed": { "type": "boolean", "description": "Whether the stone was placed" },

@@ -406,6 +406,16 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
         assert_eq!(m["verdict"], e.rejected.map_or("placed", |r| r.as_str()));
     }
     assert!(metrics[3].get("pose_index").is_none(), "{}", metrics[3]);
+    // Every verdict a step can have is one the schema allows, and the schema allows no other.
+    let verdicts = &schema["properties"]["verdict"]["enum"];
+    let mut expected: Vec<&str> = RejectReason::ALL.iter().map(|r| r.as_str()).collect();
+    expected.insert(0, "placed");
+    assert_eq!(verdicts, &serde_json::json!(expected));
+    for verdict in &expected {
+        let mut m = metrics[0].clone();
+        m["verdict"] = Value::from(*verdict);
+        validate(&schema, &m, "metrics").unwrap();
+    }
     assert_eq!(metrics[1]["stone_name"], "s1");
 
     // /log: both messages, with their levels, at the time of the latest event.
