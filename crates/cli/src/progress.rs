@@ -46,8 +46,14 @@ impl<'a> CliObserver<'a> {
         let p = self.phases;
         let text = format!(
             "time by phase (wall-clock seconds summed over the steps): kernels {:.1}, metrics \
-             {:.1}, stability {:.1}, exact {:.1}, physics {:.1}, update {:.1}",
-            p.kernels_s, p.metrics_s, p.stability_s, p.exact_s, p.physics_s, p.update_s
+             {:.1}, stability {:.1}, exact {:.1}, physics {:.1}, assembly {:.1}, update {:.1}",
+            p.kernels_s,
+            p.metrics_s,
+            p.stability_s,
+            p.exact_s,
+            p.physics_s,
+            p.assembly_s,
+            p.update_s
         );
         self.on_message(LogLevel::Info, &text);
     }
@@ -61,6 +67,7 @@ impl PlanObserver for CliObserver<'_> {
         sum.stability_s += t.stability_s;
         sum.exact_s += t.exact_s;
         sum.physics_s += t.physics_s;
+        sum.assembly_s += t.assembly_s;
         sum.update_s += t.update_s;
         self.bar.set_position(event.n_placed as u64);
         self.bar.set_message(format!(

@@ -88,6 +88,10 @@ pub struct PhaseTimes {
     pub exact_s: f64,
     /// The local physical check.
     pub physics_s: f64,
+    /// The assembly mode's tests of a candidate that passed the local check: rigid-block
+    /// equilibrium, the release of the stones near it, the global checks of the whole structure
+    /// with it, and the check again from the poses they settled to ([`crate::StabilityMode`]).
+    pub assembly_s: f64,
     /// Updating the design space (rasterization and distance fields).
     pub update_s: f64,
 }

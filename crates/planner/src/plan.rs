@@ -665,7 +665,8 @@ fn design_loop(
                     - times.metrics_s
                     - times.stability_s
                     - times.exact_s
-                    - times.physics_s;
+                    - times.physics_s
+                    - times.assembly_s;
                 seconds
             }
         };
@@ -980,6 +981,7 @@ impl Ctx<'_> {
             PlacementSearcher::new(&self.space, stone, &self.config.placement, Some(check));
         let mut physics_s = 0.0;
         let mut exact_s = 0.0;
+        let mut assembly_s = 0.0;
         // The last physical rejection, if the attempts ended on one.
         let mut rejected: Option<(RejectReason, Placement)> = None;
         let mut fixed: Option<Vec<PlacedStone<'_>>> = None;
@@ -1042,6 +1044,8 @@ impl Ctx<'_> {
                 } else {
                     0.0
                 };
+                let exact_s = started.elapsed().as_secs_f64();
+                let started = Instant::now();
                 let mut free = None;
                 let mut audit = None;
                 let stands = if verdict.stable && worst <= self.config.tolerance {
@@ -1111,8 +1115,10 @@ impl Ctx<'_> {
                 } else {
                     true
                 };
-                let exact_s = started.elapsed().as_secs_f64();
-                Ok::<_, PlanError>((verdict, worst, stands, free, audit, physics_s, exact_s))
+                let assembly_s = started.elapsed().as_secs_f64();
+                Ok::<_, PlanError>((
+                    verdict, worst, stands, free, audit, physics_s, exact_s, assembly_s,
+                ))
             };
             let started = Instant::now();
             let judged: Vec<Result<_, PlanError>> = if batch.len() == 1 {
@@ -1122,11 +1128,15 @@ impl Ctx<'_> {
             };
             let wall_s = started.elapsed().as_secs_f64();
             // Phase times of a parallel batch: its wall time, split in the phases' proportion.
-            let (batch_physics, batch_exact) =
-                judged.iter().flatten().fold((0.0, 0.0), |(p, e), (.., ps, es)| (p + ps, e + es));
-            let scale = wall_s / (batch_physics + batch_exact).max(f64::MIN_POSITIVE);
+            let (batch_physics, batch_exact, batch_assembly) = judged
+                .iter()
+                .flatten()
+                .fold((0.0, 0.0, 0.0), |(p, e, a), (.., ps, es, as_)| (p + ps, e + es, a + as_));
+            let scale =
+                wall_s / (batch_physics + batch_exact + batch_assembly).max(f64::MIN_POSITIVE);
             physics_s += batch_physics * scale.min(1.0);
             exact_s += batch_exact * scale.min(1.0);
+            assembly_s += batch_assembly * scale.min(1.0);
             for (placement, judged) in batch.into_iter().zip(judged) {
                 let (verdict, worst, stands, free, audited, ..) = judged?;
                 if let Some(mut record) = audited {
@@ -1163,7 +1173,7 @@ impl Ctx<'_> {
             if settled_check.is_none() {
                 free.settled.clear();
             }
-            exact_s += started.elapsed().as_secs_f64();
+            assembly_s += started.elapsed().as_secs_f64();
         }
         let search = searcher.report(None);
         let times = PhaseTimes {
@@ -1172,6 +1182,7 @@ impl Ctx<'_> {
             stability_s: search.stability_s,
             exact_s: search.exact_s + exact_s,
             physics_s,
+            assembly_s,
             ..PhaseTimes::default()
         };
         let n_feasible = search.n_feasible;

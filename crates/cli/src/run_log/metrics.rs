@@ -44,10 +44,12 @@ pub(crate) const STEP_SCHEMA: &str = r#"{
         "stability_s": { "type": "number" },
         "exact_s": { "type": "number" },
         "physics_s": { "type": "number" },
+        "assembly_s": { "type": "number" },
         "update_s": { "type": "number" },
         "total_s": { "type": "number" }
       },
-      "required": ["kernels_s", "metrics_s", "stability_s", "exact_s", "physics_s", "update_s", "total_s"]
+      "required": ["kernels_s", "metrics_s", "stability_s", "exact_s", "physics_s",
+                   "assembly_s", "update_s", "total_s"]
     }
   },
   "required": ["step", "stone_id", "stone_name", "n_feasible", "verdict", "placed", "n_placed",
@@ -79,6 +81,7 @@ pub(crate) struct Times {
     stability_s: f64,
     exact_s: f64,
     physics_s: f64,
+    assembly_s: f64,
     update_s: f64,
     total_s: f64,
 }
@@ -126,12 +129,14 @@ impl<'a> StepMetrics<'a> {
                 stability_s: t.stability_s,
                 exact_s: t.exact_s,
                 physics_s: t.physics_s,
+                assembly_s: t.assembly_s,
                 update_s: t.update_s,
                 total_s: t.kernels_s
                     + t.metrics_s
                     + t.stability_s
                     + t.exact_s
                     + t.physics_s
+                    + t.assembly_s
                     + t.update_s,
             },
         }

@@ -92,6 +92,7 @@ fn step(
             stability_s: 0.03,
             exact_s: 0.005,
             physics_s: 0.04,
+            assembly_s: 0.06,
             update_s: 0.05,
         },
     }
@@ -403,6 +404,16 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
         assert_eq!(m["n_placed"], e.n_placed);
         assert_eq!(m["n_feasible"], e.n_feasible);
         assert!((m["times"]["metrics_s"].as_f64().unwrap() - e.times.metrics_s).abs() < 1e-12);
+        assert!((m["times"]["assembly_s"].as_f64().unwrap() - e.times.assembly_s).abs() < 1e-12);
+        let t = &e.times;
+        let sum = t.kernels_s
+            + t.metrics_s
+            + t.stability_s
+            + t.exact_s
+            + t.physics_s
+            + t.assembly_s
+            + t.update_s;
+        assert!((m["times"]["total_s"].as_f64().unwrap() - sum).abs() < 1e-12);
         assert_eq!(m["verdict"], e.rejected.map_or("placed", |r| r.as_str()));
     }
     assert!(metrics[3].get("pose_index").is_none(), "{}", metrics[3]);
