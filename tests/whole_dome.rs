@@ -84,6 +84,27 @@ fn a_small_whole_dome_is_the_quarter_and_its_exact_images() {
     assert!(!planned.is_empty());
     assert_eq!(stones.len(), 4 * planned.len());
     assert_eq!(layout["summary"]["placed"].as_u64(), Some(stones.len() as u64));
+    // The summary tells the planned stones from the images: every draw placed one or was refused.
+    let line = format!(
+        "stones placed     {} in the planned quarter, {} in the whole dome",
+        planned.len(),
+        stones.len()
+    );
+    assert!(stdout.contains(&line), "{line}\n{stdout}");
+    let rejected = &layout["summary"]["rejected"];
+    let refused: u64 = [
+        "no_feasible_position",
+        "not_stable",
+        "no_exact_position",
+        "physics",
+        "settled_out_of_place",
+        "assembly",
+        "check_failed",
+    ]
+    .iter()
+    .map(|k| rejected[*k].as_u64().unwrap_or(0))
+    .sum();
+    assert_eq!(layout["summary"]["drawn"].as_u64(), Some(planned.len() as u64 + refused));
     let root = std::path::PathBuf::from(layout["mesh_root"].as_str().expect("root"));
     let mut mirrored = 0;
     for (k, entry) in stones.iter().enumerate() {

@@ -451,7 +451,8 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     let stone_ids: Vec<u32> = labels.iter().map(|l| l.stone_id).collect();
     write_atomic(&out_dir.join("structure.glb"), &placed_glb(&placed, &stone_ids, &colours))?;
     write_atomic(&out_dir.join("structure.png"), &placed_png(&placed, &colours)?)?;
-    print_summary(&layout_file.structure, &layout_file.summary, out_dir);
+    let planned = layout_file.stones.iter().filter(|stone| stone.image_of.is_none()).count();
+    print_summary(&layout_file.structure, &layout_file.summary, planned, out_dir);
     if settings.plan.audit {
         write_atomic(&out_dir.join("audit.jsonl"), &audit_jsonl(&audit, &stones, n_stock)?)?;
         #[allow(clippy::print_stdout, reason = "the CLI's report")]
@@ -787,10 +788,19 @@ pub fn median(values: &[f64]) -> f64 {
 }
 
 #[allow(clippy::print_stdout, reason = "the summary is the command's output")]
-fn print_summary(kind: &str, s: &SummaryEntry, out_dir: &Path) {
+/// The summary of a run; `planned` of the `s.placed` stones were planned (the others are a whole
+/// dome's mirror images).
+fn print_summary(kind: &str, s: &SummaryEntry, planned: usize, out_dir: &Path) {
     println!("cairn plan: {}", s.stop_reason.replace('_', " "));
     println!("  stones drawn      {}", s.drawn);
-    println!("  stones placed     {}", s.placed);
+    if planned == s.placed {
+        println!("  stones placed     {}", s.placed);
+    } else {
+        println!(
+            "  stones placed     {planned} in the planned quarter, {} in the whole dome",
+            s.placed
+        );
+    }
     println!(
         "  rejected          {} (no feasible position {}, not stable {}, no exact position {}, \
          physics {}, settled out of place {}, assembly {}{})",
