@@ -79,7 +79,9 @@
 //! (coordinates rounded to 2⁻¹⁶ m ≈ 15 µm so that zstd compresses them to about half; poses are
 //! exact), sent with its block as above. During a settle each group is re-sent when the speed bin
 //! of one of its stones changes, at most every 0.2 s of simulated time a stone
-//! ([`SETTLE_COLOUR_HOLD_S`]); the motion itself is one `FrameTransform` per stone and frame,
+//! ([`SETTLE_COLOUR_HOLD_S`]), and a group of more than 8 stones less often, in proportion to its
+//! size ([`SETTLE_GROUP_STONES`]: a whole dome's 6596 stones collapsing for 5 s recorded 2.5 GB
+//! before); the motion itself is one `FrameTransform` per stone and frame,
 //! skipped for stones that did not move. Chunks are zstd-compressed and closed and flushed after
 //! every step and every settle frame, so a run that stops or crashes leaves a file that streaming
 //! readers (`mcap`'s `MessageStream`, Foxglove) read up to the last completed step; a run that ends
@@ -127,6 +129,11 @@ pub const SETTLE_RATE_HZ: f64 = 30.0;
 pub const REJECTED_LIFETIME_S: f64 = 1.0;
 /// Shortest time a settling stone keeps a speed colour before it changes, seconds simulated.
 pub const SETTLE_COLOUR_HOLD_S: f64 = 0.2;
+/// A settle group of more stones than this is re-sent at most every [`SETTLE_COLOUR_HOLD_S`] ×
+/// (its stones / this) of simulated time: however many stones a structure has, its recolouring
+/// re-sends about as many meshes per simulated second as a structure of
+/// `STONE_TOPICS × SETTLE_GROUP_STONES` stones would.
+pub const SETTLE_GROUP_STONES: usize = 8;
 /// The topic of the assembly test's margins ([`RunRecorder::write_margins`]).
 pub const MARGINS_TOPIC: &str = "/scene/margins";
 /// The fixed frame of the recording: metres, z up.
@@ -351,6 +358,13 @@ struct SettleState {
     stones: HashMap<PlacementId, SettleStone>,
     /// The placements of each stone topic's group, in order of arrival.
     groups: Vec<Vec<PlacementId>>,
+    /// The simulated time at which each group was last sent.
+    group_sent_s: Vec<f64>,
+}
+
+/// The shortest simulated time between two sends of a settle group of `n` stones.
+fn group_hold_s(n: usize) -> f64 {
+    SETTLE_COLOUR_HOLD_S * (n as f64 / SETTLE_GROUP_STONES as f64).max(1.0)
 }
 
 /// Writes `run.mcap` as the run goes. See the [module documentation](self) for what it records.
@@ -518,6 +532,7 @@ impl RunRecorder {
             pending: None,
             stones: HashMap::new(),
             groups: vec![Vec::new(); STONE_TOPICS],
+            group_sent_s: vec![f64::NEG_INFINITY; STONE_TOPICS],
         });
         if state.last.is_some() && sim_time_s < state.next_due_s - 1e-9 {
             state.pending = Some((sim_time_s, formwork, stones.to_vec()));
@@ -778,8 +793,12 @@ impl RunRecorder {
                 }
                 Some(s) => {
                     s.latest_bin = bin;
-                    let recolour =
-                        bin != s.shown_bin && sim_time_s - s.shown_since_s >= SETTLE_COLOUR_HOLD_S;
+                    // The stone's own hold, and its group's: a large group is sent less often.
+                    let group_ready = sim_time_s - state.group_sent_s[s.group]
+                        >= group_hold_s(state.groups[s.group].len()) - 1e-9;
+                    let recolour = group_ready
+                        && bin != s.shown_bin
+                        && sim_time_s - s.shown_since_s >= SETTLE_COLOUR_HOLD_S;
                     if recolour {
                         s.shown_bin = bin;
                         s.shown_since_s = sim_time_s;
@@ -808,6 +827,9 @@ impl RunRecorder {
             }
         }
         self.write_settle_groups(state, t, &dirty)?;
+        for &g in &dirty {
+            state.group_sent_s[g] = sim_time_s;
+        }
         let summary = metrics::SettleMetrics::new(sim_time_s, formwork, stones.iter().map(|s| s.3));
         self.write_raw(Topic::Settle, t, &serde_json::to_vec(&summary)?)?;
         state.frames += 1;

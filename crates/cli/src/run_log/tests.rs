@@ -1035,3 +1035,62 @@ fn a_seek_anywhere_shows_the_structure_as_built_up_to_then() {
         assert_eq!(e.triangles[0].color, Some(style::speed_colour(style::speed_bin(speed))));
     }
 }
+
+#[test]
+fn a_large_settle_resends_each_group_in_proportion_to_its_size() {
+    // 1200 stones in 60 groups of 20: each group is re-sent at most every 0.2 s × 20 / 8 = 0.5 s
+    // of simulated time, however often its stones change speed bin (here every stone sweeps the
+    // seven bins twice a second), and every stone ends in the colour of its final speed.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    let n = 1200;
+    let mut rec = RunRecorder::create(&path, &meta(n)).unwrap();
+    for i in 0..20u32 {
+        rec.add_stone_mesh(StoneId(i), &format!("pebble_{i:02}"), &pebble(0.05, 4, 6, i.into()));
+    }
+    rec.write_scene(&scene());
+    let speed = |i: usize, t: f64| 10f64.powf(-3.0 + 3.5 * (2.0 * t + i as f64 / n as f64).fract());
+    let frame = |t: f64| -> Vec<SettlePose> {
+        (0..n)
+            .map(|i| {
+                let p = pose_of(0.1 * (i % 40) as f64, 0.1 * (i / 40) as f64, t * t, 0.0);
+                (PlacementId(i), StoneId((i % 20) as u32), p, speed(i, t))
+            })
+            .collect()
+    };
+    for k in 0..=60 {
+        rec.settle_frame(f64::from(k) / 30.0, false, &frame(f64::from(k) / 30.0));
+    }
+    rec.finish().unwrap();
+    let msgs = stream(&std::fs::read(&path).unwrap());
+    let start = on(&msgs, "/settle")[0].log_time;
+    let hold = secs_to_ns(group_hold_s(n / STONE_TOPICS));
+    assert_eq!(hold, secs_to_ns(0.5));
+    let mut latest: HashMap<String, SceneEntity> = HashMap::new();
+    for k in 0..STONE_TOPICS {
+        let sends: Vec<u64> = on(&msgs, &stone_topic_name(k))
+            .into_iter()
+            .filter(|m| m.log_time >= start)
+            .map(|m| {
+                let update = SceneUpdate::decode(&m.data[..]).unwrap();
+                for e in update.entities {
+                    latest.insert(e.id.clone(), e);
+                }
+                m.log_time
+            })
+            .collect();
+        // The first frame, a send at most every 0.5 s of the 2 s, and the final colours.
+        assert!(sends.len() >= 3 && sends.len() <= 1 + 4 + 1, "group {k}: {sends:?}");
+        let (last, rest) = sends.split_last().unwrap();
+        for w in rest.windows(2) {
+            assert!(w[1] - w[0] >= hold - 1, "group {k}: {sends:?}");
+        }
+        assert_eq!(*last, start + secs_to_ns(2.0), "group {k}: the final colours at the end");
+    }
+    assert_eq!(latest.len(), n);
+    for i in 0..n {
+        let e = &latest[&format!("placement_{i}")];
+        let want = style::speed_colour(style::speed_bin(speed(i, 2.0)));
+        assert_eq!(e.triangles[0].color, Some(want), "stone {i}");
+    }
+}
