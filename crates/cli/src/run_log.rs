@@ -80,8 +80,8 @@
 //! exact), sent with its block as above. During a settle each group is re-sent when the speed bin
 //! of one of its stones changes, at most every 0.2 s of simulated time a stone
 //! ([`SETTLE_COLOUR_HOLD_S`]), and a group of more than 8 stones less often, in proportion to its
-//! size ([`SETTLE_GROUP_STONES`]: a whole dome's 6596 stones collapsing for 5 s recorded 2.5 GB
-//! before); the motion itself is one `FrameTransform` per stone and frame,
+//! size ([`SETTLE_GROUP_STONES`]: the settle of a whole dome of 6596 stones collapsing for 5 s
+//! records 101 MB, 2.5 GB before); the motion itself is one `FrameTransform` per stone and frame,
 //! skipped for stones that did not move. Chunks are zstd-compressed and closed and flushed after
 //! every step and every settle frame, so a run that stops or crashes leaves a file that streaming
 //! readers (`mcap`'s `MessageStream`, Foxglove) read up to the last completed step; a run that ends
