@@ -337,7 +337,10 @@ struct SegmentPlan {
     allowed_phi: [f64; 2],
     /// The azimuth range the grid covers, radians.
     grid_phi: [f64; 2],
-    /// Volume of the quarter shell up to the ring's top, cubic metres.
+    /// Volume of the quarter shell up to the top of the ring's stacking region (the ring's top
+    /// and the extension above it; the last ring's top), cubic metres: every stone of this ring
+    /// and the ones below lies in it, so the running filling ratio against it never overstates
+    /// (stones of the next ring fill the extension later).
     envelope: f64,
     /// Position in the run's schedule: the segment's sequence number.
     sequence: u64,
@@ -428,7 +431,7 @@ fn paper_order(
             let delta = FRAC_PI_2 / n_parts as f64;
             let phi_ext =
                 if r_mid > 1e-9 { (params.extension / r_mid).min(FRAC_PI_2) } else { FRAC_PI_2 };
-            let envelope = geo.envelope(s1);
+            let envelope = geo.envelope(s_hi);
             let base = SegmentPlan {
                 ring,
                 index: 0,
@@ -1189,7 +1192,7 @@ impl<'a> Run<'a> {
         self.segments.push(p.report.clone());
         self.sequence += 1;
         if p.plan.last_of_ring {
-            self.ring_done(p.plan.ring, p.plan.envelope, observer);
+            self.ring_done(p.plan.ring, p.plan.envelope, p.plan.ext_s[1], observer);
         }
         Ok(())
     }
@@ -1261,13 +1264,14 @@ impl<'a> Run<'a> {
             return Ok(Some(stop));
         }
         if p.plan.last_of_ring {
-            self.ring_done(p.plan.ring, p.plan.envelope, observer);
+            self.ring_done(p.plan.ring, p.plan.envelope, p.plan.ext_s[1], observer);
         }
         Ok(None)
     }
 
-    /// Reports a ring whose segments have all been planned.
-    fn ring_done(&self, ring: usize, envelope: f64, observer: &mut dyn PlanObserver) {
+    /// Reports a ring whose segments have all been planned: its stones' filling of the shell up to
+    /// `s_top`, the top of its stacking region (with `envelope` that shell's volume).
+    fn ring_done(&self, ring: usize, envelope: f64, s_top: f64, observer: &mut dyn PlanObserver) {
         let (n, volume) = self
             .record
             .placed
@@ -1277,7 +1281,8 @@ impl<'a> Run<'a> {
         observer.on_message(
             LogLevel::Info,
             &format!(
-                "dome ring {}: {n} stones in rings 1–{}, filling ratio {:.3}",
+                "dome ring {}: {n} stones in rings 1–{}, filling ratio {:.3} of the shell up to \
+                 s = {s_top:.3} m (the next ring fills the part above this ring's top)",
                 ring + 1,
                 ring + 1,
                 volume / envelope
@@ -1424,7 +1429,7 @@ impl PlanObserver for Relay<'_> {
 }
 
 /// Forwards a segment's events with run-wide step and stone counts, the ring as layer and the
-/// running filling ratio (against the envelope up to the current ring's top) as density; turns
+/// running filling ratio (against the envelope up to the current ring's stacking top) as density; turns
 /// the segment's checkpoints into the quarter's; keeps the segment's rejected draws.
 struct SegmentObserver<'a> {
     inner: &'a mut dyn PlanObserver,
