@@ -321,9 +321,10 @@ fn depth_beyond(
         }
     }
     let mut best = Best::default();
-    for (tri, side) in tris.iter().zip(&side) {
+    let mut corners = CornerCache::new(a);
+    for ((tri, side), ids) in tris.iter().zip(&side).zip(&a.triangles) {
         if matches!(side, Side::Near | Side::Inside) {
-            maximise_on_triangle(*tri, &field, resolution, floor, stop, &mut best);
+            corners.maximise(*ids, *tri, &field, resolution, floor, stop, &mut best);
             if best.value > stop {
                 break;
             }
@@ -438,9 +439,10 @@ fn breach_until(
     match region.shape() {
         RegionShape::Mesh(solid) => {
             let field = MeshField { solid, outside: true };
+            let mut corners = CornerCache::new(a);
             for t in &a.triangles {
                 let tri = t.map(|i| pose * a.vertices[i as usize]);
-                maximise_on_triangle(tri, &field, resolution, 0.0, stop, &mut best);
+                corners.maximise(*t, tri, &field, resolution, 0.0, stop, &mut best);
                 if best.value > stop {
                     break;
                 }
@@ -463,7 +465,16 @@ fn breach_until(
             // 0.1 mm here.
             for t in &a.triangles {
                 let tri = t.map(|i| pose * a.vertices[i as usize]);
-                maximise_on_triangle(tri, &field, resolution.max(1e-4), 0.0, stop, &mut best);
+                let mut corners = [None; 3];
+                maximise_on_triangle(
+                    tri,
+                    &field,
+                    resolution.max(1e-4),
+                    0.0,
+                    stop,
+                    &mut best,
+                    &mut corners,
+                );
                 if best.value > stop {
                     break;
                 }
@@ -547,6 +558,9 @@ impl Field for ShapeField<'_> {
 /// parent's and the edge midpoints), and each is evaluated when the first piece that needs it is
 /// split, exactly when the search without sharing would first evaluate it, so `best` sees the
 /// same values in the same order.
+///
+/// `corners` holds the triangle's own corner values, when known (from a triangle sharing them),
+/// and gets those this search computed.
 fn maximise_on_triangle(
     tri: [Point3<f64>; 3],
     field: &dyn Field,
@@ -554,9 +568,24 @@ fn maximise_on_triangle(
     floor: f64,
     stop: f64,
     best: &mut Best,
+    corners: &mut [Option<(f64, Point3<f64>)>; 3],
 ) {
     // Corner values by slot (value and witness), filled when first needed.
-    let mut slots: Vec<Option<(f64, Point3<f64>)>> = vec![None; 3];
+    let mut slots: Vec<Option<(f64, Point3<f64>)>> = corners.to_vec();
+    maximise_on_slots(tri, field, resolution, floor, stop, best, &mut slots);
+    corners.copy_from_slice(&slots[..3]);
+}
+
+/// [`maximise_on_triangle`] with the triangle's corners in slots 0, 1 and 2.
+fn maximise_on_slots(
+    tri: [Point3<f64>; 3],
+    field: &dyn Field,
+    resolution: f64,
+    floor: f64,
+    stop: f64,
+    best: &mut Best,
+    slots: &mut Vec<Option<(f64, Point3<f64>)>>,
+) {
     let mut stack = vec![(tri, [0usize, 1, 2])];
     while let Some(([a, b, c], ids)) = stack.pop() {
         let centre = Point3::from((a.coords + b.coords + c.coords) / 3.0);
@@ -599,6 +628,39 @@ fn maximise_on_triangle(
             ([ca, bc, c], [ica, ibc, ic]),
             ([ab, bc, ca], [iab, ibc, ica]),
         ]);
+    }
+}
+
+/// The corner values of one solid's triangles in one search over its surface, by vertex: a vertex
+/// is a corner of several triangles, and its value is computed for the first one that needs it.
+/// A later triangle's search would compute the same value and find it no better than `best`
+/// (which only grows), so sharing it changes nothing but the time.
+struct CornerCache {
+    values: Vec<Option<(f64, Point3<f64>)>>,
+}
+
+impl CornerCache {
+    fn new(solid: &Solid) -> CornerCache {
+        CornerCache { values: vec![None; solid.vertices.len()] }
+    }
+
+    /// [`maximise_on_triangle`] on the triangle of vertices `ids`, at the points `tri`.
+    #[allow(clippy::too_many_arguments, reason = "the search's own arguments, and the triangle's")]
+    fn maximise(
+        &mut self,
+        ids: [u32; 3],
+        tri: [Point3<f64>; 3],
+        field: &dyn Field,
+        resolution: f64,
+        floor: f64,
+        stop: f64,
+        best: &mut Best,
+    ) {
+        let mut corners = ids.map(|i| self.values[i as usize]);
+        maximise_on_triangle(tri, field, resolution, floor, stop, best, &mut corners);
+        for (i, value) in ids.into_iter().zip(corners) {
+            self.values[i as usize] = value;
+        }
     }
 }
 
