@@ -154,8 +154,23 @@ impl Solid {
 
     /// [`Solid::signed_depth`] with the index of the triangle the nearest point lies on.
     fn signed_depth_with_triangle(&self, p: &Point3<f64>) -> (f64, Point3<f64>, usize) {
-        let (proj, (triangle, _)) =
-            self.mesh.project_local_point_and_get_location(to_parry(p), false);
+        self.signed_depth_within(p, f64::INFINITY)
+    }
+
+    /// [`Solid::signed_depth_with_triangle`], told that the surface comes within `near` of `p`
+    /// (`f64::INFINITY`: unknown): the search skips what lies farther and finds the same nearest
+    /// point; if it finds none there (`near` was no bound, or lost to `f32` rounding), it searches
+    /// everything.
+    fn signed_depth_within(&self, p: &Point3<f64>, near: f64) -> (f64, Point3<f64>, usize) {
+        let query = to_parry(p);
+        // Parry works in `f32`: a hair of slack, so that rounding does not lose the nearest.
+        let found = near.is_finite().then(|| {
+            let within = (near * (1.0 + 1e-5) + 1e-6) as f32;
+            self.mesh.project_local_point_and_get_location_with_max_dist(query, false, within)
+        });
+        let (proj, (triangle, _)) = found
+            .flatten()
+            .unwrap_or_else(|| self.mesh.project_local_point_and_get_location(query, false));
         let nearest =
             Point3::new(f64::from(proj.point.x), f64::from(proj.point.y), f64::from(proj.point.z));
         let d = (nearest - p).norm();
@@ -499,8 +514,10 @@ struct Best {
 
 /// A 1-Lipschitz function to maximise over triangles, with an upper bound per triangle piece.
 trait Field {
-    /// The value at `p`, its witness point and a hint for [`Field::bound`].
-    fn value(&self, p: &Point3<f64>) -> (f64, Point3<f64>, usize);
+    /// The value at `p`, its witness point and a hint for [`Field::bound`]; `near` bounds the
+    /// distance from `p` to the nearest witness (`f64::INFINITY`: unknown), which a field may use
+    /// to search less, never to answer differently.
+    fn value(&self, p: &Point3<f64>, near: f64) -> (f64, Point3<f64>, usize);
     /// An upper bound of the function over the triangle `tri`, given its value and hint at its
     /// centre.
     fn bound(&self, tri: &[Point3<f64>; 3], centre_value: f64, hint: usize) -> f64;
@@ -513,8 +530,8 @@ struct MeshField<'a> {
 }
 
 impl Field for MeshField<'_> {
-    fn value(&self, p: &Point3<f64>) -> (f64, Point3<f64>, usize) {
-        let (depth, nearest, triangle) = self.solid.signed_depth_with_triangle(p);
+    fn value(&self, p: &Point3<f64>, near: f64) -> (f64, Point3<f64>, usize) {
+        let (depth, nearest, triangle) = self.solid.signed_depth_within(p, near);
         (if self.outside { -depth } else { depth }, nearest, triangle)
     }
 
@@ -537,7 +554,7 @@ struct ShapeField<'a> {
 }
 
 impl Field for ShapeField<'_> {
-    fn value(&self, p: &Point3<f64>) -> (f64, Point3<f64>, usize) {
+    fn value(&self, p: &Point3<f64>, _near: f64) -> (f64, Point3<f64>, usize) {
         (self.shape.signed_distance(p), *p, 0)
     }
 
@@ -586,11 +603,16 @@ fn maximise_on_slots(
     best: &mut Best,
     slots: &mut Vec<Option<(f64, Point3<f64>)>>,
 ) {
-    let mut stack = vec![(tri, [0usize, 1, 2])];
-    while let Some(([a, b, c], ids)) = stack.pop() {
+    // Each piece with its parent's centre and the distance from there to the parent's witness:
+    // the piece's centre is no farther from its own than that plus the step (1-Lipschitz).
+    let mut stack = vec![(tri, [0usize, 1, 2], None)];
+    while let Some(([a, b, c], ids, parent)) = stack.pop() {
         let centre = Point3::from((a.coords + b.coords + c.coords) / 3.0);
         let radius = [a, b, c].iter().map(|v| (v - centre).norm()).fold(0.0, f64::max);
-        let (value, witness, hint) = field.value(&centre);
+        let near = parent.map_or(f64::INFINITY, |(from, reach): (Point3<f64>, f64)| {
+            reach + (centre - from).norm()
+        });
+        let (value, witness, hint) = field.value(&centre, near);
         if value > best.value {
             *best = Best { value, at: Some((centre, witness)) };
             if best.value > stop {
@@ -602,9 +624,10 @@ fn maximise_on_slots(
             continue;
         }
         // Corners too: the centres alone approach a sharp vertex only slowly.
+        let reach = (witness - centre).norm();
         for (corner, id) in [a, b, c].into_iter().zip(ids) {
             let (value, witness) = *slots[id].get_or_insert_with(|| {
-                let (value, witness, _) = field.value(&corner);
+                let (value, witness, _) = field.value(&corner, reach + radius);
                 (value, witness)
             });
             if value > best.value {
@@ -622,11 +645,12 @@ fn maximise_on_slots(
         let [ia, ib, ic] = ids;
         let (iab, ibc, ica) = (slots.len(), slots.len() + 1, slots.len() + 2);
         slots.extend([None; 3]);
+        let parent = Some((centre, reach));
         stack.extend([
-            ([a, ab, ca], [ia, iab, ica]),
-            ([ab, b, bc], [iab, ib, ibc]),
-            ([ca, bc, c], [ica, ibc, ic]),
-            ([ab, bc, ca], [iab, ibc, ica]),
+            ([a, ab, ca], [ia, iab, ica], parent),
+            ([ab, b, bc], [iab, ib, ibc], parent),
+            ([ca, bc, c], [ica, ibc, ic], parent),
+            ([ab, bc, ca], [iab, ibc, ica], parent),
         ]);
     }
 }
