@@ -316,6 +316,24 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
     for (id, panel) in panels.iter().filter(|(id, _)| id.starts_with("Plot!")) {
         assert!(panel["foxglovePanelTitle"].is_string() && panel.get("title").is_none(), "{id}");
     }
+    // The phase-times plot shows every phase the /metrics schema has.
+    let step_schema: Value = serde_json::from_str(metrics::STEP_SCHEMA).unwrap();
+    let mut phases: Vec<String> = step_schema["properties"]["times"]["properties"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .filter(|k| *k != "total_s")
+        .map(|k| format!("/metrics.times.{k}"))
+        .collect();
+    phases.sort();
+    let mut plotted: Vec<String> = panels["Plot!cairntimes"]["paths"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["value"].as_str().unwrap().to_owned())
+        .collect();
+    plotted.sort();
+    assert_eq!(plotted, phases);
     let view = &panels["3D!cairn3d"];
     assert_eq!(view["scene"]["transforms"]["enablePreloading"], true);
     assert_eq!(view["scene"]["transforms"]["showLabel"], false);
