@@ -1476,8 +1476,8 @@ mod tests {
     use crate::observer::NoObserver;
     use nalgebra::Point3;
 
-    use crate::structure::{ArchParams, ArchProfile, WallParams, arch, wall};
-    use crate::testutil::{lumpy_stone, plan_config};
+    use crate::structure::{ArchProfile, WallParams, wall};
+    use crate::testutil::{lumpy_stone, plan_config, small_arch_stock, small_arch_structure};
 
     fn stones(n: usize) -> Vec<Stone> {
         (0..n)
@@ -1627,30 +1627,8 @@ mod tests {
         assert!((mortar - 2.27).abs() < 0.005, "{mortar}");
     }
 
-    fn small_arch_structure(profile: ArchProfile, crown_height: f64) -> Structure {
-        arch(
-            &ArchParams {
-                profile,
-                span: 0.12,
-                base_thickness: 0.08,
-                crown_height,
-                depth: 0.06,
-                arc_segments: 32,
-                layer_height: None,
-                rest_on_centering: false,
-            },
-            0.01,
-        )
-        .expect("arch")
-    }
-
-    /// Stones long enough to bridge the 0.12 m span once the two sides have risen.
-    fn small_arch_stock() -> Vec<Stone> {
-        (0..6).map(|idx| lumpy_stone(idx, [0.07 + 0.04 * f64::from(idx % 3), 0.04, 0.03])).collect()
-    }
-
     fn small_arch(profile: ArchProfile, crown_height: f64, seed: u64) -> Layout {
-        let structure = small_arch_structure(profile, crown_height);
+        let structure = small_arch_structure(profile, crown_height, false);
         let stock = small_arch_stock();
         let mut cfg = config(seed, DrawMode::WithReplacement);
         cfg.max_draws = Some(60);
@@ -1707,7 +1685,7 @@ mod tests {
         // With a 6 cm crown the small round arch does not close (there is no room for a course
         // over the piers' second one): with a budget, a run of failed draws
         // does not stop it, the budget does, after exactly that many draws.
-        let structure = small_arch_structure(ArchProfile::Round, 0.06);
+        let structure = small_arch_structure(ArchProfile::Round, 0.06, false);
         let stock = small_arch_stock();
         let mut cfg = config(2, DrawMode::WithReplacement);
         cfg.max_consecutive_failures = 1;
@@ -1753,7 +1731,7 @@ mod tests {
     #[test]
     fn small_round_arch_closes_through_real_contacts() {
         // A 12 cm span under a 10 cm crown, with 7–15 cm stones on a 1 cm lattice.
-        let structure = small_arch_structure(ArchProfile::Round, 0.1);
+        let structure = small_arch_structure(ArchProfile::Round, 0.1, false);
         let stock = small_arch_stock();
         for seed in 1..=5 {
             let layout = small_arch(ArchProfile::Round, 0.1, seed);
@@ -1780,7 +1758,7 @@ mod tests {
             let profile = ArchProfile::Triangle { base_angle_deg: angle };
             let layout = small_arch(profile, 0.1, 2);
             assert!(layout.summary.n_placed >= 5, "{profile:?}: {:?}", layout.summary);
-            let structure = small_arch_structure(profile, 0.1);
+            let structure = small_arch_structure(profile, 0.1, false);
             let stock = small_arch_stock();
             assert_exactly_clear(&structure, &stock, &layout);
             assert_eq!(
@@ -1796,8 +1774,8 @@ mod tests {
 mod resume_determinism_tests {
     use super::*;
     use crate::observer::NoObserver;
-    use crate::structure::{ArchParams, ArchProfile, WallParams, arch, wall};
-    use crate::testutil::{lumpy_stone, plan_config};
+    use crate::structure::{ArchProfile, WallParams, wall};
+    use crate::testutil::{lumpy_stone, plan_config, small_arch_stock, small_arch_structure};
 
     /// An owned copy of one checkpoint.
     #[derive(Clone, Debug)]
@@ -1941,23 +1919,8 @@ mod resume_determinism_tests {
 
     #[test]
     fn a_resumed_arch_closes_as_the_uninterrupted_one() {
-        let structure = arch(
-            &ArchParams {
-                profile: ArchProfile::Round,
-                span: 0.12,
-                base_thickness: 0.08,
-                crown_height: 0.1,
-                depth: 0.06,
-                arc_segments: 32,
-                layer_height: None,
-                rest_on_centering: false,
-            },
-            0.01,
-        )
-        .expect("arch");
-        let stock: Vec<Stone> = (0..6)
-            .map(|idx| lumpy_stone(idx, [0.07 + 0.04 * f64::from(idx % 3), 0.04, 0.03]))
-            .collect();
+        let structure = small_arch_structure(ArchProfile::Round, 0.1, false);
+        let stock = small_arch_stock();
         let mut config = plan_config(1, DrawMode::WithReplacement, 5);
         config.max_draws = Some(60);
         let mut whole = Recorder::default();
@@ -2255,7 +2218,9 @@ mod stage_tests {
     use crate::observer::NoObserver;
     use crate::settle::{Ground, LocalVerdict, SettleError};
     use crate::structure::{WallParams, wall};
-    use crate::testutil::{lumpy_stone, plan_config, rests_where_placed};
+    use crate::testutil::{
+        lumpy_stone, plan_config, rests_where_placed, small_arch_stock, small_arch_structure,
+    };
 
     /// The layered wall of these tests (0.24 × 0.12 × 0.12 m, layers of 4 cm) and its 14
     /// lumpy stones.
@@ -2360,24 +2325,9 @@ mod stage_tests {
         // fails after a few), and every global check, of each placement and of the stage that
         // ends the run, keeps the centering (its closure is struck: tests/small_arches.rs, with
         // rapier).
-        let mut structure = crate::structure::arch(
-            &crate::structure::ArchParams {
-                profile: crate::structure::ArchProfile::Round,
-                span: 0.12,
-                base_thickness: 0.08,
-                crown_height: 0.1,
-                depth: 0.06,
-                arc_segments: 32,
-                layer_height: None,
-                rest_on_centering: true,
-            },
-            0.01,
-        )
-        .expect("arch");
+        let mut structure = small_arch_structure(crate::structure::ArchProfile::Round, 0.1, true);
         structure.set_formwork(true).expect("an arch has a formwork");
-        let stock: Vec<Stone> = (0..6)
-            .map(|idx| lumpy_stone(idx, [0.07 + 0.04 * f64::from(idx % 3), 0.04, 0.03]))
-            .collect();
+        let stock = small_arch_stock();
         let mut config = plan_config(1, DrawMode::WithReplacement, 20);
         config.max_draws = Some(40);
         config.stability = StabilityMode::Assembly;

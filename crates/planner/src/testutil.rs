@@ -121,3 +121,31 @@ pub(crate) fn rests_where_placed(new: &PlacedStone<'_>) -> LocalVerdict {
         simulated_s: 1.0,
     }
 }
+
+/// The small arch of the planner's tests: span 0.12 m, piers 0.08 m thick, 0.06 m deep, voxel
+/// 0.01 m.
+pub fn small_arch_structure(
+    profile: crate::structure::ArchProfile,
+    crown_height: f64,
+    rest_on_centering: bool,
+) -> crate::structure::Structure {
+    crate::structure::arch(
+        &crate::structure::ArchParams {
+            profile,
+            span: 0.12,
+            base_thickness: 0.08,
+            crown_height,
+            depth: 0.06,
+            arc_segments: 32,
+            layer_height: None,
+            rest_on_centering,
+        },
+        0.01,
+    )
+    .expect("arch")
+}
+
+/// Stones long enough to bridge the small arch's 0.12 m span once the two sides have risen.
+pub fn small_arch_stock() -> Vec<Stone> {
+    (0..6).map(|idx| lumpy_stone(idx, [0.07 + 0.04 * f64::from(idx % 3), 0.04, 0.03])).collect()
+}
