@@ -587,22 +587,9 @@ fn maximise_on_triangle(
     best: &mut Best,
     corners: &mut [Option<(f64, Point3<f64>)>; 3],
 ) {
-    // Corner values by slot (value and witness), filled when first needed.
+    // Corner values by slot (value and witness), filled when first needed; the triangle's own
+    // corners are slots 0, 1 and 2 (given back in `corners`, except after an early return).
     let mut slots: Vec<Option<(f64, Point3<f64>)>> = corners.to_vec();
-    maximise_on_slots(tri, field, resolution, floor, stop, best, &mut slots);
-    corners.copy_from_slice(&slots[..3]);
-}
-
-/// [`maximise_on_triangle`] with the triangle's corners in slots 0, 1 and 2.
-fn maximise_on_slots(
-    tri: [Point3<f64>; 3],
-    field: &dyn Field,
-    resolution: f64,
-    floor: f64,
-    stop: f64,
-    best: &mut Best,
-    slots: &mut Vec<Option<(f64, Point3<f64>)>>,
-) {
     // Each piece with its parent's centre and the distance from there to the parent's witness:
     // the piece's centre is no farther from its own than that plus the step (1-Lipschitz).
     let mut stack = vec![(tri, [0usize, 1, 2], None)];
@@ -653,6 +640,7 @@ fn maximise_on_slots(
             ([ab, bc, ca], [iab, ibc, ica], parent),
         ]);
     }
+    corners.copy_from_slice(&slots[..3]);
 }
 
 /// The corner values of one solid's triangles in one search over its surface, by vertex: a vertex
