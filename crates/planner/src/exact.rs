@@ -339,7 +339,9 @@ fn depth_beyond(
     let mut corners = CornerCache::new(a);
     for ((tri, side), ids) in tris.iter().zip(&side).zip(&a.triangles) {
         if matches!(side, Side::Near | Side::Inside) {
-            corners.maximise(*ids, *tri, &field, resolution, floor, stop, &mut best);
+            let mut known = corners.get(*ids);
+            maximise_on_triangle(*tri, &field, resolution, floor, stop, &mut best, &mut known);
+            corners.put(*ids, known);
             if best.value > stop {
                 break;
             }
@@ -457,7 +459,9 @@ fn breach_until(
             let mut corners = CornerCache::new(a);
             for t in &a.triangles {
                 let tri = t.map(|i| pose * a.vertices[i as usize]);
-                corners.maximise(*t, tri, &field, resolution, 0.0, stop, &mut best);
+                let mut known = corners.get(*t);
+                maximise_on_triangle(tri, &field, resolution, 0.0, stop, &mut best, &mut known);
+                corners.put(*t, known);
                 if best.value > stop {
                     break;
                 }
@@ -656,20 +660,13 @@ impl CornerCache {
         CornerCache { values: vec![None; solid.vertices.len()] }
     }
 
-    /// [`maximise_on_triangle`] on the triangle of vertices `ids`, at the points `tri`.
-    #[allow(clippy::too_many_arguments, reason = "the search's own arguments, and the triangle's")]
-    fn maximise(
-        &mut self,
-        ids: [u32; 3],
-        tri: [Point3<f64>; 3],
-        field: &dyn Field,
-        resolution: f64,
-        floor: f64,
-        stop: f64,
-        best: &mut Best,
-    ) {
-        let mut corners = ids.map(|i| self.values[i as usize]);
-        maximise_on_triangle(tri, field, resolution, floor, stop, best, &mut corners);
+    /// The known corner values of the triangle of vertices `ids`, for [`maximise_on_triangle`].
+    fn get(&self, ids: [u32; 3]) -> [Option<(f64, Point3<f64>)>; 3] {
+        ids.map(|i| self.values[i as usize])
+    }
+
+    /// Keeps the corner values [`maximise_on_triangle`] gave back for the triangle `ids`.
+    fn put(&mut self, ids: [u32; 3], corners: [Option<(f64, Point3<f64>)>; 3]) {
         for (i, value) in ids.into_iter().zip(corners) {
             self.values[i as usize] = value;
         }
