@@ -1192,7 +1192,7 @@ impl<'a> Run<'a> {
         self.segments.push(p.report.clone());
         self.sequence += 1;
         if p.plan.last_of_ring {
-            self.ring_done(p.plan.ring, p.plan.envelope, p.plan.ext_s[1], observer);
+            self.ring_done(&p.plan, observer);
         }
         Ok(())
     }
@@ -1264,14 +1264,15 @@ impl<'a> Run<'a> {
             return Ok(Some(stop));
         }
         if p.plan.last_of_ring {
-            self.ring_done(p.plan.ring, p.plan.envelope, p.plan.ext_s[1], observer);
+            self.ring_done(&p.plan, observer);
         }
         Ok(None)
     }
 
-    /// Reports a ring whose segments have all been planned: its stones' filling of the shell up to
-    /// `s_top`, the top of its stacking region (with `envelope` that shell's volume).
-    fn ring_done(&self, ring: usize, envelope: f64, s_top: f64, observer: &mut dyn PlanObserver) {
+    /// Reports a ring whose segments have all been planned (`plan` its last): its stones' filling
+    /// of the shell up to the top of its stacking region ([`SegmentPlan::envelope`]).
+    fn ring_done(&self, plan: &SegmentPlan, observer: &mut dyn PlanObserver) {
+        let (ring, s_top) = (plan.ring, plan.ext_s[1]);
         let (n, volume) = self
             .record
             .placed
@@ -1285,7 +1286,7 @@ impl<'a> Run<'a> {
                  s = {s_top:.3} m (the next ring fills the part above this ring's top)",
                 ring + 1,
                 ring + 1,
-                volume / envelope
+                volume / plan.envelope
             ),
         );
     }
