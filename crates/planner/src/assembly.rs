@@ -187,6 +187,16 @@ pub struct AssemblyReport {
     pub n_points: usize,
 }
 
+/// A candidate block's contacts with an assembly ([`Assembly::contacts`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CandidateContacts {
+    /// Its contact patches with the blocks and the ground.
+    pub patches: Vec<ContactPatch>,
+    /// The free blocks within two contacts of it (its supports and side neighbours, and theirs),
+    /// in index order.
+    pub near: Vec<usize>,
+}
+
 /// A fixed planar support: every point with `(p − point) · normal < 0` is solid.
 #[derive(Clone, Copy, Debug)]
 struct Plane {
@@ -313,18 +323,33 @@ impl Assembly {
         &self,
         candidate: &Block,
     ) -> Result<(AssemblyReport, Vec<usize>), AssemblyError> {
-        let (own, touched) = self.contacts_with(candidate);
-        let mut blocks = self.blocks.clone();
-        let mut patches = self.patches.clone();
-        patches.extend(own);
-        blocks.push(candidate.clone());
-        Ok((solve(&blocks, &patches, &self.params)?, touched))
+        let contacts = self.contacts(candidate);
+        Ok((self.assess_candidate(candidate, &contacts)?, contacts.near))
     }
 
-    /// The free blocks within two contacts of `candidate`, as [`Assembly::assess_with`] names
-    /// them, without judging the assembly.
-    pub fn near(&self, candidate: &Block) -> Vec<usize> {
-        self.contacts_with(candidate).1
+    /// The contacts `candidate` would have with the assembly, for [`Assembly::assess_candidate`]:
+    /// the first half of [`Assembly::assess_with`], so that a caller can use the stones near the
+    /// candidate (in other tests) before deciding whether to solve the equilibrium at all.
+    pub fn contacts(&self, candidate: &Block) -> CandidateContacts {
+        let (patches, near) = self.contacts_with(candidate);
+        CandidateContacts { patches, near }
+    }
+
+    /// Judges the assembly with `candidate` added, given its [`Assembly::contacts`]: the second
+    /// half of [`Assembly::assess_with`], with the same report.
+    ///
+    /// # Errors
+    /// As [`Assembly::assess`].
+    pub fn assess_candidate(
+        &self,
+        candidate: &Block,
+        contacts: &CandidateContacts,
+    ) -> Result<AssemblyReport, AssemblyError> {
+        let mut blocks = self.blocks.clone();
+        let mut patches = self.patches.clone();
+        patches.extend(contacts.patches.iter().cloned());
+        blocks.push(candidate.clone());
+        solve(&blocks, &patches, &self.params)
     }
 
     /// The contact patches of `candidate` with the blocks and the ground, and the free blocks

@@ -9,7 +9,9 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use crate::assembly::{Assembly, AssemblyParams, AssemblyReport, Block, hull_solid};
+use crate::assembly::{
+    Assembly, AssemblyParams, AssemblyReport, Block, CandidateContacts, hull_solid,
+};
 use crate::design_space::DesignSpace;
 use crate::error::PlanError;
 use crate::exact::{self, Obstacles, Region, Solid};
@@ -74,10 +76,10 @@ pub struct PlanConfig {
     pub stability: StabilityMode,
     /// The settings of the assembly test ([`StabilityMode::Assembly`]).
     pub assembly: AssemblyParams,
-    /// With [`StabilityMode::Assembly`] and physics: a placement must pass rigid-block
-    /// equilibrium before its release and global check (`true`, the default); `false` leaves the
-    /// decision to the two rapier checks, and the equilibrium only reports the finished
-    /// structure's margins. Without physics the equilibrium always decides.
+    /// With [`StabilityMode::Assembly`] and physics: a placement must also pass rigid-block
+    /// equilibrium, judged after its release and global check have passed (`true`, the
+    /// default); `false` leaves the decision to the two rapier checks, and the equilibrium only
+    /// reports the finished structure's margins. Without physics the equilibrium always decides.
     pub equilibrium_gate: bool,
     /// Construction-stage checks: with a settler, the global check ([`Settler::stands_free`]) of
     /// the structure built so far at the end of each layer and at the end of the run (an arch's
@@ -738,9 +740,9 @@ fn design_loop(
     Ok(Layout { placed: ctx.placed, summary })
 }
 
-/// What [`Ctx::assembly_test`] finds: the equilibrium's report (when solved) and the free stones
-/// within two contacts of the candidate.
-type AssemblyTest = (Option<AssemblyReport>, Vec<usize>);
+/// What [`Ctx::assembly_test`] finds: the equilibrium's report and the free stones within two
+/// contacts of the candidate.
+type AssemblyTest = (AssemblyReport, Vec<usize>);
 
 struct Ctx<'a> {
     structure: &'a Structure,
@@ -1010,8 +1012,8 @@ impl Ctx<'_> {
             let Some(settler) = self.settler else {
                 // Without physics the assembly test judges the placements one by one.
                 for placement in batch {
-                    let test = self.assembly_test(stone_idx, &placement.pose, true)?;
-                    if test.is_none_or(|(report, _)| report.is_none_or(|r| r.stands)) {
+                    let test = self.assembly_test(stone_idx, &placement.pose)?;
+                    if test.is_none_or(|(report, _)| report.stands) {
                         accepted = Some((placement, None));
                         break;
                     }
@@ -1052,23 +1054,23 @@ impl Ctx<'_> {
                     let whole = self.existing.is_empty();
                     let audited = self.config.audit && whole;
                     let gate = self.config.equilibrium_gate;
-                    match self.assembly_test(stone_idx, &verdict.settled_pose, gate || audited)? {
+                    match self.assembly_contacts(stone_idx, &verdict.settled_pose) {
                         None => true,
-                        // The assembly stands in equilibrium; the new stone's load must not
-                        // topple the stones near it either, once they are free, and then the
-                        // whole structure must stand free (the global check, at every stage;
-                        // not for a dome's segments, which hold their neighbours fixed). An
-                        // audit runs all three whatever the earlier ones say.
-                        Some((report, near)) => {
-                            let equilibrium = !gate || report.as_ref().is_none_or(|r| r.stands);
+                        // The new stone's load must not topple the stones near it once they are
+                        // free, the whole structure must stand free (the global check, at every
+                        // stage; not for a dome's segments, which hold their neighbours fixed),
+                        // and the assembly must stand in rigid-block equilibrium. A placement
+                        // must pass all three, so they run cheapest-to-refute first: the release
+                        // (a short rapier check that refutes most), the global check, and only
+                        // then the equilibrium, whose conic program costs more than the release
+                        // and refutes few of what the rapier checks let through. An audit runs
+                        // all three whatever the earlier ones say.
+                        Some((candidate, contacts)) => {
                             let ground = &self.structure.ground;
                             let new = PlacedStone { stone, pose: verdict.settled_pose };
-                            let release = if equilibrium || audited {
-                                settler.settle_with_supports(ground, fixed, &near, new)?
-                            } else {
-                                false
-                            };
-                            if whole && (equilibrium && release || audited) {
+                            let release =
+                                settler.settle_with_supports(ground, fixed, &contacts.near, new)?;
+                            if whole && (release || audited) {
                                 let mut all = fixed.clone();
                                 all.push(new);
                                 free = global_check(
@@ -1089,6 +1091,12 @@ impl Ctx<'_> {
                                     }
                                 }
                             }
+                            let global = !whole || free.as_ref().is_none_or(|free| free.stands);
+                            let report = if gate && release && global || audited {
+                                Some(self.assembly_solve(&candidate, &contacts)?)
+                            } else {
+                                None
+                            };
                             if let (true, Some(free), Some(report)) = (audited, &free, &report) {
                                 let n = report.residual.len() - 1;
                                 audit = Some(AuditRecord {
@@ -1107,9 +1115,8 @@ impl Ctx<'_> {
                                     accepted: false,
                                 });
                             }
-                            equilibrium
-                                && release
-                                && (!whole || free.as_ref().is_none_or(|free| free.stands))
+                            let equilibrium = !gate || report.as_ref().is_none_or(|r| r.stands);
+                            release && global && equilibrium
                         }
                     }
                 } else {
@@ -1323,24 +1330,42 @@ impl Ctx<'_> {
         report.passes()
     }
 
-    /// The assembly test's report on stock stone `stone_idx` added at `pose` (when `solve`,
-    /// else only its contacts), with the free stones within two contacts of it (indices into
-    /// the local check's fixed stones); `None` without the test ([`StabilityMode::Local`]).
+    /// The assembly test's report on stock stone `stone_idx` added at `pose`, with the free
+    /// stones within two contacts of it (indices into the local check's fixed stones); `None`
+    /// without the test ([`StabilityMode::Local`]).
     fn assembly_test(
         &self,
         stone_idx: usize,
         pose: &Isometry3<f64>,
-        solve: bool,
     ) -> Result<Option<AssemblyTest>, PlanError> {
-        let Some(assembly) = &self.assembly else { return Ok(None) };
+        let Some((candidate, contacts)) = self.assembly_contacts(stone_idx, pose) else {
+            return Ok(None);
+        };
+        Ok(Some((self.assembly_solve(&candidate, &contacts)?, contacts.near)))
+    }
+
+    /// Stock stone `stone_idx` at `pose` as a block of the assembly test, with its contacts
+    /// there; `None` without the test ([`StabilityMode::Local`]).
+    fn assembly_contacts(
+        &self,
+        stone_idx: usize,
+        pose: &Isometry3<f64>,
+    ) -> Option<(Block, CandidateContacts)> {
+        let assembly = self.assembly.as_ref()?;
         let candidate =
             Block::new(self.shape(stone_idx).clone(), *pose, &self.stones[stone_idx].mass, false);
-        Ok(Some(if solve {
-            let (report, near) = assembly.assess_with(&candidate)?;
-            (Some(report), near)
-        } else {
-            (None, assembly.near(&candidate))
-        }))
+        let contacts = assembly.contacts(&candidate);
+        Some((candidate, contacts))
+    }
+
+    /// The assembly test's report on `candidate` with its `contacts` ([`Ctx::assembly_contacts`]).
+    fn assembly_solve(
+        &self,
+        candidate: &Block,
+        contacts: &CandidateContacts,
+    ) -> Result<AssemblyReport, PlanError> {
+        let assembly = self.assembly.as_ref().expect("contacts come from the assembly test");
+        Ok(assembly.assess_candidate(candidate, contacts)?)
     }
 
     /// Stock stone `idx`'s shape in the assembly test, built on first use.
@@ -2526,7 +2551,7 @@ mod stage_tests {
     }
 
     /// The low layered wall of the settling tests, its 10 lumpy stones, and a plan in the
-    /// assembly mode with stage checks.
+    /// assembly mode with stage checks, the rapier checks deciding.
     fn settling_wall() -> (Structure, Vec<Stone>, PlanConfig) {
         let structure = wall(
             &WallParams { length: 0.24, width: 0.12, height: 0.08, layer_height: Some(0.04) },
@@ -2539,6 +2564,9 @@ mod stage_tests {
         config.layer_patience = 2;
         config.stability = StabilityMode::Assembly;
         config.stage_checks = true;
+        // The equilibrium runs after the global check, so a placement it refuses would add a
+        // global check to the counts below; without the gate the stand-in engine decides alone.
+        config.equilibrium_gate = false;
         (structure, stock, config)
     }
 
