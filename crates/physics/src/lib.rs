@@ -45,6 +45,7 @@
 
 mod config;
 mod convert;
+mod give_up;
 mod hull;
 mod scene;
 mod settle_one;

@@ -8,6 +8,7 @@ use cairn_planner::{Aabb, FreeVerdict, Ground, LocalVerdict, PlacedStone, Settle
 
 use crate::config::PhysicsConfig;
 use crate::convert::{pose_from_rapier, rotation_from_rapier, vector_from_rapier};
+use crate::give_up::GiveUp;
 use crate::scene::{Scene, stone_shape};
 
 /// Slack added to the vertex bounding box of a fixed stone when deciding whether it is near the
@@ -19,8 +20,9 @@ const MARGIN_GROWTH: f64 = 4.0;
 /// After this many restarts the local check takes every fixed stone (5 cm · 4⁴ = 12.8 m).
 const MAX_RESTARTS: usize = 4;
 
-/// How far, in displacement limits, a stone may get in [`Settler::stands_free`] before the
-/// check gives the structure up as fallen ([`crate::settle_structure_until`]).
+/// How far, in displacement limits, a stone may get in [`Settler::stands_free`] and
+/// [`Settler::settle_with_supports`] before the check gives the structure up as fallen
+/// ([`crate::settle_structure_until`]).
 pub const GIVE_UP_FACTOR: f64 = 10.0;
 
 /// The rapier implementation of [`Settler`].
@@ -118,7 +120,8 @@ impl Settler for RapierSettler {
     /// check's neighbourhood margin of them held (one farther cannot meet a free stone before it
     /// has moved past every limit), for the local check's duration. Each free stone must end
     /// within the global check's speed and displacement limits, as the finished structure will be
-    /// judged.
+    /// judged. The check gives up (the verdict "falls") on a free stone as
+    /// [`crate::settle_structure_until`] does, with [`GIVE_UP_FACTOR`] displacement limits.
     fn settle_with_supports(
         &self,
         ground: &Ground,
@@ -163,8 +166,19 @@ impl Settler for RapierSettler {
             .iter()
             .map(|&body| vector_from_rapier(scene.world.bodies[body].center_of_mass()))
             .collect();
-        for _ in 0..config.n_steps() {
+        let n_steps = config.n_steps();
+        let far = GIVE_UP_FACTOR * config.global_max_displacement;
+        let end_s = n_steps as f64 * config.dt;
+        let mut watch = GiveUp::new(config.global_max_displacement, far, config.dt, end_s);
+        let mut coms = initial.clone();
+        for step in 1..=n_steps {
             scene.step()?;
+            for (com, &body) in coms.iter_mut().zip(&free) {
+                *com = vector_from_rapier(scene.world.bodies[body].center_of_mass());
+            }
+            if watch.gone(step as u64, step as f64 * config.dt, &coms, &initial) {
+                return Ok(false);
+            }
         }
         Ok(free.iter().zip(&initial).all(|(&body, com)| {
             let rb = &scene.world.bodies[body];

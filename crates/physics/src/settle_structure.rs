@@ -8,6 +8,7 @@ use cairn_planner::{Ground, PlacedStone, PlacementId, SettleError, StoneId};
 
 use crate::config::PhysicsConfig;
 use crate::convert::{rotation_from_rapier, vector_from_rapier};
+use crate::give_up::GiveUp;
 use crate::scene::{Scene, stone_shape};
 use crate::settle_one::rotation_angle_deg;
 
@@ -134,11 +135,17 @@ pub fn settle_structure(
 }
 
 /// [`settle_structure`] that gives up on a structure as soon as a stone's centre of mass is
-/// farther than `give_up_beyond` from its start (at least the displacement limit): the report
-/// is then of that moment, `stands` false, `simulated_s` the time it stopped, and no last frame
-/// is recorded. A structure no stone of which gets that far is simulated to the end and gets
-/// exactly [`settle_structure`]'s report. Without formwork or with a held one only (with a
-/// formwork to strike, the whole check runs).
+/// farther than `give_up_beyond` from its start (at least the displacement limit), or is beyond
+/// the displacement limit by more than it could travel back in the time left at its pace over
+/// the last 0.5 s (sampled every 0.1 s: a stone that slid or dropped past the limit and came to
+/// rest there): the report is then of that moment, `stands` false, `simulated_s` the time it
+/// stopped, and no last frame is recorded. A structure no stone of which is given up is
+/// simulated to the end and gets exactly [`settle_structure`]'s report. Without formwork or with
+/// a held one only (with a formwork to strike, the whole check runs).
+///
+/// Giving up is not a proof (a stone could be knocked back towards its start): it is for the
+/// design loop's many checks, whose verdicts the stages' and the finished structure's full
+/// checks confirm.
 ///
 /// # Errors
 /// As [`settle_structure`].
@@ -230,6 +237,12 @@ fn settle(
     };
     record(&worlds, 0.0, has_formwork);
     let n_steps = config.n_steps();
+    // Given up only in a one-phase check (`settle_structure_until`).
+    let mut watch = give_up.map(|far| {
+        GiveUp::new(config.global_max_displacement, far, config.dt, n_steps as f64 * config.dt)
+    });
+    let initial_com: Vec<Vector3<f64>> = initial.iter().map(|(_, com)| *com).collect();
+    let mut coms = initial_com.clone();
     let mut n_frames_done: u64 = 1;
     let mut phases = Vec::with_capacity(n_phases);
     for phase_idx in 0..n_phases {
@@ -245,12 +258,11 @@ fn settle(
             for world in &mut worlds {
                 world.scene.step().map_err(|err| world.blame(err, stones, time_s))?;
             }
-            if let Some(bound) = give_up {
-                let far = body_of.iter().zip(&initial).any(|(&(w, h), (_, com0))| {
-                    let rb = &worlds[w].scene.world.bodies[h];
-                    (vector_from_rapier(rb.center_of_mass()) - com0).norm() > bound
-                });
-                if far {
+            if let Some(watch) = watch.as_mut() {
+                for (com, &(w, h)) in coms.iter_mut().zip(&body_of) {
+                    *com = vector_from_rapier(worlds[w].scene.world.bodies[h].center_of_mass());
+                }
+                if watch.gone(step_idx as u64, time_s, &coms, &initial_com) {
                     let report = phase_report(&worlds, stones, &body_of, &initial, config, time_s);
                     return Ok(GlobalReport {
                         stands: false,

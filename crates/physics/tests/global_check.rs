@@ -156,3 +156,26 @@ fn a_check_given_up_early_stops_a_fall_and_leaves_a_standing_structure_alone() {
     assert!(full.stands);
     assert_eq!(early, full);
 }
+
+#[test]
+fn a_check_given_up_early_stops_a_stone_at_rest_beyond_the_limit() {
+    // A box released 4 cm above the ground, beside a box standing on it: it drops 4 cm (beyond
+    // the 2 cm limit), lands after √(2 · 0.04 / 1.62) = 0.22 s and lies still. The full check
+    // runs its 5 s and finds it fallen; given up only beyond 20 cm, the check stops about half
+    // a second after the landing (its pace over the last 0.5 s cannot bring it back) with the
+    // same verdict.
+    let boxes: Vec<Stone> = (0..2).map(|i| box_stone(i, Vector3::new(0.2, 0.15, 0.1))).collect();
+    let placed = [
+        place_box(&boxes[0], Point3::new(0.0, 0.0, 0.0)),
+        place_box(&boxes[1], Point3::new(0.5, 0.0, 0.04)),
+    ];
+    let config = PhysicsConfig::default();
+    let full = settle_structure(&ground_plane(), &placed, &config, &mut |_| {}).expect("report");
+    let early = settle_structure_until(&ground_plane(), &placed, &config, &mut |_| {}, 0.2)
+        .expect("a report");
+    assert!(!full.stands && !early.stands);
+    assert!((full.stones[1].displacement - 0.04).abs() < 2e-3, "{full:#?}");
+    assert!(full.stones[0].displacement < 1e-3, "{full:#?}");
+    assert!((0.6..=1.5).contains(&early.simulated_s), "{} s", early.simulated_s);
+    assert!((early.stones[1].displacement - 0.04).abs() < 2e-3, "{early:#?}");
+}
