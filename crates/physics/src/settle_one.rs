@@ -2,13 +2,14 @@
 //! loop step 3).
 
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use rapier3d::dynamics::RigidBodyHandle;
 use rapier3d::geometry::SharedShape;
 
 use cairn_planner::{Aabb, FreeVerdict, Ground, LocalVerdict, PlacedStone, SettleError, Settler};
 
 use crate::config::PhysicsConfig;
 use crate::convert::{pose_from_rapier, rotation_from_rapier, vector_from_rapier};
-use crate::give_up::GiveUp;
+use crate::give_up::{GiveUp, Outlook};
 use crate::scene::{Scene, stone_shape};
 
 /// Slack added to the vertex bounding box of a fixed stone when deciding whether it is near the
@@ -23,7 +24,7 @@ const MAX_RESTARTS: usize = 4;
 /// How far, in displacement limits, a stone may get in [`Settler::stands_free`] and
 /// [`Settler::settle_with_supports`] before the check gives the structure up as fallen
 /// ([`crate::settle_structure_until`]).
-pub const GIVE_UP_FACTOR: f64 = 10.0;
+pub const GIVE_UP_FACTOR: f64 = 3.0;
 
 /// The rapier implementation of [`Settler`].
 ///
@@ -50,9 +51,12 @@ pub const GIVE_UP_FACTOR: f64 = 10.0;
 /// handful of neighbours; one that falls pays for a few short aborted runs.
 ///
 /// # Early stop
-/// There is none: a stone at rest in a soft-contact simulation can still creep or start to tip,
-/// so no early-rest criterion is provably verdict-preserving. `simulated_s` is always
-/// `duration`.
+/// The local check has none: a stone at rest in a soft-contact simulation can still creep or
+/// start to tip, so no early-rest criterion is provably verdict-preserving, and its
+/// `simulated_s` is always `duration`. The assembly mode's release check and global checks do
+/// stop early where their end is plain ([`Settler::settle_with_supports`],
+/// [`crate::settle_structure_until`]): they are many, and the global check of a structure that
+/// stands always runs to the end.
 #[derive(Clone, Debug, Default)]
 pub struct RapierSettler {
     /// Simulation parameters and verdict limits.
@@ -121,7 +125,11 @@ impl Settler for RapierSettler {
     /// has moved past every limit), for the local check's duration. Each free stone must end
     /// within the global check's speed and displacement limits, as the finished structure will be
     /// judged. The check gives up (the verdict "falls") on a free stone as
-    /// [`crate::settle_structure_until`] does, with [`GIVE_UP_FACTOR`] displacement limits.
+    /// [`crate::settle_structure_until`] does, with [`GIVE_UP_FACTOR`] displacement limits, and
+    /// ends early with "stands" once every free stone has been at rest for 0.5 s (moved at most
+    /// 1 mm) where even that pace would keep it within the limit to the end, every speed within
+    /// the limit: not a proof that it stands, but the global check that follows a release
+    /// that stands runs to the end for a structure that stands.
     fn settle_with_supports(
         &self,
         ground: &Ground,
@@ -176,8 +184,12 @@ impl Settler for RapierSettler {
             for (com, &body) in coms.iter_mut().zip(&free) {
                 *com = vector_from_rapier(scene.world.bodies[body].center_of_mass());
             }
-            if watch.gone(step as u64, step as f64 * config.dt, &coms, &initial) {
-                return Ok(false);
+            match watch.watch(step as u64, step as f64 * config.dt, &coms, &initial) {
+                Some(Outlook::Falls) => return Ok(false),
+                // Every free stone at rest within the limits: the global check, which runs to
+                // the end for a structure that stands, is the arbiter.
+                Some(Outlook::Stays) if speeds_within(&scene, &free, config) => return Ok(true),
+                _ => {}
             }
         }
         Ok(free.iter().zip(&initial).all(|(&body, com)| {
@@ -193,7 +205,7 @@ impl Settler for RapierSettler {
         ground: &Ground,
         stones: &[PlacedStone<'_>],
     ) -> Result<Option<FreeVerdict>, SettleError> {
-        // A stone ten times the displacement limit from its start (20 cm at the defaults) does
+        // A stone three times the displacement limit from its start (6 cm at the defaults) does
         // not come back within it: the check gives up there, most of a collapse's steps early.
         let give_up = GIVE_UP_FACTOR * self.config.global_max_displacement;
         let report =
@@ -209,6 +221,13 @@ impl Settler for RapierSettler {
             settled: report.stones.iter().map(|s| s.settled_pose).collect(),
         }))
     }
+}
+
+/// Whether every body of `free` moves slower than the global check's speed limit.
+fn speeds_within(scene: &Scene, free: &[RigidBodyHandle], config: &PhysicsConfig) -> bool {
+    free.iter().all(|&body| {
+        f64::from(scene.world.bodies[body].linvel().length()) < config.global_max_speed
+    })
 }
 
 /// Simulates the new stone in `scene`; `None` when it left `guard` (restart with more stones).

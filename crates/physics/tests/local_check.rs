@@ -157,3 +157,32 @@ fn invalid_config_is_an_error_not_a_verdict() {
         "{res:?}"
     );
 }
+
+/// A box released onto a support box that overhangs a fixed block's edge (its centre of mass
+/// 1 cm inside it), the new box's centre of mass at `top_x` (the support spans −0.06 … 0.04 m,
+/// the fixed block ends at 0), with the support free (`released`) or held. Both boxes are
+/// 0.1 × 0.15 × 0.1 m, so their common centre of mass lies half-way between theirs.
+fn released_on_overhanging_support(top_x: f64, released: bool) -> bool {
+    let block = box_stone(0, Vector3::new(0.2, 0.15, 0.1));
+    let support = box_stone(1, Vector3::new(0.1, 0.15, 0.1));
+    let top = box_stone(2, Vector3::new(0.1, 0.15, 0.1));
+    let fixed = [
+        place_box(&block, Point3::new(-0.2, 0.0, 0.0)),
+        place_box(&support, Point3::new(-0.06, 0.0, 0.1)),
+    ];
+    let new = place_box(&top, Point3::new(top_x - 0.05, 0.0, 0.2));
+    let released: &[usize] = if released { &[1] } else { &[] };
+    settler().settle_with_supports(&ground_plane(), &fixed, released, new).expect("a verdict")
+}
+
+#[test]
+fn a_released_support_tips_under_a_load_it_holds_when_fixed() {
+    // The new box's centre of mass at 0.03 m: 1 cm inside the support's edge, so it stands on
+    // the support held; free, the two together have theirs at 0.01 m, beyond the fixed
+    // block's edge at 0, and tip off it.
+    assert!(released_on_overhanging_support(0.03, false));
+    assert!(!released_on_overhanging_support(0.03, true));
+    // Centred over the support (at −0.01 m) both stand, free or held.
+    assert!(released_on_overhanging_support(-0.01, true));
+    assert!(released_on_overhanging_support(-0.01, false));
+}
