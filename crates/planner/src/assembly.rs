@@ -443,6 +443,10 @@ pub fn contact_patches(
     patches_from_samples(index, support, samples.into_iter().map(|(p, n, _)| (p, n)).collect())
 }
 
+/// Slack on the bound of a sample's depth from its triangle's corners, metres: covers the `f32`
+/// rounding of the depth searches.
+const LIPSCHITZ_SLACK: f64 = 1e-5;
+
 /// Points of `a`'s surface within the gap of `b`'s (or inside it), with `b`'s outward normal there
 /// (world frame) and the signed depth (positive inside `b`).
 fn samples_near(
@@ -475,6 +479,11 @@ fn samples_near(
         if !near {
             continue;
         }
+        let corner_depth = tri.map(|i| {
+            *vertex_depth[i as usize].get_or_insert_with(|| {
+                b.solid.signed_depth(&(b_from_world * vertices[i as usize])).0
+            })
+        });
         let Some(own_normal) =
             (corners[1] - corners[0]).cross(&(corners[2] - corners[0])).try_normalize(0.0)
         else {
@@ -485,8 +494,22 @@ fn samples_near(
             for j in 0..=(n - i) {
                 let (u, v) = (i as f64 / n as f64, j as f64 / n as f64);
                 let p = corners[0] + (corners[1] - corners[0]) * u + (corners[2] - corners[0]) * v;
+                // The signed depth is 1-Lipschitz: from the corners' depths, a bound above on
+                // the sample's (a sample surely beyond the gap needs no search; the slack covers
+                // `f32` rounding) and on its distance to the surface (the search skips what lies
+                // farther, and finds the same nearest point).
+                let (mut above, mut within) = (f64::INFINITY, f64::INFINITY);
+                for (corner, depth) in corners.iter().zip(corner_depth) {
+                    let d = (p - corner).norm();
+                    above = above.min(depth + d);
+                    within = within.min(depth.abs() + d);
+                }
+                if above < -params.gap - LIPSCHITZ_SLACK {
+                    continue;
+                }
                 let local = b_from_world * p;
-                let (depth, nearest, normal) = b.solid.signed_depth_and_normal(&local);
+                let (depth, nearest, normal) =
+                    b.solid.signed_depth_and_normal_within(&local, within);
                 if depth < -params.gap {
                     continue;
                 }

@@ -138,7 +138,17 @@ impl Solid {
     /// [`Solid::signed_depth`] with the outward unit normal of the triangle the nearest point lies
     /// on (own frame).
     pub fn signed_depth_and_normal(&self, p: &Point3<f64>) -> (f64, Point3<f64>, Vector3<f64>) {
-        let (depth, nearest, triangle) = self.signed_depth_with_triangle(p);
+        self.signed_depth_and_normal_within(p, f64::INFINITY)
+    }
+
+    /// [`Solid::signed_depth_and_normal`], told that the surface comes within `near` of `p`
+    /// (`f64::INFINITY`: unknown): the same answer, from a search that skips what lies farther.
+    pub(crate) fn signed_depth_and_normal_within(
+        &self,
+        p: &Point3<f64>,
+        near: f64,
+    ) -> (f64, Point3<f64>, Vector3<f64>) {
+        let (depth, nearest, triangle) = self.signed_depth_within(p, near);
         let [a, b, c] = self.triangles[triangle].map(|i| self.vertices[i as usize]);
         let normal = (b - a).cross(&(c - a));
         let normal = normal.try_normalize(0.0).unwrap_or_else(Vector3::z);

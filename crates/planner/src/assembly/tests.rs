@@ -110,3 +110,33 @@ fn a_block_wedged_between_fixed_walls_stands_in_rigid_block_theory() {
     assert!(!report.stands);
     assert_eq!(report.worst, Some(1));
 }
+
+#[test]
+fn a_samples_depth_is_bounded_by_its_corners_and_the_bounded_search_finds_the_same_point() {
+    // The contact sampling skips a sample whose depth, bounded from its triangle's corners
+    // (the signed depth is 1-Lipschitz), is surely beyond the gap, and bounds the search of the
+    // others by the same argument: both rest on these two facts, checked here on a lumpy
+    // stone's hull at points around it (inside, on and outside the surface).
+    let stone = crate::testutil::lumpy_stone(3, [0.12, 0.08, 0.06]);
+    let solid = hull_solid(&stone.mesh);
+    let corners: Vec<Point3<f64>> = solid.vertices().to_vec();
+    let mut n_compared = 0;
+    for (k, corner) in corners.iter().enumerate() {
+        let (corner_depth, ..) = solid.signed_depth_and_normal(corner);
+        for step in 0..12 {
+            // Points up to 3 cm from the corner, in directions that sweep round it.
+            let angle = 0.7 * (k * 12 + step) as f64;
+            let direction = Vector3::new(angle.cos(), angle.sin(), (1.3 * angle).cos());
+            let p = corner + direction.normalize() * (0.0025 * step as f64);
+            let (depth, nearest, normal) = solid.signed_depth_and_normal(&p);
+            let d = (p - corner).norm();
+            assert!(depth <= corner_depth + d + LIPSCHITZ_SLACK, "{depth} {corner_depth} {d}");
+            let bound = corner_depth.abs() + d;
+            assert!(depth.abs() <= bound + LIPSCHITZ_SLACK, "{depth} {bound}");
+            let bounded = solid.signed_depth_and_normal_within(&p, bound);
+            assert_eq!(bounded, (depth, nearest, normal), "at {p}");
+            n_compared += 1;
+        }
+    }
+    assert!(n_compared > 100, "{n_compared}");
+}
