@@ -10,7 +10,7 @@ const SAMPLE_S: f64 = 0.1;
 /// Samples in the window over which a stone's recent travel is measured: 0.5 s.
 const WINDOW_SAMPLES: usize = 5;
 
-/// Watches the free stones of a check and says when it may stop with the verdict "falls".
+/// Watches the free stones of a check and says when its end is plain ([`GiveUp::watch`]).
 ///
 /// A check's verdict is on where each stone ends: it stands only if every stone ends less than
 /// `limit` from its start. The check gives up on a stone that
@@ -47,22 +47,12 @@ impl GiveUp {
         }
     }
 
-    /// Whether the check can stop, after its step `step` (from 1) at `time_s`, with the stones'
-    /// centres of mass `coms` and where they started, `initial` (the same frame).
-    pub(crate) fn gone(
-        &mut self,
-        step: u64,
-        time_s: f64,
-        coms: &[Vector3<f64>],
-        initial: &[Vector3<f64>],
-    ) -> bool {
-        self.watch(step, time_s, coms, initial) == Some(Outlook::Falls)
-    }
-
     /// What the stones' last 0.5 s say of how the check ends, after its step `step` (from 1) at
-    /// `time_s`: [`Outlook::Falls`] as [`GiveUp::gone`]; [`Outlook::Stays`] when every stone
-    /// would end within the limit even at its pace of the last 0.5 s, and that pace is at most
-    /// [`QUIET_PACE`] (the stones have come to rest); `None` while neither can be said.
+    /// `time_s`, with the stones' centres of mass `coms` and where they started, `initial` (the
+    /// same frame): [`Outlook::Falls`] when a stone is given up (see [`GiveUp`]);
+    /// [`Outlook::Stays`] when every stone would end within the limit even at its pace of the
+    /// last 0.5 s, and that pace is at most [`QUIET_PACE`] (the stones have come to rest); `None`
+    /// while neither can be said.
     pub(crate) fn watch(
         &mut self,
         step: u64,
@@ -128,7 +118,7 @@ mod tests {
         (1..=500u64).find_map(|step| {
             let t = step as f64 * dt;
             let coms = [Vector3::new(path(t), 0.0, 0.0)];
-            watch.gone(step, t, &coms, &initial).then_some(t)
+            (watch.watch(step, t, &coms, &initial) == Some(Outlook::Falls)).then_some(t)
         })
     }
 

@@ -8,7 +8,7 @@ use cairn_planner::{Ground, PlacedStone, PlacementId, SettleError, StoneId};
 
 use crate::config::PhysicsConfig;
 use crate::convert::{rotation_from_rapier, vector_from_rapier};
-use crate::give_up::GiveUp;
+use crate::give_up::{GiveUp, Outlook};
 use crate::scene::{Scene, stone_shape};
 use crate::settle_one::rotation_angle_deg;
 
@@ -262,7 +262,9 @@ fn settle(
                 for (com, &(w, h)) in coms.iter_mut().zip(&body_of) {
                     *com = vector_from_rapier(worlds[w].scene.world.bodies[h].center_of_mass());
                 }
-                if watch.gone(step_idx as u64, time_s, &coms, &initial_com) {
+                let outlook = watch.watch(step_idx as u64, time_s, &coms, &initial_com);
+                // Only a fall ends the global check early: it is the arbiter of what stands.
+                if outlook == Some(Outlook::Falls) {
                     let report = phase_report(&worlds, stones, &body_of, &initial, config, time_s);
                     return Ok(GlobalReport {
                         stands: false,
