@@ -313,30 +313,17 @@ impl Assembly {
         solve(&self.blocks, &self.patches, &self.params)
     }
 
-    /// Judges the assembly with `candidate` added, without adding it; also returns the free
-    /// blocks within two contacts of the candidate (its supports and side neighbours, and theirs),
-    /// in index order.
-    ///
-    /// # Errors
-    /// As [`Assembly::assess`].
-    pub fn assess_with(
-        &self,
-        candidate: &Block,
-    ) -> Result<(AssemblyReport, Vec<usize>), AssemblyError> {
-        let contacts = self.contacts(candidate);
-        Ok((self.assess_candidate(candidate, &contacts)?, contacts.near))
-    }
-
-    /// The contacts `candidate` would have with the assembly, for [`Assembly::assess_candidate`]:
-    /// the first half of [`Assembly::assess_with`], so that a caller can use the stones near the
-    /// candidate (in other tests) before deciding whether to solve the equilibrium at all.
+    /// The contacts `candidate` would have with the assembly, for [`Assembly::assess_candidate`],
+    /// with the free blocks within two contacts of it (its supports and side neighbours, and
+    /// theirs): a caller can use the stones near the candidate (in other tests) before deciding
+    /// whether to solve the equilibrium at all.
     pub fn contacts(&self, candidate: &Block) -> CandidateContacts {
         let (patches, near) = self.contacts_with(candidate);
         CandidateContacts { patches, near }
     }
 
-    /// Judges the assembly with `candidate` added, given its [`Assembly::contacts`]: the second
-    /// half of [`Assembly::assess_with`], with the same report.
+    /// Judges the assembly with `candidate` added, given its [`Assembly::contacts`], without
+    /// adding it.
     ///
     /// # Errors
     /// As [`Assembly::assess`].

@@ -740,10 +740,6 @@ fn design_loop(
     Ok(Layout { placed: ctx.placed, summary })
 }
 
-/// What [`Ctx::assembly_test`] finds: the equilibrium's report and the free stones within two
-/// contacts of the candidate.
-type AssemblyTest = (AssemblyReport, Vec<usize>);
-
 struct Ctx<'a> {
     structure: &'a Structure,
     stones: &'a [Stone],
@@ -1013,7 +1009,7 @@ impl Ctx<'_> {
                 // Without physics the assembly test judges the placements one by one.
                 for placement in batch {
                     let test = self.assembly_test(stone_idx, &placement.pose)?;
-                    if test.is_none_or(|(report, _)| report.stands) {
+                    if test.is_none_or(|report| report.stands) {
                         accepted = Some((placement, None));
                         break;
                     }
@@ -1330,18 +1326,17 @@ impl Ctx<'_> {
         report.passes()
     }
 
-    /// The assembly test's report on stock stone `stone_idx` added at `pose`, with the free
-    /// stones within two contacts of it (indices into the local check's fixed stones); `None`
-    /// without the test ([`StabilityMode::Local`]).
+    /// The assembly test's report on stock stone `stone_idx` added at `pose`; `None` without the
+    /// test ([`StabilityMode::Local`]).
     fn assembly_test(
         &self,
         stone_idx: usize,
         pose: &Isometry3<f64>,
-    ) -> Result<Option<AssemblyTest>, PlanError> {
+    ) -> Result<Option<AssemblyReport>, PlanError> {
         let Some((candidate, contacts)) = self.assembly_contacts(stone_idx, pose) else {
             return Ok(None);
         };
-        Ok(Some((self.assembly_solve(&candidate, &contacts)?, contacts.near)))
+        Ok(Some(self.assembly_solve(&candidate, &contacts)?))
     }
 
     /// Stock stone `stone_idx` at `pose` as a block of the assembly test, with its contacts
