@@ -138,8 +138,8 @@ pub fn settle_structure(
 /// farther than `give_up_beyond` from its start (at least the displacement limit), or is beyond
 /// the displacement limit by more than 1 mm (a resting structure's jitter) plus what it could
 /// travel back in the time left at its pace over the last 0.5 s (sampled every 0.1 s: a stone
-/// that slid or dropped past the limit and came to rest there): the report is then of that moment, `stands` false, `simulated_s` the time it
-/// stopped, and no last frame is recorded. A structure no stone of which is given up is
+/// that slid or dropped past the limit and came to rest there): the report is then of that
+/// moment, `stands` false, `simulated_s` the time it stopped, and no last frame is recorded. A structure no stone of which is given up is
 /// simulated to the end and gets exactly [`settle_structure`]'s report. Without formwork or with
 /// a held one only (with a formwork to strike, the whole check runs).
 ///

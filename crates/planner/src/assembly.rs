@@ -313,15 +313,6 @@ impl Assembly {
         solve(&self.blocks, &self.patches, &self.params)
     }
 
-    /// The contacts `candidate` would have with the assembly, for [`Assembly::assess_candidate`],
-    /// with the free blocks within two contacts of it (its supports and side neighbours, and
-    /// theirs): a caller can use the stones near the candidate (in other tests) before deciding
-    /// whether to solve the equilibrium at all.
-    pub fn contacts(&self, candidate: &Block) -> CandidateContacts {
-        let (patches, near) = self.contacts_with(candidate);
-        CandidateContacts { patches, near }
-    }
-
     /// Judges the assembly with `candidate` added, given its [`Assembly::contacts`], without
     /// adding it.
     ///
@@ -339,9 +330,11 @@ impl Assembly {
         solve(&blocks, &patches, &self.params)
     }
 
-    /// The contact patches of `candidate` with the blocks and the ground, and the free blocks
-    /// within two contacts of it, in index order.
-    fn contacts_with(&self, candidate: &Block) -> (Vec<ContactPatch>, Vec<usize>) {
+    /// The contacts `candidate` would have with the assembly, for [`Assembly::assess_candidate`],
+    /// with the free blocks within two contacts of it (its supports and side neighbours, and
+    /// theirs): a caller can use the stones near the candidate (in other tests) before deciding
+    /// whether to solve the equilibrium at all.
+    pub fn contacts(&self, candidate: &Block) -> CandidateContacts {
         let own = self.patches_of(candidate);
         let mut touched: Vec<usize> = own
             .iter()
@@ -366,7 +359,7 @@ impl Assembly {
         touched.extend(second);
         touched.sort_unstable();
         touched.dedup();
-        (own, touched)
+        CandidateContacts { patches: own, near: touched }
     }
 }
 
@@ -457,20 +450,14 @@ fn samples_near(
         }
         let longest =
             (0..3).map(|e| (corners[e] - corners[(e + 1) % 3]).norm()).fold(0.0, f64::max);
-        let near = tri.iter().any(|&i| {
-            let depth = *vertex_depth[i as usize].get_or_insert_with(|| {
-                b.solid.signed_depth(&(b_from_world * vertices[i as usize])).0
-            });
-            depth >= -(params.gap + longest)
-        });
-        if !near {
-            continue;
-        }
         let corner_depth = tri.map(|i| {
             *vertex_depth[i as usize].get_or_insert_with(|| {
                 b.solid.signed_depth(&(b_from_world * vertices[i as usize])).0
             })
         });
+        if corner_depth.iter().all(|&depth| depth < -(params.gap + longest)) {
+            continue;
+        }
         let Some(own_normal) =
             (corners[1] - corners[0]).cross(&(corners[2] - corners[0])).try_normalize(0.0)
         else {
