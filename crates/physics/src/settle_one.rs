@@ -207,9 +207,37 @@ impl Settler for RapierSettler {
     ) -> Result<Option<FreeVerdict>, SettleError> {
         // A stone three times the displacement limit from its start (6 cm at the defaults) does
         // not come back within it: the check gives up there, most of a collapse's steps early.
-        let give_up = GIVE_UP_FACTOR * self.config.global_max_displacement;
-        let report =
-            crate::settle_structure_until(ground, stones, &self.config, &mut |_| {}, give_up)?;
+        self.free_verdict(
+            ground,
+            stones,
+            Some(GIVE_UP_FACTOR * self.config.global_max_displacement),
+        )
+    }
+
+    fn stands_free_to_the_end(
+        &self,
+        ground: &Ground,
+        stones: &[PlacedStone<'_>],
+    ) -> Result<Option<FreeVerdict>, SettleError> {
+        self.free_verdict(ground, stones, None)
+    }
+}
+
+impl RapierSettler {
+    /// The global check of `stones`, given up as [`crate::settle_structure_until`] gives up with
+    /// `give_up` metres; `None`: never ([`crate::settle_structure`]).
+    fn free_verdict(
+        &self,
+        ground: &Ground,
+        stones: &[PlacedStone<'_>],
+        give_up: Option<f64>,
+    ) -> Result<Option<FreeVerdict>, SettleError> {
+        let report = match give_up {
+            Some(far) => {
+                crate::settle_structure_until(ground, stones, &self.config, &mut |_| {}, far)?
+            }
+            None => crate::settle_structure(ground, stones, &self.config, &mut |_| {})?,
+        };
         let worst = (0..report.stones.len()).max_by(|&a, &b| {
             report.stones[a].displacement.total_cmp(&report.stones[b].displacement)
         });

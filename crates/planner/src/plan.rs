@@ -920,20 +920,29 @@ fn planning_region(structure: &Structure, config: &PlanConfig) -> Result<Region,
     })
 }
 
-/// The global check of `stones` ([`Settler::stands_free`]); with `both_orders`, when it stands,
-/// once more with the stones given to the engine in reverse order ([`PlanConfig::
-/// global_both_orders`]): the verdict stands only if both do, the figures are the worse of the
-/// two, the settled poses the first check's.
+/// The global check of `stones` ([`Settler::stands_free`]; with `to_the_end`,
+/// [`Settler::stands_free_to_the_end`]); with `both_orders`, when it stands, once more with the
+/// stones given to the engine in reverse order ([`PlanConfig::global_both_orders`]): the verdict
+/// stands only if both do, the figures are the worse of the two, the settled poses the first
+/// check's.
 fn global_check(
     settler: &dyn Settler,
     ground: &crate::settle::Ground,
     stones: &[PlacedStone<'_>],
     both_orders: bool,
+    to_the_end: bool,
 ) -> Result<Option<FreeVerdict>, PlanError> {
-    let Some(mut verdict) = settler.stands_free(ground, stones)? else { return Ok(None) };
+    let check = |stones: &[PlacedStone<'_>]| {
+        if to_the_end {
+            settler.stands_free_to_the_end(ground, stones)
+        } else {
+            settler.stands_free(ground, stones)
+        }
+    };
+    let Some(mut verdict) = check(stones)? else { return Ok(None) };
     if both_orders && verdict.stands {
         let reversed: Vec<PlacedStone<'_>> = stones.iter().rev().copied().collect();
-        if let Some(other) = settler.stands_free(ground, &reversed)? {
+        if let Some(other) = check(&reversed)? {
             verdict.stands = other.stands;
             verdict.max_speed = verdict.max_speed.max(other.max_speed);
             if other.max_displacement > verdict.max_displacement {
@@ -1074,6 +1083,7 @@ impl Ctx<'_> {
                                     &self.building_ground,
                                     &all,
                                     self.config.global_both_orders,
+                                    false,
                                 )?;
                                 // Where the check left the stones, each must be in place for
                                 // the blueprint to take those poses (and the structure must
@@ -1304,8 +1314,13 @@ impl Ctx<'_> {
             .zip(&free.settled)
             .map(|(s, pose)| PlacedStone { stone: s.stone, pose: *pose })
             .collect();
-        let check =
-            global_check(settler, &self.building_ground, &again, self.config.global_both_orders)?;
+        let check = global_check(
+            settler,
+            &self.building_ground,
+            &again,
+            self.config.global_both_orders,
+            false,
+        )?;
         Ok(check.filter(|check| check.stands))
     }
 
@@ -1442,7 +1457,8 @@ impl Ctx<'_> {
         } else {
             (&self.building_ground, true)
         };
-        let last_free = self.last_free.as_ref().filter(|_| reuse);
+        // A design-loop check that stood ran to the end; one that fell may have been given up.
+        let last_free = self.last_free.as_ref().filter(|(_, verdict)| reuse && verdict.stands);
         let verdict = match (last_free, recorded) {
             (_, Some(stage)) if replaying => Some(FreeVerdict {
                 stands: stage.stands,
@@ -1458,7 +1474,7 @@ impl Ctx<'_> {
                     .iter()
                     .map(|r| PlacedStone { stone: &self.stones[r.stone.0 as usize], pose: r.pose })
                     .collect();
-                global_check(settler, ground, &stones, self.config.global_both_orders)?
+                global_check(settler, ground, &stones, self.config.global_both_orders, true)?
             }
         };
         let Some(verdict) = verdict else { return Ok(()) };

@@ -177,6 +177,21 @@ pub trait Settler: Sync {
         let _ = (ground, stones);
         Ok(None)
     }
+
+    /// [`Settler::stands_free`] simulated to the end, even for a structure that falls: the
+    /// figures are then the whole check's (as `cairn settle` reports them), not those of the
+    /// moment an engine gave up on it. The construction stages are judged so. The default
+    /// implementation is [`Settler::stands_free`], for engines that never give up.
+    ///
+    /// # Errors
+    /// As [`Settler::settle_one`].
+    fn stands_free_to_the_end(
+        &self,
+        ground: &Ground,
+        stones: &[PlacedStone<'_>],
+    ) -> Result<Option<FreeVerdict>, SettleError> {
+        self.stands_free(ground, stones)
+    }
 }
 
 /// The global check's verdict on a whole structure ([`Settler::stands_free`]).
