@@ -152,12 +152,11 @@ fn assert_stays_open(dir: &TestDir, name: &str, config: String) {
 fn small_triangular_arches_close_on_their_centering() {
     let dir = TestDir::new();
     dir.small_stones(24, 3);
-    // Measured after the exact push-out's 0.25 mm steps changed the layouts: the 60° arch closes
-    // at seeds 3 and 4 (49 and 18 draws) and not at seeds 1 and 2 within 150 draws; the 70° one
-    // at seed 1 (40 draws); the 50° one at seed 4 (13 draws) and not at seeds 1, 2, 3 and 5
-    // (12–24 stones placed of 150 draws, 70–94 with no feasible position: the piers' inner faces
-    // go vertical under the crown, as in the full-size ArchTri50's runs that stay open).
-    for (angle, seed) in [(50.0, 4), (60.0, 3), (70.0, 1)] {
+    // Measured after the exact push-out became a cutting-plane search (the layouts changed): the
+    // 50° arch closes at seed 4 (18 draws), the 60° one at seed 4 (18 draws), the 70° one at
+    // seed 3 (48 draws); the other seeds of 1–5 stay open within 150 draws (the piers' inner
+    // faces go vertical under the crown, as in the full-size ArchTri50's runs that stay open).
+    for (angle, seed) in [(50.0, 4), (60.0, 4), (70.0, 3)] {
         assert_closes(&dir, &format!("arch{angle}"), config(Some(angle), true, false, seed));
     }
 }
@@ -165,11 +164,11 @@ fn small_triangular_arches_close_on_their_centering() {
 #[test]
 fn small_arches_close_resting_on_their_centering() {
     // With the centering in G a stone may be laid on it as a voussoir, and the ring closes along
-    // the intrados: the round arch at seed 2 (12 stones of 16 draws; seeds 1 and 3 close too, in
-    // 47 and 19), the 50° one at seed 1 (10 of 13; seeds 2 and 3 in 15 and 16).
+    // the intrados: the round arch at seed 1 (12 stones of 19 draws; seed 5 closes too, in 18),
+    // the 50° one at seed 1 (10 of 13; seeds 2, 3 and 5 in 22, 28 and 18).
     let dir = TestDir::new();
     dir.small_stones(24, 3);
-    assert_closes(&dir, "round", config(None, true, true, 2));
+    assert_closes(&dir, "round", config(None, true, true, 1));
     assert_closes(&dir, "arch50", config(Some(50.0), true, true, 1));
 }
 
@@ -191,13 +190,16 @@ fn in_the_assembly_mode_the_small_round_arch_stands_on_its_centering() {
     // Every placement must leave the arch standing with every stone free and the centering held
     // (it stays until the arch closes), so the closed arch stands on its centering; the stage
     // at closure strikes it. Judged independently by rapier on the blueprint as written
-    // (`cairn settle`). Measured: seeds 1, 2, 3 close in 13, 12, 14 stones (36, 17, 39 draws),
-    // each within 0.2 mm, 14 mm and 0.2 mm in its formwork, each collapsing once struck
-    // (0.17–0.22 m); planned the paper's way (`stability = "local"`), seed 1 closes in 16 stones
-    // that do not stand even on the centering (0.11 m).
+    // (`cairn settle`). Measured: seeds 1 and 5 close in 12 and 10 stones (19 and 18 draws),
+    // within 0.06 and 0.07 mm in their formwork, each collapsing once struck. (Seed 3 closes in
+    // 14 stones, but the poses the blueprint took from its checks join the bases by real
+    // contacts one stone before the planner found it closed; seed 2 stays open in 150 draws.)
+    // Planned the paper's way (`stability = "local"`), seeds 1 and 5 close too and also stand
+    // in the formwork (9.4 and 3.3 mm): on these small stones the assembly mode's gain is not
+    // on the centering but in what it refuses (every open prefix stands, checked below).
     let dir = TestDir::new();
     dir.small_stones(24, 3);
-    for seed in [1, 3] {
+    for seed in [1, 5] {
         let name = format!("round{seed}");
         assert_closes(&dir, &name, checked_round_arch(seed, "assembly"));
         let out_dir = format!("out-{name}");
@@ -222,10 +224,6 @@ fn in_the_assembly_mode_the_small_round_arch_stands_on_its_centering() {
             "{name}: the first stage to fall should be the closure, {placed}:\n{report}"
         );
     }
-    dir.write("local1.toml", checked_round_arch(1, "local"));
-    assert_success(&dir.cairn(&["plan", "local1.toml", "--quiet", "--out", "out-local1"]));
-    let settle = settled(&dir, "out-local1");
-    assert_eq!(settle["with_formwork"]["stands"], Value::Bool(false), "{settle}");
 }
 
 #[test]

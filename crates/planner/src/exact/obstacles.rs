@@ -17,9 +17,6 @@ pub const CLEAR_DEPTH: f64 = 1e-4;
 /// Each push-out step moves the stone this much further than the deepest point needs, metres, so
 /// that it ends just clear of the surface instead of on it.
 const PUSH_MARGIN: f64 = 5e-5;
-/// A push-out step whose summed push is less than this fraction of the pushes' lengths counts
-/// as wedged (the obstacles push against each other).
-const WEDGED: f64 = 0.25;
 /// Push-out steps before a candidate counts as blocked.
 const MAX_PUSHES: usize = 12;
 /// Resolution of the depth searches that aim a push-out step, metres. A step needs the deepest
@@ -110,15 +107,18 @@ impl Obstacles {
     }
 
     /// Moves `solid` from `pose` by the smallest push-out that clears every obstacle to within
-    /// [`CLEAR_DEPTH`]: each step adds up, obstacle by obstacle, the translation that takes its
-    /// deepest point out (plus a hair), marches on along it to the first multiple that touches
-    /// nothing when it is not enough (curved surfaces), and repeats until nothing penetrates
-    /// deeper. The steps are aimed with depth searches at a coarse resolution (0.25 mm); a pose
-    /// they find clear is confirmed at [`DEPTH_RESOLUTION`] before it is returned (if the fine
-    /// check finds a deeper point, the steps go on at full resolution). `None` when that takes
-    /// more than `MAX_PUSHES` (12) steps, moves the stone more than `max_shift` metres, or when
-    /// the obstacles' pushes cancel (three quarters or more of their length): the stone is
-    /// blocked there (wedged between obstacles, or too far in).
+    /// [`CLEAR_DEPTH`], found by cutting planes: each step finds, obstacle by obstacle, the
+    /// deepest point and the translation that takes it out, and keeps it as a half-space of the
+    /// stone's total shift `t` (`n · t ≥ n · s + depth`, plus a hair, with `s` the shift it was
+    /// found at and `n` the push's direction); the next shift is the shortest `t` in every
+    /// half-space found so far (`shortest_in_halfspaces`), and the steps repeat until nothing
+    /// penetrates deeper. Keeping the earlier steps' half-spaces is what lets the search settle in
+    /// a pocket between obstacles instead of bouncing from one wall to the other. The steps are
+    /// aimed with depth searches at a coarse resolution (0.25 mm); a pose they find clear is
+    /// confirmed at [`DEPTH_RESOLUTION`] before it is returned (if the fine check finds a deeper
+    /// point, the steps go on at full resolution). `None` when that takes more than `MAX_PUSHES`
+    /// (12) steps, or when no shift of at most `max_shift` metres lies in every half-space (the
+    /// stone is blocked there: wedged between obstacles, or too far in).
     pub fn clear(
         &self,
         solid: &Solid,
@@ -128,22 +128,18 @@ impl Obstacles {
         let reach = solid.world_aabb(pose).loosened(max_shift);
         let (near, near_ground) = self.near(&reach);
         let mut shift = Vector3::zeros();
+        let mut cuts: Vec<Cut> = Vec::new();
         // The depth searches aim at PUSH_RESOLUTION until they find the pose clear; if the check
         // at DEPTH_RESOLUTION then disagrees, the steps go on at DEPTH_RESOLUTION.
         let mut resolution = PUSH_RESOLUTION;
         for _ in 0..=MAX_PUSHES {
             let current = Translation3::from(shift) * pose;
-            let mut push = Vector3::zeros();
-            let mut pushed = 0.0;
-            let mut deepest: f64 = 0.0;
+            let found = cuts.len();
             let mut add = |p: Penetration| {
-                if p.depth > CLEAR_DEPTH {
-                    deepest = deepest.max(p.depth);
-                    let norm = p.push.norm();
-                    if norm > 0.0 {
-                        push += p.push * ((norm + PUSH_MARGIN) / norm);
-                        pushed += norm + PUSH_MARGIN;
-                    }
+                let norm = p.push.norm();
+                if p.depth > CLEAR_DEPTH && norm > 0.0 {
+                    let normal = p.push / norm;
+                    cuts.push(Cut { normal, offset: normal.dot(&shift) + norm + PUSH_MARGIN });
                 }
             };
             if let Some(z) = self.plane_z {
@@ -177,7 +173,7 @@ impl Obstacles {
                     ));
                 }
             }
-            if deepest <= CLEAR_DEPTH {
+            if cuts.len() == found {
                 if resolution == DEPTH_RESOLUTION
                     || self.within_depth(solid, &current, &near, &near_ground, CLEAR_DEPTH)
                 {
@@ -187,38 +183,8 @@ impl Obstacles {
                 resolution = DEPTH_RESOLUTION;
                 continue;
             }
-            // Obstacles pushing against each other (most of the pushes cancel): the stone is
-            // wedged, and pushing on would only go back and forth.
-            if push.norm() < WEDGED * pushed {
-                return None;
-            }
-            // The push resolves each deepest point, but on curved surfaces the next point is
-            // often nearly as deep: march on along the push, doubling, to the first multiple that
-            // touches nothing, then halve back towards contact.
-            let free = |s: f64| {
-                let moved = Translation3::from(shift + push * s) * pose;
-                self.within_depth(solid, &moved, &near, &near_ground, 0.0)
-            };
-            let limit = |s: f64| (shift + push * s).norm() <= max_shift;
-            let mut step = 1.0;
-            if !free(1.0) {
-                let mut far = 2.0;
-                while limit(far) && !free(far) {
-                    far *= 2.0;
-                }
-                if limit(far) {
-                    let mut near_s = far / 2.0;
-                    for _ in 0..4 {
-                        let mid = 0.5 * (near_s + far);
-                        if free(mid) { far = mid } else { near_s = mid }
-                    }
-                    step = far;
-                }
-            }
-            shift += push * step;
-            if shift.norm() > max_shift {
-                return None;
-            }
+            // No short enough shift lies in every half-space: the stone is blocked here.
+            shift = shortest_in_halfspaces(&cuts).filter(|t| t.norm() <= max_shift)?;
         }
         None
     }
@@ -294,4 +260,69 @@ impl Obstacles {
                 within(other, other_pose)
             })
     }
+}
+
+/// A half-space of a stone's shift `t`: `normal · t ≥ offset` (`normal` a unit vector).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Cut {
+    pub(crate) normal: Vector3<f64>,
+    pub(crate) offset: f64,
+}
+
+impl Cut {
+    /// Whether `t` lies in the half-space, up to a hair of rounding.
+    fn holds(&self, t: &Vector3<f64>) -> bool {
+        self.normal.dot(t) >= self.offset - CUT_SLACK
+    }
+}
+
+/// Rounding allowance of [`Cut::holds`], metres.
+const CUT_SLACK: f64 = 1e-12;
+
+/// The shortest vector in every half-space of `cuts`, `None` when they have no common point.
+///
+/// The shortest point of an intersection of half-spaces in three dimensions is the projection of
+/// the origin onto the plane, line or point where at most three of them meet (its active
+/// constraints, of linearly independent normals): every such projection that lies in every
+/// half-space is a candidate, and the shortest candidate is the answer. With the few half-spaces
+/// of a push-out (one or two per obstacle and step) the enumeration costs far less than one depth
+/// search.
+pub(crate) fn shortest_in_halfspaces(cuts: &[Cut]) -> Option<Vector3<f64>> {
+    let mut best: Option<Vector3<f64>> = None;
+    let mut consider = |t: Vector3<f64>| {
+        if best.is_none_or(|b| t.norm_squared() < b.norm_squared())
+            && cuts.iter().all(|c| c.holds(&t))
+        {
+            best = Some(t);
+        }
+    };
+    consider(Vector3::zeros());
+    for (i, a) in cuts.iter().enumerate() {
+        // The projection onto one plane.
+        consider(a.normal * a.offset);
+        for (j, b) in cuts.iter().enumerate().skip(i + 1) {
+            // Onto the line where two planes meet: t = x a + y b, solving the Gram system.
+            let ab = a.normal.dot(&b.normal);
+            let det = 1.0 - ab * ab;
+            if det > 1e-12 {
+                let x = (a.offset - ab * b.offset) / det;
+                let y = (b.offset - ab * a.offset) / det;
+                consider(a.normal * x + b.normal * y);
+            }
+            for c in cuts.iter().skip(j + 1) {
+                // Onto the point where three planes meet.
+                let m = nalgebra::Matrix3::from_rows(&[
+                    a.normal.transpose(),
+                    b.normal.transpose(),
+                    c.normal.transpose(),
+                ]);
+                if m.determinant().abs() > 1e-9
+                    && let Some(inv) = m.try_inverse()
+                {
+                    consider(inv * Vector3::new(a.offset, b.offset, c.offset));
+                }
+            }
+        }
+    }
+    best
 }

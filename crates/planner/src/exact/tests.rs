@@ -274,3 +274,108 @@ fn the_push_out_clears_within_its_reach_and_refuses_beyond_it() {
     assert!(obstacles.clear(&c, &at(0.3, 0.3, -0.52), 0.01).is_none());
     assert!(obstacles.clear(&c, &at(0.92, 0.3, 0.3), 0.01).is_none());
 }
+
+/// The projection of the origin onto the intersection of half-spaces by Dykstra's alternating
+/// projections: an independent (slow, iterative) reference for [`shortest_in_halfspaces`].
+fn dykstra(cuts: &[obstacles::Cut]) -> Vector3<f64> {
+    let mut x = Vector3::zeros();
+    let mut increments = vec![Vector3::zeros(); cuts.len()];
+    for _ in 0..20_000 {
+        for (cut, p) in cuts.iter().zip(increments.iter_mut()) {
+            let y = x + *p;
+            let gap = cut.offset - cut.normal.dot(&y);
+            let projected = if gap > 0.0 { y + cut.normal * gap } else { y };
+            *p = y - projected;
+            x = projected;
+        }
+    }
+    x
+}
+
+#[test]
+fn the_shortest_shift_in_half_spaces_is_the_hand_computed_one() {
+    use obstacles::{Cut, shortest_in_halfspaces};
+    let cut = |n: [f64; 3], offset: f64| Cut { normal: Vector3::from(n).normalize(), offset };
+    // No constraint, or one the origin meets: no shift.
+    assert_eq!(shortest_in_halfspaces(&[]), Some(Vector3::zeros()));
+    assert_eq!(shortest_in_halfspaces(&[cut([1.0, 0.0, 0.0], -1.0)]), Some(Vector3::zeros()));
+    // x ≥ 1 and y ≥ 2: the corner (1, 2, 0).
+    let t = shortest_in_halfspaces(&[cut([1.0, 0.0, 0.0], 1.0), cut([0.0, 1.0, 0.0], 2.0)]);
+    assert!((t.expect("feasible") - Vector3::new(1.0, 2.0, 0.0)).norm() < 1e-12);
+    // x ≥ 1, y ≥ 3 and x + y ≥ 5: the plane x + y = 5 alone gives (2.5, 2.5), below y = 3, and
+    // the corner (1, 3) has x + y = 4; the line where y = 3 meets x + y = 5 gives (2, 3).
+    let t = shortest_in_halfspaces(&[
+        cut([1.0, 0.0, 0.0], 1.0),
+        cut([0.0, 1.0, 0.0], 3.0),
+        cut([1.0, 1.0, 0.0], 5.0 / 2f64.sqrt()),
+    ]);
+    assert!((t.expect("feasible") - Vector3::new(2.0, 3.0, 0.0)).norm() < 1e-12);
+    // Three faces of a corner: the corner itself.
+    let t = shortest_in_halfspaces(&[
+        cut([1.0, 0.0, 0.0], 1.0),
+        cut([0.0, 1.0, 0.0], 1.0),
+        cut([0.0, 0.0, 1.0], 1.0),
+    ]);
+    assert!((t.expect("feasible") - Vector3::new(1.0, 1.0, 1.0)).norm() < 1e-12);
+    // x ≥ 1 and x ≤ 0: no common point.
+    assert_eq!(
+        shortest_in_halfspaces(&[cut([1.0, 0.0, 0.0], 1.0), cut([-1.0, 0.0, 0.0], 0.0)]),
+        None
+    );
+}
+
+#[test]
+fn the_shortest_shift_in_half_spaces_agrees_with_alternating_projections() {
+    use obstacles::{Cut, shortest_in_halfspaces};
+    // A small deterministic generator (splitmix64): uniform numbers in [-1, 1).
+    let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+    let mut uniform = move || {
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    };
+    for case in 0..200 {
+        // Half-spaces that all hold a common point q, so that the intersection is not empty.
+        let q = Vector3::new(uniform(), uniform(), uniform()) * 0.01;
+        let cuts: Vec<Cut> = (0..1 + case % 9)
+            .filter_map(|_| {
+                let normal = Vector3::new(uniform(), uniform(), uniform()).try_normalize(1e-6)?;
+                Some(Cut { normal, offset: normal.dot(&q) - 0.005 * (uniform() + 1.0) })
+            })
+            .collect();
+        let t = shortest_in_halfspaces(&cuts).expect("q lies in every half-space");
+        let reference = dykstra(&cuts);
+        assert!((t - reference).norm() < 1e-7, "case {case}: {t:?} against {reference:?}");
+        assert!(cuts.iter().all(|c| c.normal.dot(&t) >= c.offset - 1e-9));
+    }
+}
+
+#[test]
+fn the_push_out_settles_a_stone_in_a_slot_between_two_stones() {
+    let region = Region::convex(BoxShape {
+        min: Point3::new(-1.0, -1.0, -1.0),
+        max: Point3::new(1.0, 1.0, 1.0),
+    });
+    // A slot 4 mm wider than the cube, between two stones, on the ground plane z = 0.
+    let slot = |width: f64| {
+        let mut obstacles = Obstacles::new(region.clone(), &crate::settle::Ground::plane(0.0));
+        let wall = Arc::new(cube([0.0; 3], [0.1, 0.1, 0.2]));
+        obstacles.add_stone(wall.clone(), at(-0.1, 0.0, 0.0));
+        obstacles.add_stone(wall, at(width, 0.0, 0.0));
+        obstacles
+    };
+    let c = cube([0.0; 3], [0.1; 3]);
+    let obstacles = slot(0.104);
+    // 3 mm into the left stone and 2 mm into the ground: the shortest shift that clears both is
+    // (3, 0, 2) mm, √13 = 3.61 mm long, and it leaves the right stone 1 mm away.
+    let start = at(-0.003, 0.0, -0.002);
+    let cleared = obstacles.clear(&c, &start, 0.01).expect("the slot is wide enough");
+    let shift = cleared.translation.vector - start.translation.vector;
+    assert!((shift - Vector3::new(0.003, 0.0, 0.002)).norm() < 0.3e-3, "{shift:?}");
+    assert!(obstacles.violations(&c, &cleared).worst() <= CLEAR_DEPTH + DEPTH_RESOLUTION);
+    // Pushed 3 mm into both sides of a slot 4 mm narrower than the cube: wedged.
+    let narrow = slot(0.096);
+    assert!(narrow.clear(&c, &at(-0.001, 0.0, 0.001), 0.01).is_none());
+}
