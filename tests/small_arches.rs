@@ -192,8 +192,9 @@ fn in_the_assembly_mode_the_small_round_arch_stands_on_its_centering() {
     // at closure strikes it. Judged independently by rapier on the blueprint as written
     // (`cairn settle`). Measured: seeds 1 and 5 close in 12 and 10 stones (19 and 18 draws),
     // within 0.06 and 0.07 mm in their formwork, each collapsing once struck. (Seed 3 closes in
-    // 14 stones, but the poses the blueprint took from its checks join the bases by real
-    // contacts one stone before the planner found it closed; seed 2 stays open in 150 draws.)
+    // 14 stones, but its last placement's check settled the earlier stones into contact, and the
+    // blueprint took those poses, so they join the bases without the last stone; seed 2 stays
+    // open in 150 draws.)
     // Planned the paper's way (`stability = "local"`), seeds 1 and 5 close too and also stand
     // in the formwork (9.4 and 3.3 mm): on these small stones the assembly mode's gain is not
     // on the centering but in what it refuses (every open prefix stands, checked below).
