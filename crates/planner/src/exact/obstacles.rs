@@ -231,8 +231,7 @@ impl Obstacles {
     }
 
     /// Whether `solid` at `pose` reaches no deeper than `limit` into any obstacle among the given
-    /// stones and ground meshes, the plane and the region; with a `limit` of 0, whether it
-    /// touches none at all.
+    /// stones and ground meshes, the plane and the region.
     fn within_depth(
         &self,
         solid: &Solid,
@@ -251,8 +250,7 @@ impl Obstacles {
         // Only depths beyond the limit matter: the search need not refine below it.
         let within = |other: &Solid, other_pose: &Isometry3<f64>| {
             !intersects(solid, pose, other, other_pose)
-                || (limit > 0.0
-                    && !penetrates_beyond(solid, pose, other, other_pose, DEPTH_RESOLUTION, limit))
+                || !penetrates_beyond(solid, pose, other, other_pose, DEPTH_RESOLUTION, limit)
         };
         near_ground.iter().all(|&idx| within(&self.ground[idx].0, &id))
             && near.iter().all(|&idx| {
