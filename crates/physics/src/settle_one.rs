@@ -192,12 +192,12 @@ impl Settler for RapierSettler {
                 _ => {}
             }
         }
-        Ok(free.iter().zip(&initial).all(|(&body, com)| {
-            let rb = &scene.world.bodies[body];
-            f64::from(rb.linvel().length()) < config.global_max_speed
-                && (vector_from_rapier(rb.center_of_mass()) - com).norm()
+        Ok(speeds_within(&scene, &free, config)
+            && free.iter().zip(&initial).all(|(&body, com)| {
+                let rb = &scene.world.bodies[body];
+                (vector_from_rapier(rb.center_of_mass()) - com).norm()
                     < config.global_max_displacement
-        }))
+            }))
     }
 
     fn stands_free(

@@ -139,9 +139,10 @@ pub fn settle_structure(
 /// the displacement limit by more than 1 mm (a resting structure's jitter) plus what it could
 /// travel back in the time left at its pace over the last 0.5 s (sampled every 0.1 s: a stone
 /// that slid or dropped past the limit and came to rest there): the report is then of that
-/// moment, `stands` false, `simulated_s` the time it stopped, and no last frame is recorded. A structure no stone of which is given up is
-/// simulated to the end and gets exactly [`settle_structure`]'s report. Without formwork or with
-/// a held one only (with a formwork to strike, the whole check runs).
+/// moment, `stands` false, `simulated_s` the time it stopped, and no last frame is recorded. A
+/// structure no stone of which is given up is simulated to the end and gets exactly
+/// [`settle_structure`]'s report. Without formwork or with a held one only (with a formwork to
+/// strike, the whole check runs).
 ///
 /// Giving up is not a proof (a stone could be knocked back towards its start): it is for the
 /// design loop's many checks, whose verdicts the stages' and the finished structure's full
