@@ -1,5 +1,6 @@
 //! The placement problem of docs/method.md: the best pose and grid position for one stone.
 
+use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
 use cairn_voxel::{
@@ -127,6 +128,61 @@ pub fn find_placement(
     searcher.report(best)
 }
 
+/// A stone's kernel at one pose with its inscribed clearance ([`kernel_clearance`]).
+pub(crate) struct PoseKernel {
+    kernel: Kernel,
+    clearance: f32,
+}
+
+impl PoseKernel {
+    /// Rasterizes `stone` at `rotation` (`None` when no voxel centre lies inside it there).
+    fn new(stone: &Stone, rotation: &UnitQuaternion<f64>, tau: f64) -> Option<PoseKernel> {
+        let pose = Isometry3::from_parts(Translation3::identity(), *rotation);
+        let kernel =
+            Kernel::from_trimesh(stone.mesh.vertices(), stone.mesh.triangles(), &pose, tau).ok()?;
+        let clearance = kernel_clearance(&kernel);
+        Some(PoseKernel { kernel, clearance })
+    }
+}
+
+/// The kernels of a stock's stones at every pose, each rasterized when a search first needs it and
+/// kept for the run: a kernel depends only on the stone, its rotation and τ, never on the design
+/// space, so the draws of a stone after its first (with replacement, or in a dome's other
+/// segments) reuse it and its clearance. A search whose rotations or voxel size are not the
+/// cache's rasterizes its own.
+pub(crate) struct KernelCache {
+    voxel_size: f64,
+    rotations: Vec<UnitQuaternion<f64>>,
+    /// `[stone][pose]`.
+    slots: Vec<Vec<OnceLock<Option<Arc<PoseKernel>>>>>,
+}
+
+impl KernelCache {
+    /// An empty cache for `n_stones` stones at `rotations` and voxel size `voxel_size`.
+    pub(crate) fn new(
+        n_stones: usize,
+        voxel_size: f64,
+        rotations: &[UnitQuaternion<f64>],
+    ) -> KernelCache {
+        let slots = (0..n_stones)
+            .map(|_| (0..rotations.len()).map(|_| OnceLock::new()).collect())
+            .collect();
+        KernelCache { voxel_size, rotations: rotations.to_vec(), slots }
+    }
+
+    /// Stone `stone`'s slots, if the cache's rotations and voxel size are those of the search.
+    fn slots(
+        &self,
+        stone: usize,
+        voxel_size: f64,
+        rotations: &[UnitQuaternion<f64>],
+    ) -> Option<&[OnceLock<Option<Arc<PoseKernel>>>]> {
+        (self.voxel_size == voxel_size && self.rotations == rotations)
+            .then(|| self.slots.get(stone).map(Vec::as_slice))
+            .flatten()
+    }
+}
+
 /// A placement search that can go on after its optimum: [`PlacementSearcher::next_placement`]
 /// returns the best placement (as [`find_placement`] defines it) among the poses not returned
 /// yet, so a design loop whose physical check rejects the optimum can try the best of another
@@ -135,7 +191,7 @@ pub struct PlacementSearcher<'a> {
     space: &'a DesignSpace,
     params: &'a PlacementParams,
     exact: Option<ExactCheck<'a>>,
-    kernels: Vec<Option<Kernel>>,
+    kernels: Vec<Option<Arc<PoseKernel>>>,
     candidates: Vec<Vec<Candidate>>,
     n_poses_too_big: usize,
     /// Per pose, its best ST-stable candidate not yet refused (by the bonding term's rank);
@@ -165,14 +221,29 @@ impl<'a> PlacementSearcher<'a> {
         params: &'a PlacementParams,
         exact: Option<ExactCheck<'a>>,
     ) -> PlacementSearcher<'a> {
+        PlacementSearcher::with_kernels(space, stone, params, exact, None)
+    }
+
+    /// [`PlacementSearcher::new`] taking the kernels of stock stone `cache.1` from the run's
+    /// cache (`cache.0`) where it has them, and keeping the ones it rasterizes there: the same
+    /// search.
+    pub(crate) fn with_kernels(
+        space: &'a DesignSpace,
+        stone: &'a Stone,
+        params: &'a PlacementParams,
+        exact: Option<ExactCheck<'a>>,
+        cache: Option<(&KernelCache, usize)>,
+    ) -> PlacementSearcher<'a> {
         let tau = space.spec().voxel_size;
         let free = space.free_clearance();
         let started = Instant::now();
         let grid = space.spec().dims;
-        let kernels: Vec<(Option<Kernel>, bool)> = params
+        let slots = cache.and_then(|(cache, idx)| cache.slots(idx, tau, &params.rotations));
+        let kernels: Vec<(Option<Arc<PoseKernel>>, bool)> = params
             .rotations
             .par_iter()
-            .map(|rotation| {
+            .enumerate()
+            .map(|(pose_index, rotation)| {
                 let pose = Isometry3::from_parts(Translation3::identity(), *rotation);
                 // A kernel larger than the grid along an axis has no position in it: skipped
                 // before it is rasterized (a mis-scaled stone's kernel can take gigabytes).
@@ -180,17 +251,19 @@ impl<'a> PlacementSearcher<'a> {
                     return (None, true);
                 }
                 // A stone with no voxel inside at this pose cannot be placed in it.
-                let kernel =
-                    Kernel::from_trimesh(stone.mesh.vertices(), stone.mesh.triangles(), &pose, tau)
-                        .ok();
+                let build = || PoseKernel::new(stone, rotation, tau).map(Arc::new);
+                let kernel = match slots {
+                    Some(slots) => slots[pose_index].get_or_init(build).clone(),
+                    None => build(),
+                };
                 match kernel {
-                    Some(kernel) if !fits_clearance(&kernel, free) => (None, true),
+                    Some(kernel) if !fits_clearance(kernel.clearance, free) => (None, true),
                     kernel => (kernel, false),
                 }
             })
             .collect();
         let n_poses_too_big = kernels.iter().filter(|(_, too_big)| *too_big).count();
-        let kernels: Vec<Option<Kernel>> = kernels.into_iter().map(|(k, _)| k).collect();
+        let kernels: Vec<Option<Arc<PoseKernel>>> = kernels.into_iter().map(|(k, _)| k).collect();
         let kernels_s = started.elapsed().as_secs_f64();
 
         let started = Instant::now();
@@ -203,7 +276,7 @@ impl<'a> PlacementSearcher<'a> {
             kernels
                 .par_iter()
                 .map(|kernel| match kernel {
-                    Some(kernel) => prepared.feasible_candidates(kernel),
+                    Some(kernel) => prepared.feasible_candidates(&kernel.kernel),
                     None => Vec::new(),
                 })
                 .collect()
@@ -243,7 +316,7 @@ impl<'a> PlacementSearcher<'a> {
     /// best first). Since the term only raises a candidate's rank, the scan stops at the first
     /// candidate whose objective alone is no better than the best rank found.
     fn next_best(&self, pose_index: usize, from: usize, refused: &[usize]) -> Option<Head> {
-        let kernel = self.kernels[pose_index].as_ref()?;
+        let kernel = &self.kernels[pose_index].as_ref()?.kernel;
         let candidates = &self.candidates[pose_index];
         let mut best: Option<Head> = None;
         let mut first_open = None;
@@ -332,7 +405,8 @@ impl<'a> PlacementSearcher<'a> {
                 return None;
             }
             let voxel_pose = |&(pose_index, idx, ..): &(usize, usize, Stability, _)| {
-                let kernel = self.kernels[pose_index].as_ref().expect("a pose with candidates");
+                let kernel =
+                    &self.kernels[pose_index].as_ref().expect("a pose with candidates").kernel;
                 let position = self.candidates[pose_index][idx].position;
                 kernel_world_pose(space, kernel, &params.rotations[pose_index], position)
             };
@@ -394,7 +468,7 @@ impl<'a> PlacementSearcher<'a> {
         };
         let (pose_index, idx, stability, voxel_pose, pose) = found;
         self.heads[pose_index] = None;
-        let kernel = self.kernels[pose_index].as_ref()?;
+        let kernel = &self.kernels[pose_index].as_ref()?.kernel;
         let candidate = &self.candidates[pose_index][idx];
         // The full metrics are computed for the returned placements only.
         Some(Placement {
@@ -530,11 +604,12 @@ pub fn kernel_clearance(kernel: &Kernel) -> f32 {
     kernel.iter_ones().map(|[i, j, k]| field.get([i + 1, j + 1, k + 1])).fold(0.0, f32::max)
 }
 
-/// Whether a kernel can fit in a space of free clearance `free` ([`kernel_clearance`]). Both are
-/// `τ·√n` for integers `n`, rounded to `f32` the same way; distinct `n` of kernel size differ by
-/// far more than the slack, which only guards against the rounding.
-fn fits_clearance(kernel: &Kernel, free: f32) -> bool {
-    kernel_clearance(kernel) <= free * (1.0 + 1e-6)
+/// Whether a kernel of inscribed clearance `clearance` ([`kernel_clearance`]) can fit in a space
+/// of free clearance `free`. Both are `τ·√n` for integers `n`, rounded to `f32` the same way;
+/// distinct `n` of kernel size differ by far more than the slack, which only guards against the
+/// rounding.
+fn fits_clearance(clearance: f32, free: f32) -> bool {
+    clearance <= free * (1.0 + 1e-6)
 }
 
 /// ST of one candidate.
@@ -724,11 +799,30 @@ mod tests {
             rotations: pose_rotations(4),
             bond: 0.0,
         };
-        for (id, size) in
-            [[0.07, 0.05, 0.03], [0.09, 0.04, 0.05], [0.05, 0.05, 0.05]].iter().enumerate()
-        {
+        let stones = [[0.07, 0.05, 0.03], [0.09, 0.04, 0.05], [0.05, 0.05, 0.05]];
+        let tau = space.spec().voxel_size;
+        let cache = KernelCache::new(stones.len(), tau, &params.rotations);
+        // A cache of other rotations, which the searches must not take kernels from.
+        let other = KernelCache::new(stones.len(), tau, &pose_rotations(2));
+        for (id, size) in stones.iter().enumerate() {
             let stone = lumpy_stone(id as u32, *size);
             let search = find_placement(&space, &stone, &params, None);
+            // Cold and warm caches give the search without one.
+            for _ in 0..2 {
+                for cache in [&cache, &other] {
+                    let mut cached = PlacementSearcher::with_kernels(
+                        &space,
+                        &stone,
+                        &params,
+                        None,
+                        Some((cache, id)),
+                    );
+                    let best = cached.next_placement();
+                    assert_eq!(cached.report(best).best, search.best);
+                }
+            }
+            let filled = cache.slots[id].iter().filter(|slot| slot.get().is_some()).count();
+            assert!(filled > 0 && other.slots[id].iter().all(|slot| slot.get().is_none()));
             let expected = brute_force(&space, &stone, &params);
             match (&search.best, expected) {
                 (Some(best), Some((objective, position, pose_index))) => {
@@ -1068,7 +1162,7 @@ mod tests {
                     .map(|u| nearest([u[0] as i64, u[1] as i64, u[2] as i64], &|w| !in_kernel(w)))
                     .fold(0.0, f64::max);
                 assert!((f64::from(kernel_clearance(&kernel)) - expected).abs() < 1e-6);
-                if fits_clearance(&kernel, free) {
+                if fits_clearance(kernel_clearance(&kernel), free) {
                     kept += 1;
                     continue;
                 }

@@ -18,7 +18,7 @@ use crate::exact::{self, Obstacles, Region, Solid};
 use crate::mesh::Aabb;
 use crate::observer::{AuditRecord, LogLevel, PhaseTimes, PlanObserver, RejectReason, StepEvent};
 use crate::placement::{
-    ExactCheck, MAX_PLACEMENT_BYTES, Placement, PlacementParams, PlacementSearcher,
+    ExactCheck, KernelCache, MAX_PLACEMENT_BYTES, Placement, PlacementParams, PlacementSearcher,
     placement_memory,
 };
 use crate::settle::{FreeVerdict, Ground, LocalVerdict, PlacedStone, SettleError, Settler};
@@ -335,7 +335,9 @@ pub fn plan_among(
     settler: Option<&dyn Settler>,
     observer: &mut dyn PlanObserver,
 ) -> Result<Layout, PlanError> {
-    design_loop(structure, stones, existing, config, settler, observer, None)
+    let kernels =
+        KernelCache::new(stones.len(), voxel_size(structure), &config.placement.rotations);
+    design_loop(structure, stones, existing, config, settler, observer, None, &kernels)
 }
 
 /// A rejected draw of a run: its step and why.
@@ -414,10 +416,19 @@ pub fn resume(
             ),
         });
     }
-    design_loop(structure, stones, &[], config, settler, observer, Some(progress))
+    let kernels =
+        KernelCache::new(stones.len(), voxel_size(structure), &config.placement.rotations);
+    design_loop(structure, stones, &[], config, settler, observer, Some(progress), &kernels)
 }
 
-/// The design loop of [`plan_among`], continuing `replay` when given.
+/// The voxel size of `structure`'s design space, metres.
+fn voxel_size(structure: &Structure) -> f64 {
+    structure.space.spec().voxel_size
+}
+
+/// The design loop of [`plan_among`], continuing `replay` when given, with the run's `kernels`
+/// (a dome's segments share them).
+#[allow(clippy::too_many_arguments)]
 fn design_loop(
     structure: &Structure,
     stones: &[Stone],
@@ -426,6 +437,7 @@ fn design_loop(
     settler: Option<&dyn Settler>,
     observer: &mut dyn PlanObserver,
     replay: Option<&Progress<'_>>,
+    kernels: &KernelCache,
 ) -> Result<Layout, PlanError> {
     if stones.is_empty() {
         return Err(PlanError::EmptyStock);
@@ -453,6 +465,7 @@ fn design_loop(
     let mut ctx = Ctx {
         structure,
         stones,
+        kernels,
         config,
         settler,
         existing,
@@ -743,6 +756,7 @@ fn design_loop(
 struct Ctx<'a> {
     structure: &'a Structure,
     stones: &'a [Stone],
+    kernels: &'a KernelCache,
     config: &'a PlanConfig,
     settler: Option<&'a dyn Settler>,
     existing: &'a [PlacedStone<'a>],
@@ -984,8 +998,13 @@ impl Ctx<'_> {
         }
         let solid = self.solid(stone_idx);
         let check = ExactCheck { solid, obstacles: &self.obstacles };
-        let mut searcher =
-            PlacementSearcher::new(&self.space, stone, &self.config.placement, Some(check));
+        let mut searcher = PlacementSearcher::with_kernels(
+            &self.space,
+            stone,
+            &self.config.placement,
+            Some(check),
+            Some((self.kernels, stone_idx)),
+        );
         let mut physics_s = 0.0;
         let mut exact_s = 0.0;
         let mut assembly_s = 0.0;

@@ -81,6 +81,7 @@ use crate::design_space::DesignSpace;
 use crate::error::{Parameter, PlanError};
 use crate::mesh::Aabb;
 use crate::observer::{LogLevel, PlanObserver, RejectReason, StepEvent};
+use crate::placement::KernelCache;
 use crate::settle::{PlacedStone, Settler};
 use crate::stone::{Stone, StoneId};
 use crate::structure::dome::{
@@ -262,6 +263,7 @@ fn dome_loop(
     );
     let threads = rayon::current_num_threads();
 
+    let kernels = KernelCache::new(stones.len(), tau, &config.placement.rotations);
     let mut run = Run {
         geo: &geo,
         params,
@@ -278,6 +280,7 @@ fn dome_loop(
         sequence: 0,
         replay,
         checkpointed_steps: replay.map_or(0, |r| r.step_seconds.len()),
+        kernels: &kernels,
     };
     let mut stop = StopReason::Complete;
     for wave in schedule.chunk_by(|a, b| a.wave == b.wave) {
@@ -595,6 +598,8 @@ struct Run<'a> {
     replay: Option<&'a Progress<'a>>,
     /// The steps the last checkpoint held (or the resumed progress).
     checkpointed_steps: usize,
+    /// The stones' kernels, shared by every segment.
+    kernels: &'a KernelCache,
 }
 
 /// The quarter's steps so far, as a checkpoint hands them on and [`resume_dome`] replays them,
@@ -1071,8 +1076,13 @@ impl<'a> Run<'a> {
             config.max_draws =
                 self.config.max_draws.map(|max| max.saturating_sub(self.record.step_seconds.len()));
             let mut wrapped = SegmentObserver::new(observer, self, &p.plan);
-            let layout =
-                body.plan(&config, self.stones, self.settler, p.replay.as_ref(), &mut wrapped)?;
+            let layout = body.plan(
+                &config,
+                (self.stones, self.kernels),
+                self.settler,
+                p.replay.as_ref(),
+                &mut wrapped,
+            )?;
             let SegmentObserver { rejected, checkpointed, .. } = wrapped;
             if let Some(stop) = self.finish(p, layout, rejected, checkpointed, observer)? {
                 return Ok(Some(stop));
@@ -1099,7 +1109,7 @@ impl<'a> Run<'a> {
         let (senders, receivers): (Vec<_>, Vec<_>) =
             prepared.iter().map(|_| mpsc::channel::<Event>()).unzip();
         let senders = Mutex::new(senders.into_iter().map(Some).collect::<Vec<_>>());
-        let (stones, settler) = (self.stones, self.settler);
+        let (stones, settler, kernels) = (self.stones, self.settler, self.kernels);
         std::thread::scope(|scope| {
             for _ in 0..threads.min(prepared.len()) {
                 scope.spawn(|| {
@@ -1114,8 +1124,13 @@ impl<'a> Run<'a> {
                             continue;
                         }
                         let mut relay = Relay { tx, stop: &stop };
-                        let result =
-                            body.plan(&body.config, stones, settler, p.replay.as_ref(), &mut relay);
+                        let result = body.plan(
+                            &body.config,
+                            (stones, kernels),
+                            settler,
+                            p.replay.as_ref(),
+                            &mut relay,
+                        );
                         // The receiver is gone only when the run has ended.
                         let _ = relay.tx.send(Event::Done(Box::new(result)));
                     }
@@ -1359,10 +1374,11 @@ struct Body<'m> {
 }
 
 impl Body<'_> {
+    /// Plans the segment from `stones` with their kernel cache.
     fn plan(
         &self,
         config: &PlanConfig,
-        stones: &[Stone],
+        (stones, kernels): (&[Stone], &KernelCache),
         settler: Option<&dyn Settler>,
         replay: Option<&SegmentReplay>,
         observer: &mut dyn PlanObserver,
@@ -1376,6 +1392,7 @@ impl Body<'_> {
             settler,
             observer,
             progress.as_ref(),
+            kernels,
         )
     }
 }

@@ -137,6 +137,10 @@ impl<'a> PreparedInputs<'a> {
                 }
             })
             .collect();
+        // The collision sweep below stops once a row is blocked everywhere; the longest runs
+        // block the most positions, so they go first (the OR does not depend on the order).
+        let mut by_length: Vec<&RunPlan> = runs.iter().collect();
+        by_length.sort_by_key(|r| std::cmp::Reverse(r.z1 - r.z0));
         let max_level = runs.iter().map(|r| r.level).max().unwrap_or(0);
         let blk: Vec<&[u64]> = (0..=max_level).map(|m| self.blk.level(m)).collect();
         let touch: Vec<&[u64]> = (0..=max_level).map(|m| self.touch.level(m)).collect();
@@ -153,9 +157,14 @@ impl<'a> PreparedInputs<'a> {
                 // Collisions with G | B for a whole row of position columns (all j) at once,
                 // word-planar ([word][j]): blocked k = OR over runs of R_L(col) >> z0.
                 let mut free = vec![0u64; n];
-                for r in &runs {
+                for (m, r) in by_length.iter().enumerate() {
                     let (src, base) = (blk[r.level], r.dcol + row);
                     or_shifted(src, base, ncols, wpc, py, (r.z0, r.z0b), &mut free, None);
+                    if m % BLOCKED_CHECK == BLOCKED_CHECK - 1
+                        && blocked_everywhere(&free, &valid, py)
+                    {
+                        return found;
+                    }
                 }
                 let mut any_free = 0;
                 for (w, plane) in free.chunks_exact_mut(py).enumerate() {
@@ -200,6 +209,16 @@ impl<'a> PreparedInputs<'a> {
             .collect();
         per_plane.into_iter().flatten().collect()
     }
+}
+
+/// How many kernel runs the collision sweep of a row ORs in between two tests of whether the row
+/// is already blocked at every position (a test costs about as much as one run).
+const BLOCKED_CHECK: usize = 8;
+
+/// Whether the word-planar blocked bits `blocked` (`[word][j]`, `py` columns) cover every valid
+/// position.
+fn blocked_everywhere(blocked: &[u64], valid: &[u64], py: usize) -> bool {
+    blocked.chunks_exact(py).zip(valid).all(|(plane, &v)| plane.iter().all(|&b| b & v == v))
 }
 
 /// The objective's terms: prefix sums of the finite fields, direct sums of fields with some
@@ -486,6 +505,52 @@ mod tests {
             total += check(&s, &kernel, &w);
         }
         assert!(total > 0);
+    }
+
+    #[test]
+    fn a_solid_space_with_one_pocket_has_one_candidate() {
+        // Every voxel is ground but a pocket the shape of the kernel (a 3 x 3 x 4 box: 9 runs,
+        // more than the sweep ORs in before it first tests for a row blocked everywhere), so the
+        // sweep gives up on every row but the pocket's, and the kernel fits there alone.
+        let mut rng = Rng(3);
+        let mut s = random_space([8, 7, 20], &mut rng, true, false);
+        let at = [2, 3, 5];
+        for i in 0..8 {
+            for j in 0..7 {
+                for k in 0..20 {
+                    let pocket = (at[0]..at[0] + 3).contains(&i)
+                        && (at[1]..at[1] + 3).contains(&j)
+                        && (at[2]..at[2] + 4).contains(&k);
+                    s.ground.set([i, j, k], !pocket);
+                }
+            }
+        }
+        // The boundary: the top layer (inside the solid, so it changes nothing but P_B).
+        s.boundary = BitGrid::new(*s.ground.spec());
+        for i in 0..8 {
+            for j in 0..7 {
+                s.boundary.set([i, j, 19], true);
+            }
+        }
+        s.dilated = crate::dilate_vertical(&s.ground);
+        s.dg = crate::distance_field(&s.ground);
+        s.db = crate::distance_field(&s.boundary);
+        let mut b = BitGrid::new(
+            crate::GridSpec::new(nalgebra::Point3::origin(), 0.01, [3, 3, 4]).unwrap(),
+        );
+        for i in 0..3 {
+            for j in 0..3 {
+                for k in 0..4 {
+                    b.set([i, j, k], true);
+                }
+            }
+        }
+        let kernel = Kernel::from_bit_grid(b).unwrap();
+        assert!(kernel.runs().len() > BLOCKED_CHECK);
+        let w = Weights { ground: 1.0, boundary: 1.0, guide: 0.0 };
+        assert_eq!(check(&s, &kernel, &w), 1);
+        let found = feasible_candidates(&s.inputs(), &kernel, &w);
+        assert_eq!(found[0].position, at);
     }
 
     #[test]
