@@ -156,25 +156,28 @@ impl<'a> PreparedInputs<'a> {
                 let row = i * ny;
                 // Collisions with G | B for a whole row of position columns (all j) at once,
                 // word-planar ([word][j]): blocked k = OR over runs of R_L(col) >> z0.
+                // Every so often the sweep narrows to the columns j that still have an
+                // unblocked position (the others stay blocked whatever is ORed in), and ends
+                // when none has.
                 let mut free = vec![0u64; n];
+                let mut open = (0, py);
                 for (m, r) in by_length.iter().enumerate() {
                     let (src, base) = (blk[r.level], r.dcol + row);
-                    or_shifted(src, base, ncols, wpc, py, (r.z0, r.z0b), &mut free, None);
-                    if m % BLOCKED_CHECK == BLOCKED_CHECK - 1
-                        && blocked_everywhere(&free, &valid, py)
-                    {
-                        return found;
+                    or_shifted(src, base, ncols, wpc, (py, open), (r.z0, r.z0b), &mut free, None);
+                    if m % BLOCKED_CHECK == BLOCKED_CHECK - 1 {
+                        match open_columns(&free, &valid, py, open) {
+                            Some(narrowed) => open = narrowed,
+                            None => return found,
+                        }
                     }
                 }
-                let mut any_free = 0;
+                let Some(open) = open_columns(&free, &valid, py, open) else {
+                    return found;
+                };
                 for (w, plane) in free.chunks_exact_mut(py).enumerate() {
                     for f in plane {
                         *f = valid[w] & !*f;
-                        any_free |= *f;
                     }
-                }
-                if any_free == 0 {
-                    return found;
                 }
                 // Contacts with G' for the four half masks, same layout.
                 let mut hit: [Vec<u64>; 4] = std::array::from_fn(|_| vec![0u64; n]);
@@ -189,9 +192,9 @@ impl<'a> PreparedInputs<'a> {
                             (&mut x[s], Some(&mut y[0]))
                         }
                     };
-                    or_shifted(src, base, ncols, wpc, py, (r.z0, r.z0b), d1, d2);
+                    or_shifted(src, base, ncols, wpc, (py, open), (r.z0, r.z0b), d1, d2);
                 }
-                for j in 0..py {
+                for j in open.0..open.1 {
                     for w in 0..wpc {
                         let at = w * py + j;
                         let word = free[at] & hit[0][at] & hit[1][at] & hit[2][at] & hit[3][at];
@@ -211,14 +214,23 @@ impl<'a> PreparedInputs<'a> {
     }
 }
 
-/// How many kernel runs the collision sweep of a row ORs in between two tests of whether the row
-/// is already blocked at every position (a test costs about as much as one run).
+/// How many kernel runs the collision sweep of a row ORs in between two narrowings to the
+/// columns still open (a narrowing costs about as much as one run).
 const BLOCKED_CHECK: usize = 8;
 
-/// Whether the word-planar blocked bits `blocked` (`[word][j]`, `py` columns) cover every valid
-/// position.
-fn blocked_everywhere(blocked: &[u64], valid: &[u64], py: usize) -> bool {
-    blocked.chunks_exact(py).zip(valid).all(|(plane, &v)| plane.iter().all(|&b| b & v == v))
+/// The smallest range of columns within `open` (`[j0, j1)`) outside which every valid position
+/// is blocked in the word-planar bits `blocked` (`[word][j]`, `py` columns), or `None` when every
+/// valid position is.
+fn open_columns(
+    blocked: &[u64],
+    valid: &[u64],
+    py: usize,
+    (j0, j1): (usize, usize),
+) -> Option<(usize, usize)> {
+    let is_open = |j: usize| valid.iter().enumerate().any(|(w, &v)| blocked[w * py + j] & v != v);
+    let first = (j0..j1).find(|&j| is_open(j))?;
+    let last = (first..j1).rev().find(|&j| is_open(j)).unwrap_or(first);
+    Some((first, last + 1))
 }
 
 /// The objective's terms: prefix sums of the finite fields, direct sums of fields with some
@@ -244,9 +256,12 @@ impl<'a> Objective<'a> {
                 continue;
             }
             let v = f.values();
-            if v.par_iter().all(|x| x.is_finite()) {
+            // Branch-free within blocks, so the scans vectorise (they run at every draw).
+            let all =
+                |p: fn(f32) -> bool| v.chunks(4096).all(|c| c.iter().fold(true, |a, &x| a & p(x)));
+            if all(f32::is_finite) {
                 finite.push((w, f));
-            } else if v.par_iter().all(|&x| x == f32::INFINITY) {
+            } else if all(|x| x == f32::INFINITY) {
                 constant += w * f64::INFINITY;
             } else {
                 direct.push((w, FieldSums::Direct(f)));
@@ -292,10 +307,10 @@ struct RunPlan {
     fb: usize,
 }
 
-/// For `py` consecutive columns starting at column `base` of a word-planar array (`src[w·stride +
-/// col]` is word w of column col), `dst[w·py + j] |= word w of ((column(base + j) >> s1) |
-/// (column(base + j) >> s2))`, and the same into `dst2` if given. The shifts are the same for the
-/// whole row, so the loops vectorise.
+/// For the columns `j` in `[j0, j1)` of a row of `py` columns starting at column `base` of a
+/// word-planar array (`src[w·stride + col]` is word w of column col), `dst[w·py + j] |= word w of
+/// ((column(base + j) >> s1) | (column(base + j) >> s2))`, and the same into `dst2` if given. The
+/// shifts are the same for the whole row, so the loops vectorise.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn or_shifted(
@@ -303,33 +318,35 @@ fn or_shifted(
     base: usize,
     stride: usize,
     wpc: usize,
-    py: usize,
+    (py, (j0, j1)): (usize, (usize, usize)),
     (s1, s2): (usize, usize),
     dst: &mut [u64],
     mut dst2: Option<&mut [u64]>,
 ) {
     let (w1, b1) = (s1 / 64, (s1 % 64) as u32);
     let (w2, b2) = (s2 / 64, (s2 % 64) as u32);
+    let row = (py, (j0, j1));
     if w1 != w2 {
-        or_shifted(src, base, stride, wpc, py, (s1, s1), dst, dst2.as_deref_mut());
-        or_shifted(src, base, stride, wpc, py, (s2, s2), dst, dst2);
+        or_shifted(src, base, stride, wpc, row, (s1, s1), dst, dst2.as_deref_mut());
+        or_shifted(src, base, stride, wpc, row, (s2, s2), dst, dst2);
         return;
     }
+    let (base, width) = (base + j0, j1 - j0);
     let ws = w1;
     // (h << (64 − b)) without the undefined shift by 64 when b = 0.
     let f =
         |l: u64, h: u64| (l >> b1) | ((h << (63 - b1)) << 1) | (l >> b2) | ((h << (63 - b2)) << 1);
     let g = |l: u64| (l >> b1) | (l >> b2);
     for w in 0..wpc.saturating_sub(ws) {
-        let lo = &src[(w + ws) * stride + base..][..py];
-        let d = &mut dst[w * py..(w + 1) * py];
+        let lo = &src[(w + ws) * stride + base..][..width];
+        let d = &mut dst[w * py + j0..w * py + j1];
         if w + ws + 1 < wpc {
-            let hi = &src[(w + ws + 1) * stride + base..][..py];
+            let hi = &src[(w + ws + 1) * stride + base..][..width];
             for ((d, &l), &h) in d.iter_mut().zip(lo).zip(hi) {
                 *d |= f(l, h);
             }
             if let Some(d2) = dst2.as_deref_mut() {
-                let d2 = &mut d2[w * py..(w + 1) * py];
+                let d2 = &mut d2[w * py + j0..w * py + j1];
                 for ((d, &l), &h) in d2.iter_mut().zip(lo).zip(hi) {
                     *d |= f(l, h);
                 }
@@ -339,7 +356,7 @@ fn or_shifted(
                 *d |= g(l);
             }
             if let Some(d2) = dst2.as_deref_mut() {
-                let d2 = &mut d2[w * py..(w + 1) * py];
+                let d2 = &mut d2[w * py + j0..w * py + j1];
                 for (d, &l) in d2.iter_mut().zip(lo) {
                     *d |= g(l);
                 }
