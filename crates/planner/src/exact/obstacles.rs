@@ -4,6 +4,7 @@
 use std::sync::Arc;
 
 use nalgebra::{Isometry3, Translation3, Vector3};
+use rayon::prelude::*;
 
 use super::{
     DEPTH_RESOLUTION, Penetration, Region, Solid, below_plane, breach, breaches_beyond, intersects,
@@ -146,33 +147,31 @@ impl Obstacles {
                 add(below_plane(solid, &current, z));
             }
             add(breach(solid, &current, &self.region, DEPTH_RESOLUTION));
-            for &idx in &near_ground {
-                let mesh = &self.ground[idx].0;
-                if intersects(solid, &current, mesh, &Isometry3::identity()) {
-                    add(penetration_beyond(
-                        solid,
-                        &current,
-                        mesh,
-                        &Isometry3::identity(),
-                        resolution,
-                        CLEAR_DEPTH,
-                    ));
-                }
-            }
-            for &idx in &near {
-                let (other, other_pose, _) = &self.stones[idx];
-                if intersects(solid, &current, other, other_pose) {
+            // The meshes' depth searches are independent: they run in parallel, and their pushes
+            // are kept in the obstacles' order.
+            let id = Isometry3::identity();
+            let meshes = near_ground
+                .iter()
+                .map(|&idx| (&*self.ground[idx].0, &id))
+                .chain(near.iter().map(|&idx| (&*self.stones[idx].0, &self.stones[idx].1)));
+            let pushes: Vec<Option<Penetration>> = meshes
+                .collect::<Vec<_>>()
+                .into_par_iter()
+                .map(|(other, other_pose)| {
                     // Only depths beyond CLEAR_DEPTH push: the search need not refine below it.
-                    add(penetration_beyond(
-                        solid,
-                        &current,
-                        other,
-                        other_pose,
-                        resolution,
-                        CLEAR_DEPTH,
-                    ));
-                }
-            }
+                    intersects(solid, &current, other, other_pose).then(|| {
+                        penetration_beyond(
+                            solid,
+                            &current,
+                            other,
+                            other_pose,
+                            resolution,
+                            CLEAR_DEPTH,
+                        )
+                    })
+                })
+                .collect();
+            pushes.into_iter().flatten().for_each(&mut add);
             if cuts.len() == found {
                 if resolution == DEPTH_RESOLUTION
                     || self.within_depth(solid, &current, &near, &near_ground, CLEAR_DEPTH)
@@ -252,8 +251,9 @@ impl Obstacles {
             !intersects(solid, pose, other, other_pose)
                 || !penetrates_beyond(solid, pose, other, other_pose, DEPTH_RESOLUTION, limit)
         };
-        near_ground.iter().all(|&idx| within(&self.ground[idx].0, &id))
-            && near.iter().all(|&idx| {
+        // Independent tests: in parallel (the answer is the same whichever fails first).
+        near_ground.par_iter().all(|&idx| within(&self.ground[idx].0, &id))
+            && near.par_iter().all(|&idx| {
                 let (other, other_pose, _) = &self.stones[idx];
                 within(other, other_pose)
             })
