@@ -252,8 +252,20 @@ impl<'a> PlacementSearcher<'a> {
                 }
                 // A stone with no voxel inside at this pose cannot be placed in it.
                 let build = || PoseKernel::new(stone, rotation, tau).map(Arc::new);
-                let kernel = match slots {
-                    Some(slots) => slots[pose_index].get_or_init(build).clone(),
+                // Built outside the slot's lock, then kept: the build runs rayon tasks, and a
+                // thread waiting in them may steal another search's task for the same slot (a
+                // dome's segments at the same time), which would wait on a lock its own thread
+                // holds. Two searches may build the same kernel at once; they build the same.
+                let kernel = match slots.map(|slots| &slots[pose_index]) {
+                    Some(slot) => match slot.get() {
+                        Some(kernel) => kernel.clone(),
+                        None => {
+                            let built = build();
+                            // Err: another search kept its (identical) kernel first.
+                            let _ = slot.set(built);
+                            slot.get().cloned().flatten()
+                        }
+                    },
                     None => build(),
                 };
                 match kernel {
