@@ -137,8 +137,9 @@ impl<'a> PreparedInputs<'a> {
                 }
             })
             .collect();
-        // The collision sweep below stops once a row is blocked everywhere; the longest runs
-        // block the most positions, so they go first (the OR does not depend on the order).
+        // The collision sweep below narrows to the columns still open and ends once a row is
+        // blocked everywhere; the longest runs block the most positions, so they go first (the
+        // OR does not depend on the order).
         let mut by_length: Vec<&RunPlan> = runs.iter().collect();
         by_length.sort_by_key(|r| std::cmp::Reverse(r.z1 - r.z0));
         let max_level = runs.iter().map(|r| r.level).max().unwrap_or(0);
