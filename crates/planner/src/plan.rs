@@ -335,8 +335,7 @@ pub fn plan_among(
     settler: Option<&dyn Settler>,
     observer: &mut dyn PlanObserver,
 ) -> Result<Layout, PlanError> {
-    let kernels =
-        KernelCache::new(stones.len(), voxel_size(structure), &config.placement.rotations);
+    let kernels = run_kernels(structure, stones, config);
     design_loop(structure, stones, existing, config, settler, observer, None, &kernels)
 }
 
@@ -416,14 +415,14 @@ pub fn resume(
             ),
         });
     }
-    let kernels =
-        KernelCache::new(stones.len(), voxel_size(structure), &config.placement.rotations);
+    let kernels = run_kernels(structure, stones, config);
     design_loop(structure, stones, &[], config, settler, observer, Some(progress), &kernels)
 }
 
-/// The voxel size of `structure`'s design space, metres.
-fn voxel_size(structure: &Structure) -> f64 {
-    structure.space.spec().voxel_size
+/// An empty kernel cache for a run of `config` planning `structure` from `stones`.
+fn run_kernels(structure: &Structure, stones: &[Stone], config: &PlanConfig) -> KernelCache {
+    let voxel_size = structure.space.spec().voxel_size;
+    KernelCache::new(stones.len(), voxel_size, &config.placement.rotations)
 }
 
 /// The design loop of [`plan_among`], continuing `replay` when given, with the run's `kernels`
