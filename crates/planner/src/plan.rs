@@ -509,6 +509,13 @@ fn design_loop(
     let n_replay = replay.map_or(0, |r| r.step_seconds.len());
     // The next replayed placement and rejection.
     let (mut next_placed, mut next_rejected) = (0usize, 0usize);
+    // Draws judged ahead, in order: while the draws before them are rejected, the design loop's
+    // state does not change (a rejection changes no stone, no space and, unless the stone's check
+    // failed, no pool), so the next draws' outcomes can be found at once, in parallel, from the
+    // same state, and are exactly what judging them one by one would give. Anything that changes
+    // the state (a placement, a new layer, a stone set aside) drops the draws judged ahead.
+    let mut ahead: std::collections::VecDeque<(usize, Attempt)> = std::collections::VecDeque::new();
+    let speculate = config.stability == StabilityMode::Assembly && settler.is_some();
     let stop = loop {
         if finished {
             break StopReason::Complete;
@@ -539,6 +546,7 @@ fn design_loop(
         if layer + 1 < structure.layers.len()
             && layer_failures >= config.layer_patience.min(pool.len()).max(1)
         {
+            ahead.clear();
             ctx.stage_check(layer, replaying, observer)?;
             layer += 1;
             layer_failures = 0;
@@ -551,6 +559,8 @@ fn design_loop(
             );
         }
         let started = Instant::now();
+        // The time the draw's own judgement took, and when its turn came.
+        let mut judged = None;
         let pool_idx = rng.random_range(0..pool.len());
         let stone_idx = pool[pool_idx];
         let outcome = match replay {
@@ -594,21 +604,54 @@ fn design_loop(
             }
             // A failure inside one stone's check (the physics engine refusing it, a panic, a
             // search too large for memory) sets that stone aside and the run goes on.
-            _ => match catch_unwind(AssertUnwindSafe(|| ctx.try_stone(stone_idx))) {
-                Ok(Ok(outcome)) => outcome,
-                Ok(Err(err)) => {
-                    set_aside(stones, stone_idx, &err, observer);
-                    Outcome::failed()
+            _ => {
+                // A draw judged ahead is this one unless the state changed since, and every
+                // change drops them (the check only keeps that so).
+                let attempt = match ahead.pop_front() {
+                    Some((idx, attempt)) if idx == stone_idx => attempt,
+                    _ => {
+                        // The draws that follow for sure if this one and those before them are
+                        // rejected: none past a budget, a stop for failures or a new layer.
+                        // Only the assembly mode judges draws ahead: its draws are mostly
+                        // rejected and their rapier checks run on one thread each, so two draws
+                        // at once nearly halve the wait; the paper's mode spends its time in
+                        // searches that already use every thread, and draws ahead of an
+                        // accepted one would be wasted work (benches/RESULTS.md, 2026-12-17
+                        // "draws judged ahead").
+                        let mut horizon =
+                            if speculate { rayon::current_num_threads().max(1) } else { 1 };
+                        if let Some(max) = config.max_draws {
+                            horizon = horizon.min(max - step);
+                        }
+                        if !arch_with_budget {
+                            horizon = horizon.min(config.max_consecutive_failures - failures);
+                        }
+                        if layer + 1 < structure.layers.len() {
+                            let patience = config.layer_patience.min(pool.len()).max(1);
+                            horizon = horizon.min(patience - layer_failures);
+                        }
+                        let (first, rest) = ctx.judge_ahead(stone_idx, rng.clone(), &pool, horizon);
+                        ahead = rest;
+                        first
+                    }
+                };
+                judged = Some((attempt.seconds, Instant::now()));
+                match attempt.result {
+                    Ok(Ok(outcome)) => outcome,
+                    Ok(Err(err)) => {
+                        set_aside(stones, stone_idx, &err, observer);
+                        Outcome::failed()
+                    }
+                    Err(payload) => {
+                        let err = PlanError::CheckPanicked {
+                            stone: stones[stone_idx].id,
+                            message: panic_message(payload.as_ref()),
+                        };
+                        set_aside(stones, stone_idx, &err, observer);
+                        Outcome::failed()
+                    }
                 }
-                Err(payload) => {
-                    let err = PlanError::CheckPanicked {
-                        stone: stones[stone_idx].id,
-                        message: panic_message(payload.as_ref()),
-                    };
-                    set_aside(stones, stone_idx, &err, observer);
-                    Outcome::failed()
-                }
-            },
+            }
         };
         let check_failed = matches!(outcome.result, Err((RejectReason::CheckFailed, _)));
         let (rejected, pose_index, pose, objective) = match &outcome.result {
@@ -630,6 +673,7 @@ fn design_loop(
             Ok(mut record) => {
                 record.step = step;
                 record.layer = layer;
+                ahead.clear();
                 let mut closed = ctx.add(record)?;
                 if let Some(free) = outcome.free {
                     // With the assembly test the structure settles with every placement: the
@@ -665,6 +709,7 @@ fn design_loop(
                 failures += 1;
                 layer_failures += 1;
                 if check_failed {
+                    ahead.clear();
                     pool.remove(pool_idx);
                 }
             }
@@ -673,7 +718,12 @@ fn design_loop(
         let seconds = match replay {
             Some(progress) if replaying => progress.step_seconds[step],
             _ => {
-                let seconds = started.elapsed().as_secs_f64();
+                // A draw judged ahead, beside others, counts its own judgement's time, not the
+                // wait for the others.
+                let seconds = match judged {
+                    Some((judged_s, after)) => judged_s + after.elapsed().as_secs_f64(),
+                    None => started.elapsed().as_secs_f64(),
+                };
                 times.update_s = seconds
                     - times.kernels_s
                     - times.metrics_s
@@ -892,6 +942,12 @@ impl ContactGraph {
     }
 }
 
+/// A draw's judgement ([`Ctx::try_stone`], a panic caught) and the time it took.
+struct Attempt {
+    result: std::thread::Result<Result<Outcome, PlanError>>,
+    seconds: f64,
+}
+
 struct Outcome {
     result: Result<PlacedRecord, (RejectReason, Option<Placement>)>,
     n_feasible: usize,
@@ -985,6 +1041,33 @@ fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
 }
 
 impl Ctx<'_> {
+    /// Judges draw `first` and the `horizon − 1` draws after it (drawn from `pool` with `rng`,
+    /// the run's generator after drawing `first`) at once, each from the present state, in
+    /// parallel: what [`Ctx::try_stone`] gives `first`, a panic caught, and the later draws with
+    /// theirs, in order.
+    fn judge_ahead(
+        &self,
+        first: usize,
+        mut rng: ChaCha8Rng,
+        pool: &[usize],
+        horizon: usize,
+    ) -> (Attempt, std::collections::VecDeque<(usize, Attempt)>) {
+        let later: Vec<usize> =
+            (1..horizon).map(|_| pool[rng.random_range(0..pool.len())]).collect();
+        let attempt = |idx: usize| {
+            let started = Instant::now();
+            let result = catch_unwind(AssertUnwindSafe(|| self.try_stone(idx)));
+            Attempt { result, seconds: started.elapsed().as_secs_f64() }
+        };
+        if later.is_empty() {
+            return (attempt(first), std::collections::VecDeque::new());
+        }
+        rayon::join(
+            || attempt(first),
+            || later.par_iter().map(|&idx| (idx, attempt(idx))).collect::<Vec<_>>().into(),
+        )
+    }
+
     fn try_stone(&self, stone_idx: usize) -> Result<Outcome, PlanError> {
         let stone = &self.stones[stone_idx];
         let bytes = placement_memory(&self.space, stone, &self.config.placement);
@@ -2661,8 +2744,11 @@ mod stage_tests {
         let judged = Mutex::new(Vec::new());
         let settler = counting(usize::MAX, 1e-4, &judged);
         let mut checkpoints = Checkpoints::default();
-        let layout =
-            plan(&structure, &stock, &config, Some(&settler), &mut checkpoints).expect("plan");
+        // On one thread: with more, draws judged ahead of their turn add checks to `judged`.
+        let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
+        let layout = one
+            .install(|| plan(&structure, &stock, &config, Some(&settler), &mut checkpoints))
+            .expect("plan");
         let n = layout.placed.len();
         assert!(n >= 3, "{:?}", layout.summary);
         for (k, record) in layout.placed.iter().enumerate() {
@@ -2704,5 +2790,108 @@ mod stage_tests {
         a.step_seconds.clear();
         b.step_seconds.clear();
         assert_eq!(a, b);
+    }
+    /// A stand-in engine: stone 5's check fails (an error, so it is set aside), every other
+    /// stone rests where placed, and a structure stands free unless its newest stone's id is a
+    /// multiple of 3; it counts the structures it judged free.
+    struct Choosy<'a> {
+        free_checks: &'a Mutex<usize>,
+    }
+
+    impl Settler for Choosy<'_> {
+        fn settle_one(
+            &self,
+            _ground: &Ground,
+            _fixed: &[PlacedStone<'_>],
+            new: PlacedStone<'_>,
+        ) -> Result<LocalVerdict, SettleError> {
+            if new.stone.id == StoneId(5) {
+                return Err(SettleError::Collider {
+                    stone: new.stone.id,
+                    reason: "no hull".into(),
+                });
+            }
+            Ok(rests_where_placed(&new))
+        }
+
+        fn stands_free(
+            &self,
+            _ground: &Ground,
+            stones: &[PlacedStone<'_>],
+        ) -> Result<Option<FreeVerdict>, SettleError> {
+            *self.free_checks.lock().expect("lock") += 1;
+            Ok(Some(FreeVerdict {
+                stands: stones.last().is_none_or(|s| s.stone.id.0 % 3 != 0),
+                max_displacement: 0.0,
+                max_speed: 0.0,
+                worst: None,
+                settled: Vec::new(),
+            }))
+        }
+    }
+
+    /// The step events of a run, without their times, and its warnings.
+    #[derive(Default)]
+    struct Steps {
+        steps: Vec<(usize, StoneId, Option<RejectReason>, usize, usize)>,
+        warnings: Vec<String>,
+    }
+
+    impl PlanObserver for Steps {
+        fn on_step(&mut self, e: &StepEvent) {
+            self.steps.push((e.step, e.stone, e.rejected, e.layer, e.n_placed));
+        }
+        fn on_message(&mut self, level: LogLevel, text: &str) {
+            if level == LogLevel::Warning {
+                self.warnings.push(text.to_string());
+            }
+        }
+    }
+
+    /// In the assembly mode draws are judged ahead of their turn on every thread: the run is
+    /// the one-thread run, draw for draw (rejections, a stone set aside, layers, the stop), and
+    /// more structures were judged than the one-thread run judged (the draws judged ahead of an
+    /// accepted one), so the draws really were judged ahead.
+    #[test]
+    fn draws_judged_ahead_give_the_run_judged_one_by_one() {
+        let (structure, stock) = layered_wall_and_stock();
+        let mut config = plan_config(1, DrawMode::WithReplacement, 6);
+        config.layer_patience = 3;
+        config.stability = StabilityMode::Assembly;
+        config.stage_checks = true;
+        config.equilibrium_gate = false;
+        let run = |threads: usize| {
+            let free_checks = Mutex::new(0);
+            let mut steps = Steps::default();
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+            let layout = pool
+                .install(|| {
+                    plan(
+                        &structure,
+                        &stock,
+                        &config,
+                        Some(&Choosy { free_checks: &free_checks }),
+                        &mut steps,
+                    )
+                })
+                .expect("plan");
+            (layout, steps, free_checks.into_inner().expect("lock"))
+        };
+        let (one, one_steps, one_checks) = run(1);
+        let s = &one.summary;
+        assert!(s.n_placed >= 3, "{s:?}");
+        assert_eq!(s.n_check_failed, 1, "{s:?}");
+        assert!(s.n_assembly_rejected >= 2 && s.n_drawn > s.n_placed + 3, "{s:?}");
+        for threads in [2, 3] {
+            let (many, many_steps, many_checks) = run(threads);
+            assert_eq!(many.placed, one.placed);
+            assert_eq!(many_steps.steps, one_steps.steps);
+            assert_eq!(many_steps.warnings, one_steps.warnings);
+            let (mut a, mut b) = (many.summary.clone(), one.summary.clone());
+            a.step_seconds.clear();
+            b.step_seconds.clear();
+            assert_eq!(a, b);
+            assert!(many_checks > one_checks, "{threads} threads: {many_checks} <= {one_checks}");
+        }
     }
 }
