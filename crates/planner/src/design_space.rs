@@ -3,7 +3,7 @@
 
 use cairn_voxel::{
     BitGrid, FieldGrid, GridSpec, MetricInputs, VoxelError, dilate_vertical, distance_field,
-    rasterize_trimesh,
+    rasterize_trimesh, update_distance_field,
 };
 use nalgebra::Isometry3;
 use rayon::prelude::*;
@@ -129,9 +129,8 @@ impl DesignSpace {
     /// Adds a stone to G at a world pose (world from the mesh's frame) by rasterizing its mesh there,
     /// then refreshes G' and the distance field of G.
     ///
-    /// The distance field is recomputed in full: the separable transform costs a few milliseconds
-    /// on a wall grid, less than one placement search, so a local update would not pay for its
-    /// complexity.
+    /// The distance field is updated around the stone ([`update_distance_field`]: the same
+    /// values as recomputing it in full, which cost the quarter dome about 8% of its time).
     ///
     /// Returns the stone's own voxels.
     ///
@@ -153,7 +152,7 @@ impl DesignSpace {
             }
         }
         self.ground_dilated = dilate_vertical(&self.ground);
-        self.dist_ground = distance_field(&self.ground);
+        update_distance_field(&mut self.dist_ground, &stone);
         self.free_clearance = clearance(&self.dist_ground, &self.dist_boundary);
         Ok(stone)
     }

@@ -65,7 +65,7 @@ mod rasterize;
 mod shapes;
 
 pub use dilate::dilate_vertical::dilate_vertical;
-pub use distance::distance_field::distance_field;
+pub use distance::distance_field::{distance_field, update_distance_field};
 pub use error::VoxelError;
 pub use grid::bit_grid::BitGrid;
 pub use grid::field_grid::FieldGrid;

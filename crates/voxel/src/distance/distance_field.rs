@@ -2,7 +2,7 @@
 
 use rayon::prelude::*;
 
-use crate::{BitGrid, FieldGrid};
+use crate::{BitGrid, FieldGrid, GridSpec};
 
 /// "No site" marker for squared distances (voxel units²).
 const NONE: i64 = i64::MAX;
@@ -100,6 +100,108 @@ pub fn distance_field(bits: &BitGrid) -> FieldGrid {
         }
     });
     FieldGrid::from_values(spec, values)
+}
+
+/// Updates `field`, the distance field of a set G ([`distance_field`]), to that of G ∪ `added`,
+/// exactly as recomputing it would (value for value), in a window around the added voxels.
+///
+/// The distance to a union is the smaller of the two distances, and `added`'s own distance
+/// field is computed in a box around its voxels, grown until no voxel outside can be nearer to
+/// `added` than to G: if a voxel v outside the box were, the segment from v to its nearest added
+/// voxel would cross a face of the box at a point u nearer to `added` than to G as well (both
+/// distances are 1-Lipschitz), and the face's nearest voxel centre w lies within `√2/2 τ` of u, so
+/// `D_added(w) − D_G(w) < √2 τ`. The box is grown on every face (not on the grid's own faces,
+/// which no such segment crosses) where some voxel has `D_added − D_G < 1.5 τ`, doubling its
+/// margin each time, up to the whole grid.
+///
+/// # Panics
+/// If `field` and `added` are on different grids.
+pub fn update_distance_field(field: &mut FieldGrid, added: &BitGrid) {
+    let spec = *added.spec();
+    assert_eq!(field.spec(), &spec, "update_distance_field needs one grid");
+    let dims = spec.dims;
+    let Some((lo, hi)) = bounds(added) else {
+        return;
+    };
+    let tau = spec.voxel_size;
+    let need = 1.5 * tau;
+    // The box [start, end) per axis, and its margin on each face.
+    let mut margin = [[2usize; 2]; 3];
+    loop {
+        let start: [usize; 3] = std::array::from_fn(|a| lo[a].saturating_sub(margin[a][0]));
+        let end: [usize; 3] = std::array::from_fn(|a| (hi[a] + 1 + margin[a][1]).min(dims[a]));
+        let sub_dims: [usize; 3] = std::array::from_fn(|a| end[a] - start[a]);
+        // A box of a valid grid is a valid grid.
+        let sub_spec = GridSpec { origin: spec.min_corner(start), voxel_size: tau, dims: sub_dims };
+        let mut sub = BitGrid::new(sub_spec);
+        for [i, j, k] in added.iter_ones() {
+            sub.set([i - start[0], j - start[1], k - start[2]], true);
+        }
+        let own = distance_field(&sub);
+        // Faces (axis, side) that some voxel of the box's face fails on.
+        let mut grow = [[false; 2]; 3];
+        for a in 0..3 {
+            for side in 0..2 {
+                let at_grid = if side == 0 { start[a] == 0 } else { end[a] == dims[a] };
+                if at_grid {
+                    continue;
+                }
+                let layer = if side == 0 { 0 } else { sub_dims[a] - 1 };
+                let (b, c) = ((a + 1) % 3, (a + 2) % 3);
+                'face: for u in 0..sub_dims[b] {
+                    for v in 0..sub_dims[c] {
+                        let mut idx = [0usize; 3];
+                        idx[a] = layer;
+                        idx[b] = u;
+                        idx[c] = v;
+                        let near_added = f64::from(own.values()[sub_spec.linear(idx)]);
+                        let global = [idx[0] + start[0], idx[1] + start[1], idx[2] + start[2]];
+                        let near_g = f64::from(field.values()[spec.linear(global)]);
+                        if near_added - near_g < need {
+                            grow[a][side] = true;
+                            break 'face;
+                        }
+                    }
+                }
+            }
+        }
+        if grow.iter().flatten().any(|&g| g) {
+            for a in 0..3 {
+                for side in 0..2 {
+                    if grow[a][side] {
+                        margin[a][side] *= 2;
+                    }
+                }
+            }
+            continue;
+        }
+        let [_, sy, sz] = sub_dims;
+        let [_, ny, nz] = dims;
+        let values = field.values_mut();
+        for i in 0..sub_dims[0] {
+            for j in 0..sy {
+                let from = &own.values()[(i * sy + j) * sz..][..sz];
+                let to = &mut values[((i + start[0]) * ny + j + start[1]) * nz + start[2]..][..sz];
+                for (t, &f) in to.iter_mut().zip(from) {
+                    *t = t.min(f);
+                }
+            }
+        }
+        return;
+    }
+}
+
+/// The smallest and largest index per axis of the set voxels, if any.
+fn bounds(bits: &BitGrid) -> Option<([usize; 3], [usize; 3])> {
+    let mut found: Option<([usize; 3], [usize; 3])> = None;
+    for idx in bits.iter_ones() {
+        let (lo, hi) = found.get_or_insert((idx, idx));
+        for a in 0..3 {
+            lo[a] = lo[a].min(idx[a]);
+            hi[a] = hi[a].max(idx[a]);
+        }
+    }
+    found
 }
 
 /// Buffers of one 1D lower-envelope transform.
@@ -235,6 +337,66 @@ mod tests {
             let d = distance_field(&g);
             prop_assert_eq!(d.values(), &brute(&g)[..]);
         }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(96))]
+        /// The windowed update equals the full transform of the union, value for value: random
+        /// sets G (empty included) and random added blobs, some touching the grid's faces.
+        #[test]
+        fn an_update_equals_the_transform_of_the_union(
+            dims in (1usize..24, 1usize..24, 1usize..70),
+            density in prop_oneof![Just(0.0), 0.0f64..0.03],
+            blob in (0usize..24, 0usize..24, 0usize..70, 1usize..6, 1usize..6, 1usize..9),
+            seed in any::<u64>(),
+        ) {
+            let spec = GridSpec::new(Point3::new(0.1, -0.2, 0.3), 0.01, [dims.0, dims.1, dims.2]).unwrap();
+            let mut g = BitGrid::new(spec);
+            let mut x = seed | 1;
+            for i in 0..dims.0 { for j in 0..dims.1 { for k in 0..dims.2 {
+                x ^= x << 13; x ^= x >> 7; x ^= x << 17;
+                if (x % 10_000) as f64 / 10_000.0 < density { g.set([i, j, k], true); }
+            }}}
+            let mut added = BitGrid::new(spec);
+            let (bi, bj, bk) = (blob.0 % dims.0, blob.1 % dims.1, blob.2 % dims.2);
+            for i in bi..(bi + blob.3).min(dims.0) { for j in bj..(bj + blob.4).min(dims.1) {
+                for k in bk..(bk + blob.5).min(dims.2) {
+                    x ^= x << 13; x ^= x >> 7; x ^= x << 17;
+                    if x % 4 != 0 { added.set([i, j, k], true); }
+                }
+            }}
+            let mut field = distance_field(&g);
+            update_distance_field(&mut field, &added);
+            g.or_assign(&added);
+            let full = distance_field(&g);
+            prop_assert_eq!(field.values(), full.values());
+        }
+    }
+
+    /// A stone placed on a floor in a tall grid: the window reaches the top (every voxel above
+    /// the stone is nearer to it than to the floor) and stops short of the far sides.
+    #[test]
+    fn an_update_over_a_floor_equals_the_full_transform() {
+        let spec = GridSpec::new(Point3::origin(), 0.01, [60, 50, 40]).unwrap();
+        let mut g = BitGrid::new(spec);
+        for i in 0..60 {
+            for j in 0..50 {
+                g.set([i, j, 0], true);
+            }
+        }
+        let mut added = BitGrid::new(spec);
+        for i in 20..30 {
+            for j in 10..18 {
+                for k in 1..6 {
+                    added.set([i, j, k], true);
+                }
+            }
+        }
+        let mut field = distance_field(&g);
+        update_distance_field(&mut field, &added);
+        g.or_assign(&added);
+        assert_eq!(field.values(), distance_field(&g).values());
+        assert_eq!(field.get([25, 14, 39]), (0.01 * 34.0f64) as f32);
     }
 
     #[test]

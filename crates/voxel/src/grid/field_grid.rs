@@ -47,6 +47,11 @@ impl FieldGrid {
     pub fn values(&self) -> &[f32] {
         &self.values
     }
+
+    /// All values, mutable, in linear order.
+    pub(crate) fn values_mut(&mut self) -> &mut [f32] {
+        &mut self.values
+    }
 }
 
 #[cfg(test)]
