@@ -138,41 +138,37 @@ pub fn update_distance_field(field: &mut FieldGrid, added: &BitGrid) {
             sub.set([i - start[0], j - start[1], k - start[2]], true);
         }
         let own = distance_field(&sub);
-        // Faces (axis, side) that some voxel of the box's face fails on.
-        let mut grow = [[false; 2]; 3];
-        for a in 0..3 {
-            for side in 0..2 {
-                let at_grid = if side == 0 { start[a] == 0 } else { end[a] == dims[a] };
-                if at_grid {
-                    continue;
-                }
-                let layer = if side == 0 { 0 } else { sub_dims[a] - 1 };
-                let (b, c) = ((a + 1) % 3, (a + 2) % 3);
-                'face: for u in 0..sub_dims[b] {
-                    for v in 0..sub_dims[c] {
-                        let mut idx = [0usize; 3];
-                        idx[a] = layer;
-                        idx[b] = u;
-                        idx[c] = v;
-                        let near_added = f64::from(own.values()[sub_spec.linear(idx)]);
-                        let global = [idx[0] + start[0], idx[1] + start[1], idx[2] + start[2]];
-                        let near_g = f64::from(field.values()[spec.linear(global)]);
-                        if near_added - near_g < need {
-                            grow[a][side] = true;
-                            break 'face;
-                        }
-                    }
+        // Whether some voxel of the box's face (axis `a`, low or high side) fails the test.
+        let fails = |a: usize, side: usize| {
+            let at_grid = if side == 0 { start[a] == 0 } else { end[a] == dims[a] };
+            if at_grid {
+                return false;
+            }
+            let layer = if side == 0 { 0 } else { sub_dims[a] - 1 };
+            let (b, c) = ((a + 1) % 3, (a + 2) % 3);
+            (0..sub_dims[b]).any(|u| {
+                (0..sub_dims[c]).any(|v| {
+                    let mut idx = [0usize; 3];
+                    idx[a] = layer;
+                    idx[b] = u;
+                    idx[c] = v;
+                    let near_added = f64::from(own.values()[sub_spec.linear(idx)]);
+                    let global = [idx[0] + start[0], idx[1] + start[1], idx[2] + start[2]];
+                    let near_g = f64::from(field.values()[spec.linear(global)]);
+                    near_added - near_g < need
+                })
+            })
+        };
+        let mut grew = false;
+        for (a, margins) in margin.iter_mut().enumerate() {
+            for (side, m) in margins.iter_mut().enumerate() {
+                if fails(a, side) {
+                    *m *= 2;
+                    grew = true;
                 }
             }
         }
-        if grow.iter().flatten().any(|&g| g) {
-            for a in 0..3 {
-                for side in 0..2 {
-                    if grow[a][side] {
-                        margin[a][side] *= 2;
-                    }
-                }
-            }
+        if grew {
             continue;
         }
         let [_, sy, sz] = sub_dims;
