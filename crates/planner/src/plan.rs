@@ -1044,7 +1044,8 @@ impl Ctx<'_> {
     /// Judges draw `first` and the `horizon − 1` draws after it (drawn from `pool` with `rng`,
     /// the run's generator after drawing `first`) at once, each from the present state, in
     /// parallel: what [`Ctx::try_stone`] gives `first`, a panic caught, and the later draws with
-    /// theirs, in order.
+    /// theirs, in order (fewer when their searches together would need more than
+    /// [`MAX_PLACEMENT_BYTES`]).
     fn judge_ahead(
         &self,
         first: usize,
@@ -1052,8 +1053,18 @@ impl Ctx<'_> {
         pool: &[usize],
         horizon: usize,
     ) -> (Attempt, std::collections::VecDeque<(usize, Attempt)>) {
-        let later: Vec<usize> =
-            (1..horizon).map(|_| pool[rng.random_range(0..pool.len())]).collect();
+        // The searches at once stay within one search's memory bound between them (each
+        // search alone is bounded by it in `try_stone`).
+        let bytes =
+            |idx: usize| placement_memory(&self.space, &self.stones[idx], &self.config.placement);
+        let mut total = bytes(first);
+        let later: Vec<usize> = (1..horizon)
+            .map(|_| pool[rng.random_range(0..pool.len())])
+            .take_while(|&idx| {
+                total = total.saturating_add(bytes(idx));
+                total <= MAX_PLACEMENT_BYTES
+            })
+            .collect();
         let attempt = |idx: usize| {
             let started = Instant::now();
             let result = catch_unwind(AssertUnwindSafe(|| self.try_stone(idx)));
