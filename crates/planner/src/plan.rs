@@ -1057,7 +1057,7 @@ impl Ctx<'_> {
         // search alone is bounded by it in `try_stone`).
         let bytes =
             |idx: usize| placement_memory(&self.space, &self.stones[idx], &self.config.placement);
-        let mut total = bytes(first);
+        let mut total = if horizon > 1 { bytes(first) } else { 0 };
         let later: Vec<usize> = (1..horizon)
             .map(|_| pool[rng.random_range(0..pool.len())])
             .take_while(|&idx| {
