@@ -1,5 +1,6 @@
 //! The design loop of docs/method.md: draw, place, check, add, until done.
 
+use std::collections::HashMap;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::{Arc, OnceLock};
 use std::time::Instant;
@@ -516,6 +517,11 @@ fn design_loop(
     // the state (a placement, a new layer, a stone set aside) drops the draws judged ahead.
     let mut ahead: std::collections::VecDeque<(usize, Attempt)> = std::collections::VecDeque::new();
     let speculate = config.stability == StabilityMode::Assembly && settler.is_some();
+    // The stones rejected since the state last changed, with their rejection: drawn again
+    // before it changes, a stone is rejected again the same way, so it is not judged again (a
+    // rejection changes nothing; every change clears this with the draws judged ahead). An audit
+    // judges every draw by every test, so it keeps none.
+    let mut rejected_since: HashMap<usize, Rejection> = HashMap::new();
     let stop = loop {
         if finished {
             break StopReason::Complete;
@@ -547,6 +553,7 @@ fn design_loop(
             && layer_failures >= config.layer_patience.min(pool.len()).max(1)
         {
             ahead.clear();
+            rejected_since.clear();
             ctx.stage_check(layer, replaying, observer)?;
             layer += 1;
             layer_failures = 0;
@@ -609,6 +616,9 @@ fn design_loop(
                 // change drops them (the check only keeps that so).
                 let attempt = match ahead.pop_front() {
                     Some((idx, attempt)) if idx == stone_idx => attempt,
+                    _ if rejected_since.contains_key(&stone_idx) => {
+                        Attempt::known(&rejected_since[&stone_idx])
+                    }
                     _ => {
                         // The draws that follow for sure if this one and those before them are
                         // rejected: none past a budget, a stop for failures or a new layer.
@@ -630,7 +640,13 @@ fn design_loop(
                             let patience = config.layer_patience.min(pool.len()).max(1);
                             horizon = horizon.min(patience - layer_failures);
                         }
-                        let (first, rest) = ctx.judge_ahead(stone_idx, rng.clone(), &pool, horizon);
+                        let (first, rest) = ctx.judge_ahead(
+                            stone_idx,
+                            rng.clone(),
+                            &pool,
+                            horizon,
+                            &rejected_since,
+                        );
                         ahead = rest;
                         first
                     }
@@ -654,6 +670,17 @@ fn design_loop(
             }
         };
         let check_failed = matches!(outcome.result, Err((RejectReason::CheckFailed, _)));
+        if let Err((reason, placement)) = &outcome.result
+            && !check_failed
+            && !replaying
+            && !config.audit
+        {
+            rejected_since.entry(stone_idx).or_insert_with(|| Rejection {
+                reason: *reason,
+                placement: placement.clone(),
+                n_feasible: outcome.n_feasible,
+            });
+        }
         let (rejected, pose_index, pose, objective) = match &outcome.result {
             Ok(record) => (
                 None,
@@ -674,6 +701,7 @@ fn design_loop(
                 record.step = step;
                 record.layer = layer;
                 ahead.clear();
+                rejected_since.clear();
                 let mut closed = ctx.add(record)?;
                 if let Some(free) = outcome.free {
                     // With the assembly test the structure settles with every placement: the
@@ -710,6 +738,7 @@ fn design_loop(
                 layer_failures += 1;
                 if check_failed {
                     ahead.clear();
+                    rejected_since.clear();
                     pool.remove(pool_idx);
                 }
             }
@@ -948,6 +977,27 @@ struct Attempt {
     seconds: f64,
 }
 
+impl Attempt {
+    /// A draw of a stone already rejected as `known` in the present state: the same rejection,
+    /// judged in no time and by no test (so with no audit records).
+    fn known(known: &Rejection) -> Attempt {
+        let outcome = Outcome {
+            result: Err((known.reason, known.placement.clone())),
+            n_feasible: known.n_feasible,
+            ..Outcome::failed()
+        };
+        Attempt { result: Ok(Ok(outcome)), seconds: 0.0 }
+    }
+}
+
+/// How a drawn stone was rejected: the reason, the placement rejected last, and the number of
+/// feasible positions its search found.
+struct Rejection {
+    reason: RejectReason,
+    placement: Option<Placement>,
+    n_feasible: usize,
+}
+
 struct Outcome {
     result: Result<PlacedRecord, (RejectReason, Option<Placement>)>,
     n_feasible: usize,
@@ -1045,13 +1095,15 @@ impl Ctx<'_> {
     /// the run's generator after drawing `first`) at once, each from the present state, in
     /// parallel: what [`Ctx::try_stone`] gives `first`, a panic caught, and the later draws with
     /// theirs, in order (fewer when their searches together would need more than
-    /// [`MAX_PLACEMENT_BYTES`]).
+    /// [`MAX_PLACEMENT_BYTES`]); a later draw of a stone in `rejected_since` takes its known
+    /// rejection.
     fn judge_ahead(
         &self,
         first: usize,
         mut rng: ChaCha8Rng,
         pool: &[usize],
         horizon: usize,
+        rejected_since: &HashMap<usize, Rejection>,
     ) -> (Attempt, std::collections::VecDeque<(usize, Attempt)>) {
         // The searches at once stay within one search's memory bound between them (each
         // search alone is bounded by it in `try_stone`).
@@ -1075,7 +1127,16 @@ impl Ctx<'_> {
         }
         rayon::join(
             || attempt(first),
-            || later.par_iter().map(|&idx| (idx, attempt(idx))).collect::<Vec<_>>().into(),
+            || {
+                later
+                    .par_iter()
+                    .map(|&idx| match rejected_since.get(&idx) {
+                        Some(known) => (idx, Attempt::known(known)),
+                        None => (idx, attempt(idx)),
+                    })
+                    .collect::<Vec<_>>()
+                    .into()
+            },
         )
     }
 
@@ -2482,9 +2543,13 @@ mod stage_tests {
         config.equilibrium_gate = false;
         config.stage_checks = true;
         let judged = Mutex::new(Vec::new());
-        let layout =
-            plan(&structure, &stock, &config, Some(&formwork_seen(&judged)), &mut NoObserver)
-                .expect("plan");
+        // On one thread: with more, draws judged ahead of their turn add checks to `judged`.
+        let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
+        let layout = one
+            .install(|| {
+                plan(&structure, &stock, &config, Some(&formwork_seen(&judged)), &mut NoObserver)
+            })
+            .expect("plan");
         assert_eq!(layout.summary.closed, Some(false));
         let n = layout.placed.len();
         assert!(n > 1, "{n}");
@@ -2904,5 +2969,56 @@ mod stage_tests {
             assert_eq!(a, b);
             assert!(many_checks > one_checks, "{threads} threads: {many_checks} <= {one_checks}");
         }
+    }
+    /// A stand-in engine under which stones 1, 3 and 4 never come to rest and every other stone
+    /// rests where placed; it counts the local checks of stones 1, 3 and 4.
+    struct Restless<'a> {
+        checks: &'a Mutex<usize>,
+    }
+
+    impl Settler for Restless<'_> {
+        fn settle_one(
+            &self,
+            _ground: &Ground,
+            _fixed: &[PlacedStone<'_>],
+            new: PlacedStone<'_>,
+        ) -> Result<LocalVerdict, SettleError> {
+            let restless = [StoneId(1), StoneId(3), StoneId(4)].contains(&new.stone.id);
+            if restless {
+                *self.checks.lock().expect("lock") += 1;
+            }
+            Ok(LocalVerdict { stable: !restless, ..rests_where_placed(&new) })
+        }
+    }
+
+    /// A stone drawn again before anything changed is rejected as it was, without a new search
+    /// or check: the run equals one that judges every draw (an audit keeps no rejections), step
+    /// for step, with fewer local checks of the rejected stones.
+    #[test]
+    fn a_stone_rejected_since_the_last_change_is_rejected_again_unjudged() {
+        let (structure, stock) = layered_wall_and_stock();
+        let stock = &stock[..6];
+        let mut config = plan_config(2, DrawMode::WithReplacement, 12);
+        config.layer_patience = 6;
+        let run = |audit: bool| {
+            let mut config = config.clone();
+            config.audit = audit;
+            let checks = Mutex::new(0);
+            let mut steps = Steps::default();
+            let layout =
+                plan(&structure, stock, &config, Some(&Restless { checks: &checks }), &mut steps)
+                    .expect("plan");
+            (layout, steps, checks.into_inner().expect("lock"))
+        };
+        let (remembered, remembered_steps, few) = run(false);
+        let (judged, judged_steps, all) = run(true);
+        assert_eq!(remembered.placed, judged.placed);
+        assert_eq!(remembered_steps.steps, judged_steps.steps);
+        let (mut a, mut b) = (remembered.summary.clone(), judged.summary.clone());
+        a.step_seconds.clear();
+        b.step_seconds.clear();
+        assert_eq!(a, b);
+        assert!(remembered.summary.n_physics_rejected > 2, "{:?}", remembered.summary);
+        assert!(0 < few && few < all, "{few} local checks of stones 1, 3 and 4, {all} without");
     }
 }
