@@ -2867,27 +2867,37 @@ mod stage_tests {
         b.step_seconds.clear();
         assert_eq!(a, b);
     }
-    /// A stand-in engine: stone 5's check fails (an error, so it is set aside), every other
-    /// stone rests where placed, and a structure stands free unless its newest stone's id is a
-    /// multiple of 3; it counts the structures it judged free.
-    struct Choosy<'a> {
-        free_checks: &'a Mutex<usize>,
+
+    /// A stand-in engine: stone `faulty`'s check fails (an error, so it is set aside), the
+    /// `restless` stones never come to rest, every other stone rests where placed, and a
+    /// structure stands free unless its newest stone's id is a multiple of 3. It counts the
+    /// structures it judged free and the local checks of the restless stones.
+    #[derive(Default)]
+    struct Choosy {
+        faulty: Option<StoneId>,
+        restless: Vec<StoneId>,
+        free_checks: Mutex<usize>,
+        restless_checks: Mutex<usize>,
     }
 
-    impl Settler for Choosy<'_> {
+    impl Settler for Choosy {
         fn settle_one(
             &self,
             _ground: &Ground,
             _fixed: &[PlacedStone<'_>],
             new: PlacedStone<'_>,
         ) -> Result<LocalVerdict, SettleError> {
-            if new.stone.id == StoneId(5) {
+            if self.faulty == Some(new.stone.id) {
                 return Err(SettleError::Collider {
                     stone: new.stone.id,
                     reason: "no hull".into(),
                 });
             }
-            Ok(rests_where_placed(&new))
+            let restless = self.restless.contains(&new.stone.id);
+            if restless {
+                *self.restless_checks.lock().expect("lock") += 1;
+            }
+            Ok(LocalVerdict { stable: !restless, ..rests_where_placed(&new) })
         }
 
         fn stands_free(
@@ -2937,21 +2947,13 @@ mod stage_tests {
         config.stage_checks = true;
         config.equilibrium_gate = false;
         let run = |threads: usize| {
-            let free_checks = Mutex::new(0);
+            let settler = Choosy { faulty: Some(StoneId(5)), ..Choosy::default() };
             let mut steps = Steps::default();
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
             let layout = pool
-                .install(|| {
-                    plan(
-                        &structure,
-                        &stock,
-                        &config,
-                        Some(&Choosy { free_checks: &free_checks }),
-                        &mut steps,
-                    )
-                })
+                .install(|| plan(&structure, &stock, &config, Some(&settler), &mut steps))
                 .expect("plan");
-            (layout, steps, free_checks.into_inner().expect("lock"))
+            (layout, steps, settler.free_checks.into_inner().expect("lock"))
         };
         let (one, one_steps, one_checks) = run(1);
         let s = &one.summary;
@@ -2970,26 +2972,6 @@ mod stage_tests {
             assert!(many_checks > one_checks, "{threads} threads: {many_checks} <= {one_checks}");
         }
     }
-    /// A stand-in engine under which stones 1, 3 and 4 never come to rest and every other stone
-    /// rests where placed; it counts the local checks of stones 1, 3 and 4.
-    struct Restless<'a> {
-        checks: &'a Mutex<usize>,
-    }
-
-    impl Settler for Restless<'_> {
-        fn settle_one(
-            &self,
-            _ground: &Ground,
-            _fixed: &[PlacedStone<'_>],
-            new: PlacedStone<'_>,
-        ) -> Result<LocalVerdict, SettleError> {
-            let restless = [StoneId(1), StoneId(3), StoneId(4)].contains(&new.stone.id);
-            if restless {
-                *self.checks.lock().expect("lock") += 1;
-            }
-            Ok(LocalVerdict { stable: !restless, ..rests_where_placed(&new) })
-        }
-    }
 
     /// A stone drawn again before anything changed is rejected as it was, without a new search
     /// or check: the run equals one that judges every draw (an audit keeps no rejections), step
@@ -3003,12 +2985,12 @@ mod stage_tests {
         let run = |audit: bool| {
             let mut config = config.clone();
             config.audit = audit;
-            let checks = Mutex::new(0);
+            let restless = vec![StoneId(1), StoneId(3), StoneId(4)];
+            let settler = Choosy { restless, ..Choosy::default() };
             let mut steps = Steps::default();
             let layout =
-                plan(&structure, stock, &config, Some(&Restless { checks: &checks }), &mut steps)
-                    .expect("plan");
-            (layout, steps, checks.into_inner().expect("lock"))
+                plan(&structure, stock, &config, Some(&settler), &mut steps).expect("plan");
+            (layout, steps, settler.restless_checks.into_inner().expect("lock"))
         };
         let (remembered, remembered_steps, few) = run(false);
         let (judged, judged_steps, all) = run(true);
