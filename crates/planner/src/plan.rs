@@ -1,6 +1,6 @@
 //! The design loop of docs/method.md: draw, place, check, add, until done.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::{Arc, OnceLock};
 use std::time::Instant;
@@ -510,18 +510,8 @@ fn design_loop(
     let n_replay = replay.map_or(0, |r| r.step_seconds.len());
     // The next replayed placement and rejection.
     let (mut next_placed, mut next_rejected) = (0usize, 0usize);
-    // Draws judged ahead, in order: while the draws before them are rejected, the design loop's
-    // state does not change (a rejection changes no stone, no space and, unless the stone's check
-    // failed, no pool), so the next draws' outcomes can be found at once, in parallel, from the
-    // same state, and are exactly what judging them one by one would give. Anything that changes
-    // the state (a placement, a new layer, a stone set aside) drops the draws judged ahead.
-    let mut ahead: std::collections::VecDeque<(usize, Attempt)> = std::collections::VecDeque::new();
+    let mut memory = DrawMemory::default();
     let speculate = config.stability == StabilityMode::Assembly && settler.is_some();
-    // The stones rejected since the state last changed, with their rejection: drawn again
-    // before it changes, a stone is rejected again the same way, so it is not judged again (a
-    // rejection changes nothing; every change clears this with the draws judged ahead). An audit
-    // judges every draw by every test, so it keeps none.
-    let mut rejected_since: HashMap<usize, Rejection> = HashMap::new();
     let stop = loop {
         if finished {
             break StopReason::Complete;
@@ -552,8 +542,7 @@ fn design_loop(
         if layer + 1 < structure.layers.len()
             && layer_failures >= config.layer_patience.min(pool.len()).max(1)
         {
-            ahead.clear();
-            rejected_since.clear();
+            memory.forget();
             ctx.stage_check(layer, replaying, observer)?;
             layer += 1;
             layer_failures = 0;
@@ -614,10 +603,10 @@ fn design_loop(
             _ => {
                 // A draw judged ahead is this one unless the state changed since, and every
                 // change drops them (the check only keeps that so).
-                let attempt = match ahead.pop_front() {
+                let attempt = match memory.ahead.pop_front() {
                     Some((idx, attempt)) if idx == stone_idx => attempt,
-                    _ if rejected_since.contains_key(&stone_idx) => {
-                        Attempt::known(&rejected_since[&stone_idx])
+                    _ if memory.rejected.contains_key(&stone_idx) => {
+                        Attempt::known(&memory.rejected[&stone_idx])
                     }
                     _ => {
                         // The draws that follow for sure if this one and those before them are
@@ -645,9 +634,9 @@ fn design_loop(
                             rng.clone(),
                             &pool,
                             horizon,
-                            &rejected_since,
+                            &memory.rejected,
                         );
-                        ahead = rest;
+                        memory.ahead = rest;
                         first
                     }
                 };
@@ -675,7 +664,7 @@ fn design_loop(
             && !replaying
             && !config.audit
         {
-            rejected_since.entry(stone_idx).or_insert_with(|| Rejection {
+            memory.rejected.entry(stone_idx).or_insert_with(|| Rejection {
                 reason: *reason,
                 placement: placement.clone(),
                 n_feasible: outcome.n_feasible,
@@ -700,8 +689,7 @@ fn design_loop(
             Ok(mut record) => {
                 record.step = step;
                 record.layer = layer;
-                ahead.clear();
-                rejected_since.clear();
+                memory.forget();
                 let mut closed = ctx.add(record)?;
                 if let Some(free) = outcome.free {
                     // With the assembly test the structure settles with every placement: the
@@ -737,8 +725,7 @@ fn design_loop(
                 failures += 1;
                 layer_failures += 1;
                 if check_failed {
-                    ahead.clear();
-                    rejected_since.clear();
+                    memory.forget();
                     pool.remove(pool_idx);
                 }
             }
@@ -971,6 +958,29 @@ impl ContactGraph {
     }
 }
 
+/// What the design loop knows of draws in its present state. While draws are rejected the state
+/// does not change (a rejection changes no stone, no space and, unless the stone's check failed,
+/// no pool), so:
+/// - the next draws can be judged at once, in parallel, from the same state, and give exactly
+///   what judging them one by one would (`ahead`, in draw order);
+/// - a stone drawn again is rejected again the same way, so it is not judged again (`rejected`;
+///   an audit judges every draw by every test, so it keeps none).
+///
+/// Anything that changes the state (a placement, a new layer, a stone set aside) forgets both.
+#[derive(Default)]
+struct DrawMemory {
+    ahead: VecDeque<(usize, Attempt)>,
+    rejected: HashMap<usize, Rejection>,
+}
+
+impl DrawMemory {
+    /// Forgets what was known: the state changed.
+    fn forget(&mut self) {
+        self.ahead.clear();
+        self.rejected.clear();
+    }
+}
+
 /// A draw's judgement ([`Ctx::try_stone`], a panic caught) and the time it took.
 struct Attempt {
     result: std::thread::Result<Result<Outcome, PlanError>>,
@@ -1095,7 +1105,7 @@ impl Ctx<'_> {
     /// the run's generator after drawing `first`) at once, each from the present state, in
     /// parallel: what [`Ctx::try_stone`] gives `first`, a panic caught, and the later draws with
     /// theirs, in order (fewer when their searches together would need more than
-    /// [`MAX_PLACEMENT_BYTES`]); a later draw of a stone in `rejected_since` takes its known
+    /// [`MAX_PLACEMENT_BYTES`]); a later draw of a stone in `rejected` takes its known
     /// rejection.
     fn judge_ahead(
         &self,
@@ -1103,8 +1113,8 @@ impl Ctx<'_> {
         mut rng: ChaCha8Rng,
         pool: &[usize],
         horizon: usize,
-        rejected_since: &HashMap<usize, Rejection>,
-    ) -> (Attempt, std::collections::VecDeque<(usize, Attempt)>) {
+        rejected: &HashMap<usize, Rejection>,
+    ) -> (Attempt, VecDeque<(usize, Attempt)>) {
         // The searches at once stay within one search's memory bound between them (each
         // search alone is bounded by it in `try_stone`).
         let bytes =
@@ -1123,14 +1133,14 @@ impl Ctx<'_> {
             Attempt { result, seconds: started.elapsed().as_secs_f64() }
         };
         if later.is_empty() {
-            return (attempt(first), std::collections::VecDeque::new());
+            return (attempt(first), VecDeque::new());
         }
         rayon::join(
             || attempt(first),
             || {
                 later
                     .par_iter()
-                    .map(|&idx| match rejected_since.get(&idx) {
+                    .map(|&idx| match rejected.get(&idx) {
                         Some(known) => (idx, Attempt::known(known)),
                         None => (idx, attempt(idx)),
                     })
