@@ -24,7 +24,7 @@ const CLEAR_DEPTH: f64 = 1e-4;
 /// depth, the others beyond it).
 const SINKS: [f64; 3] = [5e-5, 5e-4, 3e-3];
 
-/// One case: the lower and upper solid with the upper one's pose.
+/// One case: the indices of the upper and the lower solid, with the upper one's pose.
 type Case = (usize, usize, Isometry3<f64>);
 
 fn cases(solids: &[Solid]) -> Vec<Case> {
