@@ -1688,6 +1688,14 @@ impl Ctx<'_> {
     }
 }
 
+/// The layout without the steps' wall-clock seconds (which vary run to run), for tests that
+/// compare runs.
+#[cfg(test)]
+fn timeless(mut layout: Layout) -> Layout {
+    layout.summary.step_seconds.clear();
+    layout
+}
+
 #[cfg(test)]
 mod tests {
 
@@ -2059,12 +2067,6 @@ mod resume_determinism_tests {
     fn layered_wall() -> Structure {
         wall(&WallParams { length: 0.24, width: 0.12, height: 0.1, layer_height: Some(0.05) }, 0.01)
             .expect("wall")
-    }
-
-    /// The layout without the steps' wall-clock seconds (which vary run to run).
-    fn timeless(mut layout: Layout) -> Layout {
-        layout.summary.step_seconds.clear();
-        layout
     }
 
     #[test]
@@ -2634,12 +2636,7 @@ mod stage_tests {
         config.audit = true;
         let mut audits = Audits::default();
         let audited = plan(&structure, &stock, &config, Some(&settler), &mut audits).expect("plan");
-        assert_eq!(audited.placed, plain.placed);
-        let mut a = audited.summary.clone();
-        let mut b = plain.summary.clone();
-        a.step_seconds.clear();
-        b.step_seconds.clear();
-        assert_eq!(a, b);
+        assert_eq!(timeless(audited.clone()), timeless(plain.clone()));
         // The engine's limit binds: no fifth stone can be placed.
         assert_eq!(plain.placed.len(), 4, "{:?}", plain.summary);
 
@@ -2870,12 +2867,7 @@ mod stage_tests {
                 resume(&structure, &stock, &config, Some(&settler), &mut NoObserver, &progress)
             })
             .expect("resume");
-        assert_eq!(resumed.placed, layout.placed);
-        let mut a = resumed.summary.clone();
-        let mut b = layout.summary.clone();
-        a.step_seconds.clear();
-        b.step_seconds.clear();
-        assert_eq!(a, b);
+        assert_eq!(timeless(resumed), timeless(layout));
     }
 
     /// A stand-in engine: stone `faulty`'s check fails (an error, so it is set aside), the
@@ -2972,13 +2964,9 @@ mod stage_tests {
         assert!(s.n_assembly_rejected >= 2 && s.n_drawn > s.n_placed + 3, "{s:?}");
         for threads in [2, 3] {
             let (many, many_steps, many_checks) = run(threads);
-            assert_eq!(many.placed, one.placed);
+            assert_eq!(timeless(many), timeless(one.clone()));
             assert_eq!(many_steps.steps, one_steps.steps);
             assert_eq!(many_steps.warnings, one_steps.warnings);
-            let (mut a, mut b) = (many.summary.clone(), one.summary.clone());
-            a.step_seconds.clear();
-            b.step_seconds.clear();
-            assert_eq!(a, b);
             assert!(many_checks > one_checks, "{threads} threads: {many_checks} <= {one_checks}");
         }
     }
@@ -3004,13 +2992,9 @@ mod stage_tests {
         };
         let (remembered, remembered_steps, few) = run(false);
         let (judged, judged_steps, all) = run(true);
-        assert_eq!(remembered.placed, judged.placed);
-        assert_eq!(remembered_steps.steps, judged_steps.steps);
-        let (mut a, mut b) = (remembered.summary.clone(), judged.summary.clone());
-        a.step_seconds.clear();
-        b.step_seconds.clear();
-        assert_eq!(a, b);
         assert!(remembered.summary.n_physics_rejected > 2, "{:?}", remembered.summary);
+        assert_eq!(timeless(remembered), timeless(judged));
+        assert_eq!(remembered_steps.steps, judged_steps.steps);
         assert!(0 < few && few < all, "{few} local checks of stones 1, 3 and 4, {all} without");
     }
 }
