@@ -22,7 +22,9 @@ use crate::placement::{
     ExactCheck, KernelCache, MAX_PLACEMENT_BYTES, Placement, PlacementParams, PlacementSearcher,
     placement_memory,
 };
-use crate::settle::{FreeVerdict, Ground, LocalVerdict, PlacedStone, SettleError, Settler};
+use crate::settle::{
+    Formwork, FreeVerdict, Ground, LocalVerdict, PlacedStone, SettleError, Settler,
+};
 use crate::stone::{Stone, StoneId};
 use crate::structure::{Completion, Structure};
 
@@ -1049,6 +1051,9 @@ fn planning_region(structure: &Structure, config: &PlanConfig) -> Result<Region,
     })
 }
 
+/// The farthest [`Ctx::cleared`] moves a stone of a structure settled in its formwork, metres.
+const HELD_CLEAR_SHIFT: f64 = 3e-3;
+
 /// The global check of `stones` ([`Settler::stands_free`]; with `to_the_end`,
 /// [`Settler::stands_free_to_the_end`]); with `both_orders`, when it stands, once more with the
 /// stones given to the engine in reverse order ([`PlanConfig::global_both_orders`]): the verdict
@@ -1360,14 +1365,34 @@ impl Ctx<'_> {
         let mut settled_check = None;
         if let (Some(free), Some((_, Some(local))), Some(settler), Some(fixed)) =
             (accepted_free.as_mut(), &accepted, self.settler, &fixed)
-            && !free.settled.is_empty()
+            && free.stands
         {
             let started = Instant::now();
             let mut all = fixed.clone();
             all.push(PlacedStone { stone, pose: local.settled_pose });
-            settled_check = self.settled_check(settler, &all, free)?;
-            if settled_check.is_none() {
-                free.settled.clear();
+            if !free.settled.is_empty() {
+                settled_check = self.settled_check(settler, &all, free)?;
+                if settled_check.is_none() {
+                    free.settled.clear();
+                }
+            }
+            // Where the blueprint does not take the free check's poses (a wall's face stones tip
+            // out past the boundary by millimetres, or the structure moves on from them), it
+            // takes instead the poses the structure settles to with its formwork walls held,
+            // pushed clear where they press into each other, if the structure stands free from
+            // them: the formwork only finds a resting state inside the boundary, and the verdict
+            // is the free check's from there.
+            if free.settled.is_empty()
+                && let Some(ground) = self.holding_ground()
+                && let Some(held) = settler.stands_free(&ground, &all)?
+                && held.stands
+                && let Some(cleared) = self.cleared(&all, &held.settled)
+            {
+                let candidate = FreeVerdict { settled: cleared, ..free.clone() };
+                if let Some(check) = self.settled_check(settler, &all, &candidate)? {
+                    free.settled = candidate.settled;
+                    settled_check = Some(check);
+                }
             }
             assembly_s += started.elapsed().as_secs_f64();
         }
@@ -1505,6 +1530,48 @@ impl Ctx<'_> {
             false,
         )?;
         Ok(check.filter(|check| check.stands))
+    }
+
+    /// The ground of the design loop's global checks with the structure's formwork walls held in
+    /// place (its centering too, when the loop holds it): where a settle finds a resting state
+    /// inside the boundary. `None` for a structure without formwork walls, or with stones of
+    /// earlier segments.
+    fn holding_ground(&self) -> Option<Ground> {
+        let walls = &self.structure.formwork.as_ref()?.walls;
+        if walls.is_empty() || !self.existing.is_empty() {
+            return None;
+        }
+        let mut ground = self.building_ground.clone();
+        let solids = ground.formwork.take().map(|f| f.solids).unwrap_or_default();
+        ground.formwork = Some(Formwork { walls: walls.clone(), solids, held: true });
+        Some(ground)
+    }
+
+    /// `settled` (one pose per stone of `stones`, in order) with each stone that reaches deeper
+    /// than the tolerance into an earlier one, the ground or out of the boundary, on the real
+    /// meshes, pushed clear of them ([`Obstacles::clear`], by at most [`HELD_CLEAR_SHIFT`]): a
+    /// structure settled against its formwork is pressed together, and soft contacts let a loaded
+    /// stone sink a little more than a millimetre into the one below. Every pair is judged once,
+    /// the later stone against the earlier one at its final pose, so the poses returned are in
+    /// place. `None` when a stone cannot be cleared.
+    fn cleared(
+        &self,
+        stones: &[PlacedStone<'_>],
+        settled: &[Isometry3<f64>],
+    ) -> Option<Vec<Isometry3<f64>>> {
+        let mut obstacles = Obstacles::new(self.structure.region.clone(), &self.structure.ground);
+        let mut poses = Vec::with_capacity(settled.len());
+        for (placed, pose) in stones.iter().zip(settled) {
+            let solid = self.solid(placed.stone.id.0 as usize);
+            let pose = if obstacles.violations(solid, pose).worst() > self.config.tolerance {
+                obstacles.clear(solid, pose, HELD_CLEAR_SHIFT)?
+            } else {
+                *pose
+            };
+            obstacles.add_stone(solid.clone(), pose);
+            poses.push(pose);
+        }
+        Some(poses)
     }
 
     /// Whether every stone of `stones` at its pose in `settled` stays within the tolerance of
@@ -2792,11 +2859,124 @@ mod stage_tests {
         for record in &layout.placed {
             assert_eq!(record.pose, record.physics.expect("a local check").settled_pose);
         }
-        // Two checks per placement (it stands, then falls from its settled poses); the first
-        // is the blueprint's verdict, so each stage takes it and has no check of its own.
+        // Four checks per placement: it stands, then falls from its settled poses; it stands
+        // again held in its formwork (the blueprint's poses are new to the engine), and falls
+        // from where that left it. The first is the blueprint's verdict, so each stage takes it
+        // and has no check of its own.
         assert!(!layout.summary.stages.is_empty());
         assert!(layout.summary.stages.iter().all(|stage| stage.stands));
-        assert_eq!(*calls.lock().expect("lock"), 2 * n);
+        assert_eq!(*calls.lock().expect("lock"), 4 * n);
+    }
+
+    /// Where the free structure leaves stones out of place, the blueprint takes the poses it
+    /// settles to with the wall's faces held as formwork, once it stands free from those. The
+    /// stand-in engine sinks every stone 5 mm into the ground when nothing holds the faces (out
+    /// of place: the ground's tolerance is 1 mm) and moves it 0.1 mm along x when the formwork is
+    /// held; so placement `k` of `n` ends `0.1 mm · (n − k)` from its local check's pose, and each
+    /// placement costs three checks: free, held, and free again from the held poses.
+    #[test]
+    fn out_of_place_the_blueprint_takes_the_poses_the_structure_settles_to_in_its_formwork() {
+        let (structure, stock, config) = settling_wall();
+        let judged: Mutex<Vec<(usize, Option<bool>)>> = Mutex::new(Vec::new());
+        let settler = StandIn(|ground: &Ground, stones: &[PlacedStone<'_>]| {
+            let held = ground.formwork.as_ref().map(|formwork| formwork.held);
+            judged.lock().expect("lock").push((stones.len(), held));
+            let shift = match &ground.formwork {
+                Some(formwork) => {
+                    assert!(
+                        formwork.held && formwork.walls.len() == 4 && formwork.solids.is_empty()
+                    );
+                    Isometry3::translation(1e-4, 0.0, 0.0)
+                }
+                None => Isometry3::translation(0.0, 0.0, -5e-3),
+            };
+            let settled: Vec<Isometry3<f64>> = stones.iter().map(|s| shift * s.pose).collect();
+            FreeVerdict {
+                stands: true,
+                max_displacement: 5e-3,
+                max_speed: 0.0,
+                worst: None,
+                settled,
+            }
+        });
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
+        let layout = pool
+            .install(|| plan(&structure, &stock, &config, Some(&settler), &mut NoObserver))
+            .expect("plan");
+        let n = layout.placed.len();
+        assert!(n >= 3, "{:?}", layout.summary);
+        for (k, record) in layout.placed.iter().enumerate() {
+            let local = record.physics.expect("a local check").settled_pose;
+            let moved = record.pose.translation.vector - local.translation.vector;
+            let expected = 1e-4 * (n - k) as f64;
+            assert!(
+                (moved.x - expected).abs() < 1e-12 && moved.yz().norm() < 1e-12,
+                "{k}: {moved}"
+            );
+        }
+        let judged = judged.lock().expect("lock").clone();
+        let expected: Vec<(usize, Option<bool>)> =
+            (1..=n).flat_map(|m| [(m, None), (m, Some(true)), (m, None)]).collect();
+        assert_eq!(judged, expected);
+        assert!(layout.summary.stages.iter().all(|stage| stage.stands));
+    }
+
+    /// A structure settled against its formwork comes back pressed together, its stones deeper
+    /// in each other and the ground than the tolerance: the blueprint takes those poses with
+    /// each such stone pushed clear on the real meshes. The stand-in engine sinks every stone
+    /// 2 mm when nothing holds the faces and 1.5 mm when the formwork is held (both out of
+    /// place: 1 mm is the tolerance), so the held poses are taken only once cleared: the
+    /// blueprint then passes the exact check, with stones moved from where their local checks
+    /// left them, by less than 2 mm. Without the push it keeps the local checks' poses.
+    #[test]
+    fn a_structure_pressed_together_in_its_formwork_is_pushed_clear_before_the_blueprint_takes_it()
+    {
+        let (structure, stock, config) = settling_wall();
+        let judged: Mutex<Vec<(usize, Option<bool>)>> = Mutex::new(Vec::new());
+        let settler = StandIn(|ground: &Ground, stones: &[PlacedStone<'_>]| {
+            let held = ground.formwork.as_ref().map(|formwork| formwork.held);
+            judged.lock().expect("lock").push((stones.len(), held));
+            let sink = if held.is_some() { 1.5e-3 } else { 2e-3 };
+            let settled: Vec<Isometry3<f64>> =
+                stones.iter().map(|s| Isometry3::translation(0.0, 0.0, -sink) * s.pose).collect();
+            FreeVerdict {
+                stands: true,
+                max_displacement: sink,
+                max_speed: 0.0,
+                worst: None,
+                settled,
+            }
+        });
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
+        let layout = pool
+            .install(|| plan(&structure, &stock, &config, Some(&settler), &mut NoObserver))
+            .expect("plan");
+        let n = layout.placed.len();
+        assert!(n >= 3, "{:?}", layout.summary);
+        let placed: Vec<PlacedStone<'_>> = layout
+            .placed
+            .iter()
+            .map(|r| PlacedStone { stone: &stock[r.stone.0 as usize], pose: r.pose })
+            .collect();
+        let report = crate::exact::check_placements(
+            &structure.region,
+            &structure.ground,
+            &placed,
+            config.tolerance,
+        );
+        assert!(report.passes(), "{:?}", report.stones);
+        // The last placement's held poses were taken, cleared: every stone moved from its local
+        // check's pose (by the held sink, less the push back up), and by at most 2 mm.
+        let mut moved_any = false;
+        for record in &layout.placed {
+            let local = record.physics.expect("a local check").settled_pose;
+            let moved = record.pose.translation.vector - local.translation.vector;
+            assert!(moved.norm() < 2e-3, "{moved}");
+            moved_any |= moved.norm() > 1e-6;
+        }
+        assert!(moved_any);
+        let judged = judged.lock().expect("lock").clone();
+        assert!(judged.iter().any(|(_, held)| *held == Some(true)), "{judged:?}");
     }
 
     /// One checkpoint, owned: placements, rejections, step seconds, stages.
