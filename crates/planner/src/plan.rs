@@ -1380,8 +1380,8 @@ impl Ctx<'_> {
             // out past the boundary by millimetres, or the structure moves on from them), it
             // takes instead the poses the structure settles to with its formwork walls held,
             // pushed clear where they press into each other, if the structure stands free from
-            // them and again from where that check leaves them: the formwork only finds a
-            // resting state inside the boundary, and the verdict is the free check's from there.
+            // them: the formwork only finds a resting state inside the boundary, and the verdict
+            // is the free check's from there.
             if free.settled.is_empty()
                 && let Some(ground) = self.holding_ground()
                 && let Some(held) = settler.stands_free(&ground, &all)?
@@ -1389,12 +1389,7 @@ impl Ctx<'_> {
                 && let Some(cleared) = self.cleared(&all, &held.settled)
             {
                 let candidate = FreeVerdict { settled: cleared, ..free.clone() };
-                // Held poses are not a free resting state: the check from them settles the
-                // structure further, and that state must stand again too (restarted at rest a
-                // marginal structure can move on), as the free check's own poses must.
-                if let Some(check) = self.settled_check(settler, &all, &candidate)?
-                    && self.settled_check(settler, &all, &check)?.is_some()
-                {
+                if let Some(check) = self.settled_check(settler, &all, &candidate)? {
                     free.settled = candidate.settled;
                     settled_check = Some(check);
                 }
@@ -2878,8 +2873,7 @@ mod stage_tests {
     /// stand-in engine sinks every stone 5 mm into the ground when nothing holds the faces (out
     /// of place: the ground's tolerance is 1 mm) and moves it 0.1 mm along x when the formwork is
     /// held; so placement `k` of `n` ends `0.1 mm · (n − k)` from its local check's pose, and each
-    /// placement costs four checks: free, held, free again from the held poses, and free once more
-    /// from where that left the stones.
+    /// placement costs three checks: free, held, and free again from the held poses.
     #[test]
     fn out_of_place_the_blueprint_takes_the_poses_the_structure_settles_to_in_its_formwork() {
         let (structure, stock, config) = settling_wall();
@@ -2922,50 +2916,9 @@ mod stage_tests {
         }
         let judged = judged.lock().expect("lock").clone();
         let expected: Vec<(usize, Option<bool>)> =
-            (1..=n).flat_map(|m| [(m, None), (m, Some(true)), (m, None), (m, None)]).collect();
+            (1..=n).flat_map(|m| [(m, None), (m, Some(true)), (m, None)]).collect();
         assert_eq!(judged, expected);
         assert!(layout.summary.stages.iter().all(|stage| stage.stands));
-    }
-
-    /// The held poses are taken only if the state the free check settles them to stands again,
-    /// restarted at rest. The stand-in engine sinks every stone 5 mm when nothing holds the faces
-    /// (out of place) and moves it 0.1 mm along x when the formwork is held; a structure falls
-    /// when every stone starts where a free check sank it. So the check from the held poses
-    /// stands and its restart falls: every stone keeps its local check's pose, after four checks
-    /// per placement.
-    #[test]
-    fn held_poses_whose_settled_state_falls_when_restarted_are_not_taken() {
-        let (structure, stock, config) = settling_wall();
-        let judged: Mutex<Vec<(usize, Option<bool>)>> = Mutex::new(Vec::new());
-        let sunk: Mutex<Vec<Isometry3<f64>>> = Mutex::new(Vec::new());
-        let settler = StandIn(|ground: &Ground, stones: &[PlacedStone<'_>]| {
-            let held = ground.formwork.as_ref().map(|formwork| formwork.held);
-            judged.lock().expect("lock").push((stones.len(), held));
-            let mut sunk = sunk.lock().expect("lock");
-            let stands = !stones.iter().all(|s| sunk.contains(&s.pose));
-            let shift = match held {
-                Some(_) => Isometry3::translation(1e-4, 0.0, 0.0),
-                None => Isometry3::translation(0.0, 0.0, -5e-3),
-            };
-            let settled: Vec<Isometry3<f64>> = stones.iter().map(|s| shift * s.pose).collect();
-            if held.is_none() {
-                sunk.extend(settled.iter().copied());
-            }
-            FreeVerdict { stands, max_displacement: 5e-3, max_speed: 0.0, worst: None, settled }
-        });
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
-        let layout = pool
-            .install(|| plan(&structure, &stock, &config, Some(&settler), &mut NoObserver))
-            .expect("plan");
-        let n = layout.placed.len();
-        assert!(n >= 3, "{:?}", layout.summary);
-        for record in &layout.placed {
-            assert_eq!(record.pose, record.physics.expect("a local check").settled_pose);
-        }
-        let judged = judged.lock().expect("lock").clone();
-        let expected: Vec<(usize, Option<bool>)> =
-            (1..=n).flat_map(|m| [(m, None), (m, Some(true)), (m, None), (m, None)]).collect();
-        assert_eq!(judged, expected);
     }
 
     /// A structure settled against its formwork comes back pressed together, its stones deeper
