@@ -2832,6 +2832,22 @@ mod stage_tests {
         (structure, stock, config)
     }
 
+    /// Asserts that placement `k` of the `n` in `layout` lies `step · (n − k)` along x from where
+    /// its own local check left it, and has not moved otherwise: each of the `n − k` placements
+    /// from its own on moved every stone by `step`.
+    fn assert_drifted_along_x(layout: &Layout, step: f64) {
+        let n = layout.placed.len();
+        for (k, record) in layout.placed.iter().enumerate() {
+            let local = record.physics.expect("a local check").settled_pose;
+            let moved = record.pose.translation.vector - local.translation.vector;
+            let expected = step * (n - k) as f64;
+            assert!(
+                (moved.x - expected).abs() < 1e-12 && moved.yz().norm() < 1e-12,
+                "{k}: {moved}"
+            );
+        }
+    }
+
     #[test]
     fn the_blueprint_takes_the_settled_poses_only_where_the_structure_stands_again_from_them() {
         let (structure, stock, config) = settling_wall();
@@ -2905,15 +2921,7 @@ mod stage_tests {
             .expect("plan");
         let n = layout.placed.len();
         assert!(n >= 3, "{:?}", layout.summary);
-        for (k, record) in layout.placed.iter().enumerate() {
-            let local = record.physics.expect("a local check").settled_pose;
-            let moved = record.pose.translation.vector - local.translation.vector;
-            let expected = 1e-4 * (n - k) as f64;
-            assert!(
-                (moved.x - expected).abs() < 1e-12 && moved.yz().norm() < 1e-12,
-                "{k}: {moved}"
-            );
-        }
+        assert_drifted_along_x(&layout, 1e-4);
         let judged = judged.lock().expect("lock").clone();
         let expected: Vec<(usize, Option<bool>)> =
             (1..=n).flat_map(|m| [(m, None), (m, Some(true)), (m, None)]).collect();
@@ -3014,15 +3022,7 @@ mod stage_tests {
             .expect("plan");
         let n = layout.placed.len();
         assert!(n >= 3, "{:?}", layout.summary);
-        for (k, record) in layout.placed.iter().enumerate() {
-            let local = record.physics.expect("a local check").settled_pose;
-            let moved = record.pose.translation.vector - local.translation.vector;
-            let expected = 1e-4 * (n - k) as f64;
-            assert!(
-                (moved.x - expected).abs() < 1e-12 && moved.yz().norm() < 1e-12,
-                "{k}: {moved}"
-            );
-        }
+        assert_drifted_along_x(&layout, 1e-4);
         // Each placement's check moved every stone (0.1 mm), so before the blueprint took those
         // poses the structure was judged again from them (it stands: the stand-in says so for
         // any size); that second check is the blueprint's, and each stage takes it: no check of
