@@ -1755,6 +1755,20 @@ impl Ctx<'_> {
     }
 }
 
+/// The exact validator on a planned layout: no stone reaches deeper than `tolerance` into the
+/// ground, another stone or out of the region.
+#[cfg(test)]
+fn assert_within(structure: &Structure, stock: &[Stone], layout: &Layout, tolerance: f64) {
+    let placed: Vec<PlacedStone<'_>> = layout
+        .placed
+        .iter()
+        .map(|r| PlacedStone { stone: &stock[r.stone.0 as usize], pose: r.pose })
+        .collect();
+    let report =
+        crate::exact::check_placements(&structure.region, &structure.ground, &placed, tolerance);
+    assert!(report.passes(), "{:?}", report.failing().collect::<Vec<_>>());
+}
+
 /// The layout without the steps' wall-clock seconds (which vary run to run), for tests that
 /// compare runs.
 #[cfg(test)]
@@ -1932,18 +1946,8 @@ mod tests {
     /// The exact validator on a planned layout: every planned pose is clear of the ground, the
     /// region and every other stone (within the push-out's depth and the search's resolution).
     fn assert_exactly_clear(structure: &Structure, stock: &[Stone], layout: &Layout) {
-        let placed: Vec<PlacedStone<'_>> = layout
-            .placed
-            .iter()
-            .map(|r| PlacedStone { stone: &stock[r.stone.0 as usize], pose: r.pose })
-            .collect();
-        let report = crate::exact::check_placements(
-            &structure.region,
-            &structure.ground,
-            &placed,
-            crate::exact::CLEAR_DEPTH + crate::exact::DEPTH_RESOLUTION,
-        );
-        assert!(report.passes(), "{:?}", report.failing().collect::<Vec<_>>());
+        let depth = crate::exact::CLEAR_DEPTH + crate::exact::DEPTH_RESOLUTION;
+        assert_within(structure, stock, layout, depth);
     }
 
     #[test]
@@ -2884,6 +2888,35 @@ mod stage_tests {
         assert_eq!(*calls.lock().expect("lock"), 4 * n);
     }
 
+    /// A stand-in engine under which every structure stands and every stone moves by
+    /// `shift(formwork)` (`formwork`: the ground's, if any), recording the size of each structure
+    /// it judged and whether its ground had the formwork held (`None`: no formwork) in `judged`.
+    fn shifting<'a>(
+        judged: &'a Mutex<Vec<(usize, Option<bool>)>>,
+        shift: impl Fn(Option<&Formwork>) -> Isometry3<f64> + Sync + 'a,
+    ) -> StandIn<impl Fn(&Ground, &[PlacedStone<'_>]) -> FreeVerdict + Sync + 'a> {
+        StandIn(move |ground: &Ground, stones: &[PlacedStone<'_>]| {
+            let formwork = ground.formwork.as_ref();
+            judged.lock().expect("lock").push((stones.len(), formwork.map(|f| f.held)));
+            let shift = shift(formwork);
+            let settled: Vec<Isometry3<f64>> = stones.iter().map(|s| shift * s.pose).collect();
+            let max_displacement = shift.translation.vector.norm();
+            FreeVerdict { stands: true, max_displacement, max_speed: 0.0, worst: None, settled }
+        })
+    }
+
+    /// [`plan`] on one thread (with more, draws judged ahead of their turn add checks).
+    fn plan_on_one_thread(
+        structure: &Structure,
+        stock: &[Stone],
+        config: &PlanConfig,
+        settler: &dyn Settler,
+    ) -> Layout {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
+        pool.install(|| plan(structure, stock, config, Some(settler), &mut NoObserver))
+            .expect("plan")
+    }
+
     /// Where the free structure leaves stones out of place, the blueprint takes the poses it
     /// settles to with the wall's faces held as formwork, once it stands free from those. The
     /// stand-in engine sinks every stone 5 mm into the ground when nothing holds the faces (out
@@ -2893,32 +2926,15 @@ mod stage_tests {
     #[test]
     fn out_of_place_the_blueprint_takes_the_poses_the_structure_settles_to_in_its_formwork() {
         let (structure, stock, config) = settling_wall();
-        let judged: Mutex<Vec<(usize, Option<bool>)>> = Mutex::new(Vec::new());
-        let settler = StandIn(|ground: &Ground, stones: &[PlacedStone<'_>]| {
-            let held = ground.formwork.as_ref().map(|formwork| formwork.held);
-            judged.lock().expect("lock").push((stones.len(), held));
-            let shift = match &ground.formwork {
-                Some(formwork) => {
-                    assert!(
-                        formwork.held && formwork.walls.len() == 4 && formwork.solids.is_empty()
-                    );
-                    Isometry3::translation(1e-4, 0.0, 0.0)
-                }
-                None => Isometry3::translation(0.0, 0.0, -5e-3),
-            };
-            let settled: Vec<Isometry3<f64>> = stones.iter().map(|s| shift * s.pose).collect();
-            FreeVerdict {
-                stands: true,
-                max_displacement: 5e-3,
-                max_speed: 0.0,
-                worst: None,
-                settled,
+        let judged = Mutex::new(Vec::new());
+        let settler = shifting(&judged, |formwork| match formwork {
+            Some(formwork) => {
+                assert!(formwork.held && formwork.walls.len() == 4 && formwork.solids.is_empty());
+                Isometry3::translation(1e-4, 0.0, 0.0)
             }
+            None => Isometry3::translation(0.0, 0.0, -5e-3),
         });
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
-        let layout = pool
-            .install(|| plan(&structure, &stock, &config, Some(&settler), &mut NoObserver))
-            .expect("plan");
+        let layout = plan_on_one_thread(&structure, &stock, &config, &settler);
         let n = layout.placed.len();
         assert!(n >= 3, "{:?}", layout.summary);
         assert_drifted_along_x(&layout, 1e-4);
@@ -2940,39 +2956,14 @@ mod stage_tests {
     fn a_structure_pressed_together_in_its_formwork_is_pushed_clear_before_the_blueprint_takes_it()
     {
         let (structure, stock, config) = settling_wall();
-        let judged: Mutex<Vec<(usize, Option<bool>)>> = Mutex::new(Vec::new());
-        let settler = StandIn(|ground: &Ground, stones: &[PlacedStone<'_>]| {
-            let held = ground.formwork.as_ref().map(|formwork| formwork.held);
-            judged.lock().expect("lock").push((stones.len(), held));
-            let sink = if held.is_some() { 1.5e-3 } else { 2e-3 };
-            let settled: Vec<Isometry3<f64>> =
-                stones.iter().map(|s| Isometry3::translation(0.0, 0.0, -sink) * s.pose).collect();
-            FreeVerdict {
-                stands: true,
-                max_displacement: sink,
-                max_speed: 0.0,
-                worst: None,
-                settled,
-            }
+        let judged = Mutex::new(Vec::new());
+        let settler = shifting(&judged, |formwork| {
+            Isometry3::translation(0.0, 0.0, if formwork.is_some() { -1.5e-3 } else { -2e-3 })
         });
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
-        let layout = pool
-            .install(|| plan(&structure, &stock, &config, Some(&settler), &mut NoObserver))
-            .expect("plan");
+        let layout = plan_on_one_thread(&structure, &stock, &config, &settler);
         let n = layout.placed.len();
         assert!(n >= 3, "{:?}", layout.summary);
-        let placed: Vec<PlacedStone<'_>> = layout
-            .placed
-            .iter()
-            .map(|r| PlacedStone { stone: &stock[r.stone.0 as usize], pose: r.pose })
-            .collect();
-        let report = crate::exact::check_placements(
-            &structure.region,
-            &structure.ground,
-            &placed,
-            config.tolerance,
-        );
-        assert!(report.passes(), "{:?}", report.stones);
+        assert_within(&structure, &stock, &layout, config.tolerance);
         // The last placement's held poses were taken, cleared: every stone moved from its local
         // check's pose (by the held sink, less the push back up), and by at most 2 mm.
         let mut moved_any = false;
