@@ -1379,14 +1379,15 @@ impl Ctx<'_> {
             // Where the blueprint does not take the free check's poses (a wall's face stones tip
             // out past the boundary by millimetres, or the structure moves on from them), it
             // takes instead the poses the structure settles to with its formwork walls held,
-            // pushed clear where they press into each other, if the structure stands free from
-            // them: the formwork only finds a resting state inside the boundary, and the verdict
-            // is the free check's from there.
+            // pushed clear where they press into each other, if the assembly is in equilibrium
+            // there and the structure stands free from them: the formwork only finds a resting
+            // state inside the boundary, and the verdict is the free check's from there.
             if free.settled.is_empty()
                 && let Some(ground) = self.holding_ground()
                 && let Some(held) = settler.stands_free(&ground, &all)?
                 && held.stands
                 && let Some(cleared) = self.cleared(&all, &held.settled)
+                && self.equilibrium_at(&all, &cleared)?
             {
                 let candidate = FreeVerdict { settled: cleared, ..free.clone() };
                 if let Some(check) = self.settled_check(settler, &all, &candidate)? {
@@ -1572,6 +1573,31 @@ impl Ctx<'_> {
             poses.push(pose);
         }
         Some(poses)
+    }
+
+    /// Whether `stones` at `poses` (one per stone, in order) stand in rigid-block equilibrium
+    /// ([`Assembly::assess`]); `true` without the assembly test or its gate
+    /// ([`PlanConfig::equilibrium_gate`]). Pushed clear, stones can lose the contacts that held
+    /// them.
+    fn equilibrium_at(
+        &self,
+        stones: &[PlacedStone<'_>],
+        poses: &[Isometry3<f64>],
+    ) -> Result<bool, PlanError> {
+        if self.assembly.is_none() || !self.config.equilibrium_gate {
+            return Ok(true);
+        }
+        let mut assembly = Assembly::new(&self.structure.ground, self.config.assembly);
+        for (placed, pose) in stones.iter().zip(poses) {
+            let idx = placed.stone.id.0 as usize;
+            assembly.push(Block::new(
+                self.shape(idx).clone(),
+                *pose,
+                &self.stones[idx].mass,
+                false,
+            ));
+        }
+        Ok(assembly.assess()?.stands)
     }
 
     /// Whether every stone of `stones` at its pose in `settled` stays within the tolerance of
@@ -2943,6 +2969,29 @@ mod stage_tests {
             (1..=n).flat_map(|m| [(m, None), (m, Some(true)), (m, None)]).collect();
         assert_eq!(judged, expected);
         assert!(layout.summary.stages.iter().all(|stage| stage.stands));
+    }
+
+    /// Held poses that leave the assembly out of rigid-block equilibrium are not taken. The
+    /// stand-in engine sinks every stone 5 mm when nothing holds the faces (out of place) and
+    /// lifts it 3 mm when the formwork is held: in place (nothing penetrates), but every stone
+    /// floats, so no contact holds it up. With the equilibrium gate on, every stone keeps its
+    /// local check's pose although the held settles ran.
+    #[test]
+    fn held_poses_out_of_equilibrium_are_not_taken() {
+        let (structure, stock, mut config) = settling_wall();
+        config.equilibrium_gate = true;
+        let judged = Mutex::new(Vec::new());
+        let settler = shifting(&judged, |formwork| {
+            Isometry3::translation(0.0, 0.0, if formwork.is_some() { 3e-3 } else { -5e-3 })
+        });
+        let layout = plan_on_one_thread(&structure, &stock, &config, &settler);
+        assert!(layout.placed.len() >= 3, "{:?}", layout.summary);
+        for record in &layout.placed {
+            assert_eq!(record.pose, record.physics.expect("a local check").settled_pose);
+        }
+        let judged = judged.lock().expect("lock").clone();
+        let held = judged.iter().filter(|(_, held)| *held == Some(true)).count();
+        assert_eq!(held, layout.placed.len(), "{judged:?}");
     }
 
     /// A structure settled against its formwork comes back pressed together, its stones deeper
