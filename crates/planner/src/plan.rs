@@ -1440,9 +1440,10 @@ impl Ctx<'_> {
         self.space.add_stone(&stone.mesh, in_grid)?;
         let solid = self.solid(record.stone.0 as usize).clone();
         self.obstacles.add_stone(solid.clone(), record.pose);
-        let shape = self.assembly.is_some().then(|| self.shape(record.stone.0 as usize).clone());
-        if let (Some(assembly), Some(shape)) = (self.assembly.as_mut(), shape) {
-            assembly.push(Block::new(shape, record.pose, &stone.mass, false));
+        let block =
+            self.assembly.is_some().then(|| self.free_block(record.stone.0 as usize, &record.pose));
+        if let (Some(assembly), Some(block)) = (self.assembly.as_mut(), block) {
+            assembly.push(block);
         }
         self.stone_volume += stone.mass.volume;
         let top = stone
@@ -1589,13 +1590,7 @@ impl Ctx<'_> {
         }
         let mut assembly = Assembly::new(&self.structure.ground, self.config.assembly);
         for (placed, pose) in stones.iter().zip(poses) {
-            let idx = placed.stone.id.0 as usize;
-            assembly.push(Block::new(
-                self.shape(idx).clone(),
-                *pose,
-                &self.stones[idx].mass,
-                false,
-            ));
+            assembly.push(self.free_block(placed.stone.id.0 as usize, pose));
         }
         Ok(assembly.assess()?.stands)
     }
@@ -1638,10 +1633,14 @@ impl Ctx<'_> {
         pose: &Isometry3<f64>,
     ) -> Option<(Block, CandidateContacts)> {
         let assembly = self.assembly.as_ref()?;
-        let candidate =
-            Block::new(self.shape(stone_idx).clone(), *pose, &self.stones[stone_idx].mass, false);
+        let candidate = self.free_block(stone_idx, pose);
         let contacts = assembly.contacts(&candidate);
         Some((candidate, contacts))
+    }
+
+    /// Stock stone `idx` at `pose` as a free block of the assembly test.
+    fn free_block(&self, idx: usize, pose: &Isometry3<f64>) -> Block {
+        Block::new(self.shape(idx).clone(), *pose, &self.stones[idx].mass, false)
     }
 
     /// The assembly test's report on `candidate` with its `contacts` ([`Ctx::assembly_contacts`]).
