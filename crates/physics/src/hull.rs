@@ -41,11 +41,22 @@ const SPACINGS: [f32; 6] =
 
 /// A sound convex hull of `points` and the vertex spacing it was built at (`None`: from every
 /// point, as parry builds it), or `None` when no spacing gives one (degenerate points).
+#[cfg(test)]
 pub(crate) fn convex_hull(points: &[Vector]) -> Option<(ConvexPolyhedron, Option<f32>)> {
+    triangulated_hull(points).map(|(poly, _, spacing)| (poly, spacing))
+}
+
+/// A sound convex hull of `points`, with the hull triangulation the polyhedron was made from
+/// (indices into its points: every edge of the hull, where parry's polygonal faces have merged
+/// some away) and the vertex spacing it was built at (`None`: from every point, as parry builds
+/// it); `None` when no spacing gives one (degenerate points).
+pub(crate) fn triangulated_hull(
+    points: &[Vector],
+) -> Option<(ConvexPolyhedron, Vec<[u32; 3]>, Option<f32>)> {
     let (hull_points, _) = match build(points) {
         Some(Built { poly, hull_points, hull_triangles }) => {
             if check(&poly, &hull_points, &hull_triangles).is_ok() {
-                return Some((poly, None));
+                return Some((poly, hull_triangles, None));
             }
             (hull_points, hull_triangles)
         }
@@ -59,9 +70,11 @@ pub(crate) fn convex_hull(points: &[Vector]) -> Option<(ConvexPolyhedron, Option
         let spacing = fraction * extent;
         let subset = spaced(&hull_points, spacing);
         let built = build(&subset)?;
-        check(&built.poly, &built.hull_points, &built.hull_triangles)
-            .is_ok()
-            .then_some((built.poly, Some(spacing)))
+        check(&built.poly, &built.hull_points, &built.hull_triangles).is_ok().then_some((
+            built.poly,
+            built.hull_triangles,
+            Some(spacing),
+        ))
     })
 }
 

@@ -43,6 +43,7 @@
 //! ```
 #![warn(missing_docs)]
 
+mod climb;
 mod config;
 mod convert;
 mod give_up;

@@ -136,13 +136,11 @@ impl Scene {
         }
         for (solid_idx, solid) in formwork.solids.iter().enumerate() {
             let vertices: Vec<Vector> = solid.vertices().iter().map(|p| self.point_in(p)).collect();
-            let shape = crate::hull::convex_hull(&vertices)
-                .map(|(hull, _)| SharedShape::new(hull))
-                .ok_or_else(|| {
-                    SettleError::Engine(format!(
-                        "formwork solid {solid_idx}: the convex hull of its vertices is degenerate"
-                    ))
-                })?;
+            let shape = hull_shape(&vertices).ok_or_else(|| {
+                SettleError::Engine(format!(
+                    "formwork solid {solid_idx}: the convex hull of its vertices is degenerate"
+                ))
+            })?;
             handles
                 .push(self.world.colliders.insert(material(ColliderBuilder::new(shape), config)));
         }
@@ -258,18 +256,23 @@ pub(crate) fn stone_shape(stone: &Stone, mode: ColliderMode) -> Result<SharedSha
     let shape = match mode {
         // A hull parry can collide ([`crate::hull`]): parry's own where it is sound, else one
         // from spaced-out vertices (smooth, densely meshed stones).
-        ColliderMode::ConvexHull => crate::hull::convex_hull(&vertices)
-            .map(|(hull, _)| SharedShape::new(hull))
-            .ok_or_else(|| SettleError::Collider {
-                stone: stone.id,
-                reason: "no sound convex hull of the mesh vertices (degenerate)".to_string(),
-            })?,
+        ColliderMode::ConvexHull => hull_shape(&vertices).ok_or_else(|| SettleError::Collider {
+            stone: stone.id,
+            reason: "no sound convex hull of the mesh vertices (degenerate)".to_string(),
+        })?,
         ColliderMode::ConvexDecomposition => {
             SharedShape::convex_decomposition(&vertices, &triangles)
         }
     };
     cache.lock().unwrap_or_else(PoisonError::into_inner).insert(key, shape.clone());
     Ok(shape)
+}
+
+/// The collider of the convex hull of `vertices` ([`crate::hull::triangulated_hull`]), with
+/// support points found by climbing ([`crate::climb`]); `None` when no sound hull exists.
+fn hull_shape(vertices: &[Vector]) -> Option<SharedShape> {
+    let (poly, triangles, _) = crate::hull::triangulated_hull(vertices)?;
+    crate::climb::ClimbingHull::new(poly, &triangles).map(SharedShape::new)
 }
 
 /// What a collider shape is built from: the bits of the `f32` vertices, and the triangles for a
