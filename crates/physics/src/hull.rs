@@ -9,7 +9,7 @@
 //! panics (`convex_polyhedron.rs:947: index out of bounds`). A milder case keeps a few faces that
 //! bend far out of their plane, which gives wrong contact normals without a panic.
 //!
-//! [`convex_hull`] therefore checks the polyhedron ([`check`]: faces, planarity, convexity, the
+//! [`triangulated_hull`] therefore checks the polyhedron ([`check`]: faces, planarity, convexity, the
 //! faces covering the hull's whole surface) and, when it is unsound, builds it again from a
 //! subset of the hull's vertices at least `spacing` apart, for growing spacings: farther-apart
 //! vertices make facets meet at larger angles, which parry keeps apart. Every dropped vertex lies
