@@ -3,8 +3,7 @@
 //! parry's `ConvexPolyhedron` finds its support point in a direction (the vertex farthest along
 //! it) by scanning every vertex. A scanned stone's hull has 106–207 vertices, and the narrow
 //! phase asks for support points many times per contact pair and step: that scan was about a
-//! quarter of a standing wall's planning time (GJK and the contact manifolds), and the broad
-//! phase's box of each stone, from every vertex moved to the world, another 4 %.
+//! quarter of a standing wall's planning time (GJK and the contact manifolds).
 //!
 //! [`ClimbingHull`] is the same polyhedron with the same answers, found faster: on a convex
 //! hull, a vertex none of whose neighbours (along the hull triangulation's edges) lies farther
@@ -19,7 +18,7 @@
 //! vertices, and another kind would sweep them differently. Stones move bit for bit as before
 //! (a test), 4× fewer nanoseconds per support point, 14 % off the global check of a wall.
 
-use parry3d::bounding_volume::{Aabb, BoundingSphere, details::support_map_aabb};
+use parry3d::bounding_volume::{Aabb, BoundingSphere};
 use parry3d::mass_properties::MassProperties;
 use parry3d::math::{Pose, Real, Vector};
 use parry3d::query::{PointProjection, PointQuery, Ray, RayCast, RayIntersection};
@@ -219,8 +218,9 @@ impl Shape for ClimbingHull {
         self.poly.local_bounding_sphere()
     }
 
+    /// From every vertex, as the polyhedron's: six climbs cost more than one pass over them.
     fn compute_aabb(&self, position: &Pose) -> Aabb {
-        support_map_aabb(position, self)
+        self.poly.aabb(position)
     }
 
     fn clone_dyn(&self) -> Box<dyn Shape> {
@@ -335,16 +335,11 @@ mod tests {
     }
 
     /// On every shipped stone the climb finds parry's support vertex, the same index, in
-    /// thousands of directions; and the boxes from the supports contain every vertex moved to
-    /// the world.
+    /// thousands of directions.
     #[test]
     fn on_every_shipped_stone_the_climb_finds_the_scans_vertex() {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/stones");
         let dirs = directions(2000);
-        let pose = Pose::from_parts(
-            Vector::new(0.3, -1.2, 0.7),
-            parry3d::math::Rotation::from_axis_angle(Vector::new(1.0, 2.0, 3.0).normalize(), 0.8),
-        );
         for (folder, scale) in [("limestone-132", 0.01), ("generated", 1.0)] {
             let source = cairn_planner::StockSource {
                 pattern: root.join(folder).to_string_lossy().into_owned(),
@@ -359,15 +354,6 @@ mod tests {
                 for &dir in &dirs {
                     assert_eq!(hull.support_id(dir), scan(points, dir), "{}: {dir}", stone.name);
                 }
-                let aabb = hull.compute_aabb(&pose);
-                let exact = hull.polyhedron().aabb(&pose);
-                let slack = 1e-6 * exact.extents().max_element();
-                assert!(
-                    (aabb.mins - exact.mins).abs().max_element() <= slack
-                        && (aabb.maxs - exact.maxs).abs().max_element() <= slack,
-                    "{}: {aabb:?} against {exact:?}",
-                    stone.name
-                );
             }
         }
     }
