@@ -16,7 +16,9 @@
 //! properties, ray casts, point projections) is the polyhedron's own, and so is the kind it
 //! reports ([`Shape::as_typed_shape`]): rapier's sweeps of fast stones take a polyhedron's
 //! vertices, and another kind would sweep them differently. Stones move bit for bit as before
-//! (a test), 4× fewer nanoseconds per support point, 14 % off the global check of a wall.
+//! (a test), a quarter of the time per support point, about 10 % off the local and global
+//! checks of a limestone wall (benches/RESULTS.md). A polyhedron whose triangulation leaves a
+//! point out stays parry's own.
 
 use parry3d::bounding_volume::{Aabb, BoundingSphere};
 use parry3d::mass_properties::MassProperties;
@@ -44,11 +46,15 @@ pub(crate) struct ClimbingHull {
 
 impl ClimbingHull {
     /// The polyhedron `poly` with the hull triangulation it was made from (`triangles`, indices
-    /// into its points), or `None` when a triangle names no point of it.
-    pub(crate) fn new(poly: ConvexPolyhedron, triangles: &[[u32; 3]]) -> Option<ClimbingHull> {
+    /// into its points); the polyhedron back when the triangulation does not join every point of
+    /// it (a climb could never reach a point on no triangle).
+    pub(crate) fn new(
+        poly: ConvexPolyhedron,
+        triangles: &[[u32; 3]],
+    ) -> Result<ClimbingHull, Box<ConvexPolyhedron>> {
         let n = poly.points().len();
         if n == 0 || triangles.iter().flatten().any(|&v| v as usize >= n) {
-            return None;
+            return Err(Box::new(poly));
         }
         let mut adjacent: Vec<Vec<u32>> = vec![Vec::new(); n];
         for t in triangles {
@@ -57,6 +63,9 @@ impl ClimbingHull {
                 adjacent[a as usize].push(b);
                 adjacent[b as usize].push(a);
             }
+        }
+        if adjacent.iter().any(Vec::is_empty) {
+            return Err(Box::new(poly));
         }
         let mut first = Vec::with_capacity(n + 1);
         let mut neighbours = Vec::new();
@@ -70,7 +79,7 @@ impl ClimbingHull {
         let points = poly.points();
         let starts =
             (0..6 * CELLS * CELLS).map(|cell| scan(points, cell_centre(cell)) as u32).collect();
-        Some(ClimbingHull { poly, first, neighbours, starts })
+        Ok(ClimbingHull { poly, first, neighbours, starts })
     }
 
     /// The polyhedron.
@@ -313,6 +322,19 @@ mod tests {
         for dir in [Vector::ZERO, Vector::splat(f32::NAN), Vector::new(f32::INFINITY, 0.0, 0.0)] {
             assert!(cell_of(dir) < 6 * CELLS * CELLS);
         }
+    }
+
+    /// A triangulation that leaves a point out gives the polyhedron back: no climb reaches it.
+    #[test]
+    fn a_point_on_no_triangle_keeps_parrys_polyhedron() {
+        let corners: Vec<Vector> = (0..8)
+            .map(|i| Vector::new((i & 1) as f32, ((i >> 1) & 1) as f32, (i >> 2) as f32))
+            .collect();
+        let (poly, triangles, _) = crate::hull::triangulated_hull(&corners).expect("a hull");
+        let without_corner_7: Vec<[u32; 3]> =
+            triangles.iter().copied().filter(|t| !t.contains(&7)).collect();
+        assert!(ClimbingHull::new(poly.clone(), &without_corner_7).is_err());
+        assert!(ClimbingHull::new(poly, &triangles).is_ok());
     }
 
     /// A cube's faces, edges and corners face the axes: the scan takes the first of the tied

@@ -269,10 +269,14 @@ pub(crate) fn stone_shape(stone: &Stone, mode: ColliderMode) -> Result<SharedSha
 }
 
 /// The collider of the convex hull of `vertices` ([`crate::hull::triangulated_hull`]), with
-/// support points found by climbing ([`crate::climb`]); `None` when no sound hull exists.
+/// support points found by climbing ([`crate::climb`]) where the hull's triangulation joins
+/// every point; `None` when no sound hull exists.
 fn hull_shape(vertices: &[Vector]) -> Option<SharedShape> {
     let (poly, triangles, _) = crate::hull::triangulated_hull(vertices)?;
-    crate::climb::ClimbingHull::new(poly, &triangles).map(SharedShape::new)
+    Some(match crate::climb::ClimbingHull::new(poly, &triangles) {
+        Ok(hull) => SharedShape::new(hull),
+        Err(poly) => SharedShape::new(*poly),
+    })
 }
 
 /// What a collider shape is built from: the bits of the `f32` vertices, and the triangles for a
