@@ -28,6 +28,7 @@ use parry3d::shape::{
     ConvexPolyhedron, FeatureId, PolygonalFeature, PolygonalFeatureMap, Shape, ShapeType,
     SubShapeId, SupportMap, TypedShape,
 };
+use parry3d::utils::point_cloud_support_point_id;
 
 /// Cells along each edge of a face of the cube map of starting vertices.
 const CELLS: usize = 8;
@@ -77,8 +78,9 @@ impl ClimbingHull {
         }
         first.push(neighbours.len() as u32);
         let points = poly.points();
-        let starts =
-            (0..6 * CELLS * CELLS).map(|cell| scan(points, cell_centre(cell)) as u32).collect();
+        let starts = (0..6 * CELLS * CELLS)
+            .map(|cell| point_cloud_support_point_id(cell_centre(cell), points) as u32)
+            .collect();
         Ok(ClimbingHull { poly, first, neighbours, starts })
     }
 
@@ -137,23 +139,10 @@ impl ClimbingHull {
     }
 }
 
-/// parry's scan: the first of `points` farthest along `dir`.
-fn scan(points: &[Vector], dir: Vector) -> usize {
-    let mut best = 0;
-    let mut best_dot = points[0].dot(dir);
-    for (i, p) in points.iter().enumerate().skip(1) {
-        let dot = p.dot(dir);
-        if dot > best_dot {
-            best_dot = dot;
-            best = i;
-        }
-    }
-    best
-}
-
 /// The cube-map cell of direction `dir`: the face its largest component points through, then
-/// where it crosses that face. A zero or non-finite direction falls in some cell: any start
-/// climbs to the right vertex.
+/// where it crosses that face. A zero direction falls in some cell, and every vertex ties (the
+/// climb then takes the lowest, as the scan does); a non-finite one too, and the climb stays at
+/// that cell's start where the scan takes vertex 0 (neither answer means anything).
 fn cell_of(dir: Vector) -> usize {
     let a = dir.abs();
     let (axis, major, u, v) = if a.x >= a.y && a.x >= a.z {
@@ -350,7 +339,11 @@ mod tests {
             for y in -1..=1 {
                 for z in -1..=1 {
                     let dir = Vector::new(x as f32, y as f32, z as f32);
-                    assert_eq!(hull.support_id(dir), scan(points, dir), "{dir}");
+                    assert_eq!(
+                        hull.support_id(dir),
+                        point_cloud_support_point_id(dir, points),
+                        "{dir}"
+                    );
                 }
             }
         }
@@ -374,7 +367,12 @@ mod tests {
                 let hull = climbing(&vertices);
                 let points = hull.polyhedron().points();
                 for &dir in &dirs {
-                    assert_eq!(hull.support_id(dir), scan(points, dir), "{}: {dir}", stone.name);
+                    assert_eq!(
+                        hull.support_id(dir),
+                        point_cloud_support_point_id(dir, points),
+                        "{}: {dir}",
+                        stone.name
+                    );
                 }
             }
         }
