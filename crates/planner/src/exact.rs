@@ -193,17 +193,21 @@ impl Solid {
         (closest_on_triangle(p, &a, &b, &c) - p).norm()
     }
 
-    /// Whether the triangle (own frame) crosses or touches the surface.
+    /// Whether the triangle (own frame) crosses or touches the surface, or may: `false` only when
+    /// every surface triangle lies more than [`SEPARATION`] from it along one of the
+    /// separating-axis test's axes (so it is certainly apart from the whole surface).
+    ///
+    /// The surface triangles whose boxes meet the triangle's (with the slack of
+    /// [`Solid::near_surface`]) are the candidates; each is tested in `f64`.
     fn crosses(&self, tri: &[Point3<f64>; 3]) -> bool {
-        let triangle =
-            parry3d::shape::Triangle::new(to_parry(&tri[0]), to_parry(&tri[1]), to_parry(&tri[2]));
-        parry3d::query::intersection_test(
-            &parry3d::math::Pose::IDENTITY,
-            &self.mesh,
-            &parry3d::math::Pose::IDENTITY,
-            &triangle,
-        )
-        .map_or(true, |hit| hit.intersecting)
+        let Some(bounds) = Aabb::of_points(tri).map(|b| b.loosened(1e-6)) else { return true };
+        let query =
+            parry3d::bounding_volume::Aabb::new(to_parry(&bounds.min), to_parry(&bounds.max));
+        self.mesh.bvh().intersect_aabb(&query).any(|leaf| {
+            let Some(ids) = self.triangles.get(leaf as usize) else { return true };
+            let other = ids.map(|i| self.vertices[i as usize]);
+            !triangles_apart(tri, &other, SEPARATION)
+        })
     }
 
     /// Whether the point (own frame) is inside the solid.
@@ -365,17 +369,19 @@ fn depth_beyond(
     }
 }
 
-/// Whether two solids intersect at all (surfaces crossing or one inside the other).
+/// Whether two solids intersect at all (surfaces crossing or one inside the other), or may: two
+/// solids whose surfaces come within [`SEPARATION`] of each other count as intersecting.
+///
+/// The surfaces meet when a triangle of `a` inside `b`'s box crosses `b`'s surface
+/// ([`Solid::crosses`], in `f64`); parry's own test of two meshes (GJK on pairs of triangles)
+/// calls many pairs millimetres apart intersecting, which cost a depth search each.
 pub fn intersects(a: &Solid, pose_a: &Isometry3<f64>, b: &Solid, pose_b: &Isometry3<f64>) -> bool {
     let a_to_b = pose_b.inverse() * pose_a;
-    // Shapes parry cannot test count as intersecting, so that the depth search runs.
-    let crossing = parry3d::query::intersection_test(
-        &parry3d::math::Pose::IDENTITY,
-        &b.mesh,
-        &to_parry_pose(&a_to_b),
-        &a.mesh,
-    )
-    .map_or(true, |hit| hit.intersecting);
+    let bounds = b.aabb.loosened(1e-6);
+    let crossing = a.triangles.iter().any(|t| {
+        let tri = t.map(|i| a_to_b * a.vertices[i as usize]);
+        Aabb::of_points(tri).is_none_or(|tb| tb.intersects(&bounds)) && b.crosses(&tri)
+    });
     crossing
         || a.vertices.first().is_some_and(|v| b.contains(&(a_to_b * v)))
         || b.vertices.first().is_some_and(|v| a.contains(&(a_to_b.inverse() * v)))
@@ -746,6 +752,38 @@ fn closest_on_triangle(
     }
     let denom = 1.0 / (va + vb + vc);
     a + ab * (vb * denom) + ac * (vc * denom)
+}
+
+/// How far apart two triangles must be along a separating axis for [`Solid::crosses`] to call
+/// them apart, metres: far above the `f64` rounding of the projections at the scale of a stone.
+const SEPARATION: f64 = 1e-9;
+
+/// Whether triangles `p` and `q` lie more than `margin` apart along one of the axes of the
+/// separating-axis test for two triangles: their normals and the cross products of their edges.
+/// An axis too short to be a direction is skipped, so the test errs only towards "not apart":
+/// `true` means the triangles are certainly more than `margin` apart, `false` that they may touch
+/// (two triangles that touch or cross have no separating axis at all).
+fn triangles_apart(p: &[Point3<f64>; 3], q: &[Point3<f64>; 3], margin: f64) -> bool {
+    let ep = [p[1] - p[0], p[2] - p[1], p[0] - p[2]];
+    let eq = [q[1] - q[0], q[2] - q[1], q[0] - q[2]];
+    let scale = ep.iter().chain(&eq).map(|e| e.norm_squared()).fold(0.0, f64::max);
+    let gap = |axis: Vector3<f64>| {
+        let len2 = axis.norm_squared();
+        // An axis of (near-)parallel edges, or of a degenerate triangle, is no direction.
+        if len2 <= 1e-24 * scale * scale {
+            return false;
+        }
+        let span = |t: &[Point3<f64>; 3]| {
+            let d = t.map(|v| axis.dot(&v.coords));
+            (d[0].min(d[1]).min(d[2]), d[0].max(d[1]).max(d[2]))
+        };
+        let ((p0, p1), (q0, q1)) = (span(p), span(q));
+        let apart = (q0 - p1).max(p0 - q1);
+        apart > 0.0 && apart * apart > margin * margin * len2
+    };
+    gap(eq[0].cross(&eq[1]))
+        || gap(ep[0].cross(&ep[1]))
+        || ep.iter().any(|a| eq.iter().any(|b| gap(a.cross(b))))
 }
 
 #[cfg(test)]

@@ -379,3 +379,199 @@ fn the_push_out_settles_a_stone_in_a_slot_between_two_stones() {
     let narrow = slot(0.096);
     assert!(narrow.clear(&c, &at(-0.001, 0.0, 0.001), 0.01).is_none());
 }
+
+/// A random point in the cube `[-h, h]³` around `c`.
+fn jitter(rng: &mut impl rand::RngExt, c: Point3<f64>, h: f64) -> Point3<f64> {
+    c + Vector3::from_fn(|_, _| rng.random_range(-h..h))
+}
+
+#[test]
+fn triangles_apart_only_when_they_are_and_whenever_they_clearly_are() {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let (mut apart, mut crossing, mut clearly_apart) = (0, 0, 0);
+    for _ in 0..20_000 {
+        let c = Point3::origin();
+        let p = [0; 3].map(|_| jitter(&mut rng, c, 0.01));
+        let q = [0; 3].map(|_| jitter(&mut rng, c, 0.012));
+        let said = triangles_apart(&p, &q, SEPARATION);
+        if triangles_cross(&p, &q) {
+            crossing += 1;
+            assert!(!said, "crossing triangles called apart: {p:?} {q:?}");
+            continue;
+        }
+        if said {
+            apart += 1;
+        }
+        if rng.random_range(0..10) == 0 && sampled_distance(&p, &q) > 3e-3 {
+            clearly_apart += 1;
+            // Two triangles in general position that do not touch have a separating axis among
+            // the eleven.
+            assert!(said, "triangles millimetres apart, not found: {p:?} {q:?}");
+        }
+    }
+    assert!(
+        crossing > 1000 && clearly_apart > 300 && apart >= clearly_apart,
+        "{crossing} {clearly_apart}"
+    );
+
+    // Touching at a vertex, along an edge and face to face, and a hair apart.
+    let p = [Point3::new(0.0, 0.0, 0.0), Point3::new(0.01, 0.0, 0.0), Point3::new(0.0, 0.01, 0.0)];
+    let shared_vertex = [p[1], Point3::new(0.02, 0.0, 0.01), Point3::new(0.02, 0.01, -0.01)];
+    let shared_edge = [p[1], p[2], Point3::new(0.01, 0.01, 0.005)];
+    assert!(!triangles_apart(&p, &shared_vertex, SEPARATION));
+    assert!(!triangles_apart(&p, &shared_edge, SEPARATION));
+    for (dz, expected) in [(0.0, false), (1e-12, false), (1e-6, true), (-1e-6, true)] {
+        let lifted = p.map(|v| v + Vector3::new(0.002, 0.001, dz));
+        assert_eq!(triangles_apart(&p, &lifted, SEPARATION), expected, "{dz}");
+    }
+    // A degenerate (zero-area) triangle through the face is never apart.
+    let needle = [
+        Point3::new(0.002, 0.002, -0.01),
+        Point3::new(0.002, 0.002, 0.01),
+        Point3::new(0.002, 0.002, 0.0),
+    ];
+    assert!(!triangles_apart(&p, &needle, SEPARATION));
+}
+
+#[test]
+fn a_piece_crosses_a_stone_surface_when_it_meets_a_surface_triangle() {
+    use rand::{RngExt, SeedableRng};
+    let params = crate::stock::GeneratorParams { count: 2, seed: 3, ..Default::default() };
+    let meshes = crate::stock::generate_stones(&params).expect("stones");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let (mut crossing, mut apart) = (0, 0);
+    for mesh in meshes {
+        let solid = Solid::new(&ClosedMesh::new(mesh).expect("closed"));
+        let surface: Vec<[Point3<f64>; 3]> =
+            solid.triangles.iter().map(|t| t.map(|i| solid.vertices[i as usize])).collect();
+        for _ in 0..2000 {
+            // Pieces of 0.5–20 mm around a surface vertex, some crossing it and some not.
+            let v = solid.vertices[rng.random_range(0..solid.vertices.len())];
+            let size = 10f64.powf(rng.random_range(-3.3..-1.7));
+            let c = jitter(&mut rng, v, 2.0 * size);
+            let tri = [0; 3].map(|_| jitter(&mut rng, c, size));
+            let said = solid.crosses(&tri);
+            // Brute force over every surface triangle.
+            if surface.iter().any(|s| triangles_cross(&tri, s)) {
+                crossing += 1;
+                assert!(said, "a crossing piece called apart: {tri:?}");
+            }
+            // The centre's distance to the surface (parry's point projection, which the depth
+            // searches trust) less the piece's radius: a lower bound of the piece's distance.
+            let centre = Point3::from((tri[0].coords + tri[1].coords + tri[2].coords) / 3.0);
+            let radius = tri.iter().map(|p| (p - centre).norm()).fold(0.0, f64::max);
+            let (depth, _) = solid.signed_depth(&centre);
+            if depth.abs() - radius > 1e-5 {
+                apart += 1;
+                assert!(!said, "a piece {} m from the surface said to cross", depth.abs() - radius);
+            }
+        }
+    }
+    assert!(crossing > 500 && apart > 500, "{crossing} {apart}");
+}
+
+#[test]
+fn stones_intersect_when_their_surfaces_cross_or_one_holds_the_other() {
+    use rand::{RngExt, SeedableRng};
+    let params = crate::stock::GeneratorParams { count: 2, seed: 5, ..Default::default() };
+    let solids: Vec<Solid> = crate::stock::generate_stones(&params)
+        .expect("stones")
+        .into_iter()
+        .map(|m| Solid::new(&ClosedMesh::new(m).expect("closed")))
+        .collect();
+    let (a, b) = (&solids[0], &solids[1]);
+    let world = |s: &Solid, pose: &Isometry3<f64>| -> Vec<[Point3<f64>; 3]> {
+        s.triangles.iter().map(|t| t.map(|i| pose * s.vertices[i as usize])).collect()
+    };
+    let centre = |s: &Solid| Point3::from((s.aabb.min.coords + s.aabb.max.coords) / 2.0);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let (mut crossing, mut apart) = (0, 0);
+    for _ in 0..80 {
+        // B about its centre, turned at random, set about A's centre at a random offset.
+        let turn = UnitQuaternion::from_euler_angles(
+            rng.random_range(-3.0..3.0),
+            rng.random_range(-1.5..1.5),
+            rng.random_range(-3.0..3.0),
+        );
+        let reach = 0.45 * (a.aabb.max - a.aabb.min).norm();
+        let offset = Vector3::from_fn(|_, _| rng.random_range(-reach..reach));
+        let pose_b = Translation3::from(centre(a).coords + offset)
+            * turn
+            * Translation3::from(-centre(b).coords);
+        let pose_a = Isometry3::identity();
+        let said = intersects(a, &pose_a, b, &pose_b);
+        let (ta, tb) = (world(a, &pose_a), world(b, &pose_b));
+        // Brute force: any pair of triangles crossing, or one solid inside the other.
+        // (A pair whose boxes do not meet cannot cross.)
+        let boxes = |t: &[[Point3<f64>; 3]]| -> Vec<Aabb> {
+            t.iter().map(|t| Aabb::of_points(t).expect("three points")).collect()
+        };
+        let (ba, bb) = (boxes(&ta), boxes(&tb));
+        let cross = (0..ta.len()).any(|i| {
+            (0..tb.len()).any(|j| ba[i].intersects(&bb[j]) && triangles_cross(&ta[i], &tb[j]))
+        });
+        let held = a.contains(&(pose_b * b.vertices[0]))
+            || b.contains(&(pose_b.inverse() * a.vertices[0]));
+        if cross || held {
+            crossing += 1;
+            assert!(said, "intersecting stones called apart");
+            continue;
+        }
+        // A lower bound of the surfaces' distance: each triangle of A's centre's distance to B's
+        // surface less its radius.
+        let bound = ta
+            .iter()
+            .map(|t| {
+                let c = Point3::from((t[0].coords + t[1].coords + t[2].coords) / 3.0);
+                let r = t.iter().map(|p| (p - c).norm()).fold(0.0, f64::max);
+                b.signed_depth(&(pose_b.inverse() * c)).0.abs() - r
+            })
+            .fold(f64::INFINITY, f64::min);
+        if bound > 1e-5 {
+            apart += 1;
+            assert!(!said, "stones at least {bound} m apart called intersecting");
+        }
+    }
+    assert!(crossing > 20 && apart > 20, "{crossing} {apart}");
+}
+
+/// Whether segment `ab` meets triangle `t` (Möller–Trumbore, `f64`).
+fn segment_meets_triangle(a: &Point3<f64>, b: &Point3<f64>, t: &[Point3<f64>; 3]) -> bool {
+    let (e1, e2, d) = (t[1] - t[0], t[2] - t[0], b - a);
+    let h = d.cross(&e2);
+    let det = e1.dot(&h);
+    if det.abs() < 1e-30 {
+        return false;
+    }
+    let s = a - t[0];
+    let u = s.dot(&h) / det;
+    let q = s.cross(&e1);
+    let v = d.dot(&q) / det;
+    let w = e2.dot(&q) / det;
+    (0.0..=1.0).contains(&u) && v >= 0.0 && u + v <= 1.0 && (0.0..=1.0).contains(&w)
+}
+
+/// Whether two triangles in general position cross: an edge of one meets the other.
+fn triangles_cross(p: &[Point3<f64>; 3], q: &[Point3<f64>; 3]) -> bool {
+    (0..3).any(|i| segment_meets_triangle(&p[i], &p[(i + 1) % 3], q))
+        || (0..3).any(|i| segment_meets_triangle(&q[i], &q[(i + 1) % 3], p))
+}
+
+/// The distance between two triangles that do not cross, by dense sampling of both (an upper
+/// bound, within about 1 % of the triangles' size of the true distance).
+fn sampled_distance(p: &[Point3<f64>; 3], q: &[Point3<f64>; 3]) -> f64 {
+    let samples = |t: &[Point3<f64>; 3]| {
+        let n = 20;
+        let mut out = Vec::new();
+        for i in 0..=n {
+            for j in 0..=n - i {
+                let (u, v) = (f64::from(i) / f64::from(n), f64::from(j) / f64::from(n));
+                out.push(t[0] + (t[1] - t[0]) * u + (t[2] - t[0]) * v);
+            }
+        }
+        out
+    };
+    let (sp, sq) = (samples(p), samples(q));
+    sp.iter().flat_map(|a| sq.iter().map(move |b| (a - b).norm())).fold(f64::INFINITY, f64::min)
+}
