@@ -9,7 +9,7 @@
 use std::collections::VecDeque;
 use std::path::Path;
 
-use cairn_planner::exact::{Solid, gap, gap_to_box};
+use cairn_planner::exact::{Solid, gap_to_box_within, gap_within};
 use cairn_planner::{Aabb, ClosedMesh, read_mesh};
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
 use serde_json::Value;
@@ -104,13 +104,22 @@ fn joined(stones: &[(Solid, Isometry3<f64>)]) -> bool {
         max: Point3::new(x1, DEPTH, 0.0),
     };
     let (left, right) = (base(-outer, -half), base(half, outer));
-    let on = |n: usize, b: &Aabb| gap_to_box(&stones[n].0, &stones[n].1, b) <= CONTACT_TOLERANCE;
+    let on = |n: usize, b: &Aabb| {
+        gap_to_box_within(&stones[n].0, &stones[n].1, b, CONTACT_TOLERANCE).is_some()
+    };
     let mut reached: Vec<bool> = (0..stones.len()).map(|n| on(n, &left)).collect();
     let mut queue: VecDeque<usize> = (0..stones.len()).filter(|&n| reached[n]).collect();
     while let Some(n) = queue.pop_front() {
         for m in 0..stones.len() {
             if !reached[m]
-                && gap(&stones[n].0, &stones[n].1, &stones[m].0, &stones[m].1) <= CONTACT_TOLERANCE
+                && gap_within(
+                    &stones[n].0,
+                    &stones[n].1,
+                    &stones[m].0,
+                    &stones[m].1,
+                    CONTACT_TOLERANCE,
+                )
+                .is_some()
             {
                 reached[m] = true;
                 queue.push_back(m);

@@ -387,47 +387,54 @@ pub fn intersects(a: &Solid, pose_a: &Isometry3<f64>, b: &Solid, pose_b: &Isomet
         || b.vertices.first().is_some_and(|v| a.contains(&(a_to_b.inverse() * v)))
 }
 
-/// The gap between two solids, metres: 0 when they touch or interpenetrate, else the distance
-/// between their surfaces (parry's, in `f32`).
-pub fn gap(a: &Solid, pose_a: &Isometry3<f64>, b: &Solid, pose_b: &Isometry3<f64>) -> f64 {
-    if intersects(a, pose_a, b, pose_b) {
-        return 0.0;
-    }
+/// The gap between two solids, metres, if it is at most `limit`: 0 when they touch or
+/// interpenetrate (or their surfaces come within [`SEPARATION`]), else the distance between their
+/// surfaces, in `f64`; `None` when the solids lie farther apart than `limit`.
+///
+/// Every pair of triangles whose boxes come within `limit` (then within the least distance found
+/// so far) is measured: the distance of two triangles that do not cross is the least of their
+/// corners' distances to the other triangle and their edges' distances to each other. (parry's
+/// distance of two meshes, by GJK on pairs of triangles, gave 0 for stones 2.8 mm apart.)
+pub fn gap_within(
+    a: &Solid,
+    pose_a: &Isometry3<f64>,
+    b: &Solid,
+    pose_b: &Isometry3<f64>,
+    limit: f64,
+) -> Option<f64> {
     let a_to_b = pose_b.inverse() * pose_a;
-    parry3d::query::distance(
-        &parry3d::math::Pose::IDENTITY,
-        &b.mesh,
-        &to_parry_pose(&a_to_b),
-        &a.mesh,
-    )
-    .map_or(f64::INFINITY, |d| f64::from(d.distance))
+    let reach = b.aabb.loosened(limit.max(0.0));
+    let own = Aabb::of_points(a.vertices.iter().map(|v| a_to_b * v))?;
+    if !own.intersects(&reach) {
+        return None;
+    }
+    if intersects(a, pose_a, b, pose_b) {
+        return Some(0.0);
+    }
+    let mut best = f64::INFINITY;
+    for t in &a.triangles {
+        let tri = t.map(|i| a_to_b * a.vertices[i as usize]);
+        let Some(bounds) = Aabb::of_points(tri) else { continue };
+        let within = best.min(limit);
+        if !bounds.loosened(within).intersects(&b.aabb) {
+            continue;
+        }
+        // A hair of slack covers the `f32` rounding of the BVH's boxes.
+        let wide = bounds.loosened(within + 1e-6);
+        let query = parry3d::bounding_volume::Aabb::new(to_parry(&wide.min), to_parry(&wide.max));
+        for leaf in b.mesh.bvh().intersect_aabb(&query) {
+            let other = b.triangles[leaf as usize].map(|i| b.vertices[i as usize]);
+            best = best.min(triangle_distance(&tri, &other));
+        }
+    }
+    (best <= limit).then_some(best)
 }
 
-/// The gap between a solid and an axis-aligned box (solid), metres: 0 when they touch or
-/// overlap.
-pub fn gap_to_box(a: &Solid, pose: &Isometry3<f64>, aabb: &Aabb) -> f64 {
-    let half = (aabb.max - aabb.min) / 2.0;
-    let centre = Point3::from((aabb.min.coords + aabb.max.coords) / 2.0);
-    let cuboid = parry3d::shape::Cuboid::new(to_parry(&Point3::from(half)));
-    // The box's frame: centred, axis-aligned.
-    let a_to_box = nalgebra::Translation3::from(-centre.coords) * pose;
-    parry3d::query::distance(
-        &parry3d::math::Pose::IDENTITY,
-        &cuboid,
-        &to_parry_pose(&a_to_box),
-        &a.mesh,
-    )
-    .map_or(f64::INFINITY, |d| f64::from(d.distance))
-}
-
-/// A pose in parry's `f32` type.
-fn to_parry_pose(pose: &Isometry3<f64>) -> parry3d::math::Pose {
-    let c = pose.rotation.as_ref().coords;
-    parry3d::math::Pose::from_parts(
-        to_parry(&Point3::from(pose.translation.vector)),
-        parry3d::math::Rotation::from_xyzw(c.x as f32, c.y as f32, c.z as f32, c.w as f32)
-            .normalize(),
-    )
+/// [`gap_within`] for a solid and an axis-aligned box (a solid box, world frame).
+pub fn gap_to_box_within(a: &Solid, pose: &Isometry3<f64>, aabb: &Aabb, limit: f64) -> Option<f64> {
+    let cuboid = crate::mesh::TriMesh::cuboid(aabb.min, aabb.max);
+    let solid = Solid::new(&ClosedMesh::new(cuboid).ok()?);
+    gap_within(a, pose, &solid, &Isometry3::identity(), limit)
 }
 
 /// How far solid `a` at `pose` reaches below the plane `z = plane_z` (0 when it does not): exact,
@@ -784,6 +791,55 @@ fn triangles_apart(p: &[Point3<f64>; 3], q: &[Point3<f64>; 3], margin: f64) -> b
     gap(eq[0].cross(&eq[1]))
         || gap(ep[0].cross(&ep[1]))
         || ep.iter().any(|a| eq.iter().any(|b| gap(a.cross(b))))
+}
+
+/// The distance between two triangles that do not cross, in `f64`: the least distance of a corner
+/// of one to the other, or of an edge of one to an edge of the other.
+fn triangle_distance(p: &[Point3<f64>; 3], q: &[Point3<f64>; 3]) -> f64 {
+    let mut best = f64::INFINITY;
+    for v in p {
+        best = best.min((closest_on_triangle(v, &q[0], &q[1], &q[2]) - v).norm());
+    }
+    for v in q {
+        best = best.min((closest_on_triangle(v, &p[0], &p[1], &p[2]) - v).norm());
+    }
+    for i in 0..3 {
+        for j in 0..3 {
+            best = best.min(segment_distance(&p[i], &p[(i + 1) % 3], &q[j], &q[(j + 1) % 3]));
+        }
+    }
+    best
+}
+
+/// The distance between segments `p1 q1` and `p2 q2` (Ericson, Real-Time Collision Detection,
+/// 5.1.9).
+fn segment_distance(p1: &Point3<f64>, q1: &Point3<f64>, p2: &Point3<f64>, q2: &Point3<f64>) -> f64 {
+    let (d1, d2, r) = (q1 - p1, q2 - p2, p1 - p2);
+    let (a, e, f) = (d1.norm_squared(), d2.norm_squared(), d2.dot(&r));
+    let tiny = 1e-30;
+    let (s, t) = if a <= tiny && e <= tiny {
+        (0.0, 0.0)
+    } else if a <= tiny {
+        (0.0, (f / e).clamp(0.0, 1.0))
+    } else {
+        let c = d1.dot(&r);
+        if e <= tiny {
+            ((-c / a).clamp(0.0, 1.0), 0.0)
+        } else {
+            let b = d1.dot(&d2);
+            let denom = a * e - b * b;
+            let s = if denom > 0.0 { ((b * f - c * e) / denom).clamp(0.0, 1.0) } else { 0.0 };
+            let t = (b * s + f) / e;
+            if t < 0.0 {
+                ((-c / a).clamp(0.0, 1.0), 0.0)
+            } else if t > 1.0 {
+                (((b - c) / a).clamp(0.0, 1.0), 1.0)
+            } else {
+                (s, t)
+            }
+        }
+    };
+    ((p1 + d1 * s) - (p2 + d2 * t)).norm()
 }
 
 #[cfg(test)]

@@ -934,7 +934,7 @@ impl ContactGraph {
         for base in 0..2 {
             let base_box = self.bases[base];
             if reach.intersects(&base_box)
-                && exact::gap_to_box(&solid, &pose, &base_box) <= self.tolerance
+                && exact::gap_to_box_within(&solid, &pose, &base_box, self.tolerance).is_some()
             {
                 self.union(node, base as u32);
             }
@@ -945,7 +945,7 @@ impl ContactGraph {
             .enumerate()
             .filter(|(_, (other, other_pose, other_box))| {
                 other_box.intersects(&reach)
-                    && exact::gap(&solid, &pose, other, other_pose) <= self.tolerance
+                    && exact::gap_within(&solid, &pose, other, other_pose, self.tolerance).is_some()
             })
             .map(|(idx, _)| 2 + idx as u32)
             .collect();
@@ -1910,7 +1910,9 @@ mod tests {
             let lowest =
                 solids[n].vertices().iter().map(|v| (r.pose * v).z).fold(f64::MAX, f64::min);
             let on_stone = layout.placed.iter().enumerate().any(|(m, other)| {
-                m != n && exact::gap(&solids[n], &r.pose, &solids[m], &other.pose) < 1e-4
+                m != n
+                    && exact::gap_within(&solids[n], &r.pose, &solids[m], &other.pose, 1e-4)
+                        .is_some()
             });
             assert!(lowest < 2e-4 || on_stone, "stone {n} floats: lowest point at {lowest} m");
             assert_eq!(r.pose.rotation, r.placement.voxel_pose.rotation);
@@ -2034,14 +2036,16 @@ mod tests {
         let solids: Vec<Solid> =
             layout.placed.iter().map(|r| Solid::new(&stock[r.stone.0 as usize].mesh)).collect();
         let poses: Vec<Isometry3<f64>> = layout.placed.iter().map(|r| r.pose).collect();
-        let touches =
-            |n: usize, base: &Aabb| exact::gap_to_box(&solids[n], &poses[n], base) <= tolerance;
+        let touches = |n: usize, base: &Aabb| {
+            exact::gap_to_box_within(&solids[n], &poses[n], base, tolerance).is_some()
+        };
         let mut reached: Vec<bool> = (0..solids.len()).map(|n| touches(n, left)).collect();
         let mut frontier: Vec<usize> = (0..solids.len()).filter(|&n| reached[n]).collect();
         while let Some(n) = frontier.pop() {
             for m in 0..solids.len() {
                 if !reached[m]
-                    && exact::gap(&solids[n], &poses[n], &solids[m], &poses[m]) <= tolerance
+                    && exact::gap_within(&solids[n], &poses[n], &solids[m], &poses[m], tolerance)
+                        .is_some()
                 {
                     reached[m] = true;
                     frontier.push(m);

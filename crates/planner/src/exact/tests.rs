@@ -212,9 +212,15 @@ fn the_early_ending_tests_agree_with_the_full_searches_and_sampling() {
 fn gaps_between_cubes_and_to_a_box_are_their_distances() {
     let a = cube([0.0; 3], [0.1; 3]);
     let id = at(0.0, 0.0, 0.0);
+    let gap = |a: &Solid, pa: &Isometry3<f64>, b: &Solid, pb: &Isometry3<f64>| {
+        gap_within(a, pa, b, pb, 0.01).expect("within 1 cm")
+    };
     // 3 mm apart face to face, and 3 mm and 4 mm apart across an edge (5 mm by Pythagoras).
-    assert!((gap(&a, &id, &a, &at(0.103, 0.02, 0.0)) - 0.003).abs() < 1e-5);
-    assert!((gap(&a, &id, &a, &at(0.103, 0.104, 0.0)) - 0.005).abs() < 1e-5);
+    assert!((gap(&a, &id, &a, &at(0.103, 0.02, 0.0)) - 0.003).abs() < 1e-9);
+    assert!((gap(&a, &id, &a, &at(0.103, 0.104, 0.0)) - 0.005).abs() < 1e-9);
+    // Beyond the limit: none.
+    assert_eq!(gap_within(&a, &id, &a, &at(0.103, 0.104, 0.0), 0.0049), None);
+    assert_eq!(gap_within(&a, &id, &a, &at(0.5, 0.0, 0.0), 0.01), None);
     // Touching, interpenetrating, and one inside the other: no gap.
     assert!(gap(&a, &id, &a, &at(0.1, 0.0, 0.0)) < 1e-6);
     assert_eq!(gap(&a, &id, &a, &at(0.05, 0.0, 0.0)), 0.0);
@@ -222,9 +228,23 @@ fn gaps_between_cubes_and_to_a_box_are_their_distances() {
     assert_eq!(gap(&small, &id, &a, &id), 0.0);
     // A cube 2 mm above a ground block and 7 mm beside it.
     let block = Aabb { min: Point3::new(-1.0, -1.0, -1.0), max: Point3::new(0.0, 1.0, 0.0) };
-    assert!((gap_to_box(&a, &at(-0.05, 0.0, 0.002), &block) - 0.002).abs() < 1e-5);
-    assert!((gap_to_box(&a, &at(0.007, 0.0, -0.05), &block) - 0.007).abs() < 1e-5);
-    assert_eq!(gap_to_box(&a, &at(-0.05, 0.0, -0.001), &block), 0.0);
+    let to_box = |pose: &Isometry3<f64>| gap_to_box_within(&a, pose, &block, 0.01).expect("near");
+    assert!((to_box(&at(-0.05, 0.0, 0.002)) - 0.002).abs() < 1e-9);
+    assert!((to_box(&at(0.007, 0.0, -0.05)) - 0.007).abs() < 1e-9);
+    assert_eq!(to_box(&at(-0.05, 0.0, -0.001)), 0.0);
+    assert_eq!(gap_to_box_within(&a, &at(-0.05, 0.0, 0.02), &block, 0.01), None);
+    // A bar across another, turned 45° about its length so that its lowest edge runs 2 mm above
+    // the other's top face: the nearest points lie inside an edge of each, no corner among them.
+    let bar = |min: [f64; 3], max: [f64; 3]| cube(min, max);
+    let below = bar([-0.05, -0.005, 0.0], [0.05, 0.005, 0.01]);
+    let across = bar([-0.005, -0.05, -0.005], [0.005, 0.05, 0.005]);
+    let lift = 0.012 + 0.005 * std::f64::consts::SQRT_2;
+    let pose = Isometry3::from_parts(
+        Translation3::new(0.0, 0.0, lift),
+        UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_4),
+    );
+    let g = gap_within(&below, &id, &across, &pose, 0.01).expect("near");
+    assert!((g - 0.002).abs() < 1e-12, "{g}");
 }
 
 #[test]
@@ -534,6 +554,82 @@ fn stones_intersect_when_their_surfaces_cross_or_one_holds_the_other() {
         }
     }
     assert!(crossing > 20 && apart > 20, "{crossing} {apart}");
+}
+
+#[test]
+fn the_gap_between_stones_is_the_least_distance_of_their_triangles() {
+    use rand::{RngExt, SeedableRng};
+    let params = crate::stock::GeneratorParams { count: 2, seed: 5, ..Default::default() };
+    let solids: Vec<Solid> = crate::stock::generate_stones(&params)
+        .expect("stones")
+        .into_iter()
+        .map(|m| Solid::new(&ClosedMesh::new(m).expect("closed")))
+        .collect();
+    let (a, b) = (&solids[0], &solids[1]);
+    let centre = |s: &Solid| Point3::from((s.aabb.min.coords + s.aabb.max.coords) / 2.0);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let (mut near, mut far) = (0, 0);
+    for _ in 0..40 {
+        let turn = UnitQuaternion::from_euler_angles(
+            rng.random_range(-3.0..3.0),
+            rng.random_range(-1.5..1.5),
+            rng.random_range(-3.0..3.0),
+        );
+        let reach = 0.6 * (a.aabb.max - a.aabb.min).norm();
+        let offset = Vector3::from_fn(|_, _| rng.random_range(-reach..reach));
+        let pose_b = Translation3::from(centre(a).coords + offset)
+            * turn
+            * Translation3::from(-centre(b).coords);
+        let pose_a = Isometry3::identity();
+        if intersects(a, &pose_a, b, &pose_b) {
+            assert_eq!(gap_within(a, &pose_a, b, &pose_b, 0.01), Some(0.0));
+            continue;
+        }
+        let ta: Vec<[Point3<f64>; 3]> =
+            a.triangles.iter().map(|t| t.map(|i| pose_a * a.vertices[i as usize])).collect();
+        let tb: Vec<[Point3<f64>; 3]> =
+            b.triangles.iter().map(|t| t.map(|i| pose_b * b.vertices[i as usize])).collect();
+        // Brute force: every pair of triangles (skipping those whose boxes are farther apart
+        // than the least distance so far: they cannot beat it).
+        let boxes = |t: &[[Point3<f64>; 3]]| -> Vec<Aabb> {
+            t.iter().map(|t| Aabb::of_points(t).expect("three points")).collect()
+        };
+        let (ba, bb) = (boxes(&ta), boxes(&tb));
+        let box_distance = |x: &Aabb, y: &Aabb| {
+            (x.min - y.max).sup(&(y.min - x.max)).sup(&Vector3::zeros()).norm()
+        };
+        let mut brute = f64::INFINITY;
+        for (p, pb) in ta.iter().zip(&ba) {
+            for (q, qb) in tb.iter().zip(&bb) {
+                if box_distance(pb, qb) <= brute {
+                    brute = brute.min(triangle_distance(p, q));
+                }
+            }
+        }
+        // Independent bounds: A's corners' distances to B's surface (parry's point projection)
+        // from above, each triangle's centre's distance less its radius from below.
+        let to_b = |p: &Point3<f64>| b.signed_depth(&(pose_b.inverse() * p)).0.abs();
+        let above = ta.iter().flatten().map(to_b).fold(f64::INFINITY, f64::min);
+        let below = ta
+            .iter()
+            .map(|t| {
+                let c = Point3::from((t[0].coords + t[1].coords + t[2].coords) / 3.0);
+                to_b(&c) - t.iter().map(|p| (p - c).norm()).fold(0.0, f64::max)
+            })
+            .fold(f64::INFINITY, f64::min);
+        assert!(below - 1e-6 <= brute && brute <= above + 1e-6, "{below} {brute} {above}");
+        for limit in [0.003, 0.01, 0.1] {
+            let got = gap_within(a, &pose_a, b, &pose_b, limit);
+            if brute <= limit {
+                // (A's triangles are measured in B's frame here: rounding apart.)
+                assert!(got.is_some_and(|g| (g - brute).abs() < 1e-12), "{got:?} {brute}");
+            } else {
+                assert_eq!(got, None, "limit {limit}, gap {brute}");
+            }
+        }
+        if brute < 0.01 { near += 1 } else { far += 1 }
+    }
+    assert!(near >= 3 && far >= 10, "{near} {far}");
 }
 
 /// Whether segment `ab` meets triangle `t` (Möller–Trumbore, `f64`).
