@@ -457,12 +457,9 @@ fn triangles_apart_only_when_they_are_and_whenever_they_clearly_are() {
 #[test]
 fn a_piece_crosses_a_stone_surface_when_it_meets_a_surface_triangle() {
     use rand::{RngExt, SeedableRng};
-    let params = crate::stock::GeneratorParams { count: 2, seed: 3, ..Default::default() };
-    let meshes = crate::stock::generate_stones(&params).expect("stones");
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
     let (mut crossing, mut apart) = (0, 0);
-    for mesh in meshes {
-        let solid = Solid::new(&ClosedMesh::new(mesh).expect("closed"));
+    for solid in two_stones(3) {
         let surface: Vec<[Point3<f64>; 3]> =
             solid.triangles.iter().map(|t| t.map(|i| solid.vertices[i as usize])).collect();
         for _ in 0..2000 {
@@ -491,43 +488,65 @@ fn a_piece_crosses_a_stone_surface_when_it_meets_a_surface_triangle() {
     assert!(crossing > 500 && apart > 500, "{crossing} {apart}");
 }
 
+/// Two generated stones (the stock generator's defaults, seed `seed`).
+fn two_stones(seed: u64) -> [Solid; 2] {
+    let params = crate::stock::GeneratorParams { count: 2, seed, ..Default::default() };
+    let meshes = crate::stock::generate_stones(&params).expect("stones");
+    let mut solids = meshes.into_iter().map(|m| Solid::new(&ClosedMesh::new(m).expect("closed")));
+    [solids.next().expect("two"), solids.next().expect("two")]
+}
+
+/// A pose of `b` about its box's centre, turned at random and set about `a`'s box centre at a
+/// random offset of up to `reach` times `a`'s box diagonal along each axis.
+fn pose_near(rng: &mut impl rand::RngExt, a: &Solid, b: &Solid, reach: f64) -> Isometry3<f64> {
+    let centre = |s: &Solid| Point3::from((s.aabb.min.coords + s.aabb.max.coords) / 2.0);
+    let turn = UnitQuaternion::from_euler_angles(
+        rng.random_range(-3.0..3.0),
+        rng.random_range(-1.5..1.5),
+        rng.random_range(-3.0..3.0),
+    );
+    let reach = reach * (a.aabb.max - a.aabb.min).norm();
+    let offset = Vector3::from_fn(|_, _| rng.random_range(-reach..reach));
+    Translation3::from(centre(a).coords + offset) * turn * Translation3::from(-centre(b).coords)
+}
+
+/// The triangles of `s` at `pose`, with their boxes.
+fn world_triangles(s: &Solid, pose: &Isometry3<f64>) -> (Vec<[Point3<f64>; 3]>, Vec<Aabb>) {
+    let tris: Vec<[Point3<f64>; 3]> =
+        s.triangles.iter().map(|t| t.map(|i| pose * s.vertices[i as usize])).collect();
+    let boxes = tris.iter().map(|t| Aabb::of_points(t).expect("three points")).collect();
+    (tris, boxes)
+}
+
+/// Independent bounds of the distance from triangles `tris` (world frame) to `b`'s surface at
+/// `pose_b`, from parry's point projection: each triangle's centre's distance less its radius
+/// (below), and the corners' distances (above).
+fn distance_bounds(tris: &[[Point3<f64>; 3]], b: &Solid, pose_b: &Isometry3<f64>) -> (f64, f64) {
+    let to_b = |p: &Point3<f64>| b.signed_depth(&(pose_b.inverse() * p)).0.abs();
+    let above = tris.iter().flatten().map(to_b).fold(f64::INFINITY, f64::min);
+    let below = tris
+        .iter()
+        .map(|t| {
+            let c = Point3::from((t[0].coords + t[1].coords + t[2].coords) / 3.0);
+            to_b(&c) - t.iter().map(|p| (p - c).norm()).fold(0.0, f64::max)
+        })
+        .fold(f64::INFINITY, f64::min);
+    (below, above)
+}
+
 #[test]
 fn stones_intersect_when_their_surfaces_cross_or_one_holds_the_other() {
-    use rand::{RngExt, SeedableRng};
-    let params = crate::stock::GeneratorParams { count: 2, seed: 5, ..Default::default() };
-    let solids: Vec<Solid> = crate::stock::generate_stones(&params)
-        .expect("stones")
-        .into_iter()
-        .map(|m| Solid::new(&ClosedMesh::new(m).expect("closed")))
-        .collect();
-    let (a, b) = (&solids[0], &solids[1]);
-    let world = |s: &Solid, pose: &Isometry3<f64>| -> Vec<[Point3<f64>; 3]> {
-        s.triangles.iter().map(|t| t.map(|i| pose * s.vertices[i as usize])).collect()
-    };
-    let centre = |s: &Solid| Point3::from((s.aabb.min.coords + s.aabb.max.coords) / 2.0);
+    use rand::SeedableRng;
+    let [a, b] = &two_stones(5);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let (mut crossing, mut apart) = (0, 0);
     for _ in 0..80 {
-        // B about its centre, turned at random, set about A's centre at a random offset.
-        let turn = UnitQuaternion::from_euler_angles(
-            rng.random_range(-3.0..3.0),
-            rng.random_range(-1.5..1.5),
-            rng.random_range(-3.0..3.0),
-        );
-        let reach = 0.45 * (a.aabb.max - a.aabb.min).norm();
-        let offset = Vector3::from_fn(|_, _| rng.random_range(-reach..reach));
-        let pose_b = Translation3::from(centre(a).coords + offset)
-            * turn
-            * Translation3::from(-centre(b).coords);
+        let pose_b = pose_near(&mut rng, a, b, 0.45);
         let pose_a = Isometry3::identity();
         let said = intersects(a, &pose_a, b, &pose_b);
-        let (ta, tb) = (world(a, &pose_a), world(b, &pose_b));
-        // Brute force: any pair of triangles crossing, or one solid inside the other.
-        // (A pair whose boxes do not meet cannot cross.)
-        let boxes = |t: &[[Point3<f64>; 3]]| -> Vec<Aabb> {
-            t.iter().map(|t| Aabb::of_points(t).expect("three points")).collect()
-        };
-        let (ba, bb) = (boxes(&ta), boxes(&tb));
+        let ((ta, ba), (tb, bb)) = (world_triangles(a, &pose_a), world_triangles(b, &pose_b));
+        // Brute force: any pair of triangles crossing, or one solid inside the other (a pair
+        // whose boxes do not meet cannot cross).
         let cross = (0..ta.len()).any(|i| {
             (0..tb.len()).any(|j| ba[i].intersects(&bb[j]) && triangles_cross(&ta[i], &tb[j]))
         });
@@ -538,16 +557,8 @@ fn stones_intersect_when_their_surfaces_cross_or_one_holds_the_other() {
             assert!(said, "intersecting stones called apart");
             continue;
         }
-        // A lower bound of the surfaces' distance: each triangle of A's centre's distance to B's
-        // surface less its radius.
-        let bound = ta
-            .iter()
-            .map(|t| {
-                let c = Point3::from((t[0].coords + t[1].coords + t[2].coords) / 3.0);
-                let r = t.iter().map(|p| (p - c).norm()).fold(0.0, f64::max);
-                b.signed_depth(&(pose_b.inverse() * c)).0.abs() - r
-            })
-            .fold(f64::INFINITY, f64::min);
+        // A lower bound of the surfaces' distance.
+        let (bound, _) = distance_bounds(&ta, b, &pose_b);
         if bound > 1e-5 {
             apart += 1;
             assert!(!said, "stones at least {bound} m apart called intersecting");
@@ -558,43 +569,20 @@ fn stones_intersect_when_their_surfaces_cross_or_one_holds_the_other() {
 
 #[test]
 fn the_gap_between_stones_is_the_least_distance_of_their_triangles() {
-    use rand::{RngExt, SeedableRng};
-    let params = crate::stock::GeneratorParams { count: 2, seed: 5, ..Default::default() };
-    let solids: Vec<Solid> = crate::stock::generate_stones(&params)
-        .expect("stones")
-        .into_iter()
-        .map(|m| Solid::new(&ClosedMesh::new(m).expect("closed")))
-        .collect();
-    let (a, b) = (&solids[0], &solids[1]);
-    let centre = |s: &Solid| Point3::from((s.aabb.min.coords + s.aabb.max.coords) / 2.0);
+    use rand::SeedableRng;
+    let [a, b] = &two_stones(5);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let (mut near, mut far) = (0, 0);
     for _ in 0..40 {
-        let turn = UnitQuaternion::from_euler_angles(
-            rng.random_range(-3.0..3.0),
-            rng.random_range(-1.5..1.5),
-            rng.random_range(-3.0..3.0),
-        );
-        let reach = 0.6 * (a.aabb.max - a.aabb.min).norm();
-        let offset = Vector3::from_fn(|_, _| rng.random_range(-reach..reach));
-        let pose_b = Translation3::from(centre(a).coords + offset)
-            * turn
-            * Translation3::from(-centre(b).coords);
+        let pose_b = pose_near(&mut rng, a, b, 0.6);
         let pose_a = Isometry3::identity();
         if intersects(a, &pose_a, b, &pose_b) {
             assert_eq!(gap_within(a, &pose_a, b, &pose_b, 0.01), Some(0.0));
             continue;
         }
-        let ta: Vec<[Point3<f64>; 3]> =
-            a.triangles.iter().map(|t| t.map(|i| pose_a * a.vertices[i as usize])).collect();
-        let tb: Vec<[Point3<f64>; 3]> =
-            b.triangles.iter().map(|t| t.map(|i| pose_b * b.vertices[i as usize])).collect();
+        let ((ta, ba), (tb, bb)) = (world_triangles(a, &pose_a), world_triangles(b, &pose_b));
         // Brute force: every pair of triangles (skipping those whose boxes are farther apart
         // than the least distance so far: they cannot beat it).
-        let boxes = |t: &[[Point3<f64>; 3]]| -> Vec<Aabb> {
-            t.iter().map(|t| Aabb::of_points(t).expect("three points")).collect()
-        };
-        let (ba, bb) = (boxes(&ta), boxes(&tb));
         let box_distance = |x: &Aabb, y: &Aabb| {
             (x.min - y.max).sup(&(y.min - x.max)).sup(&Vector3::zeros()).norm()
         };
@@ -606,17 +594,7 @@ fn the_gap_between_stones_is_the_least_distance_of_their_triangles() {
                 }
             }
         }
-        // Independent bounds: A's corners' distances to B's surface (parry's point projection)
-        // from above, each triangle's centre's distance less its radius from below.
-        let to_b = |p: &Point3<f64>| b.signed_depth(&(pose_b.inverse() * p)).0.abs();
-        let above = ta.iter().flatten().map(to_b).fold(f64::INFINITY, f64::min);
-        let below = ta
-            .iter()
-            .map(|t| {
-                let c = Point3::from((t[0].coords + t[1].coords + t[2].coords) / 3.0);
-                to_b(&c) - t.iter().map(|p| (p - c).norm()).fold(0.0, f64::max)
-            })
-            .fold(f64::INFINITY, f64::min);
+        let (below, above) = distance_bounds(&ta, b, &pose_b);
         assert!(below - 1e-6 <= brute && brute <= above + 1e-6, "{below} {brute} {above}");
         for limit in [0.003, 0.01, 0.1] {
             let got = gap_within(a, &pose_a, b, &pose_b, limit);
