@@ -372,9 +372,10 @@ fn depth_beyond(
 /// Whether two solids intersect at all (surfaces crossing or one inside the other), or may: two
 /// solids whose surfaces come within [`SEPARATION`] of each other count as intersecting.
 ///
-/// The surfaces meet when a triangle of `a` inside `b`'s box crosses `b`'s surface
-/// ([`Solid::crosses`], in `f64`); parry's own test of two meshes (GJK on pairs of triangles)
-/// calls many pairs millimetres apart intersecting, which cost a depth search each.
+/// The surfaces meet when a triangle of `a` inside `b`'s box crosses `b`'s surface (the
+/// separating-axis test of their triangles, in `f64`); parry's own test of two meshes (GJK on
+/// pairs of triangles) calls many pairs millimetres apart intersecting, which cost a depth search
+/// each.
 pub fn intersects(a: &Solid, pose_a: &Isometry3<f64>, b: &Solid, pose_b: &Isometry3<f64>) -> bool {
     let a_to_b = pose_b.inverse() * pose_a;
     let bounds = b.aabb.loosened(1e-6);
@@ -761,9 +762,10 @@ fn closest_on_triangle(
     a + ab * (vb * denom) + ac * (vc * denom)
 }
 
-/// How far apart two triangles must be along a separating axis for [`Solid::crosses`] to call
-/// them apart, metres: far above the `f64` rounding of the projections at the scale of a stone.
-const SEPARATION: f64 = 1e-9;
+/// How far apart two triangles must be along a separating axis to count as apart in the tests
+/// of whether surfaces cross or stones intersect ([`intersects`]), metres: far above the `f64`
+/// rounding of the projections at the scale of a stone.
+pub const SEPARATION: f64 = 1e-9;
 
 /// Whether triangles `p` and `q` lie more than `margin` apart along one of the axes of the
 /// separating-axis test for two triangles: their normals and the cross products of their edges.
