@@ -379,13 +379,23 @@ fn depth_beyond(
 pub fn intersects(a: &Solid, pose_a: &Isometry3<f64>, b: &Solid, pose_b: &Isometry3<f64>) -> bool {
     let a_to_b = pose_b.inverse() * pose_a;
     let bounds = b.aabb.loosened(1e-6);
+    let moved: Vec<Point3<f64>> = a.vertices.iter().map(|v| a_to_b * v).collect();
+    let Some(own) = Aabb::of_points(&moved) else { return false };
+    if !own.intersects(&bounds) {
+        return false;
+    }
     let crossing = a.triangles.iter().any(|t| {
-        let tri = t.map(|i| a_to_b * a.vertices[i as usize]);
-        Aabb::of_points(tri).is_none_or(|tb| tb.intersects(&bounds)) && b.crosses(&tri)
+        let tri = t.map(|i| moved[i as usize]);
+        let (lo, hi) = (tri[0].inf(&tri[1]).inf(&tri[2]), tri[0].sup(&tri[1]).sup(&tri[2]));
+        Aabb { min: lo, max: hi }.intersects(&bounds) && b.crosses(&tri)
     });
+    // With no surfaces crossing, one solid is inside the other only if its box is inside the
+    // other's (a corner outside the other's box is outside the other).
+    let within = |inner: &Aabb, outer: &Aabb| outer.loosened(1e-6).contains(inner);
     crossing
-        || a.vertices.first().is_some_and(|v| b.contains(&(a_to_b * v)))
-        || b.vertices.first().is_some_and(|v| a.contains(&(a_to_b.inverse() * v)))
+        || (within(&own, &b.aabb) && moved.first().is_some_and(|v| b.contains(v)))
+        || (within(&b.aabb, &own)
+            && b.vertices.first().is_some_and(|v| a.contains(&(a_to_b.inverse() * v))))
 }
 
 /// The gap between two solids, metres, if it is at most `limit`: 0 when they touch or
