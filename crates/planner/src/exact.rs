@@ -378,9 +378,14 @@ fn depth_beyond(
 /// each.
 pub fn intersects(a: &Solid, pose_a: &Isometry3<f64>, b: &Solid, pose_b: &Isometry3<f64>) -> bool {
     let a_to_b = pose_b.inverse() * pose_a;
-    let bounds = b.aabb.loosened(1e-6);
     let moved: Vec<Point3<f64>> = a.vertices.iter().map(|v| a_to_b * v).collect();
-    let Some(own) = Aabb::of_points(&moved) else { return false };
+    meets(a, &a_to_b, &moved, b)
+}
+
+/// [`intersects`] in `b`'s frame, with `a`'s vertices already moved there by `a_to_b`.
+fn meets(a: &Solid, a_to_b: &Isometry3<f64>, moved: &[Point3<f64>], b: &Solid) -> bool {
+    let bounds = b.aabb.loosened(1e-6);
+    let Some(own) = Aabb::of_points(moved) else { return false };
     if !own.intersects(&bounds) {
         return false;
     }
@@ -414,17 +419,17 @@ pub fn gap_within(
     limit: f64,
 ) -> Option<f64> {
     let a_to_b = pose_b.inverse() * pose_a;
-    let reach = b.aabb.loosened(limit.max(0.0));
-    let own = Aabb::of_points(a.vertices.iter().map(|v| a_to_b * v))?;
-    if !own.intersects(&reach) {
+    let moved: Vec<Point3<f64>> = a.vertices.iter().map(|v| a_to_b * v).collect();
+    let own = Aabb::of_points(&moved)?;
+    if !own.intersects(&b.aabb.loosened(limit.max(0.0))) {
         return None;
     }
-    if intersects(a, pose_a, b, pose_b) {
+    if meets(a, &a_to_b, &moved, b) {
         return Some(0.0);
     }
     let mut best = f64::INFINITY;
     for t in &a.triangles {
-        let tri = t.map(|i| a_to_b * a.vertices[i as usize]);
+        let tri = t.map(|i| moved[i as usize]);
         let Some(bounds) = Aabb::of_points(tri) else { continue };
         let within = best.min(limit);
         if !bounds.loosened(within).intersects(&b.aabb) {
