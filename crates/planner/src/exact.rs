@@ -106,11 +106,17 @@ impl Solid {
     /// Whether the triangle (own frame) comes near the surface: some surface triangle's box meets
     /// its box. A triangle that does not cannot cross the surface.
     fn near_surface(&self, tri: &[Point3<f64>; 3]) -> bool {
-        // A hair of slack covers the `f32` rounding of the boxes.
-        let Some(bounds) = Aabb::of_points(tri).map(|b| b.loosened(1e-6)) else { return true };
-        let query =
-            parry3d::bounding_volume::Aabb::new(to_parry(&bounds.min), to_parry(&bounds.max));
-        self.mesh.bvh().intersect_aabb(&query).next().is_some()
+        let Some(bounds) = Aabb::of_points(tri) else { return true };
+        self.any_triangle_meeting(&bounds, |_| true)
+    }
+
+    /// Whether `f` holds for one of the surface triangles (by index) whose boxes meet `bounds`
+    /// (own frame), from parry's BVH, visited until it does; a hair of slack covers the `f32`
+    /// rounding of the BVH's boxes.
+    fn any_triangle_meeting(&self, bounds: &Aabb, mut f: impl FnMut(usize) -> bool) -> bool {
+        let wide = bounds.loosened(1e-6);
+        let query = parry3d::bounding_volume::Aabb::new(to_parry(&wide.min), to_parry(&wide.max));
+        self.mesh.bvh().intersect_aabb(&query).any(|leaf| f(leaf as usize))
     }
 
     /// The bounding box of the mesh in its own frame.
@@ -197,14 +203,12 @@ impl Solid {
     /// every surface triangle lies more than [`SEPARATION`] from it along one of the
     /// separating-axis test's axes (so it is certainly apart from the whole surface).
     ///
-    /// The surface triangles whose boxes meet the triangle's (with the slack of
-    /// [`Solid::near_surface`]) are the candidates; each is tested in `f64`.
+    /// The surface triangles whose boxes meet the triangle's ([`Solid::any_triangle_meeting`]) are
+    /// the candidates; each is tested in `f64`.
     fn crosses(&self, tri: &[Point3<f64>; 3]) -> bool {
-        let Some(bounds) = Aabb::of_points(tri).map(|b| b.loosened(1e-6)) else { return true };
-        let query =
-            parry3d::bounding_volume::Aabb::new(to_parry(&bounds.min), to_parry(&bounds.max));
-        self.mesh.bvh().intersect_aabb(&query).any(|leaf| {
-            let Some(ids) = self.triangles.get(leaf as usize) else { return true };
+        let Some(bounds) = Aabb::of_points(tri) else { return true };
+        self.any_triangle_meeting(&bounds, |leaf| {
+            let Some(ids) = self.triangles.get(leaf) else { return true };
             let other = ids.map(|i| self.vertices[i as usize]);
             !triangles_apart(tri, &other, SEPARATION)
         })
@@ -435,13 +439,11 @@ pub fn gap_within(
         if !bounds.loosened(within).intersects(&b.aabb) {
             continue;
         }
-        // A hair of slack covers the `f32` rounding of the BVH's boxes.
-        let wide = bounds.loosened(within + 1e-6);
-        let query = parry3d::bounding_volume::Aabb::new(to_parry(&wide.min), to_parry(&wide.max));
-        for leaf in b.mesh.bvh().intersect_aabb(&query) {
-            let other = b.triangles[leaf as usize].map(|i| b.vertices[i as usize]);
+        b.any_triangle_meeting(&bounds.loosened(within), |leaf| {
+            let other = b.triangles[leaf].map(|i| b.vertices[i as usize]);
             best = best.min(triangle_distance(&tri, &other));
-        }
+            false
+        });
     }
     (best <= limit).then_some(best)
 }
