@@ -205,27 +205,43 @@ pub fn render(report: &CheckReport, names: &[&str], rows: usize) -> String {
         over(|s| s.ground),
         mm(report.max_ground()),
     );
+    if let Some(farthest) = report.max_drop() {
+        let falls =
+            |limit: f64| report.stones.iter().filter(|s| s.drop.is_some_and(|d| d > limit)).count();
+        out.push_str(&format!(
+            "  stones that would fall when let go     {} over tolerance, {} over 2 mm (farthest {:.3} mm{})\n",
+            falls(tol),
+            falls(0.002),
+            mm(farthest),
+            if farthest >= cairn_planner::exact::DROP_LIMIT { ", or farther" } else { "" },
+        ));
+    }
     let mut worst: Vec<_> = report.stones.iter().collect();
     worst.sort_by(|a, b| {
-        let key = |s: &cairn_planner::exact::StoneCheck| s.overlap.max(s.ground).max(s.boundary);
+        let key = |s: &cairn_planner::exact::StoneCheck| {
+            s.overlap.max(s.ground).max(s.boundary).max(s.drop.unwrap_or(0.0))
+        };
         key(b).total_cmp(&key(a)).then(a.placement.cmp(&b.placement))
     });
     let shown: Vec<_> = worst
         .into_iter()
-        .filter(|s| s.overlap.max(s.ground).max(s.boundary) > 0.0)
+        .filter(|s| s.overlap.max(s.ground).max(s.boundary).max(s.drop.unwrap_or(0.0)) > 0.0)
         .take(rows)
         .collect();
     if !shown.is_empty() {
-        out.push_str("  order  stone           overlap mm  with   ground mm  boundary mm\n");
+        out.push_str(
+            "  order  stone           overlap mm  with   ground mm  boundary mm  fall mm\n",
+        );
         for s in shown {
             out.push_str(&format!(
-                "  {:>5}  {:<14}  {:>10.3}  {:>4}  {:>10.3}  {:>11.3}\n",
+                "  {:>5}  {:<14}  {:>10.3}  {:>4}  {:>10.3}  {:>11.3}  {:>7}\n",
                 s.placement.0,
                 names.get(s.placement.0).copied().unwrap_or("?"),
                 mm(s.overlap),
                 s.overlap_with.map_or("-".to_string(), |p| p.0.to_string()),
                 mm(s.ground),
                 mm(s.boundary),
+                s.drop.map_or("-".to_string(), |d| format!("{:.3}", mm(d))),
             ));
         }
     }

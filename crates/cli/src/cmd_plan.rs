@@ -684,6 +684,10 @@ fn layout_file(
             max_overlap_m: exact.map(|e| e.max_overlap()),
             max_boundary_breach_m: exact.map(|e| e.max_boundary_breach()),
             max_ground_penetration_m: exact.map(|e| e.max_ground()),
+            max_fall_m: exact.and_then(|e| e.max_drop()),
+            falls_over_tolerance: exact.map(|e| {
+                e.stones.iter().filter(|s| s.drop.is_some_and(|d| d > e.tolerance)).count()
+            }),
         },
         resume: None,
     })
@@ -862,6 +866,13 @@ fn print_summary(kind: &str, s: &SummaryEntry, planned: usize, out_dir: &Path) {
         s.max_boundary_breach_m.unwrap_or(0.0) * 1e3,
         s.max_ground_penetration_m.unwrap_or(0.0) * 1e3
     );
+    if let (Some(fall), Some(over)) = (s.max_fall_m, s.falls_over_tolerance) {
+        println!(
+            "  let go            {over} stones would fall more than the tolerance onto what is \
+             under them (farthest {:.3} mm)",
+            fall * 1e3
+        );
+    }
     println!(
         "  energy            {:.4} GJ/m³ dry joints, {:.3} GJ/m³ mortar joints",
         s.energy_dry_gj_per_m3, s.energy_mortar_gj_per_m3

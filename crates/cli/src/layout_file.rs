@@ -280,6 +280,13 @@ pub struct SummaryEntry {
     /// Deepest reach of a stone into the ground, metres.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_ground_penetration_m: Option<f64>,
+    /// Farthest a stone would fall straight down if let go at its pose when it is set, onto the
+    /// ground and the stones before it, on the real meshes, metres (`cairn check`; at most 0.05).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_fall_m: Option<f64>,
+    /// Stones that would fall farther than the tolerance when let go.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub falls_over_tolerance: Option<usize>,
 }
 
 /// The global check of one construction stage: the first `placed` stones, every one free.

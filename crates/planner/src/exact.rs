@@ -34,7 +34,9 @@ use parry3d::shape::{TriMesh as ParryMesh, TriMeshFlags};
 
 use crate::mesh::{Aabb, ClosedMesh};
 
-pub use check::{CheckReport, StoneCheck, check_placements, check_solids};
+pub use check::{
+    CheckReport, DROP_LIMIT, StoneCheck, check_placements, check_solids, support_drops,
+};
 pub use obstacles::{CLEAR_DEPTH, Obstacles, Violations};
 pub use region::{Region, RegionShape};
 
@@ -448,6 +450,57 @@ pub fn gap_within(
     (best <= limit).then_some(best)
 }
 
+/// How far solid `a` at `pose_a` can move straight down (world −z) before it touches `b` at
+/// `pose_b`, metres, if at most `limit`: `Some(0.0)` when they already touch or intersect
+/// ([`intersects`]), `None` when `a` can drop farther than `limit` without meeting `b`.
+///
+/// Exact in `f64` for polyhedra in translation: two triangles moving along a line first meet
+/// where a corner of one reaches the other or an edge of one reaches an edge of the other, so the
+/// drop is the least of those distances over the triangle pairs whose boxes, `a`'s swept down by
+/// the drop found so far, meet.
+pub fn drop_within(
+    a: &Solid,
+    pose_a: &Isometry3<f64>,
+    b: &Solid,
+    pose_b: &Isometry3<f64>,
+    limit: f64,
+) -> Option<f64> {
+    let a_to_b = pose_b.inverse() * pose_a;
+    let moved: Vec<Point3<f64>> = a.vertices.iter().map(|v| a_to_b * v).collect();
+    // World down, in b's frame.
+    let down = pose_b.inverse_transform_vector(&-Vector3::z());
+    let limit = limit.max(0.0);
+    let swept = |bounds: &Aabb, reach: f64| {
+        let end = Aabb { min: bounds.min + down * reach, max: bounds.max + down * reach };
+        Aabb { min: bounds.min.inf(&end.min), max: bounds.max.sup(&end.max) }
+    };
+    let own = Aabb::of_points(&moved)?;
+    if !swept(&own, limit).intersects(&b.aabb.loosened(1e-6)) {
+        return None;
+    }
+    if meets(a, &a_to_b, &moved, b) {
+        return Some(0.0);
+    }
+    let mut best = f64::INFINITY;
+    for t in &a.triangles {
+        let tri = t.map(|i| moved[i as usize]);
+        let Some(bounds) = Aabb::of_points(tri) else { continue };
+        let reach = best.min(limit);
+        let bounds = swept(&bounds, reach);
+        if !bounds.intersects(&b.aabb.loosened(1e-6)) {
+            continue;
+        }
+        b.any_triangle_meeting(&bounds, |leaf| {
+            let other = b.triangles[leaf].map(|i| b.vertices[i as usize]);
+            if let Some(d) = triangle_drop(&tri, &other, &down) {
+                best = best.min(d);
+            }
+            false
+        });
+    }
+    (best <= limit).then_some(best)
+}
+
 /// [`gap_within`] for a solid and an axis-aligned box (a solid box, world frame).
 pub fn gap_to_box_within(a: &Solid, pose: &Isometry3<f64>, aabb: &Aabb, limit: f64) -> Option<f64> {
     let cuboid = crate::mesh::TriMesh::cuboid(aabb.min, aabb.max);
@@ -828,6 +881,79 @@ fn triangle_distance(p: &[Point3<f64>; 3], q: &[Point3<f64>; 3]) -> f64 {
         }
     }
     best
+}
+
+/// How far triangle `p` moves along `dir` (a unit vector) before it first touches triangle `q`,
+/// if it ever does: the least such distance of a corner of `p` onto `q`, a corner of `q` onto `p`
+/// (backwards), and an edge of `p` onto an edge of `q`. Parallel cases are skipped, as their
+/// contacts are also the corner ones.
+fn triangle_drop(p: &[Point3<f64>; 3], q: &[Point3<f64>; 3], dir: &Vector3<f64>) -> Option<f64> {
+    let mut best: Option<f64> = None;
+    let mut keep = |d: f64| {
+        if d >= 0.0 && best.is_none_or(|b| d < b) {
+            best = Some(d);
+        }
+    };
+    for v in p {
+        if let Some(d) = ray_hits_triangle(v, dir, q) {
+            keep(d);
+        }
+    }
+    let back = -dir;
+    for v in q {
+        if let Some(d) = ray_hits_triangle(v, &back, p) {
+            keep(d);
+        }
+    }
+    let scale = p.iter().chain(q).map(|v| v.coords.norm_squared()).fold(1e-12, f64::max).sqrt();
+    for i in 0..3 {
+        let (p0, e1) = (p[i], p[(i + 1) % 3] - p[i]);
+        for j in 0..3 {
+            let (q0, e2) = (q[j], q[(j + 1) % 3] - q[j]);
+            // p0 + s e1 + t dir = q0 + u e2, i.e. [e1, −e2, dir] (s, u, t) = q0 − p0 (Cramer).
+            let n = (-e2).cross(dir);
+            let det = e1.dot(&n);
+            if det.abs() <= 1e-15 * e1.norm() * e2.norm().max(1e-300) || !det.is_finite() {
+                continue;
+            }
+            let r = q0 - p0;
+            let s = r.dot(&n) / det;
+            let u = e1.dot(&r.cross(dir)) / det;
+            let t = e1.dot(&(-e2).cross(&r)) / det;
+            if (0.0..=1.0).contains(&s) && (0.0..=1.0).contains(&u) && t.is_finite() {
+                // Rounding: a contact a hair behind the start is the start.
+                keep(if t < 0.0 && t > -1e-12 * scale { 0.0 } else { t });
+            }
+        }
+    }
+    best
+}
+
+/// Where the ray `origin + t dir`, `t ≥ 0`, meets triangle `tri` (its boundary included): the
+/// least such `t` (Möller and Trumbore); `None` when it misses or runs parallel to the plane.
+fn ray_hits_triangle(
+    origin: &Point3<f64>,
+    dir: &Vector3<f64>,
+    tri: &[Point3<f64>; 3],
+) -> Option<f64> {
+    let (e1, e2) = (tri[1] - tri[0], tri[2] - tri[0]);
+    let h = dir.cross(&e2);
+    let det = e1.dot(&h);
+    if det.abs() <= 1e-15 * e1.norm() * e2.norm() || !det.is_finite() {
+        return None;
+    }
+    let s = origin - tri[0];
+    let beta = s.dot(&h) / det;
+    if !(0.0..=1.0).contains(&beta) {
+        return None;
+    }
+    let q = s.cross(&e1);
+    let gamma = dir.dot(&q) / det;
+    if gamma < 0.0 || beta + gamma > 1.0 {
+        return None;
+    }
+    let t = e2.dot(&q) / det;
+    (t >= 0.0).then_some(t)
 }
 
 /// The distance between segments `p1 q1` and `p2 q2` (Ericson, Real-Time Collision Detection,

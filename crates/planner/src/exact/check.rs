@@ -1,9 +1,12 @@
 //! The exact validator of a blueprint: every stone against every other, the ground and the region.
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Translation3};
 use rayon::prelude::*;
 
-use super::{DEPTH_RESOLUTION, Obstacles, Region, Solid, intersects, penetration};
+use super::{
+    DEPTH_RESOLUTION, Obstacles, Region, Solid, drop_within, intersects, penetrates_beyond,
+    penetration,
+};
 use crate::mesh::Aabb;
 use crate::plan::PlacementId;
 use crate::settle::{Ground, PlacedStone};
@@ -21,6 +24,10 @@ pub struct StoneCheck {
     pub ground: f64,
     /// How far it reaches out of the region, metres.
     pub boundary: f64,
+    /// How far it would fall straight down when let go at its pose, onto the ground, the
+    /// formwork's solids and the stones placed before it, metres ([`support_drops`], at most
+    /// [`DROP_LIMIT`]); `None` where not measured ([`check_solids`]).
+    pub drop: Option<f64>,
 }
 
 /// The validator's verdict on a set of placed stones.
@@ -46,6 +53,11 @@ impl CheckReport {
     /// The farthest reach out of the region, metres.
     pub fn max_boundary_breach(&self) -> f64 {
         self.stones.iter().map(|s| s.boundary).fold(0.0, f64::max)
+    }
+
+    /// The farthest fall of a stone let go at its pose, metres (`None` where not measured).
+    pub fn max_drop(&self) -> Option<f64> {
+        self.stones.iter().filter_map(|s| s.drop).reduce(f64::max)
     }
 
     /// Pairs of stones that interpenetrate by more than the tolerance (each pair once, lower
@@ -79,7 +91,8 @@ impl CheckReport {
 }
 
 /// Checks every stone of `stones` against the others, the ground and `region`, on the real meshes
-/// (see the module docs of [`crate::exact`] for the measures), in parallel; the result does not
+/// (see the module docs of [`crate::exact`] for the measures), and how far each would fall when
+/// let go ([`support_drops`], the stones in construction order), in parallel; the result does not
 /// depend on the thread count.
 pub fn check_placements(
     region: &Region,
@@ -90,10 +103,15 @@ pub fn check_placements(
     let solids: Vec<Solid> = stones.par_iter().map(|p| Solid::new(&p.stone.mesh)).collect();
     let placed: Vec<(&Solid, Isometry3<f64>)> =
         solids.iter().zip(stones).map(|(solid, p)| (solid, p.pose)).collect();
-    check_solids(region, ground, &placed, tolerance)
+    let mut report = check_solids(region, ground, &placed, tolerance);
+    for (stone, drop) in report.stones.iter_mut().zip(support_drops(ground, &placed)) {
+        stone.drop = Some(drop);
+    }
+    report
 }
 
-/// [`check_placements`] of stones given as their solids (already built) at their poses.
+/// [`check_placements`] of stones given as their solids (already built) at their poses, without
+/// their falls.
 pub fn check_solids(
     region: &Region,
     ground: &Ground,
@@ -140,8 +158,111 @@ pub fn check_solids(
                 overlap_with: deepest[idx].1.map(PlacementId),
                 ground,
                 boundary,
+                drop: None,
             }
         })
         .collect();
     CheckReport { stones: checks, tolerance }
+}
+
+/// How far a stone's fall is followed, metres: [`support_drops`] reports a stone with nothing
+/// within this below it as falling this far.
+pub const DROP_LIMIT: f64 = 0.05;
+
+/// Resolution of the fall onto a stone that a stone already touches, metres (see
+/// [`support_drops`]).
+const PRESS_STEP: f64 = 1e-4;
+
+/// How far each stone of `stones` would fall straight down if it were let go at its pose when it
+/// is set, onto the ground (plane and meshes), the formwork's solids (an arch's centering) and the
+/// stones before it in the slice, on the real meshes, metres: 0 for a stone that rests on
+/// something, [`DROP_LIMIT`] for one with nothing within that below it. In parallel; the result
+/// does not depend on the thread count.
+///
+/// Against a solid it does not touch the fall is exact ([`drop_within`]). A stone that already
+/// touches or slightly overlaps a support (within the blueprint's tolerance) rests on it when
+/// sinking further presses into it: the interpenetration grows by more than half of
+/// [`PRESS_STEP`] within a fall of that step (a face sloping less than about 60° from the
+/// horizontal); a stone that only slides along a steeper face does not rest on it. The fall onto a
+/// touched stone is found to [`PRESS_STEP`] and may be overstated by up to the overlap the two
+/// already have (the deepest point of an overlap is not always where the stone presses).
+pub fn support_drops(ground: &Ground, stones: &[(&Solid, Isometry3<f64>)]) -> Vec<f64> {
+    let fixed: Vec<Solid> = ground
+        .meshes
+        .iter()
+        .chain(ground.formwork.iter().flat_map(|f| &f.solids))
+        .map(Solid::new)
+        .collect();
+    let id = Isometry3::identity();
+    let boxes: Vec<Aabb> = stones.iter().map(|(s, pose)| s.world_aabb(pose)).collect();
+    (0..stones.len())
+        .into_par_iter()
+        .map(|idx| {
+            let (solid, pose) = (stones[idx].0, &stones[idx].1);
+            let mut best = DROP_LIMIT;
+            if let Some(z) = ground.plane_z {
+                // The box's lowest point is a vertex's: exact.
+                best = best.min((boxes[idx].min.z - z).max(0.0));
+            }
+            let reach = Aabb {
+                min: boxes[idx].min - nalgebra::Vector3::new(0.0, 0.0, DROP_LIMIT),
+                max: boxes[idx].max,
+            };
+            let mut touching = Vec::new();
+            let supports = fixed
+                .iter()
+                .map(|s| (s, id))
+                .chain(stones[..idx].iter().map(|(s, p)| (*s, *p)))
+                .filter(|(s, p)| s.world_aabb(p).intersects(&reach));
+            for (other, other_pose) in supports {
+                match drop_within(solid, pose, other, &other_pose, best) {
+                    Some(d) if d > 0.0 => best = best.min(d),
+                    Some(_) => touching.push((other, other_pose)),
+                    None => {}
+                }
+            }
+            for (other, other_pose) in touching {
+                if best <= 0.0 {
+                    break;
+                }
+                best = best.min(fall_onto_touched(solid, pose, other, &other_pose, best));
+            }
+            best
+        })
+        .collect()
+}
+
+/// How far `a` at `pose` sinks straight down into `b`, which it touches or slightly overlaps,
+/// before it presses into it ([`support_drops`]); `limit` when it does not within `limit`.
+fn fall_onto_touched(
+    a: &Solid,
+    pose: &Isometry3<f64>,
+    b: &Solid,
+    pose_b: &Isometry3<f64>,
+    limit: f64,
+) -> f64 {
+    let resolution = PRESS_STEP / 10.0;
+    let start = penetration(a, pose, b, pose_b, resolution).depth;
+    let presses = |fall: f64| {
+        let lowered = Translation3::new(0.0, 0.0, -fall) * pose;
+        penetrates_beyond(a, &lowered, b, pose_b, resolution, start + 0.5 * PRESS_STEP)
+    };
+    // Steps that double from PRESS_STEP to the first fall that presses, then halving to PRESS_STEP.
+    let (mut free, mut step) = (0.0, PRESS_STEP);
+    let mut pressed = None;
+    while free < limit {
+        let fall = (free + step).min(limit);
+        if presses(fall) {
+            pressed = Some(fall);
+            break;
+        }
+        free = fall;
+        step *= 2.0;
+    }
+    let Some(mut pressed) = pressed else { return limit };
+    while pressed - free > PRESS_STEP {
+        let mid = 0.5 * (free + pressed);
+        if presses(mid) { pressed = mid } else { free = mid }
+    }
+    free
 }

@@ -5,6 +5,7 @@ use nalgebra::{Translation3, UnitQuaternion};
 
 use super::*;
 use crate::mesh::TriMesh;
+use crate::settle::Ground;
 use crate::testutil::lumpy_stone;
 
 const RES: f64 = 1e-5;
@@ -648,4 +649,123 @@ fn sampled_distance(p: &[Point3<f64>; 3], q: &[Point3<f64>; 3]) -> f64 {
     };
     let (sp, sq) = (samples(p), samples(q));
     sp.iter().flat_map(|a| sq.iter().map(move |b| (a - b).norm())).fold(f64::INFINITY, f64::min)
+}
+
+#[test]
+fn a_cube_above_another_drops_by_the_gap_and_misses_it_beside_it() {
+    let (a, b) = (cube([0.0, 0.0, 0.0], [1.0, 1.0, 1.0]), cube([0.0, 0.0, 0.0], [1.0, 1.0, 1.0]));
+    let base = Isometry3::identity();
+    // Overlapping footprints, 3 mm up: face on face.
+    let up = at(0.3, -0.2, 1.003);
+    let d = drop_within(&a, &up, &b, &base, 0.01).expect("within the limit");
+    assert!((d - 0.003).abs() < 1e-12, "{d}");
+    assert_eq!(drop_within(&a, &up, &b, &base, 0.002), None);
+    // Turned about z: still face on face.
+    let turned = at(0.5, 0.5, 1.003)
+        * UnitQuaternion::from_euler_angles(0.0, 0.0, 0.7)
+        * at(-0.5, -0.5, 0.0);
+    let d = drop_within(&a, &turned, &b, &base, 0.01).expect("within the limit");
+    assert!((d - 0.003).abs() < 1e-12, "{d}");
+    // Beside it (1 mm clear in x), it falls past: nothing within any limit.
+    assert_eq!(drop_within(&a, &at(1.001, 0.0, 1.003), &b, &base, 10.0), None);
+    // Touching, and 1 mm into it: no fall.
+    assert_eq!(drop_within(&a, &at(0.3, 0.3, 1.0), &b, &base, 0.01), Some(0.0));
+    assert_eq!(drop_within(&a, &at(0.3, 0.3, 0.999), &b, &base, 0.01), Some(0.0));
+    // Below it: moving down, never.
+    assert_eq!(drop_within(&a, &at(0.0, 0.0, -1.5), &b, &base, 10.0), None);
+}
+
+#[test]
+fn a_cube_on_its_corner_drops_until_the_corner_lands() {
+    let (a, b) =
+        (cube([-0.5, -0.5, -0.5], [0.5, 0.5, 0.5]), cube([-2.0, -2.0, -1.0], [2.0, 2.0, 0.0]));
+    // The body diagonal (1, 1, 1) turned onto z: the lowest corner is √3/2 below the centre.
+    let turn = UnitQuaternion::rotation_between(&Vector3::new(1.0, 1.0, 1.0), &-Vector3::z())
+        .expect("not opposite");
+    let centre_z = 3f64.sqrt() / 2.0 + 0.004;
+    let pose = at(0.2, 0.1, centre_z) * turn;
+    let d = drop_within(&a, &pose, &b, &Isometry3::identity(), 0.01).expect("within the limit");
+    assert!((d - 0.004).abs() < 1e-12, "{d}");
+}
+
+#[test]
+fn crossed_edges_drop_onto_each_other() {
+    // Two square bars turned 45° about their axes, crossing at right angles: only an edge of one
+    // meets an edge of the other (every corner lies beyond the other bar's width).
+    let h = 0.05;
+    let (a, b) = (cube([-1.0, -h, -h], [1.0, h, h]), cube([-h, -1.0, -h], [h, 1.0, h]));
+    let quarter = std::f64::consts::FRAC_PI_4;
+    let reach = h * 2f64.sqrt();
+    let pose_b = Isometry3::from_parts(
+        Translation3::new(0.0, 0.0, 0.0),
+        UnitQuaternion::from_euler_angles(0.0, quarter, 0.0),
+    );
+    let pose_a = Isometry3::from_parts(
+        Translation3::new(0.01, -0.02, 2.0 * reach + 0.002),
+        UnitQuaternion::from_euler_angles(quarter, 0.0, 0.0),
+    );
+    let d = drop_within(&a, &pose_a, &b, &pose_b, 0.01).expect("within the limit");
+    assert!((d - 0.002).abs() < 1e-12, "{d}");
+}
+
+#[test]
+fn stones_drop_until_they_first_intersect() {
+    use rand::{RngExt, SeedableRng};
+    let [a, b] = &two_stones(7);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let limit = 0.05;
+    let down = |pose: &Isometry3<f64>, fall: f64| Translation3::new(0.0, 0.0, -fall) * pose;
+    let (mut hits, mut misses, mut touching) = (0, 0, 0);
+    for _ in 0..60 {
+        let pose_b = Isometry3::identity();
+        // Its lowest point between 2 cm below b's top and 2 cm above, at random.
+        let near = pose_near(&mut rng, b, a, 0.8);
+        let rise = b.aabb.max.z - a.world_aabb(&near).min.z + rng.random_range(-0.02..0.02);
+        let pose_a = Translation3::new(0.0, 0.0, rise) * near;
+        if intersects(a, &pose_a, b, &pose_b) {
+            assert_eq!(drop_within(a, &pose_a, b, &pose_b, limit), Some(0.0));
+            touching += 1;
+            continue;
+        }
+        let got = drop_within(a, &pose_a, b, &pose_b, limit);
+        let clear_until = got.unwrap_or(limit);
+        // Sampled falls before the drop: never intersecting (the separating-axis test).
+        for k in 0..200 {
+            let fall = (clear_until - 1e-7) * f64::from(k) / 199.0;
+            assert!(!intersects(a, &down(&pose_a, fall), b, &pose_b), "fall {fall} of {got:?}");
+        }
+        match got {
+            Some(d) => {
+                hits += 1;
+                assert!(intersects(a, &down(&pose_a, d + 1e-7), b, &pose_b), "{d}");
+            }
+            None => misses += 1,
+        }
+    }
+    assert!(hits >= 15 && misses >= 5 && touching >= 5, "{hits} {misses} {touching}");
+}
+
+#[test]
+fn a_stone_falls_onto_the_ground_or_an_earlier_stone_not_a_later_one() {
+    let unit = cube([0.0, 0.0, 0.0], [0.1, 0.1, 0.1]);
+    let ground = Ground::plane(0.0);
+    let floor = Isometry3::identity();
+    let drops = |stones: &[(&Solid, Isometry3<f64>)]| support_drops(&ground, stones);
+    // On the ground; 2 mm above it; far above it.
+    assert_eq!(drops(&[(&unit, floor)]), vec![0.0]);
+    let d = drops(&[(&unit, at(0.0, 0.0, 0.002))])[0];
+    assert!((d - 0.002).abs() < 1e-12, "{d}");
+    assert_eq!(drops(&[(&unit, at(0.0, 0.0, 0.3))]), vec![DROP_LIMIT]);
+    // 3 mm above an earlier stone; 0.5 mm into it (resting).
+    let d = drops(&[(&unit, floor), (&unit, at(0.05, 0.0, 0.103))])[1];
+    assert!((d - 0.003).abs() < 1e-12, "{d}");
+    assert_eq!(drops(&[(&unit, floor), (&unit, at(0.05, 0.0, 0.0995))])[1], 0.0);
+    // A slab below placed later does not hold it: its fall is to the ground.
+    let slab = cube([0.0, 0.0, 0.0], [0.1, 0.1, 0.02]);
+    let d = drops(&[(&unit, at(0.0, 0.0, 0.03)), (&slab, floor)])[0];
+    assert!((d - 0.03).abs() < 1e-12, "{d}");
+    // Overlapping a side neighbour's vertical face by 0.3 mm, 4 mm above the ground: it slides
+    // down that face onto the ground (found to the press step, plus at most the overlap).
+    let d = drops(&[(&unit, floor), (&unit, at(0.0997, 0.0, 0.004))])[1];
+    assert!((0.004 - 1e-4..=0.004 + 3e-4).contains(&d), "{d}");
 }
