@@ -194,6 +194,15 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
     let settler = settings
         .local_physics()
         .map(|physics| cairn_physics::RapierSettler { config: physics.clone() });
+    // A run that draws every stone once builds their colliders on every thread at once, rather
+    // than one by one as the checks meet them (a decomposition takes tens of milliseconds a
+    // stone); one that draws with replacement (an arch meets a few dozen of the stock), or places
+    // only a few, builds them as it goes.
+    let every_stone = settings.plan.draw == DrawMode::WithoutReplacement
+        && settings.plan.max_stones.is_none_or(|max| 2 * max >= stones.len());
+    if let Some(physics) = settings.local_physics().filter(|_| every_stone) {
+        cairn_physics::prepare_colliders(&stones, physics.collider);
+    }
     let expected = match (settings.plan.max_stones, settings.plan.draw, &settings.target) {
         (Some(max), _, _) => Some(max as u64),
         (None, DrawMode::WithoutReplacement, Target::Structure(_)) => Some(stones.len() as u64),

@@ -3,12 +3,16 @@
 /// How a stone's closed mesh becomes a rapier collider.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum ColliderMode {
-    /// The convex hull of the mesh vertices: fast and robust; fills concavities, which is what
-    /// the paper's stones (convex-ish scans) call for.
+    /// The convex hull of the mesh vertices: fast and robust, but it bridges concavities, so a
+    /// stone settled on hulls can rest millimetres above the real mesh below it (the shipped
+    /// stones' hulls lie up to 2–37 mm from their meshes).
     #[default]
     ConvexHull,
-    /// A V-HACD decomposition into convex parts: follows concavities, but costs tens to hundreds
-    /// of milliseconds per stone when it is first built (shapes are kept for the process).
+    /// A V-HACD decomposition into convex parts (at [`crate::DECOMPOSITION_RESOLUTION`]):
+    /// follows concavities, so stones settle on the real surfaces to within about a millimetre;
+    /// about 50 ms per scanned stone to build (once per process,
+    /// [`crate::prepare_colliders`] builds them in parallel) and about three times the CPU of
+    /// hulls in the checks.
     ConvexDecomposition,
 }
 

@@ -55,6 +55,7 @@ mod settle_structure;
 pub use config::{
     ColliderMode, ConfigError, FrictionModel, MAX_STEPS, PhysicsConfig, PhysicsField,
 };
+pub use scene::{DECOMPOSITION_RESOLUTION, prepare_colliders};
 pub use settle_one::{GIVE_UP_FACTOR, RapierSettler};
 pub use settle_structure::{
     FrameStone, GlobalReport, PhaseReport, SettleFrame, StoneSettlement, settle_structure,

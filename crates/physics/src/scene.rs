@@ -4,6 +4,7 @@ use std::collections::HashMap;
 use std::sync::{Mutex, OnceLock, PoisonError};
 
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+use parry3d::transformation::vhacd::VHACDParameters;
 use rapier3d::dynamics::{
     CoefficientCombineRule, FrictionModel as RapierFrictionModel, IntegrationParameters,
     RigidBodyBuilder, RigidBodyHandle,
@@ -260,12 +261,31 @@ pub(crate) fn stone_shape(stone: &Stone, mode: ColliderMode) -> Result<SharedSha
             stone: stone.id,
             reason: "no sound convex hull of the mesh vertices (degenerate)".to_string(),
         })?,
-        ColliderMode::ConvexDecomposition => {
-            SharedShape::convex_decomposition(&vertices, &triangles)
-        }
+        ColliderMode::ConvexDecomposition => SharedShape::convex_decomposition_with_params(
+            &vertices,
+            &triangles,
+            &VHACDParameters { resolution: DECOMPOSITION_RESOLUTION, ..VHACDParameters::default() },
+        ),
     };
     cache.lock().unwrap_or_else(PoisonError::into_inner).insert(key, shape.clone());
     Ok(shape)
+}
+
+/// The resolution of the voxel grid of the V-HACD convex decomposition (parry's default is 64). At 64 the decomposition of one scanned limestone took
+/// 0.19 s, at 32 0.05 s, with as many parts (median 11 against 12), and a wall planned on either
+/// leaves as few stones hanging above their real supports (`benches/RESULTS.md`, "stones that
+/// would fall when let go").
+pub const DECOMPOSITION_RESOLUTION: u32 = 32;
+
+/// Builds the collider shapes of `stones` for `mode` ahead of their first use, in parallel (each
+/// is kept, see [`stone_shape`]): a planning run then does not build them one at a time as its
+/// local checks first meet each stone. A stone whose shape cannot be built is skipped here; its
+/// first use reports the error as before. The shapes, and so every verdict, are the same.
+pub fn prepare_colliders(stones: &[Stone], mode: ColliderMode) {
+    use rayon::prelude::*;
+    stones.par_iter().for_each(|stone| {
+        let _ = stone_shape(stone, mode);
+    });
 }
 
 /// The collider of the convex hull of `vertices` ([`crate::hull::triangulated_hull`]), with

@@ -186,3 +186,71 @@ fn a_released_support_tips_under_a_load_it_holds_when_fixed() {
     assert!(released_on_overhanging_support(-0.01, true));
     assert!(released_on_overhanging_support(-0.01, false));
 }
+
+/// A U-shaped channel 0.3 m wide and 0.1 m high along y (its posts 0.1 m wide, the channel floor
+/// 2 cm below their tops), as one closed mesh: an extruded outline turned so that it opens up.
+fn channel() -> cairn_planner::TriMesh {
+    let outline = [
+        [0.0, 0.0],
+        [0.3, 0.0],
+        [0.3, 0.1],
+        [0.2, 0.1],
+        [0.2, 0.08],
+        [0.1, 0.08],
+        [0.1, 0.1],
+        [0.0, 0.1],
+    ];
+    // Three convex quads cover the outline: the floor bar and the two posts.
+    let quads = [[0, 1, 4, 5], [1, 2, 3, 4], [5, 6, 7, 0]];
+    let n = outline.len() as u32;
+    let turn = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2);
+    let mut vertices = Vec::new();
+    for z in [0.0, 0.2] {
+        vertices.extend(outline.iter().map(|[x, y]| turn * Point3::new(*x, *y, z)));
+    }
+    let mut triangles = Vec::new();
+    for [a, b, c, d] in quads {
+        triangles.extend([[a, c, b], [a, d, c], [n + a, n + b, n + c], [n + a, n + c, n + d]]);
+    }
+    for i in 0..n {
+        let j = (i + 1) % n;
+        triangles.push([i, j, n + j]);
+        triangles.push([i, n + j, n + i]);
+    }
+    cairn_planner::TriMesh { vertices, triangles }
+}
+
+/// A 6 cm cube let go 1 mm above the posts of a fixed channel, over its 2 cm deep floor: on the
+/// channel's convex hull (which bridges it) the cube stays up there and would still fall 2 cm on
+/// the real meshes; on its convex decomposition it drops onto the floor and rests on it.
+#[test]
+fn a_stone_rests_on_the_real_floor_of_a_channel_only_with_decompositions() {
+    use cairn_planner::exact::{Solid, support_drops};
+    let channel = crate::util::stone(0, channel());
+    let cube = box_stone(1, Vector3::new(0.06, 0.06, 0.06));
+    let fixed = [PlacedStone {
+        stone: &channel,
+        pose: crate::util::pose(&channel, nalgebra::Isometry3::identity()),
+    }];
+    let new = place_box(&cube, Point3::new(0.12, -0.13, 0.101));
+    let solids = [Solid::new(&channel.mesh), Solid::new(&cube.mesh)];
+    for (collider, floor) in [
+        (cairn_physics::ColliderMode::ConvexHull, false),
+        (cairn_physics::ColliderMode::ConvexDecomposition, true),
+    ] {
+        let config = PhysicsConfig { collider, ..PhysicsConfig::default() };
+        let verdict =
+            RapierSettler { config }.settle_one(&ground_plane(), &fixed, new).expect("a verdict");
+        let bottom = solids[1].world_aabb(&verdict.settled_pose).min.z;
+        let fall = support_drops(
+            &ground_plane(),
+            &[(&solids[0], fixed[0].pose), (&solids[1], verdict.settled_pose)],
+        )[1];
+        if floor {
+            assert!((bottom - 0.08).abs() < 2e-3 && fall < 1e-3, "{collider:?}: {bottom} {fall}");
+        } else {
+            assert!((bottom - 0.1).abs() < 2e-3, "{collider:?}: {bottom}");
+            assert!((fall - (bottom - 0.08)).abs() < 1e-9, "{collider:?}: {bottom} {fall}");
+        }
+    }
+}
