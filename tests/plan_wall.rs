@@ -118,6 +118,13 @@ fn planned_wall_has_no_overlap_stays_inside_and_every_stone_passes_st() {
         let value = summary[key].as_f64().expect(key);
         assert!((0.0..=0.001).contains(&value), "{key} = {value}");
     }
+    // Each stone's fall when let go, and the summary's figures of them.
+    let falls: Vec<f64> = stones.iter().map(|s| s["fall_m"].as_f64().expect("fall_m")).collect();
+    assert!(falls.iter().all(|f| (0.0..=0.05).contains(f)), "{falls:?}");
+    let farthest = falls.iter().copied().fold(0.0, f64::max);
+    assert_eq!(summary["max_fall_m"].as_f64(), Some(farthest));
+    let over = falls.iter().filter(|f| **f > 0.001).count();
+    assert_eq!(summary["falls_over_tolerance"].as_u64(), Some(over as u64));
     let ply = std::fs::read(dir.path().join("wall/structure.ply")).expect("structure.ply");
     assert!(ply.starts_with(b"ply\nformat binary_little_endian 1.0\n"));
 }

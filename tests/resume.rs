@@ -126,9 +126,25 @@ fn determinism_killed_and_interrupted_runs_resume_to_the_uninterrupted_blueprint
     assert!((3..n_full).contains(&n_kept), "{n_kept} of {n_full} stones kept");
     assert_eq!(kept["summary"]["placed"].as_u64(), Some(n_kept as u64));
     assert!(kept["resume"]["placed"].as_array().is_some_and(|p| p.len() == n_kept));
-    // The kept stones are the uninterrupted run's first ones, entry for entry.
+    // The kept stones are the uninterrupted run's first ones, entry for entry (but for the falls
+    // when let go, which the finished run's exact check measures).
+    let without_falls = |stones: &[Value]| {
+        let mut stones = stones.to_vec();
+        for stone in &mut stones {
+            stone.as_object_mut().expect("an object").remove("fall_m");
+        }
+        stones
+    };
     let full_stones = full_layout["stones"].as_array().expect("stones");
-    assert_eq!(kept["stones"].as_array().expect("stones")[..], full_stones[..n_kept]);
+    assert!(
+        full_stones.iter().all(|s| s["fall_m"].is_f64()),
+        "the finished run measures the falls"
+    );
+    assert!(kept["stones"].as_array().expect("stones").iter().all(|s| s.get("fall_m").is_none()));
+    assert_eq!(
+        without_falls(kept["stones"].as_array().expect("stones")),
+        without_falls(&full_stones[..n_kept])
+    );
     // A resume with another seed is refused, naming the file; the partial blueprint stays.
     let other = dir.cairn(&["plan", "wall.toml", "--resume", "killed", "--seed", "8", "--quiet"]);
     assert_clean_error(&other, &["killed/layout.json", "another config, seed"]);

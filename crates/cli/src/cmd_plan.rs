@@ -636,6 +636,7 @@ fn layout_file(
                     residual: report.residual[id.0],
                     support_margin: Some(report.support_margin[id.0]).filter(|m| m.is_finite()),
                 }),
+                fall_m: exact.and_then(|e| e.stones.get(id.0)).and_then(|s| s.drop),
             }
         })
         .collect();

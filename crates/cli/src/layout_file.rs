@@ -168,6 +168,11 @@ pub struct StoneEntry {
     /// `planner.stability = "local"` and for domes).
     #[serde(default)]
     pub assembly: Option<AssemblyEntry>,
+    /// How far it would fall straight down if let go at this pose when it is set, onto the
+    /// ground and the stones before it, on the real meshes, metres (`cairn check`; at most 0.05);
+    /// absent in a partial blueprint and in files of earlier versions.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fall_m: Option<f64>,
 }
 
 /// How much margin one stone has in the assembly test of the finished structure.
