@@ -47,13 +47,20 @@ fn defaults_are_the_libraries_defaults() {
 fn assets_wall_toml_lists_every_key_with_its_default() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/wall.toml");
     let file = LoadedConfig::read(std::path::Path::new(path)).expect("assets/wall.toml parses");
-    // Every key is set in the file, and set to the value an empty file gets, except the stock:
-    // the bundled limestone scans, in centimetres.
+    // Every key is set in the file, and set to the value an empty file gets, except the stock
+    // (the bundled limestone scans, in centimetres) and the collider: the wall's stones collide
+    // as convex decompositions, so that they rest on the scans' real surfaces (its comment gives
+    // the default).
     let mut defaults = settings("").expect("valid").effective;
     assert_eq!(file.file.stock.path.as_deref(), Some("stones/limestone-132"));
     assert_eq!(file.file.stock.scale, Some(0.01));
     defaults.stock.path = file.file.stock.path.clone();
     defaults.stock.scale = file.file.stock.scale;
+    assert_eq!(defaults.physics.collider, Some(crate::config::Collider::ConvexHull));
+    assert_eq!(file.file.physics.collider, Some(crate::config::Collider::ConvexDecomposition));
+    let text = std::fs::read_to_string(path).expect("assets/wall.toml");
+    assert!(text.contains("collider = \"convex_decomposition\" # default \"convex_hull\""));
+    defaults.physics.collider = file.file.physics.collider;
     assert_eq!(file.file, defaults, "assets/wall.toml differs from the defaults");
 }
 
