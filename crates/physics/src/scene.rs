@@ -278,7 +278,7 @@ pub(crate) fn stone_shape(stone: &Stone, mode: ColliderMode) -> Result<SharedSha
 pub const DECOMPOSITION_RESOLUTION: u32 = 32;
 
 /// Builds the collider shapes of `stones` for `mode` ahead of their first use, in parallel (each
-/// is kept, see [`stone_shape`]): a planning run then does not build them one at a time as its
+/// is kept for the process): a planning run then does not build them one at a time as its
 /// local checks first meet each stone. A stone whose shape cannot be built is skipped here; its
 /// first use reports the error as before. The shapes, and so every verdict, are the same.
 pub fn prepare_colliders(stones: &[Stone], mode: ColliderMode) {

@@ -35,7 +35,7 @@ use parry3d::shape::{TriMesh as ParryMesh, TriMeshFlags};
 use crate::mesh::{Aabb, ClosedMesh};
 
 pub use check::{
-    CheckReport, DROP_LIMIT, StoneCheck, check_placements, check_solids, support_drops,
+    CheckReport, DROP_LIMIT, PRESS_STEP, StoneCheck, check_placements, check_solids, support_drops,
 };
 pub use obstacles::{CLEAR_DEPTH, Obstacles, Violations};
 pub use region::{Region, RegionShape};

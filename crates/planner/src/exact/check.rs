@@ -171,7 +171,7 @@ pub const DROP_LIMIT: f64 = 0.05;
 
 /// Resolution of the fall onto a stone that a stone already touches, metres (see
 /// [`support_drops`]).
-const PRESS_STEP: f64 = 1e-4;
+pub const PRESS_STEP: f64 = 1e-4;
 
 /// How far each stone of `stones` would fall straight down if it were let go at its pose when it
 /// is set, onto the ground (plane and meshes), the formwork's solids (an arch's centering) and the
