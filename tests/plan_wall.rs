@@ -281,6 +281,41 @@ fn check_measures_a_stone_pushed_into_the_ground() {
     );
 }
 
+/// `cairn check` measures how far a stone would fall when let go: the first stone alone, raised
+/// until its lowest vertex is 3 mm above the ground, falls 3 mm; that passes by default and fails
+/// with `--max-fall` under 3 mm.
+#[test]
+fn check_measures_a_stone_that_would_fall() {
+    let dir = TestDir::new();
+    dir.small_stones(24, 11);
+    dir.write("wall.toml", WALL);
+    assert_success(&dir.cairn(&["plan", "wall.toml", "--quiet"]));
+    let mut layout = read_json(&dir.path().join("wall/layout.json"));
+    let entry = layout["stones"][0].clone();
+    let mesh = file_mesh(&layout, &entry);
+    let pose = pose_of(&entry);
+    let lowest = mesh.vertices.iter().map(|v| (pose * v).z).fold(f64::INFINITY, f64::min);
+    let z = entry["position"][2].as_f64().expect("z");
+    layout["stones"] = Value::Array(vec![entry]);
+    layout["stones"][0]["position"][2] = Value::from(z - lowest + 0.003);
+    std::fs::write(dir.path().join("wall/raised.json"), layout.to_string()).expect("write");
+    let out = dir.cairn(&["check", "wall/raised.json"]);
+    assert_success(&out);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("stones that would fall when let go     1 over tolerance, 1 over 2 mm (farthest 3.000 mm)"),
+        "{stdout}"
+    );
+    let out = dir.cairn(&["check", "wall/raised.json", "--max-fall", "0.0029"]);
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("FAIL"), "{out:?}");
+    assert_success(&dir.cairn(&["check", "wall/raised.json", "--max-fall", "0.0031"]));
+    for bad in ["--max-fall=-1", "--max-fall=NaN"] {
+        let out = dir.cairn(&["check", "wall/raised.json", bad]);
+        crate::util::assert_clean_error(&out, &["--max-fall", "non-negative"]);
+    }
+}
+
 /// An arch that does not close within its draw budget says so, keeps its partial plan and exits
 /// non-zero.
 #[test]

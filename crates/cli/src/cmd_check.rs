@@ -22,6 +22,10 @@ pub struct CheckArgs {
     /// The largest interpenetration or breach that passes, metres.
     #[arg(long, default_value_t = cairn_planner::DEFAULT_TOLERANCE)]
     pub tolerance: f64,
+    /// Also fail when a stone would fall farther than this, metres, if let go at its pose onto
+    /// what is under it (the falls are always reported; without this flag they do not decide).
+    #[arg(long)]
+    pub max_fall: Option<f64>,
     /// Rows of the table of worst stones.
     #[arg(long, default_value_t = 10)]
     pub rows: usize,
@@ -50,6 +54,11 @@ pub fn run(args: &CheckArgs) -> anyhow::Result<bool> {
             args.tolerance
         );
     }
+    if let Some(max) = args.max_fall
+        && !(max.is_finite() && max >= 0.0)
+    {
+        anyhow::bail!("--max-fall: must be a non-negative number of metres, got {max}");
+    }
     let loaded = load_layout(&args.layout)?;
     let placed = loaded.placed();
     let report = check(&loaded.settings.target, &placed, args.tolerance);
@@ -60,6 +69,18 @@ pub fn run(args: &CheckArgs) -> anyhow::Result<bool> {
         print!("{}: {}", args.layout.display(), text);
     }
     let mut passes = report.passes();
+    if let Some(max) = args.max_fall {
+        let falling = report.stones.iter().filter(|s| s.drop.is_some_and(|d| d > max)).count();
+        #[allow(clippy::print_stdout, reason = "the command's report")]
+        {
+            println!(
+                "  falls beyond --max-fall {:.3} mm: {falling} stones: {}",
+                max * 1e3,
+                if falling == 0 { "pass" } else { "FAIL" }
+            );
+        }
+        passes &= falling == 0;
+    }
     if args.assembly || args.stages {
         passes &= assembly(&loaded, &placed, &names, args)?;
     }
