@@ -478,6 +478,22 @@ pub fn run(args: &PlanArgs, quiet: bool) -> anyhow::Result<()> {
             layout_path.display()
         ));
     }
+    // Which stones would fall when let go, in their own 3D panel of the layout.
+    if let Some(recorder) = recorder.as_mut() {
+        let falls: Vec<crate::run_log::FallStone> = layout
+            .placements()
+            .filter_map(|(id, record)| {
+                let fall = exact.stones.get(id.0)?.drop?;
+                Some(crate::run_log::FallStone {
+                    placement: id,
+                    stone: record.stone,
+                    pose: record.pose,
+                    fall,
+                })
+            })
+            .collect();
+        recorder.write_falls(&falls, settings.plan.tolerance);
+    }
     // Where the finished structure is weakest, in its own 3D panel of the layout.
     if let (Some(recorder), Some(report)) = (recorder.as_mut(), layout.summary.assembly.as_ref()) {
         let margins: Vec<crate::run_log::MarginStone> = layout

@@ -136,6 +136,8 @@ pub const SETTLE_COLOUR_HOLD_S: f64 = 0.2;
 pub const SETTLE_GROUP_STONES: usize = 8;
 /// The topic of the assembly test's margins ([`RunRecorder::write_margins`]).
 pub const MARGINS_TOPIC: &str = "/scene/margins";
+/// The topic of the stones' falls when let go ([`RunRecorder::write_falls`]).
+pub const FALLS_TOPIC: &str = "/scene/falls";
 /// The fixed frame of the recording: metres, z up.
 pub const WORLD_FRAME: &str = "world";
 
@@ -178,6 +180,19 @@ pub struct MarginStone {
     pub residual: f64,
 }
 
+/// How far one placed stone would fall when let go, for [`RunRecorder::write_falls`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FallStone {
+    /// The placement.
+    pub placement: PlacementId,
+    /// Its stock stone (whose mesh is registered).
+    pub stone: StoneId,
+    /// Its pose in the blueprint.
+    pub pose: Isometry3<f64>,
+    /// How far it would fall straight down onto what is under it, metres.
+    pub fall: f64,
+}
+
 /// The static part of the scene, in world coordinates (metres, z up).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct SceneGeometry {
@@ -211,6 +226,9 @@ enum Topic {
     /// Every placed stone coloured by its margin in the assembly test, one message after
     /// planning ([`RunRecorder::write_margins`]).
     Margins,
+    /// Every placed stone coloured by how far it would fall when let go, one message after
+    /// planning ([`RunRecorder::write_falls`]).
+    Falls,
     Tf,
     Metrics,
     Settle,
@@ -223,7 +241,14 @@ impl Topic {
         [Topic::Scene, Topic::Rejected]
             .into_iter()
             .chain((0..STONE_TOPICS).map(Topic::Stones))
-            .chain([Topic::Margins, Topic::Tf, Topic::Metrics, Topic::Settle, Topic::Log])
+            .chain([
+                Topic::Margins,
+                Topic::Falls,
+                Topic::Tf,
+                Topic::Metrics,
+                Topic::Settle,
+                Topic::Log,
+            ])
     }
 
     /// The position of the topic in [`Topic::all`].
@@ -233,10 +258,11 @@ impl Topic {
             Topic::Rejected => 1,
             Topic::Stones(k) => 2 + k,
             Topic::Margins => 2 + STONE_TOPICS,
-            Topic::Tf => 3 + STONE_TOPICS,
-            Topic::Metrics => 4 + STONE_TOPICS,
-            Topic::Settle => 5 + STONE_TOPICS,
-            Topic::Log => 6 + STONE_TOPICS,
+            Topic::Falls => 3 + STONE_TOPICS,
+            Topic::Tf => 4 + STONE_TOPICS,
+            Topic::Metrics => 5 + STONE_TOPICS,
+            Topic::Settle => 6 + STONE_TOPICS,
+            Topic::Log => 7 + STONE_TOPICS,
         }
     }
 
@@ -246,6 +272,7 @@ impl Topic {
             Topic::Rejected => "/scene/rejected".into(),
             Topic::Stones(k) => stone_topic_name(k),
             Topic::Margins => MARGINS_TOPIC.into(),
+            Topic::Falls => FALLS_TOPIC.into(),
             Topic::Tf => "/tf".into(),
             Topic::Metrics => "/metrics".into(),
             Topic::Settle => "/settle".into(),
@@ -268,7 +295,7 @@ impl Topic {
             )
         };
         match self {
-            Topic::Scene | Topic::Rejected | Topic::Stones(_) | Topic::Margins => {
+            Topic::Scene | Topic::Rejected | Topic::Stones(_) | Topic::Margins | Topic::Falls => {
                 of::<SceneUpdate>()
             }
             Topic::Tf => of::<FrameTransform>(),
@@ -606,6 +633,49 @@ impl RunRecorder {
             id: String::new(),
         }];
         self.write(Topic::Margins, t, &SceneUpdate { deletions, entities })?;
+        self.flush()
+    }
+
+    /// Draws every placed stone on [`FALLS_TOPIC`], coloured by how far it would fall when let go
+    /// at its blueprint pose onto what is under it (see [`style::fall_colour`], against
+    /// `tolerance`), with the fall in its metadata, at the time of the latest recorded event.
+    /// Errors are kept for [`RunRecorder::finish`].
+    pub fn write_falls(&mut self, stones: &[FallStone], tolerance: f64) {
+        if self.error.is_none()
+            && let Err(e) = self.try_write_falls(stones, tolerance)
+        {
+            self.error = Some(e.context("recording the falls"));
+        }
+    }
+
+    fn try_write_falls(&mut self, stones: &[FallStone], tolerance: f64) -> anyhow::Result<()> {
+        let t = self.now_ns;
+        let mut entities = Vec::with_capacity(stones.len());
+        for stone in stones {
+            let Some(mesh) = self.meshes.get(&stone.stone) else { continue };
+            entities.push(SceneEntity {
+                timestamp: Some(timestamp(t)),
+                frame_id: WORLD_FRAME.to_owned(),
+                id: format!("fall_{}", stone.placement.0),
+                metadata: vec![
+                    kv("order", &stone.placement.0.to_string()),
+                    kv("stone_id", &stone.stone.0.to_string()),
+                    kv("fall_mm", &format!("{:.3}", stone.fall * 1e3)),
+                ],
+                triangles: vec![stone_triangles(
+                    mesh,
+                    &stone.pose,
+                    style::fall_colour(stone.fall, tolerance),
+                )],
+                ..Default::default()
+            });
+        }
+        let deletions = vec![SceneEntityDeletion {
+            timestamp: Some(timestamp(t)),
+            r#type: scene_entity_deletion::Type::All as i32,
+            id: String::new(),
+        }];
+        self.write(Topic::Falls, t, &SceneUpdate { deletions, entities })?;
         self.flush()
     }
 

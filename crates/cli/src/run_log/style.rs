@@ -56,6 +56,19 @@ pub(crate) fn margin_colour(support_margin: Option<f64>, residual: f64) -> Color
     }
 }
 
+/// The colour of a stone's fall when let go ([`super::RunRecorder::write_falls`]): green when it
+/// rests on what is under it (a fall within the tolerance), orange within twice the tolerance,
+/// red beyond.
+pub(crate) fn fall_colour(fall: f64, tolerance: f64) -> Color {
+    if fall <= tolerance {
+        rgba(0.15, 0.85, 0.1, 1.0)
+    } else if fall <= 2.0 * tolerance {
+        rgba(1.0, 0.45, 0.0, 1.0)
+    } else {
+        rgba(0.85, 0.05, 0.05, 1.0)
+    }
+}
+
 /// The speed bin (0 slowest ..= 6 fastest) of a speed in m/s.
 pub(crate) fn speed_bin(speed: f64) -> u8 {
     if !speed.is_finite() {

@@ -273,6 +273,7 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
         ("/log", "foxglove.Log", "protobuf", "protobuf"),
         ("/metrics", "cairn.StepMetrics", "jsonschema", "json"),
         ("/scene", "foxglove.SceneUpdate", "protobuf", "protobuf"),
+        ("/scene/falls", "foxglove.SceneUpdate", "protobuf", "protobuf"),
         ("/scene/margins", "foxglove.SceneUpdate", "protobuf", "protobuf"),
         ("/scene/rejected", "foxglove.SceneUpdate", "protobuf", "protobuf"),
         ("/settle", "cairn.SettleMetrics", "jsonschema", "json"),
@@ -345,14 +346,18 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
     listed.sort();
     assert_eq!(scene_channels, listed);
     for topic in &listed {
-        // The margins have their own panel, beside the planning view.
-        let shown = topic != MARGINS_TOPIC;
+        // The margins and the falls have their own panels, beside the planning view.
+        let shown = topic != MARGINS_TOPIC && topic != FALLS_TOPIC;
         assert_eq!(view["topics"][topic]["visible"], shown, "{topic} in the layout");
     }
     let margins = &panels["3D!cairnmargins"];
     assert_eq!(margins["topics"][MARGINS_TOPIC]["visible"], true);
     assert_eq!(margins["topics"]["/scene"]["visible"], true);
     assert_eq!(margins["topics"].as_object().unwrap().len(), 2);
+    let falls = &panels["3D!cairnfalls"];
+    assert_eq!(falls["topics"][FALLS_TOPIC]["visible"], true);
+    assert_eq!(falls["topics"]["/scene"]["visible"], true);
+    assert_eq!(falls["topics"].as_object().unwrap().len(), 2);
 
     let msgs = stream(&bytes);
     assert_eq!(msgs.len() as u64, summary.stats.as_ref().unwrap().message_count);
@@ -460,6 +465,51 @@ fn a_plan_run_reads_back_with_its_channels_stones_and_metrics() {
 
     // Log times never go back.
     assert!(msgs.windows(2).all(|w| w[0].log_time <= w[1].log_time));
+}
+
+#[test]
+fn the_falls_are_one_message_of_every_placed_stone_in_its_fall_colour() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    let mut rec = recorder(&path, 3, 5);
+    let steps = plan_steps();
+    for e in &steps {
+        rec.on_step(e);
+    }
+    let placed: Vec<(usize, &StepEvent)> =
+        steps.iter().filter(|e| e.rejected.is_none()).enumerate().collect();
+    // Resting, within twice the 1 mm tolerance, beyond it.
+    let given = [0.0004, 0.0015, 0.0052];
+    let falls: Vec<FallStone> = placed
+        .iter()
+        .zip(given)
+        .map(|((n, e), fall)| FallStone {
+            placement: PlacementId(*n),
+            stone: e.stone,
+            pose: e.pose.unwrap(),
+            fall,
+        })
+        .collect();
+    rec.write_falls(&falls, 0.001);
+    rec.finish().unwrap();
+
+    let bytes = std::fs::read(&path).unwrap();
+    let msgs = stream(&bytes);
+    let on_topic = on(&msgs, FALLS_TOPIC);
+    assert_eq!(on_topic.len(), 1);
+    assert_eq!(on_topic[0].log_time, 1_250_000_000);
+    let update = SceneUpdate::decode(&on_topic[0].data[..]).unwrap();
+    assert_eq!(update.deletions.len(), 1);
+    assert_eq!(update.entities.len(), 3);
+    let expected = [("0.400", 0.15, 0.85), ("1.500", 1.0, 0.45), ("5.200", 0.85, 0.05)];
+    for (entity, ((n, e), (mm, r, g))) in update.entities.iter().zip(placed.iter().zip(expected)) {
+        assert_eq!(meta_value(entity, "order"), Some(n.to_string().as_str()));
+        assert_eq!(meta_value(entity, "fall_mm"), Some(mm));
+        let tri = &entity.triangles[0];
+        assert_pose_eq(tri.pose.as_ref().unwrap(), &e.pose.unwrap());
+        let colour = tri.color.unwrap();
+        assert!((colour.r - r).abs() < 1e-9 && (colour.g - g).abs() < 1e-9, "{colour:?}");
+    }
 }
 
 #[test]
