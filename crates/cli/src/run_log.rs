@@ -193,6 +193,17 @@ pub struct FallStone {
     pub fall: f64,
 }
 
+/// One stone of a coloured view of the blueprint ([`RunRecorder::write_margins`],
+/// [`RunRecorder::write_falls`]).
+struct Coloured {
+    placement: PlacementId,
+    stone: StoneId,
+    pose: Isometry3<f64>,
+    /// Shown after the order and the stock id.
+    metadata: Vec<KeyValuePair>,
+    colour: Color,
+}
+
 /// The static part of the scene, in world coordinates (metres, z up).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct SceneGeometry {
@@ -595,45 +606,22 @@ impl RunRecorder {
     /// in its metadata, at the time of the latest recorded event. Errors are kept for
     /// [`RunRecorder::finish`].
     pub fn write_margins(&mut self, stones: &[MarginStone]) {
-        if self.error.is_none()
-            && let Err(e) = self.try_write_margins(stones)
-        {
-            self.error = Some(e.context("recording the margins"));
-        }
-    }
-
-    fn try_write_margins(&mut self, stones: &[MarginStone]) -> anyhow::Result<()> {
-        let t = self.now_ns;
-        let mut entities = Vec::with_capacity(stones.len());
-        for stone in stones {
-            let Some(mesh) = self.meshes.get(&stone.stone) else { continue };
+        let coloured = stones.iter().map(|stone| {
             let margin_mm =
                 stone.support_margin.map_or("none".to_owned(), |m| format!("{:.2}", m * 1e3));
-            entities.push(SceneEntity {
-                timestamp: Some(timestamp(t)),
-                frame_id: WORLD_FRAME.to_owned(),
-                id: format!("margin_{}", stone.placement.0),
+            Coloured {
+                placement: stone.placement,
+                stone: stone.stone,
+                pose: stone.pose,
                 metadata: vec![
-                    kv("order", &stone.placement.0.to_string()),
-                    kv("stone_id", &stone.stone.0.to_string()),
                     kv("support_margin_mm", &margin_mm),
                     kv("residual", &format!("{:.6}", stone.residual)),
                 ],
-                triangles: vec![stone_triangles(
-                    mesh,
-                    &stone.pose,
-                    style::margin_colour(stone.support_margin, stone.residual),
-                )],
-                ..Default::default()
-            });
-        }
-        let deletions = vec![SceneEntityDeletion {
-            timestamp: Some(timestamp(t)),
-            r#type: scene_entity_deletion::Type::All as i32,
-            id: String::new(),
-        }];
-        self.write(Topic::Margins, t, &SceneUpdate { deletions, entities })?;
-        self.flush()
+                colour: style::margin_colour(stone.support_margin, stone.residual),
+            }
+        });
+        let result = self.try_write_coloured(Topic::Margins, "margin", coloured.collect());
+        self.keep_error(result, "recording the margins");
     }
 
     /// Draws every placed stone on [`FALLS_TOPIC`], coloured by how far it would fall when let go
@@ -641,32 +629,54 @@ impl RunRecorder {
     /// `tolerance`), with the fall in its metadata, at the time of the latest recorded event.
     /// Errors are kept for [`RunRecorder::finish`].
     pub fn write_falls(&mut self, stones: &[FallStone], tolerance: f64) {
+        let coloured = stones.iter().map(|stone| Coloured {
+            placement: stone.placement,
+            stone: stone.stone,
+            pose: stone.pose,
+            metadata: vec![kv("fall_mm", &format!("{:.3}", stone.fall * 1e3))],
+            colour: style::fall_colour(stone.fall, tolerance),
+        });
+        let result = self.try_write_coloured(Topic::Falls, "fall", coloured.collect());
+        self.keep_error(result, "recording the falls");
+    }
+
+    /// Keeps the first error for [`RunRecorder::finish`].
+    fn keep_error(&mut self, result: anyhow::Result<()>, what: &'static str) {
         if self.error.is_none()
-            && let Err(e) = self.try_write_falls(stones, tolerance)
+            && let Err(e) = result
         {
-            self.error = Some(e.context("recording the falls"));
+            self.error = Some(e.context(what));
         }
     }
 
-    fn try_write_falls(&mut self, stones: &[FallStone], tolerance: f64) -> anyhow::Result<()> {
+    /// One message on `topic` that replaces whatever it showed with `stones`, each its mesh at its
+    /// pose in its colour, with its order and stock id before its own metadata (entity ids
+    /// `<prefix>_<order>`), at the time of the latest recorded event. Nothing when an earlier
+    /// call failed.
+    fn try_write_coloured(
+        &mut self,
+        topic: Topic,
+        prefix: &str,
+        stones: Vec<Coloured>,
+    ) -> anyhow::Result<()> {
+        if self.error.is_some() {
+            return Ok(());
+        }
         let t = self.now_ns;
         let mut entities = Vec::with_capacity(stones.len());
         for stone in stones {
             let Some(mesh) = self.meshes.get(&stone.stone) else { continue };
+            let mut metadata = vec![
+                kv("order", &stone.placement.0.to_string()),
+                kv("stone_id", &stone.stone.0.to_string()),
+            ];
+            metadata.extend(stone.metadata);
             entities.push(SceneEntity {
                 timestamp: Some(timestamp(t)),
                 frame_id: WORLD_FRAME.to_owned(),
-                id: format!("fall_{}", stone.placement.0),
-                metadata: vec![
-                    kv("order", &stone.placement.0.to_string()),
-                    kv("stone_id", &stone.stone.0.to_string()),
-                    kv("fall_mm", &format!("{:.3}", stone.fall * 1e3)),
-                ],
-                triangles: vec![stone_triangles(
-                    mesh,
-                    &stone.pose,
-                    style::fall_colour(stone.fall, tolerance),
-                )],
+                id: format!("{prefix}_{}", stone.placement.0),
+                metadata,
+                triangles: vec![stone_triangles(mesh, &stone.pose, stone.colour)],
                 ..Default::default()
             });
         }
@@ -675,7 +685,7 @@ impl RunRecorder {
             r#type: scene_entity_deletion::Type::All as i32,
             id: String::new(),
         }];
-        self.write(Topic::Falls, t, &SceneUpdate { deletions, entities })?;
+        self.write(topic, t, &SceneUpdate { deletions, entities })?;
         self.flush()
     }
 
