@@ -89,8 +89,8 @@
 //! of 1000 triangles each takes about 1.8 MB (1.2 MB when each mesh was sent once, before the block
 //! scheme); a 5 s collapse of all of them adds about 6.2 MB; 2400 such stones (a whole dome) take
 //! about 38 MB after planning, whether 150 shapes repeat or all 2400 differ, and 40 MB (48 MB with
-//! 2400 shapes) with the settle's first frame (tests `a_150_stone_run…`, `a_2400_stone_dome…`). The bundled wall (`cargo run -- plan assets/wall.toml`, 248 draws, 118
-//! placed) records 2.6 MB (1.6 MB before).
+//! 2400 shapes) with the settle's first frame (tests `a_150_stone_run…`, `a_2400_stone_dome…`). The limestone wall (`cargo run -- plan assets/wall.toml`, 245 draws,
+//! 119 placed) records 2.5 MB.
 
 mod metrics;
 mod scene;
