@@ -580,3 +580,45 @@ fn a_reversed_settle_is_the_settle_of_the_layout_listed_backwards() {
     let forward = read_json(&dir.path().join("f/settle.json"));
     assert_ne!(forward["stones"], reversed["stones"]);
 }
+
+/// A small two-layer wall of the real limestone scans, seeds 2 and 3: settled on their
+/// neighbours' convex hulls, which bridge the scans' hollows, some stones rest on nothing real and
+/// would fall more than the 1 mm tolerance when let go; settled on convex decompositions, every
+/// stone rests on the real meshes to within about a millimetre. The falls are `cairn check`'s, on
+/// the real meshes.
+#[test]
+fn limestones_rest_on_the_real_meshes_when_they_collide_as_decompositions() {
+    let stones = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/stones/limestone-132");
+    let stones = stones.canonicalize().expect("the shipped limestones");
+    let dir = TestDir::new();
+    let mut over = std::collections::BTreeMap::new();
+    for collider in ["convex_hull", "convex_decomposition"] {
+        let config = format!(
+            "[stock]\npath = {:?}\nscale = 0.01\n[structure]\nkind = \"wall\"\nlength = 0.4\n\
+             width = 0.3\nheight = 0.2\nlayer_height = 0.1\n[planner]\nmax_stones = 14\n\
+             [physics]\ncollider = \"{collider}\"\n[output]\nmcap = false\n",
+            stones.display().to_string()
+        );
+        dir.write(&format!("{collider}.toml"), config);
+        for seed in ["2", "3"] {
+            let out = format!("{collider}-{seed}");
+            let args = ["plan", &format!("{collider}.toml"), "--seed", seed, "--out", &out];
+            assert_success(&dir.cairn(&[&args[..], &["--quiet"]].concat()));
+            let layout = read_json(&dir.path().join(&out).join("layout.json"));
+            let falls: Vec<f64> = layout["stones"]
+                .as_array()
+                .expect("stones")
+                .iter()
+                .map(|s| s["fall_m"].as_f64().expect("fall_m"))
+                .collect();
+            assert!(falls.len() >= 10, "{out}: {} stones", falls.len());
+            if collider == "convex_decomposition" {
+                let farthest = falls.iter().copied().fold(0.0, f64::max);
+                assert!(farthest <= 0.0015, "{out}: a stone would fall {farthest} m");
+            }
+            *over.entry(collider).or_insert(0) += falls.iter().filter(|f| **f > 0.001).count();
+        }
+    }
+    assert!(over["convex_hull"] >= 3, "{over:?}");
+    assert_eq!(over["convex_decomposition"], 0, "{over:?}");
+}
