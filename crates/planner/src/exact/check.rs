@@ -194,7 +194,8 @@ pub fn support_drops(ground: &Ground, stones: &[(&Solid, Isometry3<f64>)]) -> Ve
         .map(Solid::new)
         .collect();
     let id = Isometry3::identity();
-    let boxes: Vec<Aabb> = stones.iter().map(|(s, pose)| s.world_aabb(pose)).collect();
+    let fixed_boxes: Vec<Aabb> = fixed.iter().map(|s| *s.aabb()).collect();
+    let boxes: Vec<Aabb> = stones.par_iter().map(|(s, pose)| s.world_aabb(pose)).collect();
     (0..stones.len())
         .into_par_iter()
         .map(|idx| {
@@ -209,11 +210,10 @@ pub fn support_drops(ground: &Ground, stones: &[(&Solid, Isometry3<f64>)]) -> Ve
                 max: boxes[idx].max,
             };
             let mut touching = Vec::new();
-            let supports = fixed
-                .iter()
-                .map(|s| (s, id))
-                .chain(stones[..idx].iter().map(|(s, p)| (*s, *p)))
-                .filter(|(s, p)| s.world_aabb(p).intersects(&reach));
+            let supports = (fixed.iter().zip(&fixed_boxes).map(|(s, b)| ((s, id), b)))
+                .chain(stones[..idx].iter().zip(&boxes).map(|((s, p), b)| ((*s, *p), b)))
+                .filter(|(_, b)| b.intersects(&reach))
+                .map(|(support, _)| support);
             for (other, other_pose) in supports {
                 match drop_within(solid, pose, other, &other_pose, best) {
                     Some(d) if d > 0.0 => best = best.min(d),
