@@ -70,7 +70,7 @@ pub fn run(args: &CheckArgs) -> anyhow::Result<bool> {
     }
     let mut passes = report.passes();
     if let Some(max) = args.max_fall {
-        let falling = report.stones.iter().filter(|s| s.drop.is_some_and(|d| d > max)).count();
+        let falling = report.falling_beyond(max);
         #[allow(clippy::print_stdout, reason = "the command's report")]
         {
             println!(
@@ -227,12 +227,10 @@ pub fn render(report: &CheckReport, names: &[&str], rows: usize) -> String {
         mm(report.max_ground()),
     );
     if let Some(farthest) = report.max_drop() {
-        let falls =
-            |limit: f64| report.stones.iter().filter(|s| s.drop.is_some_and(|d| d > limit)).count();
         out.push_str(&format!(
             "  stones that would fall when let go     {} over tolerance, {} over 2 mm (farthest {:.3} mm{})\n",
-            falls(tol),
-            falls(0.002),
+            report.falling_beyond(tol),
+            report.falling_beyond(0.002),
             mm(farthest),
             if farthest >= cairn_planner::exact::DROP_LIMIT { ", or farther" } else { "" },
         ));

@@ -711,9 +711,7 @@ fn layout_file(
             max_boundary_breach_m: exact.map(|e| e.max_boundary_breach()),
             max_ground_penetration_m: exact.map(|e| e.max_ground()),
             max_fall_m: exact.and_then(|e| e.max_drop()),
-            falls_over_tolerance: exact.map(|e| {
-                e.stones.iter().filter(|s| s.drop.is_some_and(|d| d > e.tolerance)).count()
-            }),
+            falls_over_tolerance: exact.map(|e| e.falling_beyond(e.tolerance)),
         },
         resume: None,
     })

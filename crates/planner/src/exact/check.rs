@@ -60,6 +60,11 @@ impl CheckReport {
         self.stones.iter().filter_map(|s| s.drop).reduce(f64::max)
     }
 
+    /// How many stones would fall farther than `limit` metres when let go.
+    pub fn falling_beyond(&self, limit: f64) -> usize {
+        self.stones.iter().filter(|s| s.drop.is_some_and(|d| d > limit)).count()
+    }
+
     /// Pairs of stones that interpenetrate by more than the tolerance (each pair once, lower
     /// placement first), with their depth.
     pub fn overlapping_pairs(&self) -> Vec<(PlacementId, PlacementId, f64)> {
