@@ -383,9 +383,20 @@ fn depth_beyond(
 /// pairs of triangles) calls many pairs millimetres apart intersecting, which cost a depth search
 /// each.
 pub fn intersects(a: &Solid, pose_a: &Isometry3<f64>, b: &Solid, pose_b: &Isometry3<f64>) -> bool {
-    let a_to_b = pose_b.inverse() * pose_a;
-    let moved: Vec<Point3<f64>> = a.vertices.iter().map(|v| a_to_b * v).collect();
+    let (a_to_b, moved) = in_frame_of(a, pose_a, pose_b);
     meets(a, &a_to_b, &moved, b)
+}
+
+/// The transform from `a`'s frame at `pose_a` to the frame at `pose_b`, and `a`'s vertices moved
+/// there (once, for every test of `a` against the solid at `pose_b`).
+fn in_frame_of(
+    a: &Solid,
+    pose_a: &Isometry3<f64>,
+    pose_b: &Isometry3<f64>,
+) -> (Isometry3<f64>, Vec<Point3<f64>>) {
+    let a_to_b = pose_b.inverse() * pose_a;
+    let moved = a.vertices.iter().map(|v| a_to_b * v).collect();
+    (a_to_b, moved)
 }
 
 /// [`intersects`] in `b`'s frame, with `a`'s vertices already moved there by `a_to_b`.
@@ -424,8 +435,7 @@ pub fn gap_within(
     pose_b: &Isometry3<f64>,
     limit: f64,
 ) -> Option<f64> {
-    let a_to_b = pose_b.inverse() * pose_a;
-    let moved: Vec<Point3<f64>> = a.vertices.iter().map(|v| a_to_b * v).collect();
+    let (a_to_b, moved) = in_frame_of(a, pose_a, pose_b);
     let own = Aabb::of_points(&moved)?;
     if !own.intersects(&b.aabb.loosened(limit.max(0.0))) {
         return None;
@@ -465,8 +475,7 @@ pub fn drop_within(
     pose_b: &Isometry3<f64>,
     limit: f64,
 ) -> Option<f64> {
-    let a_to_b = pose_b.inverse() * pose_a;
-    let moved: Vec<Point3<f64>> = a.vertices.iter().map(|v| a_to_b * v).collect();
+    let (a_to_b, moved) = in_frame_of(a, pose_a, pose_b);
     // World down, in b's frame.
     let down = pose_b.inverse_transform_vector(&-Vector3::z());
     let limit = limit.max(0.0);
