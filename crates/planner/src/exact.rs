@@ -443,21 +443,14 @@ pub fn gap_within(
     if meets(a, &a_to_b, &moved, b) {
         return Some(0.0);
     }
-    let mut best = f64::INFINITY;
-    for t in &a.triangles {
-        let tri = t.map(|i| moved[i as usize]);
-        let Some(bounds) = Aabb::of_points(tri) else { continue };
-        let within = best.min(limit);
-        if !bounds.loosened(within).intersects(&b.aabb) {
-            continue;
-        }
-        b.any_triangle_meeting(&bounds.loosened(within), |leaf| {
-            let other = b.triangles[leaf].map(|i| b.vertices[i as usize]);
-            best = best.min(triangle_distance(&tri, &other));
-            false
-        });
-    }
-    (best <= limit).then_some(best)
+    least_over_triangle_pairs(
+        a,
+        &moved,
+        b,
+        limit,
+        |bounds, reach| bounds.loosened(reach),
+        |tri, other| Some(triangle_distance(tri, other)),
+    )
 }
 
 /// How far solid `a` at `pose_a` can move straight down (world −z) before it touches `b` at
@@ -490,19 +483,36 @@ pub fn drop_within(
     if meets(a, &a_to_b, &moved, b) {
         return Some(0.0);
     }
+    least_over_triangle_pairs(a, &moved, b, limit, swept, |tri, other| {
+        triangle_drop(tri, other, &down)
+    })
+}
+
+/// The least value of `measure` over the pairs of a triangle of `a` (its vertices `moved` into
+/// `b`'s frame) and one of `b`, if it is at most `limit`. `grow(box, reach)` is where a triangle
+/// inside `box` can meet another with a value of at most `reach`: only the triangles of `b` whose
+/// boxes meet it, for the least value found so far, are measured (`measure` gives `None` for a
+/// pair with no value).
+fn least_over_triangle_pairs(
+    a: &Solid,
+    moved: &[Point3<f64>],
+    b: &Solid,
+    limit: f64,
+    grow: impl Fn(&Aabb, f64) -> Aabb,
+    mut measure: impl FnMut(&[Point3<f64>; 3], &[Point3<f64>; 3]) -> Option<f64>,
+) -> Option<f64> {
     let mut best = f64::INFINITY;
     for t in &a.triangles {
         let tri = t.map(|i| moved[i as usize]);
         let Some(bounds) = Aabb::of_points(tri) else { continue };
-        let reach = best.min(limit);
-        let bounds = swept(&bounds, reach);
-        if !bounds.intersects(&b.aabb.loosened(1e-6)) {
+        let region = grow(&bounds, best.min(limit));
+        if !region.intersects(&b.aabb.loosened(1e-6)) {
             continue;
         }
-        b.any_triangle_meeting(&bounds, |leaf| {
+        b.any_triangle_meeting(&region, |leaf| {
             let other = b.triangles[leaf].map(|i| b.vertices[i as usize]);
-            if let Some(d) = triangle_drop(&tri, &other, &down) {
-                best = best.min(d);
+            if let Some(value) = measure(&tri, &other) {
+                best = best.min(value);
             }
             false
         });
