@@ -1,9 +1,11 @@
 //! The design space (docs/method.md, "Tensors of the design space"): ground G, boundary B,
 //! guiding surface U and their distance fields.
 
+use std::sync::Arc;
+
 use cairn_voxel::{
-    BitGrid, FieldGrid, GridSpec, MetricInputs, VoxelError, dilate_vertical, distance_field,
-    rasterize_trimesh, update_distance_field,
+    BitGrid, FieldGrid, GridSpec, MetricInputs, PreparedFields, VoxelError, Weights,
+    dilate_vertical, distance_field, rasterize_trimesh, update_distance_field,
 };
 use nalgebra::Isometry3;
 use rayon::prelude::*;
@@ -32,6 +34,9 @@ pub struct DesignSpace {
     labels: Option<Vec<u32>>,
     /// Stones added so far (the last label given).
     n_added: u32,
+    /// The placement metrics' pose-independent work on the tensors as they are now
+    /// ([`DesignSpace::prepare`]); dropped by every change.
+    prepared: Option<Arc<PreparedFields>>,
 }
 
 impl DesignSpace {
@@ -60,7 +65,26 @@ impl DesignSpace {
             free_clearance,
             labels: None,
             n_added: 0,
+            prepared: None,
         }
+    }
+
+    /// Does the placement metrics' pose-independent work for `weights` on the tensors as they
+    /// are now (the combined proximity field's prefix sums and the dilations of `G | B` and
+    /// `G'`, [`PreparedFields`]) and keeps it until the space changes, so that every search until
+    /// then shares it ([`DesignSpace::prepared`]). A design loop's draws between two placements
+    /// search the same space: without this each would redo the work (a sixth of the quarter
+    /// dome's time). It runs rayon tasks, so it is called before parallel searches, not from
+    /// them.
+    pub fn prepare(&mut self, weights: &Weights) {
+        if self.prepared(weights).is_none() {
+            self.prepared = Some(Arc::new(PreparedFields::new(&self.metric_inputs(), weights)));
+        }
+    }
+
+    /// The work [`DesignSpace::prepare`] kept for `weights`, if the space has not changed since.
+    pub fn prepared(&self, weights: &Weights) -> Option<&PreparedFields> {
+        self.prepared.as_deref().filter(|fields| fields.matches(self.spec(), weights))
     }
 
     /// From now on, remembers which added stone holds each voxel of G, so that
@@ -143,6 +167,7 @@ impl DesignSpace {
     ) -> Result<BitGrid, VoxelError> {
         let mut stone = BitGrid::new(*self.spec());
         rasterize_trimesh(&mut stone, mesh.vertices(), mesh.triangles(), pose)?;
+        self.prepared = None;
         self.ground.or_assign(&stone);
         self.n_added += 1;
         if let Some(labels) = self.labels.as_mut() {
@@ -161,6 +186,7 @@ impl DesignSpace {
     ///
     /// `extra` must be on this space's grid; `None` restores the fixed boundary.
     pub fn set_extra_boundary(&mut self, extra: Option<&BitGrid>) {
+        self.prepared = None;
         let mut boundary = self.base_boundary.clone();
         if let Some(extra) = extra {
             boundary.or_assign(extra);

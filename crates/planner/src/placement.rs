@@ -283,8 +283,12 @@ impl<'a> PlacementSearcher<'a> {
             vec![Vec::new(); kernels.len()]
         } else {
             // The pose-independent work (combined field, prefix sums, blocked columns) is done
-            // once.
-            let prepared = PreparedInputs::new(&space.metric_inputs(), &params.weights);
+            // once, or taken from the space where it kept it ([`DesignSpace::prepare`]).
+            let inputs = space.metric_inputs();
+            let prepared = match space.prepared(&params.weights) {
+                Some(fields) => PreparedInputs::with_fields(&inputs, fields),
+                None => PreparedInputs::new(&inputs, &params.weights),
+            };
             kernels
                 .par_iter()
                 .map(|kernel| match kernel {
@@ -845,6 +849,45 @@ mod tests {
                 (got, want) => panic!("stone {id}: search {got:?}, brute force {want:?}"),
             }
         }
+    }
+
+    #[test]
+    fn a_prepared_space_searches_as_a_fresh_one_until_it_changes() {
+        let params = PlacementParams {
+            weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
+            stability: StabilityParams { delta: 0.02, alpha: 0.005 },
+            rotations: pose_rotations(4),
+            bond: 0.0,
+        };
+        let stones: Vec<Stone> = [[0.07, 0.05, 0.03], [0.09, 0.04, 0.05], [0.05, 0.05, 0.05]]
+            .iter()
+            .enumerate()
+            .map(|(id, size)| lumpy_stone(id as u32, *size))
+            .collect();
+        let report = |space: &DesignSpace, stone: &Stone| {
+            let search = find_placement(space, stone, &params, None);
+            (search.best, search.n_feasible)
+        };
+        let mut space = small_space();
+        let mut fresh = space.clone();
+        space.prepare(&params.weights);
+        assert!(space.prepared(&params.weights).is_some());
+        let other = Weights { boundary: 2.0, ..params.weights };
+        assert!(space.prepared(&other).is_none(), "kept for other weights");
+        for step in 0..3 {
+            for stone in &stones {
+                assert_eq!(report(&space, stone), report(&fresh, stone), "step {step}");
+            }
+            // A placement changes the space: what was kept goes, and is prepared again.
+            let best = find_placement(&space, &stones[step], &params, None).best.expect("placed");
+            space.add_stone(&stones[step].mesh, &best.pose).expect("rasterized");
+            fresh.add_stone(&stones[step].mesh, &best.pose).expect("rasterized");
+            assert!(space.prepared(&params.weights).is_none(), "kept past a placement");
+            space.prepare(&params.weights);
+        }
+        let top = BitGrid::new(*space.spec());
+        space.set_extra_boundary(Some(&top));
+        assert!(space.prepared(&params.weights).is_none(), "kept past a new boundary");
     }
 
     /// The supports under a candidate found from each placed stone's own voxels: for every

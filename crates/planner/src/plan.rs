@@ -631,6 +631,9 @@ fn design_loop(
                             let patience = config.layer_patience.min(pool.len()).max(1);
                             horizon = horizon.min(patience - layer_failures);
                         }
+                        // The draws until the next change search the same space: its
+                        // pose-independent work is done once, before the searches run.
+                        ctx.space.prepare(&config.placement.weights);
                         let (first, rest) = ctx.judge_ahead(
                             stone_idx,
                             rng.clone(),

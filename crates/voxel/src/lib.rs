@@ -72,7 +72,9 @@ pub use grid::field_grid::FieldGrid;
 pub use grid::grid_spec::{GridSpec, MAX_VOXELS};
 pub use kernel::half_mask::HalfMask;
 pub use kernel::posed::Kernel;
-pub use metrics::feasible_candidates::{Candidate, PreparedInputs, Weights, feasible_candidates};
+pub use metrics::feasible_candidates::{
+    Candidate, PreparedFields, PreparedInputs, Weights, feasible_candidates,
+};
 pub use metrics::metric_inputs::MetricInputs;
 pub use metrics::metric_maps::{MetricMaps, metric_maps};
 pub use metrics::metrics_at::{PointMetrics, metrics_at};

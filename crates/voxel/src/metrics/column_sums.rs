@@ -22,6 +22,7 @@ pub(crate) fn prefix_counts(bits: &BitGrid) -> Vec<u32> {
 }
 
 /// Sums of a scalar field over column runs.
+#[derive(Clone)]
 pub(crate) enum FieldSums<'a> {
     /// All values finite: column prefix sums in f64, layout as [`prefix_counts`].
     Prefix(Vec<f64>, usize),
@@ -31,7 +32,7 @@ pub(crate) enum FieldSums<'a> {
 
 impl<'a> FieldSums<'a> {
     /// Prefix sums of `Σ wᵢ·fieldᵢ` if every field is finite everywhere, else `None`.
-    pub(crate) fn combined(terms: &[(f64, &'a FieldGrid)]) -> Option<FieldSums<'a>> {
+    pub(crate) fn combined(terms: &[(f64, &FieldGrid)]) -> Option<FieldSums<'static>> {
         let (_, first) = terms.first()?;
         let [nx, ny, nz] = first.spec().dims;
         if !terms.iter().all(|(_, f)| f.values().iter().all(|v| v.is_finite())) {

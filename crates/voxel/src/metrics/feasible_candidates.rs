@@ -1,5 +1,6 @@
 //! The fast path: feasible positions only, sorted by objective.
 
+use std::borrow::Cow;
 use std::sync::OnceLock;
 
 use rayon::prelude::*;
@@ -72,14 +73,113 @@ pub fn feasible_candidates(
 /// combined proximity field's column prefix sums and the run-length dilations of `G | B` and `G'`.
 /// Build it once per placement step and call [`PreparedInputs::feasible_candidates`] for every
 /// pose (it is `Sync`: poses can run in parallel).
+///
+/// The work itself is a [`PreparedFields`], which owns it: a caller that evaluates many stones on
+/// a design space that does not change between them keeps one and builds each step's
+/// `PreparedInputs` on it ([`PreparedInputs::with_fields`]).
 pub struct PreparedInputs<'a> {
     inputs: MetricInputs<'a>,
     spec: GridSpec,
-    objective: Objective<'a>,
+    fields: Cow<'a, PreparedFields>,
+    /// The objective's fields with some non-finite value, summed directly, with their weights.
+    direct: Vec<(f64, FieldSums<'a>)>,
+}
+
+/// The pose-independent work of [`PreparedInputs`], owned, so that it can be kept for as long as
+/// the design space it was made from does not change: the prefix sums of the objective's finite
+/// fields combined, which fields are summed directly, and the run-length dilations of `G | B`
+/// and `G'` (each level computed on first use).
+#[derive(Clone)]
+pub struct PreparedFields {
+    spec: GridSpec,
+    weights: Weights,
+    /// Column prefix sums of `Σ w·field` over the finite fields of the objective.
+    prefix: Option<FieldSums<'static>>,
+    /// The fields with some non-finite value (not +∞ everywhere), with their weights.
+    direct: Vec<(f64, Term)>,
+    /// The weighted fields that are +∞ everywhere.
+    constant: f64,
     /// Run-length dilations of `G | B`, computed on first use.
-    blk: Dilations<'a>,
+    blk: Dilations,
     /// Run-length dilations of `G'`.
-    touch: Dilations<'a>,
+    touch: Dilations,
+}
+
+/// One distance field of the objective.
+#[derive(Clone, Copy, Debug)]
+enum Term {
+    Ground,
+    Boundary,
+    Guide,
+}
+
+impl Term {
+    fn field<'a>(self, inputs: &MetricInputs<'a>) -> &'a FieldGrid {
+        match self {
+            Term::Ground => inputs.dist_ground,
+            Term::Boundary => inputs.dist_boundary,
+            // A guide term exists only where the inputs have a guide field.
+            Term::Guide => inputs.dist_guide.unwrap_or(inputs.dist_ground),
+        }
+    }
+}
+
+impl std::fmt::Debug for PreparedFields {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PreparedFields")
+            .field("spec", &self.spec)
+            .field("weights", &self.weights)
+            .finish_non_exhaustive()
+    }
+}
+
+impl PreparedFields {
+    /// Does the pose-independent work of [`PreparedInputs::new`] for `inputs` and `weights`.
+    ///
+    /// # Panics
+    /// If the tensors of `inputs` are not all on the same [`crate::GridSpec`].
+    pub fn new(inputs: &MetricInputs<'_>, weights: &Weights) -> PreparedFields {
+        let spec = inputs.checked_spec();
+        let levels = (usize::BITS - spec.dims[2].leading_zeros()) as usize;
+        let mut terms = vec![(weights.ground, Term::Ground), (weights.boundary, Term::Boundary)];
+        if inputs.dist_guide.is_some() {
+            terms.push((weights.guide, Term::Guide));
+        }
+        let mut finite = Vec::new();
+        let mut direct = Vec::new();
+        let mut constant = 0.0;
+        for (w, term) in terms {
+            if w == 0.0 {
+                continue;
+            }
+            let f = term.field(inputs);
+            let v = f.values();
+            // Branch-free within blocks, so the scans vectorise.
+            let all =
+                |p: fn(f32) -> bool| v.chunks(4096).all(|c| c.iter().fold(true, |a, &x| a & p(x)));
+            if all(f32::is_finite) {
+                finite.push((w, f));
+            } else if all(|x| x == f32::INFINITY) {
+                constant += w * f64::INFINITY;
+            } else {
+                direct.push((w, term));
+            }
+        }
+        PreparedFields {
+            spec,
+            weights: *weights,
+            prefix: FieldSums::combined(&finite),
+            direct,
+            constant,
+            blk: Dilations::new(levels),
+            touch: Dilations::new(levels),
+        }
+    }
+
+    /// Whether these fields were prepared for inputs on `spec` with `weights`.
+    pub fn matches(&self, spec: &GridSpec, weights: &Weights) -> bool {
+        self.spec == *spec && self.weights == *weights
+    }
 }
 
 impl<'a> PreparedInputs<'a> {
@@ -88,17 +188,47 @@ impl<'a> PreparedInputs<'a> {
     /// # Panics
     /// If the tensors of `inputs` are not all on the same [`crate::GridSpec`].
     pub fn new(inputs: &MetricInputs<'a>, weights: &Weights) -> Self {
-        let spec = inputs.checked_spec();
-        let levels = (usize::BITS - spec.dims[2].leading_zeros()) as usize;
-        let blk = Dilations::new(vec![inputs.ground, inputs.boundary], levels);
-        let touch = Dilations::new(vec![inputs.ground_dilated], levels);
-        PreparedInputs {
-            inputs: *inputs,
-            spec,
-            objective: Objective::new(inputs, weights),
-            blk,
-            touch,
+        PreparedInputs::assemble(inputs, Cow::Owned(PreparedFields::new(inputs, weights)))
+    }
+
+    /// [`PreparedInputs::new`] on work done before: `fields` must have been prepared
+    /// ([`PreparedFields::new`]) from inputs equal to `inputs`, with the weights of the search
+    /// (the candidates are then the same as [`PreparedInputs::new`]'s, bit for bit).
+    ///
+    /// # Panics
+    /// If the tensors of `inputs` are not all on the same [`crate::GridSpec`], or `fields` were
+    /// prepared on another grid.
+    pub fn with_fields(inputs: &MetricInputs<'a>, fields: &'a PreparedFields) -> Self {
+        assert_eq!(inputs.checked_spec(), fields.spec, "fields prepared on another grid");
+        PreparedInputs::assemble(inputs, Cow::Borrowed(fields))
+    }
+
+    fn assemble(inputs: &MetricInputs<'a>, fields: Cow<'a, PreparedFields>) -> Self {
+        let direct = fields
+            .direct
+            .iter()
+            .map(|&(w, term)| (w, FieldSums::Direct(term.field(inputs))))
+            .collect();
+        PreparedInputs { inputs: *inputs, spec: fields.spec, fields, direct }
+    }
+
+    /// The objective at position column `pcol` offset by each run's column, height k.
+    #[inline]
+    fn objective(&self, runs: &[RunPlan], pcol: usize, k: usize) -> f64 {
+        let mut total = 0.0;
+        if let Some(p) = &self.fields.prefix {
+            for r in runs {
+                total += p.run_sum(pcol + r.dcol, k, r.z0, r.z1);
+            }
         }
+        for (w, d) in &self.direct {
+            let mut s = 0.0;
+            for r in runs {
+                s += d.run_sum(pcol + r.dcol, k, r.z0, r.z1);
+            }
+            total += w * s;
+        }
+        total + self.fields.constant
     }
 
     /// [`feasible_candidates`] for one kernel (pose) on the prepared design space.
@@ -143,11 +273,14 @@ impl<'a> PreparedInputs<'a> {
         let mut by_length: Vec<&RunPlan> = runs.iter().collect();
         by_length.sort_by_key(|r| std::cmp::Reverse(r.z1 - r.z0));
         let max_level = runs.iter().map(|r| r.level).max().unwrap_or(0);
-        let blk: Vec<&[u64]> = (0..=max_level).map(|m| self.blk.level(m)).collect();
-        let touch: Vec<&[u64]> = (0..=max_level).map(|m| self.touch.level(m)).collect();
+        let (inputs, fields) = (&self.inputs, &*self.fields);
+        let blocking = [inputs.ground, inputs.boundary];
+        let blk: Vec<&[u64]> = (0..=max_level).map(|m| fields.blk.level(&blocking, m)).collect();
+        let touching = [inputs.ground_dilated];
+        let touch: Vec<&[u64]> =
+            (0..=max_level).map(|m| fields.touch.level(&touching, m)).collect();
         let mut valid = vec![0u64; wpc];
         set_bit_range(&mut valid, 0, pz);
-        let objective = &self.objective;
         let n = wpc * py;
 
         let per_plane: Vec<Vec<Candidate>> = (0..px)
@@ -203,7 +336,7 @@ impl<'a> PreparedInputs<'a> {
                             let k = w * 64 + b;
                             found.push(Candidate {
                                 position: [i, j, k],
-                                objective: objective.eval(&runs, row + j, k),
+                                objective: self.objective(&runs, row + j, k),
                             });
                         }
                     }
@@ -232,63 +365,6 @@ fn open_columns(
     let first = (j0..j1).find(|&j| is_open(j))?;
     let last = (first..j1).rev().find(|&j| is_open(j)).unwrap_or(first);
     Some((first, last + 1))
-}
-
-/// The objective's terms: prefix sums of the finite fields, direct sums of fields with some
-/// non-finite values, and a constant for fields that are +∞ everywhere.
-struct Objective<'a> {
-    prefix: Option<FieldSums<'a>>,
-    direct: Vec<(f64, FieldSums<'a>)>,
-    constant: f64,
-}
-
-impl<'a> Objective<'a> {
-    fn new(inputs: &MetricInputs<'a>, weights: &Weights) -> Self {
-        let mut terms: Vec<(f64, &'a FieldGrid)> =
-            vec![(weights.ground, inputs.dist_ground), (weights.boundary, inputs.dist_boundary)];
-        if let Some(u) = inputs.dist_guide {
-            terms.push((weights.guide, u));
-        }
-        let mut finite = Vec::new();
-        let mut direct = Vec::new();
-        let mut constant = 0.0;
-        for (w, f) in terms {
-            if w == 0.0 {
-                continue;
-            }
-            let v = f.values();
-            // Branch-free within blocks, so the scans vectorise (they run at every draw).
-            let all =
-                |p: fn(f32) -> bool| v.chunks(4096).all(|c| c.iter().fold(true, |a, &x| a & p(x)));
-            if all(f32::is_finite) {
-                finite.push((w, f));
-            } else if all(|x| x == f32::INFINITY) {
-                constant += w * f64::INFINITY;
-            } else {
-                direct.push((w, FieldSums::Direct(f)));
-            }
-        }
-        Objective { prefix: FieldSums::combined(&finite), direct, constant }
-    }
-
-    /// Objective at position column `pcol` offset by each run's column, height k.
-    #[inline]
-    fn eval(&self, runs: &[RunPlan], pcol: usize, k: usize) -> f64 {
-        let mut total = 0.0;
-        if let Some(p) = &self.prefix {
-            for r in runs {
-                total += p.run_sum(pcol + r.dcol, k, r.z0, r.z1);
-            }
-        }
-        for (w, d) in &self.direct {
-            let mut s = 0.0;
-            for r in runs {
-                s += d.run_sum(pcol + r.dcol, k, r.z0, r.z1);
-            }
-            total += w * s;
-        }
-        total + self.constant
-    }
 }
 
 /// One kernel run, prepared for the column sweeps.
@@ -371,31 +447,32 @@ fn or_shifted(
 /// so memory follows the tallest kernel run actually seen. Deterministic whichever thread fills a
 /// level first. A level is computed serially: a rayon join inside `get_or_init` could let the
 /// waiting thread steal another pose's task and re-enter the same `OnceLock`.
-struct Dilations<'a> {
-    bits: Vec<&'a BitGrid>,
+#[derive(Clone)]
+struct Dilations {
     levels: Vec<OnceLock<Vec<u64>>>,
 }
 
-impl<'a> Dilations<'a> {
-    fn new(bits: Vec<&'a BitGrid>, levels: usize) -> Self {
-        Dilations { bits, levels: (0..levels).map(|_| OnceLock::new()).collect() }
+impl Dilations {
+    fn new(levels: usize) -> Self {
+        Dilations { levels: (0..levels).map(|_| OnceLock::new()).collect() }
     }
 
-    /// Level m, `[word][col]`.
-    fn level(&self, m: usize) -> &[u64] {
+    /// Level m, `[word][col]`, of the dilations of `bits` (always the same grids for one
+    /// `Dilations`).
+    fn level(&self, bits: &[&BitGrid], m: usize) -> &[u64] {
         self.levels[m].get_or_init(|| {
-            let [nx, ny, _] = self.bits[0].spec().dims;
+            let [nx, ny, _] = bits[0].spec().dims;
             let ncols = nx * ny;
-            let wpc = self.bits[0].words_per_column();
+            let wpc = bits[0].words_per_column();
             let mut out = vec![0u64; ncols * wpc];
             if m == 0 {
                 for (w, plane) in out.chunks_exact_mut(ncols).enumerate() {
                     for (col, d) in plane.iter_mut().enumerate() {
-                        *d = self.bits.iter().fold(0, |acc, b| acc | b.words()[col * wpc + w]);
+                        *d = bits.iter().fold(0, |acc, b| acc | b.words()[col * wpc + w]);
                     }
                 }
             } else {
-                let prev = self.level(m - 1);
+                let prev = self.level(bits, m - 1);
                 let shift = 1usize << (m - 1);
                 let (ws, bs) = (shift / 64, (shift % 64) as u32);
                 for (w, plane) in out.chunks_exact_mut(ncols).enumerate() {
@@ -483,6 +560,48 @@ mod tests {
             );
             check(&s, &kernel, &w);
         }
+    }
+
+    #[test]
+    fn kept_fields_give_the_candidates_of_fresh_ones() {
+        let mut rng = Rng(11);
+        for (terrain, guide, empty_boundary) in
+            [(true, true, false), (false, false, false), (true, false, true), (false, true, true)]
+        {
+            let mut s = random_space([9, 8, 90], &mut rng, terrain, guide);
+            if empty_boundary {
+                // +∞ everywhere: the boundary term is the objective's constant.
+                s.boundary = BitGrid::new(*s.ground.spec());
+                s.db = crate::distance_field(&s.boundary);
+            }
+            let w = Weights { ground: 1.0, boundary: 0.7, guide: 0.5 };
+            let fields = PreparedFields::new(&s.inputs(), &w);
+            assert!(fields.matches(s.ground.spec(), &w));
+            assert!(!fields.matches(s.ground.spec(), &Weights { guide: 0.4, ..w }));
+            // One set of fields serves many searches, each filling dilation levels in turn.
+            for n in 0..6 {
+                let kernel = random_kernel([1 + n % 3, 2 + n % 2, 1 + 9 * n], &mut rng);
+                let kept = PreparedInputs::with_fields(&s.inputs(), &fields);
+                let got = kept.feasible_candidates(&kernel);
+                let fresh = feasible_candidates(&s.inputs(), &kernel, &w);
+                let bits = |c: &[Candidate]| {
+                    c.iter().map(|c| (c.position, c.objective.to_bits())).collect::<Vec<_>>()
+                };
+                assert_eq!(bits(&got), bits(&fresh));
+                check(&s, &kernel, &w);
+            }
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "another grid")]
+    fn fields_of_another_grid_are_refused() {
+        let mut rng = Rng(3);
+        let a = random_space([5, 5, 20], &mut rng, true, false);
+        let b = random_space([5, 6, 20], &mut rng, true, false);
+        let w = Weights { ground: 1.0, boundary: 1.0, guide: 0.5 };
+        let fields = PreparedFields::new(&a.inputs(), &w);
+        let _ = PreparedInputs::with_fields(&b.inputs(), &fields);
     }
 
     #[test]
