@@ -74,16 +74,17 @@ impl Settler for RapierSettler {
         config.validate().map_err(|err| SettleError::Engine(err.to_string()))?;
         let new_shape = stone_shape(new.stone, config.collider)?;
         let new_aabb = new.stone.world_aabb(&new.pose);
-        let fixed_aabbs: Vec<Aabb> =
-            fixed.iter().map(|p| p.stone.world_aabb(&p.pose).loosened(FIXED_AABB_SLACK)).collect();
+        // The fixed stones' boxes, computed for those whose bound reaches a region.
+        let mut fixed_aabbs: Vec<Option<Aabb>> = vec![None; fixed.len()];
         // Shapes of fixed stones, built on first use and kept across restarts of this call.
         let mut fixed_shapes: Vec<Option<SharedShape>> = vec![None; fixed.len()];
         let mut margin = config.neighbourhood_margin;
         let mut restart_idx = 0;
         loop {
             let region = new_aabb.loosened(margin);
-            let mut selected: Vec<usize> =
-                (0..fixed.len()).filter(|&idx| fixed_aabbs[idx].intersects(&region)).collect();
+            let mut selected: Vec<usize> = (0..fixed.len())
+                .filter(|&idx| reaches(&fixed[idx], &mut fixed_aabbs[idx], &region))
+                .collect();
             // The last resort takes every fixed stone, so the loop ends even for stones whose
             // boxes are not finite (rapier then reports them as an engine error).
             if restart_idx == MAX_RESTARTS {
@@ -161,12 +162,7 @@ impl Settler for RapierSettler {
                     stone_shape(placed.stone, config.collider)?,
                     config,
                 )?);
-            } else if placed
-                .stone
-                .world_aabb(&placed.pose)
-                .loosened(FIXED_AABB_SLACK)
-                .intersects(&region)
-            {
+            } else if reaches(placed, &mut None, &region) {
                 scene.add_fixed_stone(placed, stone_shape(placed.stone, config.collider)?, config);
             }
         }
@@ -249,6 +245,17 @@ impl RapierSettler {
             settled: report.stones.iter().map(|s| s.settled_pose).collect(),
         }))
     }
+}
+
+/// Whether the fixed stone `placed`'s bounding box, loosened by [`FIXED_AABB_SLACK`], meets
+/// `region`: its box is computed (and kept in `aabb`) only when the cheap bound that holds it
+/// ([`cairn_planner::Stone::world_bound`]) meets the region, so the answer is the box's.
+fn reaches(placed: &PlacedStone<'_>, aabb: &mut Option<Aabb>, region: &Aabb) -> bool {
+    if !placed.stone.world_bound(&placed.pose).loosened(FIXED_AABB_SLACK).intersects(region) {
+        return false;
+    }
+    aabb.get_or_insert_with(|| placed.stone.world_aabb(&placed.pose).loosened(FIXED_AABB_SLACK))
+        .intersects(region)
 }
 
 /// Whether every body of `free` moves slower than the global check's speed limit.

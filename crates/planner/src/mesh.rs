@@ -287,6 +287,8 @@ pub enum MeshError {
 #[derive(Clone, Debug, PartialEq)]
 pub struct ClosedMesh {
     mesh: TriMesh,
+    /// [`ClosedMesh::bounding_radius`].
+    radius: f64,
 }
 
 /// Relative threshold below which a volume counts as zero: `|V| ≤ VOLUME_EPS · d³` with `d` the
@@ -338,7 +340,20 @@ impl ClosedMesh {
         if !(volume.is_finite() && volume > threshold) {
             return Err(MeshError::NonPositiveVolume { volume });
         }
-        Ok(ClosedMesh { mesh })
+        Ok(ClosedMesh::with_radius(mesh))
+    }
+
+    fn with_radius(mesh: TriMesh) -> ClosedMesh {
+        let radius = mesh.vertices.iter().map(|p| p.coords.norm()).fold(0.0, f64::max);
+        ClosedMesh { mesh, radius }
+    }
+
+    /// The largest distance of a vertex from the origin of the mesh's frame: the mesh lies in
+    /// the ball of this radius about it, so a box of this half-size about where a pose puts the
+    /// origin holds the posed mesh's bounding box, without moving a vertex.
+    #[must_use]
+    pub fn bounding_radius(&self) -> f64 {
+        self.radius
     }
 
     /// The underlying triangle mesh.
@@ -368,12 +383,10 @@ impl ClosedMesh {
     /// The mesh moved by a rigid motion (still closed, same volume).
     #[must_use]
     pub fn transformed(&self, iso: &Isometry3<f64>) -> ClosedMesh {
-        ClosedMesh {
-            mesh: TriMesh {
-                vertices: self.mesh.vertices.iter().map(|p| iso * p).collect(),
-                triangles: self.mesh.triangles.clone(),
-            },
-        }
+        ClosedMesh::with_radius(TriMesh {
+            vertices: self.mesh.vertices.iter().map(|p| iso * p).collect(),
+            triangles: self.mesh.triangles.clone(),
+        })
     }
 
     /// The mesh scaled uniformly about the origin by `factor`.

@@ -128,6 +128,18 @@ impl Stone {
             .expect("a closed mesh has vertices")
     }
 
+    /// A box that holds [`Stone::world_aabb`] at `pose`, from the mesh's
+    /// [`ClosedMesh::bounding_radius`] about the pose's translation: a few operations instead of
+    /// moving every vertex, for telling the stones far from a region apart before their boxes are
+    /// computed. Grown by a relative 10⁻⁹ of the radius (and 1 pm) over the `f64` rounding of
+    /// the posed vertices.
+    #[must_use]
+    pub fn world_bound(&self, pose: &Isometry3<f64>) -> Aabb {
+        let r = self.mesh.bounding_radius() * (1.0 + 1e-9) + 1e-12;
+        let centre = Point3::from(pose.translation.vector);
+        Aabb { min: centre - Vector3::repeat(r), max: centre + Vector3::repeat(r) }
+    }
+
     /// The stone's volume, cubic metres.
     #[must_use]
     pub fn volume(&self) -> f64 {
@@ -291,6 +303,29 @@ mod tests {
         }
         let d = a.dimensions();
         assert!(d.x >= d.y && d.y >= d.z);
+    }
+
+    #[test]
+    fn the_cheap_bound_holds_the_posed_box() {
+        let (mesh, _) = rotated_box();
+        let stone = Stone::from_mesh(StoneId(3), "b".into(), "b.obj".into(), 0.01, mesh).unwrap();
+        // The box's half-diagonal, by hand: 20 × 9 × 4 cm about its centre of mass.
+        let half = (0.10f64.powi(2) + 0.045f64.powi(2) + 0.02f64.powi(2)).sqrt();
+        assert!((stone.mesh.bounding_radius() - half).abs() < 1e-12);
+        let mut worst: f64 = 0.0;
+        for n in 0..200 {
+            let t = f64::from(n);
+            let pose = Isometry3::from_parts(
+                Translation3::new(1e3 * (t * 0.37).sin(), -40.0 + t * 0.3, 1e-3 * t),
+                UnitQuaternion::from_euler_angles(t * 0.71, -t * 0.29, t * 1.13),
+            );
+            let (bound, aabb) = (stone.world_bound(&pose), stone.world_aabb(&pose));
+            assert!(bound.contains(&aabb), "pose {n}: {bound:?} does not hold {aabb:?}");
+            // At some pose a corner points along an axis: the bound is then tight along it.
+            let slack = (bound.max - aabb.max).min();
+            worst = worst.max(half - slack);
+        }
+        assert!(worst > 0.9 * half, "the bound is never near tight ({worst})");
     }
 
     #[test]
