@@ -339,7 +339,9 @@ pub fn plan_among(
     observer: &mut dyn PlanObserver,
 ) -> Result<Layout, PlanError> {
     let kernels = run_kernels(structure, stones, config);
-    design_loop(structure, stones, existing, config, settler, observer, None, &kernels)
+    let solids = stock_solids(stones);
+    let shared = Shared { kernels: &kernels, solids: &solids, existing_solids: None };
+    design_loop(structure, stones, existing, config, settler, observer, None, shared)
 }
 
 /// A rejected draw of a run: its step and why.
@@ -419,7 +421,9 @@ pub fn resume(
         });
     }
     let kernels = run_kernels(structure, stones, config);
-    design_loop(structure, stones, &[], config, settler, observer, Some(progress), &kernels)
+    let solids = stock_solids(stones);
+    let shared = Shared { kernels: &kernels, solids: &solids, existing_solids: None };
+    design_loop(structure, stones, &[], config, settler, observer, Some(progress), shared)
 }
 
 /// An empty kernel cache for a run of `config` planning `structure` from `stones`.
@@ -428,8 +432,26 @@ fn run_kernels(structure: &Structure, stones: &[Stone], config: &PlanConfig) -> 
     KernelCache::new(stones.len(), voxel_size, &config.placement.rotations)
 }
 
-/// The design loop of [`plan_among`], continuing `replay` when given, with the run's `kernels`
-/// (a dome's segments share them).
+/// One empty solid slot per stock stone ([`Shared::solids`]).
+pub(crate) fn stock_solids(stones: &[Stone]) -> Vec<OnceLock<Arc<Solid>>> {
+    (0..stones.len()).map(|_| OnceLock::new()).collect()
+}
+
+/// What the design loops of one run share (a dome's segments): the stock's kernels and solids,
+/// each built when first needed, and the solids of the existing stones.
+#[derive(Clone, Copy)]
+pub(crate) struct Shared<'s> {
+    /// The stock's kernels.
+    pub(crate) kernels: &'s KernelCache,
+    /// One slot per stock stone for its solid ([`stock_solids`]).
+    pub(crate) solids: &'s [OnceLock<Arc<Solid>>],
+    /// The solid of each existing stone, in their order, where the caller kept them; `None`:
+    /// the loop builds them.
+    pub(crate) existing_solids: Option<&'s [Arc<Solid>]>,
+}
+
+/// The design loop of [`plan_among`], continuing `replay` when given, with what the run's loops
+/// share (`shared`).
 #[allow(clippy::too_many_arguments)]
 fn design_loop(
     structure: &Structure,
@@ -439,20 +461,33 @@ fn design_loop(
     settler: Option<&dyn Settler>,
     observer: &mut dyn PlanObserver,
     replay: Option<&Progress<'_>>,
-    kernels: &KernelCache,
+    shared: Shared<'_>,
 ) -> Result<Layout, PlanError> {
     if stones.is_empty() {
         return Err(PlanError::EmptyStock);
     }
-    // Each stone's solid is built when it is first drawn (a dome plans many segments, each
-    // drawing a few stones of the stock), then kept: with replacement it is placed many times.
-    let solids: Vec<OnceLock<Arc<Solid>>> = (0..stones.len()).map(|_| OnceLock::new()).collect();
+    let Shared { kernels, solids, existing_solids } = shared;
+    // Each stone's solid is built when it is first drawn (in `shared`, so a dome's segments,
+    // each drawing a few stones of the stock, build each once), then kept: with replacement it
+    // is placed many times.
+    assert_eq!(solids.len(), stones.len(), "one solid slot per stock stone");
     let hulls: Vec<OnceLock<Arc<Solid>>> = (0..stones.len()).map(|_| OnceLock::new()).collect();
     let mut obstacles = Obstacles::new(planning_region(structure, config)?, &structure.ground);
     let mut assembly = (config.stability == StabilityMode::Assembly)
         .then(|| Assembly::new(&structure.ground, config.assembly));
-    for placed in existing {
-        let solid = Arc::new(Solid::new(&placed.stone.mesh));
+    if let Some(kept) = existing_solids {
+        assert_eq!(kept.len(), existing.len(), "one solid per existing stone");
+    }
+    for (n, placed) in existing.iter().enumerate() {
+        let solid = match existing_solids {
+            Some(kept) => {
+                // The caller's solid is this stone's (checked where debug assertions are on,
+                // as in the tests of the dome, which keeps them).
+                debug_assert_eq!(kept[n].vertices(), placed.stone.mesh.vertices());
+                kept[n].clone()
+            }
+            None => Arc::new(Solid::new(&placed.stone.mesh)),
+        };
         // The stones of earlier segments hold the new ones as fixed supports.
         if let Some(assembly) = assembly.as_mut() {
             let shape = if config.assembly.convex_hulls {
@@ -830,7 +865,7 @@ struct Ctx<'a> {
     config: &'a PlanConfig,
     settler: Option<&'a dyn Settler>,
     existing: &'a [PlacedStone<'a>],
-    solids: Vec<OnceLock<Arc<Solid>>>,
+    solids: &'a [OnceLock<Arc<Solid>>],
     /// The stones' shapes in the assembly test (their convex hulls, or their solids).
     hulls: Vec<OnceLock<Arc<Solid>>>,
     obstacles: Obstacles,

@@ -68,17 +68,18 @@
 //! boxes reach the grid are the fixed neighbours of the local physical check.
 use std::f64::consts::FRAC_PI_2;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::{Mutex, mpsc};
+use std::sync::{Arc, Mutex, OnceLock, mpsc};
 
 use cairn_voxel::{BitGrid, GridSpec, rasterize_surface, rasterize_trimesh};
 use nalgebra::Point3;
 
 use super::{
-    DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, Progress, RejectedStep, StopReason,
-    design_loop,
+    DrawMode, Layout, PlacedRecord, PlanConfig, PlanSummary, Progress, RejectedStep, Shared,
+    StopReason, design_loop, stock_solids,
 };
 use crate::design_space::DesignSpace;
 use crate::error::{Parameter, PlanError};
+use crate::exact::Solid;
 use crate::mesh::Aabb;
 use crate::observer::{LogLevel, PlanObserver, RejectReason, StepEvent};
 use crate::placement::KernelCache;
@@ -264,6 +265,7 @@ fn dome_loop(
     let threads = rayon::current_num_threads();
 
     let kernels = KernelCache::new(stones.len(), tau, &config.placement.rotations);
+    let solids = stock_solids(stones);
     let mut run = Run {
         geo: &geo,
         params,
@@ -274,6 +276,7 @@ fn dome_loop(
         placed_boxes: Vec::new(),
         mirrored: Vec::new(),
         mirrored_boxes: Vec::new(),
+        mirrored_solids: Vec::new(),
         n_mirrored_sources: 0,
         segments: Vec::new(),
         peak_grid_voxels: 0,
@@ -281,6 +284,7 @@ fn dome_loop(
         replay,
         checkpointed_steps: replay.map_or(0, |r| r.step_seconds.len()),
         kernels: &kernels,
+        solids: &solids,
     };
     let mut stop = StopReason::Complete;
     for wave in schedule.chunk_by(|a, b| a.wave == b.wave) {
@@ -588,6 +592,8 @@ struct Run<'a> {
     placed_boxes: Vec<Aabb>,
     mirrored: Vec<MirroredStone>,
     mirrored_boxes: Vec<Aabb>,
+    /// The solid of each mirrored stone, in the order of `mirrored`.
+    mirrored_solids: Vec<Arc<Solid>>,
     /// Real stones `0..n_mirrored_sources` have been mirrored.
     n_mirrored_sources: usize,
     segments: Vec<SegmentReport>,
@@ -600,6 +606,9 @@ struct Run<'a> {
     checkpointed_steps: usize,
     /// The stones' kernels, shared by every segment.
     kernels: &'a KernelCache,
+    /// The stones' solids, shared by every segment: built once each, not once per segment
+    /// that draws the stone or holds it as a neighbour.
+    solids: &'a [OnceLock<Arc<Solid>>],
 }
 
 /// The quarter's steps so far, as a checkpoint hands them on and [`resume_dome`] replays them,
@@ -799,6 +808,7 @@ impl<'a> Run<'a> {
                 let id = StoneId((self.stones.len() + self.mirrored.len()) as u32);
                 let (mirror, pose) = mirror_stone(stone, &record.pose, plane, id)?;
                 self.mirrored_boxes.push(mirror.world_aabb(&pose));
+                self.mirrored_solids.push(Arc::new(Solid::new(&mirror.mesh)));
                 self.mirrored.push(MirroredStone { source, plane, stone: mirror, pose });
             }
             self.n_mirrored_sources += 1;
@@ -915,17 +925,24 @@ impl<'a> Run<'a> {
         let hi = spec.origin + nalgebra::Vector3::new(nx as f64, ny as f64, nz as f64) * tau;
         let reach = Aabb { min: lo, max: hi }.loosened(tau);
         let mut neighbours: Vec<PlacedStone<'m>> = Vec::new();
+        let mut neighbour_solids: Vec<Arc<Solid>> = Vec::new();
         for (record, bounds) in self.record.placed.iter().zip(&self.placed_boxes) {
             if bounds.intersects(&reach) {
-                neighbours.push(PlacedStone {
-                    stone: &stones[record.stone.0 as usize],
-                    pose: record.pose,
-                });
+                let stone = &stones[record.stone.0 as usize];
+                neighbours.push(PlacedStone { stone, pose: record.pose });
+                neighbour_solids.push(
+                    self.solids[record.stone.0 as usize]
+                        .get_or_init(|| Arc::new(Solid::new(&stone.mesh)))
+                        .clone(),
+                );
             }
         }
-        for (mirror, bounds) in mirrored.iter().zip(&self.mirrored_boxes) {
+        for ((mirror, bounds), solid) in
+            mirrored.iter().zip(&self.mirrored_boxes).zip(&self.mirrored_solids)
+        {
             if bounds.intersects(&reach) {
                 neighbours.push(PlacedStone { stone: &mirror.stone, pose: mirror.pose });
+                neighbour_solids.push(solid.clone());
             }
         }
         for n in &neighbours {
@@ -1011,7 +1028,7 @@ impl<'a> Run<'a> {
             // The run's budgets are set when the segment starts (run_in_order).
             config.max_stones = None;
             config.max_draws = None;
-            Some(Body { structure, neighbours, config })
+            Some(Body { structure, neighbours, neighbour_solids, config })
         };
         Ok(Prepared { plan: plan.clone(), report, header, body, replay, last_recorded })
     }
@@ -1078,7 +1095,7 @@ impl<'a> Run<'a> {
             let mut wrapped = SegmentObserver::new(observer, self, &p.plan);
             let layout = body.plan(
                 &config,
-                (self.stones, self.kernels),
+                (self.stones, self.kernels, self.solids),
                 self.settler,
                 p.replay.as_ref(),
                 &mut wrapped,
@@ -1109,7 +1126,8 @@ impl<'a> Run<'a> {
         let (senders, receivers): (Vec<_>, Vec<_>) =
             prepared.iter().map(|_| mpsc::channel::<Event>()).unzip();
         let senders = Mutex::new(senders.into_iter().map(Some).collect::<Vec<_>>());
-        let (stones, settler, kernels) = (self.stones, self.settler, self.kernels);
+        let (stones, settler, kernels, solids) =
+            (self.stones, self.settler, self.kernels, self.solids);
         std::thread::scope(|scope| {
             for _ in 0..threads.min(prepared.len()) {
                 scope.spawn(|| {
@@ -1126,7 +1144,7 @@ impl<'a> Run<'a> {
                         let mut relay = Relay { tx, stop: &stop };
                         let result = body.plan(
                             &body.config,
-                            (stones, kernels),
+                            (stones, kernels, solids),
                             settler,
                             p.replay.as_ref(),
                             &mut relay,
@@ -1369,6 +1387,8 @@ struct Body<'m> {
     structure: Structure,
     /// The placed and fictitious stones whose boxes reach the grid.
     neighbours: Vec<PlacedStone<'m>>,
+    /// Their solids, in the same order.
+    neighbour_solids: Vec<Arc<Solid>>,
     /// The segment's config, without the run's budgets.
     config: PlanConfig,
 }
@@ -1378,7 +1398,7 @@ impl Body<'_> {
     fn plan(
         &self,
         config: &PlanConfig,
-        (stones, kernels): (&[Stone], &KernelCache),
+        (stones, kernels, solids): (&[Stone], &KernelCache, &[OnceLock<Arc<Solid>>]),
         settler: Option<&dyn Settler>,
         replay: Option<&SegmentReplay>,
         observer: &mut dyn PlanObserver,
@@ -1392,7 +1412,7 @@ impl Body<'_> {
             settler,
             observer,
             progress.as_ref(),
-            kernels,
+            Shared { kernels, solids, existing_solids: Some(&self.neighbour_solids) },
         )
     }
 }
