@@ -287,8 +287,8 @@ pub enum MeshError {
 #[derive(Clone, Debug, PartialEq)]
 pub struct ClosedMesh {
     mesh: TriMesh,
-    /// [`ClosedMesh::bounding_radius`].
-    radius: f64,
+    /// [`ClosedMesh::aabb`], kept.
+    bounds: Aabb,
 }
 
 /// Relative threshold below which a volume counts as zero: `|V| ≤ VOLUME_EPS · d³` with `d` the
@@ -340,20 +340,14 @@ impl ClosedMesh {
         if !(volume.is_finite() && volume > threshold) {
             return Err(MeshError::NonPositiveVolume { volume });
         }
-        Ok(ClosedMesh::with_radius(mesh))
+        Ok(ClosedMesh::with_bounds(mesh))
     }
 
-    fn with_radius(mesh: TriMesh) -> ClosedMesh {
-        let radius = mesh.vertices.iter().map(|p| p.coords.norm()).fold(0.0, f64::max);
-        ClosedMesh { mesh, radius }
-    }
-
-    /// The largest distance of a vertex from the origin of the mesh's frame: the mesh lies in
-    /// the ball of this radius about it, so a box of this half-size about where a pose puts the
-    /// origin holds the posed mesh's bounding box, without moving a vertex.
-    #[must_use]
-    pub fn bounding_radius(&self) -> f64 {
-        self.radius
+    fn with_bounds(mesh: TriMesh) -> ClosedMesh {
+        // A closed mesh has at least one triangle, hence at least three used vertices.
+        let bounds = Aabb::of_points(&mesh.vertices)
+            .unwrap_or(Aabb { min: Point3::origin(), max: Point3::origin() });
+        ClosedMesh { mesh, bounds }
     }
 
     /// The underlying triangle mesh.
@@ -383,7 +377,7 @@ impl ClosedMesh {
     /// The mesh moved by a rigid motion (still closed, same volume).
     #[must_use]
     pub fn transformed(&self, iso: &Isometry3<f64>) -> ClosedMesh {
-        ClosedMesh::with_radius(TriMesh {
+        ClosedMesh::with_bounds(TriMesh {
             vertices: self.mesh.vertices.iter().map(|p| iso * p).collect(),
             triangles: self.mesh.triangles.clone(),
         })
@@ -401,9 +395,7 @@ impl ClosedMesh {
     /// The axis-aligned bounding box of the vertices.
     #[must_use]
     pub fn aabb(&self) -> Aabb {
-        // A closed mesh has at least one triangle, hence at least three used vertices.
-        Aabb::of_points(&self.mesh.vertices)
-            .unwrap_or(Aabb { min: Point3::origin(), max: Point3::origin() })
+        self.bounds
     }
 
     /// The enclosed volume (positive).

@@ -128,16 +128,25 @@ impl Stone {
             .expect("a closed mesh has vertices")
     }
 
-    /// A box that holds [`Stone::world_aabb`] at `pose`, from the mesh's
-    /// [`ClosedMesh::bounding_radius`] about the pose's translation: a few operations instead of
-    /// moving every vertex, for telling the stones far from a region apart before their boxes are
-    /// computed. Grown by a relative 10⁻⁹ of the radius (and 1 pm) over the `f64` rounding of
-    /// the posed vertices.
+    /// A box that holds [`Stone::world_aabb`] at `pose`: the box of the eight corners of the
+    /// mesh's own box ([`ClosedMesh::aabb`], kept) moved by the pose, eight points instead of
+    /// every vertex, for telling the stones far from a region apart before their boxes are
+    /// computed. Grown by a relative 10⁻⁹ of the box's size (and 1 pm) over the `f64` rounding
+    /// of the moved points.
     #[must_use]
     pub fn world_bound(&self, pose: &Isometry3<f64>) -> Aabb {
-        let r = self.mesh.bounding_radius() * (1.0 + 1e-9) + 1e-12;
-        let centre = Point3::from(pose.translation.vector);
-        Aabb { min: centre - Vector3::repeat(r), max: centre + Vector3::repeat(r) }
+        let own = self.mesh.aabb();
+        let corners = (0..8).map(|c: u8| {
+            let pick = |bit: u8, lo: f64, hi: f64| if c & bit == 0 { lo } else { hi };
+            pose * Point3::new(
+                pick(1, own.min.x, own.max.x),
+                pick(2, own.min.y, own.max.y),
+                pick(4, own.min.z, own.max.z),
+            )
+        });
+        let moved = Aabb::of_points(corners).expect("eight corners");
+        let reach = own.min.coords.abs().sup(&own.max.coords.abs()).norm();
+        moved.loosened(reach * 1e-9 + 1e-12)
     }
 
     /// The stone's volume, cubic metres.
@@ -309,10 +318,6 @@ mod tests {
     fn the_cheap_bound_holds_the_posed_box() {
         let (mesh, _) = rotated_box();
         let stone = Stone::from_mesh(StoneId(3), "b".into(), "b.obj".into(), 0.01, mesh).unwrap();
-        // The box's half-diagonal, by hand: 20 × 9 × 4 cm about its centre of mass.
-        let half = (0.10f64.powi(2) + 0.045f64.powi(2) + 0.02f64.powi(2)).sqrt();
-        assert!((stone.mesh.bounding_radius() - half).abs() < 1e-12);
-        let mut worst: f64 = 0.0;
         for n in 0..200 {
             let t = f64::from(n);
             let pose = Isometry3::from_parts(
@@ -321,11 +326,26 @@ mod tests {
             );
             let (bound, aabb) = (stone.world_bound(&pose), stone.world_aabb(&pose));
             assert!(bound.contains(&aabb), "pose {n}: {bound:?} does not hold {aabb:?}");
-            // At some pose a corner points along an axis: the bound is then tight along it.
-            let slack = (bound.max - aabb.max).min();
-            worst = worst.max(half - slack);
+            // The stone is its box, whose corners are vertices: the bound is its box.
+            assert!((bound.min - aabb.min).norm() + (bound.max - aabb.max).norm() < 1e-9);
         }
-        assert!(worst > 0.9 * half, "the bound is never near tight ({worst})");
+        // A tetrahedron fills an eighth of its box: turned, its bound is looser than its box,
+        // and still holds it.
+        let tet = Stone::from_mesh(
+            StoneId(0),
+            "t".into(),
+            "t".into(),
+            1.0,
+            crate::mesh::fixtures::tetrahedron(0.1),
+        )
+        .unwrap();
+        let pose = Isometry3::from_parts(
+            Translation3::new(0.3, -0.2, 0.1),
+            UnitQuaternion::from_euler_angles(0.4, 0.9, -0.3),
+        );
+        let (bound, aabb) = (tet.world_bound(&pose), tet.world_aabb(&pose));
+        assert!(bound.contains(&aabb));
+        assert!(bound.extents().x > aabb.extents().x + 1e-3, "{bound:?} vs {aabb:?}");
     }
 
     #[test]
