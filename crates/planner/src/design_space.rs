@@ -35,7 +35,8 @@ pub struct DesignSpace {
     /// Stones added so far (the last label given).
     n_added: u32,
     /// The placement metrics' pose-independent work on the tensors as they are now
-    /// ([`DesignSpace::prepare`]); dropped by every change.
+    /// ([`DesignSpace::prepare`]): brought up to date where a stone is added, dropped by a new
+    /// boundary.
     prepared: Option<Arc<PreparedFields>>,
 }
 
@@ -71,8 +72,9 @@ impl DesignSpace {
 
     /// Does the placement metrics' pose-independent work for `weights` on the tensors as they
     /// are now (the combined proximity field's prefix sums and the dilations of `G | B` and
-    /// `G'`, [`PreparedFields`]) and keeps it until the space changes, so that every search until
-    /// then shares it ([`DesignSpace::prepared`]). A design loop's draws between two placements
+    /// `G'`, [`PreparedFields`]) and keeps it, so that every search shares it
+    /// ([`DesignSpace::prepared`]): [`DesignSpace::add_stone`] recomputes it only in the columns
+    /// the stone changed ([`PreparedFields::refresh`]), a new boundary drops it. A design loop's draws between two placements
     /// search the same space: without this each would redo the work (a sixth of the quarter
     /// dome's time). It runs rayon tasks, so it is called before parallel searches, not from
     /// them.
@@ -167,7 +169,6 @@ impl DesignSpace {
     ) -> Result<BitGrid, VoxelError> {
         let mut stone = BitGrid::new(*self.spec());
         rasterize_trimesh(&mut stone, mesh.vertices(), mesh.triangles(), pose)?;
-        self.prepared = None;
         self.ground.or_assign(&stone);
         self.n_added += 1;
         if let Some(labels) = self.labels.as_mut() {
@@ -177,8 +178,17 @@ impl DesignSpace {
             }
         }
         self.ground_dilated = dilate_vertical(&self.ground);
-        update_distance_field(&mut self.dist_ground, &stone);
+        let window = update_distance_field(&mut self.dist_ground, &stone);
         self.free_clearance = clearance(&self.dist_ground, &self.dist_boundary);
+        // The kept metrics work is brought up to date in the window's columns (G, G' and D_G
+        // changed nowhere else), or dropped.
+        if let Some((start, end)) = window {
+            let mut prepared = self.prepared.take();
+            let refreshed = prepared.as_mut().and_then(Arc::get_mut).is_some_and(|fields| {
+                fields.refresh(&self.metric_inputs(), start[0]..end[0], start[1]..end[1])
+            });
+            self.prepared = if refreshed { prepared } else { None };
+        }
         Ok(stone)
     }
 

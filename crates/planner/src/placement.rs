@@ -852,7 +852,7 @@ mod tests {
     }
 
     #[test]
-    fn a_prepared_space_searches_as_a_fresh_one_until_it_changes() {
+    fn a_prepared_space_searches_as_a_fresh_one_as_stones_are_added() {
         let params = PlacementParams {
             weights: Weights { ground: 1.0, boundary: 1.0, guide: 0.5 },
             stability: StabilityParams { delta: 0.02, alpha: 0.005 },
@@ -878,12 +878,11 @@ mod tests {
             for stone in &stones {
                 assert_eq!(report(&space, stone), report(&fresh, stone), "step {step}");
             }
-            // A placement changes the space: what was kept goes, and is prepared again.
+            // A placement changes the space: what was kept is brought up to date with it.
             let best = find_placement(&space, &stones[step], &params, None).best.expect("placed");
             space.add_stone(&stones[step].mesh, &best.pose).expect("rasterized");
             fresh.add_stone(&stones[step].mesh, &best.pose).expect("rasterized");
-            assert!(space.prepared(&params.weights).is_none(), "kept past a placement");
-            space.prepare(&params.weights);
+            assert!(space.prepared(&params.weights).is_some(), "dropped by a placement");
         }
         let top = BitGrid::new(*space.spec());
         space.set_extra_boundary(Some(&top));

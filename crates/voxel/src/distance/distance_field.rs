@@ -114,15 +114,19 @@ pub fn distance_field(bits: &BitGrid) -> FieldGrid {
 /// which no such segment crosses) where some voxel has `D_added − D_G < 1.5 τ`, doubling its
 /// margin each time, up to the whole grid.
 ///
+/// Returns the window, `[start, end)` per axis, outside which no value changed (it holds every
+/// voxel of `added`); `None` when `added` is empty (nothing changed).
+///
 /// # Panics
 /// If `field` and `added` are on different grids.
-pub fn update_distance_field(field: &mut FieldGrid, added: &BitGrid) {
+pub fn update_distance_field(
+    field: &mut FieldGrid,
+    added: &BitGrid,
+) -> Option<([usize; 3], [usize; 3])> {
     let spec = *added.spec();
     assert_eq!(field.spec(), &spec, "update_distance_field needs one grid");
     let dims = spec.dims;
-    let Some((lo, hi)) = bounds(added) else {
-        return;
-    };
+    let (lo, hi) = bounds(added)?;
     let tau = spec.voxel_size;
     let need = 1.5 * tau;
     // The box [start, end) per axis, and its margin on each face.
@@ -183,7 +187,7 @@ pub fn update_distance_field(field: &mut FieldGrid, added: &BitGrid) {
                 }
             }
         }
-        return;
+        return Some((start, end));
     }
 }
 
@@ -362,10 +366,26 @@ mod tests {
                 }
             }}
             let mut field = distance_field(&g);
-            update_distance_field(&mut field, &added);
+            let before = field.clone();
+            let window = update_distance_field(&mut field, &added);
             g.or_assign(&added);
             let full = distance_field(&g);
             prop_assert_eq!(field.values(), full.values());
+            // The window holds every added voxel and every value that changed.
+            let inside = |v: [usize; 3], (start, end): ([usize; 3], [usize; 3])| {
+                (0..3).all(|a| start[a] <= v[a] && v[a] < end[a])
+            };
+            match window {
+                None => prop_assert!(added.is_empty()),
+                Some(w) => {
+                    prop_assert!(added.iter_ones().all(|v| inside(v, w)));
+                    for i in 0..dims.0 { for j in 0..dims.1 { for k in 0..dims.2 {
+                        if field.get([i, j, k]) != before.get([i, j, k]) {
+                            prop_assert!(inside([i, j, k], w), "{:?} changed outside {:?}", [i, j, k], w);
+                        }
+                    }}}
+                }
+            }
         }
     }
 

@@ -39,19 +39,23 @@ impl<'a> FieldSums<'a> {
             return None;
         }
         let mut out = vec![0f64; nx * ny * (nz + 1)];
-        out.par_chunks_mut(nz + 1).enumerate().for_each(|(col, p)| {
-            let mut acc = 0f64;
-            p[0] = 0.0;
-            for k in 0..nz {
-                let mut v = 0f64;
-                for (w, f) in terms {
-                    v += w * f64::from(f.values()[col * nz + k]);
-                }
-                acc += v;
-                p[k + 1] = acc;
-            }
-        });
+        out.par_chunks_mut(nz + 1).enumerate().for_each(|(col, p)| column_prefix(terms, col, p));
         Some(FieldSums::Prefix(out, nz))
+    }
+
+    /// Recomputes the prefix sums of [`FieldSums::combined`] for the columns `cols` (indices
+    /// `i·ny + j`) from `terms` as they are now, value for value as `combined` computes them.
+    /// Does nothing to a [`FieldSums::Direct`].
+    pub(crate) fn recompute_columns(
+        &mut self,
+        terms: &[(f64, &FieldGrid)],
+        cols: impl Iterator<Item = usize>,
+    ) {
+        if let FieldSums::Prefix(out, nz) = self {
+            for col in cols {
+                column_prefix(terms, col, &mut out[col * (*nz + 1)..(col + 1) * (*nz + 1)]);
+            }
+        }
     }
 
     /// Sums for one field.
@@ -92,6 +96,21 @@ impl<'a> FieldSums<'a> {
                 }
             }
         }
+    }
+}
+
+/// Column `col`'s prefix sums of `Σ wᵢ·fieldᵢ` into `p` (`nz + 1` entries).
+fn column_prefix(terms: &[(f64, &FieldGrid)], col: usize, p: &mut [f64]) {
+    let nz = p.len() - 1;
+    let mut acc = 0f64;
+    p[0] = 0.0;
+    for k in 0..nz {
+        let mut v = 0f64;
+        for (w, f) in terms {
+            v += w * f64::from(f.values()[col * nz + k]);
+        }
+        acc += v;
+        p[k + 1] = acc;
     }
 }
 

@@ -95,6 +95,8 @@ pub struct PreparedFields {
     weights: Weights,
     /// Column prefix sums of `Σ w·field` over the finite fields of the objective.
     prefix: Option<FieldSums<'static>>,
+    /// Those finite fields, with their weights.
+    finite: Vec<(f64, Term)>,
     /// The fields with some non-finite value (not +∞ everywhere), with their weights.
     direct: Vec<(f64, Term)>,
     /// The weighted fields that are +∞ everywhere.
@@ -152,28 +154,64 @@ impl PreparedFields {
             if w == 0.0 {
                 continue;
             }
-            let f = term.field(inputs);
-            let v = f.values();
+            let v = term.field(inputs).values();
             // Branch-free within blocks, so the scans vectorise.
             let all =
                 |p: fn(f32) -> bool| v.chunks(4096).all(|c| c.iter().fold(true, |a, &x| a & p(x)));
             if all(f32::is_finite) {
-                finite.push((w, f));
+                finite.push((w, term));
             } else if all(|x| x == f32::INFINITY) {
                 constant += w * f64::INFINITY;
             } else {
                 direct.push((w, term));
             }
         }
+        let fields: Vec<(f64, &FieldGrid)> =
+            finite.iter().map(|&(w, term)| (w, term.field(inputs))).collect();
         PreparedFields {
             spec,
             weights: *weights,
-            prefix: FieldSums::combined(&finite),
+            prefix: FieldSums::combined(&fields),
+            finite,
             direct,
             constant,
             blk: Dilations::new(levels),
             touch: Dilations::new(levels),
         }
+    }
+
+    /// Brings these fields up to date with `inputs` after G grew: the inputs must differ from
+    /// those the fields were prepared from only in G, G' and G's distance field D_G, only in the
+    /// columns `i` × `j` (grid indices), and D_G only by decreasing, as adding voxels to G does
+    /// ([`crate::update_distance_field`]'s window gives such columns). Only those columns are
+    /// recomputed, value for value as [`PreparedFields::new`] computes them, so the fields are
+    /// then the ones `new` would prepare from `inputs`. Returns `false`, changing nothing, where
+    /// that cannot hold: `inputs` on another grid, or a D_G that was not finite everywhere (its
+    /// term was summed directly or constant, and may have become finite).
+    pub fn refresh(
+        &mut self,
+        inputs: &MetricInputs<'_>,
+        i: std::ops::Range<usize>,
+        j: std::ops::Range<usize>,
+    ) -> bool {
+        if inputs.checked_spec() != self.spec
+            || self.direct.iter().any(|(_, t)| matches!(t, Term::Ground))
+            || (self.weights.ground != 0.0
+                && !self.finite.iter().any(|(_, t)| matches!(t, Term::Ground)))
+        {
+            return false;
+        }
+        let [nx, ny, _] = self.spec.dims;
+        let (i, j) = (i.start..i.end.min(nx), j.start..j.end.min(ny));
+        let cols = || i.clone().flat_map(|i| j.clone().map(move |j| i * ny + j));
+        let fields: Vec<(f64, &FieldGrid)> =
+            self.finite.iter().map(|&(w, term)| (w, term.field(inputs))).collect();
+        if let Some(prefix) = self.prefix.as_mut() {
+            prefix.recompute_columns(&fields, cols());
+        }
+        self.blk.recompute_columns(&[inputs.ground, inputs.boundary], cols);
+        self.touch.recompute_columns(&[inputs.ground_dilated], cols);
+        true
     }
 
     /// Whether these fields were prepared for inputs on `spec` with `weights`.
@@ -465,28 +503,53 @@ impl Dilations {
             let ncols = nx * ny;
             let wpc = bits[0].words_per_column();
             let mut out = vec![0u64; ncols * wpc];
-            if m == 0 {
-                for (w, plane) in out.chunks_exact_mut(ncols).enumerate() {
-                    for (col, d) in plane.iter_mut().enumerate() {
-                        *d = bits.iter().fold(0, |acc, b| acc | b.words()[col * wpc + w]);
-                    }
-                }
-            } else {
-                let prev = self.level(bits, m - 1);
-                let shift = 1usize << (m - 1);
-                let (ws, bs) = (shift / 64, (shift % 64) as u32);
-                for (w, plane) in out.chunks_exact_mut(ncols).enumerate() {
-                    let get = |word: usize, col: usize| {
-                        if word < wpc { prev[word * ncols + col] } else { 0 }
-                    };
-                    for (col, d) in plane.iter_mut().enumerate() {
-                        let (lo, hi) = (get(w + ws, col), get(w + ws + 1, col));
-                        *d = get(w, col) | (lo >> bs) | ((hi << (63 - bs)) << 1);
-                    }
-                }
+            let prev = (m > 0).then(|| self.level(bits, m - 1));
+            for col in 0..ncols {
+                dilate_column(bits, prev, m, col, &mut out);
             }
             out
         })
+    }
+
+    /// Recomputes the columns `cols` of every level computed so far from `bits` as they are
+    /// now (lowest level first, as each level is made from the one below).
+    fn recompute_columns<I: Iterator<Item = usize>>(
+        &mut self,
+        bits: &[&BitGrid],
+        cols: impl Fn() -> I,
+    ) {
+        for m in 0..self.levels.len() {
+            let (below, rest) = self.levels.split_at_mut(m);
+            let Some(out) = rest[0].get_mut() else { break };
+            let prev = below.last().and_then(|l| l.get()).map(Vec::as_slice);
+            for col in cols() {
+                dilate_column(bits, prev, m, col, out);
+            }
+        }
+    }
+}
+
+/// Column `col` of dilation level `m` into `out` (`[word][col]`): the OR of `bits` at level 0,
+/// else from level `m − 1`, `prev`.
+fn dilate_column(bits: &[&BitGrid], prev: Option<&[u64]>, m: usize, col: usize, out: &mut [u64]) {
+    let [nx, ny, _] = bits[0].spec().dims;
+    let ncols = nx * ny;
+    let wpc = bits[0].words_per_column();
+    match prev {
+        None => {
+            for w in 0..wpc {
+                out[w * ncols + col] = bits.iter().fold(0, |acc, b| acc | b.words()[col * wpc + w]);
+            }
+        }
+        Some(prev) => {
+            let shift = 1usize << (m - 1);
+            let (ws, bs) = (shift / 64, (shift % 64) as u32);
+            let get = |word: usize| if word < wpc { prev[word * ncols + col] } else { 0 };
+            for w in 0..wpc {
+                let (lo, hi) = (get(w + ws), get(w + ws + 1));
+                out[w * ncols + col] = get(w) | (lo >> bs) | ((hi << (63 - bs)) << 1);
+            }
+        }
     }
 }
 
@@ -589,6 +652,71 @@ mod tests {
                 };
                 assert_eq!(bits(&got), bits(&fresh));
                 check(&s, &kernel, &w);
+            }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+        /// Fields refreshed in the window of each addition to G are the fields prepared afresh,
+        /// number for number, and give the same candidates.
+        #[test]
+        fn refreshed_fields_are_fresh_ones(
+            dims in (3usize..12, 3usize..12, 20usize..140),
+            terrain in any::<bool>(),
+            guide in any::<bool>(),
+            blobs in proptest::collection::vec((0usize..12, 0usize..12, 0usize..140, 1usize..5), 1..4),
+            seed in any::<u64>(),
+        ) {
+            let mut rng = Rng(seed);
+            let mut s = random_space([dims.0, dims.1, dims.2], &mut rng, terrain, guide);
+            let w = Weights { ground: 1.0, boundary: 0.8, guide: 0.5 };
+            let mut fields = PreparedFields::new(&s.inputs(), &w);
+            // Some levels computed before the additions, so that they are refreshed too.
+            let kernel = random_kernel([2, 2, 1 + dims.2 / 3], &mut rng);
+            let _ = PreparedInputs::with_fields(&s.inputs(), &fields).feasible_candidates(&kernel);
+            for (bi, bj, bk, size) in blobs {
+                let mut added = BitGrid::new(*s.ground.spec());
+                let (bi, bj, bk) = (bi % dims.0, bj % dims.1, bk % dims.2);
+                for i in bi..(bi + size).min(dims.0) {
+                    for j in bj..(bj + size).min(dims.1) {
+                        for k in bk..(bk + 2 * size).min(dims.2) {
+                            added.set([i, j, k], true);
+                        }
+                    }
+                }
+                s.ground.or_assign(&added);
+                s.dilated = crate::dilate_vertical(&s.ground);
+                let window = crate::update_distance_field(&mut s.dg, &added);
+                let (start, end) = window.expect("a blob is never empty");
+                let finite = s.dg.values().iter().all(|v| v.is_finite());
+                let refreshed = fields.refresh(&s.inputs(), start[0]..end[0], start[1]..end[1]);
+                let fresh = PreparedFields::new(&s.inputs(), &w);
+                if !refreshed {
+                    // Only a D_G that was not finite everywhere is refused.
+                    prop_assert!(!fields.finite.iter().any(|(_, t)| matches!(t, Term::Ground)));
+                    fields = fresh;
+                    continue;
+                }
+                prop_assert!(finite);
+                let prefix = |f: &PreparedFields| match &f.prefix {
+                    Some(FieldSums::Prefix(p, _)) => p.iter().map(|x| x.to_bits()).collect(),
+                    _ => Vec::new(),
+                };
+                prop_assert_eq!(prefix(&fields), prefix(&fresh));
+                for k in 0..4 {
+                    let kernel = random_kernel([1 + k % 3, 2, 1 + k * dims.2 / 5], &mut rng);
+                    let kept = PreparedInputs::with_fields(&s.inputs(), &fields);
+                    let new = PreparedInputs::with_fields(&s.inputs(), &fresh);
+                    prop_assert_eq!(kept.feasible_candidates(&kernel), new.feasible_candidates(&kernel));
+                }
+                for (a, b) in fields.blk.levels.iter().zip(&fresh.blk.levels)
+                    .chain(fields.touch.levels.iter().zip(&fresh.touch.levels))
+                {
+                    if let (Some(a), Some(b)) = (a.get(), b.get()) {
+                        prop_assert_eq!(a, b);
+                    }
+                }
             }
         }
     }
