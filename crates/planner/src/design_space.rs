@@ -28,6 +28,9 @@ pub struct DesignSpace {
     dist_guide: Option<FieldGrid>,
     /// [`DesignSpace::free_clearance`], kept up to date with G and B.
     free_clearance: f32,
+    /// Per column (`i·ny + j`), the largest `min(d_G, d_B)` in it (0 at least): a stone's
+    /// window changes only its columns' ([`DesignSpace::add_stone`]).
+    column_clearance: Vec<f32>,
     /// With [`DesignSpace::track_supports`]: per voxel of G, which stone added by
     /// [`DesignSpace::add_stone`] holds it (1 for the first, 2 for the second, …; a later stone
     /// overwrites the voxels it shares), 0 for the initial G (ground and fixed supports).
@@ -53,7 +56,8 @@ impl DesignSpace {
         let dist_ground = distance_field(&ground);
         let dist_boundary = distance_field(&boundary);
         let dist_guide = if guide.is_empty() { None } else { Some(distance_field(&guide)) };
-        let free_clearance = clearance(&dist_ground, &dist_boundary);
+        let column_clearance = column_clearances(&dist_ground, &dist_boundary);
+        let free_clearance = column_clearance.iter().copied().fold(0.0, f32::max);
         DesignSpace {
             ground,
             ground_dilated,
@@ -64,6 +68,7 @@ impl DesignSpace {
             guide,
             dist_guide,
             free_clearance,
+            column_clearance,
             labels: None,
             n_added: 0,
             prepared: None,
@@ -179,7 +184,19 @@ impl DesignSpace {
         }
         self.ground_dilated = dilate_vertical(&self.ground);
         let window = update_distance_field(&mut self.dist_ground, &stone);
-        self.free_clearance = clearance(&self.dist_ground, &self.dist_boundary);
+        if let Some((start, end)) = window {
+            let [_, ny, nz] = self.spec().dims;
+            for i in start[0]..end[0] {
+                for j in start[1]..end[1] {
+                    let col = i * ny + j;
+                    self.column_clearance[col] = column_clearance(
+                        &self.dist_ground.values()[col * nz..][..nz],
+                        &self.dist_boundary.values()[col * nz..][..nz],
+                    );
+                }
+            }
+            self.free_clearance = self.column_clearance.iter().copied().fold(0.0, f32::max);
+        }
         // The kept metrics work is brought up to date in the window's columns (G, G' and D_G
         // changed nowhere else), or dropped.
         if let Some((start, end)) = window {
@@ -203,16 +220,23 @@ impl DesignSpace {
         }
         self.dist_boundary = distance_field(&boundary);
         self.boundary = boundary;
-        self.free_clearance = clearance(&self.dist_ground, &self.dist_boundary);
+        self.column_clearance = column_clearances(&self.dist_ground, &self.dist_boundary);
+        self.free_clearance = self.column_clearance.iter().copied().fold(0.0, f32::max);
     }
 }
 
-/// The largest of `min(d_G, d_B)` over the grid.
-fn clearance(dist_ground: &FieldGrid, dist_boundary: &FieldGrid) -> f32 {
+/// Per column of the grid, the largest of `min(d_G, d_B)` in it (0 at least).
+fn column_clearances(dist_ground: &FieldGrid, dist_boundary: &FieldGrid) -> Vec<f32> {
+    let nz = dist_ground.spec().dims[2];
     dist_ground
         .values()
-        .par_iter()
-        .zip(dist_boundary.values().par_iter())
-        .map(|(g, b)| g.min(*b))
-        .reduce(|| 0.0, f32::max)
+        .par_chunks(nz)
+        .zip(dist_boundary.values().par_chunks(nz))
+        .map(|(g, b)| column_clearance(g, b))
+        .collect()
+}
+
+/// The largest of `min(d_G, d_B)` over one column's values (0 at least).
+fn column_clearance(dist_ground: &[f32], dist_boundary: &[f32]) -> f32 {
+    dist_ground.iter().zip(dist_boundary).map(|(g, b)| g.min(*b)).fold(0.0, f32::max)
 }

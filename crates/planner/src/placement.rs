@@ -883,6 +883,11 @@ mod tests {
             space.add_stone(&stones[step].mesh, &best.pose).expect("rasterized");
             fresh.add_stone(&stones[step].mesh, &best.pose).expect("rasterized");
             assert!(space.prepared(&params.weights).is_some(), "dropped by a placement");
+            // The clearance kept column by column is the largest min(d_G, d_B) of the grid.
+            let inputs = space.metric_inputs();
+            let (dg, db) = (inputs.dist_ground.values(), inputs.dist_boundary.values());
+            let brute = dg.iter().zip(db).map(|(g, b)| g.min(*b)).fold(0.0, f32::max);
+            assert_eq!(space.free_clearance(), brute, "step {step}");
         }
         let top = BitGrid::new(*space.spec());
         space.set_extra_boundary(Some(&top));
