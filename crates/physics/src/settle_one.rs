@@ -70,55 +70,24 @@ impl Settler for RapierSettler {
         fixed: &[PlacedStone<'_>],
         new: PlacedStone<'_>,
     ) -> Result<LocalVerdict, SettleError> {
-        let config = &self.config;
-        config.validate().map_err(|err| SettleError::Engine(err.to_string()))?;
-        let new_shape = stone_shape(new.stone, config.collider)?;
-        let new_aabb = new.stone.world_aabb(&new.pose);
-        // The fixed stones' boxes, computed for those whose bound reaches a region.
-        let mut fixed_aabbs: Vec<Option<Aabb>> = vec![None; fixed.len()];
-        // Shapes of fixed stones, built on first use and kept across restarts of this call.
-        let mut fixed_shapes: Vec<Option<SharedShape>> = vec![None; fixed.len()];
-        let mut margin = config.neighbourhood_margin;
-        let mut restart_idx = 0;
-        loop {
-            let region = new_aabb.loosened(margin);
-            let mut selected: Vec<usize> = (0..fixed.len())
-                .filter(|&idx| reaches(&fixed[idx], &mut fixed_aabbs[idx], &region))
-                .collect();
-            // The last resort takes every fixed stone, so the loop ends even for stones whose
-            // boxes are not finite (rapier then reports them as an engine error).
-            if restart_idx == MAX_RESTARTS {
-                selected = (0..fixed.len()).collect();
-            }
-            let guard = (selected.len() < fixed.len()).then_some(region);
-            let mut scene = Scene::new(config);
-            scene.add_ground(ground, config)?;
-            for &idx in &selected {
-                let shape = match &fixed_shapes[idx] {
-                    Some(shape) => shape.clone(),
-                    None => {
-                        let shape = stone_shape(fixed[idx].stone, config.collider)?;
-                        fixed_shapes[idx] = Some(shape.clone());
-                        shape
-                    }
-                };
-                scene.add_fixed_stone(&fixed[idx], shape, config);
-            }
-            let complete = guard.is_none();
-            match simulate(scene, &new, new_shape.clone(), guard, config)? {
-                Some(verdict) => return Ok(verdict),
-                // Without a guard `simulate` always ends with a verdict.
-                None if complete => {
-                    return Err(SettleError::Engine(
-                        "the local check left a neighbourhood it did not have".to_string(),
-                    ));
-                }
-                None => {
-                    margin *= MARGIN_GROWTH;
-                    restart_idx += 1;
-                }
-            }
+        self.local_check(ground, fixed, None, new)
+    }
+
+    fn settle_one_with_boxes(
+        &self,
+        ground: &Ground,
+        fixed: &[PlacedStone<'_>],
+        fixed_boxes: &[Aabb],
+        new: PlacedStone<'_>,
+    ) -> Result<LocalVerdict, SettleError> {
+        if fixed_boxes.len() != fixed.len() {
+            return Err(SettleError::Engine(format!(
+                "{} boxes for {} fixed stones",
+                fixed_boxes.len(),
+                fixed.len()
+            )));
         }
+        self.local_check(ground, fixed, Some(fixed_boxes), new)
     }
 
     /// The new stone and the released stones free, every other stone that comes within the local
@@ -220,6 +189,71 @@ impl Settler for RapierSettler {
 }
 
 impl RapierSettler {
+    /// [`Settler::settle_one`], with the fixed stones' boxes when the caller has them.
+    fn local_check(
+        &self,
+        ground: &Ground,
+        fixed: &[PlacedStone<'_>],
+        fixed_boxes: Option<&[Aabb]>,
+        new: PlacedStone<'_>,
+    ) -> Result<LocalVerdict, SettleError> {
+        let config = &self.config;
+        config.validate().map_err(|err| SettleError::Engine(err.to_string()))?;
+        let new_shape = stone_shape(new.stone, config.collider)?;
+        let new_aabb = new.stone.world_aabb(&new.pose);
+        // The fixed stones' boxes: the caller's, or computed for those whose bound reaches a
+        // region.
+        let mut fixed_aabbs: Vec<Option<Aabb>> = match fixed_boxes {
+            Some(boxes) => boxes.iter().map(|b| Some(b.loosened(FIXED_AABB_SLACK))).collect(),
+            None => vec![None; fixed.len()],
+        };
+        // Shapes of fixed stones, built on first use and kept across restarts of this call.
+        let mut fixed_shapes: Vec<Option<SharedShape>> = vec![None; fixed.len()];
+        let mut margin = config.neighbourhood_margin;
+        let mut restart_idx = 0;
+        loop {
+            let region = new_aabb.loosened(margin);
+            let mut selected: Vec<usize> = (0..fixed.len())
+                .filter(|&idx| reaches(&fixed[idx], &mut fixed_aabbs[idx], &region))
+                .collect();
+            // The last resort takes every fixed stone, so the loop ends even for stones whose
+            // boxes are not finite (rapier then reports them as an engine error).
+            if restart_idx == MAX_RESTARTS {
+                selected = (0..fixed.len()).collect();
+            }
+            let guard = (selected.len() < fixed.len()).then_some(region);
+            let mut scene = Scene::new(config);
+            scene.add_ground(ground, config)?;
+            for &idx in &selected {
+                let shape = match &fixed_shapes[idx] {
+                    Some(shape) => shape.clone(),
+                    None => {
+                        let shape = stone_shape(fixed[idx].stone, config.collider)?;
+                        fixed_shapes[idx] = Some(shape.clone());
+                        shape
+                    }
+                };
+                scene.add_fixed_stone(&fixed[idx], shape, config);
+            }
+            let complete = guard.is_none();
+            match simulate(scene, &new, new_shape.clone(), guard, config)? {
+                Some(verdict) => return Ok(verdict),
+                // Without a guard `simulate` always ends with a verdict.
+                None if complete => {
+                    return Err(SettleError::Engine(
+                        "the local check left a neighbourhood it did not have".to_string(),
+                    ));
+                }
+                None => {
+                    margin *= MARGIN_GROWTH;
+                    restart_idx += 1;
+                }
+            }
+        }
+    }
+}
+
+impl RapierSettler {
     /// The global check of `stones`, given up as [`crate::settle_structure_until`] gives up with
     /// `give_up` metres; `None`: never ([`crate::settle_structure`]).
     fn free_verdict(
@@ -248,9 +282,13 @@ impl RapierSettler {
 }
 
 /// Whether the fixed stone `placed`'s bounding box, loosened by [`FIXED_AABB_SLACK`], meets
-/// `region`: its box is computed (and kept in `aabb`) only when the cheap bound that holds it
-/// ([`cairn_planner::Stone::world_bound`]) meets the region, so the answer is the box's.
+/// `region`: the box in `aabb` when it is there, else computed (and kept in `aabb`) only when
+/// the cheap bound that holds it ([`cairn_planner::Stone::world_bound`]) meets the region, so
+/// the answer is the box's.
 fn reaches(placed: &PlacedStone<'_>, aabb: &mut Option<Aabb>, region: &Aabb) -> bool {
+    if let Some(aabb) = aabb {
+        return aabb.intersects(region);
+    }
     if !placed.stone.world_bound(&placed.pose).loosened(FIXED_AABB_SLACK).intersects(region) {
         return false;
     }

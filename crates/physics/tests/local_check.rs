@@ -254,3 +254,28 @@ fn a_stone_rests_on_the_real_floor_of_a_channel_only_with_decompositions() {
         }
     }
 }
+
+/// A box toppling off its support beside a row of fixed boxes near and far: the local check
+/// told the fixed stones' boxes gives `settle_one`'s verdict, number for number, and refuses
+/// boxes that do not match the fixed stones.
+#[test]
+fn the_fixed_stones_boxes_given_give_the_same_verdict() {
+    let support = box_stone(0, Vector3::new(0.2, 0.2, 0.25));
+    let block = box_stone(1, Vector3::new(0.1, 0.1, 0.1));
+    let top = box_stone(2, Vector3::new(0.3, 0.1, 0.05));
+    let mut fixed = vec![place_box(&support, Point3::new(0.0, 0.0, 0.0))];
+    // Blocks from beside the support to 3 m away: near ones reach the neighbourhood, far ones
+    // do not, and the toppling box's restarts take more of them.
+    for n in 0..12 {
+        fixed.push(place_box(&block, Point3::new(0.25 + 0.25 * f64::from(n), 0.0, 0.0)));
+    }
+    let new = place_box(&top, Point3::new(0.2 + 0.03 - 0.15, 0.05, 0.25));
+    let boxes: Vec<_> = fixed.iter().map(|p| p.stone.world_aabb(&p.pose)).collect();
+    let plain = settler().settle_one(&ground_plane(), &fixed, new).expect("a verdict");
+    let told =
+        settler().settle_one_with_boxes(&ground_plane(), &fixed, &boxes, new).expect("a verdict");
+    assert!(!plain.stable, "{plain:?}");
+    assert_eq!(plain, told);
+    let err = settler().settle_one_with_boxes(&ground_plane(), &fixed, &boxes[1..], new);
+    assert!(err.is_err(), "{err:?}");
+}

@@ -506,6 +506,7 @@ fn design_loop(
         config,
         settler,
         existing,
+        boxes: existing.iter().map(|p| p.stone.world_aabb(&p.pose)).collect(),
         solids,
         hulls,
         obstacles,
@@ -865,6 +866,9 @@ struct Ctx<'a> {
     config: &'a PlanConfig,
     settler: Option<&'a dyn Settler>,
     existing: &'a [PlacedStone<'a>],
+    /// The world bounding box of each existing stone, then of each placed one, in order (the
+    /// fixed stones of a local check, [`Settler::settle_one_with_boxes`]).
+    boxes: Vec<Aabb>,
     solids: &'a [OnceLock<Arc<Solid>>],
     /// The stones' shapes in the assembly test (their convex hulls, or their solids).
     hulls: Vec<OnceLock<Arc<Solid>>>,
@@ -1265,9 +1269,10 @@ impl Ctx<'_> {
             });
             let judge = |placement: &Placement| {
                 let started = Instant::now();
-                let verdict = settler.settle_one(
+                let verdict = settler.settle_one_with_boxes(
                     &self.structure.ground,
                     fixed,
+                    &self.boxes,
                     PlacedStone { stone, pose: placement.pose },
                 )?;
                 let physics_s = started.elapsed().as_secs_f64();
@@ -1484,13 +1489,9 @@ impl Ctx<'_> {
             assembly.push(block);
         }
         self.stone_volume += stone.mass.volume;
-        let top = stone
-            .mesh
-            .vertices()
-            .iter()
-            .map(|v| (record.pose * v).z)
-            .fold(f64::NEG_INFINITY, f64::max);
-        self.top_z = self.top_z.max(top);
+        let aabb = stone.world_aabb(&record.pose);
+        self.top_z = self.top_z.max(aabb.max.z);
+        self.boxes.push(aabb);
         let pose = record.pose;
         self.placed.push(record);
         Ok(match self.contacts.as_mut() {
@@ -1516,6 +1517,7 @@ impl Ctx<'_> {
             ))));
         }
         let mut records = std::mem::take(&mut self.placed);
+        self.boxes.truncate(self.existing.len());
         for (record, pose) in records.iter_mut().zip(settled) {
             record.pose = *pose;
         }

@@ -5,7 +5,7 @@
 
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
 
-use crate::mesh::ClosedMesh;
+use crate::mesh::{Aabb, ClosedMesh};
 use crate::stone::{Stone, StoneId};
 
 /// A stone of the stock at a world pose.
@@ -141,6 +141,25 @@ pub trait Settler: Sync {
         fixed: &[PlacedStone<'_>],
         new: PlacedStone<'_>,
     ) -> Result<LocalVerdict, SettleError>;
+
+    /// [`Settler::settle_one`] told the fixed stones' world bounding boxes: `fixed_boxes[i]` is
+    /// `fixed[i].stone.world_aabb(&fixed[i].pose)`. A caller that keeps them passes them, so
+    /// that an engine that picks the fixed stones near the new one by their boxes need not
+    /// compute them again on every call. The verdict is `settle_one`'s; the default
+    /// implementation ignores the boxes.
+    ///
+    /// # Errors
+    /// As [`Settler::settle_one`].
+    fn settle_one_with_boxes(
+        &self,
+        ground: &Ground,
+        fixed: &[PlacedStone<'_>],
+        fixed_boxes: &[Aabb],
+        new: PlacedStone<'_>,
+    ) -> Result<LocalVerdict, SettleError> {
+        let _ = fixed_boxes;
+        self.settle_one(ground, fixed, new)
+    }
 
     /// Releases `new` together with the earlier stones `released` (indices into `fixed`: the
     /// stones near it), everything else held, and reports whether every released stone and the
