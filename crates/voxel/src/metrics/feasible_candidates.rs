@@ -120,8 +120,9 @@ impl Term {
         match self {
             Term::Ground => inputs.dist_ground,
             Term::Boundary => inputs.dist_boundary,
-            // A guide term exists only where the inputs have a guide field.
-            Term::Guide => inputs.dist_guide.unwrap_or(inputs.dist_ground),
+            // Fields have a guide term only when prepared from inputs with a guide field, and
+            // are used only with inputs equal to those.
+            Term::Guide => inputs.dist_guide.expect("a guide term without a guide field"),
         }
     }
 }
