@@ -78,17 +78,31 @@ impl Obstacles {
     /// Every violation of `solid` at `pose`, each obstacle's deepest.
     pub fn violations(&self, solid: &Solid, pose: &Isometry3<f64>) -> Violations {
         let own = solid.world_aabb(pose);
+        let near: Vec<usize> =
+            (0..self.stones.len()).filter(|&idx| self.stones[idx].2.intersects(&own)).collect();
+        // Independent searches: in parallel, the deepest overlap taken in the stones' order.
+        let (depths, (ground, boundary)) = rayon::join(
+            || {
+                near.par_iter()
+                    .map(|&idx| {
+                        let (other, other_pose, _) = &self.stones[idx];
+                        let depth = if intersects(solid, pose, other, other_pose) {
+                            penetration(solid, pose, other, other_pose, DEPTH_RESOLUTION).depth
+                        } else {
+                            0.0
+                        };
+                        (idx, depth)
+                    })
+                    .collect::<Vec<_>>()
+            },
+            || self.ground_and_boundary(solid, pose),
+        );
         let mut overlap = (0.0, None);
-        for (idx, (other, other_pose, other_box)) in self.stones.iter().enumerate() {
-            if !other_box.intersects(&own) || !intersects(solid, pose, other, other_pose) {
-                continue;
-            }
-            let depth = penetration(solid, pose, other, other_pose, DEPTH_RESOLUTION).depth;
+        for (idx, depth) in depths {
             if depth > overlap.0 {
                 overlap = (depth, Some(idx));
             }
         }
-        let (ground, boundary) = self.ground_and_boundary(solid, pose);
         Violations { overlap, ground, boundary }
     }
 
@@ -146,31 +160,37 @@ impl Obstacles {
             if let Some(z) = self.plane_z {
                 add(below_plane(solid, &current, z));
             }
-            add(breach(solid, &current, &self.region, DEPTH_RESOLUTION));
-            // The meshes' depth searches are independent: they run in parallel, and their pushes
-            // are kept in the obstacles' order.
+            // The region's and the meshes' depth searches are independent: they run in parallel,
+            // and their pushes are kept in the order region, ground meshes, stones.
             let id = Isometry3::identity();
             let meshes = near_ground
                 .iter()
                 .map(|&idx| (&*self.ground[idx].0, &id))
                 .chain(near.iter().map(|&idx| (&*self.stones[idx].0, &self.stones[idx].1)));
-            let pushes: Vec<Option<Penetration>> = meshes
-                .collect::<Vec<_>>()
-                .into_par_iter()
-                .map(|(other, other_pose)| {
-                    // Only depths beyond CLEAR_DEPTH push: the search need not refine below it.
-                    intersects(solid, &current, other, other_pose).then(|| {
-                        penetration_beyond(
-                            solid,
-                            &current,
-                            other,
-                            other_pose,
-                            resolution,
-                            CLEAR_DEPTH,
-                        )
-                    })
-                })
-                .collect();
+            let (out, pushes): (Penetration, Vec<Option<Penetration>>) = rayon::join(
+                || breach(solid, &current, &self.region, DEPTH_RESOLUTION),
+                || {
+                    meshes
+                        .collect::<Vec<_>>()
+                        .into_par_iter()
+                        .map(|(other, other_pose)| {
+                            // Only depths beyond CLEAR_DEPTH push: the search need not refine
+                            // below it.
+                            intersects(solid, &current, other, other_pose).then(|| {
+                                penetration_beyond(
+                                    solid,
+                                    &current,
+                                    other,
+                                    other_pose,
+                                    resolution,
+                                    CLEAR_DEPTH,
+                                )
+                            })
+                        })
+                        .collect()
+                },
+            );
+            add(out);
             pushes.into_iter().flatten().for_each(&mut add);
             if cuts.len() == found {
                 if resolution == DEPTH_RESOLUTION
@@ -242,9 +262,6 @@ impl Obstacles {
         if self.plane_z.is_some_and(|z| below_plane(solid, pose, z).depth > limit) {
             return false;
         }
-        if breaches_beyond(solid, pose, &self.region, DEPTH_RESOLUTION, limit) {
-            return false;
-        }
         let id = Isometry3::identity();
         // Only depths beyond the limit matter: the search need not refine below it.
         let within = |other: &Solid, other_pose: &Isometry3<f64>| {
@@ -252,11 +269,17 @@ impl Obstacles {
                 || !penetrates_beyond(solid, pose, other, other_pose, DEPTH_RESOLUTION, limit)
         };
         // Independent tests: in parallel (the answer is the same whichever fails first).
-        near_ground.par_iter().all(|&idx| within(&self.ground[idx].0, &id))
-            && near.par_iter().all(|&idx| {
-                let (other, other_pose, _) = &self.stones[idx];
-                within(other, other_pose)
-            })
+        let (inside, clear) = rayon::join(
+            || !breaches_beyond(solid, pose, &self.region, DEPTH_RESOLUTION, limit),
+            || {
+                near_ground.par_iter().all(|&idx| within(&self.ground[idx].0, &id))
+                    && near.par_iter().all(|&idx| {
+                        let (other, other_pose, _) = &self.stones[idx];
+                        within(other, other_pose)
+                    })
+            },
+        );
+        inside && clear
     }
 }
 
