@@ -1,6 +1,8 @@
 //! The local physical check: one new stone released onto fixed supports (docs/method.md, design
 //! loop step 3).
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use rapier3d::dynamics::RigidBodyHandle;
 use rapier3d::geometry::SharedShape;
@@ -70,7 +72,7 @@ impl Settler for RapierSettler {
         fixed: &[PlacedStone<'_>],
         new: PlacedStone<'_>,
     ) -> Result<LocalVerdict, SettleError> {
-        self.local_check(ground, fixed, None, new)
+        self.local_check(ground, fixed, None, new, None)?.ok_or_else(never_abandoned)
     }
 
     fn settle_one_with_boxes(
@@ -87,7 +89,25 @@ impl Settler for RapierSettler {
                 fixed.len()
             )));
         }
-        self.local_check(ground, fixed, Some(fixed_boxes), new)
+        self.local_check(ground, fixed, Some(fixed_boxes), new, None)?.ok_or_else(never_abandoned)
+    }
+
+    fn settle_one_unless(
+        &self,
+        ground: &Ground,
+        fixed: &[PlacedStone<'_>],
+        fixed_boxes: &[Aabb],
+        new: PlacedStone<'_>,
+        abandon: &AtomicBool,
+    ) -> Result<Option<LocalVerdict>, SettleError> {
+        if fixed_boxes.len() != fixed.len() {
+            return Err(SettleError::Engine(format!(
+                "{} boxes for {} fixed stones",
+                fixed_boxes.len(),
+                fixed.len()
+            )));
+        }
+        self.local_check(ground, fixed, Some(fixed_boxes), new, Some(abandon))
     }
 
     /// The new stone and the released stones free, every other stone that comes within the local
@@ -189,14 +209,16 @@ impl Settler for RapierSettler {
 }
 
 impl RapierSettler {
-    /// [`Settler::settle_one`], with the fixed stones' boxes when the caller has them.
+    /// [`Settler::settle_one`], with the fixed stones' boxes when the caller has them; `None`
+    /// once `abandon` is set (watched at every step).
     fn local_check(
         &self,
         ground: &Ground,
         fixed: &[PlacedStone<'_>],
         fixed_boxes: Option<&[Aabb]>,
         new: PlacedStone<'_>,
-    ) -> Result<LocalVerdict, SettleError> {
+        abandon: Option<&AtomicBool>,
+    ) -> Result<Option<LocalVerdict>, SettleError> {
         let config = &self.config;
         config.validate().map_err(|err| SettleError::Engine(err.to_string()))?;
         let new_shape = stone_shape(new.stone, config.collider)?;
@@ -236,15 +258,16 @@ impl RapierSettler {
                 scene.add_fixed_stone(&fixed[idx], shape, config);
             }
             let complete = guard.is_none();
-            match simulate(scene, &new, new_shape.clone(), guard, config)? {
-                Some(verdict) => return Ok(verdict),
+            match simulate(scene, &new, new_shape.clone(), guard, config, abandon)? {
+                Simulated::Verdict(verdict) => return Ok(Some(verdict)),
+                Simulated::Abandoned => return Ok(None),
                 // Without a guard `simulate` always ends with a verdict.
-                None if complete => {
+                Simulated::LeftGuard if complete => {
                     return Err(SettleError::Engine(
                         "the local check left a neighbourhood it did not have".to_string(),
                     ));
                 }
-                None => {
+                Simulated::LeftGuard => {
                     margin *= MARGIN_GROWTH;
                     restart_idx += 1;
                 }
@@ -303,14 +326,31 @@ fn speeds_within(scene: &Scene, free: &[RigidBodyHandle], config: &PhysicsConfig
     })
 }
 
-/// Simulates the new stone in `scene`; `None` when it left `guard` (restart with more stones).
+/// How [`simulate`] ended.
+enum Simulated {
+    /// The check ran to its end.
+    Verdict(LocalVerdict),
+    /// The stone left the guard: restart with more stones.
+    LeftGuard,
+    /// The caller set the abandon flag.
+    Abandoned,
+}
+
+/// The error for a check that was given no abandon flag and yet reports being abandoned.
+fn never_abandoned() -> SettleError {
+    SettleError::Engine("a local check without an abandon flag was abandoned".to_string())
+}
+
+/// Simulates the new stone in `scene` until its end, until it leaves `guard`, or until
+/// `abandon` is set.
 fn simulate(
     mut scene: Scene,
     new: &PlacedStone<'_>,
     shape: SharedShape,
     guard: Option<Aabb>,
     config: &PhysicsConfig,
-) -> Result<Option<LocalVerdict>, SettleError> {
+    abandon: Option<&AtomicBool>,
+) -> Result<Simulated, SettleError> {
     let body = scene.add_dynamic_stone(new, shape, config)?;
     // Initial state as rapier holds it (after `f32` rounding), so that a stone that never moves
     // reports exactly zero rotation and displacement.
@@ -318,6 +358,9 @@ fn simulate(
     let initial_com = vector_from_rapier(scene.world.bodies[body].center_of_mass());
     let reach = scene.prediction_distance();
     for _ in 0..config.n_steps() {
+        if abandon.is_some_and(|flag| flag.load(Ordering::Relaxed)) {
+            return Ok(Simulated::Abandoned);
+        }
         scene.step()?;
         if let Some(region) = &guard {
             let rb = &scene.world.bodies[body];
@@ -329,7 +372,7 @@ fn simulate(
                 .body_aabb(body)
                 .is_some_and(|aabb| region.contains(&aabb.loosened(reach + travel)));
             if !inside {
-                return Ok(None);
+                return Ok(Simulated::LeftGuard);
             }
         }
     }
@@ -341,7 +384,7 @@ fn simulate(
     if !settled_pose.translation.vector.iter().all(|x| x.is_finite()) {
         return Err(SettleError::Engine("the settled pose is not finite".to_string()));
     }
-    Ok(Some(LocalVerdict {
+    Ok(Simulated::Verdict(LocalVerdict {
         stable: final_speed < config.local_max_speed
             && rotation_deg < config.local_max_rotation_deg
             && displacement < config.local_max_displacement,

@@ -279,3 +279,38 @@ fn the_fixed_stones_boxes_given_give_the_same_verdict() {
     let err = settler().settle_one_with_boxes(&ground_plane(), &fixed, &boxes[1..], new);
     assert!(err.is_err(), "{err:?}");
 }
+
+/// A check that may be abandoned gives the plain verdict (stands, topples) while its flag stays
+/// clear, and gives up with no verdict once the flag is set.
+#[test]
+fn a_check_abandoned_gives_no_verdict_and_one_not_abandoned_the_plain_one() {
+    use std::sync::atomic::AtomicBool;
+    let support = box_stone(0, Vector3::new(0.2, 0.2, 0.25));
+    let top = box_stone(1, Vector3::new(0.3, 0.1, 0.05));
+    let fixed = vec![place_box(&support, Point3::new(0.0, 0.0, 0.0))];
+    let boxes: Vec<_> = fixed.iter().map(|p| p.stone.world_aabb(&p.pose)).collect();
+    for (x, stands) in [(0.0, true), (0.2 + 0.03 - 0.15, false)] {
+        let new = place_box(&top, Point3::new(x, 0.05, 0.25));
+        let plain = settler().settle_one(&ground_plane(), &fixed, new).expect("a verdict");
+        assert_eq!(plain.stable, stands, "{plain:?}");
+        let clear = AtomicBool::new(false);
+        let kept = settler()
+            .settle_one_unless(&ground_plane(), &fixed, &boxes, new, &clear)
+            .expect("a verdict");
+        assert_eq!(kept, Some(plain));
+        let set = AtomicBool::new(true);
+        let abandoned = settler()
+            .settle_one_unless(&ground_plane(), &fixed, &boxes, new, &set)
+            .expect("no error");
+        assert_eq!(abandoned, None);
+    }
+    let new = place_box(&top, Point3::new(0.0, 0.05, 0.25));
+    let err = settler().settle_one_unless(
+        &ground_plane(),
+        &fixed,
+        &boxes[1..],
+        new,
+        &AtomicBool::new(false),
+    );
+    assert!(err.is_err(), "{err:?}");
+}

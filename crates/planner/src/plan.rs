@@ -2,6 +2,7 @@
 
 use std::collections::{HashMap, VecDeque};
 use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
@@ -1198,6 +1199,11 @@ impl Ctx<'_> {
     }
 
     fn try_stone(&self, stone_idx: usize) -> Result<Outcome, PlanError> {
+        /// A placement's judgement: the local verdict, the worst exact violation at the settled
+        /// pose, whether the assembly stands, the free check, the audit record, and the seconds
+        /// of the physics, exact and assembly phases.
+        type Judged =
+            (LocalVerdict, f64, bool, Option<FreeVerdict>, Option<AuditRecord>, f64, f64, f64);
         let stone = &self.stones[stone_idx];
         let bytes = placement_memory(&self.space, stone, &self.config.placement);
         if bytes > MAX_PLACEMENT_BYTES {
@@ -1267,14 +1273,18 @@ impl Ctx<'_> {
                     }))
                     .collect::<Vec<PlacedStone<'_>>>()
             });
-            let judge = |placement: &Placement| {
+            // `None` when `abandon` is given and set during the local check.
+            let judge_unless = |placement: &Placement, abandon: Option<&AtomicBool>| {
                 let started = Instant::now();
-                let verdict = settler.settle_one_with_boxes(
-                    &self.structure.ground,
-                    fixed,
-                    &self.boxes,
-                    PlacedStone { stone, pose: placement.pose },
-                )?;
+                let new = PlacedStone { stone, pose: placement.pose };
+                let ground = &self.structure.ground;
+                let verdict = match abandon {
+                    Some(flag) => {
+                        settler.settle_one_unless(ground, fixed, &self.boxes, new, flag)?
+                    }
+                    None => Some(settler.settle_one_with_boxes(ground, fixed, &self.boxes, new)?),
+                };
+                let Some(verdict) = verdict else { return Ok(None) };
                 let physics_s = started.elapsed().as_secs_f64();
                 let started = Instant::now();
                 let worst = if verdict.stable {
@@ -1360,20 +1370,74 @@ impl Ctx<'_> {
                     true
                 };
                 let assembly_s = started.elapsed().as_secs_f64();
-                Ok::<_, PlanError>((
+                Ok::<_, PlanError>(Some((
                     verdict, worst, stands, free, audit, physics_s, exact_s, assembly_s,
-                ))
+                )))
+            };
+            let judge = |placement: &Placement| judge_unless(placement, None);
+            let passes = |judged: &Result<Option<Judged>, PlanError>| {
+                judged.as_ref().is_ok_and(|judged| {
+                    judged.as_ref().is_some_and(|(verdict, worst, stands, ..)| {
+                        verdict.stable && *worst <= self.config.tolerance && *stands
+                    })
+                })
             };
             let started = Instant::now();
-            let judged: Vec<Result<_, PlanError>> = if batch.len() == 1 {
-                vec![judge(&batch[0])]
-            } else {
+            let judged: Vec<Result<Option<Judged>, PlanError>> = if batch.len() > 1 {
                 batch.par_iter().map(judge).collect()
+            } else if remaining > 0
+                && rayon::current_num_threads() > 1
+                && self.config.stability == StabilityMode::Local
+            {
+                // The first placement's local check runs alone, one thread busy: the next
+                // placement is found and judged beside it, wanted only if the first is rejected
+                // (the first in order that passes wins, as one by one), and its check abandoned
+                // once the first passes. A panic on the side comes back only where the one-by-one
+                // run would have met it. (The assembly mode's checks cannot be abandoned, and its
+                // draws are judged ahead on every thread already.)
+                let abandon = AtomicBool::new(false);
+                let (first, ahead) = rayon::join(
+                    || {
+                        let first = judge(&batch[0]);
+                        if passes(&first) {
+                            abandon.store(true, Ordering::Relaxed);
+                        }
+                        first
+                    },
+                    || {
+                        catch_unwind(AssertUnwindSafe(|| {
+                            let next = searcher.next_placement()?;
+                            if abandon.load(Ordering::Relaxed) {
+                                return None;
+                            }
+                            let judged = judge_unless(&next, Some(&abandon));
+                            Some((next, judged))
+                        }))
+                    },
+                );
+                // An error is the one-by-one run's answer too.
+                let rejected_first = first.is_ok() && !passes(&first);
+                let mut judged = vec![first];
+                if rejected_first {
+                    match ahead {
+                        Ok(Some((next, next_judged))) => {
+                            batch.push(next);
+                            judged.push(next_judged);
+                            remaining -= 1;
+                        }
+                        Ok(None) => {}
+                        Err(payload) => std::panic::resume_unwind(payload),
+                    }
+                }
+                judged
+            } else {
+                vec![judge(&batch[0])]
             };
             let wall_s = started.elapsed().as_secs_f64();
             // Phase times of a parallel batch: its wall time, split in the phases' proportion.
             let (batch_physics, batch_exact, batch_assembly) = judged
                 .iter()
+                .flatten()
                 .flatten()
                 .fold((0.0, 0.0, 0.0), |(p, e, a), (.., ps, es, as_)| (p + ps, e + es, a + as_));
             let scale =
@@ -1382,7 +1446,14 @@ impl Ctx<'_> {
             exact_s += batch_exact * scale.min(1.0);
             assembly_s += batch_assembly * scale.min(1.0);
             for (placement, judged) in batch.into_iter().zip(judged) {
-                let (verdict, worst, stands, free, audited, ..) = judged?;
+                // Only a check judged beside a placement that passed is abandoned, and the
+                // placements after one that passes are never looked at.
+                let Some((verdict, worst, stands, free, audited, ..)) = judged? else {
+                    return Err(SettleError::Engine(
+                        "a wanted placement's check was abandoned".to_string(),
+                    )
+                    .into());
+                };
                 if let Some(mut record) = audited {
                     record.attempt = n_judged;
                     record.accepted = verdict.stable && worst <= self.config.tolerance && stands;
@@ -2418,11 +2489,13 @@ mod attempt_tests {
         let (best, _) = one_stone_plan(1, Some(Vec::new()), 1);
         let best = &best.placed[0].placement;
         assert_eq!(best.pose, optimum);
-        for threads in [1, 4] {
+        for threads in [1, 2, 4] {
             let (layout, judged) = one_stone_plan(3, Some(vec![optimum]), threads);
             assert_eq!(layout.placed.len(), 1);
             let placed = &layout.placed[0].placement;
-            assert_eq!((judged[0], placed.pose), (optimum, ranked[1]));
+            // Judged beside others, the optimum need not be the first to reach the engine.
+            assert!(judged.contains(&optimum));
+            assert_eq!(placed.pose, ranked[1]);
             assert_ne!(placed.pose_index, best.pose_index);
             assert!(placed.objective >= best.objective);
             // One by one, nothing past the placed one is judged.
@@ -2430,6 +2503,76 @@ mod attempt_tests {
                 assert_eq!(judged, ranked[..2].to_vec());
             }
         }
+    }
+
+    /// A stand-in engine whose check of `slow` waits (up to 5 s) until another pose has been
+    /// judged; every stone stays at rest where placed.
+    struct Patient {
+        slow: Isometry3<f64>,
+        judged: Mutex<Vec<Isometry3<f64>>>,
+        another: std::sync::Condvar,
+    }
+
+    impl Settler for Patient {
+        fn settle_one(
+            &self,
+            _ground: &Ground,
+            _fixed: &[PlacedStone<'_>],
+            new: PlacedStone<'_>,
+        ) -> Result<LocalVerdict, SettleError> {
+            let mut judged = self.judged.lock().expect("lock");
+            judged.push(new.pose);
+            if new.pose == self.slow {
+                let wait = std::time::Duration::from_secs(5);
+                judged = self
+                    .another
+                    .wait_timeout_while(judged, wait, |judged| judged.len() < 2)
+                    .expect("lock")
+                    .0;
+            } else {
+                self.another.notify_all();
+            }
+            drop(judged);
+            Ok(LocalVerdict {
+                stable: true,
+                settled_pose: new.pose,
+                final_speed: 0.0,
+                rotation_deg: 0.0,
+                displacement: 0.0,
+                simulated_s: 1.0,
+            })
+        }
+    }
+
+    /// On two threads the optimum's local check runs beside the next placement's search and
+    /// check (the engine sees that placement while it still judges the optimum); the optimum
+    /// passes, so the layout is the one-thread run's, which judged the optimum alone.
+    #[test]
+    fn the_next_placement_is_judged_beside_the_first_and_dropped_when_it_passes() {
+        let (one, ranked) = one_stone_plan(3, Some(Vec::new()), 1);
+        assert_eq!(ranked.len(), 1);
+        let optimum = ranked[0];
+        let structure =
+            wall(&WallParams { length: 0.24, width: 0.12, height: 0.1, layer_height: None }, 0.01)
+                .expect("wall");
+        let stock = vec![lumpy_stone(0, [0.07, 0.05, 0.03])];
+        let mut config = plan_config(1, DrawMode::WithoutReplacement, 1);
+        config.placement_attempts = 3;
+        let settler = Patient {
+            slow: optimum,
+            judged: Mutex::new(Vec::new()),
+            another: std::sync::Condvar::new(),
+        };
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().expect("pool");
+        let layout = pool.install(|| {
+            plan(&structure, &stock, &config, Some(&settler), &mut NoObserver).expect("plan")
+        });
+        let judged = settler.judged.into_inner().expect("lock");
+        assert_eq!(layout.placed, one.placed);
+        // The optimum, and the next placement while the optimum's check waits for it (without
+        // the judging beside it the wait would time out with the optimum alone judged).
+        assert_eq!(judged.len(), 2, "{judged:?}");
+        assert!(judged.contains(&optimum) && judged.iter().any(|pose| *pose != optimum));
     }
 }
 

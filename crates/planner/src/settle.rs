@@ -3,6 +3,8 @@
 //! The planner never depends on a physics engine. It defines [`Settler`]; `cairn-physics`
 //! implements it with rapier, and tests use simple stand-ins.
 
+use std::sync::atomic::AtomicBool;
+
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
 
 use crate::mesh::{Aabb, ClosedMesh};
@@ -159,6 +161,26 @@ pub trait Settler: Sync {
     ) -> Result<LocalVerdict, SettleError> {
         let _ = fixed_boxes;
         self.settle_one(ground, fixed, new)
+    }
+
+    /// [`Settler::settle_one_with_boxes`] for a check whose verdict may stop being wanted
+    /// while it runs (one judged beside another, wanted only if the other fails): an engine
+    /// that watches `abandon` gives up once it is set and returns `Ok(None)`; otherwise the
+    /// verdict is `settle_one_with_boxes`'s, whenever `abandon` is set. The default
+    /// implementation does not watch it.
+    ///
+    /// # Errors
+    /// As [`Settler::settle_one`].
+    fn settle_one_unless(
+        &self,
+        ground: &Ground,
+        fixed: &[PlacedStone<'_>],
+        fixed_boxes: &[Aabb],
+        new: PlacedStone<'_>,
+        abandon: &AtomicBool,
+    ) -> Result<Option<LocalVerdict>, SettleError> {
+        let _ = abandon;
+        self.settle_one_with_boxes(ground, fixed, fixed_boxes, new).map(Some)
     }
 
     /// Releases `new` together with the earlier stones `released` (indices into `fixed`: the
