@@ -82,13 +82,7 @@ impl Settler for RapierSettler {
         fixed_boxes: &[Aabb],
         new: PlacedStone<'_>,
     ) -> Result<LocalVerdict, SettleError> {
-        if fixed_boxes.len() != fixed.len() {
-            return Err(SettleError::Engine(format!(
-                "{} boxes for {} fixed stones",
-                fixed_boxes.len(),
-                fixed.len()
-            )));
-        }
+        check_boxes(fixed, fixed_boxes)?;
         self.local_check(ground, fixed, Some(fixed_boxes), new, None)?.ok_or_else(never_abandoned)
     }
 
@@ -100,13 +94,7 @@ impl Settler for RapierSettler {
         new: PlacedStone<'_>,
         abandon: &AtomicBool,
     ) -> Result<Option<LocalVerdict>, SettleError> {
-        if fixed_boxes.len() != fixed.len() {
-            return Err(SettleError::Engine(format!(
-                "{} boxes for {} fixed stones",
-                fixed_boxes.len(),
-                fixed.len()
-            )));
-        }
+        check_boxes(fixed, fixed_boxes)?;
         self.local_check(ground, fixed, Some(fixed_boxes), new, Some(abandon))
     }
 
@@ -334,6 +322,18 @@ enum Simulated {
     LeftGuard,
     /// The caller set the abandon flag.
     Abandoned,
+}
+
+/// An error unless there is one box for each fixed stone.
+fn check_boxes(fixed: &[PlacedStone<'_>], fixed_boxes: &[Aabb]) -> Result<(), SettleError> {
+    if fixed_boxes.len() == fixed.len() {
+        return Ok(());
+    }
+    Err(SettleError::Engine(format!(
+        "{} boxes for {} fixed stones",
+        fixed_boxes.len(),
+        fixed.len()
+    )))
 }
 
 /// The error for a check that was given no abandon flag and yet reports being abandoned.

@@ -2533,14 +2533,7 @@ mod attempt_tests {
                 self.another.notify_all();
             }
             drop(judged);
-            Ok(LocalVerdict {
-                stable: true,
-                settled_pose: new.pose,
-                final_speed: 0.0,
-                rotation_deg: 0.0,
-                displacement: 0.0,
-                simulated_s: 1.0,
-            })
+            Ok(crate::testutil::rests_where_placed(&new))
         }
     }
 
