@@ -165,9 +165,9 @@ pub trait Settler: Sync {
 
     /// [`Settler::settle_one_with_boxes`] for a check whose verdict may stop being wanted
     /// while it runs (one judged beside another, wanted only if the other fails): an engine
-    /// that watches `abandon` gives up once it is set and returns `Ok(None)`; otherwise the
-    /// verdict is `settle_one_with_boxes`'s, whenever `abandon` is set. The default
-    /// implementation does not watch it.
+    /// that watches `abandon` gives up once it is set and returns `Ok(None)`; a check that
+    /// runs to its end returns `settle_one_with_boxes`'s verdict. The default implementation
+    /// does not watch the flag.
     ///
     /// # Errors
     /// As [`Settler::settle_one`].

@@ -2,6 +2,7 @@
 //! and the stones already placed.
 
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use nalgebra::{Isometry3, Translation3, Vector3};
 use rayon::prelude::*;
@@ -268,10 +269,20 @@ impl Obstacles {
             !intersects(solid, pose, other, other_pose)
                 || !penetrates_beyond(solid, pose, other, other_pose, DEPTH_RESOLUTION, limit)
         };
-        // Independent tests: in parallel (the answer is the same whichever fails first).
+        // Independent tests: in parallel (the answer is the same whichever fails first). Once
+        // the region's test fails the answer is no, so the stones' tests stop there (on one
+        // thread the region's runs first and the stones' are then skipped, as one by one).
+        let breached = AtomicBool::new(false);
         let (inside, clear) = rayon::join(
-            || !breaches_beyond(solid, pose, &self.region, DEPTH_RESOLUTION, limit),
             || {
+                let inside = !breaches_beyond(solid, pose, &self.region, DEPTH_RESOLUTION, limit);
+                breached.store(!inside, Ordering::Relaxed);
+                inside
+            },
+            || {
+                let within = |other: &Solid, other_pose: &Isometry3<f64>| {
+                    !breached.load(Ordering::Relaxed) && within(other, other_pose)
+                };
                 near_ground.par_iter().all(|&idx| within(&self.ground[idx].0, &id))
                     && near.par_iter().all(|&idx| {
                         let (other, other_pose, _) = &self.stones[idx];
