@@ -43,6 +43,10 @@ pub(crate) struct ClimbingHull {
     /// The starting vertex of each cell of the cube map: face (axis × 2 + negative side), then
     /// row and column.
     starts: Vec<u32>,
+    /// The polyhedron's mass properties at density 1, computed once: rapier's sweep of a fast
+    /// stone asks for them (for the centroid) at every step it is fast, and the polyhedron
+    /// integrates its whole triangulation for each answer.
+    unit_mass: MassProperties,
 }
 
 impl ClimbingHull {
@@ -81,7 +85,8 @@ impl ClimbingHull {
         let starts = (0..6 * CELLS * CELLS)
             .map(|cell| point_cloud_support_point_id(cell_centre(cell), points) as u32)
             .collect();
-        Ok(ClimbingHull { poly, first, neighbours, starts })
+        let unit_mass = poly.mass_properties(1.0);
+        Ok(ClimbingHull { poly, first, neighbours, starts, unit_mass })
     }
 
     /// The polyhedron.
@@ -229,8 +234,9 @@ impl Shape for ClimbingHull {
         self.poly.scale_dyn(scale, num_subdivisions)
     }
 
+    /// The polyhedron's, kept for density 1 (the same value computed once).
     fn mass_properties(&self, density: Real) -> MassProperties {
-        self.poly.mass_properties(density)
+        if density == 1.0 { self.unit_mass } else { self.poly.mass_properties(density) }
     }
 
     fn is_convex(&self) -> bool {
@@ -310,6 +316,33 @@ mod tests {
         // Degenerate directions fall in some cell instead of panicking.
         for dir in [Vector::ZERO, Vector::splat(f32::NAN), Vector::new(f32::INFINITY, 0.0, 0.0)] {
             assert!(cell_of(dir) < 6 * CELLS * CELLS);
+        }
+    }
+
+    /// The mass properties are the polyhedron's at every density, and a box's by hand: a
+    /// 1 × 2 × 3 box at (1, 1, 1) has volume 6 and its centroid at (1.5, 2, 2.5).
+    #[test]
+    fn mass_properties_are_the_polyhedrons() {
+        let corners: Vec<Vector> = (0..8)
+            .map(|i| {
+                Vector::new(
+                    1.0 + (i & 1) as f32,
+                    1.0 + 2.0 * ((i >> 1) & 1) as f32,
+                    1.0 + 3.0 * (i >> 2) as f32,
+                )
+            })
+            .collect();
+        let hull = climbing(&corners);
+        for density in [1.0, 2700.0, 0.25] {
+            let (mine, poly) =
+                (hull.mass_properties(density), hull.polyhedron().mass_properties(density));
+            assert_eq!(format!("{mine:?}"), format!("{poly:?}"), "density {density}");
+            assert!((mine.mass() - 6.0 * density).abs() < 1e-4 * density, "{}", mine.mass());
+            assert!(
+                (mine.local_com - Vector::new(1.5, 2.0, 2.5)).length() < 1e-5,
+                "{}",
+                mine.local_com
+            );
         }
     }
 
