@@ -800,19 +800,29 @@ impl<'a> Run<'a> {
 
     /// Mirrors every real stone not mirrored yet across both planes.
     fn mirror_new_stones(&mut self) -> Result<(), PlanError> {
-        while self.n_mirrored_sources < self.record.placed.len() {
-            let source = self.n_mirrored_sources;
-            let record = &self.record.placed[source];
-            let stone = &self.stones[record.stone.0 as usize];
-            for plane in [MirrorPlane::Phi0, MirrorPlane::Phi90] {
-                let id = StoneId((self.stones.len() + self.mirrored.len()) as u32);
+        use rayon::prelude::*;
+        let first = self.n_mirrored_sources;
+        let base = self.stones.len() + self.mirrored.len();
+        let planes = [MirrorPlane::Phi0, MirrorPlane::Phi90];
+        // Each image's id is its place in the list, as when they were made one by one.
+        let images = (0..2 * (self.record.placed.len() - first))
+            .into_par_iter()
+            .map(|k| {
+                let (source, plane) = (first + k / 2, planes[k % 2]);
+                let record = &self.record.placed[source];
+                let stone = &self.stones[record.stone.0 as usize];
+                let id = StoneId((base + k) as u32);
                 let (mirror, pose) = mirror_stone(stone, &record.pose, plane, id)?;
-                self.mirrored_boxes.push(mirror.world_aabb(&pose));
-                self.mirrored_solids.push(Arc::new(Solid::new(&mirror.mesh)));
-                self.mirrored.push(MirroredStone { source, plane, stone: mirror, pose });
-            }
-            self.n_mirrored_sources += 1;
+                let solid = Arc::new(Solid::new(&mirror.mesh));
+                Ok((MirroredStone { source, plane, stone: mirror, pose }, solid))
+            })
+            .collect::<Result<Vec<_>, PlanError>>()?;
+        for (image, solid) in images {
+            self.mirrored_boxes.push(image.stone.world_aabb(&image.pose));
+            self.mirrored_solids.push(solid);
+            self.mirrored.push(image);
         }
+        self.n_mirrored_sources = self.record.placed.len();
         Ok(())
     }
 
