@@ -45,7 +45,8 @@ impl<'a> CliObserver<'a> {
         self.bar.finish_and_clear();
         let p = self.phases;
         let text = format!(
-            "time by phase (wall-clock seconds summed over the steps): kernels {:.1}, metrics \
+            "time by phase (wall-clock seconds summed over the steps; work done side by side counts \
+             in each of its phases): kernels {:.1}, metrics \
              {:.1}, stability {:.1}, exact {:.1}, physics {:.1}, assembly {:.1}, update {:.1}",
             p.kernels_s,
             p.metrics_s,

@@ -727,11 +727,13 @@ fn design_loop(
             ),
         };
         let placed_now = outcome.result.is_ok();
+        let mut times = outcome.times;
         match outcome.result {
             Ok(mut record) => {
                 record.step = step;
                 record.layer = layer;
                 memory.forget();
+                let updating = Instant::now();
                 let mut closed = ctx.add(record)?;
                 if let Some(free) = outcome.free {
                     // With the assembly test the structure settles with every placement: the
@@ -748,6 +750,7 @@ fn design_loop(
                     };
                     ctx.last_free = verdict.map(|v| (ctx.placed.len(), v));
                 }
+                times.update_s = updating.elapsed().as_secs_f64();
                 if config.draw == DrawMode::WithoutReplacement {
                     pool.remove(pool_idx);
                 }
@@ -772,24 +775,15 @@ fn design_loop(
                 }
             }
         }
-        let mut times = outcome.times;
         let seconds = match replay {
             Some(progress) if replaying => progress.step_seconds[step],
             _ => {
                 // A draw judged ahead, beside others, counts its own judgement's time, not the
                 // wait for the others.
-                let seconds = match judged {
+                match judged {
                     Some((judged_s, after)) => judged_s + after.elapsed().as_secs_f64(),
                     None => started.elapsed().as_secs_f64(),
-                };
-                times.update_s = seconds
-                    - times.kernels_s
-                    - times.metrics_s
-                    - times.stability_s
-                    - times.exact_s
-                    - times.physics_s
-                    - times.assembly_s;
-                seconds
+                }
             }
         };
         step_seconds.push(seconds);
