@@ -227,14 +227,22 @@ pub struct RunObserver<'a> {
 }
 
 impl RunObserver<'_> {
+    /// A checkpoint now would be written: writing is on, nothing failed, and the run is stopping
+    /// or the last write is more than `1 / CHECKPOINT_SHARE` of its durations ago.
+    fn would_write(&self) -> bool {
+        self.error.is_none()
+            && self.partial.is_some()
+            && (self.stopping
+                || self.last_write.is_none_or(|(at, took)| {
+                    at.elapsed().as_secs_f64() * CHECKPOINT_SHARE >= took.as_secs_f64()
+                }))
+    }
+
     fn write(&mut self, progress: &Progress<'_>, summary: &PlanSummary) -> anyhow::Result<()> {
-        let Some(partial) = self.partial.as_mut() else { return Ok(()) };
-        if let Some((at, took)) = self.last_write
-            && !self.stopping
-            && at.elapsed().as_secs_f64() * CHECKPOINT_SHARE < took.as_secs_f64()
-        {
+        if !self.would_write() {
             return Ok(());
         }
+        let Some(partial) = self.partial.as_mut() else { return Ok(()) };
         let started = Instant::now();
         let file = partial(progress, summary)?;
         let json = serde_json::to_vec_pretty(&file).context("encoding layout.json")?;
@@ -259,10 +267,12 @@ impl PlanObserver for RunObserver<'_> {
         self.inner.on_message(level, text);
     }
 
+    fn wants_checkpoint(&mut self) -> bool {
+        self.would_write()
+    }
+
     fn on_checkpoint(&mut self, progress: &Progress<'_>, summary: &PlanSummary) {
-        if self.error.is_none()
-            && let Err(err) = self.write(progress, summary)
-        {
+        if let Err(err) = self.write(progress, summary) {
             self.error = Some(err);
         }
     }
@@ -270,5 +280,54 @@ impl PlanObserver for RunObserver<'_> {
     fn should_stop(&mut self) -> bool {
         self.stopping = self.error.is_some() || self.stop.load(Ordering::SeqCst);
         self.stopping
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cairn_planner::NoObserver;
+
+    /// A run observer that writes into a folder nobody reads; its partial blueprint fails.
+    fn observer(inner: &mut NoObserver, writes: bool) -> RunObserver<'_> {
+        let partial: Option<Box<PartialLayout<'_>>> = if writes {
+            Some(Box::new(|_: &Progress<'_>, _: &PlanSummary| -> anyhow::Result<LayoutFile> {
+                anyhow::bail!("not in this test")
+            }))
+        } else {
+            None
+        };
+        RunObserver {
+            inner,
+            stop: Arc::new(AtomicBool::new(false)),
+            partial,
+            layout_path: PathBuf::from("unused/layout.json"),
+            last_json: None,
+            error: None,
+            last_write: None,
+            stopping: false,
+        }
+    }
+
+    #[test]
+    fn a_checkpoint_is_wanted_exactly_when_it_would_be_written() {
+        let mut inner = NoObserver;
+        assert!(!observer(&mut inner, false).wants_checkpoint(), "nothing to write");
+        let mut run = observer(&mut inner, true);
+        assert!(run.wants_checkpoint(), "the first");
+        // A write of 10 s just now: the next is wanted only after 10 s / 0.05 = 200 s.
+        run.last_write = Some((Instant::now(), Duration::from_secs(10)));
+        assert!(!run.wants_checkpoint());
+        run.stopping = true;
+        assert!(run.wants_checkpoint(), "the last, always");
+        run.stopping = false;
+        // 1 s ago, a write of 40 ms: 1 s · 0.05 = 50 ms ≥ 40 ms.
+        let Some(a_second_ago) = Instant::now().checked_sub(Duration::from_secs(1)) else {
+            return;
+        };
+        run.last_write = Some((a_second_ago, Duration::from_millis(40)));
+        assert!(run.wants_checkpoint());
+        run.error = Some(anyhow::anyhow!("disk full"));
+        assert!(!run.wants_checkpoint(), "after a failed write");
     }
 }

@@ -196,6 +196,14 @@ pub trait PlanObserver {
     fn on_checkpoint(&mut self, progress: &Progress<'_>, summary: &PlanSummary) {
         let _ = (progress, summary);
     }
+    /// Asked before each checkpoint made after a placement: `false` skips it (the planner then
+    /// does not build its progress and summary, which costs time proportional to the run so
+    /// far). The checkpoint of an interrupted run is always made. An observer that writes
+    /// checkpoints only now and then says here when it would not write one; the default wants
+    /// every one.
+    fn wants_checkpoint(&mut self) -> bool {
+        true
+    }
     /// Polled before each draw: `true` ends the run before it draws again, with
     /// [`crate::StopReason::Interrupted`] (a library never handles signals itself: a program
     /// sets a flag this returns).
@@ -204,11 +212,15 @@ pub trait PlanObserver {
     }
 }
 
-/// An observer that ignores everything.
+/// An observer that ignores everything (and so wants no checkpoints after placements).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct NoObserver;
 
-impl PlanObserver for NoObserver {}
+impl PlanObserver for NoObserver {
+    fn wants_checkpoint(&mut self) -> bool {
+        false
+    }
+}
 
 #[cfg(test)]
 mod tests {

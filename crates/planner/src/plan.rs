@@ -814,7 +814,7 @@ fn design_loop(
                 ),
             );
         }
-        if placed_now && !replaying {
+        if placed_now && !replaying && observer.wants_checkpoint() {
             let summary = ctx.summary(StopReason::Interrupted, &counts, step_seconds.clone());
             let progress = Progress {
                 placed: &ctx.placed,
@@ -2230,16 +2230,21 @@ mod resume_determinism_tests {
         }
     }
 
-    /// Keeps every checkpoint; asks to stop once `stop_after` checkpoints were made.
+    /// Keeps every checkpoint; asks to stop once `stop_after` checkpoints were made (with
+    /// `declines`, once `stop_after` draws were made, and wants no checkpoint after a placement).
     #[derive(Default)]
     struct Recorder {
         saved: Vec<Saved>,
         stop_after: Option<usize>,
         polls: usize,
         steps: Vec<StepEvent>,
+        declines: bool,
     }
 
     impl PlanObserver for Recorder {
+        fn wants_checkpoint(&mut self) -> bool {
+            !self.declines
+        }
         fn on_step(&mut self, event: &StepEvent) {
             self.steps.push(event.clone());
         }
@@ -2253,7 +2258,8 @@ mod resume_determinism_tests {
         }
         fn should_stop(&mut self) -> bool {
             self.polls += 1;
-            self.stop_after.is_some_and(|k| self.saved.len() >= k)
+            let made = if self.declines { self.steps.len() } else { self.saved.len() };
+            self.stop_after.is_some_and(|k| made >= k)
         }
     }
 
@@ -2311,6 +2317,18 @@ mod resume_determinism_tests {
             // No checkpoint for the replayed placements, one for each new one.
             assert_eq!(observer.saved.len(), full.placed.len() - saved.placed.len());
         }
+        // An observer that wants no checkpoint after a placement gets the same wall and none;
+        // stopped after 3 draws, it gets the interrupted run's checkpoint, all 3 steps in it.
+        let mut declines = Recorder { declines: true, ..Recorder::default() };
+        let same = plan(&structure, &stock, &config, None, &mut declines).expect("plan");
+        assert_eq!(timeless(same), want);
+        assert!(declines.saved.is_empty());
+        let mut cut = Recorder { declines: true, stop_after: Some(3), ..Recorder::default() };
+        let stopped = plan(&structure, &stock, &config, None, &mut cut).expect("plan");
+        assert_eq!(stopped.summary.stop, StopReason::Interrupted);
+        assert_eq!(cut.saved.len(), 1);
+        assert_eq!(cut.saved[0].step_seconds.len(), 3);
+        assert_eq!(cut.saved[0].placed, full.placed[..stopped.placed.len()]);
     }
 
     #[test]

@@ -1187,6 +1187,8 @@ impl<'a> Run<'a> {
                 continue;
             }
             let mut wrapped = SegmentObserver::new(observer, self, &p.plan);
+            // Once the run is stopping, no segment's observer is polled again: each is told.
+            wrapped.stopping = stopping;
             let result = loop {
                 // A closed channel: the segment's thread panicked (the scope passes it on).
                 let Ok(event) = rx.recv() else { return Ok(Some(StopReason::Interrupted)) };
@@ -1492,6 +1494,8 @@ struct SegmentObserver<'a> {
     rejected: Vec<RejectedStep>,
     /// The segment's steps at its last checkpoint.
     checkpointed: Option<usize>,
+    /// The run has been asked to stop: the segment's next checkpoint is its last, always made.
+    stopping: bool,
 }
 
 impl<'a> SegmentObserver<'a> {
@@ -1506,6 +1510,7 @@ impl<'a> SegmentObserver<'a> {
             physics_checked: run.settler.is_some(),
             rejected: Vec::new(),
             checkpointed: None,
+            stopping: false,
         }
     }
 }
@@ -1530,7 +1535,17 @@ impl PlanObserver for SegmentObserver<'_> {
         self.inner.on_message(level, text);
     }
 
+    fn wants_checkpoint(&mut self) -> bool {
+        self.inner.wants_checkpoint()
+    }
+
     fn on_checkpoint(&mut self, progress: &Progress<'_>, _summary: &PlanSummary) {
+        // A segment planned beside others reaches here through its relay, which always wants
+        // one; the quarter's copy is made only when the run's observer wants it. A segment's
+        // end makes the quarter's checkpoint anyway when the last one it took is older.
+        if !self.stopping && !self.inner.wants_checkpoint() {
+            return;
+        }
         let mut quarter = self.before.clone();
         quarter.add_segment(
             self.stones,
@@ -1545,7 +1560,8 @@ impl PlanObserver for SegmentObserver<'_> {
     }
 
     fn should_stop(&mut self) -> bool {
-        self.inner.should_stop()
+        self.stopping = self.inner.should_stop();
+        self.stopping
     }
 }
 

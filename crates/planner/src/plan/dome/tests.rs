@@ -327,15 +327,19 @@ impl Saved {
 }
 
 /// Counts the draws and asks to stop after `stop_after`; keeps every checkpoint and the steps
-/// seen.
+/// seen; with `declines`, wants no checkpoint after a placement.
 #[derive(Default)]
 struct Stopper {
     stop_after: Option<usize>,
     steps: Vec<usize>,
     checkpoints: Vec<Saved>,
+    declines: bool,
 }
 
 impl PlanObserver for Stopper {
+    fn wants_checkpoint(&mut self) -> bool {
+        !self.declines
+    }
     fn on_step(&mut self, event: &StepEvent) {
         self.steps.push(event.step);
     }
@@ -437,6 +441,33 @@ fn a_dome_checkpoints_after_each_placement_and_segment_and_stops_when_asked() {
         assert_eq!(stopped.layout.placed[..], placed[..n]);
         let last = cut.checkpoints.last().expect("a last checkpoint");
         assert_eq!((last.placed.len(), last.step_seconds.len()), (n, n_drawn));
+    }
+    // An observer that wants no checkpoint after a placement gets the same dome, at 1 and 2
+    // threads, and only the quarter at the end of each segment that drew; stopped, it still
+    // gets the last one.
+    for threads in [1, 2] {
+        let mut declines = Stopper { declines: true, ..Stopper::default() };
+        let same = in_pool(threads, || {
+            plan_dome(&params, &stones, &config(11), None, &mut declines).unwrap()
+        });
+        assert_eq!(timeless(&same), timeless(&dome), "{threads} threads");
+        let drew: Vec<usize> = ends
+            .iter()
+            .zip(&dome.segments)
+            .filter(|(_, segment)| segment.n_drawn > 0)
+            .map(|(end, _)| *end)
+            .collect();
+        let at: Vec<usize> = declines.checkpoints.iter().map(|c| c.step_seconds.len()).collect();
+        assert_eq!(at, drew, "{threads} threads");
+        let mut cut = Stopper { stop_after: Some(5), declines: true, ..Stopper::default() };
+        let stopped =
+            in_pool(threads, || plan_dome(&params, &stones, &config(11), None, &mut cut).unwrap());
+        let last = cut.checkpoints.last().expect("a last checkpoint");
+        let n_drawn = stopped.layout.summary.n_drawn;
+        assert_eq!(
+            (last.placed.len(), last.step_seconds.len()),
+            (stopped.layout.placed.len(), n_drawn)
+        );
     }
 }
 
